@@ -1,0 +1,70 @@
+"""Step 4: the fair classical baseline -- the same detector plus ONE scalar fitted on train.
+
+An overhead camera sees the cube's outward side walls as well as its top, so the silhouette
+is wider on the side away from the optical axis and its centroid sits outward of the true
+centre by an amount that grows with the distance from the axis. The network absorbs that
+from 12 000 labels; the baseline gets the same privilege and no more: one radial scale k,
+fitted in closed form by least squares on the TRAIN split,
+
+    k = sum(r_meas * r_true) / sum(r_meas ** 2),    r = |(x, y)|,
+
+and applied unchanged to val. The radial distance is measured from the optical axis, the
+point the bias grows away from.
+
+Reads  data/<regime>/{train,val}_*.npy
+Writes runs/v2_<method>_<regime>/metrics.json  pose_metrics on val + k + latency
+       runs/v2_<method>_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
+
+    python baseline_v2.py --regime hard --method sat     # ~10 s
+"""
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from baseline_cv import METHODS, detect_poses, latency_info
+from common import (REGIMES, RUNS_DIR, UserError, environment_info, labels_to_pose, load_split,
+                    run_main, save_run, summary_line)
+
+
+def fit_radial_scale(pred, true):
+    """Closed-form least squares for k in k * r_meas ~ r_true over the detected rows."""
+    ok = ~np.isnan(pred).any(axis=1)
+    if not ok.any():
+        raise UserError("the detector found nothing on train: cannot fit the radial scale")
+    r_meas = np.hypot(pred[ok, 0], pred[ok, 1])
+    r_true = np.hypot(true[ok, 0], true[ok, 1])
+    return float((r_meas * r_true).sum() / (r_meas ** 2).sum()), int(ok.sum())
+
+
+def apply_radial_scale(pred, k):
+    """Scale (x, y) about the optical axis by k; yaw is untouched, NaN rows stay NaN."""
+    out = np.array(pred, dtype=np.float64, copy=True)
+    out[:, :2] *= k
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--regime", required=True, choices=REGIMES)
+    ap.add_argument("--method", default="sat", choices=METHODS)
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/v2_<method>_<regime>)")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    tr_img, tr_lab, meta = load_split(args.regime, "train", args.data)
+    va_img, va_lab, _ = load_split(args.regime, "val", args.data)
+    tr_pred, _, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
+    k, n_fit = fit_radial_scale(tr_pred, labels_to_pose(tr_lab))
+    va_pred, _, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
+    run = args.out or RUNS_DIR / f"v2_{args.method}_{args.regime}"
+    info = {"method": f"v2_{args.method}", "regime": args.regime, "split": "val", "params": 1,
+            "k": k, "k_fit_rows": n_fit, "k_fit_split": "train", **latency_info(secs),
+            "data_seed": meta.get("seed"), "env": environment_info(1)}
+    m = save_run(run, apply_radial_scale(va_pred, k), labels_to_pose(va_lab), info)
+    print(summary_line(f"v2 {args.method}/{args.regime} (k = {k:.4f})", m)
+          + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
+
+
+if __name__ == "__main__":
+    run_main(main)

@@ -1,0 +1,297 @@
+"""Shared definitions for every step: scene constants, yaw fold, projection, data loading, scoring.
+
+Nothing in this file reads or writes anything on import. Every other script imports its
+constants from here instead of retyping them, so that the classical baselines, the networks
+and the export checks all agree on one convention and are scored by one function,
+`pose_metrics()`.
+
+Conventions (checked by test_common.py, on paper and by rendering):
+  * world frame: table plane z = 0, camera `top` at (0, 0, CAM_HEIGHT) looking down -z;
+  * image: u (column) grows with +x, v (row) grows with -y; pixel (i, j) is the sample whose
+    centre sits at continuous coordinate (j + 0.5, i + 0.5), so the optical axis passes
+    through the pixel-index coordinate ((W - 1) / 2, (H - 1) / 2) = (63.5, 63.5) at 128 px;
+  * pose: (x, y) of the cube centre in metres, yaw in radians; yaw is only defined modulo
+    90 degrees because the cube looks the same after a quarter turn.
+"""
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+SCENE_XML = ROOT / "scene.xml"
+DATA_DIR = ROOT / "data"
+RUNS_DIR = ROOT / "runs"
+OUT_DIR = ROOT / "out"
+
+# --- scene constants (must match scene.xml; test_common.py parses it) ----------------------
+CAM_HEIGHT = 0.45        # m, camera `top` above the table
+FOVY_DEG = 45.0          # vertical field of view of `top`
+CUBE_HALF = 0.03         # m, half edge of the cube; its centre rests at z = CUBE_HALF
+TABLE_HALF = 0.40        # m, half size of the table plane
+XY_RANGE = 0.075         # m, cube centre sampled uniformly in [-XY_RANGE, XY_RANGE]^2
+IMG = 128                # px, rendered images are IMG x IMG RGB uint8
+
+REGIMES = ("easy", "hard")
+SPLITS = ("train", "val")
+LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
+
+# --- appearance (seed project's values) ---------------------------------------------------
+EASY_CUBE_RGBA = (0.80, 0.15, 0.15, 1.0)
+EASY_TABLE_RGBA = (0.75, 0.75, 0.72, 1.0)
+EASY_LIGHT_POS = (0.0, 0.0, 1.2)
+EASY_LIGHT_DIFFUSE = 0.7
+
+# --- the classical detector's masks (OpenCV HSV: H in 0..180, S and V in 0..255) ------------
+SAT_MIN_S, SAT_MIN_V = 90, 40                    # `sat`: any hue, saturated and not black
+RED_HUE_LO, RED_HUE_HI = 10, 170                 # `red`: H <= 10 or H >= 170 ...
+RED_MIN_S, RED_MIN_V = 100, 50                   # ... and S >= 100, V >= 50
+MIN_AREA_PX = 30.0                               # contour area floor; the cube covers ~480 px^2
+
+# --- yaw fold -------------------------------------------------------------------------------
+YAW_FOLD = 4                                     # a square repeats every 2*pi / 4
+YAW_PERIOD = 2 * math.pi / YAW_FOLD              # pi / 2
+
+
+class UserError(Exception):
+    """A problem the user can fix (missing data, bad input). Printed as one line, exit 2."""
+
+
+def run_main(main):
+    """Run a script's main() turning UserError into a one-line message and exit status 2."""
+    try:
+        return main()
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+def setup_gl():
+    """Default MUJOCO_GL to egl (call before importing mujoco): a headless machine has no
+    display for glfw, and llvmpipe behind EGL renders without one."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return os.environ["MUJOCO_GL"]
+
+
+def yaw_to_target(yaw):
+    """yaw (rad) -> (sin 4yaw, cos 4yaw): a seamless target where yaw and yaw + 90 deg coincide."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    return np.stack([np.sin(YAW_FOLD * yaw), np.cos(YAW_FOLD * yaw)], axis=-1)
+
+
+def target_to_yaw(s, c):
+    """Inverse of yaw_to_target, folded into [0, pi/2)."""
+    yaw = np.arctan2(np.asarray(s, np.float64), np.asarray(c, np.float64)) / YAW_FOLD
+    return fold_yaw(yaw)
+
+
+def fold_yaw(yaw):
+    """Any angle (rad) -> its representative in [0, pi/2)."""
+    y = np.mod(np.asarray(yaw, dtype=np.float64), YAW_PERIOD)
+    return np.where(y >= YAW_PERIOD, 0.0, y)     # mod can round up to the period itself
+
+
+def yaw_distance(a, b):
+    """Folded angular distance (rad) between yaws: 89 deg and 1 deg are 2 deg apart."""
+    d = np.mod(np.asarray(a, np.float64) - np.asarray(b, np.float64), YAW_PERIOD)
+    return np.minimum(d, YAW_PERIOD - d)
+
+
+# --- overhead pinhole projection -------------------------------------------------------------
+def focal_px(size=IMG):
+    """Focal length in pixels of `top` for a size x size render (square pixels)."""
+    return (size / 2.0) / math.tan(math.radians(FOVY_DEG) / 2.0)
+
+
+def px_per_m(size=IMG):
+    """Scale on the object plane through the cube centre (depth CAM_HEIGHT - CUBE_HALF)."""
+    return focal_px(size) / (CAM_HEIGHT - CUBE_HALF)
+
+
+def principal_point(size=IMG):
+    """Optical axis in pixel-index coordinates: pixel j's centre is at j, so the axis sits
+    between the two middle pixels, at (size - 1) / 2, not size / 2."""
+    return (size - 1) / 2.0
+
+
+def world_to_pixel(x, y, size=IMG):
+    """Cube-centre-plane point (m) -> pixel-index coordinates (u right, v down)."""
+    s, c = px_per_m(size), principal_point(size)
+    return c + np.asarray(x) * s, c - np.asarray(y) * s
+
+
+def pixel_to_world(u, v, size=IMG):
+    """Inverse of world_to_pixel, on the plane through the cube centre."""
+    s, c = px_per_m(size), principal_point(size)
+    return (np.asarray(u) - c) / s, (c - np.asarray(v)) / s
+
+
+def project_points(pts, size=IMG):
+    """3-D world points (..., 3) -> pixel-index coordinates (..., 2) under the overhead pinhole.
+    A point at height z is seen at depth CAM_HEIGHT - z, so higher points spread further out."""
+    pts = np.asarray(pts, dtype=np.float64)
+    depth = CAM_HEIGHT - pts[..., 2]
+    f, c = focal_px(size), principal_point(size)
+    return np.stack([c + f * pts[..., 0] / depth, c - f * pts[..., 1] / depth], axis=-1)
+
+
+def cube_corners(x, y, yaw):
+    """The cube's 8 corners (8, 3) in world coordinates for pose (x, y, yaw); bottom at z = 0."""
+    h = CUBE_HALF
+    local = np.array([[sx * h, sy * h] for sx in (-1, 1) for sy in (-1, 1)])
+    c, s = math.cos(yaw), math.sin(yaw)
+    xy = local @ np.array([[c, s], [-s, c]]) + np.array([x, y])           # rotate by +yaw
+    return np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, 2 * h)]], axis=0)
+
+
+# --- poses and scoring ----------------------------------------------------------------------
+def labels_to_pose(labels):
+    """Label rows [x, y, sin4yaw, cos4yaw, yaw] -> pose rows [x, y, yaw]."""
+    labels = np.asarray(labels, dtype=np.float64)
+    return np.stack([labels[:, 0], labels[:, 1], labels[:, 4]], axis=1)
+
+
+def outputs_to_pose(out):
+    """Network outputs [x/XY_RANGE, y/XY_RANGE, sin4yaw, cos4yaw] -> pose rows [x, y, yaw]."""
+    out = np.asarray(out, dtype=np.float64)
+    return np.stack([out[:, 0] * XY_RANGE, out[:, 1] * XY_RANGE,
+                     target_to_yaw(out[:, 2], out[:, 3])], axis=1)
+
+
+def pose_errors(pred, true):
+    """Per-row xy error (mm) and folded yaw error (deg); NaN where the method gave no answer."""
+    pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
+    xy = np.hypot(pred[:, 0] - true[:, 0], pred[:, 1] - true[:, 1]) * 1000.0
+    yaw = np.degrees(yaw_distance(pred[:, 2], true[:, 2]))
+    return xy, yaw
+
+
+def pose_metrics(pred, true):
+    """THE scoring function. pred, true: (N, 3) rows [x_m, y_m, yaw_rad]; a pred row holding
+    any NaN is a failed detection. Accuracy figures use detected rows only, which is why the
+    detection rate must always be read beside them."""
+    pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
+    if pred.shape != true.shape or pred.ndim != 2 or pred.shape[1] != 3:
+        raise ValueError(f"pose_metrics wants two (N, 3) arrays, got {pred.shape} and {true.shape}")
+    n = len(true)
+    ok = ~np.isnan(pred).any(axis=1)
+    m = {"n": int(n), "n_detected": int(ok.sum()), "detect_rate": float(ok.mean()) if n else 0.0}
+    if not ok.any():
+        return {**m, **{k: float("nan") for k in ("median_xy_mm", "p95_xy_mm", "mean_xy_mm",
+                                                   "median_yaw_deg", "p95_yaw_deg", "radial_bias_mm")}}
+    xy, yaw = pose_errors(pred[ok], true[ok])
+    radial = (np.hypot(pred[ok, 0], pred[ok, 1]) - np.hypot(true[ok, 0], true[ok, 1])) * 1000.0
+    m.update(median_xy_mm=float(np.median(xy)), p95_xy_mm=float(np.percentile(xy, 95)),
+             mean_xy_mm=float(np.mean(xy)), median_yaw_deg=float(np.median(yaw)),
+             p95_yaw_deg=float(np.percentile(yaw, 95)), radial_bias_mm=float(np.mean(radial)))
+    return m
+
+
+# --- dataset ---------------------------------------------------------------------------------
+def regime_dir(regime, data_dir=None):
+    return Path(data_dir or DATA_DIR) / regime
+
+
+def load_split(regime, split, data_dir=None):
+    """Memory-map one split. Returns (images (N, IMG, IMG, 3) uint8, labels (N, 5) float, meta).
+    Raises UserError naming the command to run when the data is missing or inconsistent."""
+    if regime not in REGIMES:
+        raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)})")
+    if split not in SPLITS:
+        raise UserError(f"unknown split {split!r} (choose from {', '.join(SPLITS)})")
+    d = regime_dir(regime, data_dir)
+    make = f"python gen_dataset.py --regime {regime}"
+    meta_path = d / "meta.json"
+    if not meta_path.exists():
+        raise UserError(f"no dataset at {d} (meta.json missing): run `{make}`")
+    try:
+        meta = json.loads(meta_path.read_text())
+        n = int(meta[f"n_{split}"])
+        size = int(meta["image_size"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise UserError(f"{meta_path} is corrupt ({e}): rerun `{make}`")
+    paths = d / f"{split}_images.npy", d / f"{split}_labels.npy"
+    for p in paths:
+        if not p.exists():
+            raise UserError(f"{p} missing: rerun `{make}`")
+    try:
+        images = np.load(paths[0], mmap_mode="r")
+        labels = np.load(paths[1], mmap_mode="r")
+    except (ValueError, OSError) as e:
+        raise UserError(f"cannot read {d}/{split}_*.npy ({e}): rerun `{make}`")
+    if images.shape != (n, size, size, 3) or images.dtype != np.uint8:
+        raise UserError(f"{paths[0]} has shape {images.shape} {images.dtype}, meta.json says "
+                        f"({n}, {size}, {size}, 3) uint8: rerun `{make}`")
+    if labels.shape != (n, len(LABEL_COLUMNS)):
+        raise UserError(f"{paths[1]} has shape {labels.shape}, meta.json says "
+                        f"({n}, {len(LABEL_COLUMNS)}): rerun `{make}`")
+    if size != IMG or meta.get("label_columns") != LABEL_COLUMNS:
+        raise UserError(f"{meta_path}: image size {size} / columns {meta.get('label_columns')} "
+                        f"differ from common.py ({IMG}, {LABEL_COLUMNS}): rerun `{make}`")
+    return images, labels, meta
+
+
+# --- small file helpers ----------------------------------------------------------------------
+def write_json_atomic(path, obj):
+    """Write JSON to a temporary name, then rename: a killed run never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    os.replace(tmp, path)
+
+
+def save_npy_atomic(path, arr):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}.npy")
+    np.save(tmp, arr)
+    os.replace(tmp, path)
+
+
+def environment_info(threads=None):
+    """Versions, thread count and machine, recorded in every metrics JSON."""
+    import platform
+    info = {"python": platform.python_version(), "numpy": np.__version__,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+            "cpu": _cpu_model()}
+    for mod in ("mujoco", "cv2", "torch", "onnxruntime"):
+        if mod in sys.modules:
+            info[mod] = getattr(sys.modules[mod], "__version__", "?")
+    if threads is not None:
+        info["threads"] = int(threads)
+    return info
+
+
+def _cpu_model():
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def save_run(run_dir, pred, true, info):
+    """Score val predictions with pose_metrics and write the run's preds_val.npy (per-image
+    [x, y, yaw], NaN = no detection) and metrics.json. Returns the metrics dict written."""
+    run_dir = Path(run_dir)
+    metrics = {**info, **pose_metrics(pred, true)}
+    save_npy_atomic(run_dir / "preds_val.npy", np.asarray(pred, dtype=np.float64))
+    write_json_atomic(run_dir / "metrics.json", metrics)
+    return metrics
+
+
+def summary_line(name, m):
+    """One printed results row, the same for every method."""
+    return (f"{name}: detect {100 * m['detect_rate']:.1f} % ({m['n_detected']}/{m['n']}), "
+            f"median xy {m['median_xy_mm']:.2f} mm, p95 {m['p95_xy_mm']:.2f} mm, "
+            f"median yaw {m['median_yaw_deg']:.2f} deg, p95 {m['p95_yaw_deg']:.2f} deg, "
+            f"radial bias {m['radial_bias_mm']:+.2f} mm")
