@@ -284,6 +284,8 @@ def save_run(run_dir, pred, true, info):
     [x, y, yaw], NaN = no detection) and metrics.json. Returns the metrics dict written."""
     run_dir = Path(run_dir)
     metrics = {**info, **pose_metrics(pred, true)}
+    # metrics.json is the run's "complete" marker: drop the old one before touching the rest
+    (run_dir / "metrics.json").unlink(missing_ok=True)
     save_npy_atomic(run_dir / "preds_val.npy", np.asarray(pred, dtype=np.float64))
     write_json_atomic(run_dir / "metrics.json", metrics)
     return metrics

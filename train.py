@@ -110,6 +110,9 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
     metrics = pose_metrics(pred, labels_to_pose(va_lab))
     run = Path(out_dir) if out_dir else RUNS_DIR / f"{regime}_{head}"
     run.mkdir(parents=True, exist_ok=True)
+    # metrics.json marks a finished run: remove the old one first, so a run killed while
+    # saving can never pair a new checkpoint with old metrics
+    (run / "metrics.json").unlink(missing_ok=True)
     ckpt = {"head": head, "model_args": args, "state_dict": model.state_dict(),
             "regime": regime, "epochs": epochs, "seed": seed}
     tmp = run / f"final.pt.tmp{os.getpid()}"

@@ -1,0 +1,161 @@
+"""Step 5: export a trained run to ONNX and prove the export three ways.
+
+A file on disk is not the finish line: a graph can be numerically close and still have a
+permuted output order, a dropped normalisation or a wrong layout. So the export is checked
+  1. tensor agreement: max |torch - onnx| over a real 256-image val batch;
+  2. task agreement: the whole val split run through ONNX Runtime, decoded exactly as
+     training decodes it (common.outputs_to_pose) and scored by pose_metrics; every figure
+     must equal the PyTorch one to two decimals;
+  3. batch-1 latency, ONNX Runtime and PyTorch eager, at 1 thread and at all cores: median
+     of many timed calls after warm-up. Batch 1 is what a perception node sees.
+
+The graph's interface: input `images` float32 (B, 3, 128, 128) raw pixel values 0..255
+(scaling is inside the graph), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
+sin 4yaw, cos 4yaw; B is dynamic.
+
+Reads  runs/<regime>_<head>/final.pt, data/<regime>/val_*.npy
+Writes runs/<regime>_<head>/model.onnx, runs/<regime>_<head>/onnx_report.json
+
+    python export_onnx.py --regime hard --head softargmax     # ~1 min
+"""
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from common import (IMG, REGIMES, RUNS_DIR, UserError, environment_info, labels_to_pose,
+                    load_split, outputs_to_pose, pose_metrics, run_main, write_json_atomic)
+from model import HEADS, load_checkpoint
+from train import predict_outputs, to_input
+
+INPUT_NAME, OUTPUT_NAME = "images", "outputs"
+OPSET = 17
+PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median_yaw_deg",
+               "p95_yaw_deg", "radial_bias_mm")
+
+
+def export(model, path):
+    path = Path(path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks
+    torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp), input_names=[INPUT_NAME],
+                      output_names=[OUTPUT_NAME], opset_version=OPSET, dynamo=False,
+                      dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}})
+    import onnx
+    onnx.checker.check_model(onnx.load(str(tmp)))
+    os.replace(tmp, path)
+
+
+def ort_session(path, threads):
+    """An ONNX Runtime CPU session pinned to `threads` intra-op threads."""
+    import onnxruntime as ort
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path} not found: run `python export_onnx.py --regime R --head H`")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as e:
+        raise UserError(f"cannot load ONNX model {path} ({str(e).splitlines()[0][:160]}): "
+                        f"re-export with `python export_onnx.py`")
+
+
+def ort_outputs(sess, images, batch=256):
+    """Raw graph outputs (N, 4) for an image array (N, H, W, 3) uint8, in order."""
+    outs = [sess.run(None, {INPUT_NAME: to_input(images[i:i + batch]).numpy()})[0]
+            for i in range(0, len(images), batch)]
+    return np.concatenate(outs).astype(np.float64)
+
+
+def median_ms(fn, warmup=50, repeats=1000):
+    for _ in range(warmup):
+        fn()
+    t = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        t[i] = time.perf_counter() - t0
+    return float(np.median(t) * 1e3)
+
+
+def latencies(model, onnx_path, image, repeats=1000):
+    """Batch-1 median latency (ms) for both engines at 1 thread and all cores."""
+    x = to_input(image[None])
+    cores = os.cpu_count()
+    res = {}
+    for threads in sorted({1, cores}):
+        sess = ort_session(onnx_path, threads)
+        xn = x.numpy()
+        res[f"onnx_{threads}t_ms"] = median_ms(lambda: sess.run(None, {INPUT_NAME: xn}),
+                                              repeats=repeats)
+        torch.set_num_threads(threads)
+        with torch.no_grad():
+            res[f"torch_{threads}t_ms"] = median_ms(lambda: model(x), repeats=repeats)
+    torch.set_num_threads(cores)
+    res["cores"] = cores
+    res["repeats"] = repeats
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--regime", required=True, choices=REGIMES)
+    ap.add_argument("--head", required=True, choices=HEADS)
+    ap.add_argument("--run", type=Path, default=None, help="run dir (default runs/<regime>_<head>)")
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--repeats", type=int, default=1000, help="timed batch-1 calls per setting")
+    args = ap.parse_args(argv)
+    from tqdm import tqdm
+    run = args.run or RUNS_DIR / f"{args.regime}_{args.head}"
+    model, ck = load_checkpoint(run / "final.pt")
+    if ck["head"] != args.head:
+        raise UserError(f"{run}/final.pt holds a {ck['head']!r} head, not {args.head!r}")
+    images, labels, _ = load_split(args.regime, "val", args.data)
+    true = labels_to_pose(labels)
+    steps = tqdm(total=4, desc="export + checks", unit="step")
+
+    onnx_path = run / "model.onnx"
+    (run / "onnx_report.json").unlink(missing_ok=True)      # the report marks a proven export
+    export(model, onnx_path)
+    steps.update()
+    sess = ort_session(onnx_path, os.cpu_count())
+    batch = images[:256]
+    t_out = predict_outputs(model, batch)
+    o_out = ort_outputs(sess, batch)
+    max_abs = float(np.abs(t_out - o_out).max())
+    steps.update()
+
+    torch_m = pose_metrics(outputs_to_pose(predict_outputs(model, images)), true)
+    onnx_m = pose_metrics(outputs_to_pose(ort_outputs(sess, images)), true)
+    task_equal = all(round(torch_m[k], 2) == round(onnx_m[k], 2) for k in PARITY_KEYS)
+    steps.update()
+    lat = latencies(model, onnx_path, np.asarray(images[0]), args.repeats)
+    steps.update()
+    steps.close()
+
+    report = {"run": run.name, "regime": args.regime, "head": args.head,
+              "onnx_file": onnx_path.name, "onnx_bytes": onnx_path.stat().st_size,
+              "opset": OPSET, "input": INPUT_NAME, "output": OUTPUT_NAME,
+              "tensor_max_abs_diff": max_abs, "tensor_batch": len(batch),
+              "task_metrics_equal_2dp": task_equal, "torch_metrics": torch_m,
+              "onnx_metrics": onnx_m, "latency": lat, "env": environment_info(os.cpu_count())}
+    write_json_atomic(run / "onnx_report.json", report)
+    c = lat["cores"]
+    print(f"{run.name}: max |torch - onnx| = {max_abs:.2e} on {len(batch)} images; task metrics "
+          f"{'EQUAL' if task_equal else 'DIFFER'} to 2 dp (median xy {onnx_m['median_xy_mm']:.2f}"
+          f" mm); batch-1 latency onnx {lat['onnx_1t_ms']:.3f} ms @1t / "
+          f"{lat[f'onnx_{c}t_ms']:.3f} ms @{c}t, torch {lat['torch_1t_ms']:.3f} ms @1t / "
+          f"{lat[f'torch_{c}t_ms']:.3f} ms @{c}t -> wrote {onnx_path} and onnx_report.json")
+    if max_abs > 1e-4 or not task_equal:
+        raise UserError(f"ONNX export of {run.name} does not reproduce PyTorch "
+                        f"(max abs diff {max_abs:.2e}, task equal {task_equal})")
+
+
+if __name__ == "__main__":
+    run_main(main)

@@ -1,0 +1,57 @@
+"""Correction check: what a half-pixel error in the principal point does to the baselines.
+
+MuJoCo's pixel (i, j) samples the continuous image at (j + 0.5, i + 0.5), so in the
+pixel-index coordinates OpenCV's moments use, the optical axis sits at (W - 1) / 2 = 63.5,
+not W / 2 = 64. Writing 64 shifts every classical estimate by half a pixel in u and in v,
+0.71 px = 1.92 mm diagonally -- a constant offset that no radial scale can remove. This
+script runs the v1 `sat` detector once and scores it, and v2 (radial scale refitted on
+train), under both conventions, so the size of that error is measured, not argued.
+
+Reads  data/<regime>/{train,val}_*.npy
+Writes out/half_pixel_check.json
+
+    python half_pixel_check.py          # both regimes, ~15 s
+"""
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from baseline_cv import detect_poses
+from baseline_v2 import apply_radial_scale, fit_radial_scale
+from common import (IMG, OUT_DIR, REGIMES, labels_to_pose, load_split, pose_metrics, px_per_m,
+                    run_main, summary_line, write_json_atomic)
+
+
+def poses_with_centre(uv, yaw, centre, size=IMG):
+    s = px_per_m(size)
+    return np.stack([(uv[:, 0] - centre) / s, (centre - uv[:, 1]) / s, yaw], axis=1)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=OUT_DIR / "half_pixel_check.json")
+    args = ap.parse_args(argv)
+    result = {}
+    for regime in REGIMES:
+        split = {}
+        for name in ("train", "val"):
+            images, labels, _ = load_split(regime, name, args.data)
+            pred, uv, _ = detect_poses(images, "sat", desc=f"{regime}/{name}")
+            split[name] = (pred[:, 2], uv, labels_to_pose(labels))
+        for label, centre in (("correct (W-1)/2 = 63.5", (IMG - 1) / 2), ("seed-style W/2 = 64", IMG / 2)):
+            tr = poses_with_centre(split["train"][1], split["train"][0], centre)
+            va = poses_with_centre(split["val"][1], split["val"][0], centre)
+            k, _ = fit_radial_scale(tr, split["train"][2])
+            v1 = pose_metrics(va, split["val"][2])
+            v2 = pose_metrics(apply_radial_scale(va, k), split["val"][2])
+            result[f"{regime}, {label}"] = {"centre_px": centre, "k": k, "v1_sat": v1, "v2_sat": v2}
+            print(summary_line(f"{regime} {label}: v1", v1))
+            print(summary_line(f"{regime} {label}: v2 (k = {k:.4f})", v2))
+    write_json_atomic(args.out, result)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    run_main(main)

@@ -1,0 +1,83 @@
+#!/usr/bin/env bash
+# Run the whole pipeline in order, from nothing to the report.
+#   ./reproduce.sh             everything, training included (~50 min on 2 cores)
+#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~5 min)
+#   ./reproduce.sh --force     redo every step even when its output is up to date
+# A step is skipped when its output exists and is newer than every input. Outputs are
+# written under temporary names and renamed when complete, so an interrupted step is simply
+# redone on the next call. Re-running rewrites runs/ with this machine's measurements:
+# `git diff runs/` then shows what moved (latency will; accuracy should not).
+set -euo pipefail
+cd "$(dirname "$0")"
+train=1 force=0
+for a in "$@"; do
+  case "$a" in
+    --no-train) train=0 ;;
+    --force) force=1 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    *) echo "reproduce.sh: unknown option $a (see --help)" >&2; exit 2 ;;
+  esac
+done
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+. ./setup.sh
+
+# name | expected seconds on this 2-core machine | output | inputs... -- command...
+steps=()
+add() { steps+=("$*"); }
+for r in easy hard; do
+  add "generate $r|60|data/$r/meta.json|gen_dataset.py scene.xml common.py -- python gen_dataset.py --regime $r"
+done
+for r in easy hard; do
+  add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
+done
+for r in easy hard; do
+  for m in red sat; do
+    add "baseline cv $m $r|5|runs/cv_${m}_$r/metrics.json|baseline_cv.py common.py data/$r/meta.json -- python baseline_cv.py --regime $r --method $m"
+  done
+  add "baseline v2 $r|10|runs/v2_sat_$r/metrics.json|baseline_v2.py baseline_cv.py common.py data/$r/meta.json -- python baseline_v2.py --regime $r --method sat"
+  add "baseline v3 $r|10|runs/v3_$r/metrics.json|baseline_v3.py baseline_cv.py common.py data/$r/meta.json -- python baseline_v3.py --regime $r"
+done
+for rh in "hard softargmax" "easy softargmax" "hard flat"; do
+  set -- $rh
+  if [ "$train" = 1 ]; then
+    secs=$([ "$2" = flat ] && echo 1300 || echo 720)
+    add "train $1 $2|$secs|runs/$1_$2/metrics.json|train.py model.py common.py data/$1/meta.json -- python train.py --regime $1 --head $2"
+  fi
+  add "export $1 $2|30|runs/$1_$2/onnx_report.json|export_onnx.py runs/$1_$2/final.pt data/$1/meta.json -- python export_onnx.py --regime $1 --head $2"
+done
+add "report|5|out/results.md|report.py runs -- python report.py --readme"
+
+up_to_date() {  # output input...: output exists and is newer than every input file
+  local out=$1; shift
+  [ -e "$out" ] || return 1
+  local f
+  for f in "$@"; do
+    if [ -d "$f" ]; then
+      [ -z "$(find "$f" -newer "$out" -type f -name '*.json' -print -quit)" ] || return 1
+    elif [ -e "$f" ] && [ "$f" -nt "$out" ]; then
+      return 1
+    fi
+  done
+}
+
+remaining=0
+for s in "${steps[@]}"; do IFS='|' read -r _ secs _ _ <<<"$s"; remaining=$((remaining + secs)); done
+t_all=$SECONDS i=0
+for s in "${steps[@]}"; do
+  i=$((i + 1))
+  IFS='|' read -r name secs out rest <<<"$s"
+  inputs=${rest%% -- *} cmd=${rest#* -- }
+  remaining=$((remaining - secs))
+  # shellcheck disable=SC2086
+  if [ "$force" = 0 ] && up_to_date "$out" $inputs; then
+    printf '[%2d/%d] %-24s up to date (%s)\n' "$i" "${#steps[@]}" "$name" "$out"
+    continue
+  fi
+  printf '[%2d/%d] %-24s running: %s\n' "$i" "${#steps[@]}" "$name" "$cmd"
+  t=$SECONDS
+  $cmd
+  printf '[%2d/%d] %-24s done in %d s; about %d min of steps left at most\n' \
+    "$i" "${#steps[@]}" "$name" "$((SECONDS - t))" "$(((remaining + 59) / 60))"
+done
+echo "reproduce.sh: finished in $(((SECONDS - t_all) / 60)) min $(((SECONDS - t_all) % 60)) s;" \
+     "results in out/results.md and README.md, pictures in out/"

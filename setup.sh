@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Create .venv and install requirements.txt into it when missing or out of date.
+# Sourced by reproduce.sh, verify.sh and .ci/run; also runnable on its own: ./setup.sh
+# ~1 min on a fresh machine (torch comes from the local wheel store, not the network).
+set -euo pipefail
+_here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+_py="${PYTHON:-python3}"
+_stamp="$_here/.venv/.requirements.installed"
+if [ ! -x "$_here/.venv/bin/python" ]; then
+  echo "[setup] creating .venv with $($_py --version 2>&1)"
+  "$_py" -m venv "$_here/.venv"
+fi
+if [ ! -f "$_stamp" ] || ! cmp -s "$_here/requirements.txt" "$_stamp"; then
+  echo "[setup] installing requirements.txt into .venv"
+  _links=()
+  # torch==2.13.0+cpu lies in the machine's local wheel store; PyPI only has CUDA builds
+  [ -d /opt/wheels ] && _links=(--find-links /opt/wheels)
+  "$_here/.venv/bin/python" -m pip install -q --disable-pip-version-check "${_links[@]}" \
+      -r "$_here/requirements.txt"
+  "$_here/.venv/bin/python" -c "import torch, sys; sys.exit(0 if torch.version.cuda is None else 'a CUDA torch build was installed; this repo wants the CPU wheel')"
+  cp "$_here/requirements.txt" "$_stamp"
+fi
+# shellcheck disable=SC1091
+. "$_here/.venv/bin/activate"

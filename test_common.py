@@ -1,0 +1,219 @@
+"""Tier-1 tests: conventions in common.py against values worked out on paper, and one render.
+
+No dataset and no weights needed. The paper values are written out as numbers, not
+recomputed with the functions under test:
+  focal length at 128 px: f = 64 / tan(22.5 deg) = 64 / 0.414214 = 154.510 px
+  scale on the cube-centre plane (depth 0.45 - 0.03 = 0.42 m): 154.510 / 0.42 = 367.88 px/m
+  optical axis in pixel-index coordinates: (128 - 1) / 2 = 63.5
+"""
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+import common as C
+
+
+# --- scene.xml and common.py agree ------------------------------------------------------------
+def test_scene_constants_match_xml():
+    root = ET.parse(C.SCENE_XML).getroot()
+    cam = root.find(".//camera[@name='top']")
+    assert [float(v) for v in cam.get("pos").split()] == [0.0, 0.0, C.CAM_HEIGHT]
+    assert float(cam.get("fovy")) == C.FOVY_DEG
+    assert [float(v) for v in cam.get("xyaxes").split()] == [1, 0, 0, 0, 1, 0]
+    cube = root.find(".//geom[@name='cube']")
+    assert cube.get("type") == "box"
+    assert [float(v) for v in cube.get("size").split()] == [C.CUBE_HALF] * 3
+    assert root.find(".//body[@name='cube']/freejoint") is not None
+    table = root.find(".//geom[@name='table']")
+    assert [float(v) for v in table.get("size").split()[:2]] == [C.TABLE_HALF] * 2
+    assert root.find(".//quality").get("shadowsize") == "0"
+    g = root.find(".//global")
+    assert int(g.get("offwidth")) >= C.IMG and int(g.get("offheight")) >= C.IMG
+    assert [float(v) for v in root.find(".//light[@name='l0']").get("pos").split()] == \
+        list(C.EASY_LIGHT_POS)
+
+
+# --- yaw fold -----------------------------------------------------------------------------------
+def test_quarter_turn_gives_same_target():
+    for deg in (0.0, 7.0, 33.3, 89.9, 200.0):
+        a = C.yaw_to_target(math.radians(deg))
+        b = C.yaw_to_target(math.radians(deg + 90.0))
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_target_values_on_paper():
+    # 22.5 deg * 4 = 90 deg: (sin, cos) = (1, 0); 45 deg * 4 = 180 deg: (0, -1)
+    np.testing.assert_allclose(C.yaw_to_target(math.radians(22.5)), [1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(C.yaw_to_target(math.radians(45.0)), [0.0, -1.0], atol=1e-12)
+
+
+def test_inverse_folds_into_quarter_turn():
+    for deg, folded in ((10.0, 10.0), (100.0, 10.0), (-1.0, 89.0), (269.0, 89.0), (90.0, 0.0)):
+        s, c = C.yaw_to_target(math.radians(deg))
+        assert math.degrees(C.target_to_yaw(s, c)) == pytest.approx(folded, abs=1e-9)
+    assert 0.0 <= C.fold_yaw(-1e-18) < math.pi / 2      # rounding must not return the period
+
+
+def test_folded_distance():
+    d = lambda a, b: math.degrees(C.yaw_distance(math.radians(a), math.radians(b)))
+    assert d(89, 1) == pytest.approx(2.0)
+    assert d(1, 89) == pytest.approx(2.0)
+    assert d(0, 45) == pytest.approx(45.0)              # the largest possible folded error
+    assert d(10, 190) == pytest.approx(0.0, abs=1e-9)
+    assert d(30, 50) == pytest.approx(20.0)
+
+
+# --- projection ---------------------------------------------------------------------------------
+def test_scale_and_axis_on_paper():
+    assert C.focal_px(128) == pytest.approx(154.510, abs=1e-3)
+    assert C.px_per_m(128) == pytest.approx(367.88, abs=0.01)
+    assert C.principal_point(128) == 63.5
+    u, v = C.world_to_pixel(0.0, 0.0)
+    assert (u, v) == (63.5, 63.5)
+
+
+def test_directions_and_one_metre():
+    u, v = C.world_to_pixel(0.01, 0.0)                  # +x -> right
+    assert u == pytest.approx(63.5 + 3.6788, abs=1e-3) and v == 63.5
+    u, v = C.world_to_pixel(0.0, 0.01)                  # +y -> up, i.e. smaller v
+    assert u == 63.5 and v == pytest.approx(63.5 - 3.6788, abs=1e-3)
+    x, y = C.pixel_to_world(63.5 + 367.88, 63.5)        # 367.88 px <-> 1 m
+    assert x == pytest.approx(1.0, abs=1e-4) and y == 0.0
+
+
+def test_round_trip():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-C.XY_RANGE, C.XY_RANGE, (100, 2))
+    back = np.stack(C.pixel_to_world(*C.world_to_pixel(xy[:, 0], xy[:, 1])), axis=1)
+    np.testing.assert_allclose(back, xy, atol=1e-12)
+
+
+def test_project_points_on_paper():
+    # top corner (0.03, 0.03, 0.06): depth 0.39, offset 154.510 * 0.03 / 0.39 = 11.885 px
+    uv = C.project_points([0.03, 0.03, 0.06])
+    np.testing.assert_allclose(uv, [63.5 + 11.885, 63.5 - 11.885], atol=1e-3)
+    # bottom corner (0.03, -0.03, 0): depth 0.45, offset 154.510 * 0.03 / 0.45 = 10.301 px
+    np.testing.assert_allclose(C.project_points([0.03, -0.03, 0.0]),
+                               [63.5 + 10.301, 63.5 + 10.301], atol=1e-3)
+    # a point at the cube-centre height projects exactly like world_to_pixel
+    np.testing.assert_allclose(C.project_points([0.05, -0.02, C.CUBE_HALF]),
+                               C.world_to_pixel(0.05, -0.02), atol=1e-12)
+
+
+def test_cube_corners():
+    c = C.cube_corners(0.01, 0.02, math.radians(90))
+    assert c.shape == (8, 3)
+    assert sorted(set(np.round(c[:, 2], 12))) == [0.0, 0.06]
+    np.testing.assert_allclose(c.mean(axis=0), [0.01, 0.02, 0.03], atol=1e-12)
+    # a quarter turn maps the set of corners onto itself
+    np.testing.assert_allclose(np.sort(c, axis=0), np.sort(C.cube_corners(0.01, 0.02, 0), axis=0),
+                               atol=1e-12)
+
+
+# --- the metric ---------------------------------------------------------------------------------
+def test_metric_known_errors_and_nan_rows():
+    n = 100
+    true = np.zeros((n + 25, 3))
+    true[:, 2] = math.radians(89.0)
+    pred = np.zeros((n + 25, 3))
+    pred[:n, 0] = np.arange(1, n + 1) / 1000.0          # x errors 1, 2, ..., 100 mm
+    pred[:n, 2] = math.radians(1.0)                     # 2 deg off through the fold
+    pred[n:] = np.nan                                   # 25 failed detections
+    m = C.pose_metrics(pred, true)
+    assert m["n"] == 125 and m["n_detected"] == 100
+    assert m["detect_rate"] == pytest.approx(0.8)
+    assert m["median_xy_mm"] == pytest.approx(50.5)      # mean of the 50th and 51st values
+    assert m["p95_xy_mm"] == pytest.approx(95.05)        # linear: rank 0.95 * 99 = 94.05
+    assert m["mean_xy_mm"] == pytest.approx(50.5)
+    assert m["median_yaw_deg"] == pytest.approx(2.0)
+    assert m["p95_yaw_deg"] == pytest.approx(2.0)
+    assert m["radial_bias_mm"] == pytest.approx(50.5)    # |pred| - |true| = x error here
+
+
+def test_metric_radial_bias_sign():
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    true = np.c_[0.05 * np.cos(ang), 0.05 * np.sin(ang), np.zeros(8)]
+    outward = np.c_[0.051 * np.cos(ang), 0.051 * np.sin(ang), np.zeros(8)]
+    assert C.pose_metrics(outward, true)["radial_bias_mm"] == pytest.approx(1.0)
+    assert C.pose_metrics(true * 0.98, true)["radial_bias_mm"] == pytest.approx(-1.0)
+
+
+def test_metric_all_failed():
+    m = C.pose_metrics(np.full((4, 3), np.nan), np.zeros((4, 3)))
+    assert m["detect_rate"] == 0.0 and math.isnan(m["median_xy_mm"])
+
+
+def test_outputs_to_pose():
+    out = np.array([[1.0, -0.5, *C.yaw_to_target(math.radians(30))]])
+    np.testing.assert_allclose(C.outputs_to_pose(out),
+                               [[C.XY_RANGE, -0.5 * C.XY_RANGE, math.radians(30)]], atol=1e-12)
+
+
+# --- loader errors --------------------------------------------------------------------------------
+def test_missing_data_names_the_command(tmp_path):
+    with pytest.raises(C.UserError, match="python gen_dataset.py --regime hard"):
+        C.load_split("hard", "val", tmp_path)
+    with pytest.raises(C.UserError, match="unknown regime"):
+        C.load_split("medium", "val", tmp_path)
+
+
+def test_meta_disagreeing_with_arrays(tmp_path):
+    import json
+    d = tmp_path / "easy"
+    d.mkdir()
+    np.save(d / "val_images.npy", np.zeros((3, C.IMG, C.IMG, 3), np.uint8))
+    np.save(d / "val_labels.npy", np.zeros((3, 5)))
+    meta = {"image_size": C.IMG, "n_train": 1, "n_val": 4, "label_columns": C.LABEL_COLUMNS}
+    (d / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(C.UserError, match=r"shape \(3, 128, 128, 3\).*meta.json says \(4, "):
+        C.load_split("easy", "val", tmp_path)
+    (d / "meta.json").write_text("{not json")
+    with pytest.raises(C.UserError, match="corrupt"):
+        C.load_split("easy", "val", tmp_path)
+
+
+# --- one render, end to end -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def scene():
+    from gen_dataset import Scene
+    s = Scene()
+    yield s
+    s.close()
+
+
+def test_render_centre_is_the_optical_axis(scene):
+    # a cube at the origin is symmetric about the axis: its mask centroid must sit on the
+    # principal point; a half-pixel convention error would show here as 0.5 px
+    from baseline_cv import detect
+    u, v, _ = detect(scene.render(0.0, 0.0, 0.3), "sat")
+    assert abs(u - 63.5) < 0.02 and abs(v - 63.5) < 0.02
+
+
+def test_render_detector_lands_on_projected_label(scene):
+    from baseline_cv import detect
+    poses = [(0.05, 0.0, 0.1), (0.0, 0.05, 0.5), (-0.06, -0.04, 1.0), (0.07, -0.07, 2.0),
+             (-0.03, 0.065, 4.0)]
+    for x, y, yaw in poses:
+        u, v, est_yaw = detect(scene.render(x, y, yaw), "sat")
+        pu, pv = C.world_to_pixel(x, y)
+        # the silhouette is biased outward by up to ~1.5 px at the edge of the range, never
+        # more; a swapped axis or a flipped sign would miss by tens of pixels
+        assert math.hypot(u - pu, v - pv) < 2.0, (x, y, u, v, pu, pv)
+        assert (u - 63.5) * (pu - 63.5) >= 0 and (v - 63.5) * (pv - 63.5) >= 0
+        assert math.degrees(C.yaw_distance(est_yaw, yaw)) < 2.0, (yaw, est_yaw)
+
+
+def test_generation_is_deterministic(tmp_path):
+    from gen_dataset import generate
+    a, _ = generate("hard", 6, 3, seed=5, data_dir=tmp_path / "a", progress=False)
+    b, _ = generate("hard", 6, 3, seed=5, data_dir=tmp_path / "b", progress=False)
+    c, _ = generate("hard", 6, 3, seed=6, data_dir=tmp_path / "c", progress=False)
+    for f in ("train_images.npy", "val_images.npy", "train_labels.npy"):
+        assert (a / f).read_bytes() == (b / f).read_bytes()
+    assert (a / "train_labels.npy").read_bytes() != (c / "train_labels.npy").read_bytes()
+    tr, va = np.load(a / "train_labels.npy"), np.load(a / "val_labels.npy")
+    assert not np.isin(tr[:, 0], va[:, 0]).any()          # separate seed streams
+    assert np.abs(tr[:, :2]).max() <= C.XY_RANGE
+    np.testing.assert_allclose(tr[:, 2:4], C.yaw_to_target(tr[:, 4]), atol=1e-12)

@@ -1,0 +1,127 @@
+"""Smoke tests: every step runs end to end at a tiny size, as a subprocess, like a user runs it.
+
+One small dataset (hard regime, 256 + 64 images) is generated once into a temporary folder
+and every later step reads it through --data, so these tests never touch data/ or runs/.
+They check behaviour, not timings: outputs exist and agree with their inputs, training
+lowers the loss, the export reproduces PyTorch, and bad input fails with one line and exit 2.
+"""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent
+
+
+def run(*args, check=True):
+    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, check=check,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    d = tmp_path_factory.mktemp("data")
+    run("gen_dataset.py", "--regime", "hard", "--n", 256, "--n-val", 64, "--data", d)
+    return d
+
+
+def test_gen_dataset_writes_meta_and_arrays(data):
+    meta = json.loads((data / "hard" / "meta.json").read_text())
+    assert meta["n_train"] == 256 and meta["n_val"] == 64 and meta["image_size"] == 128
+    assert meta["mujoco_gl"] and meta["mujoco"]
+    assert np.load(data / "hard" / "train_images.npy", mmap_mode="r").shape == (256, 128, 128, 3)
+    assert not list(data.glob(".hard.*"))              # no temporary directory left behind
+
+
+@pytest.mark.parametrize("method", ["sat", "red"])
+def test_baseline_cv_smoke(data, tmp_path, method):
+    r = run("baseline_cv.py", "--regime", "hard", "--method", method, "--data", data,
+            "--out", tmp_path, "--no-progress")
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["n"] == 64 and m["method"] == f"cv_{method}" and m["latency_ms"] > 0
+    assert np.load(tmp_path / "preds_val.npy").shape == (64, 3)
+    if method == "sat":                                 # the honest prior finds every cube
+        assert m["detect_rate"] == 1.0 and m["median_xy_mm"] < 6.0
+    else:                                               # "the cube is red" misses most hues
+        assert m["detect_rate"] < 0.5
+    assert "wrote" in r.stdout
+
+
+def test_baseline_v2_smoke(data, tmp_path):
+    run("baseline_v2.py", "--regime", "hard", "--data", data, "--out", tmp_path, "--no-progress")
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert 0.90 < m["k"] < 0.99 and m["params"] == 1 and m["k_fit_split"] == "train"
+    assert abs(m["radial_bias_mm"]) < 1.0              # v1 is biased by ~+3 mm
+
+
+def test_view_dataset_smoke(data, tmp_path):
+    out = tmp_path / "labels.png"
+    run("view_dataset.py", "--regime", "hard", "--data", data, "--out", out, "--n", 4)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def trained(data, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run")
+    run("train.py", "--regime", "hard", "--head", "softargmax", "--epochs", 6, "--batch", 32,
+        "--data", data, "--out", run_dir, "--no-progress")
+    return run_dir
+
+
+def test_train_smoke_lowers_the_loss(trained):
+    m = json.loads((trained / "metrics.json").read_text())
+    losses = [h["train_loss"] for h in m["history"]]
+    assert len(losses) == 6
+    assert losses[-1] < 0.8 * losses[0], losses
+    assert m["params"] == 27109 and m["epochs"] == 6 and m["n"] == 64
+    assert m["env"]["threads"] >= 1 and m["env"]["torch"].startswith("2.13")
+    assert (trained / "final.pt").exists() and not list(trained.glob("*.tmp*"))
+
+
+def test_checkpoint_rebuilds_from_its_own_arguments(trained):
+    import torch
+    from model import load_checkpoint
+    model, ck = load_checkpoint(trained / "final.pt")
+    assert ck["head"] == "softargmax" and ck["model_args"]["keypoints"] == 16
+    assert model(torch.zeros(2, 3, 128, 128)).shape == (2, 4)
+
+
+def test_export_onnx_smoke(data, trained):
+    run("export_onnx.py", "--regime", "hard", "--head", "softargmax", "--run", trained,
+        "--data", data, "--repeats", 20)
+    rep = json.loads((trained / "onnx_report.json").read_text())
+    assert rep["tensor_max_abs_diff"] < 1e-4 and rep["task_metrics_equal_2dp"] is True
+    assert rep["torch_metrics"]["n"] == 64
+    assert {"onnx_1t_ms", "torch_1t_ms"} <= set(rep["latency"])
+
+
+# --- bad input: one line on stderr, exit status 2 ---------------------------------------------
+@pytest.mark.parametrize("script", ["gen_dataset.py", "baseline_cv.py", "train.py"])
+def test_unknown_regime_is_an_argparse_error(script):
+    r = run(script, "--regime", "medium", "--method", "sat", "--head", "flat", check=False)
+    assert r.returncode == 2 and "invalid choice: 'medium'" in r.stderr
+
+
+def test_unknown_method_is_an_argparse_error():
+    r = run("baseline_cv.py", "--regime", "hard", "--method", "blue", check=False)
+    assert r.returncode == 2 and "invalid choice: 'blue'" in r.stderr
+
+
+@pytest.mark.parametrize("script", ["baseline_cv.py", "baseline_v2.py", "train.py",
+                                    "view_dataset.py"])
+def test_missing_data_is_one_line_naming_the_command(script, tmp_path):
+    extra = {"baseline_cv.py": ["--method", "sat"], "train.py": ["--head", "flat"]}.get(script, [])
+    r = run(script, "--regime", "easy", "--data", tmp_path, *extra, check=False)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0, r.stderr
+    assert "python gen_dataset.py --regime easy" in r.stderr
+
+
+def test_missing_checkpoint_is_one_line(tmp_path, data):
+    r = run("export_onnx.py", "--regime", "hard", "--head", "flat", "--run", tmp_path,
+            "--data", data, check=False)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert "final.pt not found" in r.stderr and "python train.py" in r.stderr

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Re-check every claim in the README from this checkout, cheapest tier first.
+#   tier 1  pytest: conventions on paper, one render, every step at smoke size   (~3 min)
+#   tier 2  re-run the classical baselines on data/, compare with runs/*/metrics.json (~1 min)
+#   tier 3  re-score the tracked checkpoints through PyTorch and ONNX Runtime       (~1 min)
+# data/ is regenerated first when it is missing (~1 min; the generator is deterministic, so
+# the regenerated images are the ones the tracked numbers were measured on).
+#
+#   ./verify.sh              all tiers, regenerating data/ when missing
+#   ./verify.sh --no-data    tier 1 only; says how to run the rest
+# Exit status: 0 all checked claims hold, non-zero otherwise (pytest's 5, "no tests", too).
+set -euo pipefail
+cd "$(dirname "$0")"
+no_data=0
+for a in "$@"; do
+  case "$a" in
+    --no-data) no_data=1 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    *) echo "verify.sh: unknown option $a (see --help)" >&2; exit 2 ;;
+  esac
+done
+# Both change the numbers: the GL backend decides which rasteriser draws the images, the
+# thread count the summation order in BLAS kernels.
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+export VERIFY_THREADS="${VERIFY_THREADS:-2}"
+export OMP_NUM_THREADS="$VERIFY_THREADS" MKL_NUM_THREADS="$VERIFY_THREADS"
+. ./setup.sh
+t0=$SECONDS
+echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
+python -m pytest -q -p no:cacheprovider
+if [ "$no_data" = 1 ]; then
+  echo "== tiers 2-3 SKIPPED (--no-data): run ./verify.sh, or generate data/ with"
+  echo "   python gen_dataset.py --regime easy && python gen_dataset.py --regime hard"
+  exit 0
+fi
+for r in easy hard; do
+  if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
+    echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
+    python gen_dataset.py --regime "$r"
+  fi
+done
+echo "== tier 2: classical baselines re-run on data/ vs tracked metrics"
+python check_claims.py --tier 2
+echo "== tier 3: tracked checkpoints re-scored through PyTorch and ONNX Runtime"
+python check_claims.py --tier 3 --threads "$VERIFY_THREADS"
+echo "== verify.sh: all tiers passed in $((SECONDS - t0)) s"
