@@ -67,6 +67,15 @@ def detect(rgb, method):
     return u, v, float(fold_yaw(math.radians(-angle)))
 
 
+def detect_pose(rgb, method):
+    """One image -> (x_m, y_m, yaw_rad) on the table, or None."""
+    d = detect(rgb, method)
+    if d is None:
+        return None
+    x, y = pixel_to_world(d[0], d[1], rgb.shape[0])
+    return float(x), float(y), d[2]
+
+
 def detect_poses(images, method, progress=True, desc=None):
     """Run the detector over an image array. Returns (pred (N, 3) [x, y, yaw] with NaN rows
     where nothing was found, pixel centroids (N, 2), per-image seconds (N,))."""

@@ -5,7 +5,8 @@ its script again on the current data/ into a temporary folder, and each accuracy
 must match the tracked one within the tolerance below (the detection count exactly).
 Tier 3, learned: every tracked runs/<regime>_<head>/final.pt is re-scored on val through
 PyTorch (against metrics.json) and its model.onnx through ONNX Runtime (against
-onnx_report.json). Latency is printed beside the tracked figure but not asserted: on a
+onnx_report.json); then predict.py is run on the hard val split saved as PNG files and must
+reproduce the same figures. Latency is printed beside the tracked figure but not asserted: on a
 shared 2-core machine it is a measurement, not a reproducible claim.
 
 Reads  runs/*/metrics.json, runs/*/onnx_report.json, runs/*/final.pt, runs/*/model.onnx, data/
@@ -24,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common import RUNS_DIR, UserError, labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_main
+from common import (RUNS_DIR, UserError, labels_to_pose, load_split, ort_outputs, ort_session,
+                    outputs_to_pose, pose_metrics, run_main)
 
 # Rendering, the detector and the nets are deterministic on one machine kind; the slack
 # covers a different llvmpipe / BLAS build rounding a few boundary pixels differently.
@@ -95,7 +97,6 @@ def tier2(runs, data):
 
 def tier3(runs, data, threads):
     import torch
-    from export_onnx import ort_outputs, ort_session
     from model import load_checkpoint
     from train import predict_outputs
     torch.set_num_threads(threads)
@@ -129,6 +130,33 @@ def tier3(runs, data, threads):
     return checked, failures
 
 
+def predict_folder_check(runs, data, threads, run_name="hard_softargmax"):
+    """predict.py, the user's entry point, run on the val split written out as PNG files,
+    must reproduce the tracked ONNX metrics (its records round x, y to 1 um, yaw to 1e-3 deg)."""
+    from PIL import Image
+    rep_path = runs / run_name / "onnx_report.json"
+    if not rep_path.exists():
+        return [f"{run_name}: onnx_report.json missing, cannot check predict.py"]
+    rep = load_json(rep_path)
+    images, labels, _ = load_split(rep["regime"], "val", data)
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(len(images)):
+            Image.fromarray(np.asarray(images[i])).save(Path(tmp) / f"{i:05d}.png")
+        cmd = [sys.executable, "predict.py", tmp, "--method", "onnx", "--model",
+               str(runs / run_name / "model.onnx"), "--threads", str(threads), "--no-progress"]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent)
+    if r.returncode != 0:
+        return [f"predict.py failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}"]
+    recs = [json.loads(line) for line in r.stdout.splitlines()]
+    pred = np.array([[np.nan] * 3 if not d["detected"] else
+                     [d["x_m"], d["y_m"], np.radians(d["yaw_deg"])] for d in recs])
+    fresh = pose_metrics(pred, labels_to_pose(labels))
+    tail = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else ""
+    print(f"  predict.py on {len(recs)} val PNGs: median xy {fresh['median_xy_mm']:.2f} mm "
+          f"(tracked onnx {rep['onnx_metrics']['median_xy_mm']:.2f}); {tail}")
+    return compare("predict.py folder", rep["onnx_metrics"], fresh)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tier", type=int, required=True, choices=(2, 3))
@@ -136,8 +164,12 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     args = ap.parse_args(argv)
-    checked, failures = (tier2(args.runs, args.data) if args.tier == 2
-                         else tier3(args.runs, args.data, args.threads))
+    if args.tier == 2:
+        checked, failures = tier2(args.runs, args.data)
+    else:
+        checked, failures = tier3(args.runs, args.data, args.threads)
+        if checked:
+            failures += predict_folder_check(args.runs, args.data, args.threads)
     if checked == 0:
         raise UserError(f"no tracked runs for tier {args.tier} under {args.runs}")
     for f in failures:

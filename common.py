@@ -193,6 +193,41 @@ def pose_metrics(pred, true):
     return m
 
 
+# --- the network's input and the ONNX graph interface -------------------------------------
+ONNX_INPUT, ONNX_OUTPUT = "images", "outputs"   # names export_onnx.py gives the graph
+
+
+def to_nchw(images):
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 raw pixels, a fresh writable array; the
+    models scale pixels themselves, so this layout change is the whole preprocessing."""
+    return np.asarray(images, dtype=np.uint8).transpose(0, 3, 1, 2).astype(np.float32)
+
+
+def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head H"):
+    """An ONNX Runtime CPU session pinned to `threads` intra-op threads. Lives here, not in
+    export_onnx.py, so that predict.py's ONNX path never imports torch (~2 s per call)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"ONNX model {path} not found: create it with `{make_cmd}`")
+    import onnxruntime as ort
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as e:
+        msg = (str(e).strip().splitlines() or [type(e).__name__])[0][:160]
+        raise UserError(f"cannot load ONNX model {path} ({msg}): re-create it with `{make_cmd}`")
+
+
+def ort_outputs(sess, images, batch=256):
+    """Raw graph outputs (N, 4) float64 for an image array (N, H, W, 3) uint8, in order."""
+    outs = [sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(images[i:i + batch])})[0]
+            for i in range(0, len(images), batch)]
+    return np.concatenate(outs).astype(np.float64)
+
+
 # --- dataset ---------------------------------------------------------------------------------
 def regime_dir(regime, data_dir=None):
     return Path(data_dir or DATA_DIR) / regime

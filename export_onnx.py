@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (IMG, REGIMES, RUNS_DIR, UserError, environment_info, labels_to_pose,
-                    load_split, outputs_to_pose, pose_metrics, run_main, write_json_atomic)
+from common import (IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, RUNS_DIR, UserError,
+                    environment_info, labels_to_pose, load_split, ort_outputs, ort_session,
+                    outputs_to_pose, pose_metrics, run_main, write_json_atomic)
 from model import HEADS, load_checkpoint
 from train import predict_outputs, to_input
 
-INPUT_NAME, OUTPUT_NAME = "images", "outputs"
 OPSET = 17
 PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median_yaw_deg",
                "p95_yaw_deg", "radial_bias_mm")
@@ -41,36 +41,12 @@ def export(model, path):
     path = Path(path)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks
-    torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp), input_names=[INPUT_NAME],
-                      output_names=[OUTPUT_NAME], opset_version=OPSET, dynamo=False,
-                      dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}})
+    torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp), input_names=[ONNX_INPUT],
+                      output_names=[ONNX_OUTPUT], opset_version=OPSET, dynamo=False,
+                      dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}})
     import onnx
     onnx.checker.check_model(onnx.load(str(tmp)))
     os.replace(tmp, path)
-
-
-def ort_session(path, threads):
-    """An ONNX Runtime CPU session pinned to `threads` intra-op threads."""
-    import onnxruntime as ort
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path} not found: run `python export_onnx.py --regime R --head H`")
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.log_severity_level = 3
-    try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    except Exception as e:
-        raise UserError(f"cannot load ONNX model {path} ({str(e).splitlines()[0][:160]}): "
-                        f"re-export with `python export_onnx.py`")
-
-
-def ort_outputs(sess, images, batch=256):
-    """Raw graph outputs (N, 4) for an image array (N, H, W, 3) uint8, in order."""
-    outs = [sess.run(None, {INPUT_NAME: to_input(images[i:i + batch]).numpy()})[0]
-            for i in range(0, len(images), batch)]
-    return np.concatenate(outs).astype(np.float64)
 
 
 def median_ms(fn, warmup=50, repeats=1000):
@@ -92,7 +68,7 @@ def latencies(model, onnx_path, image, repeats=1000):
     for threads in sorted({1, cores}):
         sess = ort_session(onnx_path, threads)
         xn = x.numpy()
-        res[f"onnx_{threads}t_ms"] = median_ms(lambda: sess.run(None, {INPUT_NAME: xn}),
+        res[f"onnx_{threads}t_ms"] = median_ms(lambda: sess.run(None, {ONNX_INPUT: xn}),
                                               repeats=repeats)
         torch.set_num_threads(threads)
         with torch.no_grad():
@@ -141,7 +117,7 @@ def main(argv=None):
 
     report = {"run": run.name, "regime": args.regime, "head": args.head,
               "onnx_file": onnx_path.name, "onnx_bytes": onnx_path.stat().st_size,
-              "opset": OPSET, "input": INPUT_NAME, "output": OUTPUT_NAME,
+              "opset": OPSET, "input": ONNX_INPUT, "output": ONNX_OUTPUT,
               "tensor_max_abs_diff": max_abs, "tensor_batch": len(batch),
               "task_metrics_equal_2dp": task_equal, "torch_metrics": torch_m,
               "onnx_metrics": onnx_m, "latency": lat, "env": environment_info(os.cpu_count())}

@@ -27,7 +27,7 @@ import torch
 import torch.nn as nn
 
 from common import (REGIMES, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
-                    load_split, outputs_to_pose, pose_metrics, run_main, save_npy_atomic,
+                    load_split, outputs_to_pose, pose_metrics, run_main, save_npy_atomic, to_nchw,
                     write_json_atomic)
 from model import HEADS, build_model, default_args, n_params
 
@@ -35,8 +35,8 @@ THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 
 
 
 def to_input(images):
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 raw pixels (the model scales them)."""
-    return torch.from_numpy(np.array(images, dtype=np.uint8)).permute(0, 3, 1, 2).float()
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of raw pixels (common.to_nchw)."""
+    return torch.from_numpy(to_nchw(images))
 
 
 def to_target(labels):
