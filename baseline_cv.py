@@ -54,17 +54,23 @@ def largest_blob(rgb, method):
     return c if cv2.contourArea(c) >= MIN_AREA_PX else None
 
 
+def contour_reading(contour):
+    """v1's reading of a blob: moments centroid (u, v) in pixel-index coordinates and the
+    minAreaRect angle as a yaw (rad, not folded)."""
+    mom = cv2.moments(contour)
+    angle = cv2.minAreaRect(contour)[2]
+    # image v grows downward, so a counter-clockwise turn on the table appears clockwise
+    # in the image: the rectangle angle enters with its sign flipped
+    return mom["m10"] / mom["m00"], mom["m01"] / mom["m00"], math.radians(-angle)
+
+
 def detect(rgb, method):
     """One image -> (u, v, yaw_rad) in pixel-index coordinates and folded yaw, or None."""
     c = largest_blob(rgb, method)
     if c is None:
         return None
-    mom = cv2.moments(c)
-    u, v = mom["m10"] / mom["m00"], mom["m01"] / mom["m00"]
-    angle = cv2.minAreaRect(c)[2]
-    # image v grows downward, so a counter-clockwise turn on the table appears clockwise
-    # in the image: the rectangle angle enters with its sign flipped
-    return u, v, float(fold_yaw(math.radians(-angle)))
+    u, v, yaw = contour_reading(c)
+    return u, v, float(fold_yaw(yaw))
 
 
 def detect_pose(rgb, method):
@@ -76,25 +82,29 @@ def detect_pose(rgb, method):
     return float(x), float(y), d[2]
 
 
-def detect_poses(images, method, progress=True, desc=None):
-    """Run the detector over an image array. Returns (pred (N, 3) [x, y, yaw] with NaN rows
-    where nothing was found, pixel centroids (N, 2), per-image seconds (N,))."""
+def run_timed(images, detect_one, progress=True, desc="detect"):
+    """Run a per-image detector ((H, W, 3) -> (x, y, yaw) or None) over an image array,
+    timing each call. Returns (pred (N, 3) with NaN rows where nothing was found,
+    per-image seconds (N,)). Shared by every classical method so all are timed alike."""
     from tqdm import tqdm
     cv2.setNumThreads(1)          # latency is quoted per image on one thread
     n = len(images)
     pred = np.full((n, 3), np.nan)
-    uv = np.full((n, 2), np.nan)
     secs = np.zeros(n)
-    for i in tqdm(range(n), desc=desc or f"cv-{method}", unit="img", disable=not progress):
+    for i in tqdm(range(n), desc=desc, unit="img", disable=not progress):
         img = np.asarray(images[i])
         t0 = time.perf_counter()
-        d = detect(img, method)
-        if d is not None:
-            x, y = pixel_to_world(d[0], d[1], img.shape[0])
-            pred[i] = x, y, d[2]
-            uv[i] = d[0], d[1]
+        d = detect_one(img)
         secs[i] = time.perf_counter() - t0
-    return pred, uv, secs
+        if d is not None:
+            pred[i] = d
+    return pred, secs
+
+
+def detect_poses(images, method, progress=True, desc=None):
+    """v1 over an image array: (pred (N, 3), per-image seconds (N,))."""
+    return run_timed(images, lambda img: detect_pose(img, method), progress,
+                     desc or f"cv-{method}")
 
 
 def latency_info(secs):
@@ -111,7 +121,7 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
-    pred, _, secs = detect_poses(images, args.method, not args.no_progress)
+    pred, secs = detect_poses(images, args.method, not args.no_progress)
     run = args.out or RUNS_DIR / f"cv_{args.method}_{args.regime}"
     info = {"method": f"cv_{args.method}", "regime": args.regime, "split": "val", "params": 0,
             **latency_info(secs), "data_seed": meta.get("seed"), "env": environment_info(1)}

@@ -54,9 +54,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     tr_img, tr_lab, meta = load_split(args.regime, "train", args.data)
     va_img, va_lab, _ = load_split(args.regime, "val", args.data)
-    tr_pred, _, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
+    tr_pred, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
     k, n_fit = fit_radial_scale(tr_pred, labels_to_pose(tr_lab))
-    va_pred, _, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
+    va_pred, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
     run = args.out or RUNS_DIR / f"v2_{args.method}_{args.regime}"
     info = {"method": f"v2_{args.method}", "regime": args.regime, "split": "val", "params": 1,
             "k": k, "k_fit_rows": n_fit, "k_fit_split": "train", **latency_info(secs),

@@ -53,13 +53,18 @@ Writes runs/v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread
 import argparse
 import functools
 import math
-import time
+import os
 from pathlib import Path
 
-import cv2
-import numpy as np
+# Latency is quoted on one thread. The fit's small least-squares solves go through NumPy's
+# BLAS, which would otherwise spread them over every core; this only takes effect when
+# this script is what imports NumPy (run as a step, or by check_claims), not on import.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from baseline_cv import largest_blob, latency_info
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from baseline_cv import contour_reading, largest_blob, latency_info, run_timed
 from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, RUNS_DIR, environment_info, focal_px,
                     fold_yaw, labels_to_pose, load_split, pixel_to_world, principal_point,
                     px_per_m, run_main, save_run, summary_line)
@@ -319,9 +324,7 @@ class Window:
 def init_pose(cam, contour, steps=2):
     """v1's reading (contour centroid, minAreaRect angle), with the outward shift of the
     silhouette centroid undone by inverting the model silhouette's area centroid."""
-    mom = cv2.moments(contour)
-    u_obs, v_obs = mom["m10"] / mom["m00"], mom["m01"] / mom["m00"]
-    yaw = math.radians(-cv2.minAreaRect(contour)[2])      # image v points down: sign flips
+    u_obs, v_obs, yaw = contour_reading(contour)
     x, y = (float(c) for c in pixel_to_world(u_obs, v_obs, cam.size))
     s = px_per_m(cam.size)
     for _ in range(steps):
@@ -392,21 +395,8 @@ def detect_v3(rgb):
 
 
 def detect_poses_v3(images, progress=True, desc="v3"):
-    """Run detect_v3 over an image array. Returns (pred (N, 3) [x, y, yaw] with NaN rows where
-    nothing was found, per-image seconds (N,)), timed on one thread."""
-    from tqdm import tqdm
-    cv2.setNumThreads(1)          # latency is quoted per image on one thread
-    n = len(images)
-    pred = np.full((n, 3), np.nan)
-    secs = np.zeros(n)
-    for i in tqdm(range(n), desc=desc, unit="img", disable=not progress):
-        img = np.asarray(images[i])
-        t0 = time.perf_counter()
-        d = detect_v3(img)
-        secs[i] = time.perf_counter() - t0
-        if d is not None:
-            pred[i] = d
-    return pred, secs
+    """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
+    return run_timed(images, detect_v3, progress, desc)
 
 
 def main(argv=None):

@@ -28,12 +28,22 @@ import numpy as np
 from common import (RUNS_DIR, UserError, labels_to_pose, load_split, ort_outputs, ort_session,
                     outputs_to_pose, pose_metrics, run_main)
 
-# Rendering, the detector and the nets are deterministic on one machine kind; the slack
-# covers a different llvmpipe / BLAS build rounding a few boundary pixels differently.
-TOL = {"median_xy_mm": 0.02, "p95_xy_mm": 0.05, "mean_xy_mm": 0.02, "median_yaw_deg": 0.02,
-       "p95_yaw_deg": 0.05, "radial_bias_mm": 0.02}
+# Rendering, the detector and the nets are deterministic on one machine kind, so a fresh run
+# normally reproduces the tracked figures exactly; the slack only covers another llvmpipe or
+# BLAS build rounding a few boundary pixels differently. It is the smaller of an absolute
+# and a relative bound (with a small floor), so that v3's 0.03 mm median is held to a few
+# percent, not to a 0.02 mm bound that would let it get 70 % worse unnoticed.
+TOL_ABS = {"median_xy_mm": 0.02, "p95_xy_mm": 0.05, "mean_xy_mm": 0.02, "median_yaw_deg": 0.02,
+           "p95_yaw_deg": 0.05, "radial_bias_mm": 0.02}
+TOL_REL = 0.05
+TOL_FLOOR = 0.002
 TOL_DETECTED = 0          # the detection count must be identical
 TOL_K = 1e-3              # v2's fitted radial scale
+
+
+def tolerance(key, tracked_value):
+    return max(TOL_FLOOR, min(TOL_ABS[key], TOL_REL * abs(tracked_value)))
+
 
 SCRIPTS = {"cv_red": ["baseline_cv.py", "--method", "red"],
            "cv_sat": ["baseline_cv.py", "--method", "sat"],
@@ -44,13 +54,14 @@ SCRIPTS = {"cv_red": ["baseline_cv.py", "--method", "red"],
 def compare(name, tracked, fresh):
     """Lines describing every mismatch between a tracked and a fresh metrics dict."""
     bad = []
-    if tracked["n"] != fresh["n"]:
+    if tracked.get("n") != fresh["n"]:
         return [f"{name}: scored {fresh['n']} val images, tracked {tracked['n']} "
                 f"(regenerate data/ with the README's gen_dataset.py defaults)"]
     if abs(tracked["n_detected"] - fresh["n_detected"]) > TOL_DETECTED:
         bad.append(f"{name}: detected {fresh['n_detected']}, tracked {tracked['n_detected']}")
-    for k, tol in TOL.items():
-        a, b = tracked[k], fresh[k]
+    for k in TOL_ABS:
+        a, b = tracked.get(k, np.nan), fresh[k]
+        tol = tolerance(k, a)
         if not (np.isnan(a) and np.isnan(b)) and not abs(a - b) <= tol:
             bad.append(f"{name}: {k} {b:.4f}, tracked {a:.4f} (tolerance {tol})")
     return bad
@@ -67,7 +78,7 @@ def tier2(runs, data):
     failures, checked = [], 0
     for mpath in sorted(runs.glob("*/metrics.json")):
         tracked = load_json(mpath)
-        if tracked["method"] not in SCRIPTS:
+        if tracked.get("method") not in SCRIPTS:
             continue
         name = mpath.parent.name
         _, _, meta = load_split(tracked["regime"], "val", data)   # one line if data/ is missing
@@ -113,12 +124,13 @@ def tier3(runs, data, threads):
         rep_path = run / "onnx_report.json"
         if not rep_path.exists() or not (run / "model.onnx").exists():
             bad.append(f"{run.name}: model.onnx / onnx_report.json missing "
-                       f"(python export_onnx.py --regime {tracked['regime']} --head {tracked['head']})")
+                       f"(python export_onnx.py --regime {tracked.get('regime')} "
+                       f"--head {tracked.get('head')})")
         else:
             rep = load_json(rep_path)
             o_out = ort_outputs(ort_session(run / "model.onnx", threads), images)
             o_fresh = pose_metrics(outputs_to_pose(o_out), true)
-            bad += compare(f"{run.name} (onnx)", rep["onnx_metrics"], o_fresh)
+            bad += compare(f"{run.name} (onnx)", rep.get("onnx_metrics", {}), o_fresh)
             diff = float(np.abs(t_out - o_out).max())
             if diff > 1e-4:
                 bad.append(f"{run.name}: max |torch - onnx| = {diff:.2e} over val (> 1e-4)")
@@ -148,13 +160,15 @@ def predict_folder_check(runs, data, threads, run_name="hard_softargmax"):
     if r.returncode != 0:
         return [f"predict.py failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}"]
     recs = [json.loads(line) for line in r.stdout.splitlines()]
+    if len(recs) != len(labels):
+        return [f"predict.py returned {len(recs)} records for {len(labels)} val PNGs"]
     pred = np.array([[np.nan] * 3 if not d["detected"] else
                      [d["x_m"], d["y_m"], np.radians(d["yaw_deg"])] for d in recs])
     fresh = pose_metrics(pred, labels_to_pose(labels))
     tail = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else ""
     print(f"  predict.py on {len(recs)} val PNGs: median xy {fresh['median_xy_mm']:.2f} mm "
           f"(tracked onnx {rep['onnx_metrics']['median_xy_mm']:.2f}); {tail}")
-    return compare("predict.py folder", rep["onnx_metrics"], fresh)
+    return compare("predict.py folder", rep.get("onnx_metrics", {}), fresh)
 
 
 def main(argv=None):

@@ -273,19 +273,38 @@ def load_split(regime, split, data_dir=None):
 
 
 # --- small file helpers ----------------------------------------------------------------------
-def write_json_atomic(path, obj):
-    """Write JSON to a temporary name, then rename: a killed run never leaves half a file."""
+def atomic_path(path):
+    """A temporary sibling of path (same folder, same suffix): write there, then os.replace.
+    The suffix is kept so writers that pick a format from it (savefig, np.save) still work."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+
+
+def write_text_atomic(path, text):
+    """Write text to a temporary name, then rename: a killed run never leaves half a file."""
+    tmp = atomic_path(path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"cannot write {path} ({e.strerror or e})")
+
+
+def write_json_atomic(path, obj):
+    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def save_figure_atomic(fig, path, dpi=110):
+    """Save a matplotlib figure to a temporary name, then rename."""
+    tmp = atomic_path(path)
+    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     os.replace(tmp, path)
 
 
 def save_npy_atomic(path, arr):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}.npy")
+    tmp = atomic_path(path)
     np.save(tmp, arr)
     os.replace(tmp, path)
 

@@ -21,12 +21,13 @@ Writes runs/<regime>_<head>/model.onnx, runs/<regime>_<head>/onnx_report.json
 import argparse
 import os
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from common import (IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, RUNS_DIR, UserError,
+from common import (IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, RUNS_DIR, UserError,
                     environment_info, labels_to_pose, load_split, ort_outputs, ort_session,
                     outputs_to_pose, pose_metrics, run_main, write_json_atomic)
 from model import HEADS, load_checkpoint
@@ -39,11 +40,16 @@ PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median
 
 def export(model, path):
     path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks
-    torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp), input_names=[ONNX_INPUT],
-                      output_names=[ONNX_OUTPUT], opset_version=OPSET, dynamo=False,
-                      dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}})
+    tmp = atomic_path(path)
+    # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks;
+    # it warns that it is deprecated, which says nothing about this graph, so it is muted
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=DeprecationWarning)
+        warnings.simplefilter("ignore", category=FutureWarning)
+        torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp),
+                          input_names=[ONNX_INPUT], output_names=[ONNX_OUTPUT],
+                          opset_version=OPSET, dynamo=False,
+                          dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}})
     import onnx
     onnx.checker.check_model(onnx.load(str(tmp)))
     os.replace(tmp, path)

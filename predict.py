@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common import (IMG, ONNX_INPUT, ONNX_OUTPUT, RUNS_DIR, UserError, fold_yaw, ort_session,
-                    outputs_to_pose, run_main, to_nchw)
+from common import (IMG, ONNX_INPUT, ONNX_OUTPUT, RUNS_DIR, YAW_PERIOD, UserError, fold_yaw,
+                    ort_session, outputs_to_pose, run_main, to_nchw, write_text_atomic)
 
 METHODS = ("onnx", "torch", "cv-sat", "cv-v2", "cv-v3")
 FORMATS = ("jsonl", "csv")
@@ -241,19 +241,10 @@ def read_k(path):
 
 
 def load_cv_v3():
-    try:
-        import baseline_v3
-    except ModuleNotFoundError as e:
-        if e.name == "baseline_v3":
-            raise UserError("--method cv-v3 needs baseline_v3.py (function detect_v3), which "
-                            "is not in this checkout")
-        raise UserError(f"baseline_v3.py cannot be imported: module {e.name!r} is missing")
-    except Exception as e:
-        raise UserError(f"baseline_v3.py failed to import ({type(e).__name__}: {str(e)[:120]})")
-    fn = getattr(baseline_v3, "detect_v3", None)
-    if not callable(fn):
-        raise UserError("baseline_v3.py defines no function detect_v3(rgb)")
-    return fn
+    import cv2
+    from baseline_v3 import detect_v3
+    cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
+    return detect_v3
 
 
 def resolve_model(method, model):
@@ -291,7 +282,7 @@ def to_record(name, pose):
     if np.isnan(pose).any():
         return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "detected": False}
     yaw = round(math.degrees(float(fold_yaw(pose[2]))), 3)
-    if yaw >= 90.0:                                # 89.9996 rounds to 90, which is 0
+    if yaw >= math.degrees(YAW_PERIOD):            # 89.9996 rounds to 90, which is 0
         yaw = 0.0
     return {"input": name, "x_m": round(float(pose[0]), 6), "y_m": round(float(pose[1]), 6),
             "yaw_deg": yaw, "detected": True}
@@ -317,17 +308,6 @@ def check_out(out, inputs):
         raise UserError(f"--out {out}: directory {out.parent} does not exist")
     if any(Path(p).resolve() == out.resolve() for p in inputs):
         raise UserError(f"--out {out} is also an INPUT: refusing to overwrite it")
-
-
-def write_atomic(path, text):
-    """Write to a temporary name in the same directory, then rename: never half a file."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"cannot write {path} ({e.strerror or e})")
 
 
 def predict_all(chunks, predict, progress=True, check_finite=False):
@@ -356,7 +336,7 @@ def main(argv=None):
     t_start = time.perf_counter()
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
-                    help="PNG/JPEG files, directories of them, or .npy (N, 128, 128, 3) uint8")
+                    help=f"PNG/JPEG files, directories of them, or .npy (N, {IMG}, {IMG}, 3) uint8")
     ap.add_argument("--method", default="onnx", choices=METHODS)
     ap.add_argument("--model", default=None,
                     help="model file: .onnx (onnx), .pt (torch), metrics.json with k (cv-v2)")
@@ -379,7 +359,7 @@ def main(argv=None):
                                 check_finite=args.method in ("onnx", "torch"))
     text = format_records(records, args.format)
     if args.out is not None:
-        write_atomic(args.out, text)
+        write_text_atomic(args.out, text)
         dest = f"wrote {args.out}"
     else:
         try:

@@ -45,7 +45,9 @@ for rh in "hard softargmax" "easy softargmax" "hard flat"; do
   fi
   add "export $1 $2|30|runs/$1_$2/onnx_report.json|export_onnx.py runs/$1_$2/final.pt data/$1/meta.json -- python export_onnx.py --regime $1 --head $2"
 done
-add "report|5|out/results.md|report.py runs -- python report.py --readme"
+add "v3 residuals|20|out/v3_residuals.json|v3_residuals.py baseline_v3.py data/hard/meta.json -- python v3_residuals.py"
+add "half-pixel check|15|out/half_pixel_check.json|half_pixel_check.py baseline_cv.py data/hard/meta.json -- python half_pixel_check.py"
+add "report|5|out/results.md|report.py runs data/hard/meta.json -- python report.py --readme"
 
 up_to_date() {  # output input...: output exists and is newer than every input file
   local out=$1; shift

@@ -4,7 +4,8 @@
     <headlight ambient="0.3 0.3 0.3" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
     <!-- shadowsize=0: shadow mapping is the expensive part of software (llvmpipe) rendering -->
     <quality shadowsize="0"/>
-    <global offwidth="256" offheight="256"/>
+    <!-- 512 = 4 x 128: v3_residuals.py renders at 4x; 128-px renders are byte-identical -->
+    <global offwidth="512" offheight="512"/>
   </visual>
   <worldbody>
     <light name="l0" pos="0 0 1.2" dir="0 0 -1" diffuse="0.7 0.7 0.7" specular="0.1 0.1 0.1" castshadow="false"/>

@@ -2,7 +2,8 @@
 # Create .venv and install requirements.txt into it when missing or out of date.
 # Sourced by reproduce.sh, verify.sh and .ci/run; also runnable on its own: ./setup.sh
 # ~1 min on a fresh machine (torch comes from the local wheel store, not the network).
-set -euo pipefail
+# Strict mode only when run directly: sourced, it would leak into the caller's shell.
+[ "${BASH_SOURCE[0]}" = "$0" ] && set -euo pipefail
 _here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 _py="${PYTHON:-python3}"
 _stamp="$_here/.venv/.requirements.installed"
@@ -16,8 +17,9 @@ if [ ! -f "$_stamp" ] || ! cmp -s "$_here/requirements.txt" "$_stamp"; then
   # torch==2.13.0+cpu lies in the machine's local wheel store; PyPI only has CUDA builds
   [ -d /opt/wheels ] && _links=(--find-links /opt/wheels)
   "$_here/.venv/bin/python" -m pip install -q --disable-pip-version-check "${_links[@]}" \
-      -r "$_here/requirements.txt"
-  "$_here/.venv/bin/python" -c "import torch, sys; sys.exit(0 if torch.version.cuda is None else 'a CUDA torch build was installed; this repo wants the CPU wheel')"
+      -r "$_here/requirements.txt" || { echo "[setup] pip install failed" >&2; return 1 2>/dev/null || exit 1; }
+  "$_here/.venv/bin/python" -c "import torch, sys; sys.exit(0 if torch.version.cuda is None else 'a CUDA torch build was installed; this repo wants the CPU wheel')" \
+      || { return 1 2>/dev/null || exit 1; }
   cp "$_here/requirements.txt" "$_stamp"
 fi
 # shellcheck disable=SC1091

@@ -298,11 +298,7 @@ def test_bad_input_leaves_stdout_empty(shots, tmp_path):
 
 
 def test_cv_v3(shots):
-    """Until baseline_v3.detect_v3 lands: a clear error. After: poses within the cv-sat bound."""
-    v3 = ROOT / "baseline_v3.py"
-    if not v3.exists() or "def detect_v3(" not in v3.read_text():
-        res = run(shots["pngs"][0], "--method", "cv-v3", ok=False)
-        assert res.returncode == 2 and "baseline_v3.py" in res.stderr and res.stdout == ""
-    else:
-        assert_poses(jsonl(run(*shots["pngs"], "--method", "cv-v3").stdout), shots["poses"],
-                     xy_mm=5.0)
+    """The geometric method through predict.py: well under a millimetre on fresh renders, a
+    bound that v1 (~3 mm outward bias) and v2 (~0.7 mm) both fail."""
+    assert_poses(jsonl(run(*shots["pngs"], "--method", "cv-v3").stdout), shots["poses"],
+                 xy_mm=0.5, yaw_deg=0.3)

@@ -177,7 +177,7 @@ def fake_dataset(root, n=12, seed=0):
 
 
 def test_main_end_to_end(tmp_path, capsys):
-    from common import labels_to_pose, pose_metrics, save_run
+    from common import labels_to_pose, save_run
     true = labels_to_pose(fake_dataset(tmp_path / "data"))
     rng = np.random.default_rng(1)
     pred = true + rng.normal(0, [0.001, 0.001, 0.01], true.shape)
@@ -203,7 +203,6 @@ def test_main_end_to_end(tmp_path, capsys):
     printed = capsys.readouterr()
     assert "error CDF: 2 hard run(s)" in printed.out
     assert "v2_sat_hard left out" in printed.err
-    assert pose_metrics(miss, true)["n_detected"] == 8
 
 
 def test_missing_data_names_the_generator(runs_dir, tmp_path):

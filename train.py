@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from common import (REGIMES, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
+from common import (REGIMES, atomic_path, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
                     load_split, outputs_to_pose, pose_metrics, run_main, save_npy_atomic, to_nchw,
                     write_json_atomic)
 from model import HEADS, build_model, default_args, n_params
@@ -115,7 +115,7 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
     (run / "metrics.json").unlink(missing_ok=True)
     ckpt = {"head": head, "model_args": args, "state_dict": model.state_dict(),
             "regime": regime, "epochs": epochs, "seed": seed}
-    tmp = run / f"final.pt.tmp{os.getpid()}"
+    tmp = atomic_path(run / "final.pt")
     torch.save(ckpt, tmp)
     os.replace(tmp, run / "final.pt")
     save_npy_atomic(run / "preds_val.npy", pred)

@@ -13,13 +13,13 @@ Writes out/labels_<regime>.png
 """
 import argparse
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
-from common import (CUBE_HALF, OUT_DIR, REGIMES, SPLITS, UserError, cube_corners, load_split,
-                    project_points, px_per_m, run_main, world_to_pixel)
+from common import (CUBE_HALF, OUT_DIR, REGIMES, SPLITS, UserError, cube_corners,
+                    load_split, project_points, px_per_m, run_main, save_figure_atomic,
+                    world_to_pixel)
 
 
 def draw_labels(images, labels, path, cols=6, title=""):
@@ -43,12 +43,8 @@ def draw_labels(images, labels, path, cols=6, title=""):
                      fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110)
+    save_figure_atomic(fig, path, dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def main(argv=None):
