@@ -114,7 +114,10 @@ def _bad(v):
 
 
 def fmt_num(v):
-    return "–" if _bad(v) else f"{v:.2f}"
+    """Two decimals; three below 0.1, where two would hide v3's errors (0.03 vs 0.12 mm)."""
+    if _bad(v):
+        return "–"
+    return f"{v:.3f}" if abs(v) < 0.1 else f"{v:.2f}"
 
 
 def fmt_signed(v):
@@ -326,9 +329,13 @@ def plot_cdf(fruns, path):
     fig, axes = plt.subplots(1, 2, figsize=(15, 7.2), layout="constrained")
     colors = plt.get_cmap("tab10").colors
     styles = ["-", "--", "-.", ":"]
-    panels = [("xy", "xy error (mm)", "mm", 0.1), ("yaw", "folded yaw error (°)", "°", 0.01)]
+    # the axes start where the best method's fastest 2 % end, so v3's curve is not cut off
+    panels = [("xy", "xy error (mm)", "mm"), ("yaw", "folded yaw error (°)", "°")]
     n = len(fruns[0]["xy"])
-    for ax, (key, xlabel, unit, lo) in zip(axes, panels):
+    for ax, (key, xlabel, unit) in zip(axes, panels):
+        best = min(np.nanpercentile(r[key], 2) if np.isfinite(r[key]).any() else np.inf
+                   for r in fruns)
+        lo = 10 ** math.floor(math.log10(best)) if math.isfinite(best) and best > 0 else 0.01
         hi = lo * 10
         for i, r in enumerate(fruns):
             err = r[key]

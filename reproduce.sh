@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run the whole pipeline in order, from nothing to the report.
-#   ./reproduce.sh             everything, training included (~50 min on 2 cores)
+#   ./reproduce.sh             everything, training included (~45 min on 2 cores)
 #   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~5 min)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 # A step is skipped when its output exists and is newer than every input. Outputs are
@@ -40,7 +40,7 @@ done
 for rh in "hard softargmax" "easy softargmax" "hard flat"; do
   set -- $rh
   if [ "$train" = 1 ]; then
-    secs=$([ "$2" = flat ] && echo 1300 || echo 720)
+    secs=$([ "$2" = flat ] && echo 900 || echo 800)
     add "train $1 $2|$secs|runs/$1_$2/metrics.json|train.py model.py common.py data/$1/meta.json -- python train.py --regime $1 --head $2"
   fi
   add "export $1 $2|30|runs/$1_$2/onnx_report.json|export_onnx.py runs/$1_$2/final.pt data/$1/meta.json -- python export_onnx.py --regime $1 --head $2"

@@ -116,6 +116,7 @@ def test_formatters():
     assert report.fmt_latency(0.0917) == "0.092" and report.fmt_latency(0.1218) == "0.12"
     assert report.fmt_signed(0.17) == "+0.17" and report.fmt_signed(-3.0) == "-3.00"
     assert report.fmt_num(float("nan")) == "–" and report.fmt_latency(None) == "–"
+    assert report.fmt_num(0.0288) == "0.029" and report.fmt_num(0.58) == "0.58"
 
 
 def test_replace_block_keeps_everything_else():
