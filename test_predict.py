@@ -2,8 +2,8 @@
 
 Poses are rendered here with gen_dataset.Scene (no dataset needed), saved as PNGs and as a
 .npy, and every method's answer is checked against the labels within its known error. The
-network path is checked two ways: against the trained run (skipped until
-runs/hard_softargmax/model.onnx exists), and always on a tiny random-weight softargmax model
+network path is checked two ways: against the tracked run runs/hard_softargmax (skipped
+only in a checkout without it), and always on a tiny random-weight softargmax model
 built and exported in the test, where onnx and torch must agree with each other and with
 common.ort_outputs. Every bad input must give exit status 2, one stderr line naming
 the problem, no stdout and no --out file (nor a temporary one) left behind.

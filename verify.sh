@@ -24,6 +24,8 @@ done
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 export VERIFY_THREADS="${VERIFY_THREADS:-2}"
 export OMP_NUM_THREADS="$VERIFY_THREADS" MKL_NUM_THREADS="$VERIFY_THREADS"
+# progress bars redraw in place on a terminal; in a log (CI) they would be thousands of lines
+[ -t 1 ] || export TQDM_DISABLE=1
 . ./setup.sh
 t0=$SECONDS
 echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
