@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run the whole pipeline in order, from nothing to the report.
 #   ./reproduce.sh             everything, training included (~45 min on 2 cores)
-#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~5 min)
+#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~3 min)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 # A step is skipped when its output exists and is newer than every input. Outputs are
 # written under temporary names and renamed when complete, so an interrupted step is simply

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Re-check every claim in the README from this checkout, cheapest tier first.
-#   tier 1  pytest: conventions on paper, one render, every step at smoke size   (~3 min)
+#   tier 1  pytest: conventions on paper, one render, every step at smoke size   (~1 min)
 #   tier 2  re-run the classical baselines on data/, compare with runs/*/metrics.json (~1 min)
 #   tier 3  re-score the tracked checkpoints through PyTorch and ONNX Runtime       (~1 min)
 # data/ is regenerated first when it is missing (~1 min; the generator is deterministic, so
