@@ -112,6 +112,16 @@ def latency_info(secs):
             "latency_ms_p95": float(np.percentile(secs, 95) * 1e3), "latency_threads": 1}
 
 
+def save_classical(run, method, regime, pred, secs, labels, meta, params, title, **extra):
+    """Score and write a classical method's val run the same way for v1, v2 and v3, and
+    print its summary line. Returns the metrics written."""
+    info = {"method": method, "regime": regime, "split": "val", "params": params, **extra,
+            **latency_info(secs), "data_seed": meta.get("seed"), "env": environment_info(1)}
+    m = save_run(run, pred, labels_to_pose(labels), info)
+    print(summary_line(title, m) + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
+    return m
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)
@@ -122,12 +132,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
     pred, secs = detect_poses(images, args.method, not args.no_progress)
-    run = args.out or RUNS_DIR / f"cv_{args.method}_{args.regime}"
-    info = {"method": f"cv_{args.method}", "regime": args.regime, "split": "val", "params": 0,
-            **latency_info(secs), "data_seed": meta.get("seed"), "env": environment_info(1)}
-    m = save_run(run, pred, labels_to_pose(labels), info)
-    print(summary_line(f"cv {args.method}/{args.regime}", m)
-          + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
+    save_classical(args.out or RUNS_DIR / f"cv_{args.method}_{args.regime}",
+                   f"cv_{args.method}", args.regime, pred, secs, labels, meta, params=0,
+                   title=f"cv {args.method}/{args.regime}")
 
 
 if __name__ == "__main__":

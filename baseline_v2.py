@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baseline_cv import METHODS, detect_poses, latency_info
-from common import (REGIMES, RUNS_DIR, UserError, environment_info, labels_to_pose, load_split,
-                    run_main, save_run, summary_line)
+from baseline_cv import METHODS, detect_poses, save_classical
+from common import REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split, run_main
 
 
 def fit_radial_scale(pred, true):
@@ -57,13 +56,10 @@ def main(argv=None):
     tr_pred, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
     k, n_fit = fit_radial_scale(tr_pred, labels_to_pose(tr_lab))
     va_pred, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
-    run = args.out or RUNS_DIR / f"v2_{args.method}_{args.regime}"
-    info = {"method": f"v2_{args.method}", "regime": args.regime, "split": "val", "params": 1,
-            "k": k, "k_fit_rows": n_fit, "k_fit_split": "train", **latency_info(secs),
-            "data_seed": meta.get("seed"), "env": environment_info(1)}
-    m = save_run(run, apply_radial_scale(va_pred, k), labels_to_pose(va_lab), info)
-    print(summary_line(f"v2 {args.method}/{args.regime} (k = {k:.4f})", m)
-          + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
+    save_classical(args.out or RUNS_DIR / f"v2_{args.method}_{args.regime}",
+                   f"v2_{args.method}", args.regime, apply_radial_scale(va_pred, k), secs,
+                   va_lab, meta, params=1, title=f"v2 {args.method}/{args.regime} (k = {k:.4f})",
+                   k=k, k_fit_rows=n_fit, k_fit_split="train")
 
 
 if __name__ == "__main__":

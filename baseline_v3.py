@@ -64,10 +64,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from baseline_cv import contour_reading, largest_blob, latency_info, run_timed
-from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, RUNS_DIR, environment_info, focal_px,
-                    fold_yaw, labels_to_pose, load_split, pixel_to_world, principal_point,
-                    px_per_m, run_main, save_run, summary_line)
+from baseline_cv import contour_reading, largest_blob, run_timed, save_classical
+from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, RUNS_DIR, focal_px, fold_yaw,
+                    load_split, pixel_to_world, principal_point, px_per_m, run_main)
 
 MASK_METHOD = "sat"
 # cube-frame corners of a face, counter-clockwise seen from above; wall k joins corner k to
@@ -408,12 +407,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
     pred, secs = detect_poses_v3(images, not args.no_progress)
-    run = args.out or RUNS_DIR / f"v3_{args.regime}"
-    info = {"method": f"v3_{MASK_METHOD}", "regime": args.regime, "split": "val", "params": 0,
-            **latency_info(secs), "data_seed": meta.get("seed"), "env": environment_info(1)}
-    m = save_run(run, pred, labels_to_pose(labels), info)
-    print(summary_line(f"v3 {MASK_METHOD}/{args.regime}", m)
-          + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
+    save_classical(args.out or RUNS_DIR / f"v3_{args.regime}", f"v3_{MASK_METHOD}",
+                   args.regime, pred, secs, labels, meta, params=0,
+                   title=f"v3 {MASK_METHOD}/{args.regime}")
 
 
 if __name__ == "__main__":
