@@ -1,8 +1,10 @@
 """Step 4: the fair classical baseline -- the same detector plus ONE scalar fitted on train.
 
-An overhead camera sees the cube's outward side walls as well as its top, so the silhouette
-is wider on the side away from the optical axis and its centroid sits outward of the true
-centre by an amount that grows with the distance from the axis. The network absorbs that
+The cube's top face is 0.03 m nearer the camera than its centre, so under the overhead
+pinhole it is magnified and displaced away from the optical axis; the side walls the
+camera also sees (the ones facing the axis) pull the silhouette back only part of the way.
+Its centroid therefore sits outward of the true centre by an amount that grows with the
+distance from the axis. The network absorbs that
 from 12 000 labels; the baseline gets the same privilege and no more: one radial scale k,
 fitted in closed form by least squares on the TRAIN split,
 

@@ -1,4 +1,4 @@
-"""Step 5: the classical method that knows the geometry -- zero learned parameters.
+"""Step 4b: the classical method that knows the geometry -- zero learned parameters.
 
 v1 measures the silhouette and reads it as if it were the cube's footprint; v2 rescales
 that reading with one scalar fitted on train. v3 instead predicts the whole image of the
@@ -39,10 +39,11 @@ explain): on an image drawn from the model itself the error falls quadratically,
 machine precision, and on renders one or two exact steps suffice.
 
 What is left is the renderer, not the model: the same poses rendered at 4x and box-filtered
-down (64 samples per pixel instead of 4) fit ~7x better (0.004 mm, 0.006 deg median). With
+down (64 samples per pixel instead of 4) fit ~8x better (0.004 mm, 0.006 deg median;
+`python v3_residuals.py`). With
 4 samples an edge's coverage comes in quarters, and only the spread of sub-pixel phases
 along an edge averages that out; edges of small-integer slope (yaw near 0, 18.4, 26.6,
-45 deg mod 90) see few phases and make the tail.
+33.7, 45 deg mod 90: slopes 0, 1/3, 1/2, 2/3, 1) see few phases and make the tail.
 
 Reads  data/<regime>/val_*.npy
 Writes runs/v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0

@@ -277,19 +277,25 @@ def atomic_path(path):
     """A temporary sibling of path (same folder, same suffix): write there, then os.replace.
     The suffix is kept so writers that pick a format from it (savefig, np.save) still work."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
-def write_text_atomic(path, text):
-    """Write text to a temporary name, then rename: a killed run never leaves half a file."""
+def atomic_write(path, write):
+    """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
+    a file, and an unwritable destination is one UserError line, not a traceback."""
+    path = Path(path)
     tmp = atomic_path(path)
     try:
-        tmp.write_text(text)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write(tmp)
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
         raise UserError(f"cannot write {path} ({e.strerror or e})")
+
+
+def write_text_atomic(path, text):
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def write_json_atomic(path, obj):
@@ -297,16 +303,11 @@ def write_json_atomic(path, obj):
 
 
 def save_figure_atomic(fig, path, dpi=110):
-    """Save a matplotlib figure to a temporary name, then rename."""
-    tmp = atomic_path(path)
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight"))
 
 
 def save_npy_atomic(path, arr):
-    tmp = atomic_path(path)
-    np.save(tmp, arr)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: np.save(tmp, arr))
 
 
 def environment_info(threads=None):
@@ -337,6 +338,8 @@ def save_run(run_dir, pred, true, info):
     """Score val predictions with pose_metrics and write the run's preds_val.npy (per-image
     [x, y, yaw], NaN = no detection) and metrics.json. Returns the metrics dict written."""
     run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--out {run_dir} is a file; a run is written into a directory")
     metrics = {**info, **pose_metrics(pred, true)}
     # metrics.json is the run's "complete" marker: drop the old one before touching the rest
     (run_dir / "metrics.json").unlink(missing_ok=True)

@@ -2,7 +2,7 @@
 
 A file on disk is not the finish line: a graph can be numerically close and still have a
 permuted output order, a dropped normalisation or a wrong layout. So the export is checked
-  1. tensor agreement: max |torch - onnx| over a real 256-image val batch;
+  1. tensor agreement: max |torch - onnx| over the outputs of every val image;
   2. task agreement: the whole val split run through ONNX Runtime, decoded exactly as
      training decodes it (common.outputs_to_pose) and scored by pose_metrics; every figure
      must equal the PyTorch one to two decimals;
@@ -16,7 +16,7 @@ sin 4yaw, cos 4yaw; B is dynamic.
 Reads  runs/<regime>_<head>/final.pt, data/<regime>/val_*.npy
 Writes runs/<regime>_<head>/model.onnx, runs/<regime>_<head>/onnx_report.json
 
-    python export_onnx.py --regime hard --head softargmax     # ~1 min
+    python export_onnx.py --regime hard --head softargmax     # ~10-30 s
 """
 import argparse
 import os
@@ -55,33 +55,42 @@ def export(model, path):
     os.replace(tmp, path)
 
 
-def median_ms(fn, warmup=50, repeats=1000):
-    for _ in range(warmup):
-        fn()
-    t = np.empty(repeats)
-    for i in range(repeats):
+def time_calls(fn, n):
+    t = np.empty(n)
+    for i in range(n):
         t0 = time.perf_counter()
         fn()
         t[i] = time.perf_counter() - t0
-    return float(np.median(t) * 1e3)
+    return t
 
 
-def latencies(model, onnx_path, image, repeats=1000):
-    """Batch-1 median latency (ms) for both engines at 1 thread and all cores."""
+def latencies(model, onnx_path, image, repeats=1000, rounds=5, warmup=30):
+    """Batch-1 median latency (ms) for both engines at 1 thread and all cores. The four
+    settings take turns in `rounds` rounds of repeats / rounds calls each, so a slow spell
+    on this shared machine lands on all of them rather than on whichever ran last; the
+    per-round medians are kept to show the spread."""
     x = to_input(image[None])
+    xn = x.numpy()
     cores = os.cpu_count()
-    res = {}
+    settings = []
     for threads in sorted({1, cores}):
         sess = ort_session(onnx_path, threads)
-        xn = x.numpy()
-        res[f"onnx_{threads}t_ms"] = median_ms(lambda: sess.run(None, {ONNX_INPUT: xn}),
-                                              repeats=repeats)
-        torch.set_num_threads(threads)
-        with torch.no_grad():
-            res[f"torch_{threads}t_ms"] = median_ms(lambda: model(x), repeats=repeats)
+        settings.append((f"onnx_{threads}t_ms", None, lambda s=sess: s.run(None, {ONNX_INPUT: xn})))
+        settings.append((f"torch_{threads}t_ms", threads, lambda: model(x)))
+    times = {name: [] for name, _, _ in settings}
+    per_round = max(1, repeats // rounds)
+    with torch.no_grad():
+        for _ in range(rounds):
+            for name, torch_threads, fn in settings:
+                if torch_threads is not None:
+                    torch.set_num_threads(torch_threads)
+                time_calls(fn, warmup)
+                times[name].append(time_calls(fn, per_round))
     torch.set_num_threads(cores)
-    res["cores"] = cores
-    res["repeats"] = repeats
+    res = {name: float(np.median(np.concatenate(t)) * 1e3) for name, t in times.items()}
+    res["round_medians_ms"] = {name: [round(float(np.median(r)) * 1e3, 4) for r in t]
+                               for name, t in times.items()}
+    res.update(cores=cores, repeats=per_round * rounds, rounds=rounds)
     return res
 
 
@@ -107,14 +116,14 @@ def main(argv=None):
     export(model, onnx_path)
     steps.update()
     sess = ort_session(onnx_path, os.cpu_count())
-    batch = images[:256]
-    t_out = predict_outputs(model, batch)
-    o_out = ort_outputs(sess, batch)
+    # the whole val split through both engines, once: the elementwise check and the task
+    # check then see the same outputs
+    t_out = predict_outputs(model, images)
+    o_out = ort_outputs(sess, images)
     max_abs = float(np.abs(t_out - o_out).max())
     steps.update()
-
-    torch_m = pose_metrics(outputs_to_pose(predict_outputs(model, images)), true)
-    onnx_m = pose_metrics(outputs_to_pose(ort_outputs(sess, images)), true)
+    torch_m = pose_metrics(outputs_to_pose(t_out), true)
+    onnx_m = pose_metrics(outputs_to_pose(o_out), true)
     task_equal = all(round(torch_m[k], 2) == round(onnx_m[k], 2) for k in PARITY_KEYS)
     steps.update()
     lat = latencies(model, onnx_path, np.asarray(images[0]), args.repeats)
@@ -124,12 +133,12 @@ def main(argv=None):
     report = {"run": run.name, "regime": args.regime, "head": args.head,
               "onnx_file": onnx_path.name, "onnx_bytes": onnx_path.stat().st_size,
               "opset": OPSET, "input": ONNX_INPUT, "output": ONNX_OUTPUT,
-              "tensor_max_abs_diff": max_abs, "tensor_batch": len(batch),
+              "tensor_max_abs_diff": max_abs, "tensor_images": len(images),
               "task_metrics_equal_2dp": task_equal, "torch_metrics": torch_m,
               "onnx_metrics": onnx_m, "latency": lat, "env": environment_info(os.cpu_count())}
     write_json_atomic(run / "onnx_report.json", report)
     c = lat["cores"]
-    print(f"{run.name}: max |torch - onnx| = {max_abs:.2e} on {len(batch)} images; task metrics "
+    print(f"{run.name}: max |torch - onnx| = {max_abs:.2e} on {len(images)} images; task metrics "
           f"{'EQUAL' if task_equal else 'DIFFER'} to 2 dp (median xy {onnx_m['median_xy_mm']:.2f}"
           f" mm); batch-1 latency onnx {lat['onnx_1t_ms']:.3f} ms @1t / "
           f"{lat[f'onnx_{c}t_ms']:.3f} ms @{c}t, torch {lat['torch_1t_ms']:.3f} ms @1t / "

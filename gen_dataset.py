@@ -12,7 +12,7 @@ Writes data/<regime>/{train,val}_images.npy  (N, 128, 128, 3) uint8, memory-mapp
 The directory is built under a temporary name and renamed when complete, so an interrupted
 run never leaves a dataset that looks finished.
 
-    python gen_dataset.py --regime hard            # 12 000 + 2 000 images, ~1 min here
+    python gen_dataset.py --regime hard            # 12 000 + 2 000 images, ~30 s here
 """
 import argparse
 import json
@@ -107,10 +107,14 @@ def render_split(scene, regime, split, n, seed, out_dir, progress=True):
 
 def generate(regime, n_train, n_val, seed=0, data_dir=None, progress=True):
     final = regime_dir(regime, data_dir)
-    final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.parent / f".{regime}.tmp{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+    except OSError as e:
+        raise UserError(f"cannot create the dataset folder under {final.parent} "
+                        f"({e.strerror or e})")
     scene = Scene()
     try:
         rates = {split: render_split(scene, regime, split, n, seed, tmp, progress)

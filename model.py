@@ -117,13 +117,26 @@ def load_checkpoint(path):
     if not path.exists():
         raise UserError(f"checkpoint {path} not found: train it with `python train.py "
                         f"--regime R --head H` (or use a tracked run under runs/)")
+    import pickle
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        # weights_only=True refuses anything but tensors and plain containers; a file that
+        # needs more would run code on load, so it is refused, not retried unsafely
+        raise UserError(f"refusing checkpoint {path}: it holds pickled Python objects that "
+                        f"torch.load(weights_only=True) will not run ({type(e).__name__}); a "
+                        f"checkpoint must be plain tensors and containers") from None
+    except Exception as e:  # truncation, not a zip, not a torch file
+        msg = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise UserError(f"cannot load checkpoint {path} (corrupt or not a checkpoint: "
+                        f"{msg[:160]})")
+    try:
         model = build_model(ck["head"], **ck["model_args"])
         model.load_state_dict(ck["state_dict"])
-    except Exception as e:  # pickle refusal, truncation, wrong keys: all "this file is bad"
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise UserError(f"cannot load checkpoint {path}: {msg[:200]}")
+    except Exception as e:  # wrong keys or shapes: a file from something else
+        msg = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise UserError(f"cannot load checkpoint {path}: not a train.py checkpoint "
+                        f"({msg[:160]})")
     model.eval()
     return model, ck
 

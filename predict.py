@@ -190,13 +190,7 @@ def load_torch(path, threads):
     try:
         model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
     except UserError as e:
-        if "weights only" in str(e).lower() or "weights_only" in str(e).lower():
-            raise UserError(f"refusing checkpoint {path}: it holds pickled Python objects "
-                            f"that torch.load(weights_only=True) will not run (a checkpoint "
-                            f"must be plain tensors and containers); re-create it with "
-                            f"`{MAKE['torch']}`")
-        raise UserError(f"{e} (corrupt, truncated or not a checkpoint); re-create it with "
-                        f"`{MAKE['torch']}`")
+        raise UserError(f"{e}; re-create it with `{MAKE['torch']}`") from None
     img = ck.get("model_args", {}).get("img", IMG)
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")

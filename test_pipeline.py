@@ -99,9 +99,11 @@ def test_export_onnx_smoke(data, trained):
 
 
 # --- bad input: one line on stderr, exit status 2 ---------------------------------------------
-@pytest.mark.parametrize("script", ["gen_dataset.py", "baseline_cv.py", "train.py"])
-def test_unknown_regime_is_an_argparse_error(script):
-    r = run(script, "--regime", "medium", "--method", "sat", "--head", "flat", check=False)
+@pytest.mark.parametrize("script, extra", [("gen_dataset.py", []),
+                                           ("baseline_cv.py", ["--method", "sat"]),
+                                           ("train.py", ["--head", "flat"])])
+def test_unknown_regime_is_an_argparse_error(script, extra):
+    r = run(script, "--regime", "medium", *extra, check=False)
     assert r.returncode == 2 and "invalid choice: 'medium'" in r.stderr
 
 
@@ -118,6 +120,24 @@ def test_missing_data_is_one_line_naming_the_command(script, tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0, r.stderr
     assert "python gen_dataset.py --regime easy" in r.stderr
+
+
+@pytest.mark.parametrize("flag, value", [("--n-train", -5), ("--n-train", 0), ("--threads", 0),
+                                         ("--epochs", 0)])
+def test_train_rejects_nonpositive_sizes(flag, value, data, tmp_path):
+    r = run("train.py", "--regime", "hard", "--head", "flat", flag, value, "--data", data,
+            "--out", tmp_path / "run", check=False)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert f"{flag} must be at least 1" in r.stderr
+    assert not (tmp_path / "run" / "metrics.json").exists()
+
+
+def test_out_that_is_a_file_is_one_line(data, tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    r = run("baseline_cv.py", "--regime", "hard", "--method", "sat", "--data", data,
+            "--out", f, "--no-progress", check=False)
+    assert r.returncode == 2 and "is a file" in r.stderr and f.read_text() == "x"
 
 
 def test_missing_checkpoint_is_one_line(tmp_path, data):

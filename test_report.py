@@ -213,10 +213,9 @@ def test_missing_data_names_the_generator(runs_dir, tmp_path):
 
 
 def test_readme_table_matches_tracked_runs():
-    if not report.README.exists():
-        pytest.skip("README.md does not exist yet")
+    # a missing README or missing markers fail: the drift check must not turn into a pass
+    assert report.README.exists(), "README.md is missing"
     block = report.readme_block(report.README.read_text())
-    if block is None:
-        pytest.skip(f"README.md has no {report.BEGIN} / {report.END} markers yet")
+    assert block is not None, f"README.md has no {report.BEGIN} / {report.END} markers"
     assert block == report.results_table(RUNS_DIR).strip("\n"), \
         "README results table is stale: run `python report.py --readme`"

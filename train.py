@@ -15,7 +15,7 @@ Writes runs/<regime>_<head>/final.pt      state_dict + the constructor arguments
 Each file is written to a temporary name and renamed, so a killed run never leaves a
 checkpoint that looks finished. A retrain deletes the run's now-stale ONNX export.
 
-    python train.py --regime hard --head softargmax     # 40 epochs, ~12 min on 2 cores
+    python train.py --regime hard --head softargmax     # 40 epochs, 12-16 min on 2 cores
 """
 import argparse
 import os
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from common import (REGIMES, atomic_path, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
+from common import (REGIMES, atomic_write, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
                     load_split, outputs_to_pose, pose_metrics, run_main, save_npy_atomic, to_nchw,
                     write_json_atomic)
 from model import HEADS, build_model, default_args, n_params
@@ -105,19 +105,21 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
         print(msg, flush=True)
     wall = time.perf_counter() - t_start
 
-    # the final epoch is the reported one; nothing above looked at val to choose weights
-    pred = outputs_to_pose(predict_outputs(model, va_img))
+    # the final epoch's val outputs are the reported ones; nothing above looked at val to
+    # choose weights
+    pred = outputs_to_pose(val_out)
     metrics = pose_metrics(pred, labels_to_pose(va_lab))
     run = Path(out_dir) if out_dir else RUNS_DIR / f"{regime}_{head}"
-    run.mkdir(parents=True, exist_ok=True)
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot create run dir {run} ({e.strerror or e})")
     # metrics.json marks a finished run: remove the old one first, so a run killed while
     # saving can never pair a new checkpoint with old metrics
     (run / "metrics.json").unlink(missing_ok=True)
     ckpt = {"head": head, "model_args": args, "state_dict": model.state_dict(),
             "regime": regime, "epochs": epochs, "seed": seed}
-    tmp = atomic_path(run / "final.pt")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, run / "final.pt")
+    atomic_write(run / "final.pt", lambda tmp: torch.save(ckpt, tmp))
     save_npy_atomic(run / "preds_val.npy", pred)
     info = {"method": f"cnn_{head}", "head": head, "regime": regime, "split": "val",
             **metrics, "params": n_params(model), "model_args": args, "epochs": epochs,
@@ -146,8 +148,10 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/<regime>_<head>)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    if args.epochs < 1 or args.batch < 1:
-        raise UserError("--epochs and --batch must be at least 1")
+    for name in ("epochs", "batch", "n_train", "threads"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise UserError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
     run, m = train(args.regime, args.head, args.epochs, args.batch, args.lr, args.seed,
                    args.threads, args.n_train, args.data, args.out, not args.no_progress)
     print(f"{args.regime}/{args.head}: median xy {m['median_xy_mm']:.2f} mm, p95 "
