@@ -19,7 +19,8 @@ import numpy as np
 
 from baseline_cv import detect_poses
 from baseline_v2 import apply_radial_scale, fit_radial_scale
-from common import (IMG, OUT_DIR, REGIMES, labels_to_pose, load_split, pose_metrics, px_per_m,
+from common import (IMG, OUT_DIR, REGIMES, labels_to_pose, load_split, pose_metrics,
+                    principal_point, px_per_m,
                     run_main, summary_line, world_to_pixel, write_json_atomic)
 
 
@@ -41,7 +42,9 @@ def main(argv=None):
             pred, _ = detect_poses(images, "sat", desc=f"{regime}/{name}")
             uv = np.stack(world_to_pixel(pred[:, 0], pred[:, 1]), axis=1)   # back to pixels
             split[name] = (pred[:, 2], uv, labels_to_pose(labels))
-        for label, centre in (("correct (W-1)/2 = 63.5", (IMG - 1) / 2), ("seed-style W/2 = 64", IMG / 2)):
+        # the only difference between the two: where the optical axis is taken to be
+        for label, centre in (("correct (W-1)/2 = 63.5", principal_point(IMG)),
+                              ("seed-style W/2 = 64", IMG / 2)):
             tr = poses_with_centre(split["train"][1], split["train"][0], centre)
             va = poses_with_centre(split["val"][1], split["val"][0], centre)
             k, _ = fit_radial_scale(tr, split["train"][2])
