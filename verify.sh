@@ -3,7 +3,7 @@
 #   tier 1  pytest: conventions on paper, one render, every step at smoke size   (~1 min)
 #   tier 2  re-run the classical baselines on data/, compare with runs/*/metrics.json (~1 min)
 #   tier 3  re-score the tracked checkpoints through PyTorch and ONNX Runtime       (~1 min)
-# data/ is regenerated first when it is missing (~1 min; the generator is deterministic, so
+# data/ is generated first when it is missing (~1 min; the generator is deterministic, so
 # the regenerated images are the ones the tracked numbers were measured on).
 #
 #   ./verify.sh              all tiers, regenerating data/ when missing
@@ -28,6 +28,16 @@ export OMP_NUM_THREADS="$VERIFY_THREADS" MKL_NUM_THREADS="$VERIFY_THREADS"
 [ -t 1 ] || export TQDM_DISABLE=1
 . ./setup.sh
 t0=$SECONDS
+# data/ first (when wanted), so that the few tier-1 tests that compare against the full val
+# split run too instead of skipping
+if [ "$no_data" = 0 ]; then
+  for r in easy hard; do
+    if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
+      echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
+      python gen_dataset.py --regime "$r"
+    fi
+  done
+fi
 echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
 python -m pytest -q -p no:cacheprovider
 if [ "$no_data" = 1 ]; then
@@ -35,12 +45,6 @@ if [ "$no_data" = 1 ]; then
   echo "   python gen_dataset.py --regime easy && python gen_dataset.py --regime hard"
   exit 0
 fi
-for r in easy hard; do
-  if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
-    echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
-    python gen_dataset.py --regime "$r"
-  fi
-done
 echo "== tier 2: classical baselines re-run on data/ vs tracked metrics"
 python check_claims.py --tier 2
 echo "== tier 3: tracked checkpoints re-scored through PyTorch and ONNX Runtime"
