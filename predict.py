@@ -162,7 +162,6 @@ def require_file(path, what, method):
 
 
 def load_onnx(path, threads):
-    require_file(path, "ONNX model", "onnx")
     sess = ort_session(path, threads, MAKE["onnx"])
     ins, outs = sess.get_inputs(), sess.get_outputs()
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
@@ -182,7 +181,6 @@ def load_onnx(path, threads):
 
 
 def load_torch(path, threads):
-    require_file(path, "checkpoint", "torch")
     import torch
     from model import load_checkpoint
     from train import to_input
@@ -222,7 +220,6 @@ def load_cv_sat():
 
 
 def read_k(path):
-    require_file(path, "calibration", "cv-v2")
     try:
         k = json.loads(path.read_text())["k"]
     except (ValueError, KeyError, TypeError, OSError) as e:
@@ -253,7 +250,8 @@ def resolve_model(method, model):
 
 
 def make_predictor(method, path, threads):
-    """(predict, description) for one method, its model loaded once."""
+    """(predict, description) for one method, its model loaded once; `path` comes from
+    resolve_model, which has already checked that the file exists."""
     if method == "onnx":
         return load_onnx(path, threads), f"onnx {path}"
     if method == "torch":
