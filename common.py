@@ -228,6 +228,15 @@ def ort_outputs(sess, images, batch=256):
     return np.concatenate(outs).astype(np.float64)
 
 
+# --- run directories -------------------------------------------------------------------------
+def run_dir(method, regime, tag=None, runs_dir=None):
+    """THE run-directory rule: runs/<method>_<regime>[_<tag>]. method is a registry id
+    (cv_sat, cnn_softargmax, ...); tag names a variant of the same method and regime (a
+    training seed s1, an ablation row n24k). Every script that writes or reads a run asks here."""
+    name = f"{method}_{regime}" + (f"_{tag}" if tag else "")
+    return Path(runs_dir or RUNS_DIR) / name
+
+
 # --- dataset ---------------------------------------------------------------------------------
 def regime_dir(regime, data_dir=None):
     return Path(data_dir or DATA_DIR) / regime

@@ -10,9 +10,19 @@ location is exactly what we are asked for.
 
   flat        4 stride-2 blocks -> (B, 128, 8, 8) -> flatten 8192 -> linear 4.  130 452 params.
               No spatial prior: the linear layer must learn what a raster coordinate is.
-  softargmax  3 stride-2 blocks -> (B, 64, 16, 16) -> 1x1 conv to K = 16 maps -> spatial
-              softmax with a learned temperature -> expected (u, v) per map -> MLP 32-64-4.
-              27 109 params. The layer's output is already a coordinate.
+  softargmax  3 conv blocks -> (B, 64, S, S) -> 1x1 conv to K = 16 maps -> spatial softmax
+              with a learned temperature -> expected (u, v) per map -> MLP 32-64-4.
+              27 109 params. The layer's output is already a coordinate. The seed's map is
+              S = 16 (every block stride 2: one map cell is 8 px = 22 mm on the table);
+              map_size = 32 makes the last block stride 1, same parameters, ~2.3x the
+              multiply-adds, and a cell of 4 px. coordconv = True appends two fixed
+              coordinate channels to the input (Liu et al., "An intriguing failing of
+              convolutional neural networks and the CoordConv solution", NeurIPS 2018):
+              +288 weights in the first conv.
+
+Each head's constructor arguments are one dataclass (FlatConfig, SoftArgmaxConfig): the
+defaults are declared there only, a checkpoint stores asdict(config), and build_model()
+rebuilds from it. Registering a new head is one entry in HEADS.
 
 The soft-argmax keypoint layer follows Finn et al., "Deep Spatial Autoencoders for Visuomotor
 Learning" (ICRA 2016) and Levine et al., "End-to-End Training of Deep Visuomotor Policies"
@@ -23,29 +33,66 @@ Neural Networks" (2018).
     python model.py          # prints the parameter count of each head
 """
 import argparse
+import math
+from dataclasses import asdict, dataclass, fields
 
+import numpy as np
 import torch
 import torch.nn as nn
 
-HEADS = ("flat", "softargmax")
+from common import to_nchw
 
 
-def block(c_in, c_out):
-    """conv 3x3 stride 2 (no bias: BatchNorm's shift replaces it) -> BN -> ReLU; halves H, W."""
-    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False),
+@dataclass
+class FlatConfig:
+    img: int = 128
+    """input side in pixels (square images)"""
+    widths: tuple = (3, 16, 32, 64, 128)
+    """channels in, then out of each stride-2 conv block"""
+
+
+@dataclass
+class SoftArgmaxConfig:
+    img: int = 128
+    """input side in pixels (square images)"""
+    widths: tuple = (3, 16, 32, 64)
+    """channels in, then out of each conv block"""
+    keypoints: int = 16
+    """K: number of soft-argmax maps, each read as one expected (u, v)"""
+    hidden: int = 64
+    """width of the MLP that turns the 2K coordinates into the 4 outputs"""
+    map_size: int = 16
+    """side of the keypoint maps; the trailing blocks run at stride 1 until the maps have it"""
+    coordconv: bool = False
+    """append fixed u, v coordinate channels to the input image"""
+
+
+def block(c_in, c_out, stride=2):
+    """conv 3x3 (no bias: BatchNorm's shift replaces it) -> BN -> ReLU; stride 2 halves H, W."""
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1, bias=False),
                          nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
 
 
-def trunk(widths):
-    return nn.Sequential(*[block(a, b) for a, b in zip(widths[:-1], widths[1:])])
+def trunk(widths, strides=None):
+    strides = strides or [2] * (len(widths) - 1)
+    return nn.Sequential(*[block(a, b, s) for a, b, s in zip(widths[:-1], widths[1:], strides)])
+
+
+def coord_grid(h, w):
+    """(1, 2, H, W) fixed u, v in [-1, 1] at pixel centres (u left->right, v top->bottom)."""
+    v, u = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1, 1, w), indexing="ij")
+    return torch.stack([u, v])[None]
 
 
 class FlatHead(nn.Module):
-    def __init__(self, img=128, widths=(3, 16, 32, 64, 128)):
+    """4 stride-2 blocks, then one linear layer over the flattened (B, 128, 8, 8) features.
+    The seed's baseline head: no spatial prior, the linear layer must learn coordinates."""
+
+    def __init__(self, cfg: FlatConfig):
         super().__init__()
-        self.trunk = trunk(widths)
-        side = img // 2 ** (len(widths) - 1)
-        self.fc = nn.Linear(widths[-1] * side * side, 4)
+        self.trunk = trunk(cfg.widths)
+        side = cfg.img // 2 ** (len(cfg.widths) - 1)
+        self.fc = nn.Linear(cfg.widths[-1] * side * side, 4)
 
     def forward(self, x):                      # x: (B, 3, H, W) raw pixels
         f = self.trunk(x / 127.5 - 1.0)        # (B, 128, 8, 8)
@@ -74,39 +121,90 @@ class SpatialSoftArgmax(nn.Module):
 
 
 class SoftArgmaxHead(nn.Module):
-    def __init__(self, img=128, widths=(3, 16, 32, 64), keypoints=16, hidden=64):
+    """Conv trunk -> K keypoint maps -> spatial soft-argmax -> MLP to the 4 outputs.
+    Finn et al. 2016 / Levine et al. 2016 (spatial softmax), Nibali et al. 2018 (DSNT)."""
+
+    def __init__(self, cfg: SoftArgmaxConfig):
         super().__init__()
-        self.trunk = trunk(widths)
-        side = img // 2 ** (len(widths) - 1)
-        self.to_maps = nn.Conv2d(widths[-1], keypoints, 1)
-        self.softargmax = SpatialSoftArgmax(side, side)
-        self.mlp = nn.Sequential(nn.Linear(2 * keypoints, hidden), nn.ReLU(inplace=True),
-                                 nn.Linear(hidden, 4))
+        n_blocks = len(cfg.widths) - 1
+        n_down = int(round(math.log2(cfg.img / cfg.map_size)))
+        if cfg.img != cfg.map_size * 2 ** n_down or not 0 <= n_down <= n_blocks:
+            raise ValueError(f"map_size {cfg.map_size} is not img / 2^k with k <= {n_blocks}")
+        # the stride-1 blocks come last, so the early layers still work on a cheap,
+        # downsampled image and only the final features are kept at the finer grid
+        strides = [2] * n_down + [1] * (n_blocks - n_down)
+        c_in = cfg.widths[0] + (2 if cfg.coordconv else 0)
+        self.trunk = trunk((c_in, *cfg.widths[1:]), strides)
+        if cfg.coordconv:
+            self.register_buffer("coords", coord_grid(cfg.img, cfg.img))  # (1, 2, H, W)
+        self.coordconv = cfg.coordconv
+        self.to_maps = nn.Conv2d(cfg.widths[-1], cfg.keypoints, 1)
+        self.softargmax = SpatialSoftArgmax(cfg.map_size, cfg.map_size)
+        self.mlp = nn.Sequential(nn.Linear(2 * cfg.keypoints, cfg.hidden), nn.ReLU(inplace=True),
+                                 nn.Linear(cfg.hidden, 4))
 
     def forward(self, x):                       # x: (B, 3, H, W) raw pixels
-        f = self.trunk(x / 127.5 - 1.0)         # (B, 64, 16, 16)
+        x = x / 127.5 - 1.0
+        if self.coordconv:
+            x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)  # (B, 5, H, W)
+        f = self.trunk(x)                       # (B, 64, S, S)
         kp = self.softargmax(self.to_maps(f))   # (B, K, 2)
         return self.mlp(kp.flatten(1))          # (B, 2K) -> (B, 4)
 
 
+# The one registry of heads: name -> (module, its config). Everything else reads this.
+HEADS = {"flat": (FlatHead, FlatConfig), "softargmax": (SoftArgmaxHead, SoftArgmaxConfig)}
+
+
+def head_config(head, **kwargs):
+    """The head's config with kwargs over its defaults; unknown names are an error."""
+    if head not in HEADS:
+        raise ValueError(f"unknown head {head!r} (choose from {', '.join(HEADS)})")
+    cls = HEADS[head][1]
+    names = {f.name for f in fields(cls)}
+    bad = sorted(set(kwargs) - names)
+    if bad:
+        raise ValueError(f"head {head!r} has no option(s) {', '.join(bad)}")
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
+    return cls(**kwargs)
+
+
+def model_args(head, **kwargs):
+    """JSON-able constructor arguments (what a checkpoint stores) for head with overrides."""
+    return {k: list(v) if isinstance(v, tuple) else v
+            for k, v in asdict(head_config(head, **kwargs)).items()}
+
+
 def build_model(head, **kwargs):
-    """The one constructor: checkpoints store (head, kwargs) and are rebuilt through here."""
-    if head == "flat":
-        return FlatHead(**kwargs)
-    if head == "softargmax":
-        return SoftArgmaxHead(**kwargs)
-    raise ValueError(f"unknown head {head!r} (choose from {', '.join(HEADS)})")
-
-
-def default_args(head):
-    """Constructor arguments of the README's runs, written into every checkpoint."""
-    return {"flat": {"img": 128, "widths": [3, 16, 32, 64, 128]},
-            "softargmax": {"img": 128, "widths": [3, 16, 32, 64], "keypoints": 16,
-                           "hidden": 64}}[head]
+    """The one constructor: checkpoints store (head, model_args) and are rebuilt through here.
+    Arguments a checkpoint does not name take the config's defaults, so runs saved before an
+    option existed rebuild as they were trained."""
+    cfg = head_config(head, **kwargs)
+    return HEADS[head][0](cfg)
 
 
 def n_params(model):
     return sum(p.numel() for p in model.parameters())
+
+
+# --- inference helpers: every consumer of a trained model uses these ----------------------
+def to_input(images, channels_last=False):
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of raw pixels. channels_last keeps
+    the image's own HWC byte order as the tensor's memory layout (a permuted view, no copy
+    before the float conversion), which is the layout the channels_last kernels want."""
+    if channels_last:
+        t = torch.from_numpy(np.array(images, dtype=np.uint8))  # (B, H, W, 3), own copy
+        return t.permute(0, 3, 1, 2).float()    # (B, 3, H, W), strides of channels_last
+    return torch.from_numpy(to_nchw(images))
+
+
+@torch.no_grad()
+def predict_outputs(model, images, batch=256, channels_last=False):
+    """Raw network outputs (N, 4) float64 for an image array, in order, eval mode."""
+    model.eval()
+    outs = [model(to_input(images[i:i + batch], channels_last)).numpy()
+            for i in range(0, len(images), batch)]
+    return np.concatenate(outs).astype(np.float64)
 
 
 def load_checkpoint(path):
@@ -145,7 +243,7 @@ def main():
     ap = argparse.ArgumentParser(description="print the parameter count of each head")
     ap.parse_args()
     for head in HEADS:
-        m = build_model(head, **default_args(head))
+        m = build_model(head)
         with torch.no_grad():
             out = m.eval()(torch.zeros(2, 3, 128, 128))
         print(f"{head:11s} {n_params(m):7d} params, output {tuple(out.shape)}")

@@ -85,10 +85,10 @@ def tiny_run(tmp_path_factory):
     """A random-weight softargmax checkpoint in train.py's format, exported to ONNX."""
     import torch
     from export_onnx import export
-    from model import build_model, default_args
+    from model import build_model, model_args
     d = tmp_path_factory.mktemp("tiny_run")
     torch.manual_seed(0)
-    args = default_args("softargmax")
+    args = model_args("softargmax")
     model = build_model("softargmax", **args).eval()
     torch.save({"head": "softargmax", "model_args": args, "state_dict": model.state_dict(),
                 "regime": "hard", "epochs": 0, "seed": 0}, d / "final.pt")

@@ -1,42 +1,155 @@
-"""Step 3: train one head on one regime and score the FINAL epoch on val.
+"""Train one head on one regime and score the FINAL epoch on val.
 
 Targets are put on one scale: x and y divided by XY_RANGE land in [-1, 1] like sin 4yaw and
 cos 4yaw; unscaled, a 0.075 m position error would weigh ~1000x less than a yaw error and
-the net would learn yaw only. SmoothL1 (beta 0.1), AdamW 2e-3 with a per-step cosine
-schedule, batch 64, 40 epochs, no augmentation (on purpose: a later augmentation result
-needs this plain reference). Nothing is selected on val: picking the best val epoch and then
-reporting val would leak the split we report on into the choice.
+the net would learn yaw only. SmoothL1 (beta 0.1), AdamW with a per-step cosine schedule,
+no augmentation (on purpose: the field regime's randomisation is the augmentation result,
+and it needs this plain reference). Nothing is selected on val: picking the best val epoch
+and then reporting val would leak the split we report on into the choice.
 
-Reads  data/<regime>/{train,val}_*.npy (memory-mapped; each batch's indices are sorted so a
-       random batch becomes forward reads through the file)
-Writes runs/<regime>_<head>/final.pt      state_dict + the constructor arguments
-       runs/<regime>_<head>/metrics.json  pose_metrics on val + run facts (seed, threads, ...)
-       runs/<regime>_<head>/preds_val.npy per-image predicted pose [x, y, yaw] on val
+Speed (the only change to the seed's loop, and it changes no arithmetic that matters): the
+first n_train images are decoded once into RAM as uint8 (12 000 images are 0.6 GB) instead
+of being read from the memory-mapped file batch by batch, and model and input use the
+channels_last memory format, which the CPU convolution kernels run faster. bf16 autocast is
+an option, off by default. `bench_train.py` measures each against the seed's loop.
+
+Every option is one field of TrainConfig below (its doc line is the --help text); the whole
+config is written into metrics.json and the checkpoint.
+
+Reads  data/<regime>/{train,val}_*.npy
+Writes <run>/final.pt      state_dict + head + model_args + the whole TrainConfig
+       <run>/metrics.json  pose_metrics on val + run facts (seed, threads, img/s, ...)
+       <run>/preds_val.npy per-image predicted pose [x, y, yaw] on val
+       <run> = common.run_dir(f"cnn_{head}", regime, tag) unless --out is given.
 Each file is written to a temporary name and renamed, so a killed run never leaves a
 checkpoint that looks finished. A retrain deletes the run's now-stale ONNX export.
 
-    python train.py --regime hard --head softargmax     # 40 epochs, 12-16 min on 2 cores
+    python train.py --regime hard --head softargmax     # 40 epochs on 12 000: ~8 min here
 """
 import argparse
+import dataclasses
 import os
+import sys
 import time
+import typing
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn as nn
 
-from common import (REGIMES, atomic_write, RUNS_DIR, XY_RANGE, UserError, environment_info, labels_to_pose,
-                    load_split, outputs_to_pose, pose_metrics, run_main, save_npy_atomic, to_nchw,
-                    write_json_atomic)
-from model import HEADS, build_model, default_args, n_params
+from common import (REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
+                    labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_dir,
+                    run_main, save_npy_atomic, write_json_atomic)
+from model import HEADS, build_model, model_args, n_params, predict_outputs, to_input
 
 THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 1
 
 
-def to_input(images):
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of raw pixels (common.to_nchw)."""
-    return torch.from_numpy(to_nchw(images))
+@dataclass
+class TrainConfig:
+    regime: str = field(default="hard", metadata={"choices": REGIMES})
+    """dataset regime under data/ to train and score on"""
+    head: str = field(default="softargmax", metadata={"choices": tuple(HEADS)})
+    """network head (model.HEADS)"""
+    epochs: int = 40
+    """passes over the training images; the final epoch is the one reported"""
+    batch: int = 64
+    """images per optimizer step"""
+    lr: float = 2e-3
+    """AdamW peak learning rate, cosine-annealed to 0 per step"""
+    weight_decay: float = 0.01
+    """AdamW decoupled weight decay (torch's default)"""
+    seed: int = 0
+    """torch and numpy seed: initial weights and batch order"""
+    threads: int = 0
+    """torch intra-op threads (0 = every core)"""
+    n_train: int = 0
+    """use the first N training images (0 = all); a bigger set extends a smaller one"""
+    map_size: int = 16
+    """softargmax head: side of the keypoint maps (16 = the seed's, 32 = last block stride 1)"""
+    keypoints: int = 16
+    """softargmax head: number of keypoint maps"""
+    coordconv: bool = False
+    """softargmax head: append fixed u, v coordinate channels to the input"""
+    channels_last: bool = True
+    """channels_last memory format for model and input (same arithmetic, faster kernels)"""
+    bf16: bool = False
+    """bf16 autocast for forward and backward (weights and optimizer stay fp32)"""
+    val_every: int = 5
+    """print the val loss every N epochs (only printed: nothing is selected on it)"""
+    data: str = ""
+    """data root (default data/)"""
+    out: str = ""
+    """run directory (default common.run_dir(cnn_<head>, regime, tag))"""
+    tag: str = ""
+    """suffix of the default run directory, e.g. s1 or n24k"""
+    progress: bool = True
+    """progress bar per epoch (off when not a terminal)"""
+
+    def head_args(self):
+        """The head's constructor arguments: only the options that head has."""
+        if self.head == "softargmax":
+            return model_args(self.head, map_size=self.map_size, keypoints=self.keypoints,
+                              coordconv=self.coordconv)
+        defaults = TrainConfig()
+        for name in ("map_size", "keypoints", "coordconv"):
+            if getattr(self, name) != getattr(defaults, name):
+                raise UserError(f"--{name.replace('_', '-')} applies to the softargmax head only")
+        return model_args(self.head)
+
+    def run_path(self):
+        return Path(self.out) if self.out else run_dir(f"cnn_{self.head}", self.regime,
+                                                       self.tag or None)
+
+    def validate(self):
+        for name in ("epochs", "batch", "val_every", "keypoints", "map_size"):
+            if getattr(self, name) < 1:
+                raise UserError(f"--{name.replace('_', '-')} must be at least 1, "
+                                f"got {getattr(self, name)}")
+        for name in ("threads", "n_train"):
+            if getattr(self, name) < 0:
+                raise UserError(f"--{name.replace('_', '-')} must be 0 (all) or more, "
+                                f"got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise UserError(f"--lr must be positive, got {self.lr}")
+        try:
+            build_model(self.head, **self.head_args())
+        except ValueError as e:
+            raise UserError(str(e))
+
+
+def parse_config(argv=None):
+    """argparse built from TrainConfig's fields: one declaration of every default."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    docs = _field_docs()
+    hints = typing.get_type_hints(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
+        if kind is bool:
+            ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
+                            help=docs[f.name])
+        else:
+            ap.add_argument(flag, type=kind, default=f.default, help=docs[f.name],
+                            choices=f.metadata.get("choices"))
+    cfg = TrainConfig(**vars(ap.parse_args(argv)))
+    cfg.validate()
+    return cfg
+
+
+def _field_docs():
+    """Each field's doc line: the string literal right under it in the class body."""
+    import ast
+    import inspect
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    body, docs = tree.body[0].body, {}
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and \
+                isinstance(b.value, ast.Constant):
+            docs[a.target.id] = b.value.value
+    return docs
 
 
 def to_target(labels):
@@ -46,44 +159,48 @@ def to_target(labels):
     return torch.from_numpy(t)
 
 
-@torch.no_grad()
-def predict_outputs(model, images, batch=256):
-    """Raw network outputs (N, 4) for an image array, in order, eval mode."""
-    model.eval()
-    outs = [model(to_input(images[i:i + batch])).numpy() for i in range(0, len(images), batch)]
-    return np.concatenate(outs).astype(np.float64)
-
-
-def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_train=None,
-          data_dir=None, out_dir=None, progress=True):
+def train(cfg: TrainConfig):
     from tqdm import tqdm
-    threads = threads or os.cpu_count()
+    threads = cfg.threads or os.cpu_count()
     torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    tr_img, tr_lab, meta = load_split(regime, "train", data_dir)
-    va_img, va_lab, _ = load_split(regime, "val", data_dir)
-    n = len(tr_img) if n_train is None else min(n_train, len(tr_img))
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    data_dir = cfg.data or None
+    tr_img, tr_lab, meta = load_split(cfg.regime, "train", data_dir)
+    va_img, va_lab, _ = load_split(cfg.regime, "val", data_dir)
+    n = len(tr_img) if not cfg.n_train else cfg.n_train
+    if n > len(tr_img):
+        raise UserError(f"--n-train {n} but data/{cfg.regime} has {len(tr_img)} train images: "
+                        f"run `python gen_dataset.py --regime {cfg.regime} --n {n}`")
+    t_load = time.perf_counter()
+    images = np.ascontiguousarray(tr_img[:n])          # decoded once: (n, H, W, 3) uint8 in RAM
+    t_load = time.perf_counter() - t_load
     targets = to_target(tr_lab[:n])
+    va_target = to_target(va_lab)
 
-    args = default_args(head)
-    model = build_model(head, **args)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr)
-    steps_per_epoch = (n + batch - 1) // batch
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * steps_per_epoch)
+    args = cfg.head_args()
+    model = build_model(cfg.head, **args)
+    if cfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = (n + cfg.batch - 1) // cfg.batch
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
     loss_fn = nn.SmoothL1Loss(beta=0.1)
     history, rates, warnings = [], [], []
     t_start = time.perf_counter()
-    for epoch in range(1, epochs + 1):
+    for epoch in range(1, cfg.epochs + 1):
         model.train()
         perm = rng.permutation(n)
         total, t0 = 0.0, time.perf_counter()
-        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}/{epochs}", unit="batch",
-                   disable=not progress, leave=False)
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
+                   disable=not (cfg.progress and sys.stderr.isatty()), leave=False)
         for b in bar:
-            idx = np.sort(perm[b * batch:(b + 1) * batch])
-            x, y = to_input(tr_img[idx]), targets[idx]
-            loss = loss_fn(model(x), y)
+            # sorted: the seed's order within a batch, so its batches hold the same images
+            idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
+            x, y = to_input(images[idx], cfg.channels_last), targets[idx]
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                out = model(x)
+            loss = loss_fn(out.float(), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -91,17 +208,19 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
             total += loss.item() * len(idx)
         rate = n / (time.perf_counter() - t0)
         rates.append(rate)
-        val_out = predict_outputs(model, va_img)
-        val_loss = float(loss_fn(torch.from_numpy(val_out).float(), to_target(va_lab)))
-        history.append({"epoch": epoch, "train_loss": total / n, "val_loss": val_loss,
-                        "img_per_s": round(rate, 1)})
-        msg = (f"epoch {epoch:3d}/{epochs}  train loss {total / n:.5f}  val loss {val_loss:.5f}"
-               f"  {rate:6.0f} img/s")
+        row = {"epoch": epoch, "train_loss": total / n, "img_per_s": round(rate, 1)}
+        msg = f"epoch {epoch:3d}/{cfg.epochs}  train loss {total / n:.5f}"
+        if epoch % cfg.val_every == 0 or epoch == cfg.epochs:
+            val_out = predict_outputs(model, va_img, channels_last=cfg.channels_last)
+            row["val_loss"] = float(loss_fn(torch.from_numpy(val_out).float(), va_target))
+            msg += f"  val loss {row['val_loss']:.5f}"
+        msg += f"  {rate:6.0f} img/s"
         drop = 1 - rate / rates[0]
         if epoch > 1 and drop > THROTTLE_WARN:
             msg += (f"  WARNING: training throughput fell {100 * drop:.0f} % below epoch 1 "
                     f"({rates[0]:.0f} img/s): throttling or a competing process")
             warnings.append(msg)
+        history.append(row)
         print(msg, flush=True)
     wall = time.perf_counter() - t_start
 
@@ -109,7 +228,7 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
     # choose weights
     pred = outputs_to_pose(val_out)
     metrics = pose_metrics(pred, labels_to_pose(va_lab))
-    run = Path(out_dir) if out_dir else RUNS_DIR / f"{regime}_{head}"
+    run = cfg.run_path()
     try:
         run.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -117,15 +236,20 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
     # metrics.json marks a finished run: remove the old one first, so a run killed while
     # saving can never pair a new checkpoint with old metrics
     (run / "metrics.json").unlink(missing_ok=True)
-    ckpt = {"head": head, "model_args": args, "state_dict": model.state_dict(),
-            "regime": regime, "epochs": epochs, "seed": seed}
+    config = dataclasses.asdict(cfg)
+    # the checkpoint is stored in the default layout: loaders need not know the option
+    model = model.to(memory_format=torch.contiguous_format)
+    ckpt = {"head": cfg.head, "model_args": args, "state_dict": model.state_dict(),
+            "regime": cfg.regime, "epochs": cfg.epochs, "seed": cfg.seed, "config": config}
     atomic_write(run / "final.pt", lambda tmp: torch.save(ckpt, tmp))
     save_npy_atomic(run / "preds_val.npy", pred)
-    info = {"method": f"cnn_{head}", "head": head, "regime": regime, "split": "val",
-            **metrics, "params": n_params(model), "model_args": args, "epochs": epochs,
-            "batch": batch, "lr": lr, "loss": "SmoothL1(beta=0.1)", "optimizer": "AdamW",
-            "schedule": "cosine per step", "seed": seed, "n_train": n,
-            "wall_time_s": round(wall, 1), "img_per_s_median": round(float(np.median(rates)), 1),
+    info = {"method": f"cnn_{cfg.head}", "head": cfg.head, "regime": cfg.regime, "split": "val",
+            **metrics, "params": n_params(model), "model_args": args, "config": config,
+            "epochs": cfg.epochs, "batch": cfg.batch, "lr": cfg.lr,
+            "loss": "SmoothL1(beta=0.1)", "optimizer": "AdamW", "schedule": "cosine per step",
+            "seed": cfg.seed, "n_train": n, "images_seen": n * cfg.epochs,
+            "wall_time_s": round(wall, 1), "load_time_s": round(t_load, 1),
+            "img_per_s_median": round(float(np.median(rates)), 1),
             "img_per_s_epoch1": round(rates[0], 1), "throughput_warnings": len(warnings),
             "data_seed": meta.get("seed"), "env": environment_info(threads), "history": history}
     write_json_atomic(run / "metrics.json", info)
@@ -135,29 +259,13 @@ def train(regime, head, epochs=40, batch=64, lr=2e-3, seed=0, threads=None, n_tr
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--regime", required=True, choices=REGIMES)
-    ap.add_argument("--head", required=True, choices=HEADS)
-    ap.add_argument("--epochs", type=int, default=40)
-    ap.add_argument("--batch", type=int, default=64)
-    ap.add_argument("--lr", type=float, default=2e-3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
-    ap.add_argument("--n-train", type=int, default=None, help="use only the first N train images")
-    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
-    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/<regime>_<head>)")
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    for name in ("epochs", "batch", "n_train", "threads"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            raise UserError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
-    run, m = train(args.regime, args.head, args.epochs, args.batch, args.lr, args.seed,
-                   args.threads, args.n_train, args.data, args.out, not args.no_progress)
-    print(f"{args.regime}/{args.head}: median xy {m['median_xy_mm']:.2f} mm, p95 "
+    cfg = parse_config(argv)
+    run, m = train(cfg)
+    print(f"{cfg.regime}/{cfg.head}: median xy {m['median_xy_mm']:.2f} mm, p95 "
           f"{m['p95_xy_mm']:.2f} mm, median yaw {m['median_yaw_deg']:.2f} deg, p95 "
           f"{m['p95_yaw_deg']:.2f} deg, detect {100 * m['detect_rate']:.1f} %  "
-          f"({m['params']} params, {m['wall_time_s'] / 60:.1f} min) -> wrote {run}/")
+          f"({m['params']} params, {m['wall_time_s'] / 60:.1f} min, "
+          f"{m['img_per_s_median']:.0f} img/s) -> wrote {run}/")
 
 
 if __name__ == "__main__":
