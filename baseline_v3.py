@@ -46,8 +46,8 @@ along an edge averages that out; edges of small-integer slope (yaw near 0, 18.4,
 33.7, 45 deg mod 90: slopes 0, 1/3, 1/2, 2/3, 1) see few phases and make the tail.
 
 Reads  data/<regime>/val_*.npy
-Writes runs/v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0
-       runs/v3_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
+Writes runs/cv_v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0
+       runs/cv_v3_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
     python baseline_v3.py --regime hard      # ~5 s (2 000 val images)
 """
@@ -66,8 +66,8 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from baseline_cv import contour_reading, largest_blob, run_timed, save_classical
-from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, RUNS_DIR, focal_px, fold_yaw,
-                    load_split, pixel_to_world, principal_point, px_per_m, run_main)
+from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, focal_px, fold_yaw,
+                    load_split, pixel_to_world, principal_point, px_per_m, run_dir, run_main)
 
 MASK_METHOD = "sat"
 # cube-frame corners of a face, counter-clockwise seen from above; wall k joins corner k to
@@ -403,12 +403,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
-    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/v3_<regime>)")
+    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/cv_v3_<regime>)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
     pred, secs = detect_poses_v3(images, not args.no_progress)
-    save_classical(args.out or RUNS_DIR / f"v3_{args.regime}", f"v3_{MASK_METHOD}",
+    save_classical(args.out or run_dir("cv_v3", args.regime), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
                    title=f"v3 {MASK_METHOD}/{args.regime}")
 

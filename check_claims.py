@@ -47,8 +47,8 @@ def tolerance(key, tracked_value):
 
 SCRIPTS = {"cv_red": ["baseline_cv.py", "--method", "red"],
            "cv_sat": ["baseline_cv.py", "--method", "sat"],
-           "v2_sat": ["baseline_v2.py", "--method", "sat"],
-           "v3_sat": ["baseline_v3.py"]}
+           "cv_v2": ["baseline_v2.py", "--method", "sat"],
+           "cv_v3": ["baseline_v3.py"]}
 
 
 def compare(name, tracked, fresh):
@@ -142,7 +142,7 @@ def tier3(runs, data, threads):
     return checked, failures
 
 
-def predict_folder_check(runs, data, threads, run_name="hard_softargmax"):
+def predict_folder_check(runs, data, threads, run_name="cnn_softargmax_hard"):
     """predict.py, the user's entry point, run on the val split written out as PNG files,
     must reproduce the tracked ONNX metrics (its records round x, y to 1 um, yaw to 1e-3 deg)."""
     from PIL import Image

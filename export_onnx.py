@@ -13,8 +13,8 @@ The graph's interface: input `images` float32 (B, 3, 128, 128) raw pixel values 
 (scaling is inside the graph), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
 sin 4yaw, cos 4yaw; B is dynamic.
 
-Reads  runs/<regime>_<head>/final.pt, data/<regime>/val_*.npy
-Writes runs/<regime>_<head>/model.onnx, runs/<regime>_<head>/onnx_report.json
+Reads  runs/cnn_<head>_<regime>/final.pt, data/<regime>/val_*.npy
+Writes runs/cnn_<head>_<regime>/model.onnx, runs/cnn_<head>_<regime>/onnx_report.json
 
     python export_onnx.py --regime hard --head softargmax     # ~10-30 s
 """
@@ -27,11 +27,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, RUNS_DIR, UserError,
+from common import (IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError,
                     environment_info, labels_to_pose, load_split, ort_outputs, ort_session,
-                    outputs_to_pose, pose_metrics, run_main, write_json_atomic)
-from model import HEADS, load_checkpoint
-from train import predict_outputs, to_input
+                    outputs_to_pose, pose_metrics, run_dir, run_main, write_json_atomic)
+from model import HEADS, load_checkpoint, predict_outputs, to_input
 
 OPSET = 17
 PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median_yaw_deg",
@@ -98,12 +97,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--head", required=True, choices=HEADS)
-    ap.add_argument("--run", type=Path, default=None, help="run dir (default runs/<regime>_<head>)")
+    ap.add_argument("--run", type=Path, default=None, help="run dir (default runs/cnn_<head>_<regime>)")
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--repeats", type=int, default=1000, help="timed batch-1 calls per setting")
     args = ap.parse_args(argv)
     from tqdm import tqdm
-    run = args.run or RUNS_DIR / f"{args.regime}_{args.head}"
+    run = args.run or run_dir(f"cnn_{args.head}", args.regime)
     model, ck = load_checkpoint(run / "final.pt")
     if ck["head"] != args.head:
         raise UserError(f"{run}/final.pt holds a {ck['head']!r} head, not {args.head!r}")

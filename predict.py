@@ -11,10 +11,10 @@ Every input is read and checked before any model runs; a bad one stops the call 
 one-line message and exit status 2, and no output (file or stdout) is produced at all.
 
 Methods:
-  onnx    (default) runs/hard_softargmax/model.onnx through ONNX Runtime (no torch import)
-  torch   runs/hard_softargmax/final.pt, loaded with torch.load(weights_only=True)
+  onnx    (default) runs/cnn_softargmax_hard/model.onnx through ONNX Runtime (no torch import)
+  torch   runs/cnn_softargmax_hard/final.pt, loaded with torch.load(weights_only=True)
   cv-sat  the saturation-mask baseline (baseline_cv.detect(rgb, 'sat'))
-  cv-v2   cv-sat plus the radial scale k read from runs/v2_sat_hard/metrics.json
+  cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_hard/metrics.json
   cv-v3   the geometric baseline, baseline_v3.detect_v3 (imported only when chosen)
 --model overrides the file of onnx / torch / cv-v2 (for cv-v2 a metrics.json holding "k").
 
@@ -24,8 +24,8 @@ x_m / y_m are rounded to 1 um and yaw_deg to 0.001 deg. JSON Lines (default) or 
 header row (empty cells for null), to stdout or to --out, which is written under a
 temporary name and renamed when complete. A one-line summary goes to stderr.
 
-Reads  the INPUT files; runs/hard_softargmax/{model.onnx,final.pt} or
-       runs/v2_sat_hard/metrics.json (or --model)
+Reads  the INPUT files; runs/cnn_softargmax_hard/{model.onnx,final.pt} or
+       runs/cv_v2_hard/metrics.json (or --model)
 Writes stdout, or --out FILE
 
     python predict.py data/hard/val_images.npy --out out/val_preds.jsonl
@@ -54,9 +54,9 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 IMAGE_FORMATS = ("PNG", "JPEG")
 GREY_MODES = ("1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F")
 
-DEFAULT_MODEL = {"onnx": RUNS_DIR / "hard_softargmax" / "model.onnx",
-                 "torch": RUNS_DIR / "hard_softargmax" / "final.pt",
-                 "cv-v2": RUNS_DIR / "v2_sat_hard" / "metrics.json"}
+DEFAULT_MODEL = {"onnx": RUNS_DIR / "cnn_softargmax_hard" / "model.onnx",
+                 "torch": RUNS_DIR / "cnn_softargmax_hard" / "final.pt",
+                 "cv-v2": RUNS_DIR / "cv_v2_hard" / "metrics.json"}
 WHAT = {"onnx": "ONNX model", "torch": "checkpoint", "cv-v2": "calibration"}
 MAKE = {"onnx": "python export_onnx.py --regime hard --head softargmax",
         "torch": "python train.py --regime hard --head softargmax",

@@ -47,16 +47,16 @@ ROWS = [
     ("cv_red", "easy", "OpenCV fixed red hue"),
     ("cv_sat", "easy", "OpenCV saturation"),
     ("cv_sat", "hard", "OpenCV saturation"),
-    ("v2_sat", "easy", "v2 · OpenCV + 1 calibrated scalar"),
-    ("v2_sat", "hard", "v2 · OpenCV + 1 calibrated scalar"),
-    ("v3_sat", "easy", "v3 · OpenCV + exact silhouette model, 0 learned params"),
-    ("v3_sat", "hard", "v3 · OpenCV + exact silhouette model, 0 learned params"),
+    ("cv_v2", "easy", "v2 · OpenCV + 1 calibrated scalar"),
+    ("cv_v2", "hard", "v2 · OpenCV + 1 calibrated scalar"),
+    ("cv_v3", "easy", "v3 · OpenCV + exact silhouette model, 0 learned params"),
+    ("cv_v3", "hard", "v3 · OpenCV + exact silhouette model, 0 learned params"),
     ("cnn_flat", "hard", "CNN flatten head"),
     ("cnn_softargmax", "easy", "CNN soft-argmax head"),
     ("cnn_softargmax", "hard", "CNN soft-argmax head"),
 ]
-SHORT = {"cv_red": "OpenCV red hue", "cv_sat": "OpenCV saturation", "v2_sat": "v2 (+1 scalar)",
-         "v3_sat": "v3 (silhouette model)", "cnn_flat": "CNN flatten",
+SHORT = {"cv_red": "OpenCV red hue", "cv_sat": "OpenCV saturation", "cv_v2": "v2 (+1 scalar)",
+         "cv_v3": "v3 (silhouette model)", "cnn_flat": "CNN flatten",
          "cnn_softargmax": "CNN soft-argmax"}
 HEADER = ["Method", "Params", "Regime", "Detect", "Median xy (mm)", "p95 xy (mm)",
           "Median yaw (°)", "p95 yaw (°)", "Radial bias (mm)", "Latency (ms)"]

@@ -2,7 +2,7 @@
 
 Poses are rendered here with gen_dataset.Scene (no dataset needed), saved as PNGs and as a
 .npy, and every method's answer is checked against the labels within its known error. The
-network path is checked two ways: against the tracked run runs/hard_softargmax (skipped
+network path is checked two ways: against the tracked run runs/cnn_softargmax_hard (skipped
 only in a checkout without it), and always on a tiny random-weight softargmax model
 built and exported in the test, where onnx and torch must agree with each other and with
 common.ort_outputs. Every bad input must give exit status 2, one stderr line naming
@@ -26,9 +26,9 @@ from common import IMG, RUNS_DIR, fold_yaw, yaw_distance
 
 ROOT = Path(__file__).resolve().parent
 PREDICT = ROOT / "predict.py"
-TRAINED_ONNX = RUNS_DIR / "hard_softargmax" / "model.onnx"
-TRAINED_PT = RUNS_DIR / "hard_softargmax" / "final.pt"
-V2_METRICS = RUNS_DIR / "v2_sat_hard" / "metrics.json"
+TRAINED_ONNX = RUNS_DIR / "cnn_softargmax_hard" / "model.onnx"
+TRAINED_PT = RUNS_DIR / "cnn_softargmax_hard" / "final.pt"
+V2_METRICS = RUNS_DIR / "cv_v2_hard" / "metrics.json"
 
 # (x, y, yaw) rendered poses: centre, mid-field and corners of the sampled square
 POSES = [(0.0, 0.0, 0.3), (0.05, -0.03, 0.7), (-0.06, 0.04, 1.3), (0.02, 0.065, 2.0),
@@ -121,13 +121,13 @@ def test_cv_v2_reads_k_from_metrics(shots, tmp_path):
 
 
 @pytest.mark.skipif(not (ROOT / "data" / "hard" / "val_images.npy").exists()
-                    or not (RUNS_DIR / "v2_sat_hard" / "preds_val.npy").exists(),
-                    reason="data/hard or runs/v2_sat_hard absent")
+                    or not (RUNS_DIR / "cv_v2_hard" / "preds_val.npy").exists(),
+                    reason="data/hard or runs/cv_v2_hard absent")
 def test_cv_v2_reproduces_tracked_run():
     """All 2 000 val images as one .npy: the same poses baseline_v2.py recorded."""
     out = run(ROOT / "data" / "hard" / "val_images.npy", "--method", "cv-v2").stdout
     got = np.array([[r["x_m"], r["y_m"], math.radians(r["yaw_deg"])] for r in jsonl(out)])
-    ref = np.load(RUNS_DIR / "v2_sat_hard" / "preds_val.npy")
+    ref = np.load(RUNS_DIR / "cv_v2_hard" / "preds_val.npy")
     assert got.shape == ref.shape
     assert np.abs(got[:, :2] - ref[:, :2]).max() < 1e-6               # rounding to 1 um
     assert np.degrees(yaw_distance(got[:, 2], ref[:, 2])).max() < 1e-3

@@ -47,7 +47,7 @@ def runs_dir(tmp_path):
                     "onnx_metrics": metrics("cnn_softargmax", "hard", 27109, med=0.4561,
                                             p95=1.2341, yaw=0.3212, yaw95=0.9871,
                                             bias=-0.0041)})
-    write_run(root, "b_v2", metrics("v2_sat", "easy", 1, med=0.6868, p95=1.2312, yaw=0.2068,
+    write_run(root, "b_v2", metrics("cv_v2", "easy", 1, med=0.6868, p95=1.2312, yaw=0.2068,
                                     yaw95=1.7702, bias=0.1727, latency=0.12183))
     write_run(root, "c_red", metrics("cv_red", "hard", 0, n_det=217, med=3.3325, p95=5.6649,
                                      yaw=0.2267, yaw95=2.1301, bias=3.2408, latency=0.091757))
@@ -190,7 +190,7 @@ def test_main_end_to_end(tmp_path, capsys):
              "params": 0, "latency_ms": 0.09, "env": ENV})
     # a run scored on other data must be left out of the figures, not crash them
     bad = tmp_path / "runs/v2_sat_hard"
-    save_run(bad, pred, true, {"method": "v2_sat", "regime": "hard", "params": 1, "env": ENV})
+    save_run(bad, pred, true, {"method": "cv_v2", "regime": "hard", "params": 1, "env": ENV})
     m = json.loads((bad / "metrics.json").read_text())
     (bad / "metrics.json").write_text(json.dumps({**m, "median_xy_mm": 99.0}))
     out = tmp_path / "out"
