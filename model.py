@@ -152,8 +152,100 @@ class SoftArgmaxHead(nn.Module):
         return self.mlp(kp.flatten(1))          # (B, 2K) -> (B, 4)
 
 
+@dataclass
+class CentreConfig(SoftArgmaxConfig):
+    map_size: int = 32
+    """side of the keypoint and objectness maps (4 px per cell at 32)"""
+    window: int = 5
+    """half-side, in map cells, of the window around the objectness peak that the
+    keypoint soft-argmax may look at (5 cells = 20 px = 54 mm on the table)"""
+    peak_jitter: int = 1
+    """training only: the window is centred on the true cell moved by up to this many cells,
+    so the keypoints learn to tolerate a peak that is one cell off at test time"""
+    peak_weight: float = 0.1
+    """weight of the objectness cross-entropy beside the pose loss"""
+
+
+class CentreHead(SoftArgmaxHead):
+    """Localise first, then read the pose: for cluttered scenes.
+
+    A spatial softmax over the whole image takes its expectation over every salient object,
+    so a saturated distractor drags every keypoint toward itself. This head adds one
+    objectness map trained as a classification over map cells (cross-entropy against a
+    Gaussian around the cell holding the true centre, the CenterNet recipe of Zhou et al.,
+    "Objects as Points", 2019), and lets the keypoint softmax see only a window of
+    (2 window + 1)^2 cells around its peak. The argmax and the window are fixed-shape tensor
+    ops (ArgMax, integer division, comparisons, Where), so the ONNX graph keeps them.
+    Outputs are the same 4 numbers as every head."""
+
+    def __init__(self, cfg: CentreConfig):
+        super().__init__(cfg)
+        self.cfg = cfg
+        s = cfg.map_size
+        self.to_peak = nn.Conv2d(cfg.widths[-1], 1, 1)
+        rows, cols = torch.meshgrid(torch.arange(s), torch.arange(s), indexing="ij")
+        self.register_buffer("cell_row", rows.reshape(1, 1, s * s).float())   # (1, 1, S*S)
+        self.register_buffer("cell_col", cols.reshape(1, 1, s * s).float())   # (1, 1, S*S)
+
+    def _features(self, x):
+        x = x / 127.5 - 1.0
+        if self.coordconv:
+            x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)  # (B, 5, H, W)
+        return self.trunk(x)                                                  # (B, C, S, S)
+
+    def _pose(self, f, peak_row, peak_col):
+        b, s = f.shape[0], self.cfg.map_size
+        maps = self.to_maps(f)                                   # (B, K, S, S)
+        k = maps.shape[1]
+        near = ((self.cell_row - peak_row[:, None, None]).abs() <= self.cfg.window) & \
+               ((self.cell_col - peak_col[:, None, None]).abs() <= self.cfg.window)  # (B, 1, S*S)
+        # a large finite negative, not -inf: a softmax row of all -inf would be NaN
+        logits = maps.reshape(b, k, s * s).masked_fill(~near, -1e4)  # (B, K, S*S)
+        kp = self.softargmax(logits.reshape(b, k, s, s))         # (B, K, 2)
+        return self.mlp(kp.flatten(1))                           # (B, 2K) -> (B, 4)
+
+    def peak_logits(self, f):
+        return self.to_peak(f).flatten(1)                        # (B, S*S)
+
+    def forward(self, x):                                        # x: (B, 3, H, W) raw pixels
+        f = self._features(x)
+        idx = self.peak_logits(f).argmax(1)                      # (B,) flat cell index
+        s = self.cfg.map_size
+        return self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
+                          torch.remainder(idx, s).float())
+
+    def true_cells(self, target):
+        """(B, 2) continuous (row, col) map-cell coordinates of the true cube centre, from the
+        normalised target [x/R, y/R, ...] through the camera model of common.py."""
+        from common import XY_RANGE, px_per_m, principal_point
+        s = self.cfg.map_size
+        stride = self.cfg.img / s
+        c, k = principal_point(self.cfg.img), px_per_m(self.cfg.img) * XY_RANGE
+        u = c + target[:, 0] * k                                 # pixel-index coordinates
+        v = c - target[:, 1] * k
+        # cell j spans pixels [stride*j - 0.5, stride*(j+1) - 0.5): its centre is at
+        # stride*j + (stride - 1)/2
+        return torch.stack([(v - (stride - 1) / 2) / stride, (u - (stride - 1) / 2) / stride], 1)
+
+    def train_loss(self, x, target, pose_loss, generator=None):
+        """Pose loss with the window on the (jittered) true cell, plus the objectness CE."""
+        f = self._features(x)
+        s, b = self.cfg.map_size, x.shape[0]
+        cells = self.true_cells(target.float())                  # (B, 2)
+        centre = cells.round().clamp(0, s - 1)
+        j = self.cfg.peak_jitter
+        if j:
+            centre = (centre + torch.randint(-j, j + 1, centre.shape, generator=generator)).clamp(0, s - 1)
+        out = self._pose(f, centre[:, 0], centre[:, 1])
+        d2 = (self.cell_row[0, 0] - cells[:, :1]) ** 2 + (self.cell_col[0, 0] - cells[:, 1:]) ** 2
+        soft = torch.softmax(-d2 / 2.0, dim=1)                   # (B, S*S), Gaussian sigma 1 cell
+        ce = -(soft * torch.log_softmax(self.peak_logits(f).float(), 1)).sum(1).mean()
+        return pose_loss(out.float(), target) + self.cfg.peak_weight * ce
+
+
 # The one registry of heads: name -> (module, its config). Everything else reads this.
-HEADS = {"flat": (FlatHead, FlatConfig), "softargmax": (SoftArgmaxHead, SoftArgmaxConfig)}
+HEADS = {"flat": (FlatHead, FlatConfig), "softargmax": (SoftArgmaxHead, SoftArgmaxConfig),
+         "centre": (CentreHead, CentreConfig)}
 
 
 def head_config(head, **kwargs):

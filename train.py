@@ -67,12 +67,13 @@ class TrainConfig:
     """torch intra-op threads (0 = every core)"""
     n_train: int = 0
     """use the first N training images (0 = all); a bigger set extends a smaller one"""
-    map_size: int = 16
-    """softargmax head: side of the keypoint maps (16 = the seed's, 32 = last block stride 1)"""
-    keypoints: int = 16
-    """softargmax head: number of keypoint maps"""
+    map_size: int = 0
+    """keypoint heads: side of the keypoint maps (0 = the head's default: softargmax 16, the
+    seed's; centre 32, i.e. the last block at stride 1)"""
+    keypoints: int = 0
+    """keypoint heads: number of keypoint maps (0 = the head's default, 16)"""
     coordconv: bool = False
-    """softargmax head: append fixed u, v coordinate channels to the input"""
+    """keypoint heads: append fixed u, v coordinate channels to the input"""
     channels_last: bool = True
     """channels_last memory format for model and input (same arithmetic, faster kernels)"""
     bf16: bool = False
@@ -89,33 +90,32 @@ class TrainConfig:
     """progress bar per epoch (off when not a terminal)"""
 
     def head_args(self):
-        """The head's constructor arguments: only the options that head has."""
-        if self.head == "softargmax":
-            return model_args(self.head, map_size=self.map_size, keypoints=self.keypoints,
-                              coordconv=self.coordconv)
-        defaults = TrainConfig()
-        for name in ("map_size", "keypoints", "coordconv"):
-            if getattr(self, name) != getattr(defaults, name):
-                raise UserError(f"--{name.replace('_', '-')} applies to the softargmax head only")
-        return model_args(self.head)
+        """The head's constructor arguments: the options given that the head has."""
+        given = {k: v for k, v in (("map_size", self.map_size), ("keypoints", self.keypoints),
+                                   ("coordconv", self.coordconv)) if v}
+        try:
+            return model_args(self.head, **given)
+        except ValueError as e:
+            raise UserError(f"{e}: drop --{'/--'.join(k.replace('_', '-') for k in given)}")
 
     def run_path(self):
         return Path(self.out) if self.out else run_dir(f"cnn_{self.head}", self.regime,
                                                        self.tag or None)
 
     def validate(self):
-        for name in ("epochs", "batch", "val_every", "keypoints", "map_size"):
+        for name in ("epochs", "batch", "val_every"):
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, "
                                 f"got {getattr(self, name)}")
-        for name in ("threads", "n_train"):
+        for name in ("threads", "n_train", "keypoints", "map_size"):
             if getattr(self, name) < 0:
                 raise UserError(f"--{name.replace('_', '-')} must be 0 (all) or more, "
                                 f"got {getattr(self, name)}")
         if not self.lr > 0:
             raise UserError(f"--lr must be positive, got {self.lr}")
+        args = self.head_args()
         try:
-            build_model(self.head, **self.head_args())
+            build_model(self.head, **args)
         except ValueError as e:
             raise UserError(str(e))
 
@@ -186,6 +186,8 @@ def train(cfg: TrainConfig):
     steps_per_epoch = (n + cfg.batch - 1) // cfg.batch
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs * steps_per_epoch)
     loss_fn = nn.SmoothL1Loss(beta=0.1)
+    # a head with its own training objective (the centre head's objectness term) says so
+    head_loss = getattr(model, "train_loss", None)
     history, rates, warnings = [], [], []
     t_start = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
@@ -199,8 +201,7 @@ def train(cfg: TrainConfig):
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
             x, y = to_input(images[idx], cfg.channels_last), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                out = model(x)
-            loss = loss_fn(out.float(), y)
+                loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

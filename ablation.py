@@ -1,0 +1,201 @@
+"""The network ablation: one change at a time from the seed recipe, every row a tracked run.
+
+ROWS is the one list of ablation rows: what each changes, the train.py arguments that make
+it, and its seeds. check_claims.py claims (and re-scores) every run it names through
+tracked_runs(); this script reads the runs' metrics.json and writes the table and the plot.
+Nothing here trains: `python ablation.py --commands` prints the training commands.
+
+Only final-epoch figures are used (train.py selects nothing on val). Rows with 3 seeds are
+reported as mean +- sd (sample sd, n - 1) over seeds; one-seed rows are to be read against
+the seed recipe's measured spread.
+
+Reads  runs/cnn_softargmax_hard*/metrics.json, out/train_speed.json
+Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the README block
+       between <!-- ablation:begin --> and <!-- ablation:end -->
+
+    python ablation.py --readme      # ~3 s
+"""
+import argparse
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common import OUT_DIR, ROOT, UserError, run_dir, run_main, write_json_atomic, \
+    write_text_atomic
+
+METHOD, REGIME = "cnn_softargmax", "hard"
+README = ROOT / "README.md"
+MARK_BEGIN, MARK_END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
+KEYS = ("median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_yaw_deg")
+
+
+@dataclass
+class Row:
+    name: str
+    """row label in the table"""
+    tag: str
+    """run-directory tag of seed 0 ('' = the untagged reference run)"""
+    args: list = field(default_factory=list)
+    """train.py arguments beyond --regime hard --head softargmax --seed --tag"""
+    seeds: tuple = (0,)
+    """training seeds; seed k > 0 lives at tag <tag>_s<k> (or s<k> for the untagged row)"""
+
+    def tags(self):
+        return [self.tag if s == 0 else (f"{self.tag}_s{s}" if self.tag else f"s{s}")
+                for s in self.seeds]
+
+    def runs(self):
+        return [run_dir(METHOD, REGIME, t or None) for t in self.tags()]
+
+    def commands(self):
+        return [" ".join(["python train.py --regime hard --head softargmax", *self.args,
+                          f"--seed {s}"] + ([f"--tag {t}"] if t else []))
+                for s, t in zip(self.seeds, self.tags())]
+
+
+# bf16 autocast is used by every row after the bf16 row itself showed it inside the fp32
+# seed spread (the README reads it); the seed recipe itself stays fp32.
+BF16 = ["--bf16"]
+ROWS = [
+    Row("seed recipe (fp32)", "", [], (0, 1, 2)),
+    Row("+ bf16 autocast", "bf16", BF16),
+    Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
+    Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
+    Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
+    Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
+    Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
+    Row("deployed: 32 x 32 maps + 24 k images", "deploy",
+        BF16 + ["--map-size", "32", "--n-train", "24000"], (0, 1, 2)),
+]
+DEPLOYED = ROWS[-1]
+
+
+def tracked_runs():
+    """(method, regime, tag) of every run the ablation declares (check_claims claims these)."""
+    return [(METHOD, REGIME, t or None) for r in ROWS for t in r.tags()]
+
+
+def deployed_run(seed=0):
+    return DEPLOYED.runs()[DEPLOYED.seeds.index(seed)]
+
+
+def mean_sd(values):
+    v = np.asarray(values, float)
+    return float(v.mean()), (float(v.std(ddof=1)) if len(v) > 1 else float("nan"))
+
+
+def collect(missing_ok=False):
+    """Per row: the seeds' metrics aggregated; rows without every run are skipped or refused."""
+    out = []
+    for r in ROWS:
+        ms = []
+        for path in r.runs():
+            p = path / "metrics.json"
+            if not p.exists():
+                if missing_ok:
+                    continue
+                raise UserError(f"{p} missing: train it with `{r.commands()[r.runs().index(path)]}`")
+            ms.append(json.loads(p.read_text()))
+        if not ms:
+            continue
+        agg = {k: mean_sd([m[k] for m in ms]) for k in KEYS}
+        out.append({"name": r.name, "tag": r.tag, "n_seeds": len(ms),
+                    "seeds": [m["seed"] for m in ms], "params": ms[0]["params"],
+                    "n_train": ms[0]["n_train"], "epochs": ms[0]["epochs"],
+                    "images_seen": ms[0]["n_train"] * ms[0]["epochs"],
+                    "map_size": ms[0]["model_args"].get("map_size", 16),
+                    "bf16": bool(ms[0].get("config", {}).get("bf16", False)),
+                    "wall_min": mean_sd([m["wall_time_s"] / 60 for m in ms]),
+                    "img_per_s": mean_sd([m["img_per_s_median"] for m in ms]),
+                    "throughput_warnings": int(sum(m.get("throughput_warnings", 0) for m in ms)),
+                    "cpu": sorted({m["env"].get("cpu", "?") for m in ms}),
+                    **{k: v for k, v in agg.items()}})
+    return out
+
+
+def fmt(ms, nd=2):
+    m, s = ms
+    return f"{m:.{nd}f}" if math.isnan(s) else f"{m:.{nd}f} ± {s:.{nd}f}"
+
+
+def table(rows):
+    head = ["Row", "Seeds", "Train images", "Epochs", "Map", "Median xy (mm)", "p95 xy (mm)",
+            "Median yaw (°)", "p95 yaw (°)", "Train wall (min)", "Train img/s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join([
+            r["name"], str(r["n_seeds"]), f"{r['n_train']:,}".replace(",", " "),
+            str(r["epochs"]), f"{r['map_size']}²", fmt(r["median_xy_mm"]), fmt(r["p95_xy_mm"]),
+            fmt(r["median_yaw_deg"]), fmt(r["p95_yaw_deg"]), fmt(r["wall_min"], 1),
+            f"{r['img_per_s'][0]:.0f}"]) + " |")
+    return "\n".join(lines)
+
+
+def plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from common import save_figure_atomic
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, key, title in ((axes[0], "median_xy_mm", "median xy"), (axes[1], "p95_xy_mm", "p95 xy")):
+        for r in rows:
+            (m, s), (w, ws) = r[key], r["wall_min"]
+            ax.errorbar(w, m, yerr=None if math.isnan(s) else s,
+                        xerr=None if math.isnan(ws) else ws, fmt="o", capsize=3)
+            ax.annotate(r["name"], (w, m), textcoords="offset points", xytext=(5, 4), fontsize=7)
+        ax.set_xlabel("training wall time (min, this machine)")
+        ax.set_ylabel(f"{title} error on hard val (mm)")
+        ax.set_title(f"{title}: final epoch, mean ± sd over seeds")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+    plt.close(fig)
+
+
+def readme_block(rows, speed):
+    lines = [MARK_BEGIN, table(rows), ""]
+    if speed:
+        m16, m32 = speed.get("map16", {}), speed.get("map32", {})
+        parts = [f"{k} {m16[k]['ratio_to_seed']:.2f}×" for k in m16 if k != "seed"]
+        lines.append(f"Training throughput against the seed's loop, measured interleaved in one "
+                     f"run (`python bench_train.py`, {speed['env'].get('cpu', '?')}, "
+                     f"{speed['env'].get('threads')} threads), 16 × 16 head: " + ", ".join(parts)
+                     + "; 32 × 32 head: " + ", ".join(
+                         f"{k} {m32[k]['ratio_to_seed']:.2f}×" for k in m32 if k != "seed") + ".")
+    lines.append(MARK_END)
+    return "\n".join(lines)
+
+
+def update_readme(block):
+    text = README.read_text()
+    if text.count(MARK_BEGIN) != 1 or text.count(MARK_END) != 1:
+        raise UserError(f"README.md needs exactly one {MARK_BEGIN} ... {MARK_END} block")
+    a, b = text.index(MARK_BEGIN), text.index(MARK_END) + len(MARK_END)
+    write_text_atomic(README, text[:a] + block + text[b:])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--commands", action="store_true", help="print the training commands")
+    ap.add_argument("--partial", action="store_true", help="skip runs not trained yet")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    a = ap.parse_args(argv)
+    if a.commands:
+        for r in ROWS:
+            print("\n".join(r.commands()))
+        return
+    rows = collect(missing_ok=a.partial)
+    sp = OUT_DIR / "train_speed.json"
+    speed = json.loads(sp.read_text()) if sp.exists() else None
+    write_json_atomic(OUT_DIR / "ablation.json", {"rows": rows, "train_speed": speed})
+    write_text_atomic(OUT_DIR / "ablation.md", table(rows) + "\n")
+    plot(rows, OUT_DIR / "ablation.png")
+    if a.readme:
+        update_readme(readme_block(rows, speed))
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    run_main(main)

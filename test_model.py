@@ -1,0 +1,211 @@
+"""Tier 1: the network heads and the training options, at tiny size.
+
+Checks that each option does what its name says: the 32 x 32 head has the seed's parameter
+count and 32 x 32 maps; CoordConv adds exactly its 2 x 16 x 9 weights; channels_last and
+the default layout give the same outputs (forward, and after identical training steps);
+bf16 autocast stays near fp32; the centre head's window really hides a distractor's
+keypoint evidence; every head round-trips through its checkpoint arguments and through ONNX.
+"""
+import numpy as np
+import pytest
+import torch
+
+from common import XY_RANGE, world_to_pixel
+from model import (HEADS, build_model, model_args, n_params, predict_outputs, to_input)
+
+
+def rand_images(n, seed=0):
+    return np.random.default_rng(seed).integers(0, 256, size=(n, 128, 128, 3), dtype=np.uint8)
+
+
+def test_param_counts_on_paper():
+    # seed counts (README), and the options' arithmetic: stride changes no weight count;
+    # CoordConv adds 2 input channels x 16 filters x 3 x 3 to the first conv
+    assert n_params(build_model("flat")) == 130452
+    assert n_params(build_model("softargmax")) == 27109
+    assert n_params(build_model("softargmax", map_size=32)) == 27109
+    assert n_params(build_model("softargmax", coordconv=True)) == 27109 + 2 * 16 * 9
+    # the centre head adds one 1x1 conv: 64 weights + 1 bias
+    assert n_params(build_model("centre")) == 27109 + 65
+
+
+@pytest.mark.parametrize("map_size", [16, 32])
+def test_keypoint_map_side(map_size):
+    m = build_model("softargmax", map_size=map_size).eval()
+    f = m.trunk(torch.zeros(1, 3, 128, 128))
+    assert tuple(f.shape) == (1, 64, map_size, map_size)
+
+
+def test_bad_map_size_is_refused():
+    with pytest.raises(ValueError):
+        build_model("softargmax", map_size=24)
+    with pytest.raises(ValueError):
+        build_model("flat", map_size=32)
+
+
+@pytest.mark.parametrize("head, kw", [("softargmax", {}), ("softargmax", {"map_size": 32}),
+                                      ("centre", {}), ("flat", {})])
+def test_channels_last_matches_default_layout(head, kw):
+    torch.manual_seed(0)
+    a = build_model(head, **kw)
+    b = build_model(head, **kw)
+    b.load_state_dict(a.state_dict())
+    b = b.to(memory_format=torch.channels_last)
+    imgs = rand_images(8)
+    # forward in eval mode
+    oa = predict_outputs(a, imgs)
+    ob = predict_outputs(b, imgs, channels_last=True)
+    assert np.abs(oa - ob).max() < 1e-5
+    # and after three identical SGD steps in train mode (BN batch statistics, backward)
+    y = torch.randn(8, 4) * 0.3
+    for model, cl in ((a, False), (b, True)):
+        opt = torch.optim.SGD(model.parameters(), lr=0.01)
+        model.train()
+        torch.manual_seed(1)
+        for _ in range(3):
+            out = model(to_input(imgs, cl))
+            loss = ((out - y) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    oa, ob = predict_outputs(a, imgs), predict_outputs(b, imgs, channels_last=True)
+    assert np.abs(oa - ob).max() < 1e-5
+
+
+def test_channels_last_input_is_a_view_of_the_hwc_bytes():
+    x = to_input(rand_images(2), channels_last=True)
+    assert x.shape == (2, 3, 128, 128) and x.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(x, to_input(rand_images(2)))
+
+
+def test_bf16_autocast_stays_near_fp32():
+    torch.manual_seed(0)
+    m = build_model("softargmax", map_size=32).eval()
+    x = to_input(rand_images(4))
+    with torch.no_grad():
+        ref = m(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = m(x).float()
+    # bf16 keeps 8 mantissa bits: ~0.4 % relative per op; outputs are O(0.1-1)
+    assert (low - ref).abs().max() < 0.05 and not torch.equal(low, ref)
+
+
+def test_checkpoint_args_round_trip():
+    for head in HEADS:
+        args = model_args(head)
+        m = build_model(head, **args)
+        assert model_args(head, **args) == args and n_params(m) > 0
+
+
+def centre_with_known_peak(peak_cell, window=5):
+    """A centre head whose objectness map is forced to peak at peak_cell (row, col)."""
+    torch.manual_seed(0)
+    m = build_model("centre", window=window).eval()
+    s = m.cfg.map_size
+    with torch.no_grad():
+        m.to_peak.weight.zero_()
+        m.to_peak.bias.zero_()
+    bump = torch.zeros(1, 1, s, s)
+    bump[0, 0, peak_cell[0], peak_cell[1]] = 10.0
+    m.to_peak.register_forward_hook(lambda mod, inp, out: out + bump)
+    return m
+
+
+def test_centre_window_hides_what_lies_outside_it():
+    # two images identical inside the window around the peak, different far outside it:
+    # the centre head must give identical outputs (the softmax never sees the outside)
+    m = centre_with_known_peak((8, 8))
+    a = rand_images(1, seed=3)
+    b = a.copy()
+    b[0, 100:, 100:] = 255 - b[0, 100:, 100:]   # cells >= 25, far beyond 8 + 5 (+ receptive field)
+    assert np.array_equal(predict_outputs(m, a), predict_outputs(m, b))
+    # the same weights with a window covering the whole map do see the change
+    wide = centre_with_known_peak((8, 8), window=40)
+    assert np.abs(predict_outputs(wide, a) - predict_outputs(wide, b)).max() > 1e-6
+
+
+def test_centre_true_cells_on_paper():
+    # the cube at the optical axis sits between the two middle cells (15.5, 15.5); at
+    # x = +XY_RANGE it is at pixel u = 63.5 + 0.075 * 367.9 = 91.09, i.e. cell (91.09 - 1.5) / 4
+    m = build_model("centre")
+    t = torch.tensor([[0.0, 0.0, 0, 1], [1.0, 0.0, 0, 1], [0.0, -1.0, 0, 1]])
+    cells = m.true_cells(t).numpy()
+    u, _ = world_to_pixel(XY_RANGE, 0.0)
+    _, v = world_to_pixel(0.0, -XY_RANGE)
+    assert np.allclose(cells[0], [15.5, 15.5])
+    assert np.allclose(cells[1], [15.5, (u - 1.5) / 4]) and abs(u - 91.09) < 0.01
+    assert np.allclose(cells[2], [(v - 1.5) / 4, 15.5])
+
+
+def test_centre_train_loss_lowers_both_terms():
+    torch.manual_seed(0)
+    m = build_model("centre")
+    imgs = rand_images(16)
+    y = torch.rand(16, 4) * 2 - 1
+    opt = torch.optim.AdamW(m.parameters(), lr=3e-3)
+    loss_fn = torch.nn.SmoothL1Loss(beta=0.1)
+    losses = []
+    for _ in range(25):
+        loss = m.train_loss(to_input(imgs), y, loss_fn)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.6 * losses[0]
+
+
+@pytest.mark.parametrize("head, kw", [("softargmax", {"map_size": 32}), ("centre", {})])
+def test_onnx_export_matches_torch(head, kw, tmp_path):
+    pytest.importorskip("onnxruntime")
+    from common import ort_outputs, ort_session
+    from export_onnx import export
+    torch.manual_seed(0)
+    m = build_model(head, **kw).eval()
+    export(m, tmp_path / "m.onnx")
+    imgs = rand_images(6)
+    t = predict_outputs(m, imgs)
+    o = ort_outputs(ort_session(tmp_path / "m.onnx", 1), imgs)
+    assert np.abs(t - o).max() < 1e-4
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    import subprocess
+    import sys
+    d = tmp_path_factory.mktemp("data")
+    subprocess.run([sys.executable, "gen_dataset.py", "--regime", "hard", "--n", "96",
+                    "--n-val", "32", "--data", str(d)], check=True, capture_output=True)
+    return d
+
+
+@pytest.mark.parametrize("extra", [["--map-size", "32", "--bf16"], ["--coordconv"],
+                                   ["--head", "centre", "--bf16"], ["--no-channels-last"]])
+def test_train_option_smoke(extra, tiny_data, tmp_path):
+    """Every training option runs end to end at tiny size, records itself in metrics.json
+    and the checkpoint, and rebuilds from the checkpoint to the recorded val predictions."""
+    import json
+    import subprocess
+    import sys
+    from model import load_checkpoint
+    from common import labels_to_pose, load_split, outputs_to_pose, pose_metrics
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "train.py", "--regime", "hard", "--epochs", "2",
+                        "--batch", "16", "--data", str(tiny_data), "--out", str(out),
+                        "--no-progress", *extra], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    flags = {"--map-size": ("map_size", 32), "--bf16": ("bf16", True),
+             "--coordconv": ("coordconv", True), "--no-channels-last": ("channels_last", False),
+             "--head": ("head", "centre")}
+    for f in extra:
+        if f in flags:
+            key, val = flags[f]
+            assert m["config"][key] == val
+    model, ck = load_checkpoint(out / "final.pt")
+    assert ck["config"] == m["config"]
+    imgs, labels, _ = load_split("hard", "val", tiny_data)
+    fresh = pose_metrics(outputs_to_pose(predict_outputs(model, imgs)), labels_to_pose(labels))
+    # train.py's final val pass runs outside autocast (fp32, channels_last where trained so):
+    # only the memory layout's summation order separates it from this contiguous re-score
+    for k in ("median_xy_mm", "p95_xy_mm", "median_yaw_deg"):
+        assert abs(fresh[k] - m[k]) <= 1e-3
