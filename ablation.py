@@ -66,8 +66,10 @@ ROWS = [
     Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
     Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
     Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
-    Row("deployed: 32 x 32 maps + 24 k images", "deploy",
-        BF16 + ["--map-size", "32", "--n-train", "24000"], (0, 1, 2)),
+    # chosen before the single-seed rows had finished (training time on 2 shared cores): the
+    # two levers the probes measured, at 30 epochs so one seed fits in 30 minutes
+    Row("deployed: 32 x 32 maps + 24 k images, 30 epochs", "deploy",
+        BF16 + ["--map-size", "32", "--n-train", "24000", "--epochs", "30"], (0, 1, 2)),
 ]
 DEPLOYED = ROWS[-1]
 

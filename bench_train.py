@@ -7,7 +7,8 @@ compared across runs. The settings, all forward + backward + AdamW step at batch
   seed        batches read from the memory-mapped file, NCHW fp32 (the seed's train.py)
   ram         images decoded once into RAM, NCHW fp32
   ram_cl      + channels_last memory format (train.py's default)
-  ram_cl_bf16 + bf16 autocast
+  ram_bf16    images in RAM, NCHW, bf16 autocast
+  ram_cl_bf16 channels_last + bf16 autocast (what the ablation rows use)
 for the seed's 16 x 16 soft-argmax head and the 32 x 32 one.
 
 Reads  data/<regime>/train_*.npy
@@ -28,7 +29,7 @@ from common import OUT_DIR, REGIMES, UserError, environment_info, load_split, ru
 from model import build_model, to_input
 from train import to_target
 
-SETTINGS = ("seed", "ram", "ram_cl", "ram_cl_bf16")
+SETTINGS = ("seed", "ram", "ram_cl", "ram_bf16", "ram_cl_bf16")
 
 
 def make_step(setting, map_size, mm_images, ram_images, targets, batch, rng):

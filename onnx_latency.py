@@ -1,0 +1,76 @@
+"""Batch-1 ONNX Runtime latency of several exported networks, measured interleaved in one run.
+
+Latency on a shared 2-core VM moves by up to 2x between runs, so two networks are only
+compared inside one run: every model takes its turn in each of `rounds` rounds of timed
+calls on the same image (a slow spell lands on all of them), after a warm-up. The figure
+kept per model is the median over all its timed calls; the per-round medians show the
+spread.
+
+Reads  <run>/model.onnx for each run given (default: the seed architecture, the deployed
+       network and the field network), data/<regime>/val_images.npy (one image)
+Writes out/onnx_latency.json
+
+    python onnx_latency.py                 # ~20 s
+"""
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import (OUT_DIR, ONNX_INPUT, ROOT, UserError, environment_info, load_split,
+                    ort_session, run_dir, run_main, to_nchw, write_json_atomic)
+
+
+def default_runs():
+    from ablation import deployed_run
+    runs = [run_dir("cnn_softargmax", "hard"), deployed_run()]
+    field = run_dir("cnn_centre", "field")
+    return runs + ([field] if (field / "model.onnx").exists() else [])
+
+
+def measure(paths, image, threads=1, calls=400, rounds=5, warmup=30):
+    x = to_nchw(image[None])
+    sessions = {str(p): ort_session(p / "model.onnx", threads) for p in paths}
+    for s in sessions.values():
+        for _ in range(warmup):
+            s.run(None, {ONNX_INPUT: x})
+    times = {k: [] for k in sessions}
+    per = max(1, calls // rounds)
+    for _ in range(rounds):
+        for k, s in sessions.items():
+            t = np.empty(per)
+            for i in range(per):
+                t0 = time.perf_counter()
+                s.run(None, {ONNX_INPUT: x})
+                t[i] = time.perf_counter() - t0
+            times[k].append(t * 1e3)
+    return {k: {"median_ms": round(float(np.median(np.concatenate(v))), 4),
+                "round_medians_ms": [round(float(np.median(r)), 4) for r in v]}
+            for k, v in times.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="*", type=Path, help="run directories holding model.onnx")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--calls", type=int, default=1000, help="timed calls per model")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--out", type=Path, default=OUT_DIR / "onnx_latency.json")
+    a = ap.parse_args(argv)
+    if min(a.threads, a.calls, a.rounds) < 1:
+        raise UserError("--threads, --calls and --rounds must be at least 1")
+    runs = a.runs or default_runs()
+    images, _, _ = load_split("hard", "val")
+    res = measure(runs, np.asarray(images[0]), a.threads, a.calls, a.rounds)
+    rel = {str(Path(k).resolve().relative_to(ROOT)) if Path(k).resolve().is_relative_to(ROOT)
+           else k: v for k, v in res.items()}
+    write_json_atomic(a.out, {"threads": a.threads, "calls": a.calls, "rounds": a.rounds,
+                              "batch": 1, "env": environment_info(a.threads), "models": rel})
+    for k, v in rel.items():
+        print(f"{k}: {v['median_ms']:.3f} ms (rounds {v['round_medians_ms']})")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    run_main(main)
