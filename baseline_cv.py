@@ -4,10 +4,21 @@ No learning and no training data. Two priors differ only in the mask:
   red  a fixed hue window: "the cube is red" (true on easy, false on hard)
   sat  anything saturated: "the cube is the most colourful thing on a near-grey table"
 Both then: morphological open 3x3 (removes speckle) -> largest outer contour -> area floor
-(below it the method reports no detection) -> moments centroid + minAreaRect angle ->
+(below it the method reports no detection) -> moments centroid + edge-orientation yaw ->
 world units through common.pixel_to_world. A failed image is a NaN row, which
 pose_metrics counts against the detection rate, never against accuracy: a wrong prior
 answers less often rather than worse, and only the detection rate shows it.
+
+The yaw is read from the grey-level edges, not from the binary contour. Every silhouette
+edge except the short images of the vertical cube edges is parallel to a side of the cube
+(the image plane is parallel to the table), so the gradient directions around the blob
+cluster at yaw and yaw + 90 deg; their 4-fold circular mean, weighted by squared gradient
+magnitude, is the yaw. The saturation channel is smoothed (Gaussian, ANGLE_SIGMA_PX) and
+differentiated with Scharr kernels (OpenCV's most rotation-invariant 3x3 derivative), so
+anti-aliased edge pixels contribute their sub-pixel position. The earlier reading,
+minAreaRect of the contour, snapped nearly axis-aligned cubes to exactly 0 deg (a
+staircase contour's tightest rectangle is the axis-aligned one): 160 of 2 000 hard val
+yaws, and 80 of the 100 worst (README Corrections).
 
 Reads  data/<regime>/val_*.npy
 Writes runs/cv_<method>_<regime>/metrics.json  pose_metrics + per-image latency (1 thread)
@@ -24,11 +35,16 @@ import cv2
 import numpy as np
 
 from common import (MIN_AREA_PX, RED_HUE_HI, RED_HUE_LO, RED_MIN_S, RED_MIN_V, REGIMES,
-                    RUNS_DIR, SAT_MIN_S, SAT_MIN_V, environment_info, fold_yaw, labels_to_pose,
-                    load_split, pixel_to_world, run_main, save_run, summary_line)
+                    SAT_MIN_S, SAT_MIN_V, environment_info, fold_yaw, labels_to_pose,
+                    load_split, pixel_to_world, run_dir, run_main, save_run, summary_line)
 
 METHODS = ("red", "sat")
 KERNEL = np.ones((3, 3), np.uint8)
+# Gaussian smoothing (px) before the yaw's gradients. Chosen on the TRAIN split (first 2 000
+# hard and easy train images, sigma 0.8 ... 7): p95 yaw error falls from 0.47 deg at 0.8 to
+# 0.25-0.27 deg at 2.5-3 and rises again beyond (at 7 px the walls and top merge); the
+# smoothing averages the 4-sample anti-aliasing phases along each edge.
+ANGLE_SIGMA_PX = 2.5
 
 
 def make_mask(rgb, method):
@@ -55,8 +71,9 @@ def largest_blob(rgb, method):
 
 
 def contour_reading(contour):
-    """v1's reading of a blob: moments centroid (u, v) in pixel-index coordinates and the
-    minAreaRect angle as a yaw (rad, not folded)."""
+    """A blob's contour reading: moments centroid (u, v) in pixel-index coordinates and the
+    minAreaRect angle as a yaw (rad, not folded). v1 keeps the centroid and reads its yaw
+    with edge_yaw instead; baseline_v3 starts its fit from this reading."""
     mom = cv2.moments(contour)
     angle = cv2.minAreaRect(contour)[2]
     # image v grows downward, so a counter-clockwise turn on the table appears clockwise
@@ -64,13 +81,31 @@ def contour_reading(contour):
     return mom["m10"] / mom["m00"], mom["m01"] / mom["m00"], math.radians(-angle)
 
 
+def edge_yaw(rgb, contour, sigma=ANGLE_SIGMA_PX):
+    """Yaw (rad, in (-pi/4, pi/4]) of the square whose edges surround the blob: the 4-fold
+    circular mean of the saturation gradient's direction, weighted by its squared
+    magnitude, over the blob's bounding box plus a margin the smoothing reaches."""
+    x, y, w, h = cv2.boundingRect(contour)
+    m = 4 + math.ceil(3 * sigma)
+    y0, x0 = max(y - m, 0), max(x - m, 0)
+    crop = rgb[y0:y + h + m, x0:x + w + m]
+    sat = cv2.cvtColor(crop, cv2.COLOR_RGB2HSV)[..., 1].astype(np.float32)
+    sat = cv2.GaussianBlur(sat, (0, 0), sigma)
+    gx = cv2.Scharr(sat, cv2.CV_64F, 1, 0)
+    gy = -cv2.Scharr(sat, cv2.CV_64F, 0, 1)      # image v grows downward, world y upward
+    g = gx + 1j * gy
+    # g^4 / |g|^2 = |g|^2 exp(4i phi): a gradient and its quarter turns add up, not cancel
+    s = (g ** 4 / np.maximum(np.abs(g) ** 2, 1e-30)).sum()
+    return math.atan2(s.imag, s.real) / 4
+
+
 def detect(rgb, method):
     """One image -> (u, v, yaw_rad) in pixel-index coordinates and folded yaw, or None."""
     c = largest_blob(rgb, method)
     if c is None:
         return None
-    u, v, yaw = contour_reading(c)
-    return u, v, float(fold_yaw(yaw))
+    u, v, _ = contour_reading(c)
+    return u, v, float(fold_yaw(edge_yaw(rgb, c)))
 
 
 def detect_pose(rgb, method):
@@ -132,7 +167,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
     pred, secs = detect_poses(images, args.method, not args.no_progress)
-    save_classical(args.out or RUNS_DIR / f"cv_{args.method}_{args.regime}",
+    save_classical(args.out or run_dir(f"cv_{args.method}", args.regime),
                    f"cv_{args.method}", args.regime, pred, secs, labels, meta, params=0,
                    title=f"cv {args.method}/{args.regime}")
 

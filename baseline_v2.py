@@ -11,11 +11,13 @@ fitted in closed form by least squares on the TRAIN split,
     k = sum(r_meas * r_true) / sum(r_meas ** 2),    r = |(x, y)|,
 
 and applied unchanged to val. The radial distance is measured from the optical axis, the
-point the bias grows away from.
+point the bias grows away from. k is fitted on the first K_FIT_IMAGES train images, not on
+however many the dataset holds, so the tracked k (and every val figure) does not move when
+data/<regime> is regenerated with a larger train split. v2's yaw is v1's, untouched.
 
 Reads  data/<regime>/{train,val}_*.npy
-Writes runs/v2_<method>_<regime>/metrics.json  pose_metrics on val + k + latency
-       runs/v2_<method>_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
+Writes runs/cv_v2_<regime>/metrics.json  pose_metrics on val + k + latency
+       runs/cv_v2_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
     python baseline_v2.py --regime hard --method sat     # ~10 s
 """
@@ -25,7 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from baseline_cv import METHODS, detect_poses, save_classical
-from common import REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split, run_main
+from common import REGIMES, UserError, labels_to_pose, load_split, run_dir, run_main
+
+# the tracked runs fitted k on 12 000 train images, the size every regime's train split had
+K_FIT_IMAGES = 12000
 
 
 def fit_radial_scale(pred, true):
@@ -50,18 +55,24 @@ def main(argv=None):
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--method", default="sat", choices=METHODS)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
-    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/v2_<method>_<regime>)")
+    ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/cv_v2_<regime>)")
+    ap.add_argument("--n-fit", type=int, default=K_FIT_IMAGES,
+                    help=f"fit k on the first N train images (default {K_FIT_IMAGES})")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.n_fit < 1:
+        raise UserError("--n-fit must be at least 1")
     tr_img, tr_lab, meta = load_split(args.regime, "train", args.data)
+    tr_img, tr_lab = tr_img[:args.n_fit], tr_lab[:args.n_fit]
     va_img, va_lab, _ = load_split(args.regime, "val", args.data)
     tr_pred, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
     k, n_fit = fit_radial_scale(tr_pred, labels_to_pose(tr_lab))
     va_pred, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
-    save_classical(args.out or RUNS_DIR / f"v2_{args.method}_{args.regime}",
-                   f"v2_{args.method}", args.regime, apply_radial_scale(va_pred, k), secs,
+    method_id = "cv_v2" if args.method == "sat" else f"cv_v2_{args.method}"   # methods.py id
+    save_classical(args.out or run_dir(method_id, args.regime),
+                   method_id, args.regime, apply_radial_scale(va_pred, k), secs,
                    va_lab, meta, params=1, title=f"v2 {args.method}/{args.regime} (k = {k:.4f})",
-                   k=k, k_fit_rows=n_fit, k_fit_split="train")
+                   k=k, k_fit_rows=n_fit, k_fit_split="train", k_fit_images=len(tr_img))
 
 
 if __name__ == "__main__":

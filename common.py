@@ -35,7 +35,10 @@ TABLE_HALF = 0.40        # m, half size of the table plane
 XY_RANGE = 0.075         # m, cube centre sampled uniformly in [-XY_RANGE, XY_RANGE]^2
 IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 
-REGIMES = ("easy", "hard")
+# The regimes are records in regimes.py (seed-stream id, samplers, effects, sizes); this is
+# their names in registry order. regimes.py imports nothing from here at module level.
+from regimes import REGISTRY as _REGIME_REGISTRY, VARIANTS  # noqa: E402
+REGIMES = tuple(_REGIME_REGISTRY)
 SPLITS = ("train", "val")
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
 
@@ -172,10 +175,24 @@ def pose_errors(pred, true):
     return xy, yaw
 
 
+HIT_MM = 5.0      # "within 5 mm": an answer this close counts as having found the cube
+
+ACCURACY_KEYS = ("median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median_yaw_deg", "p95_yaw_deg",
+                 "radial_bias_mm")
+SCORING_KEYS = ("n", "n_detected", "detect_rate", "within_5mm") + ACCURACY_KEYS
+
+
 def pose_metrics(pred, true):
     """THE scoring function. pred, true: (N, 3) rows [x_m, y_m, yaw_rad]; a pred row holding
     any NaN is a failed detection. Accuracy figures use detected rows only, which is why the
-    detection rate must always be read beside them."""
+    detection rate must always be read beside them. Two figures are over ALL rows instead:
+    detect_rate, and within_5mm, the fraction of images detected AND within HIT_MM of the
+    truth -- an answer about the wrong object is detected, so only this one shows it.
+
+    radial_bias_mm is the mean of (p - t) . t_hat, t_hat the unit vector of the true position
+    away from the optical axis (positive = outward). Unlike the mean of |p| - |t| it is
+    unbiased under isotropic noise: |t + e| - |t| averages |e|^2 / (2|t|) > 0 even when e
+    has no direction. Rows whose truth sits on the axis have no t_hat and are left out of it."""
     pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
     if pred.shape != true.shape or pred.ndim != 2 or pred.shape[1] != 3:
         raise ValueError(f"pose_metrics wants two (N, 3) arrays, got {pred.shape} and {true.shape}")
@@ -289,9 +306,20 @@ def atomic_path(path):
     return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
+def _discard(tmp):
+    """Remove a temporary file if it is there; a failure to remove it must not mask the
+    error that is being raised."""
+    try:
+        Path(tmp).unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
 def atomic_write(path, write):
     """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
-    a file, and an unwritable destination is one UserError line, not a traceback."""
+    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
+    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
+    one UserError line instead of a traceback."""
     path = Path(path)
     tmp = atomic_path(path)
     try:

@@ -112,24 +112,39 @@ def test_cube_corners():
                                atol=1e-12)
 
 
+def test_cube_corner_at_30_deg_on_paper():
+    # the quarter-turn check above holds for either rotation sign; this one does not. The
+    # local corner (+h, +h), h = 0.03, turned counter-clockwise by 30 deg:
+    #   x = 0.01 + h (cos 30 - sin 30) = 0.01 + 0.03 * (0.866025 - 0.5) = 0.020981
+    #   y = 0.02 + h (sin 30 + cos 30) = 0.02 + 0.03 * 1.366025        = 0.060981
+    # (a clockwise turn would put that corner at (0.050981, 0.030981), and no corner of the
+    # clockwise set at the point above, since -30 and 30 deg differ modulo 90)
+    c = C.cube_corners(0.01, 0.02, math.radians(30))
+    for z in (0.0, 0.06):
+        d = np.abs(c - [0.020981, 0.060981, z]).max(axis=1)
+        assert d.min() < 1e-6, (z, c)
+
+
 # --- the metric ---------------------------------------------------------------------------------
 def test_metric_known_errors_and_nan_rows():
     n = 100
     true = np.zeros((n + 25, 3))
+    true[:, 0] = 0.05                                   # on the +x axis, so x is radial
     true[:, 2] = math.radians(89.0)
-    pred = np.zeros((n + 25, 3))
-    pred[:n, 0] = np.arange(1, n + 1) / 1000.0          # x errors 1, 2, ..., 100 mm
+    pred = true.copy()
+    pred[:n, 0] += np.arange(1, n + 1) / 1000.0         # x errors 1, 2, ..., 100 mm
     pred[:n, 2] = math.radians(1.0)                     # 2 deg off through the fold
     pred[n:] = np.nan                                   # 25 failed detections
     m = C.pose_metrics(pred, true)
     assert m["n"] == 125 and m["n_detected"] == 100
     assert m["detect_rate"] == pytest.approx(0.8)
+    assert m["within_5mm"] == pytest.approx(5 / 125)    # errors 1..5 mm, of ALL 125 images
     assert m["median_xy_mm"] == pytest.approx(50.5)      # mean of the 50th and 51st values
     assert m["p95_xy_mm"] == pytest.approx(95.05)        # linear: rank 0.95 * 99 = 94.05
     assert m["mean_xy_mm"] == pytest.approx(50.5)
     assert m["median_yaw_deg"] == pytest.approx(2.0)
     assert m["p95_yaw_deg"] == pytest.approx(2.0)
-    assert m["radial_bias_mm"] == pytest.approx(50.5)    # |pred| - |true| = x error here
+    assert m["radial_bias_mm"] == pytest.approx(50.5)    # every error points straight outward
 
 
 def test_metric_radial_bias_sign():
@@ -140,9 +155,79 @@ def test_metric_radial_bias_sign():
     assert C.pose_metrics(true * 0.98, true)["radial_bias_mm"] == pytest.approx(-1.0)
 
 
+def tangent_pairs(r, e, d=0.0):
+    """Truths at radius r (m) on 8 bearings, each answered twice: shifted d outward and
+    e to either side along the tangent."""
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    t_hat, tang = np.c_[np.cos(ang), np.sin(ang)], np.c_[-np.sin(ang), np.cos(ang)]
+    true = np.repeat(np.c_[r * t_hat, np.zeros(8)], 2, axis=0)
+    side = np.tile([1.0, -1.0], 8)[:, None]
+    pred = true.copy()
+    pred[:, :2] += d * np.repeat(t_hat, 2, axis=0) + side * e * np.repeat(tang, 2, axis=0)
+    return pred, true
+
+
+def test_metric_radial_bias_ignores_sideways_error():
+    # on paper: (p - t) . t_hat is 0 for an error along the tangent, whatever its size; the
+    # old |p| - |t| would read sqrt(5^2 + 2^2) - 5 = +0.385 mm of "outward bias" here
+    pred, true = tangent_pairs(0.005, 0.002)
+    assert C.pose_metrics(pred, true)["radial_bias_mm"] == pytest.approx(0.0, abs=1e-12)
+    # a pure outward shift of d = 0.7 mm reads d, with or without the sideways error
+    for e in (0.0, 0.002):
+        pred, true = tangent_pairs(0.005, e, d=0.0007)
+        assert C.pose_metrics(pred, true)["radial_bias_mm"] == pytest.approx(0.7, abs=1e-9)
+
+
+def test_metric_radial_bias_unbiased_under_isotropic_noise():
+    # Gaussian noise of 2 mm per axis around truths 5 mm from the axis: the projection has
+    # mean 0 and standard error 2 / sqrt(20 000) = 0.014 mm, so 0.05 mm is ~3.5 standard
+    # errors; |p| - |t| averages +0.43 mm on these draws (a Rice-distribution mean), so the
+    # old definition fails by 8x the bound
+    rng = np.random.default_rng(1)
+    n = 20000
+    ang = rng.uniform(0, 2 * np.pi, n)
+    true = np.c_[0.005 * np.cos(ang), 0.005 * np.sin(ang), np.zeros(n)]
+    pred = true + np.c_[rng.normal(0, 0.002, (n, 2)), np.zeros(n)]
+    assert abs(C.pose_metrics(pred, true)["radial_bias_mm"]) < 0.05
+
+
+def test_metric_radial_bias_skips_truth_on_the_axis():
+    true = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0]])
+    pred = np.array([[0.001, 0.0, 0.0], [0.0205, 0.0, 0.0]])   # the axis row has no outward
+    assert C.pose_metrics(pred, true)["radial_bias_mm"] == pytest.approx(0.5)
+
+
+def test_within_5mm_counts_wrong_objects_and_misses():
+    # 10 images: 6 answered 1-4.9 mm off, 2 answered about a distractor 80 mm away (detected,
+    # and a confident answer, but the wrong object), 2 not detected at all
+    true = np.zeros((10, 3))
+    true[:, 0] = 0.03
+    pred = true.copy()
+    pred[:6, 1] = [0.001, 0.002, 0.003, 0.004, 0.0045, 0.0049]
+    pred[6:8, :2] = [[-0.05, 0.0], [0.03, 0.08]]
+    pred[8:] = np.nan
+    m = C.pose_metrics(pred, true)
+    assert m["detect_rate"] == pytest.approx(0.8)
+    assert m["within_5mm"] == pytest.approx(0.6)        # 6 / 10: misses and wrong objects
+    pred[0, 1] = 0.0051                                  # just outside the radius
+    assert C.pose_metrics(pred, true)["within_5mm"] == pytest.approx(0.5)
+    assert C.HIT_MM == 5.0
+
+
 def test_metric_all_failed():
     m = C.pose_metrics(np.full((4, 3), np.nan), np.zeros((4, 3)))
     assert m["detect_rate"] == 0.0 and math.isnan(m["median_xy_mm"])
+    assert m["within_5mm"] == 0.0                        # a fraction of all images, not NaN
+    assert set(C.SCORING_KEYS) == set(m)
+
+
+def test_summary_line_shows_within_5mm():
+    true = np.zeros((4, 3))
+    true[:, 0] = 0.03
+    pred = true.copy()
+    pred[3] = np.nan
+    line = C.summary_line("x", C.pose_metrics(pred, true))
+    assert "detect 75.0 % (3/4), within 5 mm 75.00 %" in line
 
 
 def test_outputs_to_pose():
@@ -191,18 +276,49 @@ def test_render_centre_is_the_optical_axis(scene):
     assert abs(u - 63.5) < 0.02 and abs(v - 63.5) < 0.02
 
 
-def test_render_detector_lands_on_projected_label(scene):
+def silhouette_centroid(x, y, yaw):
+    """Area centroid (px) of the cube's exact silhouette, worked out without the renderer or
+    the detector: the convex hull of the 8 projected corners, shoelace formula."""
+    import cv2
+    uv = C.project_points(C.cube_corners(x, y, yaw)).astype(np.float32)
+    h = cv2.convexHull(uv)[:, 0, :].astype(np.float64)
+    u, v = h[:, 0], h[:, 1]
+    un, vn = np.roll(u, -1), np.roll(v, -1)
+    cross = u * vn - un * v
+    area = cross.sum() / 2
+    return ((u + un) * cross).sum() / (6 * area), ((v + vn) * cross).sum() / (6 * area)
+
+
+# the v1 yaw bound: 1.5x the tracked v1 p95 yaw on hard val (runs/cv_sat_hard, 0.26 deg)
+V1_YAW_TOL_DEG = 0.4
+
+
+def test_render_detector_lands_on_the_silhouette(scene):
     from baseline_cv import detect
     poses = [(0.05, 0.0, 0.1), (0.0, 0.05, 0.5), (-0.06, -0.04, 1.0), (0.07, -0.07, 2.0),
              (-0.03, 0.065, 4.0)]
     for x, y, yaw in poses:
         u, v, est_yaw = detect(scene.render(x, y, yaw), "sat")
-        pu, pv = C.world_to_pixel(x, y)
-        # the silhouette is biased outward by up to ~1.5 px at the edge of the range, never
-        # more; a swapped axis or a flipped sign would miss by tens of pixels
-        assert math.hypot(u - pu, v - pv) < 2.0, (x, y, u, v, pu, pv)
-        assert (u - 63.5) * (pu - 63.5) >= 0 and (v - 63.5) * (pv - 63.5) >= 0
-        assert math.degrees(C.yaw_distance(est_yaw, yaw)) < 2.0, (yaw, est_yaw)
+        su, sv = silhouette_centroid(x, y, yaw)
+        # v1 measures the silhouette, not the footprint: its centroid sits 1.2-1.6 px
+        # outward of the projected label here, but within 0.13-0.34 px of the silhouette's
+        # own centroid (the mask threshold trims the darker walls); 0.5 px is ~1.5x that,
+        # and a half-pixel principal-point error (0.71 px) or a swapped axis fails it
+        assert math.hypot(u - su, v - sv) < 0.5, (x, y, u, v, su, sv)
+        assert math.degrees(C.yaw_distance(est_yaw, yaw)) < V1_YAW_TOL_DEG, (yaw, est_yaw)
+
+
+@pytest.mark.parametrize("x, y, yaw_deg", [(0.04, 0.03, 1.5), (-0.05, 0.02, 88.8),
+                                           (0.02, -0.06, 3.0), (0.0, 0.0, 0.7),
+                                           (0.06, 0.05, 46.0)])
+def test_render_near_axis_yaw_is_not_snapped(scene, x, y, yaw_deg):
+    # minAreaRect of a staircase contour snaps a cube turned a degree or so off an axis or
+    # off the diagonal to exactly 0 or 45 deg (all five of these renders; 160 of 2 000 hard
+    # val images read exactly 0); v1's edge-orientation yaw must read the turn
+    from baseline_cv import detect
+    est = detect(scene.render(x, y, math.radians(yaw_deg)), "sat")[2]
+    err = math.degrees(C.yaw_distance(est, math.radians(yaw_deg)))
+    assert err < V1_YAW_TOL_DEG, (yaw_deg, math.degrees(est))
 
 
 def test_generation_is_deterministic(tmp_path):

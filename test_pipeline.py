@@ -36,15 +36,44 @@ def test_gen_dataset_writes_meta_and_arrays(data):
     assert not list(data.glob(".hard.*"))              # no temporary directory left behind
 
 
+def tracked(method):
+    """A tracked classical run on hard val: (metrics, per-image predictions)."""
+    from common import run_dir
+    d = run_dir(method, "hard")
+    return json.loads((d / "metrics.json").read_text()), np.load(d / "preds_val.npy")
+
+
+# The smoke split is drawn from the same seed streams as data/hard (seed 0), so its 64 val
+# images are the first 64 of the tracked val split, byte for byte: each classical method's
+# smoke answers must be the tracked run's answers for those images. The slack is
+# check_claims' (0.02 mm, 0.02 deg): another llvmpipe build may round a boundary pixel.
+XY_SLACK_M, YAW_SLACK_DEG = 0.02e-3, 0.02
+
+
+def assert_same_answers(pred, ref):
+    from common import yaw_distance
+    assert np.array_equal(np.isnan(pred).any(axis=1), np.isnan(ref).any(axis=1))
+    ok = ~np.isnan(ref).any(axis=1)
+    assert np.abs(pred[ok, :2] - ref[ok, :2]).max() <= XY_SLACK_M
+    assert np.degrees(yaw_distance(pred[ok, 2], ref[ok, 2])).max() <= YAW_SLACK_DEG
+
+
 @pytest.mark.parametrize("method", ["sat", "red"])
 def test_baseline_cv_smoke(data, tmp_path, method):
     r = run("baseline_cv.py", "--regime", "hard", "--method", method, "--data", data,
             "--out", tmp_path, "--no-progress")
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["n"] == 64 and m["method"] == f"cv_{method}" and m["latency_ms"] > 0
-    assert np.load(tmp_path / "preds_val.npy").shape == (64, 3)
+    pred = np.load(tmp_path / "preds_val.npy")
+    assert pred.shape == (64, 3)
+    ref_m, ref = tracked(f"cv_{method}")
+    assert ref_m["data_seed"] == 0
+    assert_same_answers(pred, ref[:64])
     if method == "sat":                                 # the honest prior finds every cube
-        assert m["detect_rate"] == 1.0 and m["median_xy_mm"] < 6.0
+        # 1.5x the tracked hard-val median (3.24 mm) and p95 yaw (0.26 deg)
+        assert m["detect_rate"] == 1.0
+        assert m["median_xy_mm"] < 1.5 * ref_m["median_xy_mm"]
+        assert m["p95_yaw_deg"] < 1.5 * ref_m["p95_yaw_deg"]
     else:                                               # "the cube is red" misses most hues
         assert m["detect_rate"] < 0.5
     assert "wrote" in r.stdout
@@ -53,8 +82,27 @@ def test_baseline_cv_smoke(data, tmp_path, method):
 def test_baseline_v2_smoke(data, tmp_path):
     run("baseline_v2.py", "--regime", "hard", "--data", data, "--out", tmp_path, "--no-progress")
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert 0.90 < m["k"] < 0.99 and m["params"] == 1 and m["k_fit_split"] == "train"
-    assert abs(m["radial_bias_mm"]) < 1.0              # v1 is biased by ~+3 mm
+    assert m["params"] == 1 and m["k_fit_split"] == "train" and m["k_fit_images"] == 256
+    ref_m, _ = tracked("cv_v2")
+    # k from these 256 train images (the first 256 of the tracked 12 000) came out 0.9501,
+    # tracked 0.9513; 0.002 is ~1.5x that gap. v1 alone reads +3.1 mm outward
+    assert abs(m["k"] - ref_m["k"]) < 0.002
+    assert abs(m["radial_bias_mm"]) < 1.5 * abs(ref_m["radial_bias_mm"])
+    # v2 is v1 rescaled about the optical axis and nothing else
+    _, v1 = tracked("cv_sat")
+    expect = v1[:64].copy()
+    expect[:, :2] *= m["k"]
+    assert_same_answers(np.load(tmp_path / "preds_val.npy"), expect)
+
+
+def test_baseline_v2_fits_only_the_first_n_train_images(data, tmp_path):
+    # the tracked k is fitted on 12 000 train images; a larger train split must not move it
+    run("baseline_v2.py", "--regime", "hard", "--data", data, "--out", tmp_path,
+        "--no-progress", "--n-fit", 100)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["k_fit_images"] == 100 and m["k_fit_rows"] == 100
+    from baseline_v2 import K_FIT_IMAGES
+    assert K_FIT_IMAGES == tracked("cv_v2")[0]["k_fit_images"] == 12000
 
 
 def test_view_dataset_smoke(data, tmp_path):
