@@ -35,10 +35,7 @@ TABLE_HALF = 0.40        # m, half size of the table plane
 XY_RANGE = 0.075         # m, cube centre sampled uniformly in [-XY_RANGE, XY_RANGE]^2
 IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 
-# The regimes are records in regimes.py (seed-stream id, samplers, effects, sizes); this is
-# their names in registry order. regimes.py imports nothing from here at module level.
-from regimes import REGISTRY as _REGIME_REGISTRY, VARIANTS  # noqa: E402
-REGIMES = tuple(_REGIME_REGISTRY)
+REGIMES = ("easy", "hard")
 SPLITS = ("train", "val")
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
 
@@ -200,13 +197,18 @@ def pose_metrics(pred, true):
     ok = ~np.isnan(pred).any(axis=1)
     m = {"n": int(n), "n_detected": int(ok.sum()), "detect_rate": float(ok.mean()) if n else 0.0}
     if not ok.any():
-        return {**m, **{k: float("nan") for k in ("median_xy_mm", "p95_xy_mm", "mean_xy_mm",
-                                                   "median_yaw_deg", "p95_yaw_deg", "radial_bias_mm")}}
+        return {**m, "within_5mm": 0.0, **{k: float("nan") for k in ACCURACY_KEYS}}
     xy, yaw = pose_errors(pred[ok], true[ok])
-    radial = (np.hypot(pred[ok, 0], pred[ok, 1]) - np.hypot(true[ok, 0], true[ok, 1])) * 1000.0
+    m["within_5mm"] = float((xy <= HIT_MM).sum() / n)
+    t = true[ok, :2]
+    r = np.hypot(t[:, 0], t[:, 1])
+    on_axis = r == 0
+    t_hat = t / np.where(on_axis, 1.0, r)[:, None]
+    radial = ((pred[ok, :2] - t) * t_hat).sum(axis=1)[~on_axis] * 1000.0
     m.update(median_xy_mm=float(np.median(xy)), p95_xy_mm=float(np.percentile(xy, 95)),
              mean_xy_mm=float(np.mean(xy)), median_yaw_deg=float(np.median(yaw)),
-             p95_yaw_deg=float(np.percentile(yaw, 95)), radial_bias_mm=float(np.mean(radial)))
+             p95_yaw_deg=float(np.percentile(yaw, 95)),
+             radial_bias_mm=float(np.mean(radial)) if len(radial) else float("nan"))
     return m
 
 
@@ -306,20 +308,9 @@ def atomic_path(path):
     return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
-def _discard(tmp):
-    """Remove a temporary file if it is there; a failure to remove it must not mask the
-    error that is being raised."""
-    try:
-        Path(tmp).unlink(missing_ok=True)
-    except OSError:
-        pass
-
-
 def atomic_write(path, write):
     """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
-    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
-    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
-    one UserError line instead of a traceback."""
+    a file, and an unwritable destination is one UserError line, not a traceback."""
     path = Path(path)
     tmp = atomic_path(path)
     try:
@@ -388,6 +379,7 @@ def save_run(run_dir, pred, true, info):
 def summary_line(name, m):
     """One printed results row, the same for every method."""
     return (f"{name}: detect {100 * m['detect_rate']:.1f} % ({m['n_detected']}/{m['n']}), "
+            f"within 5 mm {100 * m['within_5mm']:.2f} %, "
             f"median xy {m['median_xy_mm']:.2f} mm, p95 {m['p95_xy_mm']:.2f} mm, "
             f"median yaw {m['median_yaw_deg']:.2f} deg, p95 {m['p95_yaw_deg']:.2f} deg, "
             f"radial bias {m['radial_bias_mm']:+.2f} mm")
