@@ -105,6 +105,26 @@ def test_baseline_v2_fits_only_the_first_n_train_images(data, tmp_path):
     assert K_FIT_IMAGES == tracked("cv_v2")[0]["k_fit_images"] == 12000
 
 
+def test_rescore_runs_updates_scoring_fields_only(data, tmp_path):
+    # a run scored by an older pose_metrics (no within_5mm, another radial bias) is brought
+    # up to date from its own preds_val.npy; every other field stays; a run whose
+    # predictions no longer give its tracked figures is refused, not silently re-scored
+    run_d = tmp_path / "runs" / "cv_sat_hard"
+    run("baseline_cv.py", "--regime", "hard", "--method", "sat", "--data", data,
+        "--out", run_d, "--no-progress")
+    fresh = json.loads((run_d / "metrics.json").read_text())
+    old = {k: v for k, v in fresh.items() if k != "within_5mm"}
+    old.update(radial_bias_mm=99.0, latency_ms=123.0)
+    (run_d / "metrics.json").write_text(json.dumps(old))
+    run("rescore_runs.py", "--runs", tmp_path / "runs", "--data", data)
+    new = json.loads((run_d / "metrics.json").read_text())
+    assert list(new) == list(fresh)                     # within_5mm back after detect_rate
+    assert new == {**fresh, "latency_ms": 123.0}
+    (run_d / "metrics.json").write_text(json.dumps({**old, "median_xy_mm": 1.0}))
+    r = run("rescore_runs.py", "--runs", tmp_path / "runs", "--data", data, check=False)
+    assert r.returncode == 2 and "median_xy_mm re-scores to" in r.stderr
+
+
 def test_view_dataset_smoke(data, tmp_path):
     out = tmp_path / "labels.png"
     run("view_dataset.py", "--regime", "hard", "--data", data, "--out", out, "--n", 4)
