@@ -1,19 +1,32 @@
 """Re-check the tracked results (verify.sh tiers 2 and 3) against freshly computed ones.
 
-Tier 2, classical: every tracked runs/{cv,v2,v3}_*/metrics.json is recomputed by running
-its script again on the current data/ into a temporary folder, and each accuracy figure
-must match the tracked one within the tolerance below (the detection count exactly).
-Tier 3, learned: every tracked runs/<regime>_<head>/final.pt is re-scored on val through
-PyTorch (against metrics.json) and its model.onnx through ONNX Runtime (against
-onnx_report.json); then predict.py is run on the hard val split saved as PNG files and must
-reproduce the same figures. Latency is printed beside the tracked figure but not asserted: on a
-shared 2-core machine it is a measurement, not a reproducible claim.
+Both tiers first check the claims themselves against methods.py: every directory under
+runs/ must be claimed by a registered (method, regime) pair or by a variant that
+ablation.tracked_runs() declares, and every registered pair and declared variant must have
+a complete run whose metrics.json names the same method and regime. A gap either way is a
+failure line, never a skip.
 
-Reads  runs/*/metrics.json, runs/*/onnx_report.json, runs/*/final.pt, runs/*/model.onnx, data/
+Tier 2, classical: every registered classical run is made again by its registry command
+(methods.py `script`) on the current data/ into a temporary folder, and each accuracy figure
+must match the tracked one within the tolerance below (the detection count exactly). The
+two analyses are recomputed the same way, in full (~15 s each): out/half_pixel_check.json
+(half_pixel_check.py) and out/v3_residuals.json (v3_residuals.py, all 400 supersampled
+poses); every figure in them is compared, timings and versions excepted.
+Tier 3, learned: every registered network run and every declared variant is re-scored on
+val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
+against onnx_report.json), with max |torch - onnx| <= 1e-4 over the val outputs; then
+predict.py, run on the val split of its default ONNX model saved as PNG files, must give
+one record per file and reproduce the same figures. Latency is printed beside the tracked
+figure but not asserted: on a shared 2-core machine it is a measurement, not a
+reproducible claim.
+
+Reads  methods.py, ablation.py (when present), runs/*/{metrics.json,onnx_report.json,
+       final.pt,model.onnx}, out/half_pixel_check.json, out/v3_residuals.json, data/
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
-    python check_claims.py --tier 2      # ~1 min
-    python check_claims.py --tier 3      # ~30 s
+    python check_claims.py --tier 2      # ~1.5 min
+    python check_claims.py --tier 3      # ~1 min per 10 checkpoints
+    python check_claims.py --tier 2 --methods cv_sat --regimes hard --skip-analyses
 """
 import argparse
 import json
@@ -25,8 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from common import (RUNS_DIR, UserError, labels_to_pose, load_split, ort_outputs, ort_session,
-                    outputs_to_pose, pose_metrics, run_main)
+import methods as registry
+from common import (OUT_DIR, REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split,
+                    ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main)
+
+ROOT = Path(__file__).resolve().parent
 
 # Rendering, the detector and the nets are deterministic on one machine kind, so a fresh run
 # normally reproduces the tracked figures exactly; the slack only covers another llvmpipe or
@@ -39,23 +55,22 @@ TOL_REL = 0.05
 TOL_FLOOR = 0.002
 TOL_DETECTED = 0          # the detection count must be identical
 TOL_K = 1e-3              # v2's fitted radial scale
+TOL_TORCH_ONNX = 1e-4     # max abs difference of the raw outputs over val
+# analysis JSON leaves that are measurements of the machine, not claims about the method
+ANALYSIS_SKIP = {"runtime_s", "env"}
+ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", ["--no-progress"]),
+            ("v3_residuals.py", "v3_residuals.json", ["--no-progress"]))
 
 
 def tolerance(key, tracked_value):
     return max(TOL_FLOOR, min(TOL_ABS[key], TOL_REL * abs(tracked_value)))
 
 
-SCRIPTS = {"cv_red": ["baseline_cv.py", "--method", "red"],
-           "cv_sat": ["baseline_cv.py", "--method", "sat"],
-           "cv_v2": ["baseline_v2.py", "--method", "sat"],
-           "cv_v3": ["baseline_v3.py"]}
-
-
 def compare(name, tracked, fresh):
     """Lines describing every mismatch between a tracked and a fresh metrics dict."""
     bad = []
     if tracked.get("n") != fresh["n"]:
-        return [f"{name}: scored {fresh['n']} val images, tracked {tracked['n']} "
+        return [f"{name}: scored {fresh['n']} val images, tracked {tracked.get('n')} "
                 f"(regenerate data/ with the README's gen_dataset.py defaults)"]
     if abs(tracked["n_detected"] - fresh["n_detected"]) > TOL_DETECTED:
         bad.append(f"{name}: detected {fresh['n_detected']}, tracked {tracked['n_detected']}")
@@ -67,6 +82,40 @@ def compare(name, tracked, fresh):
     return bad
 
 
+def compare_tree(name, tracked, fresh):
+    """Every mismatch between a tracked analysis JSON and a fresh one: metric keys within
+    TOL_ABS / TOL_REL, k within TOL_K, counts and labels exactly, any other float within
+    TOL_REL; a key present in one and not the other is a mismatch too."""
+    if isinstance(tracked, dict) and isinstance(fresh, dict):
+        bad = []
+        for k in sorted(set(tracked) | set(fresh)):
+            if k in ANALYSIS_SKIP:
+                continue
+            if k not in tracked or k not in fresh:
+                bad.append(f"{name}.{k}: only in the {'tracked' if k in tracked else 'fresh'} file")
+            else:
+                bad += compare_tree(f"{name}.{k}", tracked[k], fresh[k])
+        return bad
+    if isinstance(tracked, list) and isinstance(fresh, list):
+        if len(tracked) != len(fresh):
+            return [f"{name}: {len(fresh)} entries, tracked {len(tracked)}"]
+        return [b for i, (a, f) in enumerate(zip(tracked, fresh))
+                for b in compare_tree(f"{name}[{i}]", a, f)]
+    key = name.rsplit(".", 1)[-1].split("[")[0]
+    if isinstance(tracked, bool) or isinstance(tracked, str) or tracked is None:
+        return [] if tracked == fresh else [f"{name}: {fresh!r}, tracked {tracked!r}"]
+    if isinstance(tracked, int) and isinstance(fresh, int):
+        return [] if tracked == fresh else [f"{name}: {fresh}, tracked {tracked}"]
+    if not isinstance(fresh, (int, float)) or isinstance(fresh, bool):
+        return [f"{name}: {fresh!r}, tracked {tracked!r}"]
+    a, b = float(tracked), float(fresh)
+    if np.isnan(a) and np.isnan(b):
+        return []
+    tol = (tolerance(key, a) if key in TOL_ABS else TOL_K if key == "k"
+           else max(TOL_FLOOR, TOL_REL * abs(a)))
+    return [] if abs(a - b) <= tol else [f"{name}: {b:.5g}, tracked {a:.5g} (tolerance {tol:.3g})"]
+
+
 def load_json(path):
     try:
         return json.loads(Path(path).read_text())
@@ -74,25 +123,66 @@ def load_json(path):
         raise UserError(f"cannot read {path}: {e}")
 
 
-def tier2(runs, data):
-    failures, checked = [], 0
-    for mpath in sorted(runs.glob("*/metrics.json")):
-        tracked = load_json(mpath)
-        if tracked.get("method") not in SCRIPTS:
+def _last_line(text):
+    return (text.strip().splitlines() or ["?"])[-1]
+
+
+# --- the claims: registry <-> runs/ -----------------------------------------------------------
+def expected_runs(methods=None, regimes=None):
+    """[(Method, regime, tag)] that must have a tracked run: the registered pairs, then the
+    variants ablation.tracked_runs() declares, optionally restricted to some method ids and
+    regimes (a restriction narrows what is required, never what counts as claimed)."""
+    out = [(m, r, None) for m, r in registry.registered_runs(methods, regimes)]
+    out += [(registry.METHODS[mid], r, tag) for mid, r, tag in registry.variant_runs()
+            if (methods is None or mid in methods) and (regimes is None or r in regimes)]
+    return out
+
+
+def claim_failures(runs, expected):
+    """One line per directory no entry claims and per expected run that is missing,
+    incomplete or names another method or regime in its metrics.json."""
+    bad = [f"runs/{name}: no methods.py entry or ablation.tracked_runs() variant claims it "
+           f"(register the method, declare the variant, or remove the directory)"
+           for name in registry.unclaimed_dirs(runs)]
+    for m, regime, tag in expected:
+        d = m.run_dir(regime, tag, runs)
+        mp = d / "metrics.json"
+        how = " ".join(m.command(regime) + (["--tag", tag] if tag else []))
+        if not d.is_dir():
+            bad.append(f"{d.name}: registered ({m.id} on {regime}{f', tag {tag}' if tag else ''})"
+                       f" but runs/{d.name}/ does not exist: make it with `{how}`")
             continue
-        name = mpath.parent.name
-        _, _, meta = load_split(tracked["regime"], "val", data)   # one line if data/ is missing
+        if not mp.exists():
+            bad.append(f"{d.name}: run incomplete (no metrics.json): rerun `{how}`")
+            continue
+        got = load_json(mp)
+        if (got.get("method"), got.get("regime")) != (m.id, regime):
+            bad.append(f"{d.name}: metrics.json says method {got.get('method')!r} on "
+                       f"{got.get('regime')!r}, the directory is claimed for {m.id!r} on {regime!r}")
+    return bad
+
+
+# --- tier 2 ------------------------------------------------------------------------------------
+def tier2(runs, data, expected):
+    failures, checked = [], 0
+    for m, regime, tag in expected:
+        if m.kind != "classical":
+            continue
+        d = m.run_dir(regime, tag, runs)
+        if not (d / "metrics.json").exists():
+            continue                    # already a claim failure; nothing to compare with
+        name, tracked = d.name, load_json(d / "metrics.json")
+        _, _, meta = load_split(regime, "val", data)   # one line if data/ is missing
         if meta.get("seed") != tracked.get("data_seed"):
-            failures.append(f"{name}: data/{tracked['regime']} was generated with seed "
+            failures.append(f"{name}: data/{regime} was generated with seed "
                             f"{meta.get('seed')}, the tracked run with {tracked.get('data_seed')}")
             continue
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, *SCRIPTS[tracked["method"]], "--regime", tracked["regime"],
-                   "--out", tmp, "--no-progress"] + (["--data", str(data)] if data else [])
-            r = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent)
+            cmd = [sys.executable, *m.command(regime)[1:], "--out", tmp, "--no-progress"] + \
+                  (["--data", str(data)] if data else [])
+            r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
             if r.returncode != 0:
-                failures.append(f"{name}: {' '.join(cmd[1:3])} failed: "
-                                f"{(r.stderr.strip().splitlines() or ['?'])[-1]}")
+                failures.append(f"{name}: {' '.join(cmd[1:])} failed: {_last_line(r.stderr)}")
                 continue
             fresh = load_json(Path(tmp) / "metrics.json")
         bad = compare(name, tracked, fresh)
@@ -106,59 +196,97 @@ def tier2(runs, data):
     return checked, failures
 
 
-def tier3(runs, data, threads):
+def analyses_check(data, out_dir=OUT_DIR):
+    """Recompute each analysis into a temporary folder and compare it with out/<file>."""
+    failures = []
+    for script, fname, extra in ANALYSES:
+        tracked_path = Path(out_dir) / fname
+        if not tracked_path.exists():
+            failures.append(f"{fname}: tracked analysis missing: run `python {script}`")
+            continue
+        tracked = load_json(tracked_path)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / (fname if script == "half_pixel_check.py"
+                               else fname.replace(".json", ".png"))
+            cmd = [sys.executable, script, "--out", str(out), *extra] + \
+                  (["--data", str(data)] if data else [])
+            r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+            if r.returncode != 0:
+                failures.append(f"{fname}: {' '.join(cmd[1:])} failed: {_last_line(r.stderr)}")
+                continue
+            fresh = load_json(out.with_suffix(".json"))
+        bad = compare_tree(fname, tracked, fresh)
+        print(f"  {'FAIL' if bad else 'ok  '} {fname:24s} recomputed, {len(bad)} figure(s) off")
+        failures += bad
+    return failures
+
+
+# --- tier 3 ------------------------------------------------------------------------------------
+def tier3(runs, data, threads, expected):
     import torch
-    from model import load_checkpoint
-    from train import predict_outputs
+    from model import load_checkpoint, predict_outputs
     torch.set_num_threads(threads)
     failures, checked = [], 0
-    for ck in sorted(runs.glob("*/final.pt")):
-        run = ck.parent
+    for m, regime, tag in expected:
+        if m.kind != "network":
+            continue
+        run = m.run_dir(regime, tag, runs)
+        ck = run / "final.pt"
+        if not (run / "metrics.json").exists():
+            continue                    # already a claim failure
+        make = " ".join(m.command(regime) + (["--tag", tag] if tag else []))
+        if not ck.exists():
+            failures.append(f"{run.name}: final.pt missing: retrain with `{make}`")
+            continue
         tracked = load_json(run / "metrics.json")
-        images, labels, _ = load_split(tracked["regime"], "val", data)
+        images, labels, _ = load_split(regime, "val", data)
         true = labels_to_pose(labels)
         model, _ = load_checkpoint(ck)
         t_out = predict_outputs(model, images)
         fresh = pose_metrics(outputs_to_pose(t_out), true)
         bad = compare(f"{run.name} (torch)", tracked, fresh)
         rep_path = run / "onnx_report.json"
+        export = " ".join(m.export_command(regime) + (["--tag", tag] if tag else []))
         if not rep_path.exists() or not (run / "model.onnx").exists():
-            bad.append(f"{run.name}: model.onnx / onnx_report.json missing "
-                       f"(python export_onnx.py --regime {tracked.get('regime')} "
-                       f"--head {tracked.get('head')})")
+            bad.append(f"{run.name}: model.onnx / onnx_report.json missing: export it with "
+                       f"`{export}`")
         else:
             rep = load_json(rep_path)
-            o_out = ort_outputs(ort_session(run / "model.onnx", threads), images)
+            o_out = ort_outputs(ort_session(run / "model.onnx", threads, export), images)
             o_fresh = pose_metrics(outputs_to_pose(o_out), true)
             bad += compare(f"{run.name} (onnx)", rep.get("onnx_metrics", {}), o_fresh)
             diff = float(np.abs(t_out - o_out).max())
-            if diff > 1e-4:
-                bad.append(f"{run.name}: max |torch - onnx| = {diff:.2e} over val (> 1e-4)")
+            if not diff <= TOL_TORCH_ONNX:
+                bad.append(f"{run.name}: max |torch - onnx| = {diff:.2e} over val "
+                           f"(> {TOL_TORCH_ONNX:g})")
         checked += 1
-        print(f"  {'FAIL' if bad else 'ok  '} {run.name:16s} median xy {fresh['median_xy_mm']:.2f} mm "
-              f"(tracked {tracked['median_xy_mm']:.2f}), p95 {fresh['p95_xy_mm']:.2f} "
-              f"(tracked {tracked['p95_xy_mm']:.2f}), torch and onnx")
+        print(f"  {'FAIL' if bad else 'ok  '} {run.name:28s} median xy "
+              f"{fresh['median_xy_mm']:.2f} mm (tracked {tracked['median_xy_mm']:.2f}), p95 "
+              f"{fresh['p95_xy_mm']:.2f} (tracked {tracked['p95_xy_mm']:.2f}), torch and onnx")
         failures += bad
     return checked, failures
 
 
-def predict_folder_check(runs, data, threads, run_name="cnn_softargmax_hard"):
-    """predict.py, the user's entry point, run on the val split written out as PNG files,
-    must reproduce the tracked ONNX metrics (its records round x, y to 1 um, yaw to 1e-3 deg)."""
+def predict_folder_check(runs, data, threads, name="onnx"):
+    """predict.py, the user's entry point, run on its default model's val split written out
+    as PNG files, must return one record per file and reproduce the tracked ONNX metrics
+    (its records round x, y to 1 um, yaw to 1e-3 deg)."""
     from PIL import Image
-    rep_path = runs / run_name / "onnx_report.json"
+    model = registry.model_path(name, runs_dir=runs)
+    rep_path = model.parent / "onnx_report.json"
     if not rep_path.exists():
-        return [f"{run_name}: onnx_report.json missing, cannot check predict.py"]
+        return [f"{model.parent.name}: onnx_report.json missing, cannot check predict.py: "
+                f"`{registry.make_command(name)}`"]
     rep = load_json(rep_path)
     images, labels, _ = load_split(rep["regime"], "val", data)
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(len(images)):
             Image.fromarray(np.asarray(images[i])).save(Path(tmp) / f"{i:05d}.png")
-        cmd = [sys.executable, "predict.py", tmp, "--method", "onnx", "--model",
-               str(runs / run_name / "model.onnx"), "--threads", str(threads), "--no-progress"]
-        r = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent)
+        cmd = [sys.executable, "predict.py", tmp, "--method", name, "--model", str(model),
+               "--threads", str(threads), "--no-progress"]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if r.returncode != 0:
-        return [f"predict.py failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}"]
+        return [f"predict.py failed: {_last_line(r.stderr)}"]
     recs = [json.loads(line) for line in r.stdout.splitlines()]
     if len(recs) != len(labels):
         return [f"predict.py returned {len(recs)} records for {len(labels)} val PNGs"]
@@ -176,16 +304,42 @@ def main(argv=None):
     ap.add_argument("--tier", type=int, required=True, choices=(2, 3))
     ap.add_argument("--runs", type=Path, default=RUNS_DIR)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--out-dir", type=Path, default=OUT_DIR,
+                    help="where the tracked analyses live (default out/)")
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--methods", nargs="+", default=None, metavar="ID",
+                    help="require only these registered methods' runs (default: all)")
+    ap.add_argument("--regimes", nargs="+", default=None, choices=REGIMES,
+                    help="require only runs on these regimes (default: all)")
+    ap.add_argument("--skip-analyses", action="store_true",
+                    help="tier 2: do not recompute out/*.json (said in the output)")
+    ap.add_argument("--skip-predict", action="store_true",
+                    help="tier 3: do not run the predict.py folder check (said in the output)")
     args = ap.parse_args(argv)
+    expected = expected_runs(args.methods, args.regimes)
+    failures = claim_failures(args.runs, expected)
+    kind = "classical" if args.tier == 2 else "network"
+    n_claims = sum(m.kind == kind for m, _, _ in expected)
+    print(f"  {'FAIL' if failures else 'ok  '} claims: {len(expected)} runs required "
+          f"({n_claims} {kind}) against the directories under {args.runs}/, "
+          f"{len(failures)} problem(s)")
+    if n_claims == 0:
+        raise UserError(f"no {kind} runs registered for tier {args.tier} "
+                        f"(methods {args.methods or 'all'}, regimes {args.regimes or 'all'})")
     if args.tier == 2:
-        checked, failures = tier2(args.runs, args.data)
+        checked, bad = tier2(args.runs, args.data, expected)
+        failures += bad
+        if args.skip_analyses:
+            print("  SKIPPED analyses (--skip-analyses): out/*.json not recomputed")
+        else:
+            failures += analyses_check(args.data, args.out_dir)
     else:
-        checked, failures = tier3(args.runs, args.data, args.threads)
-        if checked:
+        checked, bad = tier3(args.runs, args.data, args.threads, expected)
+        failures += bad
+        if args.skip_predict:
+            print("  SKIPPED predict.py folder check (--skip-predict)")
+        else:
             failures += predict_folder_check(args.runs, args.data, args.threads)
-    if checked == 0:
-        raise UserError(f"no tracked runs for tier {args.tier} under {args.runs}")
     for f in failures:
         print(f"MISMATCH {f}")
     print(f"tier {args.tier}: {checked} runs checked, {len(failures)} mismatches")

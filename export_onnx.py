@@ -1,4 +1,4 @@
-"""Step 5: export a trained run to ONNX and prove the export three ways.
+"""Export a trained run to ONNX and prove the export three ways.
 
 A file on disk is not the finish line: a graph can be numerically close and still have a
 permuted output order, a dropped normalisation or a wrong layout. So the export is checked
@@ -13,10 +13,12 @@ The graph's interface: input `images` float32 (B, 3, 128, 128) raw pixel values 
 (scaling is inside the graph), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
 sin 4yaw, cos 4yaw; B is dynamic.
 
-Reads  runs/cnn_<head>_<regime>/final.pt, data/<regime>/val_*.npy
-Writes runs/cnn_<head>_<regime>/model.onnx, runs/cnn_<head>_<regime>/onnx_report.json
+Reads  <run>/final.pt, data/<regime>/val_*.npy
+Writes <run>/model.onnx, <run>/onnx_report.json
+       <run> = common.run_dir(cnn_<head>, regime, tag) = runs/cnn_<head>_<regime>[_<tag>]
 
-    python export_onnx.py --regime hard --head softargmax     # ~10-30 s
+    python export_onnx.py --regime hard --head softargmax            # ~10-30 s
+    python export_onnx.py --regime hard --head softargmax --tag s1   # a seed / ablation run
 """
 import argparse
 import os
@@ -97,12 +99,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--head", required=True, choices=HEADS)
-    ap.add_argument("--run", type=Path, default=None, help="run dir (default runs/cnn_<head>_<regime>)")
+    ap.add_argument("--tag", default="", help="run tag: the default run dir is "
+                    "common.run_dir(cnn_<head>, regime, tag), e.g. runs/cnn_softargmax_hard_s1")
+    ap.add_argument("--run", type=Path, default=None,
+                    help="run dir (default runs/cnn_<head>_<regime>[_<tag>])")
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--repeats", type=int, default=1000, help="timed batch-1 calls per setting")
     args = ap.parse_args(argv)
     from tqdm import tqdm
-    run = args.run or run_dir(f"cnn_{args.head}", args.regime)
+    run = args.run or run_dir(f"cnn_{args.head}", args.regime, args.tag or None)
     model, ck = load_checkpoint(run / "final.pt")
     if ck["head"] != args.head:
         raise UserError(f"{run}/final.pt holds a {ck['head']!r} head, not {args.head!r}")

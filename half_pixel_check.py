@@ -5,12 +5,15 @@ pixel-index coordinates OpenCV's moments use, the optical axis sits at (W - 1) /
 not W / 2 = 64. Writing 64 shifts every classical estimate by half a pixel in u and in v,
 0.71 px = 1.92 mm diagonally -- a constant offset that no radial scale can remove. This
 script runs the v1 `sat` detector once and scores it, and v2 (radial scale refitted on
-train), under both conventions, so the size of that error is measured, not argued.
+train), under both conventions, so the size of that error is measured, not argued. k is
+fitted on the first baseline_v2.K_FIT_IMAGES train images, as baseline_v2.py fits it, so
+the correct-convention v2 rows equal the tracked runs/cv_v2_<regime> figures. verify.sh
+(tier 2, check_claims.py) recomputes this file and compares every figure in it.
 
-Reads  data/<regime>/{train,val}_*.npy
+Reads  data/{easy,hard}/{train,val}_*.npy
 Writes out/half_pixel_check.json
 
-    python half_pixel_check.py          # both regimes, ~15 s
+    python half_pixel_check.py          # easy and hard, ~15 s
 """
 import argparse
 from pathlib import Path
@@ -18,10 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from baseline_cv import detect_poses
-from baseline_v2 import apply_radial_scale, fit_radial_scale
-from common import (IMG, OUT_DIR, REGIMES, labels_to_pose, load_split, pose_metrics,
+from baseline_v2 import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
+from common import (IMG, OUT_DIR, labels_to_pose, load_split, pose_metrics,
                     principal_point, px_per_m,
                     run_main, summary_line, world_to_pixel, write_json_atomic)
+
+
+# the regimes the seed published a calibrated-baseline figure for, which this check answers
+REGIMES_CHECKED = ("easy", "hard")
 
 
 def poses_with_centre(uv, yaw, centre, size=IMG):
@@ -33,13 +40,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=OUT_DIR / "half_pixel_check.json")
+    ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     result = {}
-    for regime in REGIMES:
+    for regime in REGIMES_CHECKED:
         split = {}
         for name in ("train", "val"):
             images, labels, _ = load_split(regime, name, args.data)
-            pred, _ = detect_poses(images, "sat", desc=f"{regime}/{name}")
+            if name == "train":          # k is fitted on the images baseline_v2 fits it on
+                images, labels = images[:K_FIT_IMAGES], labels[:K_FIT_IMAGES]
+            pred, _ = detect_poses(images, "sat", not args.no_progress, f"{regime}/{name}")
             uv = np.stack(world_to_pixel(pred[:, 0], pred[:, 1]), axis=1)   # back to pixels
             split[name] = (pred[:, 2], uv, labels_to_pose(labels))
         # the only difference between the two: where the optical axis is taken to be

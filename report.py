@@ -1,111 +1,93 @@
-"""Step 6: the report -- one results table and two figures, generated from the run dirs.
+"""The results table and the README contract, generated from the tracked run dirs.
 
 Nothing here measures anything: every number comes from a run dir written by an earlier
-step, so the table cannot drift from the runs it describes.
+step, so the table cannot drift from the runs it describes. The figures are drawn by
+plot_results.py; this file never imports matplotlib, so the README drift test stays cheap.
 
-  * the results table: one row per run, in a fixed reading order (classical baselines from
-    the weakest prior up, then the networks, then each exported network again through ONNX
-    Runtime at 1 thread and at all cores), plus a footnote naming the machine and defining
-    latency. `results_table(runs_dir)` returns exactly the block that `--readme` places
-    between the `<!-- results:begin -->` and `<!-- results:end -->` markers of README.md;
-    test_report.py checks that the README copy still equals the one generated from runs/.
-  * error CDFs on hard val: xy error (mm) and folded yaw error (deg), one curve per method.
-    An undetected image counts as infinite error, so a curve stops at its detection rate.
-  * the worst cases on hard val: per method the 8 val images with the largest xy error
-    (undetected images first), true pose in green, predicted pose in magenta.
+  * the results table: one row per registered (method, regime) run (methods.py, in
+    registry order, regimes in common.REGIMES order), then each exported network again
+    through ONNX Runtime at 1 thread and at all cores, plus a footnote naming the machine
+    and defining latency. `results_table(runs_dir)` returns exactly the block that
+    `--readme` places between the `<!-- results:begin -->` and `<!-- results:end -->`
+    markers of README.md; test_report.py checks that the README copy still equals the one
+    generated from runs/. Tagged variant runs (seeds, ablation rows) are not in this
+    table: ablation.py tabulates them.
+  * the README's numbers: `readme_number_problems()` lists every number in the README's
+    prose (outside the generated blocks and code) that no tracked JSON value, derived
+    figure (DERIVED) or stated constant gives when rounded as written; test_report.py
+    requires the list to be empty.
 
-Reads  runs/*/metrics.json, runs/*/preds_val.npy, runs/*/onnx_report.json (when exported),
-       data/hard/val_*.npy (figures only)
-Writes out/results.md, out/error_cdf.png, out/worst_cases.png,
-       README.md between the results markers (only with --readme)
+Reads  methods.py, runs/*/metrics.json, runs/*/onnx_report.json (when exported),
+       out/*.json and README.md (the number check)
+Writes out/results.md, and README.md between the results markers (only with --readme).
 Every file is written to a temporary name and renamed.
 
-    python report.py              # ~3 s
+    python report.py              # < 1 s
     python report.py --readme     # also refresh the table in README.md
+    python report.py --check-numbers   # list README numbers that no tracked file backs
 """
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from common import (DATA_DIR, IMG, OUT_DIR, ROOT, RUNS_DIR, YAW_PERIOD, UserError,
-                    fold_yaw, labels_to_pose, load_split, pose_errors, pose_metrics, px_per_m,
-                    run_main, save_figure_atomic, world_to_pixel, write_text_atomic)
+import methods as registry
+from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
 
 README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
-FIG_REGIME = "hard"
-N_WORST = 8
-
-# Table order: (method, regime, label). Known runs appear in this order; any other run is
-# appended after them under its method name, so a new experiment is never silently dropped.
-ROWS = [
-    ("cv_red", "hard", "OpenCV fixed red hue"),
-    ("cv_red", "easy", "OpenCV fixed red hue"),
-    ("cv_sat", "easy", "OpenCV saturation"),
-    ("cv_sat", "hard", "OpenCV saturation"),
-    ("cv_v2", "easy", "v2 · OpenCV + 1 calibrated scalar"),
-    ("cv_v2", "hard", "v2 · OpenCV + 1 calibrated scalar"),
-    ("cv_v3", "easy", "v3 · OpenCV + exact silhouette model, 0 learned params"),
-    ("cv_v3", "hard", "v3 · OpenCV + exact silhouette model, 0 learned params"),
-    ("cnn_flat", "hard", "CNN flatten head"),
-    ("cnn_softargmax", "easy", "CNN soft-argmax head"),
-    ("cnn_softargmax", "hard", "CNN soft-argmax head"),
-]
-SHORT = {"cv_red": "OpenCV red hue", "cv_sat": "OpenCV saturation", "cv_v2": "v2 (+1 scalar)",
-         "cv_v3": "v3 (silhouette model)", "cnn_flat": "CNN flatten",
-         "cnn_softargmax": "CNN soft-argmax"}
-HEADER = ["Method", "Params", "Regime", "Detect", "Median xy (mm)", "p95 xy (mm)",
+HEADER = ["Method", "Params", "Regime", "Detect", "Within 5 mm", "Median xy (mm)", "p95 xy (mm)",
           "Median yaw (°)", "p95 yaw (°)", "Radial bias (mm)", "Latency (ms)"]
 METRIC_KEYS = ("n", "n_detected", "detect_rate", "median_xy_mm", "p95_xy_mm",
                "median_yaw_deg", "p95_yaw_deg", "radial_bias_mm")
 
 
 # --- loading ---------------------------------------------------------------------------------
-def load_runs(runs_dir):
-    """Every run dir holding a metrics.json -> list of dicts (name, dir, metrics, onnx),
-    in table order: the ROWS order first, then unknown (method, regime) pairs by name."""
+def _read_run(d, m, regime):
+    p = d / "metrics.json"
+    try:
+        metrics = json.loads(p.read_text())
+        onnx_p = d / "onnx_report.json"
+        onnx = json.loads(onnx_p.read_text()) if onnx_p.exists() else None
+    except (OSError, ValueError) as e:
+        raise UserError(f"cannot read {d}/ ({e}): rerun the step that wrote it")
+    if onnx is not None and not ({"onnx_metrics", "latency"} <= set(onnx)
+                                 and "cores" in onnx["latency"]):
+        raise UserError(f"{onnx_p} is incomplete: rerun `{' '.join(m.export_command(regime))}`")
+    missing = [k for k in ("method", "regime", *METRIC_KEYS) if k not in metrics]
+    if missing:
+        raise UserError(f"{p} lacks {', '.join(missing)}: rerun `{' '.join(m.command(regime))}`")
+    if (metrics["method"], metrics["regime"]) != (m.id, regime):
+        raise UserError(f"{p} says method {metrics['method']!r} on {metrics['regime']!r}, but "
+                        f"methods.py gives that directory to {m.id!r} on {regime!r}")
+    return {"name": d.name, "dir": d, "m": metrics, "onnx": onnx, "method": m}
+
+
+def load_runs(runs_dir, warn=True):
+    """The registered runs under runs_dir that exist -> list of dicts (name, dir, m = its
+    metrics, onnx = its onnx_report or None, method = its methods.Method), in table order.
+    A registered run that is missing, and a directory nobody claims, are named on stderr
+    (check_claims.py fails on both); no registered run at all is a UserError."""
     runs_dir = Path(runs_dir)
-    paths = sorted(runs_dir.glob("*/metrics.json"))
-    if not paths:
-        raise UserError(f"no runs under {runs_dir}/ (no */metrics.json): run a baseline first, "
-                        f"e.g. `python baseline_cv.py --regime hard --method sat`")
     runs = []
-    for p in paths:
-        try:
-            m = json.loads(p.read_text())
-            onnx_p = p.parent / "onnx_report.json"
-            onnx = json.loads(onnx_p.read_text()) if onnx_p.exists() else None
-        except (OSError, ValueError) as e:
-            raise UserError(f"cannot read {p.parent}/ ({e}): rerun the step that wrote it")
-        if onnx is not None and not ({"onnx_metrics", "latency"} <= set(onnx)
-                                     and "cores" in onnx["latency"]):
-            raise UserError(f"{onnx_p} is incomplete: rerun `python export_onnx.py "
-                            f"--regime {m.get('regime')} --head {m.get('head')}`")
-        missing = [k for k in ("method", "regime", *METRIC_KEYS) if k not in m]
-        if missing:
-            raise UserError(f"{p} lacks {', '.join(missing)}: rerun the step that wrote it")
-        runs.append({"name": p.parent.name, "dir": p.parent, "m": m, "onnx": onnx})
-    order = {(meth, reg): i for i, (meth, reg, _) in enumerate(ROWS)}
-    runs.sort(key=lambda r: (order.get((r["m"]["method"], r["m"]["regime"]), len(ROWS)),
-                             r["m"]["method"], r["m"]["regime"], r["name"]))
+    for m, regime in registry.registered_runs():
+        d = m.run_dir(regime, runs_dir=runs_dir)
+        if (d / "metrics.json").exists():
+            runs.append(_read_run(d, m, regime))
+        elif warn:
+            print(f"warning: no run {d.name} in the table (no {d}/metrics.json): make it with "
+                  f"`{' '.join(m.command(regime))}`", file=sys.stderr)
+    if warn:
+        for name in registry.unclaimed_dirs(runs_dir):
+            print(f"warning: {runs_dir}/{name} is claimed by no methods.py entry or ablation "
+                  f"variant; it is not in the table", file=sys.stderr)
+    if not runs:
+        raise UserError(f"no registered runs under {runs_dir}/ (no <method>_<regime>/"
+                        f"metrics.json): run a baseline first, e.g. "
+                        f"`python baseline_cv.py --regime hard --method sat`")
     return runs
-
-
-def run_label(run, runs):
-    """Method cell: the fixed label; the run dir name is added when two runs share a
-    (method, regime) or the method is not one the table knows."""
-    m = run["m"]
-    labels = {(meth, reg): lab for meth, reg, lab in ROWS}
-    key = (m["method"], m["regime"])
-    label = labels.get(key, m["method"])
-    dupes = sum((r["m"]["method"], r["m"]["regime"]) == key for r in runs)
-    if key not in labels or dupes > 1:
-        label += f" (`{run['name']}`)"
-    return label
 
 
 # --- formatting ------------------------------------------------------------------------------
@@ -132,6 +114,14 @@ def fmt_detect(m):
     return f"{100.0 * m['n_detected'] / m['n']:.1f} %" if m["n"] else "–"
 
 
+def fmt_within(m):
+    """Fraction of ALL images detected and within 5 mm (pose_metrics' within_5mm): beside
+    Detect it shows an answer about the wrong object. Two decimals, so that one miss in
+    2 000 (0.05 %) does not round to 100 %. A run scored before it existed: –."""
+    v = m.get("within_5mm")
+    return "–" if _bad(v) else f"{100.0 * v:.2f} %"
+
+
 def fmt_latency(v):
     if _bad(v):
         return "–"
@@ -139,21 +129,18 @@ def fmt_latency(v):
 
 
 def _row(label, params, regime, m, latency):
-    return [label, fmt_params(params), regime, fmt_detect(m), fmt_num(m["median_xy_mm"]),
+    return [label, fmt_params(params), regime, fmt_detect(m), fmt_within(m),
+            fmt_num(m["median_xy_mm"]),
             fmt_num(m["p95_xy_mm"]), fmt_num(m["median_yaw_deg"]), fmt_num(m["p95_yaw_deg"]),
             fmt_signed(m["radial_bias_mm"]), fmt_latency(latency)]
-
-
-def is_cnn(m):
-    return str(m["method"]).startswith("cnn_")
 
 
 def table_rows(runs):
     """The table body as lists of cells (PyTorch / classical rows, then the ONNX rows)."""
     rows, onnx_rows = [], []
     for r in runs:
-        m, label = r["m"], run_label(r, runs)
-        if not is_cnn(m):
+        m, label = r["m"], r["method"].label
+        if r["method"].kind != "network":
             rows.append(_row(label, m.get("params"), m["regime"], m, m.get("latency_ms")))
             continue
         lat = (r["onnx"] or {}).get("latency", {})
@@ -184,12 +171,13 @@ def footnote(runs):
     machines = _machines(runs)
     ns = sorted({(r["m"]["regime"], r["m"]["n"]) for r in runs})
     n_txt = ", ".join(f"{n} {reg}" for reg, n in ns)
-    cnn = [r for r in runs if is_cnn(r["m"])]
+    cnn = [r for r in runs if r["method"].kind == "network"]
     lines = [
         f"Val split ({n_txt} images). Accuracy columns are over "
         f"detected images only, so read them beside Detect. Yaw errors are folded (the cube "
-        f"repeats every 90°). Radial bias = mean of (predicted − true) distance from the "
-        f"optical axis; positive = outward.",
+        f"repeats every 90°). Within 5 mm = share of all images detected and within 5 mm "
+        f"of the truth. Radial bias = mean of (predicted − true) · t̂, t̂ the unit vector "
+        f"of the true position away from the optical axis; positive = outward.",
         f"Machine: {'; '.join(machines)}.",
         "Latency: classical rows = median per-image time on 1 thread (HSV mask to pose, "
         "image already in memory)",
@@ -210,9 +198,9 @@ def footnote(runs):
     return "\n".join(lines)
 
 
-def results_table(runs_dir):
-    """The markdown results block (table + footnote) for every run under runs_dir."""
-    return table_block(load_runs(runs_dir))
+def results_table(runs_dir, warn=True):
+    """The markdown results block (table + footnote) for the registered runs under runs_dir."""
+    return table_block(load_runs(runs_dir, warn))
 
 
 def table_block(runs):
@@ -256,208 +244,270 @@ def update_readme(path, block):
     return new != text
 
 
-# --- per-image errors for the figures --------------------------------------------------------
-def figure_runs(runs, data_dir, regime=FIG_REGIME):
-    """Runs of `regime` whose preds_val.npy matches the val labels -> (runs, images, true).
-    A run whose predictions do not reproduce its own metrics.json is skipped with a warning:
-    it was scored on other data and its per-image errors would be meaningless here."""
-    images, labels, meta = load_split(regime, "val", data_dir)
-    true = labels_to_pose(labels)
-    keep = []
-    for r in runs:
-        m = r["m"]
-        if m["regime"] != regime:
+# --- the README's numbers --------------------------------------------------------------------
+# Every number in the README's prose must be backed by a tracked file: it must equal, rounded
+# to the decimals it is written with, one of
+#   * a numeric leaf of the tracked JSON (runs/*/metrics.json, runs/*/onnx_report.json,
+#     out/*.json; per-epoch histories and per-bin lists left out), or 100x one (a percent);
+#   * a DERIVED figure: a named formula over those files (ratios, gaps, spreads);
+#   * a scene or projection constant from common.py (CONSTANTS, worked out on paper);
+#   * a version recorded in a run's env or pinned in requirements.txt;
+#   * a value of a SUPERSEDED file: a tracked JSON as an earlier commit held it (the
+#     "before" figures of a Corrections entry);
+# or lie inside one of README_LITERALS, the few numbers that are not measurements, each
+# with its reason (and each snippet must still be in the README, so none goes stale).
+# "N×" must be a DERIVED ratio; "N %" a percent or DERIVED. Single-digit integers written
+# without a decimal point are counts in words ("8 worst images", "2 cores", "step 3") and
+# are not checked. Not read: generated blocks (<!-- x:begin --> ... <!-- x:end -->),
+# fenced and inline code, link targets, list and step-table numbering.
+SKIP_JSON_KEYS = {"history", "val_yaw_bins", "round_medians_ms"}
+
+
+def _runs_json(runs_dir):
+    return sorted(Path(runs_dir).glob("*/metrics.json")) + \
+        sorted(Path(runs_dir).glob("*/onnx_report.json"))
+
+
+def _leaves(obj, strings, out):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if k not in SKIP_JSON_KEYS:
+                _leaves(v, strings, out)
+    elif isinstance(obj, list):
+        for v in obj:
+            _leaves(v, strings, out)
+    elif isinstance(obj, bool):
+        pass
+    elif isinstance(obj, (int, float)):
+        if math.isfinite(obj):
+            out.append(float(obj))
+    elif isinstance(obj, str):
+        strings.update(re.findall(r"\d+(?:\.\d+)+", obj))
+
+
+def tracked_json(runs_dir=RUNS_DIR, out_dir=OUT_DIR):
+    """{path relative to the repo: parsed JSON} for every tracked result file."""
+    files = _runs_json(runs_dir) + sorted(Path(out_dir).glob("*.json"))
+    out = {}
+    for p in files:
+        try:
+            out[_show(p)] = json.loads(p.read_text())
+        except (OSError, ValueError) as e:
+            raise UserError(f"cannot read {p} ({e}): rerun the step that wrote it")
+    return out
+
+
+def _metric(J, run, key, onnx=False):
+    d = J[f"runs/{run}/{'onnx_report' if onnx else 'metrics'}.json"]
+    return (d["onnx_metrics"] if onnx else d)[key]
+
+
+def _lat(J, run, key):
+    return J[f"runs/{run}/onnx_report.json"]["latency"][key]
+
+
+def _gap_closed(J, regime="hard"):
+    """% of the median-xy gap between v1 (cv_sat) and the soft-argmax net closed by v2."""
+    v1 = _metric(J, f"cv_sat_{regime}", "median_xy_mm")
+    v2 = _metric(J, f"cv_v2_{regime}", "median_xy_mm")
+    net = _metric(J, f"cnn_softargmax_{regime}", "median_xy_mm")
+    return 100.0 * (v1 - v2) / (v1 - net)
+
+
+def _ratio(J, a, b, key, onnx_a=False, onnx_b=False):
+    return _metric(J, a, key, onnx_a) / _metric(J, b, key, onnx_b)
+
+
+# name -> (formula over the tracked JSON J, what it is). Only README prose reads these.
+DERIVED = {
+    "v2 closes the v1 -> soft-argmax median gap (%), hard":
+        lambda J: _gap_closed(J, "hard"),
+    "red-hue prior misses on hard (%)":
+        lambda J: 100.0 * (1 - _metric(J, "cv_red_hard", "detect_rate")),
+    "soft-argmax / v3 median xy, hard":
+        lambda J: _ratio(J, "cnn_softargmax_hard", "cv_v3_hard", "median_xy_mm"),
+    "soft-argmax / v3 p95 xy, hard":
+        lambda J: _ratio(J, "cnn_softargmax_hard", "cv_v3_hard", "p95_xy_mm"),
+    "soft-argmax / v3 median yaw, hard":
+        lambda J: _ratio(J, "cnn_softargmax_hard", "cv_v3_hard", "median_yaw_deg"),
+    "soft-argmax / v3 p95 yaw, hard":
+        lambda J: _ratio(J, "cnn_softargmax_hard", "cv_v3_hard", "p95_yaw_deg"),
+    "flat / soft-argmax parameters":
+        lambda J: _ratio(J, "cnn_flat_hard", "cnn_softargmax_hard", "params"),
+    "flat / soft-argmax ONNX 1-thread latency, hard":
+        lambda J: _lat(J, "cnn_flat_hard", "onnx_1t_ms") / _lat(J, "cnn_softargmax_hard",
+                                                                 "onnx_1t_ms"),
+    "soft-argmax PyTorch all cores / ONNX 1 thread latency, hard":
+        lambda J: _lat(J, "cnn_softargmax_hard", f"torch_{_lat(J, 'cnn_softargmax_hard', 'cores')}t_ms")
+        / _lat(J, "cnn_softargmax_hard", "onnx_1t_ms"),
+    "widest spread of one export's timing rounds (max / min round median), any setting":
+        lambda J: max(max(r) / min(r) for m, reg in registry.registered_runs()
+                      if m.kind == "network"
+                      for r in _lat(J, m.run_dir(reg).name, "round_medians_ms").values()),
+    "network training wall time, shortest and longest (min)":
+        lambda J: [J[f"runs/{m.run_dir(r).name}/metrics.json"]["wall_time_s"] / 60
+                   for m, r in registry.registered_runs() if m.kind == "network"],
+}
+
+
+def constants():
+    """Values the README states that are definitions, not measurements: scene and projection
+    constants from common.py (worked out on paper), the methods' fixed settings and
+    check_claims.py's tolerances."""
+    import common as C
+    f, s = C.focal_px(), C.px_per_m()
+    depth = C.CAM_HEIGHT - C.CUBE_HALF
+    mm_px = 1000.0 / s
+    import baseline_cv
+    import baseline_v2
+    import check_claims as cc                     # the tolerances verify.sh applies
+    tols = [*cc.TOL_ABS.values(), cc.TOL_K, cc.TOL_TORCH_ONNX, cc.TOL_REL * 100]
+    methods_ = [baseline_cv.ANGLE_SIGMA_PX, baseline_v2.K_FIT_IMAGES]   # the methods' settings
+    return tols + methods_ + [C.CAM_HEIGHT, C.FOVY_DEG, C.FOVY_DEG / 2, C.CUBE_HALF, C.XY_RANGE, C.TABLE_HALF,
+            C.IMG, C.IMG / 2, C.principal_point(), f, s, mm_px, depth, depth - C.CUBE_HALF,
+            math.degrees(C.YAW_PERIOD), C.MIN_AREA_PX, 2 * C.CUBE_HALF,
+            math.hypot(0.5, 0.5), math.hypot(0.5, 0.5) * mm_px]
+
+
+# Tracked files as they were at an earlier commit, for the "before" side of a Corrections
+# entry: (commit, path). Their values back README numbers like the current files' do; a
+# commit that cannot be read (a shallow clone) is a problem line, never a silent pass.
+SUPERSEDED = [
+    ("5b06969", "runs/cv_red_easy/metrics.json"), ("5b06969", "runs/cv_red_hard/metrics.json"),
+    ("5b06969", "runs/cv_sat_easy/metrics.json"), ("5b06969", "runs/cv_sat_hard/metrics.json"),
+    ("5b06969", "runs/cv_v2_easy/metrics.json"), ("5b06969", "runs/cv_v2_hard/metrics.json"),
+    ("5b06969", "runs/cv_v3_easy/metrics.json"), ("5b06969", "runs/cv_v3_hard/metrics.json"),
+    ("5b06969", "runs/cnn_flat_hard/metrics.json"),
+    ("5b06969", "runs/cnn_softargmax_easy/metrics.json"),
+    ("5b06969", "runs/cnn_softargmax_hard/metrics.json"),
+]
+
+
+def superseded_json(problems):
+    """{"commit:path": parsed JSON} for SUPERSEDED; unreadable entries append a problem."""
+    import subprocess
+    out = {}
+    for commit, path in SUPERSEDED:
+        r = subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT, capture_output=True,
+                           text=True)
+        try:
+            out[f"{commit}:{path}"] = json.loads(r.stdout) if r.returncode == 0 else None
+        except ValueError:
+            out[f"{commit}:{path}"] = None
+        if out[f"{commit}:{path}"] is None:
+            problems.append(f"SUPERSEDED {commit}:{path} cannot be read from git "
+                            f"({(r.stderr.strip() or 'not JSON')[:80]}); a shallow clone?")
+    return out
+
+
+def _versions():
+    req = ROOT / "requirements.txt"
+    text = req.read_text() if req.exists() else ""
+    return set(re.findall(r"==(\d+(?:\.\d+)+)", text))
+
+
+# (README text, why its numbers are not measured here). The snippet must occur verbatim.
+README_LITERALS = [
+    ("the seed published 1.91 mm (hard) and 1.94 mm (easy)", "the seed project's published figures"),
+    ("not the 53 % the seed", "the seed project's published figure"),
+    ("not 53 %", "the seed project's published figure"),
+    ("the seed project's 2.6×", "the seed project's published figure"),
+    ("torch==2.14.0+cpu", "the seed's pin, quoted as the thing that does not hold"),
+    ("cube hue over the whole wheel (saturation 0.6–1, value 0.5–1), a near-grey table "
+     "(0.25–0.85, green and blue tinted by ×0.9–1.1), the light's position (x, y in ±0.5 m, "
+     "height 0.9–1.4 m) and its diffuse level (0.4–1.0)",
+     "the hard regime's sampling ranges: definitions (gen_dataset.py), not measurements"),
+]
+
+# a number: optional sign, digits grouped by spaces ("2 000") or dotted, an exponent, and a
+# "×" (not followed by a digit: 128×128 is a size) or "%" suffix
+_NUM = re.compile(r"(?<![\w.\-−+])([+\-−]?)(\d{1,3}(?: \d{3})+(?![\d.])|\d+(?:\.\d+)*)"
+                  r"(e[\-−]?\d+)?(?![\w])(\s?×(?!\d)|\s?%)?")
+# "~30 s", "~45 min": an approximate wall time of a step, an estimate for the reader
+_APPROX_TIME = re.compile(r"~\s?\d+(?:[–-]\d+)?\s?(?:s|min)\b")
+
+
+def _prose(text):
+    """The README with everything that is not prose blanked out (same length, so the
+    offsets of what is left still point into the original)."""
+    def blank(m):
+        return re.sub(r"[^\n]", " ", m.group(0))
+    text = re.sub(r"<!-- (\w+):begin -->.*?<!-- \1:end -->", blank, text, flags=re.S)
+    text = re.sub(r"```.*?```", blank, text, flags=re.S)
+    text = re.sub(r"`[^`\n]*`", blank, text)
+    text = re.sub(r"\]\([^)\n]*\)", blank, text)                   # link / image targets
+    text = re.sub(r"(?m)^(\s*)\d+\.(?= )", lambda m: m.group(1) + " " * (len(m.group(0))
+                                                                         - len(m.group(1))), text)
+    text = re.sub(r"(?m)^\| *[\d✓]+[a-z]? *\|", blank, text)      # step-table numbering
+    text = _APPROX_TIME.sub(blank, text)
+    return text
+
+
+def readme_numbers(text):
+    """[(token as written, offset, kind)] for every number in the README's prose; kind is
+    'x' (a ratio N×), '%' (a percent), 'v' (a dotted version) or 'n'."""
+    out = []
+    prose = _prose(text)
+    for m in _NUM.finditer(prose):
+        sign, digits, exp, suffix = m.groups()
+        suffix = (suffix or "").strip()
+        kind = {"×": "x", "%": "%"}.get(suffix, "v" if digits.count(".") > 1 else "n")
+        out.append((digits.replace(" ", "") + (exp or "").replace("−", "-"), m.start(2), kind))
+    return out
+
+
+def _written_as(token, v):
+    """Does value v, rounded the way token is written, give token?"""
+    v = abs(v)
+    if "e" in token:
+        mant, exp = token.split("e")
+        d = len(mant.split(".")[1]) if "." in mant else 0
+        return float(f"{v:.{d}e}") == float(token)
+    d = len(token.split(".")[1]) if "." in token else 0
+    return f"{v:.{d}f}" == token
+
+
+def readme_number_problems(text, runs_dir=RUNS_DIR, out_dir=OUT_DIR, literals=None):
+    """Every README prose number no tracked figure backs, as 'line N: TOKEN (context)', and
+    every literal (default README_LITERALS) that is no longer in the text."""
+    literals = README_LITERALS if literals is None else literals
+    J = tracked_json(runs_dir, out_dir)
+    leaves, strings, problems = [], set(_versions()), []
+    for obj in [*J.values(), *superseded_json(problems).values()]:
+        _leaves(obj, strings, leaves)
+    derived = []
+    for name, f in DERIVED.items():
+        try:
+            v = f(J)
+        except (KeyError, ZeroDivisionError, TypeError) as e:
+            raise UserError(f"report.DERIVED[{name!r}] cannot be computed from the tracked "
+                            f"JSON ({type(e).__name__}: {e}): fix the formula or the runs")
+        derived += v if isinstance(v, list) else [v]
+    consts = constants()
+    pools = {"x": derived, "%": derived + [100 * v for v in leaves if 0 <= v <= 1],
+             "n": leaves + derived + consts}
+    spans = []
+    for snippet, _why in literals:
+        # any run of whitespace in the snippet matches any run in the README (line breaks)
+        pat = r"\s+".join(re.escape(w) for w in snippet.split())
+        found = [(m.start(), m.end()) for m in re.finditer(pat, text)]
+        if not found:
+            problems.append(f"README_LITERALS entry no longer in the README: {snippet[:60]!r}")
+        spans += found
+    for token, at, kind in readme_numbers(text):
+        if any(a <= at < b for a, b in spans):
             continue
-        p = r["dir"] / "preds_val.npy"
-        why = None
-        if not p.exists():
-            why = "no preds_val.npy"
-        else:
-            try:
-                pred = np.load(p)
-            except (OSError, ValueError) as e:
-                raise UserError(f"cannot read {p} ({e}): rerun the step that wrote it")
-            if pred.shape != true.shape:
-                why = f"preds_val.npy is {pred.shape}, val labels are {true.shape}"
-            else:
-                chk = pose_metrics(pred, true)
-                off = [k for k in METRIC_KEYS if not _close(chk[k], m[k])]
-                if off:
-                    why = f"preds_val.npy does not reproduce metrics.json ({', '.join(off)})"
-        if why:
-            print(f"warning: {r['name']} left out of the figures: {why}", file=sys.stderr)
+        if kind == "n" and re.fullmatch(r"\d", token):
+            continue                                   # a count written as a digit
+        if kind in ("v", "n") and any(s == token or s.startswith(token + ".") for s in strings):
             continue
-        xy, yaw = pose_errors(pred, true)
-        keep.append({**r, "pred": pred, "xy": xy, "yaw": yaw})
-    if not keep:
-        raise UserError(f"no {regime} run with usable preds_val.npy under the runs dir: run "
-                        f"`python baseline_cv.py --regime {regime} --method sat`")
-    return keep, images, true
-
-
-def _close(a, b):
-    if _bad(a) and _bad(b):
-        return True
-    return not (_bad(a) or _bad(b)) and abs(a - b) <= 1e-6 * max(1.0, abs(b))
-
-
-def short_name(r, runs):
-    m = r["m"]
-    s = SHORT.get(m["method"], m["method"])
-    if sum(x["m"]["method"] == m["method"] for x in runs) > 1:
-        s += f" ({r['name']})"
-    return s
-
-
-def cdf_quantile(err, q):
-    """q-quantile of the errors with undetected (NaN) rows as +inf; inf if never reached."""
-    e = np.sort(np.where(np.isnan(err), np.inf, err))
-    k = int(math.ceil(q * len(e))) - 1
-    return float(e[max(k, 0)])
-
-
-# --- figures ---------------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def plot_cdf(fruns, path):
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(15, 7.2), layout="constrained")
-    colors = plt.get_cmap("tab10").colors
-    styles = ["-", "--", "-.", ":"]
-    # the axes start where the best method's fastest 2 % end, so v3's curve is not cut off
-    panels = [("xy", "xy error (mm)", "mm"), ("yaw", "folded yaw error (°)", "°")]
-    n = len(fruns[0]["xy"])
-    for ax, (key, xlabel, unit) in zip(axes, panels):
-        best = min(np.nanpercentile(r[key], 2) if np.isfinite(r[key]).any() else np.inf
-                   for r in fruns)
-        lo = 10 ** math.floor(math.log10(best)) if math.isfinite(best) and best > 0 else 0.01
-        hi = lo * 10
-        for i, r in enumerate(fruns):
-            err = r[key]
-            det = np.sort(err[~np.isnan(err)])
-            y = np.arange(1, len(det) + 1) / len(err)
-            x = np.maximum(det, lo / 2)                   # below the axis: enters at the edge
-            if len(x):
-                hi = max(hi, float(x.max()))
-            p50, p95 = cdf_quantile(err, 0.5), cdf_quantile(err, 0.95)
-            c = colors[i % len(colors)]
-            name = short_name(r, fruns)
-            twin = [short_name(o, fruns) for o in fruns[:i]
-                    if np.array_equal(o[key], err, equal_nan=True)]
-            q = "   ".join(f"p{int(100 * qq)} {'∞' if math.isinf(v) else f'{v:.2f}'}"
-                           for qq, v in ((0.5, p50), (0.95, p95)))
-            label = f"{name}:  {q} {unit}"
-            if len(det) < len(err):
-                label += f"  (detects {100 * len(det) / len(err):.1f} %)"
-            if twin:
-                label += f"  [identical to {twin[0]}]"
-            ax.step(np.r_[lo / 2, x], np.r_[0.0, y], where="post", color=c,
-                    ls=styles[i % len(styles)], lw=3.2 - 0.35 * (i % 4), label=label)
-            for qq, v in ((0.5, p50), (0.95, p95)):
-                if math.isfinite(v):
-                    ax.plot([max(v, lo)], [qq], "o", color=c, ms=8, mec="k", mew=0.9,
-                            zorder=5)
-            if 0 < len(det) < len(err):
-                ax.annotate(f"plateau {100 * y[-1]:.1f} %", (x[-1], y[-1]), fontsize=10,
-                            color=c, xytext=(-6, 6), textcoords="offset points", ha="right")
-        for qq in (0.5, 0.95):
-            ax.axhline(qq, color="0.35", lw=0.9, ls=(0, (4, 3)), zorder=0)
-            ax.text(1.008, qq, f"p{int(100 * qq)}", transform=ax.get_yaxis_transform(),
-                    va="center", fontsize=11, color="0.25")
-        ax.set_xscale("log")
-        ax.set_xlim(lo, hi * 1.6)
-        ax.set_ylim(0, 1.01)
-        ax.set_xlabel(xlabel + ", log scale", fontsize=12)
-        ax.set_ylabel("fraction of all val images with error ≤ x", fontsize=12)
-        ax.grid(True, which="major", alpha=0.35)
-        ax.grid(True, which="minor", alpha=0.12)
-        ax.tick_params(labelsize=11)
-        ax.legend(fontsize=10, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=1,
-                  frameon=False, handlelength=3.2)
-    fig.suptitle(f"Error CDF on {FIG_REGIME} val ({n} images). Undetected images count as "
-                 f"infinite error, so a method's curve levels off at its detection rate.\n"
-                 f"Dots and legend figures: p50 / p95 over ALL images (the table's accuracy "
-                 f"figures are over detected images only).", fontsize=12.5)
-    save_figure_atomic(fig, path, dpi=110)
-    plt.close(fig)
-
-
-def worst_indices(r, k=N_WORST):
-    """Indices of the k worst images: undetected ones first (at most half the row when the
-    method also detected some), then the largest xy errors. Returns (indices, n_undetected)."""
-    xy = r["xy"]
-    und = np.flatnonzero(np.isnan(xy))
-    det = np.flatnonzero(~np.isnan(xy))
-    det = det[np.argsort(-xy[det], kind="stable")]
-    n_und = min(len(und), k if len(det) == 0 else k // 2)
-    return np.r_[und[:n_und], det[:k - n_und]].astype(int), len(und)
-
-
-def _draw_pose(ax, xy, yaw, color, marker, size):
-    u, v = world_to_pixel(xy[0], xy[1], size)
-    tick = 1.7 * 0.03 * px_per_m(size)                  # ~1.7 cube half-edges
-    du, dv = math.cos(yaw) * tick, -math.sin(yaw) * tick  # world (cos, sin) -> image (+u, -v)
-    ax.plot([u, u + du], [v, v + dv], "-", color=color, lw=2.2, solid_capstyle="round")
-    ax.plot([u], [v], marker, color=color, ms=9, mew=2.2, mfc="none")
-
-
-def drawn_yaws(true_yaw, pred_yaw):
-    """Yaw is only known mod 90 deg: draw the truth at its folded value and the prediction at
-    the representative nearest to it, so a 0.1 deg error shows as two overlapping ticks."""
-    t = float(fold_yaw(true_yaw))
-    d = (pred_yaw - true_yaw + YAW_PERIOD / 2) % YAW_PERIOD - YAW_PERIOD / 2
-    return t, t + d
-
-
-def plot_worst(fruns, images, true, path):
-    plt = _plt()
-    rows = len(fruns)
-    tile = 2.35                                          # inches per 128 px tile
-    fig, axes = plt.subplots(rows, N_WORST, figsize=(N_WORST * tile + 1.6, rows * (tile + 0.55) + 0.6),
-                             squeeze=False, layout="constrained")
-    for ri, r in enumerate(fruns):
-        idx, n_und = worst_indices(r)
-        for ci in range(N_WORST):
-            ax = axes[ri, ci]
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if ci >= len(idx):
-                ax.axis("off")
-                continue
-            i = idx[ci]
-            img = np.asarray(images[i])
-            ax.imshow(img, interpolation="nearest")
-            p = r["pred"][i]
-            ty, py = drawn_yaws(true[i, 2], p[2])
-            _draw_pose(ax, true[i], ty, "#00e000", "o", img.shape[0])
-            if np.isnan(p).any():
-                cap = f"#{i}  NOT DETECTED"
-                for s in ax.spines.values():
-                    s.set_edgecolor("red")
-                    s.set_linewidth(2.5)
-            else:
-                _draw_pose(ax, p, py, "magenta", "x", img.shape[0])
-                cap = f"#{i}  xy {r['xy'][i]:.2f} mm\nyaw {r['yaw'][i]:.2f}°"
-            ax.set_title(cap, fontsize=9.5, pad=3)
-            ax.set_xlim(-0.5, img.shape[1] - 0.5)
-            ax.set_ylim(img.shape[0] - 0.5, -0.5)
-        name = short_name(r, fruns)
-        if n_und:
-            name += f"\n{n_und}/{len(r['xy'])} not\ndetected"
-        axes[ri, 0].set_ylabel(name, fontsize=11, rotation=0, ha="right", va="center",
-                               labelpad=10)
-    mm_px = 1000.0 / px_per_m()
-    fig.suptitle(f"Worst {N_WORST} {FIG_REGIME} val images per method by xy error (undetected "
-                 f"first).\nGreen o = true pose, magenta x = predicted; tick = yaw direction "
-                 f"(mod 90°). 1 px ≈ {mm_px:.1f} mm.", fontsize=12)
-    save_figure_atomic(fig, path, dpi=int(round(2.2 * IMG / tile)))
-    plt.close(fig)
-
+        if kind != "v" and any(_written_as(token, v) for v in pools[kind]):
+            continue
+        line = text.count("\n", 0, at) + 1
+        ctx = " ".join(text[max(0, at - 30):at + 30].split())
+        problems.append(f"README line {line}: {token}{' ×' if kind == 'x' else ' %' if kind == '%' else ''}"
+                        f" is in no tracked file ({ctx!r})")
+    return problems
 
 def _show(path):
     """A path relative to the repo when it lies inside it (stable across checkouts)."""
@@ -471,29 +521,30 @@ def _show(path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=Path, default=RUNS_DIR, help="runs root (default runs/)")
-    ap.add_argument("--data", type=Path, default=DATA_DIR, help="data root (default data/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR, help="output dir (default out/)")
     ap.add_argument("--readme", action="store_true",
                     help="also replace the table between the results markers in README.md")
+    ap.add_argument("--check-numbers", action="store_true",
+                    help="only list the README numbers no tracked file backs (exit 1 if any)")
     args = ap.parse_args(argv)
+    if args.check_numbers:
+        problems = readme_number_problems(README.read_text(), args.runs, args.out)
+        for p in problems:
+            print(p)
+        print(f"README numbers: {len(problems)} not backed by tracked JSON")
+        sys.exit(1 if problems else 0)
 
     runs = load_runs(args.runs)
     block = table_block(runs)
     md = (f"# Results\n\nGenerated by `python report.py` from `{_show(args.runs)}/*/metrics.json` "
-          f"(+ `onnx_report.json`); do not edit by hand.\n\n{block}\n"
-          f"![error CDF](error_cdf.png)\n\n![worst cases](worst_cases.png)\n")
+          f"(+ `onnx_report.json`); do not edit by hand. Figures: `python plot_results.py`.\n\n"
+          f"{block}\n![error CDF](error_cdf.png)\n\n![worst cases](worst_cases.png)\n")
     write_text_atomic(args.out / "results.md", md)
     n_rows = block.count("\n|") - 1
     print(f"results table: {n_rows} rows from {len(runs)} runs -> wrote {args.out / 'results.md'}")
     if args.readme:
         changed = update_readme(README, block)
         print(f"README table {'updated' if changed else 'already current'} -> {README}")
-
-    fruns, images, true = figure_runs(runs, args.data)
-    plot_cdf(fruns, args.out / "error_cdf.png")
-    print(f"error CDF: {len(fruns)} {FIG_REGIME} run(s) -> wrote {args.out / 'error_cdf.png'}")
-    plot_worst(fruns, images, true, args.out / "worst_cases.png")
-    print(f"worst cases: {len(fruns)} run(s) x {N_WORST} tiles -> wrote {args.out / 'worst_cases.png'}")
 
 
 if __name__ == "__main__":

@@ -3,18 +3,20 @@
 #   ./reproduce.sh             everything, training included (~45 min on 2 cores)
 #   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~3 min)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
+#   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 # A step is skipped when its output exists and is newer than every input. Outputs are
 # written under temporary names and renamed when complete, so an interrupted step is simply
 # redone on the next call. Re-running rewrites runs/ with this machine's measurements:
 # `git diff runs/` then shows what moved (latency will; accuracy should not).
 set -euo pipefail
 cd "$(dirname "$0")"
-train=1 force=0
+train=1 force=0 list=0
 for a in "$@"; do
   case "$a" in
     --no-train) train=0 ;;
     --force) force=1 ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    --list) list=1 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "reproduce.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -22,32 +24,27 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 . ./setup.sh
 
 # name | expected seconds on this 2-core machine | output | inputs... -- command...
+# Regimes come from common.REGIMES and the method runs from methods.py (its `steps`
+# command), so a new regime or method needs no edit here.
 steps=()
 add() { steps+=("$*"); }
-for r in easy hard; do
+regimes=$(python -c "import common; print(*common.REGIMES)")
+for r in $regimes; do
   add "generate $r|60|data/$r/meta.json|gen_dataset.py scene.xml common.py -- python gen_dataset.py --regime $r"
 done
-for r in easy hard; do
+for r in $regimes; do
   add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
 done
-for r in easy hard; do
-  for m in red sat; do
-    add "baseline cv $m $r|5|runs/cv_${m}_$r/metrics.json|baseline_cv.py common.py data/$r/meta.json -- python baseline_cv.py --regime $r --method $m"
-  done
-  add "baseline v2 $r|10|runs/v2_sat_$r/metrics.json|baseline_v2.py baseline_cv.py common.py data/$r/meta.json -- python baseline_v2.py --regime $r --method sat"
-  add "baseline v3 $r|10|runs/v3_$r/metrics.json|baseline_v3.py baseline_cv.py common.py data/$r/meta.json -- python baseline_v3.py --regime $r"
-done
-for rh in "hard softargmax" "easy softargmax" "hard flat"; do
-  set -- $rh
-  if [ "$train" = 1 ]; then
-    secs=$([ "$2" = flat ] && echo 900 || echo 800)
-    add "train $1 $2|$secs|runs/$1_$2/metrics.json|train.py model.py common.py data/$1/meta.json -- python train.py --regime $1 --head $2"
-  fi
-  add "export $1 $2|30|runs/$1_$2/onnx_report.json|export_onnx.py runs/$1_$2/final.pt data/$1/meta.json -- python export_onnx.py --regime $1 --head $2"
-done
+method_steps=$(python methods.py steps $([ "$train" = 1 ] && echo --train))
+while IFS= read -r line; do add "$line"; done <<<"$method_steps"
 add "v3 residuals|20|out/v3_residuals.json|v3_residuals.py baseline_v3.py data/hard/meta.json -- python v3_residuals.py"
-add "half-pixel check|15|out/half_pixel_check.json|half_pixel_check.py baseline_cv.py data/hard/meta.json -- python half_pixel_check.py"
-add "report|5|out/results.md|report.py runs data/hard/meta.json -- python report.py --readme"
+add "half-pixel check|15|out/half_pixel_check.json|half_pixel_check.py baseline_cv.py baseline_v2.py data/easy/meta.json data/hard/meta.json -- python half_pixel_check.py"
+add "report|3|out/results.md|report.py methods.py runs -- python report.py --readme"
+add "figures|10|out/error_cdf.png|plot_results.py report.py runs data/hard/meta.json -- python plot_results.py"
+if [ "$list" = 1 ]; then
+  for s in "${steps[@]}"; do echo "$s"; done
+  exit 0
+fi
 
 up_to_date() {  # output input...: output exists and is newer than every input file
   local out=$1; shift

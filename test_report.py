@@ -1,17 +1,20 @@
-"""Tests for report.py: the table's formatting and row order on synthetic runs, the README
-marker replacement, the CDF / worst-case helpers, one end-to-end run on a fake 12-image
-dataset, and that the README copy of the table still matches runs/.
+"""Tests for report.py: the table's formatting and registry order on synthetic runs, the
+README marker replacement, that the README copy of the table still matches runs/ (without
+importing matplotlib), that every number in the README's prose is backed by tracked JSON,
+and that the README's steps are numbered in the order reproduce.sh runs them.
 
     pytest -q test_report.py     # ~5 s
 """
 import json
-import math
+import re
+import subprocess
 
-import numpy as np
 import pytest
 
+import methods
 import report
-from common import LABEL_COLUMNS, RUNS_DIR, UserError, yaw_to_target
+from common import OUT_DIR, RUNS_DIR, UserError
+from conftest import ROOT, run_script
 
 ENV = {"python": "3.11.7", "machine": "x86_64, 2 cores, Linux", "cpu": "Test CPU 9000"}
 
@@ -39,20 +42,23 @@ def write_run(root, name, m, onnx=None):
 @pytest.fixture
 def runs_dir(tmp_path):
     root = tmp_path / "runs"
-    # names chosen so that alphabetical order differs from the table order
-    write_run(root, "a_soft_hard", metrics("cnn_softargmax", "hard", 27109, med=0.456,
-                                           p95=1.234, yaw=0.321, yaw95=0.987, bias=-0.004),
+    # written in an order that differs from the table's (registry) order
+    write_run(root, "cnn_softargmax_hard", metrics("cnn_softargmax", "hard", 27109, med=0.456,
+                                                   p95=1.234, yaw=0.321, yaw95=0.987,
+                                                   bias=-0.004),
               onnx={"latency": {"onnx_1t_ms": 0.2287, "onnx_2t_ms": 0.0456, "torch_1t_ms": 0.9,
                                 "torch_2t_ms": 1.2345, "cores": 2, "repeats": 1000},
                     "onnx_metrics": metrics("cnn_softargmax", "hard", 27109, med=0.4561,
                                             p95=1.2341, yaw=0.3212, yaw95=0.9871,
                                             bias=-0.0041)})
-    write_run(root, "b_v2", metrics("cv_v2", "easy", 1, med=0.6868, p95=1.2312, yaw=0.2068,
-                                    yaw95=1.7702, bias=0.1727, latency=0.12183))
-    write_run(root, "c_red", metrics("cv_red", "hard", 0, n_det=217, med=3.3325, p95=5.6649,
-                                     yaw=0.2267, yaw95=2.1301, bias=3.2408, latency=0.091757))
-    write_run(root, "d_flat", metrics("cnn_flat", "hard", 130452, med=12.345, p95=30.0,
-                                      yaw=4.0, yaw95=20.0, bias=-1.5))
+    write_run(root, "cv_v2_easy", metrics("cv_v2", "easy", 1, med=0.6868, p95=1.2312,
+                                          yaw=0.2068, yaw95=1.7702, bias=0.1727,
+                                          latency=0.12183))
+    write_run(root, "cv_red_hard", metrics("cv_red", "hard", 0, n_det=217, med=3.3325,
+                                           p95=5.6649, yaw=0.2267, yaw95=2.1301, bias=3.2408,
+                                           latency=0.091757))
+    write_run(root, "cnn_flat_hard", metrics("cnn_flat", "hard", 130452, med=12.345, p95=30.0,
+                                             yaw=4.0, yaw95=20.0, bias=-1.5))
     return root
 
 
@@ -60,55 +66,68 @@ def table_lines(block):
     return [l for l in block.splitlines() if l.startswith("|")]
 
 
-def test_results_table_values_and_order(runs_dir):
-    block = report.results_table(runs_dir)
+def test_results_table_values_and_registry_order(runs_dir):
+    block = report.results_table(runs_dir, warn=False)
     lines = table_lines(block)
-    assert lines[0] == ("| Method | Params | Regime | Detect | Median xy (mm) | p95 xy (mm) | "
-                        "Median yaw (°) | p95 yaw (°) | Radial bias (mm) | Latency (ms) |")
-    assert lines[2:] == [
-        "| OpenCV fixed red hue | 0 | hard | 10.8 % | 3.33 | 5.66 | 0.23 | 2.13 | +3.24 | 0.092 |",
-        "| v2 · OpenCV + 1 calibrated scalar | 1 | easy | 100.0 % | 0.69 | 1.23 | 0.21 | 1.77 "
-        "| +0.17 | 0.12 |",
-        "| CNN flatten head | 130 452 | hard | 100.0 % | 12.35 | 30.00 | 4.00 | 20.00 | -1.50 "
-        "| – |",
-        "| CNN soft-argmax head | 27 109 | hard | 100.0 % | 0.46 | 1.23 | 0.32 | 0.99 | -0.00 "
-        "| 1.23 |",
-        "| CNN soft-argmax head · same weights, ONNX Runtime, 1 thread | 27 109 | hard | 100.0 % "
-        "| 0.46 | 1.23 | 0.32 | 0.99 | -0.00 | 0.23 |",
-        "| CNN soft-argmax head · same weights, ONNX Runtime, 2 threads | 27 109 | hard | "
-        "100.0 % | 0.46 | 1.23 | 0.32 | 0.99 | -0.00 | 0.046 |",
+    assert lines[0].startswith("| Method | Params | Regime | Detect |")
+    assert lines[0].endswith("| Radial bias (mm) | Latency (ms) |")
+    cells = [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
+    col = {h: i for i, h in enumerate(report.HEADER)}
+    # registry order: cv_red, cv_v2, cnn_flat, cnn_softargmax; then the ONNX rows
+    assert [c[0] for c in cells] == [
+        "OpenCV fixed red hue", "v2 · OpenCV + 1 calibrated scalar", "CNN flatten head",
+        "CNN soft-argmax head",
+        "CNN soft-argmax head · same weights, ONNX Runtime, 1 thread",
+        "CNN soft-argmax head · same weights, ONNX Runtime, 2 threads"]
+    pick = ["Params", "Regime", "Detect", "Median xy (mm)", "p95 xy (mm)", "Median yaw (°)",
+            "p95 yaw (°)", "Radial bias (mm)", "Latency (ms)"]
+    got = [[c[col[h]] for h in pick] for c in cells]
+    assert got == [
+        ["0", "hard", "10.8 %", "3.33", "5.66", "0.23", "2.13", "+3.24", "0.092"],
+        ["1", "easy", "100.0 %", "0.69", "1.23", "0.21", "1.77", "+0.17", "0.12"],
+        ["130 452", "hard", "100.0 %", "12.35", "30.00", "4.00", "20.00", "-1.50", "–"],
+        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "1.23"],
+        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "0.23"],
+        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "0.046"],
     ]
     foot = block.split("\n\n", 1)[1]
     assert "Test CPU 9000 (x86_64, 2 cores, Linux)" in foot
     assert "1 thread" in foot and "batch-1 median" in foot and "all 2 cores" in foot
     assert "export_onnx.py" in foot                   # the flat run has no latency yet
-    assert report.results_table(runs_dir) == block    # deterministic: no timestamps
+    assert report.results_table(runs_dir, warn=False) == block    # no timestamps
 
 
 def test_onnx_rows_use_onnx_metrics(tmp_path):
     root = tmp_path / "runs"
-    write_run(root, "r", metrics("cnn_softargmax", "easy", 5, med=1.0),
+    write_run(root, "cnn_softargmax_easy", metrics("cnn_softargmax", "easy", 5, med=1.0),
               onnx={"latency": {"onnx_1t_ms": 3.0, "torch_1t_ms": 4.0, "cores": 1},
                     "onnx_metrics": metrics("cnn_softargmax", "easy", 5, n_det=1000, med=9.0)})
-    lines = table_lines(report.results_table(root))[2:]
+    lines = table_lines(report.results_table(root, warn=False))[2:]
     assert len(lines) == 2                             # 1 core: a single ONNX row
-    assert "| 100.0 % | 1.00 |" in lines[0] and lines[0].endswith("| 4.00 |")
-    assert "ONNX Runtime, 1 thread |" in lines[1] and "| 50.0 % | 9.00 |" in lines[1]
-    assert lines[1].endswith("| 3.00 |")
+    assert "| 100.0 % |" in lines[0] and "| 1.00 |" in lines[0] and lines[0].endswith("| 4.00 |")
+    assert "ONNX Runtime, 1 thread |" in lines[1] and "| 50.0 % |" in lines[1]
+    assert "| 9.00 |" in lines[1] and lines[1].endswith("| 3.00 |")
 
 
-def test_unknown_and_duplicate_runs_are_listed_last_with_their_name(runs_dir):
-    write_run(runs_dir, "z_aug", metrics("cnn_softargmax", "hard", 27109))
-    write_run(runs_dir, "y_new", metrics("cnn_vit", "hard", 10 ** 6))
-    lines = table_lines(report.results_table(runs_dir))[2:]
-    soft = [l for l in lines if l.startswith("| CNN soft-argmax head (`")]
-    assert [l.split("`")[1] for l in soft[:2]] == ["a_soft_hard", "z_aug"]
-    assert any(l.startswith("| cnn_vit (`y_new`) | 1 000 000 |") for l in lines)
+def test_missing_and_unclaimed_runs_are_named_not_dropped_silently(runs_dir, capsys):
+    write_run(runs_dir, "cnn_vit_hard", metrics("cnn_vit", "hard", 10 ** 6))
+    write_run(runs_dir, "cnn_softargmax_hard_s1", metrics("cnn_softargmax", "hard", 27109))
+    block = report.results_table(runs_dir)
+    err = capsys.readouterr().err
+    assert "cnn_vit_hard is claimed by no methods.py entry" in err
+    assert "no run cv_sat_hard in the table" in err and "baseline_cv.py --method sat" in err
+    assert "cnn_vit" not in block and "cnn_softargmax_hard_s1" not in block
+
+
+def test_run_with_the_wrong_method_field_is_an_error(tmp_path):
+    write_run(tmp_path, "cv_sat_hard", metrics("cv_red", "hard", 0))
+    with pytest.raises(UserError, match="says method 'cv_red' on 'hard'.*'cv_sat'"):
+        report.load_runs(tmp_path, warn=False)
 
 
 def test_no_runs_is_a_user_error(tmp_path):
-    with pytest.raises(UserError, match="no runs"):
-        report.results_table(tmp_path)
+    with pytest.raises(UserError, match="no registered runs"):
+        report.results_table(tmp_path, warn=False)
 
 
 def test_formatters():
@@ -141,81 +160,100 @@ def test_update_readme(tmp_path):
     assert report.update_readme(p, "T\n") is False
 
 
-def test_cdf_quantile_counts_undetected_as_infinite():
-    err = np.array([1.0, 2.0, 3.0, np.nan])
-    assert report.cdf_quantile(err, 0.5) == 2.0
-    assert report.cdf_quantile(err, 0.75) == 3.0
-    assert math.isinf(report.cdf_quantile(err, 0.95))
-
-
-def test_worst_indices_put_undetected_first():
-    xy = np.array([5.0, np.nan, 1.0, 9.0, np.nan, 3.0, 7.0, 2.0, 8.0, 4.0, np.nan])
-    idx, n_und = report.worst_indices({"xy": xy}, k=6)
-    assert n_und == 3 and list(idx) == [1, 4, 10, 3, 8, 6]
-    idx, _ = report.worst_indices({"xy": np.full(5, np.nan)}, k=3)
-    assert list(idx) == [0, 1, 2]
-
-
-def test_drawn_yaws_pick_the_representative_next_to_the_truth():
-    t, p = report.drawn_yaws(math.radians(359.0), math.radians(0.5))
-    assert math.degrees(t) == pytest.approx(89.0)
-    assert math.degrees(p) == pytest.approx(90.5)
-
-
-def fake_dataset(root, n=12, seed=0):
-    """A tiny hard/val split that passes common.load_split's checks."""
-    rng = np.random.default_rng(seed)
-    d = root / "hard"
-    d.mkdir(parents=True)
-    xy = rng.uniform(-0.07, 0.07, (n, 2))
-    yaw = rng.uniform(0, 2 * math.pi, n)
-    labels = np.c_[xy, yaw_to_target(yaw), yaw]
-    np.save(d / "val_images.npy", rng.integers(0, 255, (n, 128, 128, 3), dtype=np.uint8))
-    np.save(d / "val_labels.npy", labels)
-    (d / "meta.json").write_text(json.dumps({"n_train": 0, "n_val": n, "image_size": 128,
-                                             "label_columns": LABEL_COLUMNS, "seed": 0}))
-    return labels
-
-
-def test_main_end_to_end(tmp_path, capsys):
-    from common import labels_to_pose, save_run
-    true = labels_to_pose(fake_dataset(tmp_path / "data"))
-    rng = np.random.default_rng(1)
-    pred = true + rng.normal(0, [0.001, 0.001, 0.01], true.shape)
-    miss = pred.copy()
-    miss[::3] = np.nan
-    save_run(tmp_path / "runs/cv_sat_hard", pred, true, {"method": "cv_sat", "regime": "hard",
-             "params": 0, "latency_ms": 0.07, "env": ENV})
-    save_run(tmp_path / "runs/cv_red_hard", miss, true, {"method": "cv_red", "regime": "hard",
-             "params": 0, "latency_ms": 0.09, "env": ENV})
-    # a run scored on other data must be left out of the figures, not crash them
-    bad = tmp_path / "runs/v2_sat_hard"
-    save_run(bad, pred, true, {"method": "cv_v2", "regime": "hard", "params": 1, "env": ENV})
-    m = json.loads((bad / "metrics.json").read_text())
-    (bad / "metrics.json").write_text(json.dumps({**m, "median_xy_mm": 99.0}))
+def test_main_writes_results_md(runs_dir, tmp_path):
     out = tmp_path / "out"
-    report.main(["--runs", str(tmp_path / "runs"), "--data", str(tmp_path / "data"),
-                 "--out", str(out)])
-    for f in ("results.md", "error_cdf.png", "worst_cases.png"):
-        assert (out / f).stat().st_size > 0
-    assert not list(out.glob("*.tmp*"))
+    report.main(["--runs", str(runs_dir), "--out", str(out)])
     md = (out / "results.md").read_text()
-    assert report.results_table(tmp_path / "runs") in md
-    printed = capsys.readouterr()
-    assert "error CDF: 2 hard run(s)" in printed.out
-    assert "v2_sat_hard left out" in printed.err
+    assert report.results_table(runs_dir, warn=False) in md
+    assert not list(out.glob("*.tmp*"))
 
 
-def test_missing_data_names_the_generator(runs_dir, tmp_path):
-    with pytest.raises(UserError, match="gen_dataset.py --regime hard"):
-        report.main(["--runs", str(runs_dir), "--data", str(tmp_path / "nodata"),
-                     "--out", str(tmp_path / "out")])
-
-
-def test_readme_table_matches_tracked_runs():
+# --- the README against the tracked runs -------------------------------------------------------
+def test_readme_table_matches_tracked_runs_without_matplotlib():
+    # a subprocess, so that no other test's import of matplotlib can hide one made here;
     # a missing README or missing markers fail: the drift check must not turn into a pass
-    assert report.README.exists(), "README.md is missing"
-    block = report.readme_block(report.README.read_text())
-    assert block is not None, f"README.md has no {report.BEGIN} / {report.END} markers"
-    assert block == report.results_table(RUNS_DIR).strip("\n"), \
-        "README results table is stale: run `python report.py --readme`"
+    code = ("import sys, report\n"
+            "assert report.README.exists(), 'README.md is missing'\n"
+            "block = report.readme_block(report.README.read_text())\n"
+            "assert block is not None, 'README.md has no results markers'\n"
+            "fresh = report.results_table(report.RUNS_DIR, warn=False).strip()\n"
+            "assert block == fresh, 'README results table is stale: python report.py --readme'\n"
+            "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
+    r = run_script("-c", code, check=False)
+    assert r.returncode == 0, r.stderr.strip().splitlines()[-1]
+
+
+def test_every_readme_prose_number_is_in_tracked_json():
+    problems = report.readme_number_problems(report.README.read_text(), RUNS_DIR, OUT_DIR)
+    assert problems == [], "\n".join(problems[:20])
+
+
+def check(text, literals=()):
+    """The number check on a synthetic README, against the tracked runs."""
+    return report.readme_number_problems(text, RUNS_DIR, OUT_DIR, literals=list(literals))
+
+
+def test_number_check_catches_a_mistyped_figure():
+    v = json.loads((RUNS_DIR / "cnn_softargmax_hard/onnx_report.json").read_text())
+    true = f"{v['tensor_max_abs_diff']:.1e}".replace("e-0", "e-")           # e.g. 8.0e-7
+    mant, exp = true.split("e")
+    wrong = f"{float(mant) + 0.1:.1f}e{exp}"
+    text = lambda s: f"Intro.\n\nSame weights (max |Δ| {s} over val).\n"  # noqa: E731
+    assert check(text(true)) == []
+    bad = check(text(wrong))
+    assert len(bad) == 1 and wrong in bad[0] and "line 3" in bad[0]
+
+
+def test_number_check_rounds_as_written_and_reads_only_prose():
+    m = json.loads((RUNS_DIR / "cv_v3_hard/metrics.json").read_text())
+    med = m["median_xy_mm"]                                  # 0.0288...: 0.029 and 0.03
+    ok = f"v3 reaches {med:.3f} mm, about {med:.2f} mm.\n"
+    assert check(ok) == []
+    off = f"v3 reaches {med + 0.0041:.4f} mm.\n"
+    assert len(check(off)) == 1
+    ignored = (f"{report.BEGIN}\n| 9.87654 |\n{report.END}\n"
+               "```bash\npython x.py --n 48123.5\n```\nrun `--seed 77.77`; see [fig](out/a123.45.png)\n"
+               "1. **Step** one\n| 12 | table step number |\n~45 min, 8 worst images\n")
+    assert check(ignored) == []
+    # a ratio must be a DERIVED figure, not any tracked value that happens to match
+    n_red = json.loads((RUNS_DIR / "cv_red_hard/metrics.json").read_text())["n_detected"]
+    assert check(f"finds {n_red} cubes\n") == []
+    assert len(check(f"about {n_red}× faster\n")) == 1
+
+
+def test_number_check_flags_a_stale_literal():
+    lit = [("the seed published 9.99 mm", "the seed's figure")]
+    assert check("the seed\npublished 9.99 mm.\n", literals=lit) == []
+    assert len(check("the seed published 9.99 mm.\n")) == 1       # without the literal
+    bad = check("nothing here\n", literals=lit)
+    assert len(bad) == 1 and "no longer in the README" in bad[0]
+
+
+def test_every_derived_figure_is_computable():
+    J = report.tracked_json(RUNS_DIR, OUT_DIR)
+    for name, f in report.DERIVED.items():
+        v = f(J)
+        assert all(x == x and abs(x) < 1e6 for x in (v if isinstance(v, list) else [v])), name
+
+
+def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():
+    text = report.README.read_text()
+    section = text.split("## The steps, in order", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"(?m)^\| *(\S+) *\| `python (\w+\.py)", section)
+    assert [n for n, _ in rows] == [str(i) for i in range(1, len(rows) + 1)], rows
+    listed = subprocess.run(["bash", str(ROOT / "reproduce.sh"), "--list"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120, check=True).stdout
+    order = []
+    for line in listed.splitlines():
+        script = line.split(" -- python ", 1)[1].split()[0]
+        if script not in order:
+            order.append(script)
+    readme = []
+    for _, s in rows:
+        if s not in readme:
+            readme.append(s)
+    # every step the README numbers is run by reproduce.sh, in the same order; the table's
+    # row 8 names two scripts, the second of which is read from the same cell
+    assert [s for s in order if s in readme] == readme, (order, readme)
+    for m in methods.METHODS.values():
+        assert m.script[0] in readme, f"{m.script[0]} makes {m.id}'s runs but is no README step"

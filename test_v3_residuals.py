@@ -6,22 +6,14 @@ native and supersampled scores of the same seeded poses.
 """
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
-
-
-def run(*args):
-    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, check=True,
-                          capture_output=True, text=True, timeout=300)
+from conftest import ROOT, run_script
 
 
 def test_v3_residuals_smoke(tmp_path):
     data, out = tmp_path / "data", tmp_path / "fig" / "v3.png"
-    run("gen_dataset.py", "--regime", "hard", "--n", 16, "--n-val", 16, "--data", data)
-    r = run("v3_residuals.py", "--data", data, "--out", out, "--n-super", 12, "--seed", 3,
+    run_script("gen_dataset.py", "--regime", "hard", "--n", 16, "--n-val", 16, "--data", data)
+    r = run_script("v3_residuals.py", "--data", data, "--out", out, "--n-super", 12, "--seed", 3,
             "--no-progress")
     assert out.stat().st_size > 0 and "wrote" in r.stdout
     m = json.loads(out.with_suffix(".json").read_text())

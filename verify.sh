@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Re-check every claim in the README from this checkout, cheapest tier first.
-#   tier 1  pytest: conventions on paper, one render, every step at smoke size   (~1 min)
-#   tier 2  re-run the classical baselines on data/, compare with runs/*/metrics.json (~1 min)
-#   tier 3  re-score the tracked checkpoints through PyTorch and ONNX Runtime       (~1 min)
+#   tier 1  pytest: conventions on paper, one render, every step at smoke size, the README's
+#           table and prose numbers against the tracked JSON                       (~2 min)
+#   tier 2  the runs/ <-> methods.py claims; re-run the classical baselines on data/ and
+#           compare with runs/*/metrics.json; recompute out/*.json analyses         (~2 min)
+#   tier 3  the claims again; re-score every tracked checkpoint through PyTorch and ONNX
+#           Runtime; predict.py on the val split saved as PNG files                 (~1 min)
 # data/ is generated first when it is missing (~1 min; the generator is deterministic, so
 # the regenerated images are the ones the tracked numbers were measured on).
 #
@@ -15,7 +18,7 @@ no_data=0
 for a in "$@"; do
   case "$a" in
     --no-data) no_data=1 ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) echo "verify.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -31,7 +34,7 @@ t0=$SECONDS
 # data/ first (when wanted), so that the few tier-1 tests that compare against the full val
 # split run too instead of skipping
 if [ "$no_data" = 0 ]; then
-  for r in easy hard; do
+  for r in $(python -c "import common; print(*common.REGIMES)"); do
     if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
       echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
       python gen_dataset.py --regime "$r"
@@ -42,11 +45,13 @@ echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
 python -m pytest -q -p no:cacheprovider
 if [ "$no_data" = 1 ]; then
   echo "== tiers 2-3 SKIPPED (--no-data): run ./verify.sh, or generate data/ with"
-  echo "   python gen_dataset.py --regime easy && python gen_dataset.py --regime hard"
+  for r in $(python -c "import common; print(*common.REGIMES)"); do
+    echo "   python gen_dataset.py --regime $r"
+  done
   exit 0
 fi
-echo "== tier 2: classical baselines re-run on data/ vs tracked metrics"
+echo "== tier 2: claims, classical baselines re-run on data/, analyses recomputed"
 python check_claims.py --tier 2
-echo "== tier 3: tracked checkpoints re-scored through PyTorch and ONNX Runtime"
+echo "== tier 3: claims, tracked checkpoints re-scored through PyTorch and ONNX Runtime"
 python check_claims.py --tier 3 --threads "$VERIFY_THREADS"
 echo "== verify.sh: all tiers passed in $((SECONDS - t0)) s"

@@ -1,0 +1,320 @@
+"""The method registry: every pose method is named once, here, and everything that iterates
+over methods reads this file (report.py, plot_results.py, check_claims.py, reproduce.sh,
+predict.py).
+
+A method id (cv_sat, cnn_softargmax, ...) is at once the run-directory prefix
+(common.run_dir(id, regime, tag) = runs/<id>_<regime>[_<tag>]), the "method" field its
+script writes into metrics.json, and the key of its row in the results table. A run
+directory under runs/ that no record here (or ablation.tracked_runs()) claims, and a
+registered (method, regime) pair that has no run, are both errors in check_claims.py; the
+report warns about them. Nothing is skipped without a word.
+
+API (stable; other scripts rely on exactly these names)
+  METHODS                  dict id -> Method, in the results table's reading order
+  Method fields            id, label (results table), short (figure legends), kind
+                           ("classical": re-run by tier 2 | "network": re-scored by tier 3),
+                           script (argv tuple that makes the run; "--regime R" is appended,
+                           and check_claims adds "--out DIR --no-progress [--data D]"),
+                           export (networks: argv tuple of the ONNX export, else None),
+                           regimes (tuple of regime names the method has a tracked run on;
+                           None = every entry of common.REGIMES, so a new regime at once
+                           requires that method's run), deps (extra input files for
+                           reproduce.sh's up-to-date check), secs (expected seconds per run)
+  Method.run_regimes()     the regimes it must have a run on, in common.REGIMES order
+  Method.run_dir(regime, tag=None, runs_dir=None)
+  Method.command(regime), Method.export_command(regime)   argv lists (start with "python")
+  registered_runs(methods=None, regimes=None)   [(Method, regime)] in table order
+  variant_runs()           [(method id, regime, tag)] declared by ablation.tracked_runs()
+                           (ablation.py absent: none)
+  claimed_dirs()           {dir name: (Method, regime, tag)} for all of the above
+  unclaimed_dirs(runs_dir=None)  directories under runs/ nobody claims (sorted names)
+  PREDICTORS               dict predict.py --method name -> Predictor, in predict's order
+  Predictor fields         name (the user-facing --method value: onnx, torch, cv-sat, ...),
+                           method (its Method id: the run its default model file lives in),
+                           loader ("module:function"; the function is called as
+                           function(path, threads) and returns predict(batch), batch =
+                           (B, 128, 128, 3) uint8 RGB -> (B, 3) float [x_m, y_m, yaw_rad],
+                           a NaN row = nothing found; path is model_path() or --model, None
+                           when model_file is None), model_file (file inside the run dir it
+                           reads, None = no file and --model refused), what (that file's
+                           noun for error messages), made_by ("script" | "export": which
+                           command makes model_file), tag (run tag of the default model)
+  Predictor.load(path, threads)  imports the loader and calls it
+  model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
+  make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
+
+How to add
+  * a classical method: its own script (writes common.run_dir(id, regime)/metrics.json
+    with "method": id, e.g. through baseline_cv.save_classical; takes --regime, --out,
+    --data, --no-progress) plus one Method(...) entry below; a Predictor entry too if
+    predict.py should offer it (its loader lives in the method's own file).
+  * a network head: its entry in model.HEADS plus one Method entry below
+    (id cnn_<head>, kind "network", script train.py --head <head>, export
+    export_onnx.py --head <head>, regimes it is trained on).
+  * a regime: its record in regimes.py; gen_dataset.py, view_dataset.py, reproduce.sh and
+    verify.sh pick it up from common.REGIMES. A method is run on it once its entry here
+    lists the regime (then reproduce.sh makes the run and check_claims requires it).
+
+    python methods.py                # one line per registered method and its runs
+    python methods.py steps [--train]   reproduce.sh's step lines (name|secs|out|inputs -- cmd)
+Reads nothing on import; `steps` and the default listing only print. Runtime < 1 s.
+"""
+import argparse
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import common
+
+PREDICT_REGIME = "hard"      # the regime whose runs predict.py's default model files come from
+
+
+@dataclass(frozen=True)
+class Method:
+    id: str
+    """registry id: run-dir prefix, metrics.json "method", table row key"""
+    label: str
+    """results-table label"""
+    short: str
+    """figure-legend name"""
+    kind: str
+    """"classical" (tier 2 re-runs it) or "network" (tier 3 re-scores its checkpoint)"""
+    script: tuple
+    """argv that makes its run, without --regime"""
+    export: tuple = None
+    """networks: argv of the ONNX export, without --regime"""
+    regimes: tuple = None
+    """regimes it has a tracked run on; None = every common.REGIMES entry"""
+    deps: tuple = ()
+    """files besides the script and common.py its run depends on (reproduce.sh)"""
+    secs: int = 10
+    """expected seconds to make one run on the reference 2-core machine (reproduce.sh)"""
+
+    def run_regimes(self):
+        if self.regimes is None:
+            return tuple(common.REGIMES)
+        unknown = [r for r in self.regimes if r not in common.REGIMES]
+        if unknown:
+            raise common.UserError(f"methods.py: {self.id} lists unregistered regime(s) "
+                                   f"{', '.join(unknown)} (common.REGIMES: "
+                                   f"{', '.join(common.REGIMES)})")
+        return tuple(r for r in common.REGIMES if r in self.regimes)
+
+    def run_dir(self, regime, tag=None, runs_dir=None):
+        return common.run_dir(self.id, regime, tag, runs_dir)
+
+    def command(self, regime):
+        return ["python", *self.script, "--regime", regime]
+
+    def export_command(self, regime):
+        return None if self.export is None else ["python", *self.export, "--regime", regime]
+
+
+@dataclass(frozen=True)
+class Predictor:
+    name: str
+    """predict.py --method value (user-facing; keep stable)"""
+    method: str
+    """Method id whose run holds the default model file"""
+    loader: str
+    """"module:function"; function(path, threads) -> predict(batch) -> (B, 3)"""
+    model_file: str = None
+    """file inside the run dir the loader reads; None = no model file"""
+    what: str = ""
+    """what that file is, for error messages"""
+    made_by: str = "script"
+    """"script" or "export": which of the method's commands writes model_file"""
+    tag: str = None
+    """run tag of the default model (None = the untagged run)"""
+
+    def load(self, path, threads):
+        return load_callable(self.loader)(path, threads)
+
+
+def _net(head, label, short, regimes, secs):
+    return Method(f"cnn_{head}", label, short, "network", ("train.py", "--head", head),
+                  export=("export_onnx.py", "--head", head), regimes=regimes,
+                  deps=("model.py",), secs=secs)
+
+
+# Each method lists the regimes it has a tracked run on: a regime added to the registry is
+# required of a method only once the method lists it (and check_claims then insists on it).
+CLASSICAL_REGIMES = ("easy", "hard")
+_METHODS = [
+    Method("cv_red", "OpenCV fixed red hue", "OpenCV red hue", "classical",
+           ("baseline_cv.py", "--method", "red"), regimes=CLASSICAL_REGIMES, secs=5),
+    Method("cv_sat", "OpenCV saturation", "OpenCV saturation", "classical",
+           ("baseline_cv.py", "--method", "sat"), regimes=CLASSICAL_REGIMES, secs=5),
+    Method("cv_v2", "v2 · OpenCV + 1 calibrated scalar", "v2 (+1 scalar)", "classical",
+           ("baseline_v2.py", "--method", "sat"), regimes=CLASSICAL_REGIMES,
+           deps=("baseline_cv.py",), secs=10),
+    Method("cv_v3", "v3 · OpenCV + exact silhouette model, 0 learned params",
+           "v3 (silhouette model)", "classical", ("baseline_v3.py",),
+           regimes=CLASSICAL_REGIMES, deps=("baseline_cv.py",), secs=10),
+    _net("flat", "CNN flatten head", "CNN flatten", ("hard",), 900),
+    _net("softargmax", "CNN soft-argmax head", "CNN soft-argmax", ("easy", "hard"), 800),
+]
+METHODS = {m.id: m for m in _METHODS}
+
+_PREDICTORS = [
+    Predictor("onnx", "cnn_softargmax", "predict:load_onnx", "model.onnx", "ONNX model",
+              "export"),
+    Predictor("torch", "cnn_softargmax", "predict:load_torch", "final.pt", "checkpoint"),
+    Predictor("cv-sat", "cv_sat", "predict:load_cv_sat"),
+    Predictor("cv-v2", "cv_v2", "predict:load_cv_v2", "metrics.json", "calibration"),
+    Predictor("cv-v3", "cv_v3", "predict:load_cv_v3"),
+]
+PREDICTORS = {p.name: p for p in _PREDICTORS}
+
+
+def _check_registry():
+    """Import-time consistency: a typo here would otherwise surface as a missing run."""
+    assert len(METHODS) == len(_METHODS), "duplicate method id in methods.py"
+    assert len(PREDICTORS) == len(_PREDICTORS), "duplicate predictor name in methods.py"
+    for m in _METHODS:
+        assert m.kind in ("classical", "network"), m
+        assert (m.export is not None) == (m.kind == "network"), m
+    for p in _PREDICTORS:
+        assert p.method in METHODS and ":" in p.loader, p
+        assert p.made_by in ("script", "export"), p
+
+
+_check_registry()
+
+
+# --- runs ------------------------------------------------------------------------------------
+def registered_runs(methods=None, regimes=None):
+    """[(Method, regime)] every registered method has a run on, in table order (registry
+    order, then common.REGIMES order), optionally restricted to some ids / regimes."""
+    if methods is not None:
+        unknown = sorted(set(methods) - set(METHODS))
+        if unknown:
+            raise common.UserError(f"unknown method id(s) {', '.join(unknown)} "
+                                   f"(registered: {', '.join(METHODS)})")
+    return [(m, r) for m in METHODS.values() if methods is None or m.id in methods
+            for r in m.run_regimes() if regimes is None or r in regimes]
+
+
+def variant_runs():
+    """(method id, regime, tag) of the tagged runs ablation.py declares (seeds, ablation
+    rows). Imported lazily: without ablation.py there are none; a broken one is an error."""
+    try:
+        import ablation
+    except ModuleNotFoundError as e:
+        if e.name == "ablation":
+            return []
+        raise
+    out = []
+    for method, regime, tag in ablation.tracked_runs():
+        if method not in METHODS:
+            raise common.UserError(f"ablation.tracked_runs() names method {method!r}, which "
+                                   f"methods.py does not register")
+        out.append((method, regime, tag))
+    return out
+
+
+def claimed_dirs():
+    """{run-dir name: (Method, regime, tag)} for every registered pair and declared variant."""
+    claims = {m.run_dir(r).name: (m, r, None) for m, r in registered_runs()}
+    for method, regime, tag in variant_runs():
+        claims[common.run_dir(method, regime, tag).name] = (METHODS[method], regime, tag)
+    return claims
+
+
+def unclaimed_dirs(runs_dir=None):
+    """Names of the directories under runs_dir that no registry entry or variant claims."""
+    root = Path(runs_dir or common.RUNS_DIR)
+    if not root.is_dir():
+        return []
+    claims = claimed_dirs()
+    return sorted(p.name for p in root.iterdir() if p.is_dir() and p.name not in claims)
+
+
+# --- predict.py ------------------------------------------------------------------------------
+def load_callable(spec):
+    """"module:function" -> the function (imported on first use, so that choosing one method
+    never imports another's dependencies)."""
+    module, _, attr = spec.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def predictor(name):
+    if name not in PREDICTORS:
+        raise common.UserError(f"unknown method {name!r} (choose from {', '.join(PREDICTORS)})")
+    return PREDICTORS[name]
+
+
+def model_path(name, regime=PREDICT_REGIME, runs_dir=None):
+    """The default model file of predict.py --method name, or None if it reads none."""
+    p = predictor(name)
+    if p.model_file is None:
+        return None
+    return METHODS[p.method].run_dir(regime, p.tag, runs_dir) / p.model_file
+
+
+def make_command(name, regime=PREDICT_REGIME):
+    """The command that makes predict.py --method name's default model file (a string)."""
+    p = predictor(name)
+    m = METHODS[p.method]
+    argv = m.export_command(regime) if p.made_by == "export" else m.command(regime)
+    return " ".join(argv + (["--tag", p.tag] if p.tag else []))
+
+
+# --- reproduce.sh ----------------------------------------------------------------------------
+def _rel(path):
+    try:
+        return str(Path(path).relative_to(common.ROOT))
+    except ValueError:
+        return str(path)
+
+
+def steps(train=False):
+    """reproduce.sh's step lines for every registered run, in table order:
+    name|expected seconds|output|input files... -- command. A network's training step is
+    listed only with train=True; its export step always (it re-measures latency), and so
+    are the exports of the variants ablation.py declares."""
+    lines = []
+    for m, r in registered_runs():
+        d = _rel(m.run_dir(r))
+        data = f"data/{r}/meta.json"
+        if m.kind == "classical":
+            ins = [m.script[0], *m.deps, "common.py", data]
+            lines.append(f"{m.id} {r}|{m.secs}|{d}/metrics.json|{' '.join(ins)} -- "
+                         f"{' '.join(m.command(r))}")
+            continue
+        if train:
+            ins = [m.script[0], *m.deps, "common.py", data]
+            lines.append(f"train {m.id} {r}|{m.secs}|{d}/metrics.json|{' '.join(ins)} -- "
+                         f"{' '.join(m.command(r))}")
+        lines.append(_export_step(m, r, None))
+    # the variants' checkpoints are re-exported too (tier 3 re-scores every one); training
+    # them is ablation.py's business: `python ablation.py --commands`
+    lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()]
+    return lines
+
+
+def _export_step(m, regime, tag):
+    d = _rel(m.run_dir(regime, tag))
+    cmd = m.export_command(regime) + (["--tag", tag] if tag else [])
+    return (f"export {d.split('/')[-1]}|30|{d}/onnx_report.json|{m.export[0]} {d}/final.pt "
+            f"data/{regime}/meta.json -- {' '.join(cmd)}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("what", nargs="?", default="list", choices=("list", "steps"))
+    ap.add_argument("--train", action="store_true", help="steps: include network training")
+    args = ap.parse_args(argv)
+    if args.what == "steps":
+        print("\n".join(steps(args.train)))
+        return
+    for m in METHODS.values():
+        print(f"{m.id:16s} {m.kind:9s} runs: {', '.join(m.run_dir(r).name for r in m.run_regimes())}"
+              f"  ({' '.join(m.script)})")
+    for p in PREDICTORS.values():
+        print(f"predict --method {p.name:7s} -> {p.method} via {p.loader}"
+              + (f", default {_rel(model_path(p.name))}" if p.model_file else ""))
+
+
+if __name__ == "__main__":
+    common.run_main(main)
