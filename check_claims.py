@@ -74,6 +74,11 @@ def compare(name, tracked, fresh):
                 f"(regenerate data/ with the README's gen_dataset.py defaults)"]
     if abs(tracked["n_detected"] - fresh["n_detected"]) > TOL_DETECTED:
         bad.append(f"{name}: detected {fresh['n_detected']}, tracked {tracked['n_detected']}")
+    # within_5mm is a count over all images in disguise: it must be the same count
+    if "within_5mm" in tracked and "within_5mm" in fresh and \
+            round(tracked["within_5mm"] * fresh["n"]) != round(fresh["within_5mm"] * fresh["n"]):
+        bad.append(f"{name}: within_5mm {fresh['within_5mm']:.4f}, tracked "
+                   f"{tracked['within_5mm']:.4f} (the count must be identical)")
     for k in TOL_ABS:
         a, b = tracked.get(k, np.nan), fresh[k]
         tol = tolerance(k, a)

@@ -197,19 +197,24 @@ def registered_runs(methods=None, regimes=None):
 
 def variant_runs():
     """(method id, regime, tag) of the tagged runs ablation.py declares (seeds, ablation
-    rows). Imported lazily: without ablation.py there are none; a broken one is an error."""
+    rows), without the registered runs it also names. Imported lazily: without ablation.py
+    there are none; a broken one is an error."""
     try:
         import ablation
     except ModuleNotFoundError as e:
         if e.name == "ablation":
             return []
         raise
+    registered = {(m.id, r, None) for m, r in registered_runs()}
     out = []
     for method, regime, tag in ablation.tracked_runs():
         if method not in METHODS:
             raise common.UserError(f"ablation.tracked_runs() names method {method!r}, which "
                                    f"methods.py does not register")
-        out.append((method, regime, tag))
+        # an ablation row may be a registered run itself (the seed recipe, seed 0)
+        if (method, regime, tag or None) not in registered and \
+                (method, regime, tag or None) not in out:
+            out.append((method, regime, tag or None))
     return out
 
 

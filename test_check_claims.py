@@ -47,6 +47,9 @@ def test_detection_count_and_size_must_match():
     assert any("detected" in b for b in cc.compare("r", metrics(n_detected=217),
                                                    metrics(n_detected=218)))
     assert "scored 500 val images" in cc.compare("r", metrics(), metrics(n=500))[0]
+    one_miss = cc.compare("r", metrics(within_5mm=1.0), metrics(within_5mm=1999 / 2000))
+    assert len(one_miss) == 1 and "within_5mm" in one_miss[0]
+    assert cc.compare("r", metrics(within_5mm=0.5), metrics(within_5mm=1000 / 2000)) == []
 
 
 def test_analysis_tree_comparison():
@@ -264,3 +267,19 @@ def test_predict_folder_check_fails_on_other_poses(net, monkeypatch):
     monkeypatch.setattr(cc.subprocess, "run", shifted)
     bad = cc.predict_folder_check(runs, data, 1)
     assert bad and all(b.startswith("predict.py folder:") for b in bad)
+
+
+def test_variants_come_from_ablation_tracked_runs(monkeypatch):
+    import sys
+    import ablation
+    from common import UserError
+    monkeypatch.setattr(ablation, "tracked_runs", lambda: [
+        ("cnn_softargmax", "hard", None), ("cnn_softargmax", "hard", "s1"),
+        ("cnn_softargmax", "hard", "s1")])
+    # the seed recipe's seed 0 is the registered run itself; a repeated row counts once
+    assert methods.variant_runs() == [("cnn_softargmax", "hard", "s1")]
+    monkeypatch.setattr(ablation, "tracked_runs", lambda: [("cnn_vit", "hard", "x")])
+    with pytest.raises(UserError, match="'cnn_vit'"):
+        methods.variant_runs()
+    monkeypatch.setitem(sys.modules, "ablation", None)      # as if ablation.py were absent
+    assert methods.variant_runs() == []
