@@ -133,6 +133,14 @@ def _last_line(text):
 
 
 # --- the claims: registry <-> runs/ -----------------------------------------------------------
+def _make(m, regime, tag):
+    """How to make a missing run: its registry command, or for a variant ablation.py's list."""
+    if tag:
+        return (f"train it (`python ablation.py --commands` lists the command) or stop "
+                f"declaring it")
+    return f"make it with `{' '.join(m.command(regime))}`"
+
+
 def expected_runs(methods=None, regimes=None):
     """[(Method, regime, tag)] that must have a tracked run: the registered pairs, then the
     variants ablation.tracked_runs() declares, optionally restricted to some method ids and
@@ -152,13 +160,14 @@ def claim_failures(runs, expected):
     for m, regime, tag in expected:
         d = m.run_dir(regime, tag, runs)
         mp = d / "metrics.json"
-        how = " ".join(m.command(regime) + (["--tag", tag] if tag else []))
+        how = _make(m, regime, tag)
         if not d.is_dir():
-            bad.append(f"{d.name}: registered ({m.id} on {regime}{f', tag {tag}' if tag else ''})"
-                       f" but runs/{d.name}/ does not exist: make it with `{how}`")
+            who = (f"declared by ablation.tracked_runs() ({m.id} on {regime}, tag {tag})" if tag
+                   else f"registered in methods.py ({m.id} on {regime})")
+            bad.append(f"{d.name}: {who} but runs/{d.name}/ does not exist: {how}")
             continue
         if not mp.exists():
-            bad.append(f"{d.name}: run incomplete (no metrics.json): rerun `{how}`")
+            bad.append(f"{d.name}: run incomplete (no metrics.json): {how}")
             continue
         got = load_json(mp)
         if (got.get("method"), got.get("regime")) != (m.id, regime):
@@ -239,9 +248,8 @@ def tier3(runs, data, threads, expected):
         ck = run / "final.pt"
         if not (run / "metrics.json").exists():
             continue                    # already a claim failure
-        make = " ".join(m.command(regime) + (["--tag", tag] if tag else []))
         if not ck.exists():
-            failures.append(f"{run.name}: final.pt missing: retrain with `{make}`")
+            failures.append(f"{run.name}: final.pt missing: {_make(m, regime, tag)}")
             continue
         tracked = load_json(run / "metrics.json")
         images, labels, _ = load_split(regime, "val", data)

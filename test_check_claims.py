@@ -106,8 +106,8 @@ def test_declared_variants_are_claimed_and_required(tmp_path, monkeypatch):
                                                  ("cnn_softargmax", "hard", "s9")]
     bad = cc.claim_failures(tmp_path, exp)
     assert bad[0].startswith("runs/cnn_softargmax_hard_s8: no methods.py entry")
-    assert any(b.startswith("cnn_softargmax_hard_s9: registered") and "--tag s9" in b
-               for b in bad)
+    assert any(b.startswith("cnn_softargmax_hard_s9: declared by ablation.tracked_runs()")
+               and "ablation.py --commands" in b for b in bad)
 
 
 # --- tier 2 end to end ----------------------------------------------------------------------
@@ -237,7 +237,7 @@ def test_tier3_fails_on_a_missing_checkpoint_and_a_changed_figure(net):
     assert len(bad) == 1 and bad[0].startswith("cnn_softargmax_hard (torch): p95_xy_mm")
     (run / "final.pt").unlink()
     _, bad = tier3(data, runs)
-    assert bad == ["cnn_softargmax_hard: final.pt missing: retrain with "
+    assert bad == ["cnn_softargmax_hard: final.pt missing: make it with "
                    "`python train.py --head softargmax --regime hard`"]
 
 
