@@ -35,7 +35,10 @@ TABLE_HALF = 0.40        # m, half size of the table plane
 XY_RANGE = 0.075         # m, cube centre sampled uniformly in [-XY_RANGE, XY_RANGE]^2
 IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 
-REGIMES = ("easy", "hard")
+# The regimes are records in regimes.py (seed-stream id, samplers, effects, sizes); this is
+# their names in registry order. regimes.py imports nothing from here at module level.
+from regimes import REGISTRY as _REGIME_REGISTRY, VARIANTS  # noqa: E402
+REGIMES = tuple(_REGIME_REGISTRY)
 SPLITS = ("train", "val")
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
 
@@ -258,18 +261,25 @@ def run_dir(method, regime, tag=None, runs_dir=None):
 
 # --- dataset ---------------------------------------------------------------------------------
 def regime_dir(regime, data_dir=None):
-    return Path(data_dir or DATA_DIR) / regime
+    """data/<regime>, or data/robust/<variant> for a robustness variant (regimes.VARIANTS)."""
+    root = Path(data_dir or DATA_DIR)
+    return root / "robust" / regime if regime in VARIANTS else root / regime
 
 
 def load_split(regime, split, data_dir=None):
-    """Memory-map one split. Returns (images (N, IMG, IMG, 3) uint8, labels (N, 5) float, meta).
-    Raises UserError naming the command to run when the data is missing or inconsistent."""
-    if regime not in REGIMES:
-        raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)})")
+    """Memory-map one split of a regime or of a robustness variant (val only). Returns
+    (images (N, IMG, IMG, 3) uint8, labels (N, 5) float, meta). Raises UserError naming the
+    command to run when the data is missing or inconsistent."""
+    if regime not in REGIMES and regime not in VARIANTS:
+        raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)}; "
+                        f"variants: {', '.join(VARIANTS)})")
     if split not in SPLITS:
         raise UserError(f"unknown split {split!r} (choose from {', '.join(SPLITS)})")
+    if regime in VARIANTS and split != "val":
+        raise UserError(f"variant {regime!r} has a val split only")
     d = regime_dir(regime, data_dir)
-    make = f"python gen_dataset.py --regime {regime}"
+    make = (f"python gen_dataset.py --variant {regime}" if regime in VARIANTS
+            else f"python gen_dataset.py --regime {regime}")
     meta_path = d / "meta.json"
     if not meta_path.exists():
         raise UserError(f"no dataset at {d} (meta.json missing): run `{make}`")

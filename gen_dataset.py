@@ -1,18 +1,29 @@
 """Step 1: render labelled overhead images of the cube with MuJoCo.
 
 The label is the input: each pose is written into qpos, mj_forward recomputes the scene
-(no physics is stepped), and camera `top` renders it. On `hard` the cube colour, the table
-shade and the light are re-drawn per image on the compiled model, so one scene.xml covers
-every appearance; geometry and camera never change.
+(no physics is stepped), and camera `top` renders it. What else is drawn per image -- cube
+colour, table shade, light, and for `field` shadows, table texture, distractors and a
+camera model -- is whatever the regime's record in regimes.py says; this script only turns
+those draws into pixels. The draws are made in the main process (in image order, so the
+sequential easy/hard streams stay byte-identical to the pre-registry generator); rendering
+runs in `--workers` processes, one MuJoCo renderer each, and a parallel run writes exactly
+the bytes a serial run does (test_regimes checks it).
 
-Reads  scene.xml
+Reads  scene.xml, regimes.py
 Writes data/<regime>/{train,val}_images.npy  (N, 128, 128, 3) uint8, memory-mapped
        data/<regime>/{train,val}_labels.npy  (N, 5) float64: x, y, sin4yaw, cos4yaw, yaw
-       data/<regime>/meta.json               size, px/m, columns, seeds, versions, GL backend
-The directory is built under a temporary name and renamed when complete, so an interrupted
-run never leaves a dataset that looks finished.
+       data/<regime>/{train,val}_params.npz  every draw per image, one column per quantity
+                                            (regimes.params_columns), to trace any failure
+       data/<regime>/meta.json               sizes, seeds and streams, the regime record,
+                                            render rates, versions, GL backend
+       data/robust/<variant>/val_*, meta.json  with --variant (val split only)
+Each dataset directory is built under a temporary name and renamed when complete, and the
+temporary one is removed on any failure, so an interrupted run never leaves a dataset that
+looks finished.
 
-    python gen_dataset.py --regime hard            # 12 000 + 2 000 images, ~30 s here
+    python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~30 s here
+    python gen_dataset.py --regime field --workers 2    # shadows make it ~5x slower per image
+    python gen_dataset.py --variant all                 # every robustness column, val only
 """
 import argparse
 import json
@@ -20,94 +31,241 @@ import math
 import os
 import shutil
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from common import (CUBE_HALF, EASY_CUBE_RGBA, EASY_LIGHT_DIFFUSE, EASY_LIGHT_POS,
-                    EASY_TABLE_RGBA, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS,
-                    XY_RANGE, UserError, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
+import regimes
+from common import (CUBE_HALF, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS, UserError,
+                    environment_info, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
+from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 
-
-def hsv_to_rgb(h, s, v):
-    """h, s, v in [0, 1] -> r, g, b in [0, 1] (the six-sector piecewise definition)."""
-    i = int(h * 6.0) % 6
-    f = h * 6.0 - math.floor(h * 6.0)
-    p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
-    return [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i]
+CHUNK = 100             # images per worker task: large enough to amortise the pickling
+HIDDEN_GROUP = 3        # geom group of unused distractor slots, switched off in the scene option
+_GEOM_TYPE = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+              "disc": mujoco.mjtGeom.mjGEOM_CYLINDER, "mat": mujoco.mjtGeom.mjGEOM_BOX,
+              "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE}
 
 
-def split_rng(seed, regime, split):
-    """Independent stream per (seed, regime, split): train and val never share draws."""
-    return np.random.default_rng([seed, REGIMES.index(regime), SPLITS.index(split)])
+def sample_appearance(rng, regime):
+    """(cube_rgba, table_rgba, light_pos, light_diffuse) drawn by the regime's own sampler."""
+    return regimes.get(regime).appearance(rng)
+
+
+def _effects_model(fx):
+    """scene.xml plus what the render effects need: a shadow map, a table texture, hidden
+    distractor slots (one mocap body per type per slot, so no geom ever changes type)."""
+    spec = mujoco.MjSpec.from_file(str(SCENE_XML))
+    base = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    # the slots parked below the table would grow the scene's extent, and with it the clip
+    # planes and the shadow frustum; pinned, an effect-free render is byte-identical to hard
+    spec.stat.extent, spec.stat.center = base.stat.extent, base.stat.center
+    if fx.shadows:
+        spec.visual.quality.shadowsize = fx.shadow_map
+    if fx.textures:
+        spec.add_texture(name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, width=regimes.TEX_SIZE,
+                         height=regimes.TEX_SIZE, rgb1=[1, 1, 1], rgb2=[1, 1, 1], nchannel=3)
+        # texuniform off, texrepeat 1: one copy of the texture spans the whole table plane
+        mat = spec.add_material(name="table_mat", texuniform=False, texrepeat=[1, 1],
+                                rgba=[1, 1, 1, 1])
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "table_tex"
+        next(g for g in spec.geoms if g.name == "table").material = "table_mat"
+    for k in range(fx.distractors[1]):
+        for t in DISTRACTOR_TYPES:
+            body = spec.worldbody.add_body(name=f"d{k}_{t}", mocap=True, pos=[0, 0, -1])
+            body.add_geom(name=f"d{k}_{t}", type=_GEOM_TYPE[t], size=[0.01, 0.01, 0.01],
+                          contype=0, conaffinity=0, group=HIDDEN_GROUP)
+    return spec.compile()
 
 
 class Scene:
-    """scene.xml compiled once, with one offscreen renderer at IMG x IMG."""
+    """scene.xml compiled once, with one offscreen renderer at size x size. With render
+    effects (a regimes.RenderEffects) the model gains what they need; without, it is
+    scene.xml exactly as before the registry."""
 
-    def __init__(self, size=IMG):
-        self.model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    def __init__(self, size=IMG, render_fx=None):
+        self.fx = render_fx
+        self.model = (mujoco.MjModel.from_xml_path(str(SCENE_XML)) if render_fx is None
+                      else _effects_model(render_fx))
         self.data = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, size, size)
         self.cube = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
         self.table = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "table")
         self.light = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_LIGHT, "l0")
+        self.option, self.slots, self.textured = None, {}, False
+        if render_fx is not None:
+            self.model.light_castshadow[self.light] = bool(render_fx.shadows)
+            self.textured = bool(render_fx.textures)
+            self.table_mat = self.model.geom_matid[self.table]
+            self.option = mujoco.MjvOption()
+            self.option.geomgroup[HIDDEN_GROUP] = 0
+            for k in range(render_fx.distractors[1]):
+                for t in DISTRACTOR_TYPES:
+                    g = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"d{k}_{t}")
+                    self.slots[k, t] = g, self.model.body_mocapid[self.model.geom_bodyid[g]]
 
     def set_appearance(self, cube_rgba, table_rgba, light_pos, light_diffuse):
         self.model.geom_rgba[self.cube] = cube_rgba
         self.model.geom_rgba[self.table] = table_rgba
+        if self.textured:                # the renderer may take a material's rgba instead of
+            self.model.mat_rgba[self.table_mat] = table_rgba     # the geom's: both carry it
         self.model.light_pos[self.light] = light_pos
         self.model.light_diffuse[self.light] = (light_diffuse,) * 3
+
+    def set_effects(self, draw):
+        """Apply one image's render-side draws (texture, distractors) from regimes.draw_image."""
+        m = self.model
+        if self.textured:
+            tex = regimes.texture_image(draw["texture"], draw["key"])
+            a = m.tex_adr[0]
+            m.tex_data[a:a + tex.size] = tex.ravel()
+            mujoco.mjr_uploadTexture(m, self.renderer._mjr_context, 0)
+        for g, mocap in self.slots.values():
+            m.geom_group[g] = HIDDEN_GROUP
+            self.data.mocap_pos[mocap] = (0.0, 0.0, -1.0)
+        for k, o in enumerate(draw["distractors"]):
+            g, mocap = self.slots[k, o["type"]]
+            m.geom_group[g] = 0
+            m.geom_size[g] = o["size"]
+            m.geom_rgba[g] = (*o["rgb"], 1.0)
+            self.data.mocap_pos[mocap] = (o["x"], o["y"], regimes.distractor_height(o["type"], o["size"]))
+            q = np.array([math.cos(o["yaw"] / 2), 0.0, 0.0, math.sin(o["yaw"] / 2)])
+            if o["type"] == "capsule":   # MuJoCo's capsule axis is local z: lay it along x first
+                mujoco.mju_mulQuat(q, q.copy(), np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
+            self.data.mocap_quat[mocap] = q
 
     def render(self, x, y, yaw, out=None):
         # quaternion about +z by yaw: (cos yaw/2, 0, 0, sin yaw/2) -- the half angle is the
         # quaternion convention, and forgetting it doubles every rotation silently
         self.data.qpos[:7] = [x, y, CUBE_HALF, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         mujoco.mj_forward(self.model, self.data)
-        self.renderer.update_scene(self.data, camera="top")
+        self.renderer.update_scene(self.data, camera="top", scene_option=self.option)
         return self.renderer.render(out=out)
 
     def close(self):
         self.renderer.close()     # explicit: a renderer freed at interpreter exit warns under EGL
 
 
-def sample_appearance(rng, regime):
-    if regime == "easy":
-        return EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE
-    r, g, b = hsv_to_rgb(rng.uniform(0, 1), rng.uniform(0.6, 1.0), rng.uniform(0.5, 1.0))
-    grey = rng.uniform(0.25, 0.85)
-    table = (grey, grey * rng.uniform(0.9, 1.1), grey * rng.uniform(0.9, 1.1), 1.0)
-    light = (rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(0.9, 1.4))
-    return (r, g, b, 1.0), table, light, rng.uniform(0.4, 1.0)
+def render_draw(scene, d):
+    """One image from its draws: appearance, render effects, render, camera step."""
+    scene.set_appearance(d["cube_rgba"], d["table_rgba"], d["light_pos"], d["light_diffuse"])
+    if scene.fx is not None:
+        scene.set_effects(d)
+    img = scene.render(d["x"], d["y"], d["yaw"])
+    return regimes.apply_camera(img, d["camera"], d["key"]) if d["camera"] else img
 
 
-def render_split(scene, regime, split, n, seed, out_dir, progress=True):
-    """Render n labelled images into out_dir/<split>_{images,labels}.npy; returns img/s."""
-    from tqdm import tqdm
-    rng = split_rng(seed, regime, split)
-    images = np.lib.format.open_memmap(out_dir / f"{split}_images.npy", mode="w+",
-                                       dtype=np.uint8, shape=(n, IMG, IMG, 3))
-    labels = np.zeros((n, len(LABEL_COLUMNS)), dtype=np.float64)
-    t0 = time.perf_counter()
-    for i in tqdm(range(n), desc=f"{regime}/{split}", unit="img", disable=not progress):
-        x, y = rng.uniform(-XY_RANGE, XY_RANGE, size=2)
-        yaw = rng.uniform(0.0, 2 * math.pi)
-        scene.set_appearance(*sample_appearance(rng, regime))
-        images[i] = scene.render(x, y, yaw)
-        labels[i] = [x, y, *yaw_to_target(yaw), yaw]
-    rate = n / max(time.perf_counter() - t0, 1e-9)
+def draw_split(reg, seed, split, n):
+    """All n draw dicts of one split, in image order (the sequential streams need the order)."""
+    seq = np.random.default_rng([seed, reg.id, SPLITS.index(split)])
+    return [regimes.draw_image(reg, seed, split, i, seq) for i in range(n)]
+
+
+# --- worker processes ----------------------------------------------------------------------
+_SCENE = None
+
+
+def _init_worker(render_fx):
+    global _SCENE
+    import multiprocessing.util
+    _SCENE = Scene(IMG, render_fx)
+    # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
+    multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
+
+
+def _ping(_):
+    time.sleep(0.3)               # long enough that every worker gets one and is initialised
+    return os.getpid()
+
+
+def _render_chunk(path, start, draws, scene=None):
+    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file)."""
+    scene = scene or _SCENE
+    images = np.load(path, mmap_mode="r+")
+    for j, d in enumerate(draws):
+        images[start + j] = render_draw(scene, d)
     images.flush()
     del images
-    np.save(out_dir / f"{split}_labels.npy", labels)
-    return rate
+    return len(draws)
 
 
-def generate(regime, n_train, n_val, seed=0, data_dir=None, progress=True):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
+    """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
+    rendering itself (worker start-up excluded)."""
+    from tqdm import tqdm
+    images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
+                                       shape=(len(draws), IMG, IMG, 3))
+    del images                    # header and size on disk before any worker opens the file
+    tasks = [(str(path), a, draws[a:a + CHUNK]) for a in range(0, len(draws), CHUNK)]
+    bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
+    try:
+        if workers == 1:
+            scene = Scene(IMG, render_fx)
+            try:
+                t0 = time.perf_counter()
+                for t in tasks:
+                    bar.update(_render_chunk(*t, scene=scene))
+            finally:
+                scene.close()
+        else:
+            import multiprocessing
+            ctx = multiprocessing.get_context("spawn")   # a fresh process per renderer: no GL state is forked
+            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(render_fx,)) as ex:
+                list(ex.map(_ping, range(workers)))
+                t0 = time.perf_counter()
+                for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
+                    bar.update(f.result())
+    finally:
+        bar.close()
+    return len(draws) / max(time.perf_counter() - t0, 1e-9)
+
+
+def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
+    """img/s rendering the first n train images at each worker count (files discarded)."""
+    draws = draw_split(reg, seed, "train", n)
+    rates = {}
+    for w in worker_counts:
+        p = out_dir / f".bench{w}.npy"
+        rates[str(w)] = round(render_images(reg.render, draws, p, w, progress=False), 1)
+        p.unlink()
+    return rates
+
+
+def labels_of(draws):
+    yaw = np.array([d["yaw"] for d in draws])
+    xy = np.array([[d["x"], d["y"]] for d in draws]).reshape(len(draws), 2)
+    return np.column_stack([xy, yaw_to_target(yaw).reshape(len(draws), 2), yaw])
+
+
+def stream_description(reg, seed):
+    out = {}
+    for s, split in enumerate(SPLITS):
+        if reg.per_image_streams:
+            out[split] = f"image i: [{seed}, {reg.id}, {s}, i]"
+        else:
+            out[split] = [seed, reg.id, s]
+    if reg.render or reg.camera:
+        extra = "" if reg.per_image_streams else f"effects [{seed}, {reg.id}, split, i, {regimes.FX_TAG}]; "
+        out["extra"] = (f"{extra}noise <image key> + [{regimes.NOISE_TAG}]; "
+                        f"grain <image key> + [{regimes.GRAIN_TAG}]; image key [seed, id, split, i]")
+    return out
+
+
+def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
+             workers=1, bench=0):
+    """Render one regime (or robustness variant) into its data directory; returns
+    (directory, {split: img/s})."""
+    reg = regimes.get(regime)
+    n_train = reg.n_train if n_train is None else n_train
+    n_val = reg.n_val if n_val is None else n_val
     final = regime_dir(regime, data_dir)
-    tmp = final.parent / f".{regime}.tmp{os.getpid()}"
+    tmp = final.parent / f".{final.name}.tmp{os.getpid()}"
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -115,40 +273,79 @@ def generate(regime, n_train, n_val, seed=0, data_dir=None, progress=True):
     except OSError as e:
         raise UserError(f"cannot create the dataset folder under {final.parent} "
                         f"({e.strerror or e})")
-    scene = Scene()
     try:
-        rates = {split: render_split(scene, regime, split, n, seed, tmp, progress)
-                 for split, n in (("train", n_train), ("val", n_val))}
-    finally:
-        scene.close()
-    meta = {"regime": regime, "image_size": IMG, "px_per_m": px_per_m(IMG),
-            "label_columns": LABEL_COLUMNS, "n_train": n_train, "n_val": n_val, "seed": seed,
-            "seed_streams": {s: [seed, REGIMES.index(regime), SPLITS.index(s)] for s in SPLITS},
-            "mujoco": mujoco.__version__, "mujoco_gl": os.environ.get("MUJOCO_GL"),
-            "render_img_per_s": {k: round(v, 1) for k, v in rates.items()}}
-    (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    # swap the finished directory in; the old one is removed only after the new one is in place
-    old = final.parent / f".{regime}.old{os.getpid()}"
-    if final.exists():
-        os.replace(final, old)
-    os.replace(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
+        load = os.getloadavg()[0]
+        bench_rates = measure_rates(reg, seed, bench, tmp) if bench else None
+        rates = {}
+        for split, n in (("train", n_train), ("val", n_val)):
+            if n == 0:
+                continue
+            draws = draw_split(reg, seed, split, n)
+            rates[split] = render_images(reg.render, draws, tmp / f"{split}_images.npy",
+                                         workers, progress, f"{regime}/{split}")
+            np.save(tmp / f"{split}_labels.npy", labels_of(draws))
+            np.savez(tmp / f"{split}_params.npz", **regimes.params_columns(draws))
+        meta = {"regime": regime, "regime_id": reg.id, "image_size": IMG, "px_per_m": px_per_m(IMG),
+                "label_columns": LABEL_COLUMNS, "n_train": n_train, "n_val": n_val, "seed": seed,
+                "seed_streams": stream_description(reg, seed), "record": reg.describe(),
+                "mujoco": mujoco.__version__, "mujoco_gl": os.environ.get("MUJOCO_GL"),
+                "workers": workers, "render_img_per_s": {k: round(v, 1) for k, v in rates.items()},
+                "load_avg_1min_at_start": round(load, 2), "env": environment_info()}
+        if bench_rates:
+            meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
+        if regime in VARIANTS:
+            meta["variant_of"] = VARIANTS[regime].base
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        # swap the finished directory in; the old one is removed only after the new one is in place
+        old = final.parent / f".{final.name}.old{os.getpid()}"
+        if final.exists():
+            os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError):
+            raise UserError(f"cannot write the dataset under {final.parent} ({e.strerror or e})")
+        raise
     return final, rates
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--regime", required=True, choices=REGIMES)
-    ap.add_argument("--n", type=int, default=12000, help="train images (default 12000)")
-    ap.add_argument("--n-val", type=int, default=2000, help="val images (default 2000)")
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("--regime", choices=REGIMES)
+    what.add_argument("--variant", choices=[*VARIANTS, "all"],
+                      help="a robustness-table column (hard val + one effect), or all of them")
+    ap.add_argument("--n", type=int, default=None, help="train images (default: the regime's, 12000)")
+    ap.add_argument("--n-val", type=int, default=None, help="val images (default: the regime's, 2000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--workers", type=int, default=1, help="render processes (output is identical)")
+    ap.add_argument("--bench", type=int, default=0, metavar="N",
+                    help="first time N images at 1 and 2 workers, recorded in meta.json")
+    ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    if args.n < 1 or args.n_val < 1:
-        raise UserError("--n and --n-val must be at least 1")
-    out, rates = generate(args.regime, args.n, args.n_val, args.seed, args.data)
-    print(f"wrote {out}: {args.n} train + {args.n_val} val images, "
-          f"{rates['train']:.0f} img/s (train), MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
+    if args.workers < 1:
+        raise UserError("--workers must be at least 1")
+    if args.bench < 0:
+        raise UserError("--bench must be 0 or more")
+    if args.variant:
+        if args.n is not None:
+            raise UserError("a variant has a val split only: give --n-val, not --n")
+        if args.n_val is not None and args.n_val < 1:
+            raise UserError("--n-val must be at least 1")
+        names = list(VARIANTS) if args.variant == "all" else [args.variant]
+    else:
+        if (args.n is not None and args.n < 1) or (args.n_val is not None and args.n_val < 1):
+            raise UserError("--n and --n-val must be at least 1")
+        names = [args.regime]
+    for name in names:
+        out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
+                              not args.no_progress, args.workers, args.bench)
+        meta = json.loads((out / "meta.json").read_text())
+        print(f"wrote {out}: {meta['n_train']} train + {meta['n_val']} val images, "
+              + ", ".join(f"{r:.0f} img/s ({s})" for s, r in rates.items())
+              + f", {args.workers} worker(s), MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
 
 
 if __name__ == "__main__":

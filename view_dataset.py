@@ -6,10 +6,16 @@ the centre, a line along the yaw direction, the outline of the top face. If the 
 the cubes, the axis or sign convention is wrong and every number downstream is consistently,
 silently wrong -- so look at this picture before trusting anything else.
 
-Reads  data/<regime>/<split>_{images,labels}.npy
-Writes out/labels_<regime>.png
+Where the dataset has effects (field, the robustness variants), each title gets a second line
+from <split>_params.npz: texture kind, period and contrast, distractor count, exposure, blur
+sigma, noise g / sigma_r, JPEG quality -- so an odd-looking image can be read off its draws.
+
+Reads  data/<regime>/<split>_{images,labels}.npy, <split>_params.npz (if present)
+       (data/robust/<variant>/val_* with --variant)
+Writes out/labels_<regime>.png (out/labels_<variant>.png)
 
     python view_dataset.py --regime hard      # ~2 s
+    python view_dataset.py --regime field
 """
 import argparse
 import math
@@ -17,20 +23,48 @@ from pathlib import Path
 
 import numpy as np
 
-from common import (CUBE_HALF, OUT_DIR, REGIMES, SPLITS, UserError, cube_corners,
-                    load_split, project_points, px_per_m, run_main, save_figure_atomic,
-                    world_to_pixel)
+from common import (CUBE_HALF, OUT_DIR, REGIMES, SPLITS, VARIANTS, UserError, cube_corners,
+                    load_split, project_points, px_per_m, regime_dir, run_main,
+                    save_figure_atomic, world_to_pixel)
 
 
-def draw_labels(images, labels, path, cols=6, title=""):
+def effect_captions(params, n):
+    """One short line per image naming its effect draws; None when there are none."""
+    if params is None or "texture_kind" not in params:
+        return None
+    kinds = [str(k) for k in params["texture_kinds"]]
+    out = []
+    for i in range(n):
+        parts = []
+        k = int(params["texture_kind"][i])
+        if k >= 0:
+            parts.append(kinds[k] + (f" {100 * params['texture_period_m'][i]:.1f}cm"
+                                     if kinds[k] == "checker" else "")
+                         + (f" {100 * params['texture_contrast'][i]:.0f}%" if kinds[k] != "plain" else ""))
+        if params["n_distractors"][i]:
+            parts.append(f"{params['n_distractors'][i]}d")
+        if params["exposure_gain"][i] != 1.0:
+            parts.append(f"x{params['exposure_gain'][i]:.2f}")
+        if params["blur_px"][i] > 0:
+            parts.append(f"b{params['blur_px'][i]:.1f}")
+        if params["noise_gain"][i] > 0:
+            parts.append(f"g{params['noise_gain'][i]:.0f}/{params['read_noise'][i]:.1f}")
+        if params["jpeg_quality"][i]:
+            parts.append(f"q{params['jpeg_quality'][i]}")
+        out.append(" ".join(parts))
+    return out
+
+
+def draw_labels(images, labels, path, cols=6, title="", captions=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     rows = math.ceil(len(images) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.3 * rows), squeeze=False)
+    w, h = (2.6, 2.7) if captions else (2.2, 2.3)          # room for the effects line
+    fig, axes = plt.subplots(rows, cols, figsize=(w * cols, h * rows), squeeze=False)
     for ax in axes.flat:
         ax.axis("off")
-    for ax, img, (x, y, _, _, yaw) in zip(axes.flat, images, labels):
+    for i, (ax, img, (x, y, _, _, yaw)) in enumerate(zip(axes.flat, images, labels)):
         ax.imshow(img, interpolation="nearest")
         u, v = world_to_pixel(x, y)
         top = project_points(cube_corners(x, y, yaw)[4:])[[0, 1, 3, 2, 0]]   # corners in order
@@ -39,8 +73,8 @@ def draw_labels(images, labels, path, cols=6, title=""):
         d = 1.5 * CUBE_HALF * px_per_m()
         ax.plot([u, u + d * math.cos(yaw)], [v, v - d * math.sin(yaw)], "-", color="yellow", lw=1.2)
         ax.plot(u, v, "+", color="lime", ms=9, mew=1.5)
-        ax.set_title(f"({1000 * x:+.0f}, {1000 * y:+.0f}) mm  {math.degrees(yaw) % 90:.0f}°",
-                     fontsize=7)
+        t = f"({1000 * x:+.0f}, {1000 * y:+.0f}) mm  {math.degrees(yaw) % 90:.0f}°"
+        ax.set_title(t + (f"\n{captions[i]}" if captions else ""), fontsize=6.5 if captions else 7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     save_figure_atomic(fig, path, dpi=110)
@@ -49,21 +83,27 @@ def draw_labels(images, labels, path, cols=6, title=""):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--regime", required=True, choices=REGIMES)
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("--regime", choices=REGIMES)
+    what.add_argument("--variant", choices=list(VARIANTS), help="a robustness variant (val only)")
     ap.add_argument("--split", default="val", choices=SPLITS)
     ap.add_argument("--n", type=int, default=18, help="images in the grid")
     ap.add_argument("--data", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="PNG path (default out/labels_<regime>.png)")
     args = ap.parse_args(argv)
-    images, labels, _ = load_split(args.regime, args.split, args.data)
+    name = args.regime or args.variant
+    images, labels, _ = load_split(name, args.split, args.data)
     if args.n < 1:
         raise UserError("--n must be at least 1")
     n = min(args.n, len(images))
-    out = args.out or OUT_DIR / f"labels_{args.regime}.png"
+    pfile = regime_dir(name, args.data) / f"{args.split}_params.npz"
+    params = dict(np.load(pfile)) if pfile.exists() else None
+    out = args.out or OUT_DIR / f"labels_{name}.png"
     draw_labels(np.asarray(images[:n]), np.asarray(labels[:n]), out,
-                title=f"{args.regime}/{args.split}: labels projected back "
-                      "(green + centre, yellow yaw, cyan top face)")
-    print(f"drew {n} labelled {args.regime}/{args.split} images -> wrote {out}")
+                title=f"{name}/{args.split}: labels projected back "
+                      "(green + centre, yellow yaw, cyan top face)",
+                captions=effect_captions(params, n))
+    print(f"drew {n} labelled {name}/{args.split} images -> wrote {out}")
 
 
 if __name__ == "__main__":
