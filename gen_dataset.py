@@ -32,6 +32,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_t
 setup_gl()
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
 
-CHUNK = 100             # images per worker task: large enough to amortise the pickling
+CHUNK = 100             # images per worker task at most: enough to amortise the pickling
 HIDDEN_GROUP = 3        # geom group of unused distractor slots, switched off in the scene option
 _GEOM_TYPE = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
               "disc": mujoco.mjtGeom.mjGEOM_CYLINDER, "mat": mujoco.mjtGeom.mjGEOM_BOX,
@@ -201,7 +202,9 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
     del images                    # header and size on disk before any worker opens the file
-    tasks = [(str(path), a, draws[a:a + CHUNK]) for a in range(0, len(draws), CHUNK)]
+    # at least 4 tasks per worker, so that a small run is still spread over every worker
+    step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
+    tasks = [(str(path), a, draws[a:a + step]) for a in range(0, len(draws), step)]
     bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
     try:
         if workers == 1:
@@ -215,12 +218,18 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
         else:
             import multiprocessing
             ctx = multiprocessing.get_context("spawn")   # a fresh process per renderer: no GL state is forked
-            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(render_fx,)) as ex:
+            ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(render_fx,))
+            try:
                 list(ex.map(_ping, range(workers)))
                 t0 = time.perf_counter()
                 for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
                     bar.update(f.result())
+            except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
+                raise UserError(f"a render worker process died ({e}); try --workers 1, "
+                                f"which reports the underlying error")
+            finally:                            # on a failure, do not render the rest first
+                ex.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
     return len(draws) / max(time.perf_counter() - t0, 1e-9)

@@ -2,7 +2,9 @@
 <mujoco model="cube_pose">
   <visual>
     <headlight ambient="0.3 0.3 0.3" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
-    <!-- shadowsize=0: shadow mapping is the expensive part of software (llvmpipe) rendering -->
+    <!-- shadowsize=0: shadow mapping is the expensive part of software (llvmpipe) rendering;
+         regimes with shadows (field) get a 1024 map, a table texture and distractor slots added
+         at load time (gen_dataset._effects_model), so this file stays the easy/hard scene -->
     <quality shadowsize="0"/>
     <!-- 512 = 4 x 128: v3_residuals.py renders at 4x; 128-px renders are byte-identical -->
     <global offwidth="512" offheight="512"/>

@@ -58,6 +58,18 @@ def test_unknown_names_are_one_line_errors(call):
     assert "\n" not in str(e.value) and ("medium" in str(e.value) or "val split only" in str(e.value))
 
 
+@pytest.mark.parametrize("args, msg", [(["--variant", "blur1", "--n", "5"], "val split only"),
+                                       (["--regime", "field", "--workers", "0"], "--workers must be"),
+                                       (["--variant", "jpeg75", "--n-val", "0"], "--n-val must be")])
+def test_gen_dataset_bad_options_are_one_line(args, msg, tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "gen_dataset.py", *args, "--data", str(tmp_path)],
+                       cwd=C.ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and msg in r.stderr, r.stderr
+    assert not list(tmp_path.iterdir())
+
+
 def test_sample_appearance_dispatches_on_the_record():
     from gen_dataset import sample_appearance
     with pytest.raises(C.UserError, match="unknown regime 'medium'"):
