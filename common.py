@@ -13,6 +13,7 @@ Conventions (checked by test_common.py, on paper and by rendering):
   * pose: (x, y) of the cube centre in metres, yaw in radians; yaw is only defined modulo
     90 degrees because the cube looks the same after a quarter turn.
 """
+import contextlib
 import json
 import math
 import os
@@ -318,22 +319,64 @@ def atomic_path(path):
     return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
+def _discard(tmp):
+    """Remove a temporary file if it is there; a failure to remove it must not mask the
+    error that is being raised."""
+    try:
+        Path(tmp).unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
 def atomic_write(path, write):
     """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
-    a file, and an unwritable destination is one UserError line, not a traceback."""
+    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
+    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
+    one UserError line instead of a traceback."""
     path = Path(path)
     tmp = atomic_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise UserError(f"cannot write {path} ({e.strerror or e})")
+    except BaseException as e:
+        _discard(tmp)
+        if isinstance(e, OSError):
+            raise UserError(f"cannot write {path} ({e.strerror or e})") from None
+        raise
+
+
+# Text is written as UTF-8; surrogateescape writes a file name that is not valid UTF-8
+# (Python holds its undecodable bytes as lone surrogates) back as the bytes it came from.
+TEXT_ENCODING = {"encoding": "utf-8", "errors": "surrogateescape"}
+
+
+@contextlib.contextmanager
+def atomic_open(path, mode="w"):
+    """`with atomic_open(path) as f:` writes f under a temporary sibling name and renames it
+    onto path when the block ends normally; on any exception in the block (or in opening,
+    closing, renaming) the temporary file is removed and the exception re-raised, an OSError
+    as one UserError line. For writers that stream: memory stays flat, and the destination
+    either keeps its old content or holds the complete new one. Text mode is UTF-8 with
+    surrogateescape and no newline translation (csv writes its own line ends)."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open writes ('w' or 'wb'), got mode {mode!r}")
+    path = Path(path)
+    tmp = atomic_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, mode, **({} if mode == "wb" else {**TEXT_ENCODING, "newline": ""})) as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException as e:
+        _discard(tmp)
+        if isinstance(e, OSError):
+            raise UserError(f"cannot write {path} ({e.strerror or e})") from None
+        raise
 
 
 def write_text_atomic(path, text):
-    atomic_write(path, lambda tmp: tmp.write_text(text))
+    atomic_write(path, lambda tmp: tmp.write_text(text, **TEXT_ENCODING))
 
 
 def write_json_atomic(path, obj):

@@ -5,31 +5,43 @@ Inputs (any mix, several per call, records come out in the order given):
     palette image is expanded to its RGB colours; greyscale (L, LA, 1, I, I;16) and other
     colour modes (CMYK, ...) are REFUSED: every method needs the three colour channels.
     JPEG is accepted, but its compression shifts pixels, so expect slightly worse poses.
-  * a directory: its *.png / *.jpg / *.jpeg files (not recursive), sorted by name;
-  * a .npy array (N, 128, 128, 3) uint8, memory-mapped; record names are `path#index`.
-Every input is read and checked before any model runs; a bad one stops the call with a
-one-line message and exit status 2, and no output (file or stdout) is produced at all.
+  * a .npy array (N, 128, 128, 3) uint8 in RGB channel order (NOT OpenCV's BGR: an array
+    from cv2.imread must be flipped with a[..., ::-1] first); record names are `path#index`.
+  * a directory: its *.png / *.jpg / *.jpeg / *.npy files (not recursive), sorted by name;
+    names starting with a dot (macOS `._x.png` resource forks, hidden files) are skipped.
+Every input is checked cheaply before any model runs (it exists, its header says PNG/JPEG
+128 x 128 in a colour mode, or .npy (N, 128, 128, 3) uint8); a bad one stops the call with
+a one-line message and exit status 2. Images are then decoded and predicted a batch at a
+time and each batch's records are written out at once, so memory stays flat in the number
+of images. Output goes to a temporary file that is renamed onto --out (or copied to stdout)
+only when every image is done: an error at any point (an image whose data turns out
+corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file.
 
-Methods:
-  onnx    (default) runs/cnn_softargmax_hard/model.onnx through ONNX Runtime (no torch import)
-  torch   runs/cnn_softargmax_hard/final.pt, loaded with torch.load(weights_only=True)
+Methods (each one entry of methods.PREDICTORS: its loader here, its model file, the run
+that holds it; the default model of a method is methods.model_path(method, regime)):
+  onnx    (default) the regime's tracked network, runs/cnn_softargmax_<R>/model.onnx,
+          through ONNX Runtime (no torch import)
+  torch   the same network's final.pt, loaded with torch.load(weights_only=True)
   cv-sat  the saturation-mask baseline (baseline_cv.detect(rgb, 'sat'))
-  cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_hard/metrics.json
+  cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_<R>/metrics.json
   cv-v3   the geometric baseline, baseline_v3.detect_v3 (imported only when chosen)
---model overrides the file of onnx / torch / cv-v2 (for cv-v2 a metrics.json holding "k").
+--regime R (default hard) picks the tracked run of onnx / torch / cv-v2; --model FILE
+overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn nothing.
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 detected (false when a classical method finds nothing; the pose fields are then null).
 x_m / y_m are rounded to 1 um and yaw_deg to 0.001 deg. JSON Lines (default) or CSV with a
-header row (empty cells for null), to stdout or to --out, which is written under a
-temporary name and renamed when complete. A one-line summary goes to stderr.
+header row (empty cells for null), UTF-8, to stdout or to --out. A one-line summary goes
+to stderr. --draw DIR also writes every input as a PNG, upscaled 4x, with the predicted
+top face of the cube (magenta square) and a yaw tick from its centre along the folded yaw
+direction; an image without a detection is written with a red frame and nothing else.
 
-Reads  the INPUT files; runs/cnn_softargmax_hard/{model.onnx,final.pt} or
-       runs/cv_v2_hard/metrics.json (or --model)
-Writes stdout, or --out FILE
+Reads  the INPUT files; the chosen method's run under runs/ (or --model)
+Writes stdout, or --out FILE; with --draw, DIR/<index>_<name>.png
 
     python predict.py data/hard/val_images.npy --out out/val_preds.jsonl
     python predict.py shots/ cube.png --method cv-v2 --format csv
+    python predict.py shots/ --method cv-v3 --draw out/drawn
 """
 import argparse
 import csv
@@ -37,158 +49,268 @@ import io
 import json
 import math
 import os
+import shutil
 import sys
+import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from common import (IMG, ONNX_INPUT, ONNX_OUTPUT, RUNS_DIR, YAW_PERIOD, UserError, fold_yaw,
-                    ort_session, outputs_to_pose, run_main, to_nchw, write_text_atomic)
+import methods
+from common import (CUBE_HALF, IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, TEXT_ENCODING,
+                    YAW_PERIOD, UserError, atomic_open, atomic_write, cube_corners, fold_yaw,
+                    ort_session, outputs_to_pose, project_points, run_main, to_nchw)
 
-METHODS = ("onnx", "torch", "cv-sat", "cv-v2", "cv-v3")
 FORMATS = ("jsonl", "csv")
 FIELDS = ("input", "x_m", "y_m", "yaw_deg", "detected")
-BATCH = 256
+BATCH = 16     # images decoded and predicted at once; peak RSS is set by this, not by N
+               # (ONNX Runtime at 256 holds ~480 MB; at 16 no slower, ~90 MB)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 IMAGE_FORMATS = ("PNG", "JPEG")
 GREY_MODES = ("1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F")
+DEFAULT_REGIME = methods.PREDICT_REGIME         # whose tracked runs the default models are
+DRAW_SCALE = 4                                   # --draw upscales each image 4x
+DRAW_COLOUR, MISS_COLOUR = (255, 0, 255), (255, 0, 0)
 
-DEFAULT_MODEL = {"onnx": RUNS_DIR / "cnn_softargmax_hard" / "model.onnx",
-                 "torch": RUNS_DIR / "cnn_softargmax_hard" / "final.pt",
-                 "cv-v2": RUNS_DIR / "cv_v2_hard" / "metrics.json"}
-WHAT = {"onnx": "ONNX model", "torch": "checkpoint", "cv-v2": "calibration"}
-MAKE = {"onnx": "python export_onnx.py --regime hard --head softargmax",
-        "torch": "python train.py --regime hard --head softargmax",
-        "cv-v2": "python baseline_v2.py --regime hard --method sat"}
+# The --method names, their loaders, model files and the runs those live in are
+# methods.PREDICTORS: one registry entry per method, nothing repeated here.
+PREDICTORS = methods.PREDICTORS
+
+
+# --- looking at paths without tracebacks ------------------------------------------------------
+def path_kind(p, label=None):
+    """'dir', 'file', 'other' or None (absent) for a path; an OSError from stat (a name too
+    long for the file system, a folder on the way that cannot be searched) is one line."""
+    try:
+        if p.is_dir():
+            return "dir"
+        if p.is_file():
+            return "file"
+        return "other" if p.exists() else None
+    except OSError as e:
+        raise UserError(f"{label or p}: cannot access ({e.strerror or type(e).__name__})") from None
+
+
+def short(name, n=80):
+    """A path for a message: very long names are cut in the middle, so the line stays one."""
+    name = str(name)
+    return name if len(name) <= n else f"{name[:n // 2 - 2]}...{name[-(n // 2 - 2):]}"
 
 
 # --- reading inputs -------------------------------------------------------------------------
+def list_folder(d, label):
+    """A directory's input files (images and .npy), sorted by name, dot-files skipped."""
+    try:
+        entries = sorted(d.iterdir())
+    except OSError as e:
+        raise UserError(f"{short(label)}: cannot list directory "
+                        f"({e.strerror or type(e).__name__})") from None
+    files = [q for q in entries if not q.name.startswith(".")
+             and q.suffix.lower() in IMAGE_SUFFIXES + (".npy",)
+             and path_kind(q) == "file"]
+    if not files:
+        raise UserError(f"{short(label)}: directory holds no .png/.jpg/.jpeg/.npy inputs "
+                        f"(names starting with a dot are skipped)")
+    return [str(q) for q in files]
+
+
 def expand_inputs(args):
-    """Command-line INPUTs -> file paths (str) in order; a directory becomes its images."""
+    """Command-line INPUTs -> file paths (str) in order; a directory becomes its inputs."""
     paths = []
     for a in args:
-        p = Path(a)
-        if p.is_dir():
-            files = sorted(q for q in p.iterdir()
-                           if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES)
-            if not files:
-                raise UserError(f"{a}: directory holds no .png/.jpg/.jpeg images")
-            paths += [str(q) for q in files]
-        elif not p.exists():
-            raise UserError(f"{a}: no such file")
-        elif not p.is_file():
-            raise UserError(f"{a}: not a regular file")
+        kind = path_kind(Path(a), short(a))
+        if kind == "dir":
+            paths += list_folder(Path(a), a)
+        elif kind is None:
+            raise UserError(f"{short(a)}: no such file")
+        elif kind == "other":
+            raise UserError(f"{short(a)}: not a regular file")
         else:
             paths.append(a)
     return paths
 
 
-def read_image(path):
-    """One PNG/JPEG file -> (IMG, IMG, 3) uint8 RGB, or UserError saying what is wrong."""
+def is_npy(path):
+    return str(path).lower().endswith(".npy")
+
+
+def open_image(path):
+    """PIL image opened lazily (the header only, no pixels decoded) and checked as far as a
+    header allows: format, size, colour mode. The caller closes it."""
     from PIL import Image, UnidentifiedImageError
     try:
-        with Image.open(path) as im:
-            if im.format not in IMAGE_FORMATS:
-                raise UserError(f"{path}: {im.format} image, expected PNG or JPEG")
-            if im.size != (IMG, IMG):
-                raise UserError(f"{path}: wrong size {im.size[0]}x{im.size[1]} px, "
-                                f"expected {IMG}x{IMG}")
-            im.load()
-            mode = im.mode
-            if mode in GREY_MODES:
-                raise UserError(f"{path}: greyscale image (mode {mode}), expected RGB: "
-                                f"the cube is found by its colour")
-            if mode == "P":                        # palette: expand to the colours it holds
-                im = im.convert("RGBA" if "transparency" in im.info else "RGB")
-            elif mode not in ("RGB", "RGBA"):
-                raise UserError(f"{path}: colour mode {mode}, expected RGB (or RGBA)")
-            rgb = im.convert("RGB") if im.mode != "RGB" else im   # RGBA: alpha dropped
-            arr = np.asarray(rgb, dtype=np.uint8)
+        with warnings.catch_warnings():  # a header claiming > MAX_IMAGE_PIXELS: an error here
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            im = Image.open(path)
     except UnidentifiedImageError:
-        raise UserError(f"{path}: not an image (expected a PNG or JPEG, or a .npy array)")
+        raise UserError(f"{short(path)}: not an image (expected a PNG or JPEG, or a .npy "
+                        f"array)") from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+        raise UserError(f"{short(path)}: header claims an image far too large to decode "
+                        f"({str(e).split(',')[0]}), expected {IMG}x{IMG}") from None
     except (OSError, SyntaxError, ValueError) as e:
-        raise UserError(f"{path}: corrupt or unreadable image ({str(e).strip()[:120]})")
+        raise UserError(f"{short(path)}: corrupt or unreadable image "
+                        f"({str(e).strip()[:120] or type(e).__name__})") from None
+    try:
+        if im.format not in IMAGE_FORMATS:
+            raise UserError(f"{short(path)}: {im.format} image, expected PNG or JPEG")
+        if im.size != (IMG, IMG):
+            raise UserError(f"{short(path)}: wrong size {im.size[0]}x{im.size[1]} px, "
+                            f"expected {IMG}x{IMG}")
+        if im.mode in GREY_MODES:
+            raise UserError(f"{short(path)}: greyscale image (mode {im.mode}), expected RGB: "
+                            f"the cube is found by its colour")
+        if im.mode not in ("RGB", "RGBA", "P"):
+            raise UserError(f"{short(path)}: colour mode {im.mode}, expected RGB (or RGBA)")
+    except BaseException:
+        im.close()
+        raise
+    return im
+
+
+def read_image(path):
+    """One PNG/JPEG file -> (IMG, IMG, 3) uint8 RGB (decoded now), or UserError."""
+    im = open_image(path)
+    try:
+        im.load()
+        if im.mode == "P":                         # palette: expand to the colours it holds
+            im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+        rgb = im.convert("RGB") if im.mode != "RGB" else im   # RGBA: alpha dropped
+        arr = np.asarray(rgb, dtype=np.uint8)
+    except UserError:
+        raise
+    except Exception as e:             # truncated data, a bad checksum, zlib errors, ...
+        raise UserError(f"{short(path)}: corrupt or unreadable image "
+                        f"({str(e).strip()[:120] or type(e).__name__})") from None
+    finally:
+        im.close()
     if arr.shape != (IMG, IMG, 3):               # belt and braces after the checks above
-        raise UserError(f"{path}: decoded to shape {arr.shape}, expected ({IMG}, {IMG}, 3)")
+        raise UserError(f"{short(path)}: decoded to shape {arr.shape}, expected "
+                        f"({IMG}, {IMG}, 3)")
     return arr
 
 
-def read_npy(path):
-    """A .npy file -> memory-mapped (N, IMG, IMG, 3) uint8 array, or UserError."""
+def check_npy(path):
+    """A .npy file's header -> (number of images, byte offset of the data), or UserError.
+    Only the header is read (np.load's memory map touches no pixel)."""
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
-        raise UserError(f"{path}: not a readable .npy array ({str(e).strip()[:120]})")
+        raise UserError(f"{short(path)}: not a readable .npy array "
+                        f"({str(e).strip()[:120]})") from None
     if not isinstance(arr, np.ndarray):
-        raise UserError(f"{path}: an .npz archive, expected a single .npy array")
+        raise UserError(f"{short(path)}: an .npz archive, expected a single .npy array")
     problems = []
     if arr.ndim != 4 or arr.shape[1:] != (IMG, IMG, 3):
         problems.append(f"wrong shape {arr.shape}, expected (N, {IMG}, {IMG}, 3)")
     if arr.dtype != np.uint8:
         problems.append(f"wrong dtype {arr.dtype}, expected uint8 (raw pixels 0..255)")
     if problems:
-        raise UserError(f"{path}: " + "; ".join(problems))
+        raise UserError(f"{short(path)}: " + "; ".join(problems))
     if arr.shape[0] == 0:
-        raise UserError(f"{path}: holds no images (shape {arr.shape})")
-    return arr
+        raise UserError(f"{short(path)}: holds no images (shape {arr.shape})")
+    if not arr.flags.c_contiguous:
+        raise UserError(f"{short(path)}: Fortran-order array, expected C order (save it as "
+                        f"np.save(path, np.ascontiguousarray(a)))")
+    n, offset = arr.shape[0], arr.offset
+    del arr
+    return n, offset
 
 
-def load_inputs(paths):
-    """Read and check every input. Returns chunks [(names, images (n, IMG, IMG, 3) uint8)]
-    in input order: each .npy is one chunk, runs of consecutive image files another."""
-    chunks, names, imgs = [], [], []
+def check_inputs(paths):
+    """Check every input cheaply, in order. Returns sources [(path, n_images, npy offset or
+    None)]: nothing is decoded and nothing is kept but these numbers."""
+    sources = []
     for p in paths:
-        if p.lower().endswith(".npy"):
-            if imgs:
-                chunks.append((names, np.stack(imgs)))
-                names, imgs = [], []
-            arr = read_npy(p)
-            chunks.append(([f"{p}#{i}" for i in range(len(arr))], arr))
+        if is_npy(p):
+            sources.append((p, *check_npy(p)))
         else:
-            imgs.append(read_image(p))
-            names.append(p)
-    if imgs:
-        chunks.append((names, np.stack(imgs)))
-    return chunks
+            open_image(p).close()
+            sources.append((p, 1, None))
+    return sources
 
 
-# --- the methods: each returns predict(batch (B, IMG, IMG, 3) uint8) -> (B, 3) [x, y, yaw]
-def require_file(path, what, method):
-    if not path.exists():
-        raise UserError(f"{what} {path} not found: create it with `{MAKE[method]}`")
-    if not path.is_file():
-        raise UserError(f"{what} {path} is not a file: create it with `{MAKE[method]}`")
+def read_npy_rows(path, offset, start, n):
+    """Images start .. start + n of a checked .npy, read from the file (not a memory map,
+    whose touched pages would stay in this process's resident memory)."""
+    row = IMG * IMG * 3
+    buf = bytearray(n * row)
+    try:
+        with open(path, "rb") as f:
+            f.seek(offset + start * row)
+            got = f.readinto(buf)
+    except OSError as e:
+        raise UserError(f"{short(path)}: cannot read ({e.strerror or e})") from None
+    if got != len(buf):
+        raise UserError(f"{short(path)}: file ends early (changed while being read?)")
+    return np.frombuffer(buf, np.uint8).reshape(n, IMG, IMG, 3)
 
 
-def load_onnx(path, threads):
-    sess = ort_session(path, threads, MAKE["onnx"])
+def batches(sources, size=BATCH):
+    """Yield (names, stems, images (B, IMG, IMG, 3) uint8) in input order, decoding one
+    batch at a time; a stem names the input in --draw file names (`shot3`, `val_images_17`).
+    A batch holds rows of one .npy, or consecutive image files, never both (so the network
+    sees the same batches whatever else the call holds)."""
+    run = []
+
+    def files(run):
+        for i in range(0, len(run), size):
+            names = run[i:i + size]
+            yield names, [Path(p).stem for p in names], np.stack([read_image(p) for p in names])
+
+    for path, n, offset in sources:
+        if offset is None:
+            run.append(path)
+            continue
+        yield from files(run)
+        run = []
+        for i in range(0, n, size):
+            m = min(size, n - i)
+            js = range(i, i + m)
+            yield ([f"{path}#{j}" for j in js], [f"{Path(path).stem}_{j}" for j in js],
+                   read_npy_rows(path, offset, i, m))
+    yield from files(run)
+
+
+# --- the methods (methods.PREDICTORS names them): loader(path, threads) -> predict(batch
+# (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad], a NaN row = nothing found.
+# `make` (the command that re-creates the model file; default: the registry's for the
+# default regime) only words error messages; predict.description words the summary line.
+def make_hint(name, make):
+    return make or methods.make_command(name)
+
+
+def load_onnx(path, threads, make=None):
+    make = make_hint("onnx", make)
+    sess = ort_session(path, threads, make)
     ins, outs = sess.get_inputs(), sess.get_outputs()
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
             or list(ins[0].shape[1:]) != [3, IMG, IMG]):
         raise UserError(f"{path} is not a cube-pose export (inputs "
                         f"{[(i.name, i.shape) for i in ins]}; want {ONNX_INPUT!r} "
-                        f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with "
-                        f"`{MAKE['onnx']}`")
+                        f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
 
     def predict(batch):
         out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch)})[0]
         if out.shape != (len(batch), 4):
             raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
-                            f"({len(batch)}, 4): re-create it with `{MAKE['onnx']}`")
+                            f"({len(batch)}, 4): re-create it with `{make}`")
         return outputs_to_pose(out)
+    predict.description = f"onnx {path}"
     return predict
 
 
-def load_torch(path, threads):
+def load_torch(path, threads, make=None):
+    make = make_hint("torch", make)
     import torch
-    from model import load_checkpoint
-    from train import to_input
+    from model import load_checkpoint, to_input
     torch.set_num_threads(threads)
     try:
         model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
     except UserError as e:
-        raise UserError(f"{e}; re-create it with `{MAKE['torch']}`") from None
+        raise UserError(f"{e}; re-create it with `{make}`") from None
     img = ck.get("model_args", {}).get("img", IMG)
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
@@ -196,6 +318,7 @@ def load_torch(path, threads):
     def predict(batch):
         with torch.inference_mode():
             return outputs_to_pose(model(to_input(batch)).numpy())
+    predict.description = f"torch {path}"
     return predict
 
 
@@ -212,60 +335,90 @@ def cv_predictor(detect_one):
     return predict
 
 
-def load_cv_sat():
+def cv_sat_detector():
     import cv2
     from baseline_cv import detect_pose
     cv2.setNumThreads(1)          # 128 px images: one thread per image is fastest
     return lambda rgb: detect_pose(rgb, "sat")
 
 
-def read_k(path):
+def load_cv_sat(path=None, threads=1, make=None):
+    predict = cv_predictor(cv_sat_detector())
+    predict.description = "cv-sat"
+    return predict
+
+
+def read_k(path, make):
     try:
         k = json.loads(path.read_text())["k"]
     except (ValueError, KeyError, TypeError, OSError) as e:
         raise UserError(f"cannot read the radial scale \"k\" from {path} ({type(e).__name__}: "
-                        f"{str(e)[:80]}): re-create it with `{MAKE['cv-v2']}`")
+                        f"{str(e)[:80]}): re-create it with `{make}`")
     if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k <= 0:
         raise UserError(f"{path}: \"k\" = {k!r} is not a positive number: re-create it with "
-                        f"`{MAKE['cv-v2']}`")
+                        f"`{make}`")
     return float(k)
 
 
-def load_cv_v3():
+def load_cv_v2(path, threads=1, make=None):
+    k = read_k(Path(path), make_hint("cv-v2", make))
+    from baseline_v2 import apply_radial_scale
+    sat = cv_predictor(cv_sat_detector())
+
+    def predict(batch):
+        return apply_radial_scale(sat(batch), k)
+    predict.description = f"cv-v2 (k = {k:.4f})"
+    return predict
+
+
+def load_cv_v3(path=None, threads=1, make=None):
     import cv2
     from baseline_v3 import detect_v3
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    return detect_v3
+    predict = cv_predictor(detect_v3)
+    predict.description = "cv-v3"
+    return predict
 
 
-def resolve_model(method, model):
-    """The model file a method will load (None for cv-sat / cv-v3), checked to exist."""
-    if method not in DEFAULT_MODEL:
+def check_regime(regime):
+    if regime not in REGIMES:
+        raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)})")
+
+
+def resolve_model(name, model, regime=DEFAULT_REGIME):
+    """The model file --method name will load (None for cv-sat / cv-v3): --model, or the
+    registry's default for the regime (methods.model_path); checked to exist."""
+    check_regime(regime)
+    p = methods.predictor(name)
+    if p.model_file is None:
         if model is not None:
-            raise UserError(f"--model is not used by --method {method} (it has no model file)")
+            raise UserError(f"--model is not used by --method {name} (it has no model file)")
         return None
-    path = Path(model) if model is not None else DEFAULT_MODEL[method]
-    require_file(path, WHAT[method], method)
+    make = methods.make_command(name, regime)
+    if model is not None:
+        path = Path(model)
+    else:
+        have = methods.METHODS[p.method].run_regimes()
+        if regime not in have:
+            raise UserError(f"no tracked {p.what} for regime {regime!r}: {p.method} has runs "
+                            f"for {', '.join(have) or 'no regime'}; create one with `{make}`, "
+                            f"or pass --model")
+        path = methods.model_path(name, regime)
+    kind = path_kind(path, f"{p.what} {short(path)}")
+    if kind is None:
+        raise UserError(f"{p.what} {short(path)} not found: create it with `{make}`")
+    if kind != "file":
+        raise UserError(f"{p.what} {short(path)} is not a file: create it with `{make}`")
     return path
 
 
-def make_predictor(method, path, threads):
-    """(predict, description) for one method, its model loaded once; `path` comes from
+def make_predictor(name, path, threads, regime=DEFAULT_REGIME):
+    """(predict, description) for --method name, its model loaded once; `path` comes from
     resolve_model, which has already checked that the file exists."""
-    if method == "onnx":
-        return load_onnx(path, threads), f"onnx {path}"
-    if method == "torch":
-        return load_torch(path, threads), f"torch {path}"
-    if method == "cv-sat":
-        return cv_predictor(load_cv_sat()), "cv-sat"
-    if method == "cv-v2":
-        k = read_k(path)
-        from baseline_v2 import apply_radial_scale
-        sat = cv_predictor(load_cv_sat())
-        return (lambda batch: apply_radial_scale(sat(batch), k)), f"cv-v2 (k = {k:.4f})"
-    if method == "cv-v3":
-        return cv_predictor(load_cv_v3()), "cv-v3"
-    raise UserError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    p = methods.predictor(name)
+    kw = {"make": methods.make_command(name, regime)} if p.model_file else {}
+    predict = methods.load_callable(p.loader)(path, threads, **kw)
+    return predict, getattr(predict, "description", name)
 
 
 # --- records and output ---------------------------------------------------------------------
@@ -280,60 +433,166 @@ def to_record(name, pose):
             "yaw_deg": yaw, "detected": True}
 
 
+class RecordWriter:
+    """Writes records to a text stream as they come: JSON Lines, or CSV with a header."""
+
+    def __init__(self, f, fmt):
+        self.f, self.fmt = f, fmt
+        if fmt == "csv":
+            self.csv = csv.writer(f, lineterminator="\n")
+            self.csv.writerow(FIELDS)
+
+    def write(self, records):
+        if self.fmt == "jsonl":
+            self.f.write("".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
+            return
+        for r in records:
+            self.csv.writerow(["" if r[k] is None else ("true" if r[k] else "false")
+                               if k == "detected" else r[k] for k in FIELDS])
+
+
 def format_records(records, fmt):
-    if fmt == "jsonl":
-        return "".join(json.dumps(r, allow_nan=False) + "\n" for r in records)
+    """All records as one string (the streaming writer's output, for tests and callers)."""
     buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(FIELDS)
-    for r in records:
-        w.writerow(["" if r[f] is None else ("true" if r[f] else "false") if f == "detected"
-                    else r[f] for f in FIELDS])
+    RecordWriter(buf, fmt).write(records)
     return buf.getvalue()
+
+
+def stroke(img, a, b, colour, half_width=1.0):
+    """Paint onto img (H, W, 3) every pixel whose centre lies within half_width px of the
+    segment a-b (pixel-index coordinates (u, v)): a line centred on the exact geometry
+    (PIL's lines floor their float end points and sit up to 2 px to one side)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    lo = np.maximum(np.floor(np.minimum(a, b) - half_width), 0).astype(int)
+    hi = np.minimum(np.ceil(np.maximum(a, b) + half_width), img.shape[1::-1]).astype(int)
+    if (hi <= lo).any():
+        return
+    uu, vv = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]))
+    p = np.stack([uu, vv], axis=-1).astype(float)
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    near = np.hypot(*np.moveaxis(p - (a + t[..., None] * ab), -1, 0)) <= half_width
+    img[vv[near], uu[near]] = colour
+
+
+def draw_pose(rgb, pose, scale=DRAW_SCALE):
+    """An (IMG, IMG, 3) image upscaled `scale` x (each pixel a block) with the pose drawn on
+    it: the cube's top face projected by common.project_points (the model's own geometry)
+    as a 2-px magenta square, and a tick from the face's centre to the midpoint of the edge
+    that the reported (folded) yaw points at. No pose (NaN): a red frame, nothing else."""
+    img = np.repeat(np.repeat(np.asarray(rgb, np.uint8), scale, 0), scale, 1)
+    if np.isnan(pose).any():
+        img[:scale], img[-scale:], img[:, :scale], img[:, -scale:] = (MISS_COLOUR,) * 4
+        return img
+    x, y = float(pose[0]), float(pose[1])
+    yaw = float(fold_yaw(pose[2]))                 # the yaw the record reports, in [0, 90)
+    top = cube_corners(x, y, yaw)[4:][[0, 1, 3, 2]]       # the top face, in polygon order
+    centre = np.array([x, y, 2 * CUBE_HALF])
+    edge = centre + CUBE_HALF * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    # pixel-index coordinate c of the original is (c + 0.5) * scale - 0.5 once upscaled
+    uv = (project_points(np.vstack([top, centre, edge])) + 0.5) * scale - 0.5
+    for j in range(4):
+        stroke(img, uv[j], uv[(j + 1) % 4], DRAW_COLOUR)
+    stroke(img, uv[4], uv[5], DRAW_COLOUR)
+    return img
+
+
+class Drawer:
+    """--draw DIR: one PNG per input, DIR/<record index>_<input name>.png, each written under
+    a temporary name and renamed when complete."""
+
+    def __init__(self, d, n):
+        self.dir, self.k, self.width = d, 0, max(6, len(str(n - 1)))
+
+    def write(self, stems, images, poses):
+        from PIL import Image
+        for stem, im, pose in zip(stems, images, poses):
+            drawn = Image.fromarray(draw_pose(im, pose))
+            atomic_write(self.dir / f"{self.k:0{self.width}d}_{stem}.png",
+                         lambda tmp: drawn.save(tmp, format="PNG"))
+            self.k += 1
 
 
 def check_out(out, inputs):
     """Refuse an --out that cannot be written, before any work is done."""
-    if out.is_dir():
-        raise UserError(f"--out {out} is a directory, expected a file name")
-    if not out.parent.is_dir():
-        raise UserError(f"--out {out}: directory {out.parent} does not exist")
-    if any(Path(p).resolve() == out.resolve() for p in inputs):
-        raise UserError(f"--out {out} is also an INPUT: refusing to overwrite it")
+    kind = path_kind(out, f"--out {short(out)}")
+    if kind == "dir":
+        raise UserError(f"--out {short(out)} is a directory, expected a file name")
+    if path_kind(out.parent, f"--out {short(out)}") != "dir":
+        raise UserError(f"--out {short(out)}: directory {short(out.parent)} does not exist")
+    if kind is not None and any(Path(p).resolve() == out.resolve() for p in inputs):
+        raise UserError(f"--out {short(out)} is also an INPUT: refusing to overwrite it")
 
 
-def predict_all(chunks, predict, progress=True, check_finite=False):
-    """Run `predict` over every chunk in batches of BATCH. Returns (records, model seconds)."""
+def check_draw(d, inputs):
+    """Refuse a --draw DIR that cannot be used, before any work is done."""
+    kind = path_kind(d, f"--draw {short(d)}")
+    if kind not in ("dir", None):
+        raise UserError(f"--draw {short(d)} exists and is not a directory")
+    if kind is None and path_kind(d.parent, f"--draw {short(d)}") != "dir":
+        raise UserError(f"--draw {short(d)}: directory {short(d.parent)} does not exist")
+    if kind == "dir" and any(Path(p).resolve().parent == d.resolve() for p in inputs):
+        raise UserError(f"--draw {short(d)} holds INPUT files: drawings would mix with them; "
+                        f"choose another directory")
+
+
+def predict_stream(sources, predict, sink, drawer=None, progress=True, check_finite=False):
+    """Run `predict` over every input a batch at a time, handing each batch's records to
+    sink(records) (and its drawings to drawer) before decoding the next. Returns
+    (images, detected, model seconds)."""
     from tqdm import tqdm
-    n = sum(len(names) for names, _ in chunks)
-    records, secs = [], 0.0
-    with tqdm(total=n, unit="img", desc="predict", disable=not progress or n <= BATCH,
-              file=sys.stderr) as bar:
-        for names, images in chunks:
-            for i in range(0, len(names), BATCH):
-                batch = np.asarray(images[i:i + BATCH])
-                t0 = time.perf_counter()
-                poses = predict(batch)
-                secs += time.perf_counter() - t0
-                if check_finite and not np.isfinite(poses).all():
-                    bad = names[i + int(np.flatnonzero(~np.isfinite(poses).all(1))[0])]
-                    raise UserError(f"the network returned non-finite outputs (first at "
-                                    f"{bad}): the model file is broken")
-                records += [to_record(nm, p) for nm, p in zip(names[i:i + BATCH], poses)]
-                bar.update(len(batch))
-    return records, secs
+    n_total = sum(n for _, n, _ in sources)
+    n = det = 0
+    secs = 0.0
+    with tqdm(total=n_total, unit="img", desc="predict", file=sys.stderr,
+              disable=not progress or n_total <= BATCH) as bar:
+        for names, stems, batch in batches(sources):
+            t0 = time.perf_counter()
+            poses = predict(batch)
+            secs += time.perf_counter() - t0
+            if check_finite and not np.isfinite(poses).all():
+                bad = names[int(np.flatnonzero(~np.isfinite(poses).all(1))[0])]
+                raise UserError(f"the network returned non-finite outputs (first at "
+                                f"{short(bad)}): the model file is broken")
+            records = [to_record(nm, p) for nm, p in zip(names, poses)]
+            sink(records)
+            if drawer is not None:
+                drawer.write(stems, batch, poses)
+            n += len(records)
+            det += sum(r["detected"] for r in records)
+            bar.update(len(batch))
+    return n, det, secs
+
+
+def copy_to_stdout(f):
+    """Copy a finished spool file to stdout; a reader that left (`| head`) is fine."""
+    f.seek(0)
+    try:
+        shutil.copyfileobj(f, sys.stdout.buffer)
+        sys.stdout.buffer.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 def main(argv=None):
     t_start = time.perf_counter()
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog=f".npy input is RGB channel order (N, {IMG}, {IMG}, 3) uint8, not OpenCV's BGR.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
-                    help=f"PNG/JPEG files, directories of them, or .npy (N, {IMG}, {IMG}, 3) uint8")
-    ap.add_argument("--method", default="onnx", choices=METHODS)
+                    help=f"PNG/JPEG files, .npy arrays (N, {IMG}, {IMG}, 3) uint8 in RGB order, "
+                         f"or directories of them (dot-files skipped)")
+    ap.add_argument("--method", default="onnx", choices=list(PREDICTORS))
+    ap.add_argument("--regime", default=DEFAULT_REGIME,
+                    help=f"which regime's tracked run onnx/torch/cv-v2 load "
+                         f"({', '.join(REGIMES)}; default {DEFAULT_REGIME})")
     ap.add_argument("--model", default=None,
-                    help="model file: .onnx (onnx), .pt (torch), metrics.json with k (cv-v2)")
+                    help="model file instead of the tracked one: .onnx (onnx), .pt (torch), "
+                         "metrics.json with k (cv-v2)")
     ap.add_argument("--format", default="jsonl", choices=FORMATS)
     ap.add_argument("--out", type=Path, default=None, help="output file (default stdout)")
+    ap.add_argument("--draw", type=Path, default=None, metavar="DIR",
+                    help="also write each input, 4x, with the predicted square and yaw tick")
     ap.add_argument("--threads", type=int, default=os.cpu_count(),
                     help="CPU threads for onnx/torch (default: all cores)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -344,23 +603,36 @@ def main(argv=None):
     paths = expand_inputs(args.inputs)             # cheap checks first: errors come fast
     if args.out is not None:
         check_out(args.out, paths)
-    model_path = resolve_model(args.method, args.model)
-    chunks = load_inputs(paths)                    # every input read and checked ...
-    predict, desc = make_predictor(args.method, model_path, args.threads)   # ... then the model
-    records, secs = predict_all(chunks, predict, not args.no_progress,
-                                check_finite=args.method in ("onnx", "torch"))
-    text = format_records(records, args.format)
-    if args.out is not None:
-        write_text_atomic(args.out, text)
-        dest = f"wrote {args.out}"
-    else:
+    if args.draw is not None:
+        check_draw(args.draw, paths)
+    model_path = resolve_model(args.method, args.model, args.regime)
+    sources = check_inputs(paths)                  # every input's header checked ...
+    predict, desc = make_predictor(args.method, model_path, args.threads, args.regime)
+    drawer = None
+    if args.draw is not None:
         try:
-            sys.stdout.write(text)
-            sys.stdout.flush()
-        except BrokenPipeError:                    # e.g. `| head`: the reader left, fine
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            args.draw.mkdir(exist_ok=True)
+        except OSError as e:
+            raise UserError(f"--draw {short(args.draw)}: cannot create ({e.strerror})") from None
+        drawer = Drawer(args.draw, sum(n for _, n, _ in sources))
+
+    def run(sink):
+        return predict_stream(sources, predict, sink, drawer, not args.no_progress,
+                              check_finite=args.method in ("onnx", "torch"))
+
+    if args.out is not None:
+        with atomic_open(args.out) as f:           # ... then decoded and written per batch
+            n, det, secs = run(RecordWriter(f, args.format).write)
+        dest = f"wrote {args.out}"
+    else:                  # spooled to an anonymous file: an error midway prints nothing
+        with tempfile.TemporaryFile() as raw:
+            f = io.TextIOWrapper(raw, newline="", **TEXT_ENCODING)
+            n, det, secs = run(RecordWriter(f, args.format).write)
+            f.flush()
+            copy_to_stdout(f.detach())
         dest = "wrote stdout"
-    n, det = len(records), sum(r["detected"] for r in records)
+    if drawer is not None:
+        dest += f", drew {drawer.k} to {args.draw}/"
     print(f"predict: {n} image{'s' * (n != 1)}, {desc}, {n / max(secs, 1e-9):.0f} img/s in "
           f"the model, {time.perf_counter() - t_start:.2f} s total, {det}/{n} detected -> {dest} "
           f"({args.format})", file=sys.stderr)

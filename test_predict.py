@@ -1,83 +1,145 @@
 """Tests of predict.py, run as the user runs it: a subprocess on files in tmp_path.
 
 Poses are rendered here with gen_dataset.Scene (no dataset needed), saved as PNGs and as a
-.npy, and every method's answer is checked against the labels within its known error. The
-network path is checked two ways: against the tracked run runs/cnn_softargmax_hard (skipped
-only in a checkout without it), and always on a tiny random-weight softargmax model
-built and exported in the test, where onnx and torch must agree with each other and with
-common.ort_outputs. Every bad input must give exit status 2, one stderr line naming
-the problem, no stdout and no --out file (nor a temporary one) left behind.
+.npy, and every method's answer is checked against the labels: the median and p95 of its
+errors over the rendered poses must stay within 1.5x the figures of its tracked run's
+metrics.json (read from the file, not typed here). The network path is checked two ways:
+against the tracked runs (skipped only in a checkout without them), and always on a tiny
+random-weight softargmax model built and exported in the test, where onnx and torch must
+agree with each other and with common.ort_outputs. Channel order is checked with methods
+that see hue (the easy-trained network on a fixed red cube): RGB input must reproduce the
+tracked figures, the same pixels with red and blue swapped must not. Every bad input must
+give exit status 2, one stderr line naming the problem, no stdout and no --out file (nor a
+temporary one) left behind; memory must not grow with the number of images.
 
-    pytest -q test_predict.py          # ~20 s
+    pytest -q test_predict.py          # ~60 s
 """
 import csv
 import io
 import json
 import math
+import os
+import shutil
+import signal
+import struct
 import subprocess
 import sys
+import time
+import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from common import IMG, RUNS_DIR, fold_yaw, yaw_distance
+import common
+import methods
+from common import IMG, UserError, run_dir, yaw_distance
 
 ROOT = Path(__file__).resolve().parent
 PREDICT = ROOT / "predict.py"
-TRAINED_ONNX = RUNS_DIR / "cnn_softargmax_hard" / "model.onnx"
-TRAINED_PT = RUNS_DIR / "cnn_softargmax_hard" / "final.pt"
-V2_METRICS = RUNS_DIR / "cv_v2_hard" / "metrics.json"
+NET = "cnn_softargmax"                           # the network onnx / torch load by default
+TRAINED_ONNX = run_dir(NET, "hard") / "model.onnx"
+TRAINED_PT = run_dir(NET, "hard") / "final.pt"
+EASY_ONNX = run_dir(NET, "easy") / "model.onnx"
+EASY_PT = run_dir(NET, "easy") / "final.pt"
+V2_METRICS = run_dir("cv_v2", "hard") / "metrics.json"
+TOL = 1.5                  # a tested figure may be at most 1.5x the tracked one it guards
+RSS_BUDGET_MB = 300        # issue 8: peak memory of any predict.py call, whatever N
 
-# (x, y, yaw) rendered poses: centre, mid-field and corners of the sampled square
+# (x, y, yaw) rendered poses: centre, mid-field and corners of the sampled square, then 42
+# drawn uniformly, so that a median and a p95 over them estimate the val figures
 POSES = [(0.0, 0.0, 0.3), (0.05, -0.03, 0.7), (-0.06, 0.04, 1.3), (0.02, 0.065, 2.0),
          (-0.07, -0.07, 2.9), (0.07, 0.055, 4.0)]
+_r = np.random.default_rng(11)
+POSES += [tuple(p) for p in np.c_[_r.uniform(-0.075, 0.075, (42, 2)), _r.uniform(0, 6.3, 42)]]
 
 
-def run(*args, ok=True):
+def run(*args, ok=True, timeout=300):
     """predict.py as a subprocess; ok=True demands exit status 0 (check=True)."""
     return subprocess.run([sys.executable, str(PREDICT), *map(str, args), "--no-progress"],
-                          capture_output=True, text=True, cwd=ROOT, timeout=120, check=ok)
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=ok)
 
 
 def jsonl(text):
     return [json.loads(line) for line in text.splitlines()]
 
 
-def assert_poses(records, poses, xy_mm, yaw_deg=2.0):
+def tracked(method, regime="hard"):
+    """The tracked metrics.json of a run (the figures the tests are bounded by)."""
+    return json.loads((run_dir(method, regime) / "metrics.json").read_text())
+
+
+def errors(records, poses):
+    """Per-record xy error (mm) and folded yaw error (deg), worked out here, not by predict."""
+    xy = np.array([math.hypot(r["x_m"] - x, r["y_m"] - y) * 1000
+                   for r, (x, y, _) in zip(records, poses)])
+    yaw = np.array([math.degrees(yaw_distance(math.radians(r["yaw_deg"]), t))
+                    for r, (_, _, t) in zip(records, poses)])
+    return xy, yaw
+
+
+def pose_failures(records, poses, method, regime="hard"):
+    """What is wrong with records against the true poses, judged by the tracked run of
+    `method`: every image detected, yaw in [0, 90), and median / p95 of the xy and yaw
+    errors each within TOL x the tracked figure. [] when all is well."""
     assert len(records) == len(poses)
-    for r, (x, y, yaw) in zip(records, poses):
-        assert r["detected"] is True, r
-        err = math.hypot(r["x_m"] - x, r["y_m"] - y) * 1000
-        assert err <= xy_mm, f"{r['input']}: xy error {err:.2f} mm > {xy_mm} mm"
-        dy = math.degrees(yaw_distance(math.radians(r["yaw_deg"]), yaw))
-        assert dy <= yaw_deg, f"{r['input']}: yaw error {dy:.2f} deg > {yaw_deg} deg"
-        assert 0.0 <= r["yaw_deg"] < 90.0
+    missed = [r["input"] for r in records if r["detected"] is not True]
+    if missed:
+        return [f"not detected: {missed[:3]}"]
+    assert all(0.0 <= r["yaw_deg"] < 90.0 for r in records)
+    t = tracked(method, regime)
+    xy, yaw = errors(records, poses)
+    got = {"median_xy_mm": np.median(xy), "p95_xy_mm": np.percentile(xy, 95),
+           "median_yaw_deg": np.median(yaw), "p95_yaw_deg": np.percentile(yaw, 95)}
+    return [f"{k} {v:.3f} > {TOL} x tracked {t[k]:.3f}" for k, v in got.items()
+            if not v <= TOL * t[k]]
 
 
-@pytest.fixture(scope="module")
-def shots(tmp_path_factory):
-    """Render POSES with hard-regime appearances; save PNGs and one .npy. Returns a dict."""
+def assert_poses(records, poses, method, regime="hard"):
+    bad = pose_failures(records, poses, method, regime)
+    assert not bad, f"{method} {regime}: " + "; ".join(bad)
+
+
+def render(poses, regime, seed):
     from gen_dataset import Scene, sample_appearance
-    d = tmp_path_factory.mktemp("shots")
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     scene = Scene()
     try:
         images = []
-        for x, y, yaw in POSES:
-            scene.set_appearance(*sample_appearance(rng, "hard"))
+        for x, y, yaw in poses:
+            scene.set_appearance(*sample_appearance(rng, regime))
             images.append(scene.render(x, y, yaw).copy())
     finally:
         scene.close()
-    images = np.stack(images)
+    return np.stack(images)
+
+
+def save_shots(d, images):
     pngs = []
     for i, im in enumerate(images):
-        pngs.append(d / f"shot{i}.png")
+        pngs.append(d / f"shot{i:02d}.png")
         Image.fromarray(im).save(pngs[-1])
     np.save(d / "shots.npy", images)
     return {"dir": d, "pngs": pngs, "npy": d / "shots.npy", "images": images,
             "poses": np.array(POSES)}
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    """POSES rendered with hard-regime appearances, as PNGs and one .npy. Returns a dict."""
+    return save_shots(tmp_path_factory.mktemp("shots"), render(POSES, "hard", 3))
+
+
+@pytest.fixture(scope="module")
+def easy_shots(tmp_path_factory):
+    """POSES in the easy regime (the fixed red cube), as PNGs and one .npy, plus the same
+    pixels with red and blue swapped (what a BGR array from cv2.imread holds)."""
+    images = render(POSES, "easy", 4)
+    s = save_shots(tmp_path_factory.mktemp("easy_shots"), images)
+    sw = save_shots(tmp_path_factory.mktemp("easy_swapped"),
+                    np.ascontiguousarray(images[..., ::-1]))
+    return {**s, "swapped": sw}
 
 
 @pytest.fixture(scope="module")
@@ -100,12 +162,12 @@ def tiny_run(tmp_path_factory):
 def test_cv_sat_png(shots):
     recs = jsonl(run(*shots["pngs"], "--method", "cv-sat", "--threads", "1").stdout)
     assert [r["input"] for r in recs] == [str(p) for p in shots["pngs"]]
-    assert_poses(recs, shots["poses"], xy_mm=5.0)       # ~3 mm outward bias on top of noise
+    assert_poses(recs, shots["poses"], "cv_sat")
 
 
 def test_cv_v2_png(shots):
     recs = jsonl(run(*shots["pngs"], "--method", "cv-v2").stdout)
-    assert_poses(recs, shots["poses"], xy_mm=2.0)
+    assert_poses(recs, shots["poses"], "cv_v2")
 
 
 def test_cv_v2_reads_k_from_metrics(shots, tmp_path):
@@ -121,13 +183,13 @@ def test_cv_v2_reads_k_from_metrics(shots, tmp_path):
 
 
 @pytest.mark.skipif(not (ROOT / "data" / "hard" / "val_images.npy").exists()
-                    or not (RUNS_DIR / "cv_v2_hard" / "preds_val.npy").exists(),
+                    or not (run_dir("cv_v2", "hard") / "preds_val.npy").exists(),
                     reason="data/hard or runs/cv_v2_hard absent")
 def test_cv_v2_reproduces_tracked_run():
     """All 2 000 val images as one .npy: the same poses baseline_v2.py recorded."""
     out = run(ROOT / "data" / "hard" / "val_images.npy", "--method", "cv-v2").stdout
     got = np.array([[r["x_m"], r["y_m"], math.radians(r["yaw_deg"])] for r in jsonl(out)])
-    ref = np.load(RUNS_DIR / "cv_v2_hard" / "preds_val.npy")
+    ref = np.load(run_dir("cv_v2", "hard") / "preds_val.npy")
     assert got.shape == ref.shape
     assert np.abs(got[:, :2] - ref[:, :2]).max() < 1e-6               # rounding to 1 um
     assert np.degrees(yaw_distance(got[:, 2], ref[:, 2])).max() < 1e-3
@@ -141,11 +203,36 @@ def test_npy_input_matches_png(shots):
 
 
 def test_mixed_inputs_keep_order_and_directory_expands(shots):
+    """Order is the order given; a folder gives its PNGs and its .npy, sorted by name."""
     p0, p1 = shots["pngs"][:2]
     recs = jsonl(run(p1, shots["npy"], p0, shots["dir"], "--method", "cv-sat").stdout)
-    names = ([str(p1)] + [f"{shots['npy']}#{i}" for i in range(len(POSES))] + [str(p0)]
-             + [str(p) for p in sorted(shots["pngs"])])          # the dir: its PNGs, sorted
-    assert [r["input"] for r in recs] == names
+    npy = [f"{shots['npy']}#{i}" for i in range(len(POSES))]
+    folder = sorted([str(p) for p in shots["pngs"]] + [str(shots["npy"])])   # by name
+    folder = sum(([q] if not q.endswith(".npy") else npy for q in folder), [])
+    assert [r["input"] for r in recs] == [str(p1)] + npy + [str(p0)] + folder
+
+
+def test_folder_skips_dot_files_and_takes_npy(shots, tmp_path):
+    """macOS `._x.png` resource forks and hidden files are skipped, not read (they are not
+    PNGs and used to abort the call); a .npy in the folder is taken, not dropped."""
+    d = tmp_path / "folder"
+    d.mkdir()
+    shutil.copy(shots["pngs"][0], d / "a.png")
+    shutil.copy(shots["pngs"][1], d / "c.PNG")
+    np.save(d / "b.npy", shots["images"][2:4])
+    (d / "._a.png").write_bytes(b"\x00\x05\x16\x07AppleDouble resource fork")
+    shutil.copy(shots["pngs"][5], d / ".hidden.png")
+    (d / "notes.txt").write_text("not an input\n")
+    recs = jsonl(run(d, "--method", "cv-sat").stdout)
+    assert [r["input"] for r in recs] == [str(d / "a.png"), f"{d / 'b.npy'}#0",
+                                          f"{d / 'b.npy'}#1", str(d / "c.PNG")]
+    same = jsonl(run(*[shots["pngs"][i] for i in (0, 2, 3, 1)], "--method", "cv-sat").stdout)
+    assert [{**r, "input": 0} for r in recs] == [{**r, "input": 0} for r in same]
+    only_dots = tmp_path / "dots"
+    only_dots.mkdir()
+    shutil.copy(shots["pngs"][0], only_dots / "._x.png")
+    res = run(only_dots, "--method", "cv-sat", ok=False)
+    assert res.returncode == 2 and "holds no" in res.stderr and res.stdout == ""
 
 
 def test_csv_output_to_file(shots, tmp_path):
@@ -157,8 +244,11 @@ def test_csv_output_to_file(shots, tmp_path):
     assert list(rows[0]) == ["input", "x_m", "y_m", "yaw_deg", "detected"]
     recs = [{"input": r["input"], "x_m": float(r["x_m"]), "y_m": float(r["y_m"]),
              "yaw_deg": float(r["yaw_deg"]), "detected": r["detected"] == "true"} for r in rows]
-    assert_poses(recs, shots["poses"], xy_mm=5.0)
+    assert_poses(recs, shots["poses"], "cv_sat")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["preds.csv"]   # no temp file left
+    js = tmp_path / "preds.jsonl"
+    run(*shots["pngs"], "--method", "cv-sat", "--out", js)
+    assert jsonl(js.read_text()) == recs                    # the two formats agree
 
 
 def test_rgba_png_accepted_alpha_dropped(shots, tmp_path):
@@ -183,6 +273,15 @@ def test_no_detection_gives_nulls(tmp_path):
     assert out.read_text().splitlines()[1] == f"{p},,,,false"
 
 
+def test_cv_v3(shots):
+    """The geometric method through predict.py, bounded by its own tracked run (0.029 mm
+    median): bounds that v1 (~3 mm outward bias) and v2 (~0.7 mm) both fail."""
+    recs = jsonl(run(*shots["pngs"], "--method", "cv-v3").stdout)
+    assert_poses(recs, shots["poses"], "cv_v3")
+    assert pose_failures(jsonl(run(*shots["pngs"], "--method", "cv-v2").stdout),
+                         shots["poses"], "cv_v3")
+
+
 # --- networks ---------------------------------------------------------------------------------
 def test_onnx_path_does_not_import_torch(tiny_run):
     """The default method must stay light: ONNX Runtime only, no torch import (~2 s)."""
@@ -194,8 +293,7 @@ def test_onnx_path_does_not_import_torch(tiny_run):
 
 def test_onnx_and_torch_agree_on_tiny_run(shots, tiny_run):
     """Both engines, and export_onnx's own decode path, give the same poses."""
-    from common import outputs_to_pose
-    from common import ort_outputs, ort_session
+    from common import fold_yaw, ort_outputs, ort_session, outputs_to_pose
     o = jsonl(run(shots["npy"], "--model", tiny_run / "model.onnx", "--threads", "1").stdout)
     t = jsonl(run(shots["npy"], "--method", "torch", "--model", tiny_run / "final.pt",
                   "--threads", "1").stdout)
@@ -211,12 +309,187 @@ def test_onnx_and_torch_agree_on_tiny_run(shots, tiny_run):
 
 @pytest.mark.skipif(not TRAINED_ONNX.exists(), reason=f"{TRAINED_ONNX} not trained/exported yet")
 def test_onnx_trained_run(shots):
-    assert_poses(jsonl(run(*shots["pngs"]).stdout), shots["poses"], xy_mm=3.0)
+    """The default model, bounded by its tracked figures (p95 1.31 mm -> 1.97 mm, median
+    0.58 -> 0.87 mm): a half-pixel (1.9 mm) regression fails this."""
+    assert_poses(jsonl(run(*shots["pngs"]).stdout), shots["poses"], NET)
 
 
 @pytest.mark.skipif(not TRAINED_PT.exists(), reason=f"{TRAINED_PT} not trained yet")
 def test_torch_trained_run(shots):
-    assert_poses(jsonl(run(shots["npy"], "--method", "torch").stdout), shots["poses"], xy_mm=3.0)
+    assert_poses(jsonl(run(shots["npy"], "--method", "torch").stdout), shots["poses"], NET)
+
+
+# --- channel order: methods that see hue -------------------------------------------------------
+@pytest.mark.skipif(not EASY_ONNX.exists() or not EASY_PT.exists(),
+                    reason=f"{EASY_ONNX.parent} absent")
+@pytest.mark.parametrize("method,form", [("onnx", "png"), ("onnx", "npy"), ("torch", "npy")])
+def test_channel_order_rgb(easy_shots, method, form):
+    """The easy network was trained on one red cube, so it sees hue: RGB input, as a PNG or
+    a .npy, must reproduce its tracked figures, and the same pixels with red and blue
+    swapped must not (measured: 0.37 -> 35 mm median). A pipeline that swapped the channels
+    anywhere (reading BGR, writing the .npy path as BGR) fails the first assertion."""
+    def recs(s):
+        args = s["pngs"] if form == "png" else [s["npy"]]
+        return jsonl(run(*args, "--method", method, "--regime", "easy", "--threads", "1").stdout)
+    assert_poses(recs(easy_shots), easy_shots["poses"], NET, "easy")
+    bad = recs(easy_shots["swapped"])
+    assert any(f.startswith("median_xy_mm") for f in
+               pose_failures(bad, easy_shots["poses"], NET, "easy")), "R/B swap went unnoticed"
+
+
+def test_channel_order_red_prior(easy_shots):
+    """The red-hue prior (baseline_cv 'red', through predict's batch wrapper on the .npy
+    path and on PNGs): finds every red cube, and none once red and blue are swapped."""
+    import predict
+    from baseline_cv import detect_pose
+    red = predict.cv_predictor(lambda rgb: detect_pose(rgb, "red"))
+    for s, want in ((easy_shots, len(POSES)), (easy_shots["swapped"], 0)):
+        paths = [str(p) for p in s["pngs"]] + [str(s["npy"])]
+        found = 0
+        for names, _, batch in predict.batches(predict.check_inputs(paths)):
+            found += int((~np.isnan(red(batch)).any(axis=1)).sum())
+        assert found == 2 * want
+
+
+def test_help_says_npy_is_rgb():
+    h = run("--help").stdout
+    assert "RGB" in h and "BGR" in h and "--regime" in h and "--draw" in h
+
+
+# --- --regime ----------------------------------------------------------------------------------
+@pytest.mark.skipif(not EASY_ONNX.exists() or not TRAINED_ONNX.exists(),
+                    reason="tracked networks absent")
+def test_regime_selects_tracked_network(easy_shots):
+    easy = run(easy_shots["npy"], "--regime", "easy", "--threads", "1")
+    assert str(EASY_ONNX) in easy.stderr
+    explicit = run(easy_shots["npy"], "--model", EASY_ONNX, "--threads", "1")
+    assert jsonl(easy.stdout) == jsonl(explicit.stdout)
+    default = run(easy_shots["npy"], "--threads", "1")
+    assert str(TRAINED_ONNX) in default.stderr
+    assert default.stdout == run(easy_shots["npy"], "--regime", "hard", "--threads",
+                                 "1").stdout != easy.stdout
+
+
+def test_regime_unknown_or_untracked(tmp_path, monkeypatch, capsys):
+    p = tmp_path / "a.png"
+    Image.new("RGB", (IMG, IMG)).save(p)
+    res = run(p, "--regime", "nowhere", ok=False)
+    line = res.stderr.strip()
+    assert res.returncode == 2 and "\n" not in line and res.stdout == ""
+    assert "nowhere" in line and all(r in line for r in common.REGIMES)
+    # a regime that is registered but has no tracked network (as a new one is until trained)
+    import predict
+    monkeypatch.setattr(predict, "REGIMES", (*common.REGIMES, "untrained"))
+    with pytest.raises(SystemExit) as e:
+        common.run_main(lambda: predict.main([str(p), "--regime", "untrained"]))
+    assert e.value.code == 2
+    line = capsys.readouterr().err.strip()
+    have = methods.METHODS[NET].run_regimes()
+    assert "\n" not in line and "'untrained'" in line and "no tracked ONNX model" in line
+    assert f"{NET} has runs for {', '.join(have)}" in line and len(have) >= 2
+
+
+# --- --draw ------------------------------------------------------------------------------------
+def paper_top_face(x, y, yaw, scale=4):
+    """The cube's top-face corners and centre in a `scale`x upscaled image, worked out on
+    paper: the face is 2 * 0.03 m above the table, so 0.45 - 0.06 = 0.39 m from the camera;
+    f = 64 / tan(22.5 deg) px; the optical axis at pixel index 63.5; u = 63.5 + f X / 0.39,
+    v = 63.5 - f Y / 0.39; upscaled pixel index = (u + 0.5) * scale - 0.5."""
+    f, depth, h = 64 / math.tan(math.radians(22.5)), 0.39, 0.03
+    c, s = math.cos(yaw), math.sin(yaw)
+
+    def img(X, Y):
+        return np.array([(63.5 + f * X / depth + 0.5) * scale - 0.5,
+                         (63.5 - f * Y / depth + 0.5) * scale - 0.5])
+    corners = [img(x + c * a - s * b, y + s * a + c * b) for a, b in
+               ((h, h), (-h, h), (-h, -h), (h, -h))]
+    return np.array(corners), img(x, y), img
+
+
+def magenta(im):
+    a = np.asarray(im)
+    return (a[..., 0] == 255) & (a[..., 1] == 0) & (a[..., 2] == 255)
+
+
+def near(mask, uv, r=1.5):
+    """Any True pixel of mask within r px of the point uv = (u, v)?"""
+    vv, uu = np.nonzero(mask)
+    return bool(len(uu)) and float(np.min(np.hypot(uu - uv[0], vv - uv[1]))) <= r
+
+
+def test_draw_square_lands_on_the_cube(easy_shots, tmp_path):
+    """--draw with cv-v3: against the pose each record reports, worked out on paper, the
+    magenta square's corners are where they must be, every magenta pixel lies within 1 px of
+    the square's edges or the tick, the tick points along the reported yaw and not along
+    the three other quarter turns, and the rest of the picture is the input upscaled 4x;
+    against the TRUE pose the corners sit on the cube's real top face (cv-v3 is ~0.03 mm,
+    ~0.05 px here, from the truth)."""
+    d = tmp_path / "drawn"
+    idx = [0, 1, 4, 7]
+    res = run(*[easy_shots["pngs"][i] for i in idx], easy_shots["npy"], "--method", "cv-v3",
+              "--draw", d)
+    recs = jsonl(res.stdout)
+    names = sorted(p.name for p in d.iterdir())
+    n = len(idx) + len(POSES)
+    assert names[:len(idx)] == [f"{k:06d}_shot{i:02d}.png" for k, i in enumerate(idx)]
+    assert names[len(idx)] == f"{len(idx):06d}_shots_0.png" and len(names) == n == len(recs)
+    assert f"drew {n}" in res.stderr
+    for k, i in enumerate(idx + list(range(len(POSES)))):
+        r = recs[k]
+        x, y, yaw = r["x_m"], r["y_m"], math.radians(r["yaw_deg"])    # what was reported
+        im = Image.open(d / names[k])
+        assert im.size == (4 * IMG, 4 * IMG) and im.mode == "RGB"
+        m = magenta(im)
+        corners, centre, img = paper_top_face(x, y, yaw)
+        for c in corners:
+            assert near(m, c, 1.0), f"{names[k]}: no square corner at {c}"
+        for c in paper_top_face(*POSES[i])[0]:                        # the true cube
+            assert near(m, c, 1.5), f"{names[k]}: no square corner at the true {c}"
+        # a 2-px line centred on the ideal edge: every magenta pixel centre within 1 px of
+        # an edge of the square or of the tick (the record's rounding: < 0.001 px)
+        vv, uu = np.nonzero(m)
+        pix = np.c_[uu, vv].astype(float)
+        segs = [(corners[j], corners[(j + 1) % 4]) for j in range(4)]
+        segs.append((centre, img(x + 0.03 * math.cos(yaw), y + 0.03 * math.sin(yaw))))
+        dist = np.min([seg_dist(pix, a, b) for a, b in segs], axis=0)
+        assert dist.max() <= 1.01, f"{names[k]}: magenta {dist.max():.2f} px off the drawing"
+        # the tick: drawn along the reported yaw, not along the other three quarter turns
+        for q in range(4):
+            a = yaw + q * math.pi / 2
+            p = img(x + 0.018 * math.cos(a), y + 0.018 * math.sin(a))
+            assert near(m, p) == (q == 0), f"{names[k]}: tick wrong at quarter turn {q}"
+        # away from the drawing the picture is the input, each pixel a 4 x 4 block
+        up = np.repeat(np.repeat(easy_shots["images"][i], 4, 0), 4, 1)
+        assert np.array_equal(np.asarray(im)[~m], up[~m])
+    assert not [p for p in d.iterdir() if ".tmp" in p.name]
+
+
+def seg_dist(p, a, b):
+    """Distance of points p (n, 2) from the segment a-b."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0, 1)
+    return np.hypot(*(p - (a + t[:, None] * ab)).T)
+
+
+def test_draw_marks_undetected(tmp_path):
+    p = tmp_path / "grey.png"
+    Image.fromarray(np.full((IMG, IMG, 3), 128, np.uint8)).save(p)
+    d = tmp_path / "drawn"
+    run(p, "--method", "cv-sat", "--draw", d)
+    im = np.asarray(Image.open(d / "000000_grey.png"))
+    frame = np.zeros(im.shape[:2], bool)
+    frame[:4], frame[-4:], frame[:, :4], frame[:, -4:] = True, True, True, True
+    assert (im[frame] == (255, 0, 0)).all()                 # a red frame: nothing found
+    assert (im[~frame] == 128).all() and not magenta(im).any()
+
+
+def test_draw_refuses_bad_dirs(shots, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    for d, words in ((f, "not a directory"), (tmp_path / "no" / "dir", "does not exist"),
+                     (shots["dir"], "holds INPUT")):
+        res = run(shots["pngs"][0], "--method", "cv-sat", "--draw", d, ok=False)
+        assert res.returncode == 2 and words in res.stderr and res.stdout == "", res.stderr
 
 
 # --- bad inputs: exit 2, one line naming the problem, nothing written -------------------------
@@ -230,6 +503,25 @@ def _bytes(p, data):
     return p
 
 
+def _png_header(p, w, h):
+    """A PNG holding only a header (IHDR) that claims w x h RGB pixels, and IEND."""
+    def chunk(kind, data):
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data)))
+    return _bytes(p, b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2,
+                                                                        0, 0, 0))
+                  + chunk(b"IEND", b""))
+
+
+def _png_truncated(p):
+    """A 128 x 128 PNG whose header is fine and whose pixel data is cut off: only decoding
+    finds the problem."""
+    noise = np.random.default_rng(1).integers(0, 256, (IMG, IMG, 3), dtype=np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(noise).save(buf, format="PNG")
+    return _bytes(p, buf.getvalue()[:len(buf.getvalue()) // 2])
+
+
 def _unsafe_pt(p):
     import torch
     from model import build_model
@@ -237,12 +529,25 @@ def _unsafe_pt(p):
     return p
 
 
+LONG = "x" * 300 + ".png"                                # longer than NAME_MAX (255)
+
 BAD = {  # name: (make(tmp_path) -> extra argv, words the message must contain)
     "missing_file": (lambda t: [t / "nope.png"], ["nope.png", "no such file"]),
     "not_an_image": (lambda t: [_bytes(t / "notes.png", b"hello, not a picture\n")],
                      ["notes.png", "not an image"]),
     "wrong_size": (lambda t: [_png(t / "small.png", (64, 48))], ["64x48", "expected 128x128"]),
     "greyscale": (lambda t: [_png(t / "grey.png", mode="L")], ["grey.png", "greyscale"]),
+    "name_too_long": (lambda t: [t / LONG], ["...xxxx", "xxxx.png: cannot access", "File name too long"]),
+    "out_name_too_long": (lambda t: [_png(t / "a.png"), "--out", t / LONG],
+                          ["--out", "File name too long"]),
+    "model_name_too_long": (lambda t: [_png(t / "a.png"), "--model", t / LONG],
+                            ["ONNX model", "File name too long"]),
+    "bomb_header": (lambda t: [_png_header(t / "bomb.png", 20000, 20000)],
+                    ["bomb.png", "too large", "expected 128x128"]),
+    "bomb_warning_size": (lambda t: [_png_header(t / "big.png", 10000, 10000)],
+                          ["big.png", "too large", "expected 128x128"]),
+    "truncated_after_good": (lambda t: [_png(t / f"g{i}.png") for i in range(40)]
+                             + [_png_truncated(t / "cut.png")], ["cut.png", "corrupt"]),
     "npy_dtype": (lambda t: [np.save(t / "f.npy", np.zeros((2, IMG, IMG, 3), np.float32))
                              or t / "f.npy"], ["f.npy", "dtype float32", "uint8"]),
     "npy_shape": (lambda t: [np.save(t / "s.npy", np.zeros((2, 64, 64, 3), np.uint8))
@@ -252,23 +557,25 @@ BAD = {  # name: (make(tmp_path) -> extra argv, words the message must contain)
                                    or t / "c.npy"], ["c.npy", "shape (2, 128, 128)"]),
     "npy_corrupt": (lambda t: [_bytes(t / "junk.npy", b"\x93NUMPY garbage")],
                     ["junk.npy", "not a readable .npy"]),
+    "npy_fortran": (lambda t: [np.save(t / "F.npy", np.asfortranarray(
+        np.zeros((2, IMG, IMG, 3), np.uint8))) or t / "F.npy"], ["F.npy", "Fortran"]),
     "bad_after_good": (lambda t: [_png(t / "good.png"), t / "missing.png"],
                        ["missing.png", "no such file"]),
     "onnx_missing": (lambda t: [_png(t / "a.png"), "--model", t / "none.onnx"],
                      ["none.onnx", "not found",
-                      "python export_onnx.py --regime hard --head softargmax"]),
+                      methods.make_command("onnx", "hard")]),
     "onnx_corrupt": (lambda t: [_png(t / "a.png"), "--model", _bytes(t / "m.onnx", b"x" * 99)],
-                     ["m.onnx", "python export_onnx.py --regime hard --head softargmax"]),
+                     ["m.onnx", methods.make_command("onnx", "hard")]),
     "pt_missing": (lambda t: [_png(t / "a.png"), "--method", "torch", "--model", t / "no.pt"],
-                   ["no.pt", "not found", "python train.py --regime hard --head softargmax"]),
+                   ["no.pt", "not found", methods.make_command("torch", "hard")]),
     "pt_corrupt": (lambda t: [_png(t / "a.png"), "--method", "torch", "--model",
                               _bytes(t / "c.pt", b"PK\x03\x04 truncated")],
-                   ["c.pt", "python train.py --regime hard --head softargmax"]),
+                   ["c.pt", methods.make_command("torch", "hard")]),
     "pt_unsafe": (lambda t: [_png(t / "a.png"), "--method", "torch", "--model",
                              _unsafe_pt(t / "u.pt")], ["refusing", "u.pt", "weights_only"]),
     "v2_metrics_missing": (lambda t: [_png(t / "a.png"), "--method", "cv-v2", "--model",
                                       t / "metrics.json"],
-                           ["metrics.json", "python baseline_v2.py --regime hard --method sat"]),
+                           ["metrics.json", methods.make_command("cv-v2", "hard")]),
     "v2_metrics_no_k": (lambda t: [_png(t / "a.png"), "--method", "cv-v2", "--model",
                                    _bytes(t / "m.json", b'{"n": 3}')], ["m.json", '"k"']),
 }
@@ -282,7 +589,9 @@ def test_bad_input(case, tmp_path):
         argv += ["--method", "cv-sat"]        # input cases: not hidden behind a missing model
     outdir = tmp_path / "out"
     outdir.mkdir()
-    res = run(*argv, "--out", outdir / "preds.jsonl", ok=False)
+    if "--out" not in argv:
+        argv += ["--out", outdir / "preds.jsonl"]
+    res = run(*argv, ok=False)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
@@ -290,15 +599,186 @@ def test_bad_input(case, tmp_path):
         assert w in lines[0], f"{w!r} not in {lines[0]!r}"
     assert res.stdout == ""
     assert list(outdir.iterdir()) == []                  # no output, no temporary file
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
 
 
 def test_bad_input_leaves_stdout_empty(shots, tmp_path):
     res = run(*shots["pngs"], tmp_path / "gone.png", "--method", "cv-sat", ok=False)
     assert res.returncode == 2 and res.stdout == "" and "gone.png" in res.stderr
+    # found only when decoding, after two batches were predicted: still nothing on stdout
+    res = run(*shots["pngs"], _png_truncated(tmp_path / "cut.png"), "--method", "cv-sat",
+              ok=False)
+    assert res.returncode == 2 and res.stdout == "" and "cut.png" in res.stderr
 
 
-def test_cv_v3(shots):
-    """The geometric method through predict.py: well under a millimetre on fresh renders, a
-    bound that v1 (~3 mm outward bias) and v2 (~0.7 mm) both fail."""
-    assert_poses(jsonl(run(*shots["pngs"], "--method", "cv-v3").stdout), shots["poses"],
-                 xy_mm=0.5, yaw_deg=0.3)
+def test_unreadable_folder_simulated(tmp_path, monkeypatch, capsys):
+    """A folder whose listing fails (PermissionError from iterdir; simulated, since root
+    reads through chmod 000): one line, exit 2."""
+    import predict
+    d = tmp_path / "locked"
+    d.mkdir()
+    real = Path.iterdir
+
+    def iterdir(self):
+        if self == d:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real(self)
+    monkeypatch.setattr(Path, "iterdir", iterdir)
+    with pytest.raises(SystemExit) as e:
+        common.run_main(lambda: predict.main([str(d), "--method", "cv-sat"]))
+    err = capsys.readouterr()
+    assert e.value.code == 2 and err.out == ""
+    assert err.err.strip() == f"error: {d}: cannot list directory (Permission denied)"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads through chmod 000")
+def test_unreadable_folder_real(tmp_path):
+    d = tmp_path / "locked"
+    d.mkdir()
+    _png(d / "a.png")
+    d.chmod(0)
+    try:
+        res = run(d, "--method", "cv-sat", ok=False)
+    finally:
+        d.chmod(0o755)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "Permission denied" in res.stderr
+
+
+# --- writing: atomic, any exception, any file name ---------------------------------------------
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, RuntimeError, UnicodeEncodeError])
+def test_atomic_write_cleans_up_on_any_exception(tmp_path, exc):
+    """Half-written temporary files go whatever the exception, the exception itself comes
+    back unchanged, and what was at the destination before is kept."""
+    dest = tmp_path / "out.txt"
+    dest.write_text("old\n")
+
+    def fail(tmp):
+        Path(tmp).write_text("half")
+        if exc is UnicodeEncodeError:
+            "\udcff".encode("utf-8")              # what a non-UTF-8 file name used to raise
+        raise exc("boom")
+    with pytest.raises(exc):
+        common.atomic_write(dest, fail)
+    with pytest.raises(exc):
+        with common.atomic_open(dest) as f:
+            f.write("half")
+            fail(common.atomic_path(dest))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+    assert dest.read_text() == "old\n"
+
+
+def test_atomic_write_oserror_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for write in (lambda: common.write_text_atomic(blocker / "sub" / "a.txt", "x"),
+                  lambda: common.atomic_open(blocker / "a.txt").__enter__()):
+        with pytest.raises(UserError, match="cannot write"):
+            write()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_text_is_utf8_surrogateescape(tmp_path):
+    """A str holding undecodable file-name bytes (as os.listdir returns them) is written
+    back as those bytes, by both writers."""
+    name = os.fsdecode(b"caf\xe9.png")                  # Latin-1 bytes, not UTF-8
+    common.write_text_atomic(tmp_path / "a.txt", f"{name} ok \u00e9\n")
+    with common.atomic_open(tmp_path / "b.txt") as f:
+        f.write(f"{name} ok \u00e9\n")
+    for p in ("a.txt", "b.txt"):
+        assert (tmp_path / p).read_bytes() == b"caf\xe9.png ok \xc3\xa9\n"
+
+
+@pytest.mark.parametrize("fmt", ["csv", "jsonl"])
+def test_non_utf8_file_name(shots, tmp_path, fmt):
+    """An input whose name is not valid UTF-8: a record like any other, to --out and to
+    stdout, CSV keeping the name's own bytes; no crash, no .tmp file."""
+    d = tmp_path / "in"
+    d.mkdir()
+    raw = os.fsencode(d) + b"/caf\xe9.png"
+    shutil.copy(shots["pngs"][0], os.fsdecode(raw))
+    out = tmp_path / f"p.{fmt}"
+    res = run(os.fsdecode(raw), "--method", "cv-sat", "--format", fmt, "--out", out)
+    assert res.returncode == 0
+    data = out.read_bytes()
+    if fmt == "csv":
+        assert raw + b"," in data
+    else:
+        assert json.loads(data.decode().splitlines()[0])["input"] == os.fsdecode(raw)
+    stdout = subprocess.run([sys.executable, str(PREDICT), os.fsdecode(raw), "--method",
+                             "cv-sat", "--format", fmt, "--no-progress"], capture_output=True,
+                            cwd=ROOT, timeout=120, check=True).stdout
+    assert stdout == data
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in", f"p.{fmt}"]
+
+
+def test_ctrl_c_leaves_nothing(shots, tmp_path):
+    """SIGINT while records are being streamed into the temporary --out file: exit 130,
+    'interrupted', no output, no temporary file; the old --out content is kept."""
+    big = tmp_path / "big.npy"
+    np.save(big, np.tile(shots["images"], (40, 1, 1, 1)))        # 1 920 images, ~4 s of v3
+    out = tmp_path / "preds.jsonl"
+    out.write_text("old\n")
+    p = subprocess.Popen([sys.executable, str(PREDICT), str(big), "--method", "cv-v3",
+                          "--out", str(out), "--no-progress"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not [q for q in tmp_path.iterdir() if ".tmp" in q.name]:
+        assert p.poll() is None and time.time() - t0 < 60, "no temporary output appeared"
+        time.sleep(0.02)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and err.strip().splitlines()[-1] == "interrupted", err
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["big.npy", "preds.jsonl"]
+    assert out.read_text() == "old\n"
+
+
+# --- memory: flat in the number of images ------------------------------------------------------
+# Starts predict.py and prints its peak RSS (kB) from os.wait4: the kernel's accounting of that
+# one child. Run in a fresh small process, because a child's ru_maxrss starts from the memory
+# of the process it was forked from (pytest with torch loaded: ~770 MB), even across exec.
+RSS_WRAPPER = """import os, subprocess, sys
+p = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL)
+_, status, usage = os.wait4(p.pid, 0)
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
+
+
+def peak_rss_mb(*args):
+    """Peak resident memory (MB) of one predict.py run, and its stderr."""
+    res = subprocess.run([sys.executable, "-c", RSS_WRAPPER, sys.executable, str(PREDICT),
+                          *map(str, args), "--no-progress"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, check=True)
+    code, kb = map(int, res.stdout.split())
+    assert code == 0, res.stderr
+    return kb / 1024, res.stderr
+
+
+@pytest.fixture(scope="module")
+def many(shots, tmp_path_factory):
+    """2 000 PNG files (hard links to the 48 shots) and a 6 000-image .npy, plus a call of
+    32 images (two batches) to compare against."""
+    d = tmp_path_factory.mktemp("many")
+    (d / "pngs").mkdir()
+    for i in range(2000):
+        os.link(shots["pngs"][i % len(POSES)], d / "pngs" / f"{i:05d}.png")
+    np.save(d / "big.npy", np.tile(shots["images"], (125, 1, 1, 1)))
+    np.save(d / "small.npy", shots["images"][:32])
+    return d
+
+
+@pytest.mark.parametrize("method", ["cv-sat", "onnx"])
+def test_memory_flat_in_number_of_images(many, method):
+    """8 000 images (2 000 PNG files and a 6 000-image .npy) must need no more memory than
+    32 do, give or take 30 MB, and stay under RSS_BUDGET_MB. Before streaming, this call
+    held every decoded image, every record and every touched page of the .npy: 527 MB for
+    cv-sat and 861 MB for onnx (54 and 93 MB at 32 images)."""
+    if method == "onnx" and not TRAINED_ONNX.exists():
+        pytest.skip(f"{TRAINED_ONNX} absent")
+    base = ["--method", method, "--threads", "1"]
+    small, _ = peak_rss_mb(many / "small.npy", *base)
+    big, err = peak_rss_mb(many / "pngs", many / "big.npy", *base, "--out", many / "o.jsonl")
+    assert "8000 images" in err and "8000/8000 detected" in err
+    assert big <= small + 30 and big <= RSS_BUDGET_MB, \
+        f"{method}: {small:.0f} MB at 32 images, {big:.0f} MB at 8000"
