@@ -9,9 +9,10 @@ failure line, never a skip.
 Tier 2, classical: every registered classical run is made again by its registry command
 (methods.py `script`) on the current data/ into a temporary folder, and each accuracy figure
 must match the tracked one within the tolerance below (the detection count exactly). The
-two analyses are recomputed the same way, in full (~15 s each): out/half_pixel_check.json
-(half_pixel_check.py) and out/v3_residuals.json (v3_residuals.py, all 400 supersampled
-poses); every figure in them is compared, timings and versions excepted.
+analyses are recomputed the same way, in full: out/half_pixel_check.json
+(half_pixel_check.py, ~15 s), out/v3_residuals.json (v3_residuals.py, all 400 supersampled
+poses, ~15 s) and out/yaw_snap_check.json (yaw_snap_check.py, ~3 s); every figure in them
+is compared, timings and versions excepted.
 Tier 3, learned: every registered network run and every declared variant is re-scored on
 val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
 against onnx_report.json), with max |torch - onnx| <= 1e-4 over the val outputs; then
@@ -21,7 +22,7 @@ figure but not asserted: on a shared 2-core machine it is a measurement, not a
 reproducible claim.
 
 Reads  methods.py, ablation.py (when present), runs/*/{metrics.json,onnx_report.json,
-       final.pt,model.onnx}, out/half_pixel_check.json, out/v3_residuals.json, data/
+       final.pt,model.onnx}, out/{half_pixel_check,v3_residuals,yaw_snap_check}.json, data/
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
     python check_claims.py --tier 2      # ~1.5 min
@@ -58,8 +59,11 @@ TOL_K = 1e-3              # v2's fitted radial scale
 TOL_TORCH_ONNX = 1e-4     # max abs difference of the raw outputs over val
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env"}
-ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", ["--no-progress"]),
-            ("v3_residuals.py", "v3_residuals.json", ["--no-progress"]))
+# (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
+# given its figure and writes the JSON beside it)
+ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
+            ("v3_residuals.py", "v3_residuals.json", "v3_residuals.png"),
+            ("yaw_snap_check.py", "yaw_snap_check.json", "yaw_snap_check.json"))
 
 
 def tolerance(key, tracked_value):
@@ -213,16 +217,15 @@ def tier2(runs, data, expected):
 def analyses_check(data, out_dir=OUT_DIR):
     """Recompute each analysis into a temporary folder and compare it with out/<file>."""
     failures = []
-    for script, fname, extra in ANALYSES:
+    for script, fname, out_name in ANALYSES:
         tracked_path = Path(out_dir) / fname
         if not tracked_path.exists():
             failures.append(f"{fname}: tracked analysis missing: run `python {script}`")
             continue
         tracked = load_json(tracked_path)
         with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / (fname if script == "half_pixel_check.py"
-                               else fname.replace(".json", ".png"))
-            cmd = [sys.executable, script, "--out", str(out), *extra] + \
+            out = Path(tmp) / out_name
+            cmd = [sys.executable, script, "--out", str(out), "--no-progress"] + \
                   (["--data", str(data)] if data else [])
             r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
             if r.returncode != 0:

@@ -33,6 +33,8 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
+
 import methods as registry
 from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
 
@@ -363,6 +365,8 @@ def constants():
     import check_claims as cc                     # the tolerances verify.sh applies
     tols = [*cc.TOL_ABS.values(), cc.TOL_K, cc.TOL_TORCH_ONNX, cc.TOL_REL * 100]
     methods_ = [baseline_cv.ANGLE_SIGMA_PX, baseline_v2.K_FIT_IMAGES]   # the methods' settings
+    ex = NOISE_EXAMPLE                  # the old and the new radial bias under pure noise
+    methods_ += [_rice_offset(ex["radius_mm"], ex["sigma_mm"]), ex["sigma_mm"] / math.sqrt(ex["n"])]
     return tols + methods_ + [C.CAM_HEIGHT, C.FOVY_DEG, C.FOVY_DEG / 2, C.CUBE_HALF, C.XY_RANGE, C.TABLE_HALF,
             C.IMG, C.IMG / 2, C.principal_point(), f, s, mm_px, depth, depth - C.CUBE_HALF,
             math.degrees(C.YAW_PERIOD), C.MIN_AREA_PX, 2 * C.CUBE_HALF,
@@ -400,6 +404,20 @@ def superseded_json(problems):
     return out
 
 
+def _rice_offset(radius, sigma, n=1601):
+    """E|t + e| - |t| for |t| = radius and e ~ N(0, sigma^2 I) in 2-D (the mean of a Rice
+    distribution minus its offset), by quadrature on a +-8 sigma grid."""
+    g = np.linspace(-8 * sigma, 8 * sigma, n)
+    x, y = np.meshgrid(g, g)
+    w = np.exp(-(x ** 2 + y ** 2) / (2 * sigma ** 2))
+    return float((np.hypot(radius + x, y) * w).sum() / w.sum() - radius)
+
+
+# Correction 8's example, as test_common.py sets it up: 2 mm isotropic noise on truths 5 mm
+# from the axis, 20 000 draws
+NOISE_EXAMPLE = {"sigma_mm": 2.0, "radius_mm": 5.0, "n": 20000}
+
+
 def _versions():
     req = ROOT / "requirements.txt"
     text = req.read_text() if req.exists() else ""
@@ -413,6 +431,7 @@ README_LITERALS = [
     ("not 53 %", "the seed project's published figure"),
     ("the seed project's 2.6×", "the seed project's published figure"),
     ("torch==2.14.0+cpu", "the seed's pin, quoted as the thing that does not hold"),
+    ("(the review counted 81)", "the review's own count, quoted beside ours"),
     ("cube hue over the whole wheel (saturation 0.6–1, value 0.5–1), a near-grey table "
      "(0.25–0.85, green and blue tinted by ×0.9–1.1), the light's position (x, y in ±0.5 m, "
      "height 0.9–1.4 m) and its diffuse level (0.4–1.0)",
