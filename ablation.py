@@ -41,16 +41,21 @@ class Row:
     """train.py arguments beyond --regime hard --head softargmax --seed --tag"""
     seeds: tuple = (0,)
     """training seeds; seed k > 0 lives at tag <tag>_s<k> (or s<k> for the untagged row)"""
+    method: str = METHOD
+    """registry id of the network (cnn_<head>)"""
+    regime: str = REGIME
+    """regime trained and scored on"""
 
     def tags(self):
         return [self.tag if s == 0 else (f"{self.tag}_s{s}" if self.tag else f"s{s}")
                 for s in self.seeds]
 
     def runs(self):
-        return [run_dir(METHOD, REGIME, t or None) for t in self.tags()]
+        return [run_dir(self.method, self.regime, t or None) for t in self.tags()]
 
     def commands(self):
-        return [" ".join(["python train.py --regime hard --head softargmax", *self.args,
+        head = self.method.removeprefix("cnn_")
+        return [" ".join([f"python train.py --regime {self.regime} --head {head}", *self.args,
                           f"--seed {s}"] + ([f"--tag {t}"] if t else []))
                 for s, t in zip(self.seeds, self.tags())]
 
@@ -63,6 +68,10 @@ ROWS = [
     Row("+ bf16 autocast", "bf16", BF16),
     Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
     Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
+    # not planned as a row: the first 32 x 32 run took all 48 000 images (see the note on
+    # train.py's n_train default); kept, it is the two data levers and resolution combined
+    Row("+ 32 x 32 maps + 48 k images", "map32_n48k", BF16 + ["--map-size", "32",
+                                                             "--n-train", "48000"]),
     Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
     Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
     Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
@@ -72,11 +81,14 @@ ROWS = [
         BF16 + ["--map-size", "32", "--n-train", "24000", "--epochs", "30"], (0, 1, 2)),
 ]
 DEPLOYED = ROWS[-1]
+# the field network (issue 10): not an ablation row, but its seeds are declared the same way
+FIELD_NET = Row("field network: centre head, 32 x 32 maps", "", BF16, (0, 1, 2),
+                method="cnn_centre", regime="field")
 
 
 def tracked_runs():
-    """(method, regime, tag) of every run the ablation declares (check_claims claims these)."""
-    return [(METHOD, REGIME, t or None) for r in ROWS for t in r.tags()]
+    """(method, regime, tag) of every run declared here (check_claims claims these)."""
+    return [(r.method, r.regime, t or None) for r in ROWS for t in r.tags()]
 
 
 def deployed_run(seed=0):
@@ -88,10 +100,10 @@ def mean_sd(values):
     return float(v.mean()), (float(v.std(ddof=1)) if len(v) > 1 else float("nan"))
 
 
-def collect(missing_ok=False):
+def collect(missing_ok=False, rows=ROWS):
     """Per row: the seeds' metrics aggregated; rows without every run are skipped or refused."""
     out = []
-    for r in ROWS:
+    for r in rows:
         ms = []
         for path in r.runs():
             p = path / "metrics.json"

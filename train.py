@@ -39,6 +39,8 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+import regimes
+
 from common import (REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
                     labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_dir,
                     run_main, save_npy_atomic, write_json_atomic)
@@ -66,7 +68,8 @@ class TrainConfig:
     threads: int = 0
     """torch intra-op threads (0 = every core)"""
     n_train: int = 0
-    """use the first N training images (0 = all); a bigger set extends a smaller one"""
+    """train on the first N images (0 = the regime's default size, 12 000, or all of a smaller
+    set); a bigger set rendered with gen_dataset.py --n extends a smaller one"""
     map_size: int = 0
     """keypoint heads: side of the keypoint maps (0 = the head's default: softargmax 16, the
     seed's; centre 32, i.e. the last block at stride 1)"""
@@ -168,7 +171,9 @@ def train(cfg: TrainConfig):
     data_dir = cfg.data or None
     tr_img, tr_lab, meta = load_split(cfg.regime, "train", data_dir)
     va_img, va_lab, _ = load_split(cfg.regime, "val", data_dir)
-    n = len(tr_img) if not cfg.n_train else cfg.n_train
+    # never "all": data/<regime> may hold a bigger set rendered for another run, and a
+    # default that followed it would silently change what the seed recipe trains on
+    n = cfg.n_train or min(regimes.get(cfg.regime).n_train, len(tr_img))
     if n > len(tr_img):
         raise UserError(f"--n-train {n} but data/{cfg.regime} has {len(tr_img)} train images: "
                         f"run `python gen_dataset.py --regime {cfg.regime} --n {n}`")

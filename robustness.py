@@ -1,0 +1,155 @@
+"""The robustness table, ImageNet-C style: every method on hard val with one effect at a time.
+
+Hendrycks & Dietterich, "Benchmarking Neural Network Robustness to Common Corruptions and
+Perturbations" (ICLR 2019) score a model on each corruption at each severity separately, so
+a failure can be blamed on one cause. Here a column is hard val re-made with exactly one
+effect of the field regime at a fixed severity (regimes.VARIANTS: same poses, same cube and
+table colours, same light as hard val), plus hard val itself and field val (every effect at
+once, drawn from field's ranges). A row is a method as predict.py runs it. A cell holds the
+full pose_metrics; the table shows median xy (mm) / within 5 mm (%), where "within 5 mm"
+counts every image, so an answer about a distractor is a miss, not a good detection.
+
+Reads  data/<column>/val_* (python gen_dataset.py --variant all; --regime field),
+       the tracked model files of each row (methods.PREDICTORS)
+Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme the
+       README block between <!-- robustness:begin --> and <!-- robustness:end -->
+
+    python robustness.py --readme         # ~4 min here (2 000 images x 17 columns x rows)
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+
+from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
+                    run_dir, run_main, write_json_atomic, write_text_atomic)
+
+README = ROOT / "README.md"
+MARK_BEGIN, MARK_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
+BATCH = 256
+
+
+def rows():
+    """(row label, predict.py method, model path or None): the methods the table compares."""
+    from ablation import deployed_run
+    r = [("OpenCV saturation (v1)", "cv-sat", None), ("v2 (+1 scalar)", "cv-v2", None),
+         ("v3 (robust silhouette fit)", "cv-v3", None),
+         ("CNN soft-argmax, seed recipe, hard-trained", "onnx",
+          run_dir("cnn_softargmax", "hard") / "model.onnx"),
+         ("CNN deployed (32² maps, 24 k), hard-trained", "onnx", deployed_run() / "model.onnx")]
+    field_net = run_dir("cnn_centre", "field") / "model.onnx"
+    if field_net.exists():
+        r.append(("CNN centre head, field-trained", "onnx", field_net))
+        r.append(("hybrid: field CNN finds, v3 refines", "hybrid", None))
+    return r
+
+
+def columns():
+    import regimes
+    return list(regimes.ROBUSTNESS_COLUMNS)
+
+
+def score(predict, images, labels):
+    preds = [predict(np.asarray(images[i:i + BATCH])) for i in range(0, len(images), BATCH)]
+    return pose_metrics(np.concatenate(preds), labels_to_pose(labels))
+
+
+def measure(threads=1, progress=True):
+    import methods
+    from tqdm import tqdm
+    cols = columns()
+    data = {c: load_split(c, "val")[:2] for c in cols}     # memory-mapped
+    table = {}
+    for label, name, path in rows():
+        p = methods.predictor(name)
+        predict = p.load(path if path is not None else methods.model_path(name), threads)
+        cells, t0 = {}, time.perf_counter()
+        for c in tqdm(cols, desc=label[:30], disable=not progress, leave=False):
+            cells[c] = score(predict, *data[c])
+        table[label] = {"method": name, "model": None if path is None else
+                        str(path.relative_to(ROOT)), "cells": cells,
+                        "seconds": round(time.perf_counter() - t0, 1)}
+        print(f"{label}: " + ", ".join(f"{c} {m['median_xy_mm']:.2f}/{100 * m['within_5mm']:.1f}"
+                                       for c, m in cells.items()), flush=True)
+    return cols, table
+
+
+def cell_text(m):
+    med = "—" if not np.isfinite(m["median_xy_mm"]) else f"{m['median_xy_mm']:.2f}"
+    return f"{med} / {100 * m['within_5mm']:.1f}"
+
+
+def markdown(cols, table):
+    lines = ["| Method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    for label, row in table.items():
+        lines.append(f"| {label} | " + " | ".join(cell_text(row["cells"][c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def heatmap(cols, table, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from common import save_figure_atomic
+    labels = list(table)
+    within = np.array([[100 * table[r]["cells"][c]["within_5mm"] for c in cols] for r in labels])
+    fig, ax = plt.subplots(figsize=(1.0 * len(cols) + 3, 0.6 * len(labels) + 2))
+    im = ax.imshow(within, cmap="RdYlGn", vmin=0, vmax=100, aspect="auto")
+    for i, r in enumerate(labels):
+        for j, c in enumerate(cols):
+            m = table[r]["cells"][c]
+            med = m["median_xy_mm"]
+            ax.text(j, i, f"{med:.2f}\n{within[i, j]:.1f}%" if np.isfinite(med) else "—",
+                    ha="center", va="center", fontsize=6.5)
+    ax.set_xticks(range(len(cols)), cols, rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=8)
+    ax.set_title("colour: within 5 mm of the truth (% of all images); text: median xy (mm)",
+                 fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.02)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+    plt.close(fig)
+
+
+def update_readme(block):
+    text = README.read_text()
+    if text.count(MARK_BEGIN) != 1 or text.count(MARK_END) != 1:
+        raise UserError(f"README.md needs exactly one {MARK_BEGIN} ... {MARK_END} block")
+    a, b = text.index(MARK_BEGIN), text.index(MARK_END) + len(MARK_END)
+    write_text_atomic(README, text[:a] + block + text[b:])
+
+
+def readme_block(cols, table):
+    return "\n".join([MARK_BEGIN, markdown(cols, table), "",
+                      "Cells: median xy error (mm, detected images) / within 5 mm (% of all "
+                      "images). Generated by `python robustness.py --readme` from "
+                      "`out/robustness.json`.", MARK_END])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-draw table and figure from out/robustness.json without scoring")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    path = OUT_DIR / "robustness.json"
+    if a.from_json:
+        rep = json.loads(path.read_text())
+        cols, table = rep["columns"], rep["rows"]
+    else:
+        from common import environment_info
+        cols, table = measure(a.threads, not a.no_progress)
+        write_json_atomic(path, {"columns": cols, "rows": table,
+                                 "env": environment_info(a.threads)})
+    write_text_atomic(OUT_DIR / "robustness.md", markdown(cols, table) + "\n")
+    heatmap(cols, table, OUT_DIR / "robustness.png")
+    if a.readme:
+        update_readme(readme_block(cols, table))
+    print(f"wrote {path}, out/robustness.md, out/robustness.png")
+
+
+if __name__ == "__main__":
+    run_main(main)
