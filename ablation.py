@@ -68,10 +68,6 @@ ROWS = [
     Row("+ bf16 autocast", "bf16", BF16),
     Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
     Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
-    # not planned as a row: the first 32 x 32 run took all 48 000 images (see the note on
-    # train.py's n_train default); kept, it is the two data levers and resolution combined
-    Row("+ 32 x 32 maps + 48 k images", "map32_n48k", BF16 + ["--map-size", "32",
-                                                             "--n-train", "48000"]),
     Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
     Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
     Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
