@@ -398,11 +398,15 @@ def resolve_model(name, model, regime=DEFAULT_REGIME):
     if model is not None:
         path = Path(model)
     else:
-        have = methods.METHODS[p.method].run_regimes()
+        m = methods.METHODS[p.method]
+        have = m.run_regimes()
         if regime not in have:
+            steps = [m.command(regime)] + ([m.export_command(regime)]
+                                           if p.made_by == "export" else [])
             raise UserError(f"no tracked {p.what} for regime {regime!r}: {p.method} has runs "
-                            f"for {', '.join(have) or 'no regime'}; create one with `{make}`, "
-                            f"or pass --model")
+                            f"for {', '.join(have) or 'no regime'}; make one with "
+                            + " then ".join(f"`{' '.join(c)}`" for c in steps)
+                            + ", or pass --model")
         path = methods.model_path(name, regime)
     kind = path_kind(path, f"{p.what} {short(path)}")
     if kind is None:
