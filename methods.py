@@ -126,6 +126,18 @@ class Predictor:
     """"script" or "export": which of the method's commands writes model_file"""
     tag: str = None
     """run tag of the default model (None = the untagged run)"""
+    by_regime: tuple = ()
+    """((regime, method id, tag), ...): regimes whose default model comes from another run
+    than (method, tag) -- the deployed network on hard, the field network on field"""
+    run_regime: str = None
+    """regime of the run holding the default model whatever --regime says (None = --regime)"""
+
+    def source(self, regime):
+        """(method id, run regime, tag) of the run holding the default model for regime."""
+        for r, method, tag in self.by_regime:
+            if r == regime:
+                return method, self.run_regime or regime, tag
+        return self.method, self.run_regime or regime, self.tag
 
     def load(self, path, threads):
         return load_callable(self.loader)(path, threads)
@@ -153,16 +165,28 @@ _METHODS = [
            regimes=CLASSICAL_REGIMES, deps=("baseline_cv.py",), secs=10),
     _net("flat", "CNN flatten head", "CNN flatten", ("hard",), 900),
     _net("softargmax", "CNN soft-argmax head", "CNN soft-argmax", ("easy", "hard"), 800),
+    _net("centre", "CNN centre head (peak, then windowed soft-argmax)", "CNN centre head",
+         ("field",), 900),
+    Method("hybrid", "hybrid · field CNN finds, v3 model fit refines", "hybrid", "classical",
+           ("hybrid.py",), regimes=("field",), deps=("baseline_v3.py", "model.py"), secs=30),
 ]
 METHODS = {m.id: m for m in _METHODS}
 
+# the network each regime deploys: on hard the ablation's chosen net (ablation.DEPLOYED,
+# seed 0), on field the field-trained centre head; easy keeps its seed-recipe run
+NETWORK_BY_REGIME = (("hard", "cnn_softargmax", "deploy"), ("field", "cnn_centre", None))
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "predict:load_onnx", "model.onnx", "ONNX model",
-              "export"),
-    Predictor("torch", "cnn_softargmax", "predict:load_torch", "final.pt", "checkpoint"),
+              "export", by_regime=NETWORK_BY_REGIME),
+    Predictor("torch", "cnn_softargmax", "predict:load_torch", "final.pt", "checkpoint",
+              by_regime=NETWORK_BY_REGIME),
     Predictor("cv-sat", "cv_sat", "predict:load_cv_sat"),
     Predictor("cv-v2", "cv_v2", "predict:load_cv_v2", "metrics.json", "calibration"),
     Predictor("cv-v3", "cv_v3", "predict:load_cv_v3"),
+    # the hybrid always starts from the field-trained network: it is the one that finds the
+    # cube among distractors, and on a plain table it finds it too
+    Predictor("hybrid", "cnn_centre", "hybrid:load_hybrid", "model.onnx",
+              "starting network (ONNX model)", "export", run_regime="field"),
 ]
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
@@ -254,15 +278,17 @@ def model_path(name, regime=PREDICT_REGIME, runs_dir=None):
     p = predictor(name)
     if p.model_file is None:
         return None
-    return METHODS[p.method].run_dir(regime, p.tag, runs_dir) / p.model_file
+    method, run_regime, tag = p.source(regime)
+    return METHODS[method].run_dir(run_regime, tag, runs_dir) / p.model_file
 
 
 def make_command(name, regime=PREDICT_REGIME):
     """The command that makes predict.py --method name's default model file (a string)."""
     p = predictor(name)
-    m = METHODS[p.method]
-    argv = m.export_command(regime) if p.made_by == "export" else m.command(regime)
-    return " ".join(argv + (["--tag", p.tag] if p.tag else []))
+    method, run_regime, tag = p.source(regime)
+    m = METHODS[method]
+    argv = m.export_command(run_regime) if p.made_by == "export" else m.command(run_regime)
+    return " ".join(argv + (["--tag", tag] if tag else []))
 
 
 # --- reproduce.sh ----------------------------------------------------------------------------

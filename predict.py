@@ -398,12 +398,13 @@ def resolve_model(name, model, regime=DEFAULT_REGIME):
     if model is not None:
         path = Path(model)
     else:
-        m = methods.METHODS[p.method]
+        method, run_regime, _ = p.source(regime)
+        m = methods.METHODS[method]
         have = m.run_regimes()
-        if regime not in have:
-            steps = [m.command(regime)] + ([m.export_command(regime)]
-                                           if p.made_by == "export" else [])
-            raise UserError(f"no tracked {p.what} for regime {regime!r}: {p.method} has runs "
+        if run_regime not in have:
+            steps = [m.command(run_regime)] + ([m.export_command(run_regime)]
+                                               if p.made_by == "export" else [])
+            raise UserError(f"no tracked {p.what} for regime {run_regime!r}: {method} has runs "
                             f"for {', '.join(have) or 'no regime'}; make one with "
                             + " then ".join(f"`{' '.join(c)}`" for c in steps)
                             + ", or pass --model")

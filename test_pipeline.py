@@ -190,13 +190,17 @@ def test_missing_data_is_one_line_naming_the_command(script, tmp_path):
     assert "python gen_dataset.py --regime easy" in r.stderr
 
 
-@pytest.mark.parametrize("flag, value", [("--n-train", -5), ("--n-train", 0), ("--threads", 0),
-                                         ("--epochs", 0)])
-def test_train_rejects_nonpositive_sizes(flag, value, data, tmp_path):
+@pytest.mark.parametrize("flag, value, says", [
+    ("--n-train", -5, "must be 0 (the default) or more"),
+    ("--threads", -1, "must be 0 (the default) or more"),
+    ("--epochs", 0, "must be at least 1"), ("--batch", 0, "must be at least 1"),
+    ("--n-train", 10 ** 6, "train images: run `python gen_dataset.py --regime hard --n 1000000`")])
+def test_train_rejects_bad_sizes(flag, value, says, data, tmp_path):
+    # 0 is the default of --n-train / --threads (regime size / every core), so it is allowed
     r = run("train.py", "--regime", "hard", "--head", "flat", flag, value, "--data", data,
             "--out", tmp_path / "run", check=False)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
-    assert f"{flag} must be at least 1" in r.stderr
+    assert f"{flag} {says}" in r.stderr or says in r.stderr, r.stderr
     assert not (tmp_path / "run" / "metrics.json").exists()
 
 

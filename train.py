@@ -112,7 +112,7 @@ class TrainConfig:
                                 f"got {getattr(self, name)}")
         for name in ("threads", "n_train", "keypoints", "map_size"):
             if getattr(self, name) < 0:
-                raise UserError(f"--{name.replace('_', '-')} must be 0 (all) or more, "
+                raise UserError(f"--{name.replace('_', '-')} must be 0 (the default) or more, "
                                 f"got {getattr(self, name)}")
         if not self.lr > 0:
             raise UserError(f"--lr must be positive, got {self.lr}")
