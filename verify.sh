@@ -37,7 +37,7 @@ if [ "$no_data" = 0 ]; then
   for r in $(python -c "import common; print(*common.REGIMES)"); do
     if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
       echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
-      python gen_dataset.py --regime "$r"
+      python gen_dataset.py --regime "$r" --workers 2
     fi
   done
 fi
