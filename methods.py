@@ -151,7 +151,7 @@ def _net(head, label, short, regimes, secs):
 
 # Each method lists the regimes it has a tracked run on: a regime added to the registry is
 # required of a method only once the method lists it (and check_claims then insists on it).
-CLASSICAL_REGIMES = ("easy", "hard")
+CLASSICAL_REGIMES = ("easy", "hard", "field")
 _METHODS = [
     Method("cv_red", "OpenCV fixed red hue", "OpenCV red hue", "classical",
            ("baseline_cv.py", "--method", "red"), regimes=CLASSICAL_REGIMES, secs=5),
