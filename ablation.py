@@ -60,8 +60,9 @@ class Row:
                 for s, t in zip(self.seeds, self.tags())]
 
 
-# bf16 autocast is used by every row after the bf16 row itself showed it inside the fp32
-# seed spread (the README reads it); the seed recipe itself stays fp32.
+# bf16 autocast is used by every row but the seed recipe (fp32). The bf16 row is the check
+# that it keeps fp32's accuracy; it was trained after the rows that use it (the order the
+# session's time allowed), and the README reads it against the seed recipe's spread.
 BF16 = ["--bf16"]
 ROWS = [
     Row("seed recipe (fp32)", "", [], (0, 1, 2)),
@@ -80,13 +81,15 @@ ROWS = [
 ]
 DEPLOYED = ROWS[-1]
 # the field network (issue 10): not an ablation row, but its seeds are declared the same way
-FIELD_NET = Row("field network: centre head, 32 x 32 maps", "", BF16, (0, 1, 2),
+# seeds 1 and 2 (issue 10 asks for 3) were not trained in the session that built this:
+# add them to seeds once their runs exist
+FIELD_NET = Row("field network: centre head, 32 x 32 maps", "", BF16, (0,),
                 method="cnn_centre", regime="field")
 
 
 def tracked_runs():
     """(method, regime, tag) of every run declared here (check_claims claims these)."""
-    return [(r.method, r.regime, t or None) for r in ROWS for t in r.tags()]
+    return [(r.method, r.regime, t or None) for r in ROWS + [FIELD_NET] for t in r.tags()]
 
 
 def deployed_run(seed=0):
@@ -166,8 +169,46 @@ def plot(rows, path):
     plt.close(fig)
 
 
+TARGETS = {"median_xy_mm": 0.20, "p95_xy_mm": 0.45, "median_yaw_deg": 0.10, "p95_yaw_deg": 0.30}
+
+
+def reading(rows):
+    """The figures the README's reading quotes, computed here so they are tracked in
+    out/ablation.json: deployed vs seed recipe, both against v3 on the same val split."""
+    by = {r["name"]: r for r in rows}
+    seed, dep = by.get(ROWS[0].name), by.get(DEPLOYED.name)
+    if not (seed and dep):
+        return {}
+    v3 = json.loads((run_dir("cv_v3", "hard") / "metrics.json").read_text())
+    out = {"deployed_seeds": dep["n_seeds"], "seed_recipe_seeds": seed["n_seeds"],
+           "v3_hard": {k: v3[k] for k in KEYS}}
+    for k in KEYS:
+        s, d = seed[k][0], dep[k][0]
+        out[k] = {"seed_recipe": round(s, 4), "deployed": round(d, 4),
+                  "target": TARGETS[k], "met": bool(d <= TARGETS[k]),
+                  "cut_pct": round(100 * (1 - d / s), 1),
+                  "v3_factor_seed": round(s / v3[k], 1), "v3_factor_deployed": round(d / v3[k], 1)}
+    return out
+
+
+def reading_lines(rd):
+    if not rd:
+        return []
+    names = {"median_xy_mm": ("median xy", "mm"), "p95_xy_mm": ("p95 xy", "mm"),
+             "median_yaw_deg": ("median yaw", "°"), "p95_yaw_deg": ("p95 yaw", "°")}
+    parts = []
+    for k, (label, unit) in names.items():
+        r = rd[k]
+        parts.append(f"{label} {r['seed_recipe']:.2f} → {r['deployed']:.2f} {unit} "
+                     f"({r['cut_pct']:.0f} % less; target ≤ {r['target']:.2f}, "
+                     f"{'met' if r['met'] else 'missed'}; v3 is {r['v3_factor_seed']:.1f}× → "
+                     f"{r['v3_factor_deployed']:.1f}× better)")
+    return [f"Seed recipe ({rd['seed_recipe_seeds']} seeds) → deployed network "
+            f"({rd['deployed_seeds']} seeds), means on hard val: " + "; ".join(parts) + "."]
+
+
 def readme_block(rows, speed):
-    lines = [MARK_BEGIN, table(rows), "",
+    lines = [table(rows), "", *reading_lines(reading(rows)), "",
              "Hard val, final epoch of every run. Rows with several seeds: mean ± sd over seeds. "
              "Train wall and img/s: one torch thread per run, two runs sharing the two cores "
              "(and other work: read them as rough), except seed 0 of the seed recipe, trained "
@@ -181,16 +222,13 @@ def readme_block(rows, speed):
                      f"{speed['env'].get('threads')} threads), 16 × 16 head: " + ", ".join(parts)
                      + "; 32 × 32 head: " + ", ".join(
                          f"{k} {m32[k]['ratio_to_seed']:.2f}×" for k in m32 if k != "seed") + ".")
-    lines.append(MARK_END)
     return "\n".join(lines)
 
 
 def update_readme(block):
-    text = README.read_text()
-    if text.count(MARK_BEGIN) != 1 or text.count(MARK_END) != 1:
-        raise UserError(f"README.md needs exactly one {MARK_BEGIN} ... {MARK_END} block")
-    a, b = text.index(MARK_BEGIN), text.index(MARK_END) + len(MARK_END)
-    write_text_atomic(README, text[:a] + block + text[b:])
+    from report import replace_block
+    write_text_atomic(README, replace_block(README.read_text(), block, begin=MARK_BEGIN,
+                                            end=MARK_END))
 
 
 def main(argv=None):
@@ -206,7 +244,8 @@ def main(argv=None):
     rows = collect(missing_ok=a.partial)
     sp = OUT_DIR / "train_speed.json"
     speed = json.loads(sp.read_text()) if sp.exists() else None
-    write_json_atomic(OUT_DIR / "ablation.json", {"rows": rows, "train_speed": speed})
+    write_json_atomic(OUT_DIR / "ablation.json", {"rows": rows, "reading": reading(rows),
+                                                  "train_speed": speed})
     write_text_atomic(OUT_DIR / "ablation.md", table(rows) + "\n")
     plot(rows, OUT_DIR / "ablation.png")
     if a.readme:

@@ -59,7 +59,10 @@ def make_step(setting, map_size, mm_images, ram_images, targets, batch, rng):
 
 def bench(regime, maps, steps, rounds, batch, threads, data_dir=None):
     torch.set_num_threads(threads)
+    import regimes
     mm, labels, _ = load_split(regime, "train", data_dir)
+    n = min(regimes.get(regime).n_train, len(mm))    # the default training set, not all of data/
+    mm, labels = mm[:n], labels[:n]
     ram = np.ascontiguousarray(mm)
     targets = to_target(labels)
     rng = np.random.default_rng(0)
@@ -78,10 +81,13 @@ def bench(regime, maps, steps, rounds, batch, threads, data_dir=None):
             f"{s}@{m}={rates[(s, m)][-1]:.0f}" for s, m in fns), flush=True)
     out = {}
     for m in maps:
-        base = float(np.median(rates[("seed", m)]))
+        base = np.array(rates[("seed", m)])
+        # the ratio is taken within each round, then the median over rounds: that is what
+        # interleaving buys (a slow round slows the seed loop and the setting alike)
         out[f"map{m}"] = {s: {"img_per_s_median": round(float(np.median(rates[(s, m)])), 1),
                               "img_per_s_rounds": [round(v, 1) for v in rates[(s, m)]],
-                              "ratio_to_seed": round(float(np.median(rates[(s, m)])) / base, 3)}
+                              "ratio_to_seed": round(float(np.median(
+                                  np.array(rates[(s, m)]) / base)), 3)}
                           for s in SETTINGS}
     return out
 
@@ -99,6 +105,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if min(a.steps, a.rounds, a.batch, a.threads) < 1:
         raise UserError("--steps, --rounds, --batch and --threads must be at least 1")
+    bad = [m for m in a.maps if m not in (16, 32)]
+    if bad:
+        raise UserError(f"--maps takes 16 and/or 32 (the soft-argmax map sides), got {bad}")
     res = bench(a.regime, a.maps, a.steps, a.rounds, a.batch, a.threads, a.data)
     report = {"regime": a.regime, "batch": a.batch, "steps_per_round": a.steps,
               "rounds": a.rounds, "env": environment_info(a.threads), **res}

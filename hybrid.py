@@ -58,8 +58,9 @@ class Hybrid:
         return out
 
 
-def load_hybrid(path, threads):
-    """methods.PREDICTORS loader: path = the starting network's model.onnx."""
+def load_hybrid(path, threads, make=None):
+    """methods.PREDICTORS loader: path = the starting network's model.onnx (make: the
+    command that creates it, which predict.py passes for its error messages)."""
     return Hybrid(path, threads)
 
 

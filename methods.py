@@ -168,7 +168,8 @@ _METHODS = [
     _net("centre", "CNN centre head (peak, then windowed soft-argmax)", "CNN centre head",
          ("field",), 900),
     Method("hybrid", "hybrid · field CNN finds, v3 model fit refines", "hybrid", "classical",
-           ("hybrid.py",), regimes=("field",), deps=("baseline_v3.py", "model.py"), secs=30),
+           ("hybrid.py",), regimes=("field",),
+           deps=("baseline_v3.py", "runs/cnn_centre_field/model.onnx"), secs=120),
 ]
 METHODS = {m.id: m for m in _METHODS}
 

@@ -216,15 +216,23 @@ def table_block(runs):
 
 
 # --- README ----------------------------------------------------------------------------------
-def replace_block(text, block, where="README.md"):
-    """Replace what lies between the results markers; everything else is kept byte for byte."""
-    if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
-        raise UserError(f"{where} needs exactly one `{BEGIN}` followed by one `{END}` line "
-                        f"(found {text.count(BEGIN)} / {text.count(END)}): add them where the "
-                        f"results table belongs")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return head + BEGIN + "\n" + block.strip("\n") + "\n" + END + tail
+def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
+    """Replace what lies between a pair of markers (default: the results markers; the
+    ablation and robustness blocks use their own); everything else is kept byte for byte."""
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise UserError(f"{where} needs exactly one `{begin}` followed by one `{end}` line "
+                        f"(found {text.count(begin)} / {text.count(end)}): add them where the "
+                        f"block belongs")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + begin + "\n" + block.strip("\n") + "\n" + end + tail
+
+
+def marked_block(text, begin, end):
+    """The text strictly between a pair of markers, stripped of surrounding newlines, or None."""
+    if text.count(begin) != 1 or text.count(end) != 1:
+        return None
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
 
 
 def readme_block(text):

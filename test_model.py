@@ -79,15 +79,24 @@ def test_channels_last_input_is_a_view_of_the_hwc_bytes():
 
 
 def test_bf16_autocast_stays_near_fp32():
-    torch.manual_seed(0)
-    m = build_model("softargmax", map_size=32).eval()
-    x = to_input(rand_images(4))
+    """bf16 autocast on the tracked deployed net, on 128 hard val images: measured here at
+    0.12 mm median and 0.29 mm max xy difference from fp32 (why train.py scores and every
+    export runs in fp32); bounds at 1.5x those."""
+    from common import RUNS_DIR, load_split, outputs_to_pose
+    from model import load_checkpoint
+    ck = RUNS_DIR / "cnn_softargmax_hard_deploy" / "final.pt"
+    try:
+        images, _, _ = load_split("hard", "val")
+    except Exception:
+        pytest.skip("data/hard missing (verify.sh generates it before tier 1)")
+    m, _ = load_checkpoint(ck)
+    x = to_input(np.asarray(images[:128]))
     with torch.no_grad():
-        ref = m(x)
+        ref = outputs_to_pose(m(x).double().numpy())
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            low = m(x).float()
-    # bf16 keeps 8 mantissa bits: ~0.4 % relative per op; outputs are O(0.1-1)
-    assert (low - ref).abs().max() < 0.05 and not torch.equal(low, ref)
+            low = outputs_to_pose(m(x).float().double().numpy())
+    d = np.hypot(*(ref[:, :2] - low[:, :2]).T) * 1000
+    assert np.median(d) < 0.18 and d.max() < 0.45 and d.max() > 0
 
 
 def test_checkpoint_args_round_trip():
@@ -140,18 +149,34 @@ def test_centre_true_cells_on_paper():
 def test_centre_train_loss_lowers_both_terms():
     torch.manual_seed(0)
     m = build_model("centre")
-    imgs = rand_images(16)
+    imgs = to_input(rand_images(16))
     y = torch.rand(16, 4) * 2 - 1
     opt = torch.optim.AdamW(m.parameters(), lr=3e-3)
     loss_fn = torch.nn.SmoothL1Loss(beta=0.1)
-    losses = []
+
+    def terms():
+        # the two terms train_loss adds, measured separately at the window on the true cell
+        with torch.no_grad():
+            f = m._features(imgs)
+            cells = m.true_cells(y)
+            c = cells.round().clamp(0, m.cfg.map_size - 1)
+            pose = loss_fn(m._pose(f, c[:, 0], c[:, 1]), y)
+            d2 = (m.cell_row[0, 0] - cells[:, :1]) ** 2 + (m.cell_col[0, 0] - cells[:, 1:]) ** 2
+            soft = torch.softmax(-d2 / 2.0, dim=1)
+            ce = -(soft * torch.log_softmax(m.peak_logits(f), 1)).sum(1).mean()
+        return float(pose), float(ce)
+
+    m.eval()
+    p0, c0 = terms()
     for _ in range(25):
-        loss = m.train_loss(to_input(imgs), y, loss_fn)
+        m.train()
+        loss = m.train_loss(imgs, y, loss_fn)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
-    assert losses[-1] < 0.6 * losses[0]
+    m.eval()
+    p1, c1 = terms()
+    assert p1 < 0.6 * p0 and c1 < c0 - 0.5
 
 
 @pytest.mark.parametrize("head, kw", [("softargmax", {"map_size": 32}), ("centre", {})])
