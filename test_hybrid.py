@@ -1,0 +1,62 @@
+"""Tier 1: the hybrid method (field network start, v3 refinement) and its fallback.
+
+The fallback is checked where the fit must give up (a plain grey image: no edge to fit), and
+the success path on field val images, through predict.py exactly as a user calls it.
+"""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from common import (ROOT, labels_to_pose, load_split, ort_outputs, outputs_to_pose,
+                    pose_errors)
+from hybrid import Hybrid, default_model
+
+
+def field_val():
+    try:
+        return load_split("field", "val")
+    except Exception:
+        pytest.skip("data/field missing (verify.sh generates it before tier 1)")
+
+
+def test_fallback_returns_the_network_answer_when_the_fit_finds_nothing():
+    h = Hybrid(default_model(), threads=1)
+    grey = np.full((1, 128, 128, 3), 128, np.uint8)   # no cube: nothing for the fit to lock on
+    net = outputs_to_pose(ort_outputs(h.sess, grey))
+    out = h(grey)
+    assert h.fallbacks == 1 and h.n == 1
+    assert np.array_equal(out, net)
+
+
+def test_refinement_beats_the_network_on_field_val():
+    images, labels, _ = field_val()
+    idx = np.arange(0, 2000, 50)[:40]                  # 40 images spread over the split
+    imgs, true = np.asarray(images[idx]), labels_to_pose(labels[idx])
+    h = Hybrid(default_model(), threads=1)
+    net = outputs_to_pose(ort_outputs(h.sess, imgs))
+    out = h(imgs)
+    e_net, _ = pose_errors(net, true)
+    e_hyb, _ = pose_errors(out, true)
+    ok = e_net < 5                                      # the net found the cube
+    # where the network found the cube, the fit must improve it several-fold (field val:
+    # network 0.54 mm median, hybrid ~0.13 mm); a fallback keeps the network's answer
+    assert np.median(e_hyb[ok]) < 0.5 * np.median(e_net[ok])
+    assert h.fallbacks < len(idx) // 4
+
+
+def test_predict_hybrid_cli(tmp_path):
+    images, labels, _ = field_val()
+    npy = tmp_path / "two.npy"
+    np.save(npy, np.asarray(images[:2]))
+    r = subprocess.run([sys.executable, "predict.py", str(npy), "--method", "hybrid",
+                        "--regime", "field", "--no-progress"], cwd=ROOT, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(line) for line in r.stdout.splitlines()]
+    assert len(recs) == 2 and all(x["detected"] for x in recs)
+    pred = np.array([[x["x_m"], x["y_m"], np.radians(x["yaw_deg"])] for x in recs])
+    xy, _ = pose_errors(pred, labels_to_pose(labels[:2]))
+    assert (xy < 5).all()
