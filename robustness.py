@@ -28,7 +28,7 @@ from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_m
 README = ROOT / "README.md"
 MARK_BEGIN, MARK_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
 BATCH = 256
-N_PER_COLUMN = 500        # first N val images of every column: the fits cost ~30-50 ms/img
+N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost ~30-150 ms/img here
 
 
 def rows():

@@ -253,7 +253,7 @@ def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():
         if s not in readme:
             readme.append(s)
     # every step the README numbers is run by reproduce.sh, in the same order; the table's
-    # row 8 names two scripts, the second of which is read from the same cell
+    # row 9 names three scripts, the second of which is read from the same cell
     assert [s for s in order if s in readme] == readme, (order, readme)
     for m in methods.METHODS.values():
         assert m.script[0] in readme, f"{m.script[0]} makes {m.id}'s runs but is no README step"
