@@ -3,8 +3,10 @@
 v1 measures the silhouette and reads it as if it were the cube's footprint; v2 rescales
 that reading with one scalar fitted on train. v3 instead predicts the whole image of the
 cube from the pose and the constants in common.py, and moves the pose until the
-prediction matches the picture. Nothing is fitted on any dataset; every image is fitted
-on its own.
+prediction matches the picture. Nothing is fitted on any dataset; every image is fitted on
+its own (its pose, the width of its blur, its shadow, a handful of colour coefficients).
+The solver settings below were chosen on train images only (hard and field train, and
+corruptions applied to them), never on val.
 
 The forward model, in pixel-index coordinates (common.project_points):
   * the top face (z = 2h) projects to a square, larger than the bottom face (z = 0) and
@@ -15,46 +17,79 @@ The forward model, in pixel-index coordinates (common.project_points):
     edge, whose image lies on a ray from the principal point;
   * each pixel integrates coverage over its square (the renderer approximates that with
     4 samples), so an edge at signed distance d from a pixel centre covers G(-d), the CDF
-    of the pixel square projected on the edge normal;
-  * image = table colour (1 - cov_S) + top colour cov_T + wall colours (cov_S - cov_T):
-    the table and the top face get a linear colour gradient (the spot light is not
-    uniform), each wall one colour. Colours enter linearly and are re-solved by least
-    squares at every step, so only (x, y, yaw) is iterated: Gauss-Newton on the RGB
-    residual of the pixels within BAND_PX of an edge (no other pixel depends on the pose).
-Pixels whose square contains a projected corner are left out: two edges meet there and the
-one-edge coverage formula does not hold.
+    of the pixel square projected on the edge normal -- the partial-area edge model
+    (Trujillo-Pino et al., "Accurate subpixel edge location based on partial area effect",
+    Image Vision Comput. 31, 2013);
+  * a camera blurs that further: the edge profile is the pixel square convolved with a
+    Gaussian point-spread function, G_sigma = box * N(0, sigma^2) (the edge spread function
+    of ISO 12233's slanted-edge method). sigma is a parameter of each image's fit, estimated
+    as tau = sigma^2 >= 0: the heat equation dG/dtau = G''/2 (Koenderink, "The structure of
+    images", Biol. Cybern. 50, 1984) gives its derivative in closed form and keeps it finite
+    at tau = 0, where the profile is exactly the unblurred one (a sharp render is fitted
+    with the same model as before: its sigma comes out at ~0.1 px);
+  * the cube's shadow, when one shows (shadow_search decides): the bottom square swept by
+    an offset d (two more parameters), with its own colour; the cube hides the shadow
+    behind it;
+  * image = table colour (1 - cov_S)(1 - cov_Sh) + shadow colour (1 - cov_S) cov_Sh + top
+    colour cov_T + wall colours (cov_S - cov_T): the table and the top face get a linear
+    colour gradient (the spot light is not uniform), each wall one colour. Colours enter
+    linearly and are re-solved at every step, so only (x, y, yaw, tau [, d]) is iterated:
+    Gauss-Newton on the residual of the pixels within a band of an edge (no other pixel
+    depends on the pose). These are variable-projection steps (Golub & Pereyra, SIAM J.
+    Numer. Anal. 10, 1973; Kaufman's approximation, BIT 15, 1975): the pose Jacobian is
+    projected off what a colour change could explain. On an image drawn from the model
+    itself the error falls to machine precision, blur width included.
+Pixels whose square (widened by the blur) contains a projected corner are left out: two
+edges meet there and the one-edge coverage formula does not hold.
 
-Detection and initialisation are v1's `sat` prior unchanged (mask -> open -> largest
-contour, area floor, so the detection rate is v1's): the contour's centroid and
-minAreaRect angle start the fit, after two fixed-point steps that invert the model
-silhouette's area centroid (removing most of v1's outward bias). The model is exactly
-periodic in yaw with period 90 degrees (the corner set maps onto itself), so the fold needs
-no special case: a yaw near any of the four equivalent answers converges to it, and the
-answer is folded at the end. The first steps use a 3-px "pixel", whose wider profile
-reaches edges misplaced by ~2 px (minAreaRect's yaw is off by up to ~4 deg, a torn mask
-shifts the centroid), re-choosing the fitted pixels while the pose still travels; then
-exact 1-px steps until a step moves no corner more than TOL_PX. These are proper
-variable-projection steps (the pose Jacobian is projected off what a colour change could
-explain): on an image drawn from the model itself the error falls quadratically, to
-machine precision, and on renders one or two exact steps suffice.
+The residual is taken in JPEG's YCbCr and split into luma and chroma, each weighted by its
+own robust noise variance: a shadow is mostly a luma change, and JPEG quantises chroma
+coarser than luma. The loss is robust: iteratively reweighted least squares (Holland &
+Welsch, Commun. Stat. 6, 1977) with the Cauchy weight w = 1 / (1 + q / c^2), c = 2.385 (95 %
+efficiency under Gaussian noise), q a pixel's squared residual over its expected scale
+(the group's robust noise sigma, plus EDGE_ERR of the edge's colour step where an edge
+crosses it: the renderer's 4 samples quantise coverage there). A pixel the model cannot
+explain -- a shadow-map staircase, a tile edge of a textured table, a JPEG block, another
+object touching the silhouette -- gets a weight near zero instead of pulling the edge.
 
-What is left is the renderer, not the model: the same poses rendered at 4x and box-filtered
-down (64 samples per pixel instead of 4) fit ~8x better (0.004 mm, 0.006 deg median;
-`python v3_residuals.py`). With
-4 samples an edge's coverage comes in quarters, and only the spread of sub-pixel phases
-along an edge averages that out; edges of small-integer slope (yaw near 0, 18.4, 26.6,
-33.7, 45 deg mod 90: slopes 0, 1/3, 1/2, 2/3, 1) see few phases and make the tail.
+Detection: v1's `sat` mask gives up to MAX_CANDIDATES blobs (and the pieces a wider opening
+cuts them into, for a cube joined to a neighbour); when none of them turns out to be the
+cube, a chroma-from-the-table mask gives more (a pale cube clipped on a white table is
+not saturated). Each candidate's start is v1's reading (contour centroid, minAreaRect
+angle) after two fixed-point steps that invert the model silhouette's area centroid, plus,
+for a blob too big or the wrong shape, a start on its thickest part. Candidates are fitted
+best-first, and the cube is the one whose fitted silhouette's outline the blob follows
+(outline_miss: the cube's projected size and shape are known from the camera model, so a
+disc, a mat or a sphere leaves corners or sides unmatched) -- hypothesise and verify, not
+the largest blob. An image with no blob above the floor in either mask is no detection.
+
+The fit itself: the model is exactly periodic in yaw with period 90 degrees (the corner set
+maps onto itself), so a yaw near any of the four equivalent answers converges to it, and
+the answer is folded at the end. The first steps use a 3-px "pixel", whose wider profile
+reaches edges misplaced by ~2 px, re-choosing the fitted pixels while the pose still
+travels; then a blur search and a shadow search; then exact 1-px steps with the blur (and
+the shadow) estimated too, until a step moves no corner more than TOL_PX and the blur width
+by less than TOL_SIGMA_PX. `refine(image, start_pose)` runs the same fit from a pose given
+by someone else (the hybrid method's network), with a converged / diverged verdict.
+
+What is left on clean renders is the renderer, not the model: the same poses rendered at
+4x and box-filtered down (64 samples per pixel instead of 4) fit ~8x better (0.004 mm,
+0.006 deg median; `python v3_residuals.py`). With 4 samples an edge's coverage comes in
+quarters, and only the spread of sub-pixel phases along an edge averages that out; edges of
+small-integer slope (yaw near 0, 18.4, 26.6, 33.7, 45 deg mod 90: slopes 0, 1/3, 1/2, 2/3,
+1) see few phases and make the tail.
 
 Reads  data/<regime>/val_*.npy
 Writes runs/cv_v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0
        runs/cv_v3_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_v3.py --regime hard      # ~5 s (2 000 val images)
+    python baseline_v3.py --regime hard      # ~1 min (2 000 val images)
 """
 import argparse
 import functools
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 # Latency is quoted on one thread. The fit's small least-squares solves go through NumPy's
@@ -65,8 +100,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from baseline_cv import contour_reading, largest_blob, run_timed, save_classical
-from common import (CAM_HEIGHT, CUBE_HALF, IMG, REGIMES, focal_px, fold_yaw,
+from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
+                         save_classical)
+from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, focal_px, fold_yaw,
                     load_split, pixel_to_world, principal_point, px_per_m, run_dir, run_main)
 
 MASK_METHOD = "sat"
@@ -80,13 +116,55 @@ EDGE_B = np.r_[1, 2, 3, 0, 5, 6, 7, 4, 4:8]
 COARSE_PX = 3.0               # side (px) of the pixel square in the coarse profile ...
 MAX_COARSE = 4                # ... repeated while a step moves a corner more than ...
 SETTLED_PX = 0.5              # ... this (px), re-choosing the pixels; then exact 1-px
-MAX_FINE = 4                  # steps, until a step moves no corner more than ...
-TOL_PX = 0.05                 # ... this (px)
-BAND_PX = 3.0                 # pixels this close to an edge are fitted ...
-CORNER_PX = 0.75              # ... unless this close to a projected corner (half-diagonal)
+MAX_FINE = 6                  # steps, until a step moves no corner more than ...
+TOL_PX = 0.05                 # ... this (px) and the blur width by less than ...
+TOL_SIGMA_PX = 0.05           # ... this (px)
+BAND_PX = 3.0                 # pixels this close to an edge are fitted (plus BAND_SIGMAS
+BAND_SIGMAS = 2.0             # blur widths: a blurred edge reaches further) ...
+CORNER_PX = 0.75              # ... unless this close to a projected corner (half-diagonal,
+CORNER_SIGMAS = 2.0           # plus CORNER_SIGMAS blur widths, where corners round off)
 MIN_EDGE_PX = 0.5             # silhouette edges shorter than this have no stable direction
 MIN_BAND = 50                 # fewer fitted pixels than this: keep the initial estimate
 RIDGE = 1e-6                  # colour solve: keeps a sub-pixel wall's colour defined
+SIGMA_MAX_PX = 3.0            # the blur width is kept in [0, this]: wider is not a camera
+TAU_EXACT = 1e-10             # tau = sigma^2 (px^2) below this: the unblurred profile
+TAU_STEP = 0.5                # px^2, the largest change of tau in one step
+ROBUST_C = 2.385              # Cauchy constant, in robust scales: 95 % Gaussian efficiency
+ROBUST_INNER = 3              # weight re-estimations per Gauss-Newton step
+SCALE_FLOOR = 1.0             # 8-bit levels: the noise scale is never taken below this
+EDGE_ERR = 0.25               # an edge pixel's expected model error, in units of the edge's
+                              # colour step: 4 samples quantise its coverage to quarters, and
+                              # when two share a row (an axis-aligned edge) to halves: +-1/4
+CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c)
+# JPEG's RGB -> YCbCr (JFIF, ITU-R BT.601 full range; offsets dropped, the colour model has
+# constants). The fit's residual is split into luma and chroma, each group weighted by its
+# own noise: a shadow darkens the luma of a near-grey table and hardly moves its chroma,
+# and JPEG quantises chroma (stored at half resolution) coarser than luma.
+YCC = np.array([[0.299, 0.587, 0.114],
+                [-0.168736, -0.331264, 0.5],
+                [0.5, -0.418688, -0.081312]])
+YCC_INV = np.linalg.inv(YCC)
+GROUPS = (slice(0, 1), slice(1, 3))     # the channel groups: luma, chroma
+SIGMA_GRID = (0.0, 0.6, 1.2, 1.8, 2.4)  # px, the blur search's grid ...
+SEARCH_SIGMA = 1.5                      # ... on the band of this blur width
+SHADOW_LENGTHS = (0.01, 0.025)          # m, the shadow search's offsets (8 directions each)
+SHADOW_GAIN = 0.1                       # ... kept if it cuts the residual by this fraction,
+SHADOW_MIN_AREA = 0.03                  # shades this fraction of the band and
+SHADOW_MIN_DROP = 0.08                  # is darker than the table by this fraction of its luma
+SHADOW_STEP = 0.003                     # m, the largest change of the offset in one step
+SHADOW_MAX = 0.08                       # m, the longest offset (a light 0.9 m up, 0.5 m off)
+EDGE_SIGMA0 = 0.356
+MAX_CANDIDATES = 5            # blobs tried per image, largest first
+MAX_FITS = 4                  # ... of which at most this many are fitted
+SPLIT_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))   # blobs_of's wider opening
+SPLIT_SAME = 0.15             # a piece within this fraction of a blob's area is that blob
+SMALL_AREA = 0.3              # a blob under this fraction of the silhouette is tried last
+MERGED_AREA = 1.1             # a blob this much larger than the cube's silhouette: joined?
+CHROMA_MIN = 20.0             # chroma_mask: levels of chroma from the table's
+OUTLINE_PX = 2.0              # shape check: a model outline point this far from the blob's
+ACCEPT_MISS = 0.15            # outline is a miss; this few misses: the cube, stop looking
+MISS_TIE = 0.05               # fitted candidates this close in misses: the lower residual
+MIN_IOU = 0.75                # refine: the fitted silhouette must overlap the mask this well
 
 
 class Camera:
@@ -141,20 +219,20 @@ def hull_order(pts):
 
 
 def edge_lines(a, b, da, db, inside):
-    """Lines through a -> b (E, 2), with derivatives da, db (E, 2, 3), oriented so that the
-    point `inside` (E, 2) has negative distance. The signed distance of a pixel and its
-    three pose derivatives are all affine in the pixel position (u, v): returns their
-    coefficients K (E, 4, 3) and the normals' |n_u|, |n_v| (E, 2)."""
+    """Lines through a -> b (E, 2), with derivatives da, db (E, 2, P) w.r.t. P parameters,
+    oriented so that the point `inside` (E, 2) has negative distance. The signed distance of
+    a pixel and its P derivatives are all affine in the pixel position (u, v): returns their
+    coefficients K (E, 1 + P, 3) and the normals' |n_u|, |n_v| (E, 2)."""
     e = b - a
     L = np.hypot(e[:, 0], e[:, 1])
     t = e / L[:, None]
     sgn = np.where((inside[:, 0] - a[:, 0]) * t[:, 1] - (inside[:, 1] - a[:, 1]) * t[:, 0] > 0,
                    -1.0, 1.0)
     n = np.stack([t[:, 1], -t[:, 0]], axis=1) * sgn[:, None]
-    de = db - da                                                      # (E, 2, 3)
+    de = db - da                                                      # (E, 2, P)
     dt = (de - t[:, :, None] * (t[:, :, None] * de).sum(1, keepdims=True)) / L[:, None, None]
     dn = np.stack([dt[:, 1], -dt[:, 0]], axis=1) * sgn[:, None, None]
-    K = np.empty((len(a), 4, 3))
+    K = np.empty((len(a), 1 + da.shape[2], 3))
     K[:, 0, :2] = n
     K[:, 0, 2] = -(n * a).sum(1)
     K[:, 1:, :2] = dn.transpose(0, 2, 1)
@@ -223,21 +301,163 @@ class Lines:
         return (self.K.reshape(48, 3) @ pix_t).reshape(12, 4, -1)
 
 
-def model_terms(lines, pix_t, pix_size):
-    """Coverages (k, N) of S, T [and the split's negative side] on pixels pix_t (3, N) and
-    their pose derivatives (N, k, 3). A convex polygon's coverage is decided by its edge
-    with the largest signed distance: exact wherever the pixel square meets one edge only."""
+class Shadow:
+    """The cube's shadow on the table, seen around the cube: the bottom square swept by an
+    offset d (m, table plane), the convex hull of B_k and B_k + d. Under a point light L
+    the top corners fall at B_k + 2h (B_k - L) / (L_z - 2h): the same offset for all four
+    up to a magnification of 2h / (L_z - 2h) (~5 %, under 1 px at the shadow's far side,
+    which is mostly outside the fitted band anyway), so two parameters describe the shadow
+    where it touches the silhouette: the direction and length of d. Its edges, their
+    derivatives w.r.t. (x, y, yaw, d_x, d_y) (zero for the pose, see below), and the same
+    blurred coverage as the cube's."""
+
+    def __init__(self, cam, pose, d):
+        pts, _ = corners_px(cam, *pose)
+        b = pts[4:]                                            # bottom corners, on the table
+        off = np.array([cam.s_bot * d[0], -cam.s_bot * d[1]])
+        q = np.concatenate([b, b + off])
+        dq = np.zeros((8, 2, 5))
+        # no derivative w.r.t. the pose: the shadow's visible outline is the shadow map's
+        # (texels of ~2 px here, so a staircase), its position says nothing exact about
+        # the cube's; the pose moves it, but only the cube's own edges move the pose
+        dq[4:, 0, 3] = cam.s_bot                               # u = c + s X
+        dq[4:, 1, 4] = -cam.s_bot                              # v = c - s Y
+        h = hull_order(q)
+        ends = np.roll(h, -1)
+        keep = ((q[ends] - q[h]) ** 2).sum(1) >= MIN_EDGE_PX ** 2
+        h, ends = h[keep], ends[keep]
+        inside = np.broadcast_to(q.mean(0), (len(h), 2))
+        self.K, self.nabs = edge_lines(q[h], q[ends], dq[h], dq[ends], inside)
+        self.d = np.array(d, np.float64)
+
+    @staticmethod
+    def outline_coverage(cam, pose, d, pix_t, tau):
+        """The coverage alone (N,), without building the derivatives: the shadow search's
+        many trial offsets need nothing else."""
+        pts, _ = corners_px(cam, *pose)
+        b = pts[4:]
+        q = np.concatenate([b, b + np.array([cam.s_bot * d[0], -cam.s_bot * d[1]])])
+        h = hull_order(q)
+        a, e = q[h], q[np.roll(h, -1)] - q[h]
+        L = np.hypot(e[:, 0], e[:, 1])
+        keep = L >= MIN_EDGE_PX
+        a, e, L = a[keep], e[keep], L[keep]
+        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / L[:, None]
+        inside = q.mean(0)
+        n *= np.where(((inside - a) * n).sum(1) > 0, -1.0, 1.0)[:, None]   # inside: negative
+        D = n @ pix_t[:2] - (n * a).sum(1)[:, None]
+        k = np.argmax(D, axis=0)
+        G, _, _ = blur_cdf(-D[k, np.arange(D.shape[1])],
+                           profile_table(np.abs(n), 1.0)[k], tau, False)
+        return G
+
+    def coverage(self, pix_t, pix_size, tau, d_tau, derivs=True):
+        """Coverage (N,) of the shadow polygon and its derivatives (N, 5 [+1 for tau]) w.r.t.
+        (x, y, yaw, d_x, d_y [, tau]): as for the cube, the edge with the largest signed
+        distance decides."""
+        E, P1 = self.K.shape[:2]
+        D = (self.K.reshape(-1, 3) @ pix_t).reshape(E, P1, -1)
+        n = pix_t.shape[1]
+        e = np.argmax(D[:, 0], axis=0)
+        act = D[e, :, np.arange(n)]                                       # (N, 1 + 5)
+        G, dens, dtau = blur_cdf(-act[:, 0], profile_table(self.nabs, pix_size)[e], tau, derivs)
+        if not derivs:
+            return G, None
+        dG = -dens[:, None] * act[:, 1:]
+        if d_tau:
+            dG = np.concatenate([dG[:, :3], dtau[:, None], dG[:, 3:]], axis=1)
+        return G, dG
+
+
+# --- the normal CDF without SciPy ------------------------------------------------------------
+# NumPy has no erf. A cubic Hermite interpolant of math.erfc on a 1/256 grid, with the
+# exact density as node slopes, is within 3.4e-13 of it everywhere (test_baseline_v3 checks);
+# beyond +-9 the CDF is 0 or 1 to double precision.
+_PHI_LIM, _PHI_STEP = 9.0, 1.0 / 256
+_PHI_T = np.arange(-_PHI_LIM, _PHI_LIM + 0.5 * _PHI_STEP, _PHI_STEP)
+_PHI_F = np.array([0.5 * math.erfc(-t / math.sqrt(2.0)) for t in _PHI_T])
+_PHI_D = np.exp(-0.5 * _PHI_T ** 2) / math.sqrt(2.0 * math.pi) * _PHI_STEP   # slope per step
+_PHI_C2 = 3.0 * np.diff(_PHI_F) - 2.0 * _PHI_D[:-1] - _PHI_D[1:]
+_PHI_C3 = -2.0 * np.diff(_PHI_F) + _PHI_D[:-1] + _PHI_D[1:]
+_PHI_XMAX = len(_PHI_T) - 1 - 1e-9
+INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+def norm_cdf(t):
+    """Standard normal CDF of an array (Hermite interpolation of a math.erfc table)."""
+    x = (np.asarray(t, np.float64) + _PHI_LIM) * (1.0 / _PHI_STEP)
+    np.clip(x, 0.0, _PHI_XMAX, out=x)
+    k = x.astype(np.intp)
+    s = x - k
+    return (np.take(_PHI_F, k) + s * (np.take(_PHI_D, k) + s * (np.take(_PHI_C2, k)
+                                                                 + s * np.take(_PHI_C3, k))))
+
+
+def blur_cdf(z, tab, tau, derivs=True):
+    """The pixel-square profile convolved with a Gaussian PSF of variance tau (px^2): the
+    covered fraction G at z (as box_cdf), dG/dz and dG/dtau. The square's projection on the
+    edge normal has the trapezoid density f(z) = sum_i s_i (z - c_i)_+ / (A B) with knots
+    c = (-half, -half + B, half - B, half) and signs (+, -, -, +); so G is the same sum of
+    Q(t) = E[(t + sigma N)_+^2] / 2 = ((t^2 + tau) Phi(t / sigma) + t sigma phi(t / sigma)) / 2,
+    dG/dz of Q'(t) = t Phi + sigma phi, and dG/dtau of Phi / 2 (the heat equation:
+    dG/dtau = G'' / 2). At tau = 0 this is box_cdf exactly, and dG/dtau = f'(z) / 2."""
+    half, B, _, _, invAB = tab.T
+    if tau <= TAU_EXACT:
+        G, dens = box_cdf(z, tab)
+        if not derivs:
+            return G, None, None
+        w = half - np.abs(z)
+        dtau = np.where((w > 0) & (w < B), np.where(z < 0, 0.5, -0.5) * invAB, 0.0)
+        return G, dens, dtau
+    sig = math.sqrt(tau)
+    t = np.stack([z + half, z + (half - B), z - (half - B), z - half])          # (4, M)
+    q = t * (1.0 / sig)
+    P = norm_cdf(q)
+    p = np.exp(-0.5 * q * q) * INV_SQRT_2PI
+    Q = 0.5 * ((t * t + tau) * P + (t * sig) * p)
+
+    def alt(a):                                    # the (+, -, -, +) sum over the knots
+        return (a[0] - a[1]) - (a[2] - a[3])
+    if not derivs:
+        return invAB * alt(Q), None, None
+    R = t * P + sig * p
+    return invAB * alt(Q), invAB * alt(R), 0.5 * invAB * alt(P)
+
+
+def active_edges(lines, pix_t):
+    """For each pixel, the edge that decides each coverage (S, T [, the split]): a convex
+    polygon's coverage is decided by its edge with the largest signed distance, exact
+    wherever the pixel square (and the blur) meets one edge only. Returns (edge index per
+    coverage and pixel (k N,), their distances and derivatives (k N, 4), k)."""
     D = lines.distances(pix_t)
     n = pix_t.shape[1]
     parts = [lines.s_cols[np.argmax(D[lines.s_cols, 0], axis=0)], np.argmax(D[0:4, 0], axis=0)]
     if lines.split is not None:
         parts.append(np.full(n, lines.split))
-    k = len(parts)
     e = np.concatenate(parts)
-    act = D[e, :, np.tile(np.arange(n), k)]                               # (k N, 4)
-    G, dens = box_cdf(-act[:, 0], profile_table(lines.nabs, pix_size)[e])
-    dG = (-dens[:, None] * act[:, 1:]).reshape(k, n, 3).transpose(1, 0, 2)
-    return G.reshape(k, n), dG
+    return e, D[e, :, np.tile(np.arange(n), len(parts))], len(parts)
+
+
+def coverages(act, tab, k, tau, d_tau=False, derivs=True):
+    """Coverages (k, N) and their derivatives (N, k, 3 [+1 for tau]) from active_edges'
+    distances, for the profile constants tab (k N, 5) blurred by variance tau (derivatives
+    None unless derivs)."""
+    G, dens, dtau = blur_cdf(-act[:, 0], tab, tau, derivs)
+    n = len(G) // k
+    if not derivs:
+        return G.reshape(k, n), None
+    dG = -dens[:, None] * act[:, 1:]
+    if d_tau:
+        dG = np.concatenate([dG, dtau[:, None]], axis=1)
+    return G.reshape(k, n), dG.reshape(k, n, -1).transpose(1, 0, 2)
+
+
+def model_terms(lines, pix_t, pix_size, tau=0.0, d_tau=False, derivs=True):
+    """Coverages (k, N) of S, T [and the split's negative side] on pixels pix_t (3, N) and
+    their derivatives (N, k, 3) w.r.t. the pose -- (N, k, 4) with d/dtau last when d_tau --
+    for a pixel of side pix_size blurred by a Gaussian of variance tau (px^2)."""
+    e, act, k = active_edges(lines, pix_t)
+    return coverages(act, profile_table(lines.nabs, pix_size)[e], k, tau, d_tau, derivs)
 
 
 def band(lines, win, halfwidth, radius):
@@ -252,73 +472,308 @@ def band(lines, win, halfwidth, radius):
     return near & (win.sq - lin.max(0) >= radius * radius)     # |p - c|^2 = |p|^2 - (2 p.c - |c|^2)
 
 
-def gauss_newton_step(rgb, grad, lines, pix_t, pix_size):
-    """Solve the colours for the current coverages (linear least squares), then take one
-    Gauss-Newton step on (x, y, yaw) for the RGB residual. Returns (step, residual (N, 3))."""
-    cov, dcov = model_terms(lines, pix_t, pix_size)
-    n = len(rgb)
+def band_widths(sigma):
+    """(half-width of the fitted band, radius of the corner exclusion) in px at blur width
+    sigma: the blurred profile reaches BAND_SIGMAS sigma further, and a corner rounds off
+    over a few sigma. At sigma = 0 these are the unblurred model's 3 px and 0.75 px."""
+    return BAND_PX + BAND_SIGMAS * sigma, CORNER_PX + CORNER_SIGMAS * sigma
+
+
+# --- one step: colours by (weighted) linear least squares, then Gauss-Newton on the pose ------
+def colour_design(cov, grad, lines, cov_sh=None):
+    """The linear colour model's design matrix A (N, 6 + walls [+ 1]): table gradient
+    (1 - cov_S) [(1 - cov_Sh)], top gradient cov_T, one column per visible wall [split by
+    the wall-wall edge] [, the shadow's colour (1 - cov_S) cov_Sh: the cube hides the
+    shadow behind it]. Also returns the wall coverage and the first wall's share (None
+    unless two walls show)."""
+    n = len(grad)
     cov_w = np.maximum(cov[0] - cov[1], 0.0)                   # the walls: S minus T
     nw = 2 if lines.split is not None else min(len(lines.walls), 1)
-    A = np.empty((n, 6 + nw))
-    np.multiply(grad, (1.0 - cov[0])[:, None], out=A[:, 0:3])
+    A = np.empty((n, 6 + nw + (cov_sh is not None)))
+    table = 1.0 - cov[0]
+    if cov_sh is not None:
+        A[:, -1] = table * cov_sh
+        table = table - A[:, -1]
+    np.multiply(grad, table[:, None], out=A[:, 0:3])
     np.multiply(grad, cov[1][:, None], out=A[:, 3:6])
+    g = None
     if nw == 2:
         g = cov[2] if lines.split_first else 1.0 - cov[2]     # share of wall w0
         np.multiply(cov_w, g, out=A[:, 6])
         np.subtract(cov_w, A[:, 6], out=A[:, 7])
     elif nw:
         A[:, 6] = cov_w
-    AtA = A.T @ A
-    AtA.flat[::7 + nw] += RIDGE
-    C = np.linalg.solve(AtA, A.T @ rgb)
-    r = rgb - A @ C
-    c_bg, c_top = grad @ C[0:3], grad @ C[3:6]
-    # d image = d cov_S (wall - table) + d cov_T (top - wall) [+ wall area d split (w0 - w1)]
-    delta = np.empty((n, 3, dcov.shape[1]))
-    if nw == 2:
-        dw = C[6] - C[7]
-        if not lines.split_first:
-            dw = -dw
-        c_w = C[6] - np.multiply.outer(1.0 - g, C[6] - C[7])
-        dcov[:, 2] *= cov_w[:, None]
-        delta[:, :, 2] = dw
-    else:
-        c_w = C[6] if nw else c_top                            # no wall: S and T coincide
-    np.subtract(c_w, c_bg, out=delta[:, :, 0])
-    np.subtract(c_top, c_w, out=delta[:, :, 1])
-    # variable projection: the colours re-fit after any pose change, so only the part of
-    # the pose derivative that no colour change can mimic moves the pose
-    J = np.matmul(delta, dcov).reshape(n, 9)              # columns: (channel, pose param)
-    J = (J - A @ np.linalg.solve(AtA, A.T @ J)).reshape(3 * n, 3)
-    H = J.T @ J
-    H.flat[::4] *= 1.0 + 1e-9
-    return np.linalg.solve(H, J.T @ r.ravel()), r
+    return A, cov_w, g
+
+
+def noise_scale(r, floor=SCALE_FLOOR):
+    """Robust per-channel noise sigma of residual rows r (N, c): the median of the squared
+    row norm over the median of a chi-square with c degrees of freedom (exact for Gaussian
+    noise, unmoved by a minority of outliers), floored at `floor` levels (8-bit rounding
+    alone gives 0.3)."""
+    e2 = np.einsum("ij,ij->i", r, r)
+    k = len(e2) // 2
+    med = float(np.partition(e2, k)[k])            # the upper median: no interpolation
+    return max(math.sqrt(med / CHI2_MEDIAN[r.shape[1]]), floor)
+
+
+def cauchy_weights(q):
+    """IRLS weights for squared normalised residuals q (each pixel's residual over its
+    expected scale, summed over channels): Cauchy w = 1 / (1 + q / c^2)."""
+    return 1.0 / (1.0 + q * (1.0 / ROBUST_C ** 2))
+
+
+def solve_colours(A, y, w):
+    """Weighted least-squares colours C (k, channels), the normal matrix A^T W A (ridged)
+    and W A."""
+    Aw = A * w[:, None]
+    AtA = Aw.T @ A
+    AtA.flat[::A.shape[1] + 1] += RIDGE
+    return np.linalg.solve(AtA, Aw.T @ y), AtA, Aw
 
 
 class Window:
     """The pixels that can matter for the model at one pose: a box around its projected
-    corners, with their colours (N, 3), coordinates (3, N) = (u, v, 1), |p|^2 and the
-    columns of the linear colour gradient."""
+    corners, with the colours (N, 3) in the fit's colour space YCC, coordinates (3, N) =
+    (u, v, 1), |p|^2 and the columns of the linear colour gradient."""
 
-    def __init__(self, rgb, corners, margin=BAND_PX + 1.0):
+    def __init__(self, rgb, corners, margin):
         H, W = rgb.shape[:2]
         lo = np.floor(corners.min(0) - margin).astype(int)
         hi = np.ceil(corners.max(0) + margin).astype(int) + 1
         u0, v0 = max(lo[0], 0), max(lo[1], 0)
         u1, v1 = max(min(hi[0], W), u0), max(min(hi[1], H), v0)
+        self.box = u0, v0, u1, v1
         vv, uu = np.mgrid[v0:v1, u0:u1]
         u, v = uu.ravel().astype(np.float64), vv.ravel().astype(np.float64)
         self.pix_t = np.stack([u, v, np.ones_like(u)])
         self.sq = u * u + v * v
-        self.rgb = rgb[v0:v1, u0:u1].reshape(-1, 3).astype(np.float64)
+        self.y = rgb[v0:v1, u0:u1].reshape(-1, 3).astype(np.float64) @ YCC.T
         # gradient columns centred and scaled to O(1): a well-conditioned colour solve
         uc, vc = 0.5 * (u0 + u1 - 1), 0.5 * (v0 + v1 - 1)
         self.grad = np.stack([np.ones_like(u), (u - uc) / 16.0, (v - vc) / 16.0], axis=1)
 
-    def select(self, lines):
-        """(pixels (3, N), colours (N, 3), gradient columns (N, 3)) of the fitting band."""
-        sel = np.flatnonzero(band(lines, self, BAND_PX, CORNER_PX))
-        return self.pix_t[:, sel], self.rgb[sel], self.grad[sel]
+    def band(self, lines, sigma):
+        """Indices of the fitting band's pixels for a pose and a blur width."""
+        return np.flatnonzero(band(lines, self, *band_widths(sigma)))
+
+
+def make_window(rgb, lines, sigma):
+    """The Window for a pose, with margin for the band the fit uses at blur width sigma."""
+    return Window(rgb, lines.corners, band_widths(sigma)[0] + 1.0)
+
+
+def edge_var(C, edge, nw, tau):
+    """Per pixel, the model's expected squared error on the channels of colours C (m, c):
+    EDGE_ERR of the colour step of each edge it straddles (edge-ness 4 cov (1 - cov) of S
+    and T; steps at the window centre, where the gradient columns are (1, 0, 0)). A camera
+    blur averages the 4-sample quantisation along an edge away: a line of independent
+    per-pixel errors blurred by a Gaussian of width sigma keeps a fraction
+    (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px)."""
+    c_w = C[6:6 + nw].mean(0) if nw else C[3]
+    step_s, step_t = np.sum((c_w - C[0]) ** 2), np.sum((C[3] - c_w) ** 2)
+    att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)
+    return (EDGE_ERR * att) ** 2 * (edge[0] ** 2 * step_s + edge[1] ** 2 * step_t)
+
+
+def normalised(r, C, edge, nw, tau):
+    """Per pixel, the squared residual over its expected scale, summed over the channel
+    groups: each group's noise (noise_scale of its channels) plus the model's own error on
+    edges (edge_var). Returns it and the groups' noise sigmas, which also weight the groups
+    in the pose step."""
+    q = np.zeros(len(r))
+    s_n = []
+    for sl in GROUPS:
+        s = noise_scale(r[:, sl])
+        q += np.einsum("ij,ij->i", r[:, sl], r[:, sl]) / (s * s + edge_var(C[:, sl], edge, nw,
+                                                                            tau))
+        s_n.append(s)
+    return q, s_n
+
+
+@dataclass
+class Design:
+    """The colour model at one pose on a set of pixels: the design matrix A (N, m) and what
+    its pose derivative needs -- the coverages of S, T [, the split] (k, N), their
+    derivatives (N, k, p), the shadow's [coverage (N,), derivatives (N, p)], the wall
+    coverage, the first wall's share, the wall count and the edge-ness 4 cov (1 - cov) of
+    S and T (2, N)."""
+    A: np.ndarray
+    cov: np.ndarray
+    dcov: np.ndarray
+    csh: np.ndarray
+    dcsh: np.ndarray
+    cov_w: np.ndarray
+    g: np.ndarray
+    nw: int
+    edge: np.ndarray
+    split_first: bool
+
+    def model_jacobian(self, C, grad):
+        """d model / d theta at fixed colours C (m, 3): (N, 3, p). The image is linear in
+        the coverages, y = table (1 - S)(1 - Sh) + shadow (1 - S) Sh + top T + walls
+        max(S - T, 0) [g, 1 - g], so it is a sum over coverages of (d y / d cov) (d cov /
+        d theta)."""
+        c_table, c_top = grad @ C[0:3], grad @ C[3:6]
+        table = c_table
+        if self.csh is not None:
+            table = c_table + self.csh[:, None] * (C[-1] - c_table)
+        dS, dT = -table, c_top
+        if self.nw:
+            act = (self.cov[0] - self.cov[1] > 0.0)[:, None]      # max(S - T, 0) not clipped
+            c_w = C[6] if self.nw == 1 else C[7] + self.g[:, None] * (C[6] - C[7])
+            dS = dS + act * c_w
+            dT = dT - act * c_w
+        J = dS[:, :, None] * self.dcov[:, None, 0, :] + dT[:, :, None] * self.dcov[:, None, 1, :]
+        if self.nw == 2:
+            dg = self.dcov[:, 2] if self.split_first else -self.dcov[:, 2]
+            J += (self.cov_w[:, None] * (C[6] - C[7]))[:, :, None] * dg[:, None, :]
+        if self.csh is not None:
+            J += ((1.0 - self.cov[0])[:, None] * (C[-1] - c_table))[:, :, None] \
+                * self.dcsh[:, None, :]
+        return J
+
+
+def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None):
+    """The Design on pixels pix_t: coverages and their derivatives w.r.t. (x, y, yaw
+    [, tau] [, d_x, d_y]), the colour design matrix."""
+    cov, dcov = model_terms(lines, pix_t, pix_size, tau, d_tau)
+    csh = dcsh = None
+    if shadow is not None:
+        csh, dcsh = shadow.coverage(pix_t, pix_size, tau, d_tau)
+        dcov = np.concatenate([dcov, np.zeros(dcov.shape[:2] + (2,))], axis=2)
+    A, cov_w, g = colour_design(cov, grad, lines, csh)
+    nw = A.shape[1] - 6 - (shadow is not None)
+    edge = np.stack([4.0 * cov[0] * (1.0 - cov[0]), 4.0 * cov[1] * (1.0 - cov[1])])
+    return Design(A, cov, dcov, csh, dcsh, cov_w, g, nw, edge,
+                  bool(getattr(lines, "split_first", False)))
+
+
+@dataclass
+class Step:
+    """One Gauss-Newton step's result: the parameter update delta (x, y, yaw [, tau]
+    [, d_x, d_y]), the residual (N, 3) and IRLS weights (N,) it was computed with, the
+    robust noise scale (levels, per channel over both groups) and the colours (m, 3)."""
+    delta: np.ndarray
+    r: np.ndarray
+    w: np.ndarray
+    scale: float
+    C: np.ndarray
+
+
+def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=True,
+                      shadow=None, w0=None):
+    """Solve the colours for the current coverages (weighted linear least squares, the
+    weights re-estimated ROBUST_INNER times when robust, once when w0 gives the previous
+    step's weights on the same pixels), then take one Gauss-Newton step on (x, y, yaw
+    [, tau] [, shadow d_x, d_y]) for the weighted residual of the band `sel` of Window
+    `win`. The channel groups (luma, chroma) share the coverages and the design, so one
+    solve gives all colours; each group is weighted by its inverse noise variance
+    (maximum likelihood when their noise differs): a shadow darkens luma and leaves chroma
+    nearly alone, JPEG quantises chroma coarser than luma. Returns a Step."""
+    grad = win.grad[sel]
+    des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow)
+    A, edge, nw = des.A, des.edge, des.nw
+    y = win.y[sel]
+    n, m = A.shape
+    w = np.ones(n) if w0 is None else w0
+    for _ in range(0 if not robust else ROBUST_INNER if w0 is None else 1):
+        C, _, _ = solve_colours(A, y, w)
+        w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau)[0])
+    C, AtA, Aw = solve_colours(A, y, w)
+    r = y - A @ C
+    s_n = normalised(r, C, edge, nw, tau)[1]
+    scale = math.sqrt(sum(s * s * (sl.stop - sl.start) for s, sl in zip(s_n, GROUPS)) / 3.0)
+    # variable projection: d model / d theta at fixed colours is dA/d theta @ C; the colours
+    # re-fit after any pose change, so only the part no colour change can mimic (in the
+    # weighted metric) moves the pose (Kaufman's approximation)
+    p = des.dcov.shape[2]
+    J = des.model_jacobian(C, grad).reshape(n, -1)
+    J = (J - A @ np.linalg.solve(AtA, Aw.T @ J)).reshape(n, 3, p)
+    cw = np.empty(3)
+    for s, sl in zip(s_n, GROUPS):
+        cw[sl] = 1.0 / (s * s)
+    wJ = J * (w[:, None] * cw[None, :])[:, :, None]
+    H = np.einsum("ncp,ncq->pq", J, wJ)
+    b = np.einsum("ncp,nc->p", wJ, r)
+    # a parameter no pixel depends on (a shadow whose far side is outside the band) gets
+    # no step instead of a singular system
+    H.flat[::p + 1] += 1e-9 * max(float(H.diagonal().max()), 1e-30)
+    return Step(np.linalg.solve(H, b), r, w, scale, C)
+
+
+def blur_search(rgb, lines):
+    """The blur variance tau to start the exact steps from: the plain least-squares residual
+    of the band at the current pose for each blur width on SIGMA_GRID (one camera blur for
+    all channels), refined by a parabola through the best grid point and its neighbours.
+    A 1-D search first, because Gauss-Newton on tau from 0 is slow: the profile bends
+    strongly in tau there (its derivative at tau = 0 lives on the box's ramps only)."""
+    win = make_window(rgb, lines, SEARCH_SIGMA)
+    sel = win.band(lines, SEARCH_SIGMA)
+    if len(sel) < MIN_BAND:
+        return 0.0
+    y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
+    e, act, k = active_edges(lines, pix_t)
+    tab = profile_table(lines.nabs, 1.0)[e]
+    ones = np.ones(len(sel))
+    sse = np.empty(len(SIGMA_GRID))
+    for j, s in enumerate(SIGMA_GRID):
+        cov, _ = coverages(act, tab, k, s * s, derivs=False)
+        A, _, _ = colour_design(cov, grad, lines)
+        C, _, _ = solve_colours(A, y, ones)
+        sse[j] = np.sum((y - A @ C) ** 2)
+    grid = np.asarray(SIGMA_GRID)
+    j = int(np.argmin(sse))
+    s = grid[j]
+    if 0 < j < len(grid) - 1:                       # vertex of the parabola through 3 points
+        y0, y1, y2 = sse[j - 1:j + 2]
+        den = y0 - 2 * y1 + y2
+        if den > 0:
+            s = grid[j] + 0.5 * (grid[j + 1] - grid[j]) * (y0 - y2) / den
+    return float(np.clip(s, 0.0, SIGMA_MAX_PX)) ** 2
+
+
+def shadow_search(win, sel, cam, lines, pose, tau):
+    """Whether the cube's shadow shows beside it, and from which offset d (m) to fit it:
+    the plain least-squares fit of the band without a shadow and with offsets of
+    SHADOW_LENGTHS in 8 directions. The best is kept only if it looks like a shadow, not
+    like a spare colour the fit can spend on anything: it cuts the residual by SHADOW_GAIN,
+    covers SHADOW_MIN_AREA of the band (more than half-shadowed pixels), and is darker
+    than the table by SHADOW_MIN_DROP of its luma. On the shadow-free hard train images
+    the three together reject nearly every offset (each alone lets through 5-25 %), and
+    most never get that far: without enough dark table-side pixels there is no search.
+    Returns a Shadow or None."""
+    y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
+    cov, _ = model_terms(lines, pix_t, 1.0, tau, derivs=False)
+    ones = np.ones(len(sel))
+
+    def fit(cov_sh):
+        A, _, _ = colour_design(cov, grad, lines, cov_sh)
+        C, _, _ = solve_colours(A, y, ones)
+        r = y - A @ C
+        return float(np.sum(r * r)), C
+    none, C0 = fit(None)
+    # a quick no first: too few table-side pixels darker than the shadow-free fit's table
+    # by SHADOW_MIN_DROP of its luma (and 3 noise sigmas) to make SHADOW_MIN_AREA
+    A0, _, _ = colour_design(cov, grad, lines)
+    r_l = y[:, 0] - A0 @ C0[:, 0]
+    s_n = noise_scale(r_l[:, None])
+    dark = (cov[0] < 0.5) & (r_l < -max(0.5 * SHADOW_MIN_DROP * abs(C0[0, 0]), 2.0 * s_n))
+    if np.mean(dark) < 0.5 * SHADOW_MIN_AREA:
+        return None
+    best = None
+    for r_len in SHADOW_LENGTHS:
+        for a in np.arange(8) * (math.pi / 4):
+            d = (r_len * math.cos(a), r_len * math.sin(a))
+            cov_sh = Shadow.outline_coverage(cam, pose, d, pix_t, tau)
+            e, C = fit(cov_sh)
+            if best is None or e < best[0]:
+                best = e, d, C, float(np.mean(cov_sh * (1.0 - cov[0]) > 0.5))
+    e, d, C, area = best
+    drop = (C[0, 0] - C[-1, 0]) / max(abs(C[0, 0]), 1e-9)     # luma: table vs shadow
+    if e > (1.0 - SHADOW_GAIN) * none or area < SHADOW_MIN_AREA or drop < SHADOW_MIN_DROP:
+        return None
+    return Shadow(cam, pose, d)
 
 
 def init_pose(cam, contour, steps=2):
@@ -335,46 +790,142 @@ def init_pose(cam, contour, steps=2):
     return np.array([x, y, yaw])
 
 
-def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX):
-    """Refine (x, y, yaw) on one image. Returns the pose (yaw not folded) and, for
-    diagnostics, the last step's (lines, pixels (3, N), residual (N, 3)) or None. When the
-    fit cannot run (too few pixels, a singular system, a non-finite step) the estimate so
-    far is returned: v1's answer, debiased, is better than none."""
-    pose = init_pose(cam, contour) if init is None else np.array(init, np.float64)
+@dataclass
+class Fit:
+    """The result of fitting the model from one start.
+    pose       (3,) x, y (m), yaw (rad, not folded)
+    sigma_px   the estimated Gaussian PSF width (px); ~0.1 for a sharp render
+    converged  the last exact step moved no corner more than TOL_PX, the blur width by
+               less than TOL_SIGMA_PX
+    failed     the fit could not run or stopped early (too few band pixels, a singular or
+               non-finite system); pose is then the start, or the last finite estimate
+    steps      Gauss-Newton steps taken (coarse + exact)
+    scale      robust noise scale of the last step (8-bit levels per channel)
+    contrast   |top colour - table colour| at the window centre (levels): an edge to fit
+    inliers    fraction of band pixels with IRLS weight > 1/2
+    n_px       band pixels in the last step
+    last       (lines, pixels (3, N), residual (N, 3) in RGB, weights (N,)) of the last
+               step, or None
+    shadow     the fitted Shadow (its offset .d in m), or None when none was modelled
+    """
+    pose: np.ndarray
+    sigma_px: float
+    converged: bool
+    failed: bool
+    steps: int
+    scale: float
+    contrast: float
+    inliers: float
+    n_px: int
+    last: tuple = None
+    shadow: object = None
+
+    @property
+    def residual(self):
+        """The noise scale relative to the contrast: how much of the edge is unexplained."""
+        return self.scale / max(self.contrast, 1e-9)
+
+
+def fit_model(rgb, cam, start, tau=None, fit_blur=True, robust=True, max_fine=MAX_FINE,
+              tol_px=TOL_PX, shadows=True):
+    """Fit (x, y, yaw) -- and the blur variance tau (px^2) when fit_blur -- to one image from
+    the pose `start`: coarse steps, a blur search (unless tau gives the start), exact steps
+    (see the module docstring). Without fit_blur the blur stays at tau (default 0, the
+    unblurred model). Returns a Fit."""
+    pose = np.array(start, np.float64)
+    search = fit_blur and tau is None
+    tau = 0.0 if tau is None else float(tau)
     arm = CUBE_HALF * math.sqrt(2.0) * cam.s_top                   # corner radius (px)
     lines = Lines(cam, pose)
-    px = Window(rgb, lines.corners).select(lines)
-    last = None
-    n_coarse = n_fine = 0
+    sig_sel = math.sqrt(tau)
+    win = make_window(rgb, lines, sig_sel)
+    sel = win.band(lines, sig_sel)
+    last = st = shadow = w_prev = None
+    converged = failed = False
+    n_coarse = n_fine = steps = 0
     while n_fine < max_fine:
         coarse = n_coarse < MAX_COARSE
+        if not coarse and search:
+            tau = blur_search(rgb, lines)
+            search = False
+            sig_sel = math.sqrt(tau)
+            win = make_window(rgb, lines, sig_sel)
+            sel = win.band(lines, sig_sel)
+            w_prev = None
+            if shadows and len(sel) >= MIN_BAND:
+                shadow = shadow_search(win, sel, cam, lines, pose, tau)
         pix_size = COARSE_PX if coarse else 1.0
-        if len(px[1]) < MIN_BAND:
+        est_tau = fit_blur and not coarse
+        if len(sel) < MIN_BAND:
+            failed = True
             break
         try:
-            step, r = gauss_newton_step(px[1], px[2], lines, px[0], pix_size)
+            st = gauss_newton_step(win, sel, lines, pix_size, tau, est_tau, robust,
+                                   None if coarse else shadow, w_prev)
         except np.linalg.LinAlgError:
+            failed = True
             break
+        step = st.delta
         if not np.isfinite(step).all():
+            failed = True
             break
-        last = lines, px[0], r
+        steps += 1
+        last = lines, win.pix_t[:, sel], st.r, st.w
+        w_prev = st.w
         # a step longer than the profile leaves the region where the model is linear
         move = max(abs(step[0]) * cam.s_top, abs(step[1]) * cam.s_top, abs(step[2]) * arm)
         if move > pix_size:
-            step *= pix_size / move
-        pose = pose + step
+            step = step * (pix_size / move)
+        pose = pose + step[:3]
+        d_sigma = 0.0
+        if est_tau:
+            new = min(max(tau + float(np.clip(step[3], -TAU_STEP, TAU_STEP)), 0.0),
+                      SIGMA_MAX_PX ** 2)
+            d_sigma = abs(math.sqrt(new) - math.sqrt(tau))
+            tau = new
+        if shadow is not None and not coarse:
+            dd = st.delta[-2:]                      # unscaled: the shadow has its own limit
+            n_dd = float(np.hypot(*dd))
+            if n_dd > SHADOW_STEP:
+                dd = dd * (SHADOW_STEP / n_dd)
+            d = shadow.d + dd
+            n_d = float(np.hypot(*d))
+            if n_d > SHADOW_MAX:
+                d = d * (SHADOW_MAX / n_d)
         if coarse:
             n_coarse = n_coarse + 1 if move > SETTLED_PX else MAX_COARSE
         else:
             n_fine += 1
-            if move < tol_px:
+            if move < tol_px and d_sigma < TOL_SIGMA_PX:
+                converged = True
                 break
         lines = Lines(cam, pose)
-        if move > SETTLED_PX:
-            # still travelling (the mask, hence the start, was off): the edges may have
-            # left the band, so choose the pixels again around the moved model
-            px = Window(rgb, lines.corners).select(lines)
-    return pose, last
+        if shadow is not None:
+            shadow = Shadow(cam, pose, d if not coarse else shadow.d)
+        sig = math.sqrt(tau)
+        if move > SETTLED_PX or abs(sig - sig_sel) > 0.25:
+            # still travelling (the mask, hence the start, was off) or the blur estimate
+            # has changed the band: choose the pixels again around the moved model
+            win = make_window(rgb, lines, sig)
+            sel = win.band(lines, sig)
+            sig_sel = sig
+            w_prev = None
+    if st is None:
+        return Fit(pose, math.sqrt(tau), False, True, 0, float("nan"), 0.0, 0.0, 0)
+    contrast = float(np.linalg.norm(st.C[3] - st.C[0]))   # centre: gradient columns (1, 0, 0)
+    return Fit(pose, math.sqrt(tau), converged, failed, steps, st.scale, contrast,
+               float(np.mean(st.w > 0.5)), len(st.r), (last[0], last[1], st.r @ YCC_INV.T,
+                                                      last[3]), shadow)
+
+
+def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **kw):
+    """Refine (x, y, yaw) on one image from a blob (or from `init`). Returns the pose (yaw
+    not folded) and, for diagnostics, the last step's (lines, pixels (3, N), residual (N, 3))
+    or None. When the fit cannot run (too few pixels, a singular system, a non-finite step)
+    the estimate so far is returned: v1's answer, debiased, is better than none."""
+    start = init_pose(cam, contour) if init is None else np.array(init, np.float64)
+    f = fit_model(np.asarray(rgb), cam, start, max_fine=max_fine, tol_px=tol_px, **kw)
+    return f.pose, (f.last[:3] if f.last is not None else None)
 
 
 @functools.lru_cache(maxsize=4)
@@ -383,20 +934,250 @@ def camera(size=IMG):
     return Camera(size)
 
 
+# --- detection: candidate blobs, each fitted, the best-explained one kept ----------------------
+def mask_blobs(mask):
+    """Outer contours of a binary mask above the area floor, largest first."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    areas = [cv2.contourArea(c) for c in contours]
+    order = sorted((i for i, a in enumerate(areas) if a >= MIN_AREA_PX), key=lambda i: -areas[i])
+    return [contours[i] for i in order], [areas[i] for i in order]
+
+
+def blobs_of(mask, k=MAX_CANDIDATES):
+    """The blobs of a mask, opened 3 x 3 (v1's speckle removal), then the pieces a wider
+    opening (SPLIT_PX disc) cuts them into: a cube whose image touches a neighbour's (a
+    tall object nearer the axis leans onto it, a blur joins them) is one blob, but its
+    ~20 px body survives an opening that cuts the neighbour's narrow joint off. Pieces
+    whose area matches a blob's (nothing was cut) are left out. Largest first, k of each."""
+    base = cv2.morphologyEx(mask, cv2.MORPH_OPEN, KERNEL)
+    blobs, areas = mask_blobs(base)
+    pieces, p_areas = mask_blobs(cv2.morphologyEx(base, cv2.MORPH_OPEN, SPLIT_KERNEL))
+    new = [c for c, a in zip(pieces, p_areas)
+           if all(abs(a - b) > SPLIT_SAME * b for b in areas)]
+    return blobs[:k] + new[:k]
+
+
+def chroma_mask(rgb):
+    """The fallback mask: pixels whose chroma (JPEG's Cb, Cr) is CHROMA_MIN levels or more
+    from the table's, taken as the image's median (the table fills most of the frame).
+    Relative to the table, so a white balance that tints it, or an exposure that clips a
+    pale cube on a white table to S < SAT_MIN_S, does not decide; a grey table's shadows
+    and texture change its luma, not its chroma."""
+    cc = rgb.reshape(-1, 3).astype(np.float32) @ YCC[1:].T.astype(np.float32)
+    d = cc - np.median(cc, axis=0)
+    return ((d * d).sum(1) >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
+
+
+def candidate_blobs(rgb, k=MAX_CANDIDATES):
+    """v1's `sat` blobs and their split pieces (blobs_of), largest first: the cube is among
+    the saturated things, not necessarily the biggest."""
+    return blobs_of(make_mask(rgb, MASK_METHOD), k)
+
+
+def silhouette_iou(cam, pose, mask, box):
+    """IoU of a binary mask (H, W) and the model silhouette at pose (pixel centres inside),
+    counted over `box` = (u0, v0, u1, v1), which must hold both."""
+    u0, v0, u1, v1 = box
+    vv, uu = np.mgrid[v0:v1, u0:u1]
+    pix_t = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)]).astype(np.float64)
+    lines = Lines(cam, pose)
+    inside = (lines.K[lines.s_cols, 0, :] @ pix_t).max(0) < 0.0
+    m = mask[v0:v1, u0:u1].ravel() > 0
+    union = np.count_nonzero(inside | m)
+    return np.count_nonzero(inside & m) / union if union else 0.0
+
+
+def outline_miss(cam, pose, contour, shape, slack=0.0):
+    """The shape check: the fraction of the model silhouette's outline at pose (sampled every
+    0.5 px) that lies more than OUTLINE_PX + slack from the blob's outline. The cube's
+    projected size and shape are fixed by the camera model, so its blob's outline runs
+    along the fitted one (misses ~0), while a disc, a mat or a sphere of any size leaves
+    corners or sides unmatched (misses >~ 0.3 on the val-free mini renders this was read
+    from). It only looks at the model's outline, so a blob that merged with a neighbour
+    (more outline, not less) still passes."""
+    pts, _ = corners_px(cam, *pose)
+    hull = pts[hull_order(pts)]
+    ends = np.roll(hull, -1, axis=0)
+    n = np.maximum(np.ceil(np.hypot(*(ends - hull).T) / 0.5).astype(int), 1)
+    t = np.concatenate([(np.arange(k) + 0.5) / k for k in n])
+    a = np.repeat(hull, n, axis=0)
+    s = a + t[:, None] * (np.repeat(ends, n, axis=0) - a)
+    # distance transform of the blob outline, on a crop holding both outlines
+    x, y, w, h = cv2.boundingRect(contour)
+    m = int(math.ceil(OUTLINE_PX + slack)) + 2
+    u0 = max(min(x, int(s[:, 0].min())) - m, 0)
+    v0 = max(min(y, int(s[:, 1].min())) - m, 0)
+    u1 = min(max(x + w, int(s[:, 0].max()) + 1) + m, shape[1])
+    v1 = min(max(y + h, int(s[:, 1].max()) + 1) + m, shape[0])
+    img = np.full((v1 - v0, u1 - u0), 255, np.uint8)
+    cv2.drawContours(img, [contour], -1, 0, 1, offset=(-u0, -v0))
+    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    ui = np.clip(np.round(s[:, 0]).astype(int) - u0, 0, u1 - u0 - 1)
+    vi = np.clip(np.round(s[:, 1]).astype(int) - v0, 0, v1 - v0 - 1)
+    return float(np.mean(dt[vi, ui] > OUTLINE_PX + slack))
+
+
+def body_start(cam, rgb, contour):
+    """A start for a blob that is the cube joined to a neighbour (more area than the cube's
+    silhouette could have): the centre of its thickest part (the maximum of the distance
+    transform: the cube's ~20 px body is thicker than a sphere's, a capsule's or a mat's
+    joint) and the yaw of the edges around it -- the 4-fold circular mean of the image
+    gradient's direction weighted by its squared magnitude, over the disc the cube's
+    image can cover (a square's edges point at yaw and yaw + 90 deg, so g^4 / |g|^2 adds
+    them up; the neighbour's curved or shorter edges dilute it less than they bias the
+    blob's moments and minAreaRect)."""
+    x, y, w, h = cv2.boundingRect(contour)
+    m = 3
+    u0, v0 = max(x - m, 0), max(y - m, 0)
+    u1, v1 = min(x + w + m, rgb.shape[1]), min(y + h + m, rgb.shape[0])
+    mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    cv2.drawContours(mask, [contour], -1, 1, thickness=cv2.FILLED, offset=(-u0, -v0))
+    dt = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    vc, uc = np.unravel_index(int(np.argmax(dt)), dt.shape)
+    uc, vc = uc + u0, vc + v0
+    r = int(math.ceil(CUBE_HALF * math.sqrt(2.0) * cam.s_top)) + 2
+    a0, b0 = max(uc - r, 0), max(vc - r, 0)
+    crop = rgb[b0:vc + r + 1, a0:uc + r + 1].astype(np.float32) @ YCC.T.astype(np.float32)
+    yy, xx = np.mgrid[b0:b0 + crop.shape[0], a0:a0 + crop.shape[1]]
+    inside = (xx - uc) ** 2 + (yy - vc) ** 2 <= r * r
+    s4 = 0j
+    for c in range(3):                 # per channel: an edge's luma and chroma steps can
+        gx = cv2.Sobel(crop[..., c], cv2.CV_32F, 1, 0)     # have opposite signs
+        gy = -cv2.Sobel(crop[..., c], cv2.CV_32F, 0, 1)    # v grows downward
+        g = (gx + 1j * gy)[inside].astype(np.complex128)
+        s4 += (g ** 4 / np.maximum(np.abs(g) ** 2, 1e-12)).sum()
+    yaw = math.atan2(s4.imag, s4.real) / 4
+    return np.array([(uc - cam.c) / cam.s_top, (cam.c - vc) / cam.s_top, yaw])
+
+
+@dataclass
+class Candidate:
+    """One blob, its start, its shape check at the start and, once fitted, the Fit and
+    the shape check at the fitted pose."""
+    contour: np.ndarray
+    start: np.ndarray
+    miss0: float
+    fit: Fit = None
+    miss: float = 1.0
+
+
+def detect_full(rgb, robust=True, fit_blur=True):
+    """The cube among one image's blobs: every candidate gets the shape check at its start
+    (cheap), then they are fitted best-first until one passes it after fitting
+    (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
+    blobs are tried the same way (at most MAX_FITS more). The fitted candidate with the
+    fewest outline misses wins (ties within MISS_TIE: the lower residual). Returns (index
+    of the winner or None, [Candidate, ...])."""
+    rgb = np.asarray(rgb)
+    cam = camera(rgb.shape[0])
+    cands, fitted = [], []
+
+    def add_and_fit(contours):
+        first = len(cands)
+        for c in contours:
+            p0 = init_pose(cam, c)
+            pts, _ = corners_px(cam, *p0)
+            ratio = cv2.contourArea(c) / cv2.contourArea(pts[hull_order(pts)].astype(np.float32))
+            if ratio < SMALL_AREA:
+                # far smaller than the cube's silhouette there (a sphere, a fragment): last
+                cands.append(Candidate(c, p0, 1.0 + SMALL_AREA - ratio))
+                continue
+            cands.append(Candidate(c, p0, outline_miss(cam, p0, c, rgb.shape)))
+            if cands[-1].miss0 > ACCEPT_MISS or ratio > MERGED_AREA:
+                # a start that already misses the outline, or more area than the cube's
+                # silhouette there: perhaps joined to a neighbour, try its body too
+                p1 = body_start(cam, rgb, c)
+                cands.append(Candidate(c, p1, outline_miss(cam, p1, c, rgb.shape)))
+        order = sorted(range(first, len(cands)), key=lambda i: cands[i].miss0)
+        for i in order[:MAX_FITS]:
+            cd = cands[i]
+            cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
+            cd.miss = outline_miss(cam, cd.fit.pose, cd.contour, rgb.shape,
+                                   max(cd.fit.sigma_px) if np.ndim(cd.fit.sigma_px)
+                                   else cd.fit.sigma_px)
+            fitted.append(i)
+            if cd.miss < ACCEPT_MISS and not cd.fit.failed:
+                return True
+        return False
+
+    if not add_and_fit(candidate_blobs(rgb)):
+        add_and_fit(blobs_of(chroma_mask(rgb)))
+    if not fitted:
+        return None, cands
+    best = min(cands[i].miss for i in fitted)
+    tied = [i for i in fitted if cands[i].miss <= best + MISS_TIE]
+    return min(tied, key=lambda i: cands[i].fit.residual), cands
+
+
 def detect_v3(rgb):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
     when the `sat` prior finds no blob above the area floor."""
-    rgb = np.asarray(rgb)
-    contour = largest_blob(rgb, MASK_METHOD)
-    if contour is None:
+    i, cands = detect_full(rgb)
+    if i is None:
         return None
-    pose, _ = fit_pose(rgb, contour, camera(rgb.shape[0]))
+    pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
 def detect_poses_v3(images, progress=True, desc="v3"):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
     return run_timed(images, detect_v3, progress, desc)
+
+
+# --- refinement from a given start (the hybrid method's entry point) --------------------------
+MAX_MOVE_MM = 10.0            # refine: a fit that travels further than this has diverged
+MIN_CONTRAST = 10.0           # refine: less colour contrast (levels) than this is no edge
+
+
+@dataclass
+class Refined:
+    """refine()'s diagnostics (see Fit for the shared fields).
+    converged  the fit's last exact step was below tolerance (Fit.converged)
+    diverged   True when the answer should not be trusted: the fit failed to run, travelled
+               more than MAX_MOVE_MM from the start, found no edge (contrast < MIN_CONTRAST)
+               or its silhouette does not match the image's masks there (iou < MIN_IOU)
+    residual   robust noise scale over the fitted colour contrast (Fit.residual): ~0.01 on
+               a clean render, ~0.05 under field conditions
+    sigma_px   the estimated PSF width (px)
+    moved_mm   distance from the start to the answer
+    iou        IoU of the fitted silhouette with the better of the opened `sat` and chroma
+               masks, in the model's window
+    fit        the full Fit (pose not folded, shadow, inliers, last step's residual)
+    """
+    converged: bool
+    diverged: bool
+    residual: float
+    sigma_px: float
+    moved_mm: float
+    iou: float
+    fit: Fit
+
+
+def refine(rgb, start_pose, robust=True, fit_blur=True):
+    """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
+    instead of from a blob (the yaw may be any of the four equivalent ones). Returns
+    ((x_m, y_m, yaw folded into [0, pi/2)), Refined). The caller decides what to do with a
+    diverged fit; the pose is the fit's answer either way."""
+    rgb = np.asarray(rgb)
+    cam = camera(rgb.shape[0])
+    start = np.array(start_pose, np.float64)
+    f = fit_model(rgb, cam, start, fit_blur=fit_blur, robust=robust)
+    moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
+    iou = 0.0
+    if np.isfinite(f.pose).all():
+        pts, _ = corners_px(cam, *f.pose)
+        u0, v0 = (max(int(math.floor(c)) - 3, 0) for c in pts.min(0))
+        u1, v1 = (min(int(math.ceil(c)) + 4, s) for c, s in zip(pts.max(0), rgb.shape[1::-1]))
+        if u1 > u0 and v1 > v0:
+            # the better of the two masks detection uses (a pale cube on a white table is
+            # only in the chroma mask)
+            iou = max(silhouette_iou(cam, f.pose, cv2.morphologyEx(m, cv2.MORPH_OPEN, KERNEL),
+                                     (u0, v0, u1, v1))
+                      for m in (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
+    diverged = (f.failed or not np.isfinite(f.pose).all() or moved > MAX_MOVE_MM
+                or f.contrast < MIN_CONTRAST or iou < MIN_IOU)
+    pose = (float(f.pose[0]), float(f.pose[1]), float(fold_yaw(f.pose[2])))
+    return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, f)
 
 
 def main(argv=None):

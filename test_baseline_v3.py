@@ -1,11 +1,15 @@
 """Tests for baseline_v3: the projection against values worked out on paper, the model's
-derivatives against finite differences, pose recovery to machine precision on an image
-drawn from the model itself, and to well under a millimetre on images MuJoCo renders.
+derivatives against finite differences, the blurred edge profile against brute-force
+integration, pose (and blur width, and shadow) recovery to machine precision on images
+drawn from the model itself, robustness to an outlier patch touching the silhouette, the
+choice of the cube among blobs, refine()'s verdicts, and well under a millimetre on
+images MuJoCo renders. Tolerances are ~1.5x the figures measured when they were written.
 
-    pytest -q test_baseline_v3.py        # ~2 s
+    pytest -q test_baseline_v3.py        # ~15 s
 """
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -103,27 +107,44 @@ def test_pixel_coverage_profile_matches_brute_force(angle_deg):
 TABLE = np.array([150.0, 148.0, 140.0])
 TOP = np.array([210.0, 60.0, 50.0])
 WALLS = np.array([[95.0, 25.0, 20.0], [60.0, 15.0, 12.0]])
+SHADOW = np.array([90.0, 89.0, 84.0])
 
 
-def model_image(pose, size=IMG):
+def model_image(pose, size=IMG, sigma=0.0, shadow_d=None, table=TABLE, top=TOP, walls=WALLS):
     """The fit's own forward model on every pixel: linear colour gradients on table and top
-    face, one colour per wall, float (not rounded)."""
+    face, one colour per wall, blurred by a Gaussian of width sigma (px), optionally with
+    the cube's shadow (offset shadow_d, m) in a flat colour; float (not rounded)."""
     cam = v3.camera(size)
     vv, uu = np.mgrid[0:size, 0:size]
     u, v = uu.ravel().astype(float), vv.ravel().astype(float)
     pix_t = np.stack([u, v, np.ones_like(u)])
     lines = v3.Lines(cam, pose)
-    cov, _ = v3.model_terms(lines, pix_t, 1.0)
+    cov, _ = v3.model_terms(lines, pix_t, 1.0, sigma * sigma)
     cov_s, cov_t = cov[0], cov[1]
     cov_w = np.maximum(cov_s - cov_t, 0.0)
     ramp = (0.2 * (u - 64) - 0.1 * (v - 64))[:, None]
-    wall = np.broadcast_to(WALLS[0], (len(u), 3))
+    wall = np.broadcast_to(walls[0], (len(u), 3))
     if lines.split is not None:
         g = cov[2] if lines.split_first else 1.0 - cov[2]
-        wall = g[:, None] * WALLS[0] + (1.0 - g[:, None]) * WALLS[1]
-    img = ((1.0 - cov_s)[:, None] * (TABLE + ramp) + cov_t[:, None] * (TOP - 0.5 * ramp)
+        wall = g[:, None] * walls[0] + (1.0 - g[:, None]) * walls[1]
+    bg = table + ramp
+    if shadow_d is not None:
+        csh = v3.Shadow(cam, pose, shadow_d).coverage(pix_t, 1.0, sigma * sigma, False)[0]
+        bg = bg * (1.0 - csh[:, None]) + csh[:, None] * SHADOW
+    img = ((1.0 - cov_s)[:, None] * bg + cov_t[:, None] * (top - 0.5 * ramp)
            + cov_w[:, None] * wall)
     return img.reshape(size, size, 3)
+
+
+def uint8(img):
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def errors(est, pose):
+    """(xy mm, folded yaw deg) of one estimate (x, y, yaw) against a pose."""
+    xy, yaw = pose_errors(np.array([[est[0], est[1], fold_yaw(est[2])]]),
+                          np.array([[pose[0], pose[1], fold_yaw(pose[2])]]))
+    return xy[0], yaw[0]
 
 
 @pytest.mark.parametrize("pose", [(0.052, -0.061, 0.3),     # two walls
@@ -184,3 +205,185 @@ def test_rendered_poses_recovered_well_under_a_millimetre():
     # samples place the edge only to within 1/4 px (+-0.125 px = +-0.34 mm)
     assert xy.max() < 0.4 and yaw.max() < 0.3, (xy, yaw)   # mm, degrees
     assert np.median(xy) < 0.1
+
+
+# --- the blurred edge profile -------------------------------------------------------------------
+def test_normal_cdf_table_matches_math_erfc():
+    t = np.linspace(-10.0, 10.0, 20001)
+    ref = np.array([0.5 * math.erfc(-x / math.sqrt(2.0)) for x in t])
+    assert np.abs(v3.norm_cdf(t) - ref).max() < 5e-13          # measured 3.4e-13
+
+
+def test_blurred_profile_matches_brute_force_integration():
+    """blur_cdf against E[Phi((z - n.s) / sigma)] over a 200 x 200 grid of points s of the
+    pixel square, with math.erf: the square convolved with a Gaussian, integrated directly."""
+    erf = np.vectorize(math.erf)
+    g = (np.arange(200) + 0.5) / 200 - 0.5
+    su, sv = np.meshgrid(g, g)
+    z = np.array([-1.7, -0.9, -0.4, 0.0, 0.25, 0.6, 1.3, 2.2])
+    worst = 0.0
+    for ang in (3.0, 20.0, 45.0, 71.0):
+        n = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        tab = np.repeat(v3.profile_table(np.abs(n)[None], 1.0), len(z), axis=0)
+        proj = (n[0] * su + n[1] * sv).ravel()
+        for sig in (0.3, 0.8, 1.6):
+            brute = [np.mean(0.5 * (1.0 + erf((zz - proj) / (sig * math.sqrt(2.0))))) for zz in z]
+            G, _, _ = v3.blur_cdf(z, tab, sig * sig)
+            worst = max(worst, np.abs(G - brute).max())
+    assert worst < 2e-6                    # measured 1.4e-6 (the grid's midpoint rule)
+
+
+def test_blurred_profile_derivatives_and_heat_equation():
+    """dG/dz and dG/dtau against central differences, and the heat equation dG/dtau = G''/2
+    against a second difference in z; tau -> 0 joins the unblurred box profile."""
+    z = np.linspace(-2.0, 2.0, 41) + 0.0123
+    for ang in (3.0, 20.0, 45.0, 71.0):
+        n = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        tab = np.repeat(v3.profile_table(np.abs(n)[None], 1.0), len(z), axis=0)
+        for tau in (0.09, 0.64, 2.56):
+            G, dens, dtau = v3.blur_cdf(z, tab, tau)
+            h = 1e-5
+            fd = (v3.blur_cdf(z + h, tab, tau)[0] - v3.blur_cdf(z - h, tab, tau)[0]) / (2 * h)
+            assert np.abs(fd - dens).max() < 2e-8                          # measured 1.0e-8
+            fd = (v3.blur_cdf(z, tab, tau + 1e-6)[0] - v3.blur_cdf(z, tab, tau - 1e-6)[0]) / 2e-6
+            assert np.abs(fd - dtau).max() < 4e-8                          # measured 2.3e-8
+            h = 1e-3
+            g2 = (v3.blur_cdf(z + h, tab, tau)[0] - 2 * G + v3.blur_cdf(z - h, tab, tau)[0]) / h ** 2
+            assert np.abs(0.5 * g2 - dtau).max() < 1.1e-5                  # measured 7.3e-6
+    n = np.array([math.cos(0.3), math.sin(0.3)])
+    tab = np.repeat(v3.profile_table(np.abs(n)[None], 1.0), len(z), axis=0)
+    G0, _ = v3.box_cdf(z, tab)
+    for tau in (1e-4, 1e-6):
+        # the gap closes linearly in tau (dG/dtau is bounded): 1.77 tau here
+        assert np.abs(v3.blur_cdf(z, tab, tau)[0] - G0).max() < 2.7 * tau
+
+
+# --- blur, shadow and outliers on model-drawn images --------------------------------------------
+@pytest.mark.parametrize("pose,sigma", [((0.052, -0.061, 0.3), 0.7),      # two walls
+                                        ((-0.07, 0.004, 1.2), 1.3),       # one wall
+                                        ((0.004, 0.01, 0.05), 0.45)])     # no wall
+def test_model_drawn_blurred_image_recovers_pose_and_blur(pose, sigma):
+    """An image drawn from the model WITH a Gaussian blur: the fit, started half a pixel and
+    a degree off and with no hint of the blur, finds the pose and the blur width back."""
+    img = model_image(np.array(pose), sigma=sigma)
+    start = np.array(pose) + np.array([1.2e-3, -0.8e-3, math.radians(1.0)])
+    f = v3.fit_model(img, v3.camera(IMG), start, max_fine=12, tol_px=0.0)
+    xy, yaw = errors(f.pose, pose)
+    assert xy < 1e-9 and yaw < 1e-9                 # mm, deg; measured <= 7.3e-11
+    assert abs(f.sigma_px - sigma) < 1e-10          # px; measured <= 5.7e-12
+    assert f.shadow is None                         # none drawn, none fitted
+
+
+def test_model_drawn_blurred_uint8_image_through_detect():
+    """The same rounded to uint8 and found from the mask: 8-bit rounding is all that is left."""
+    pose = (0.031, 0.066, 0.9)
+    i, cands = v3.detect_full(uint8(model_image(np.array(pose), sigma=0.8)))
+    f = cands[i].fit
+    xy, yaw = errors(f.pose, pose)
+    assert xy < 2.5e-4 and yaw < 0.011             # measured 1.6e-4 mm, 0.007 deg
+    assert abs(f.sigma_px - 0.8) < 2e-4             # measured 1.2e-4 px
+
+
+@pytest.mark.parametrize("pose,d,sigma", [((0.05, 0.04, 1.0), (0.016, 0.0), 0.0),
+                                          ((0.004, 0.01, 0.05), (0.0, 0.015), 0.6)])
+def test_model_drawn_shadow_is_found_and_fitted(pose, d, sigma):
+    """An image drawn with the cube's shadow: the shadow search finds it and the fit
+    recovers the pose and the shadow's offset to machine precision; the shadow-free
+    model, on the same image, is pulled off by tens of micrometres."""
+    img = model_image(np.array(pose), sigma=sigma, shadow_d=d)
+    start = np.array(pose) + np.array([1.2e-3, -0.8e-3, math.radians(1.0)])
+    f = v3.fit_model(img, v3.camera(IMG), start, max_fine=20, tol_px=0.0)
+    assert f.shadow is not None
+    xy, yaw = errors(f.pose, pose)
+    assert xy < 1e-9 and yaw < 1e-9                 # measured <= 1.5e-12 mm, 4.6e-12 deg
+    assert np.abs(f.shadow.d - d).max() < 1e-12     # m; measured 4.9e-14
+    plain = v3.fit_model(img, v3.camera(IMG), start, max_fine=20, tol_px=0.0, shadows=False)
+    assert errors(plain.pose, pose)[0] > 0.03       # mm; measured 0.056 and 0.083
+
+
+@pytest.mark.parametrize("pose", [(0.052, -0.061, 0.3), (-0.07, 0.004, 1.2),
+                                  (0.004, 0.01, 0.05), (0.031, 0.066, 0.9)])
+def test_robust_fit_ignores_an_outlier_patch_touching_the_silhouette(pose):
+    """A 7 x 7 px patch of another colour just outside the middle of a silhouette edge (a
+    neighbour touching the cube): the IRLS fit stays within ~10 um while plain least
+    squares is pulled off by 0.15-0.35 mm."""
+    pose = np.array(pose)
+    img = model_image(pose, sigma=0.5)
+    pts, _ = v3.corners_px(v3.camera(IMG), *pose)
+    hull = pts[v3.hull_order(pts)]
+    mid, centre = 0.5 * (hull[0] + hull[1]), hull.mean(0)
+    u, v = np.round(mid + 3.5 * (mid - centre) / np.linalg.norm(mid - centre)).astype(int)
+    img[v - 3:v + 4, u - 3:u + 4] = (20.0, 200.0, 240.0)
+    start = pose + np.array([1.2e-3, -0.8e-3, math.radians(1.0)])
+    robust = v3.fit_model(img, v3.camera(IMG), start, tau=0.25, fit_blur=False)
+    plain = v3.fit_model(img, v3.camera(IMG), start, tau=0.25, fit_blur=False, robust=False)
+    assert errors(robust.pose, pose)[0] < 0.015     # mm; measured 0.002-0.010
+    assert errors(plain.pose, pose)[0] > 0.1        # mm; measured 0.155-0.347
+
+
+# --- which blob is the cube -----------------------------------------------------------------------
+@pytest.mark.parametrize("draw", [
+    lambda img: cv2.circle(img, (100, 30), 16, (40, 90, 230), -1, lineType=cv2.LINE_AA),
+    lambda img: cv2.rectangle(img, (85, 15), (120, 40), (230, 200, 30), -1)])
+def test_blob_choice_prefers_the_cube_over_a_larger_distractor(draw):
+    """A saturated disc (a 838 px^2 blob) or rectangle (875 px^2), larger than the cube's
+    blob: v1's largest-blob rule takes it, v3's model check keeps the cube."""
+    pose = (0.031, -0.02, 0.4)
+    img = uint8(model_image(np.array(pose), sigma=0.3))
+    cube_area = cv2.contourArea(v3.largest_blob(img, v3.MASK_METHOD))
+    draw(img)
+    biggest = v3.largest_blob(img, v3.MASK_METHOD)
+    assert cv2.contourArea(biggest) > cube_area     # the distractor is the largest blob
+    xy, yaw = errors(v3.detect_v3(img), pose)
+    assert xy < 6e-4 and yaw < 1.4e-4               # measured 4.0e-4 mm, 8.9e-5 deg
+
+
+def test_pale_cube_on_a_clipped_white_table_is_found_by_chroma():
+    """A pastel cube on an overexposed table (both clipped at 255): saturation below v1's
+    threshold everywhere, so the `sat` mask finds nothing; the chroma mask does."""
+    pose = (-0.02, 0.035, 0.6)
+    img = uint8(model_image(np.array(pose), sigma=0.4, table=np.full(3, 262.0),
+                            top=np.array([262.0, 178.0, 222.0]),
+                            walls=np.array([[250.0, 160.0, 200.0], [235.0, 150.0, 190.0]])))
+    assert v3.largest_blob(img, v3.MASK_METHOD) is None
+    xy, yaw = errors(v3.detect_v3(img), pose)
+    assert xy < 0.19 and yaw < 0.012                # measured 0.125 mm (clipping), 0.0076 deg
+
+
+def test_cube_joined_to_a_neighbour_is_fitted_from_its_body():
+    """A saturated ellipse touching the cube's image makes one blob whose centroid is ~13 mm
+    off; the start on the blob's thickest part recovers the cube."""
+    pose = np.array((0.01, -0.015, 0.35))
+    img = uint8(model_image(pose, sigma=0.5))
+    pts, _ = v3.corners_px(v3.camera(IMG), *pose)
+    hull = pts[v3.hull_order(pts)]
+    far = hull[np.argmax(hull[:, 0])]
+    c = far + (far - hull.mean(0)) / np.linalg.norm(far - hull.mean(0)) * 6.0
+    cv2.ellipse(img, (int(c[0]), int(c[1])), (12, 4), 30, 0, 360, (230, 40, 200), -1,
+                lineType=cv2.LINE_AA)
+    blobs = v3.candidate_blobs(img)
+    assert len(blobs) == 1                          # one joined blob
+    centroid = v3.init_pose(v3.camera(IMG), blobs[0])
+    assert errors(centroid, pose)[0] > 8.0          # mm; measured 12.8
+    xy, yaw = errors(v3.detect_v3(img), pose)
+    assert xy < 0.024 and yaw < 0.024               # measured 0.0155 mm, 0.0154 deg
+
+
+# --- refine(), the hybrid's entry point ------------------------------------------------------------
+def test_refine_from_an_offset_start_and_its_verdicts():
+    pose = np.array((0.031, 0.066, 0.9))
+    img = uint8(model_image(pose, sigma=0.6))
+    # 2.5 mm and 3 deg off, another of the four equivalent yaws: converges, trusted
+    est, info = v3.refine(img, pose + np.array([0.002, -0.0015, math.radians(93.0)]))
+    xy, yaw = errors(est, pose)
+    assert xy < 0.0055 and yaw < 0.009              # measured 0.0036 mm, 0.0059 deg
+    assert info.converged and not info.diverged
+    assert 0.0 <= est[2] < math.pi / 2              # folded
+    assert abs(info.moved_mm - 2.5) < 0.01 and info.iou > 0.9
+    assert abs(info.sigma_px - 0.6) < 0.003         # measured 0.0025 px off
+    # started on empty table far from the cube: flagged, whatever it answers
+    _, info = v3.refine(img, np.array([-0.06, -0.06, 0.2]))
+    assert info.diverged
+    # a blank image: nothing to fit, flagged
+    _, info = v3.refine(np.full((IMG, IMG, 3), 128, np.uint8), np.zeros(3))
+    assert info.diverged
