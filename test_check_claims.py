@@ -194,6 +194,11 @@ def net(net_run, tmp_path):
     data, run, model = net_run
     runs = tmp_path / "runs"
     shutil.copytree(run, runs / run.name)
+    # predict.py's default hard network lives in another run (the deployed one): the
+    # predict-folder check looks there, so the tiny run stands in for it too
+    default = methods.model_path("onnx", runs_dir=runs).parent
+    if default.name != run.name:
+        shutil.copytree(run, default)
     return data, runs, runs / run.name, model
 
 

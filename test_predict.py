@@ -39,7 +39,7 @@ from common import IMG, UserError, run_dir, yaw_distance
 ROOT = Path(__file__).resolve().parent
 PREDICT = ROOT / "predict.py"
 NET = "cnn_softargmax"                           # the network onnx / torch load by default
-TRAINED_ONNX = run_dir(NET, "hard") / "model.onnx"
+TRAINED_ONNX = methods.model_path("onnx", "hard")   # the regime's deployed network
 TRAINED_PT = run_dir(NET, "hard") / "final.pt"
 EASY_ONNX = run_dir(NET, "easy") / "model.onnx"
 EASY_PT = run_dir(NET, "easy") / "final.pt"
