@@ -132,9 +132,12 @@ TAU_STEP = 0.5                # px^2, the largest change of tau in one step
 ROBUST_C = 2.385              # Cauchy constant, in robust scales: 95 % Gaussian efficiency
 ROBUST_INNER = 3              # weight re-estimations per Gauss-Newton step
 SCALE_FLOOR = 1.0             # 8-bit levels: the noise scale is never taken below this
-EDGE_ERR = 0.25               # an edge pixel's expected model error, in units of the edge's
-                              # colour step: 4 samples quantise its coverage to quarters, and
-                              # when two share a row (an axis-aligned edge) to halves: +-1/4
+EDGE_ERR = 0.5                # an edge pixel's error scale, in units of the edge's colour
+                              # step: 4 samples quantise its coverage to quarters, to halves
+                              # when two share a row (an axis-aligned edge), so errors reach
+                              # 1/4 of the step; at a scale of 1/2 such a pixel keeps a weight
+                              # >= 0.96 (0.25 cost easy train's p95 0.158 -> 0.194 mm)
+EDGE_SIGMA0 = (4.0 * math.pi ** 1.5) ** (-1.0 / 3.0)   # 0.356 px: see edge_var
 CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c)
 # JPEG's RGB -> YCbCr (JFIF, ITU-R BT.601 full range; offsets dropped, the colour model has
 # constants). The fit's residual is split into luma and chroma, each group weighted by its
@@ -153,7 +156,6 @@ SHADOW_MIN_AREA = 0.03                  # shades this fraction of the band and
 SHADOW_MIN_DROP = 0.08                  # is darker than the table by this fraction of its luma
 SHADOW_STEP = 0.003                     # m, the largest change of the offset in one step
 SHADOW_MAX = 0.08                       # m, the longest offset (a light 0.9 m up, 0.5 m off)
-EDGE_SIGMA0 = 0.356
 MAX_CANDIDATES = 5            # blobs tried per image, largest first
 MAX_FITS = 4                  # ... of which at most this many are fitted
 SPLIT_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))   # blobs_of's wider opening
@@ -572,7 +574,7 @@ def edge_var(C, edge, nw, tau):
     (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px)."""
     c_w = C[6:6 + nw].mean(0) if nw else C[3]
     step_s, step_t = np.sum((c_w - C[0]) ** 2), np.sum((C[3] - c_w) ** 2)
-    att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)
+    att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)     # (sigma0 / sigma)^1.5
     return (EDGE_ERR * att) ** 2 * (edge[0] ** 2 * step_s + edge[1] ** 2 * step_t)
 
 
@@ -754,7 +756,9 @@ def shadow_search(win, sel, cam, lines, pose, tau):
         return float(np.sum(r * r)), C
     none, C0 = fit(None)
     # a quick no first: too few table-side pixels darker than the shadow-free fit's table
-    # by SHADOW_MIN_DROP of its luma (and 3 noise sigmas) to make SHADOW_MIN_AREA
+    # to make half of SHADOW_MIN_AREA. Half the drop and half the area of the criteria
+    # below, because that fit's table gradient soaks up part of a shadow (at the full
+    # criteria this test lost field train p95 0.74 -> 0.84 mm)
     A0, _, _ = colour_design(cov, grad, lines)
     r_l = y[:, 0] - A0 @ C0[:, 0]
     s_n = noise_scale(r_l[:, None])
