@@ -328,22 +328,31 @@ def _discard(tmp):
         pass
 
 
-def atomic_write(path, write):
-    """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
-    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
-    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
-    one UserError line instead of a traceback."""
+@contextlib.contextmanager
+def _replacing(path):
+    """Yield a temporary sibling of path; rename it onto path when the block ends normally,
+    remove it on any exception (Ctrl-C included) and re-raise, an OSError as one UserError
+    line. The one mechanism behind atomic_write and atomic_open."""
     path = Path(path)
     tmp = atomic_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write(tmp)
+        yield tmp
         os.replace(tmp, path)
     except BaseException as e:
         _discard(tmp)
         if isinstance(e, OSError):
             raise UserError(f"cannot write {path} ({e.strerror or e})") from None
         raise
+
+
+def atomic_write(path, write):
+    """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
+    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
+    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
+    one UserError line instead of a traceback."""
+    with _replacing(path) as tmp:
+        write(tmp)
 
 
 # Text is written as UTF-8; surrogateescape writes a file name that is not valid UTF-8
@@ -361,18 +370,9 @@ def atomic_open(path, mode="w"):
     surrogateescape and no newline translation (csv writes its own line ends)."""
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open writes ('w' or 'wb'), got mode {mode!r}")
-    path = Path(path)
-    tmp = atomic_path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+    with _replacing(path) as tmp:
         with open(tmp, mode, **({} if mode == "wb" else {**TEXT_ENCODING, "newline": ""})) as f:
             yield f
-        os.replace(tmp, path)
-    except BaseException as e:
-        _discard(tmp)
-        if isinstance(e, OSError):
-            raise UserError(f"cannot write {path} ({e.strerror or e})") from None
-        raise
 
 
 def write_text_atomic(path, text):
