@@ -9,7 +9,8 @@ Only final-epoch figures are used (train.py selects nothing on val). Rows with 3
 reported as mean +- sd (sample sd, n - 1) over seeds; one-seed rows are to be read against
 the seed recipe's measured spread.
 
-Reads  runs/cnn_softargmax_hard*/metrics.json, out/train_speed.json
+Reads  runs/cnn_softargmax_hard*/metrics.json, runs/cnn_centre_field*/metrics.json,
+       runs/cv_v3_hard/metrics.json (the reading's comparison), out/train_speed.json
 Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the README block
        between <!-- ablation:begin --> and <!-- ablation:end -->
 
@@ -29,6 +30,8 @@ METHOD, REGIME = "cnn_softargmax", "hard"
 README = ROOT / "README.md"
 MARK_BEGIN, MARK_END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 KEYS = ("median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_yaw_deg")
+# field rows also aggregate the hit rate: on a cluttered table it is the first figure to read
+FIELD_KEYS = ("within_5mm",) + KEYS
 
 
 @dataclass
@@ -38,7 +41,7 @@ class Row:
     tag: str
     """run-directory tag of seed 0 ('' = the untagged reference run)"""
     args: list = field(default_factory=list)
-    """train.py arguments beyond --regime hard --head softargmax --seed --tag"""
+    """train.py arguments beyond --regime --head --seed --tag"""
     seeds: tuple = (0,)
     """training seeds; seed k > 0 lives at tag <tag>_s<k> (or s<k> for the untagged row)"""
     method: str = METHOD
@@ -80,20 +83,23 @@ ROWS = [
         BF16 + ["--map-size", "32", "--n-train", "24000", "--epochs", "30"], (0, 1, 2)),
 ]
 DEPLOYED = ROWS[-1]
-# the field network (issue 10): not an ablation row, but its seeds are declared the same way
-# seeds 1 and 2 (issue 10 asks for 3) were not trained in the session that built this:
-# add them to seeds once their runs exist
-FIELD_NET = Row("field network: centre head, 32 x 32 maps", "", BF16, (0,),
-                method="cnn_centre", regime="field")
+# The field network (issue 10) is not a row of the hard ablation, but its runs are declared
+# the same way, and its table (field val) sits under the hard one. The 12 k row is the first
+# recipe (the hard rows' 32 x 32 maps in the centre head, the regime's default 12 000 images);
+# the 24 k row is the data lever the hard ablation measured, applied to field, and is the one
+# deployed (methods.NETWORK_BY_REGIME, and the hybrid's start).
+FIELD = dict(method="cnn_centre", regime="field")
+FIELD_ROWS = [
+    Row("field: centre head, 12 k images", "", BF16, (0,), **FIELD),
+    Row("field: centre head, 24 k images (deployed)", "n24k", BF16 + ["--n-train", "24000"],
+        (0, 1, 2), **FIELD),
+]
+FIELD_NET = FIELD_ROWS[-1]
 
 
 def tracked_runs():
     """(method, regime, tag) of every run declared here (check_claims claims these)."""
-    return [(r.method, r.regime, t or None) for r in ROWS + [FIELD_NET] for t in r.tags()]
-
-
-def deployed_run(seed=0):
-    return DEPLOYED.runs()[DEPLOYED.seeds.index(seed)]
+    return [(r.method, r.regime, t or None) for r in ROWS + FIELD_ROWS for t in r.tags()]
 
 
 def mean_sd(values):
@@ -101,7 +107,7 @@ def mean_sd(values):
     return float(v.mean()), (float(v.std(ddof=1)) if len(v) > 1 else float("nan"))
 
 
-def collect(missing_ok=False, rows=ROWS):
+def collect(missing_ok=False, rows=ROWS, keys=KEYS):
     """Per row: the seeds' metrics aggregated; rows without every run are skipped or refused."""
     out = []
     for r in rows:
@@ -115,7 +121,7 @@ def collect(missing_ok=False, rows=ROWS):
             ms.append(json.loads(p.read_text()))
         if not ms:
             continue
-        agg = {k: mean_sd([m[k] for m in ms]) for k in KEYS}
+        agg = {k: mean_sd([m[k] for m in ms]) for k in keys}
         out.append({"name": r.name, "tag": r.tag, "n_seeds": len(ms),
                     "seeds": [m["seed"] for m in ms], "params": ms[0]["params"],
                     "n_train": ms[0]["n_train"], "epochs": ms[0]["epochs"],
@@ -148,6 +154,49 @@ def table(rows):
     return "\n".join(lines)
 
 
+def field_table(rows):
+    head = ["Row", "Seeds", "Train images", "Epochs", "Within 5 mm (%)", "Median xy (mm)",
+            "p95 xy (mm)", "Median yaw (°)", "p95 yaw (°)", "Train wall (min)", "Train img/s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        w, ws = r["within_5mm"]
+        lines.append("| " + " | ".join([
+            r["name"], str(r["n_seeds"]), f"{r['n_train']:,}".replace(",", " "),
+            str(r["epochs"]), fmt((100 * w, 100 * ws)), fmt(r["median_xy_mm"]),
+            fmt(r["p95_xy_mm"]), fmt(r["median_yaw_deg"]), fmt(r["p95_yaw_deg"]),
+            fmt(r["wall_min"], 1), f"{r['img_per_s'][0]:.0f}"]) + " |")
+    return "\n".join(lines)
+
+
+def field_reading(rows):
+    """The deployed field network's means against issue 10's targets (tracked in
+    out/ablation.json like reading())."""
+    dep = {r["name"]: r for r in rows}.get(FIELD_NET.name)
+    if not dep:
+        return {}
+    out = {"seeds": dep["n_seeds"]}
+    for k, (t, op) in FIELD_TARGETS.items():
+        m = dep[k][0]
+        out[k] = {"deployed": round(m, 4), "target": t, "op": op,
+                  "met": bool(m >= t if op == ">=" else m <= t)}
+    return out
+
+
+def field_reading_lines(fr):
+    if not fr:
+        return []
+    names = {"within_5mm": ("within 5 mm", "%", 100, 2), "median_xy_mm": ("median xy", "mm", 1, 2),
+             "p95_xy_mm": ("p95 xy", "mm", 1, 2)}
+    parts = []
+    for k, (label, unit, scale, nd) in names.items():
+        r = fr[k]
+        parts.append(f"{label} {scale * r['deployed']:.{nd}f} {unit} (target "
+                     f"{'≥' if r['op'] == '>=' else '≤'} {scale * r['target']:g} {unit}, "
+                     f"{'met' if r['met'] else 'missed'})")
+    return [f"Deployed field network, mean over its {fr['seeds']} seeds on field val: "
+            + "; ".join(parts) + "."]
+
+
 def plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -169,7 +218,11 @@ def plot(rows, path):
     plt.close(fig)
 
 
+# issue 9's targets for the deployed hard network (hard val, mean over its seeds)
 TARGETS = {"median_xy_mm": 0.20, "p95_xy_mm": 0.45, "median_yaw_deg": 0.10, "p95_yaw_deg": 0.30}
+# issue 10's targets for the network alone, trained on field (field val, mean over seeds)
+FIELD_TARGETS = {"within_5mm": (0.995, ">="), "median_xy_mm": (0.50, "<="),
+                 "p95_xy_mm": (1.20, "<=")}
 
 
 def reading(rows):
@@ -207,13 +260,18 @@ def reading_lines(rd):
             f"({rd['deployed_seeds']} seeds), means on hard val: " + "; ".join(parts) + "."]
 
 
-def readme_block(rows, speed):
+def readme_block(rows, speed, field_rows=()):
     lines = [table(rows), "", *reading_lines(reading(rows)), "",
              "Hard val, final epoch of every run. Rows with several seeds: mean ± sd over seeds. "
              "Train wall and img/s: one torch thread per run, two runs sharing the two cores "
              "(and other work: read them as rough), except seed 0 of the seed recipe, trained "
              "earlier with the seed's loop on both threads. Generated by `python ablation.py "
              "--readme` from the runs' metrics.json.", ""]
+    if field_rows:
+        lines += ["The field-trained network (field val, same conventions; within 5 mm counts "
+                  "every image, so an answer about a distractor is a miss):", "",
+                  field_table(field_rows), "", *field_reading_lines(field_reading(field_rows)),
+                  ""]
     if speed:
         m16, m32 = speed.get("map16", {}), speed.get("map32", {})
         parts = [f"{k} {m16[k]['ratio_to_seed']:.2f}×" for k in m16 if k != "seed"]
@@ -231,6 +289,13 @@ def update_readme(block):
                                             end=MARK_END))
 
 
+def build(missing_ok=False):
+    """(hard rows, field rows, train_speed.json or None): everything the block is made of."""
+    sp = OUT_DIR / "train_speed.json"
+    speed = json.loads(sp.read_text()) if sp.exists() else None
+    return collect(missing_ok), collect(missing_ok, FIELD_ROWS, FIELD_KEYS), speed
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--commands", action="store_true", help="print the training commands")
@@ -238,19 +303,20 @@ def main(argv=None):
     ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
     a = ap.parse_args(argv)
     if a.commands:
-        for r in ROWS:
+        for r in ROWS + FIELD_ROWS:
             print("\n".join(r.commands()))
         return
-    rows = collect(missing_ok=a.partial)
-    sp = OUT_DIR / "train_speed.json"
-    speed = json.loads(sp.read_text()) if sp.exists() else None
+    rows, field_rows, speed = build(a.partial)
     write_json_atomic(OUT_DIR / "ablation.json", {"rows": rows, "reading": reading(rows),
+                                                  "field_rows": field_rows,
+                                                  "field_reading": field_reading(field_rows),
                                                   "train_speed": speed})
-    write_text_atomic(OUT_DIR / "ablation.md", table(rows) + "\n")
+    tables = [table(rows)] + ([field_table(field_rows)] if field_rows else [])
+    write_text_atomic(OUT_DIR / "ablation.md", "\n\n".join(tables) + "\n")
     plot(rows, OUT_DIR / "ablation.png")
     if a.readme:
-        update_readme(readme_block(rows, speed))
-    print(table(rows))
+        update_readme(readme_block(rows, speed, field_rows))
+    print("\n\n".join(tables))
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ Tier 2, classical: every registered classical run is made again by its registry 
 must match the tracked one within the tolerance below (the detection count exactly). The
 analyses are recomputed the same way, in full: out/half_pixel_check.json
 (half_pixel_check.py, ~15 s), out/v3_residuals.json (v3_residuals.py, all 400 supersampled
-poses, ~15 s) and out/yaw_snap_check.json (yaw_snap_check.py, ~3 s); every figure in them
+poses, ~15 s), out/yaw_snap_check.json (yaw_snap_check.py, ~3 s) and
+out/field_breakdown.json (field_breakdown.py, ~2 s); every figure in them
 is compared, timings and versions excepted.
 Tier 3, learned: every registered network run and every declared variant is re-scored on
 val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
@@ -22,7 +23,8 @@ figure but not asserted: on a shared 2-core machine it is a measurement, not a
 reproducible claim.
 
 Reads  methods.py, ablation.py (when present), runs/*/{metrics.json,onnx_report.json,
-       final.pt,model.onnx}, out/{half_pixel_check,v3_residuals,yaw_snap_check}.json, data/
+       final.pt,model.onnx}, data/,
+       out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown}.json
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
     python check_claims.py --tier 2      # ~1.5 min
@@ -57,13 +59,19 @@ TOL_FLOOR = 0.002
 TOL_DETECTED = 0          # the detection count must be identical
 TOL_K = 1e-3              # v2's fitted radial scale
 TOL_TORCH_ONNX = 1e-4     # max abs difference of the raw outputs over val
+# shares of a dict's "n" images: compared as counts, exactly (a 5 % relative tolerance on
+# 98.9 % would let ~100 images change side)
+COUNT_SHARES = ("within_5mm", "detect_rate")
+# counts a run's metrics.json may carry beside the scoring (the hybrid's hand-overs)
+EXACT_COUNTS = ("n_searched", "n_fallback")
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env"}
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
 # given its figure and writes the JSON beside it)
 ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
             ("v3_residuals.py", "v3_residuals.json", "v3_residuals.png"),
-            ("yaw_snap_check.py", "yaw_snap_check.json", "yaw_snap_check.json"))
+            ("yaw_snap_check.py", "yaw_snap_check.json", "yaw_snap_check.json"),
+            ("field_breakdown.py", "field_breakdown.json", "field_breakdown.json"))
 
 
 def tolerance(key, tracked_value):
@@ -83,6 +91,9 @@ def compare(name, tracked, fresh):
             round(tracked["within_5mm"] * fresh["n"]) != round(fresh["within_5mm"] * fresh["n"]):
         bad.append(f"{name}: within_5mm {fresh['within_5mm']:.4f}, tracked "
                    f"{tracked['within_5mm']:.4f} (the count must be identical)")
+    for k in EXACT_COUNTS:
+        if k in tracked and tracked[k] != fresh.get(k):
+            bad.append(f"{name}: {k} {fresh.get(k)}, tracked {tracked[k]} (must be identical)")
     for k in TOL_ABS:
         a, b = tracked.get(k, np.nan), fresh[k]
         tol = tolerance(k, a)
@@ -102,6 +113,12 @@ def compare_tree(name, tracked, fresh):
                 continue
             if k not in tracked or k not in fresh:
                 bad.append(f"{name}.{k}: only in the {'tracked' if k in tracked else 'fresh'} file")
+            elif k in COUNT_SHARES and isinstance(tracked.get("n"), int):
+                # a share of n images is a count in disguise: the count must be identical
+                n = tracked["n"]
+                if fresh.get("n") != n or round(tracked[k] * n) != round(fresh[k] * n):
+                    bad.append(f"{name}.{k}: {fresh[k]:.4f} of {fresh.get('n')}, tracked "
+                               f"{tracked[k]:.4f} of {n} (the count must be identical)")
             else:
                 bad += compare_tree(f"{name}.{k}", tracked[k], fresh[k])
         return bad

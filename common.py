@@ -260,6 +260,19 @@ def run_dir(method, regime, tag=None, runs_dir=None):
     return Path(runs_dir or RUNS_DIR) / name
 
 
+def analysis_parser(doc, out_name, runs=False):
+    """The argument parser of an analysis script (out/<out_name>): check_claims.py's tier 2
+    recomputes each one as `script --out TMP --no-progress [--data D]` and compares."""
+    import argparse
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    if runs:
+        ap.add_argument("--runs", type=Path, default=None, help="runs root (default runs/)")
+    ap.add_argument("--out", type=Path, default=OUT_DIR / out_name)
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
 # --- dataset ---------------------------------------------------------------------------------
 def regime_dir(regime, data_dir=None):
     """data/<regime>, or data/robust/<variant> for a robustness variant (regimes.VARIANTS)."""

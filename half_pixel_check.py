@@ -15,16 +15,14 @@ Writes out/half_pixel_check.json
 
     python half_pixel_check.py          # easy and hard, ~15 s
 """
-import argparse
-from pathlib import Path
 
 import numpy as np
 
 from baseline_cv import detect_poses
 from baseline_v2 import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
-from common import (IMG, OUT_DIR, labels_to_pose, load_split, pose_metrics,
-                    principal_point, px_per_m,
-                    run_main, summary_line, world_to_pixel, write_json_atomic)
+from common import (IMG, analysis_parser, labels_to_pose, load_split, pose_metrics,
+                    principal_point, px_per_m, run_main, summary_line, world_to_pixel,
+                    write_json_atomic)
 
 
 # the regimes the seed published a calibrated-baseline figure for, which this check answers
@@ -37,10 +35,7 @@ def poses_with_centre(uv, yaw, centre, size=IMG):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", type=Path, default=None)
-    ap.add_argument("--out", type=Path, default=OUT_DIR / "half_pixel_check.json")
-    ap.add_argument("--no-progress", action="store_true")
+    ap = analysis_parser(__doc__, "half_pixel_check.json")
     args = ap.parse_args(argv)
     result = {}
     for regime in REGIMES_CHECKED:

@@ -5,17 +5,23 @@ CVPR 2024, do it at scale with learned refiners): a network trained on the field
 answers for every image, which solves the part a hand-written detector is worst at on a
 cluttered table -- which blob is the cube -- and its answer (within a few mm, a degree or
 two) starts v3's exact-silhouette fit (baseline_v3.refine), which needs no learning and
-reaches sub-0.1 mm where its model holds. When the fit diverges (it fails, travels more
-than baseline_v3.MAX_MOVE_MM from the start, finds no edge, or its silhouette does not match
-the image there), the network's own answer is kept, and the run says how often that happened.
+reaches sub-0.1 mm where its model holds. The fit diverges when the network answered about
+something else (it fails, travels more than baseline_v3.MAX_MOVE_MM from the start, finds
+no edge, or its silhouette does not match the image there). Then the answer comes from
+v3's own candidate search (baseline_v3.detect_v3: every blob fitted, the one the cube model
+explains best wins), and only when that finds no blob at all is the network's answer kept
+(the fallback). The run counts both. A hand-over to the search means the model could not
+confirm the network's answer there: mostly a peak on a distractor, sometimes the cube
+under a fit that gave up (too little contrast, too little overlap with the masks).
 
 Nothing is fitted on any dataset here beyond the network's own training.
 
-Reads  data/<regime>/val_*.npy, runs/cnn_centre_field/model.onnx (--model to change)
-Writes runs/hybrid_<regime>/metrics.json  pose_metrics + fallback rate + latency
+Reads  data/<regime>/val_*.npy, the deployed field network's model.onnx
+       (methods.FIELD_NETWORK: runs/cnn_centre_field_n24k; --model to change)
+Writes runs/hybrid_<regime>/metrics.json  pose_metrics + v3-search and fallback counts + latency
        runs/hybrid_<regime>/preds_val.npy per-image [x, y, yaw]
 
-    python hybrid.py --regime field        # ~15 s here (2 000 images)
+    python hybrid.py --regime field        # ~1 min here (2 000 images, ~30 ms each)
 """
 import argparse
 import json
@@ -27,33 +33,50 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 
 import numpy as np
 
-from common import (REGIMES, UserError, environment_info, labels_to_pose, load_split,
-                    ort_outputs, ort_session, outputs_to_pose, run_dir, run_main, save_run,
-                    summary_line)
-
-NETWORK = ("cnn_centre", "field")     # (method id, regime) of the network that starts the fit
+from common import (REGIMES, ROOT, environment_info, labels_to_pose, load_split, ort_outputs,
+                    ort_session, outputs_to_pose, run_dir, run_main, save_run, summary_line)
 
 
 def default_model():
-    return run_dir(*NETWORK) / "model.onnx"
+    """The start: the field network predict.py deploys (methods.FIELD_NETWORK)."""
+    import methods
+    return methods.model_path("hybrid", "field")
+
+
+def export_command():
+    import methods
+    return methods.make_command("hybrid", "field")
 
 
 class Hybrid:
-    """predict(batch) -> (B, 3) poses; counts the fits that fell back to the network."""
+    """predict(batch) -> (B, 3) poses. Counts per image: n, searched (the fit from the
+    network's start diverged, v3's candidate search answered), fallbacks (the search found
+    nothing either: the network's answer was kept)."""
 
     def __init__(self, model_path=None, threads=1):
         self.sess = ort_session(model_path or default_model(), threads,
-                                make_cmd="python export_onnx.py --regime field --head centre")
-        self.n = self.fallbacks = 0
+                                make_cmd=export_command())
+        self.n = self.searched = self.fallbacks = 0
 
     def __call__(self, batch):
-        from baseline_v3 import refine
-        starts = outputs_to_pose(ort_outputs(self.sess, np.asarray(batch)))
-        out = np.empty_like(starts)
+        batch = np.asarray(batch)
+        return self.from_starts(batch, outputs_to_pose(ort_outputs(self.sess, batch)))
+
+    def from_starts(self, batch, starts):
+        """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
+        from baseline_v3 import detect_v3, refine
+        out = np.array(starts, np.float64)
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start)
-            out[i] = start if info.diverged else pose
-            self.fallbacks += bool(info.diverged)
+            if not info.diverged:
+                out[i] = pose
+                continue
+            found = detect_v3(np.asarray(rgb))
+            if found is None:
+                self.fallbacks += 1            # out[i] stays the network's answer
+            else:
+                out[i] = found
+                self.searched += 1
         self.n += len(batch)
         return out
 
@@ -86,18 +109,21 @@ def main(argv=None):
     a = ap.parse_args(argv)
     images, labels, meta = load_split(a.regime, "val", a.data)
     pred, h, ms = run(images, not a.no_progress, a.model)
-    net_metrics = run_dir(*NETWORK) / "metrics.json"
+    net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
-            "start_network": str(a.model or default_model().relative_to(default_model().parents[2])),
+            "start_network": str(a.model or default_model().relative_to(ROOT)),
+            "n_searched": h.searched, "searched_rate": h.searched / max(h.n, 1),
             "n_fallback": h.fallbacks, "fallback_rate": h.fallbacks / max(h.n, 1),
             "latency_ms": round(ms, 4),
-            "latency_note": "median per image over batches of 64, ONNX start + v3 refine, 1 thread",
+            "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
+                            "(+ v3 search where the fit diverged), 1 thread",
             "data_seed": meta.get("seed"), "env": environment_info(1)}
     out = a.out or run_dir("hybrid", a.regime)
     m = save_run(out, pred, labels_to_pose(labels), info)
     print(summary_line(f"hybrid/{a.regime}", m) +
-          f", fallback {h.fallbacks}/{h.n}, {ms:.2f} ms/img -> wrote {out}/")
+          f", v3 search {h.searched}/{h.n}, "
+          f"fallback {h.fallbacks}/{h.n}, {ms:.2f} ms/img -> wrote {out}/")
 
 
 if __name__ == "__main__":

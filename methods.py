@@ -143,10 +143,26 @@ class Predictor:
         return load_callable(self.loader)(path, threads)
 
 
-def _net(head, label, short, regimes, secs):
-    return Method(f"cnn_{head}", label, short, "network", ("train.py", "--head", head),
+def _rel(path):
+    try:
+        return str(Path(path).relative_to(common.ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _net(head, label, short, regimes, secs, train_args=()):
+    """A network method; train_args: train.py options its registered runs were made with."""
+    return Method(f"cnn_{head}", label, short, "network", ("train.py", "--head", head, *train_args),
                   export=("export_onnx.py", "--head", head), regimes=regimes,
                   deps=("model.py",), secs=secs)
+
+
+# the network each regime deploys: on hard the ablation's chosen net (ablation.DEPLOYED,
+# seed 0), on field the field-trained centre head (ablation.FIELD_NET, seed 0); easy keeps
+# its seed-recipe run. test_ablation.py holds these to the ablation's choices.
+FIELD_NET_METHOD, FIELD_NET_TAG = "cnn_centre", "n24k"
+FIELD_NETWORK = ("field", FIELD_NET_METHOD, FIELD_NET_TAG)    # (regime, method id, tag)
+NETWORK_BY_REGIME = (("hard", "cnn_softargmax", "deploy"), FIELD_NETWORK)
 
 
 # Each method lists the regimes it has a tracked run on: a regime added to the registry is
@@ -165,17 +181,18 @@ _METHODS = [
            regimes=CLASSICAL_REGIMES, deps=("baseline_cv.py",), secs=10),
     _net("flat", "CNN flatten head", "CNN flatten", ("hard",), 900),
     _net("softargmax", "CNN soft-argmax head", "CNN soft-argmax", ("easy", "hard"), 800),
-    _net("centre", "CNN centre head (peak, then windowed soft-argmax)", "CNN centre head",
-         ("field",), 900),
-    Method("hybrid", "hybrid · field CNN finds, v3 model fit refines", "hybrid", "classical",
+    # the registered field run is the first recipe (12 000 images, ablation.FIELD_ROWS[0]);
+    # the deployed one (24 000 images, the hybrid's start) is a declared variant
+    _net("centre", "CNN centre head (peak, then windowed soft-argmax), 12 k images",
+         "CNN centre head", ("field",), 900, train_args=("--bf16",)),
+    Method("hybrid", "hybrid · field CNN (24 k, deployed) finds, v3 model fit refines", "hybrid",
+           "classical",
            ("hybrid.py",), regimes=("field",),
-           deps=("baseline_v3.py", "runs/cnn_centre_field/model.onnx"), secs=120),
+           deps=("baseline_v3.py", _rel(common.run_dir(FIELD_NET_METHOD, "field", FIELD_NET_TAG)
+                                         / "model.onnx")), secs=120),
 ]
 METHODS = {m.id: m for m in _METHODS}
 
-# the network each regime deploys: on hard the ablation's chosen net (ablation.DEPLOYED,
-# seed 0), on field the field-trained centre head; easy keeps its seed-recipe run
-NETWORK_BY_REGIME = (("hard", "cnn_softargmax", "deploy"), ("field", "cnn_centre", None))
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "predict:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME),
@@ -186,8 +203,8 @@ _PREDICTORS = [
     Predictor("cv-v3", "cv_v3", "predict:load_cv_v3"),
     # the hybrid always starts from the field-trained network: it is the one that finds the
     # cube among distractors, and on a plain table it finds it too
-    Predictor("hybrid", "cnn_centre", "hybrid:load_hybrid", "model.onnx",
-              "starting network (ONNX model)", "export", run_regime="field"),
+    Predictor("hybrid", FIELD_NET_METHOD, "hybrid:load_hybrid", "model.onnx",
+              "starting network (ONNX model)", "export", tag=FIELD_NET_TAG, run_regime="field"),
 ]
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
@@ -293,26 +310,22 @@ def make_command(name, regime=PREDICT_REGIME):
 
 
 # --- reproduce.sh ----------------------------------------------------------------------------
-def _rel(path):
-    try:
-        return str(Path(path).relative_to(common.ROOT))
-    except ValueError:
-        return str(path)
-
-
 def steps(train=False):
     """reproduce.sh's step lines for every registered run, in table order:
     name|expected seconds|output|input files... -- command. A network's training step is
     listed only with train=True; its export step always (it re-measures latency), and so
     are the exports of the variants ablation.py declares."""
-    lines = []
+    lines, late = [], []
     for m, r in registered_runs():
         d = _rel(m.run_dir(r))
         data = f"data/{r}/meta.json"
         if m.kind == "classical":
             ins = [m.script[0], *m.deps, "common.py", data]
-            lines.append(f"{m.id} {r}|{m.secs}|{d}/metrics.json|{' '.join(ins)} -- "
-                         f"{' '.join(m.command(r))}")
+            # a method that reads another run's file (the hybrid's start network) runs
+            # after every export, the variants' included, so it never reads a stale one
+            (late if any(x.startswith("runs/") for x in m.deps) else lines).append(
+                f"{m.id} {r}|{m.secs}|{d}/metrics.json|{' '.join(ins)} -- "
+                f"{' '.join(m.command(r))}")
             continue
         if train:
             ins = [m.script[0], *m.deps, "common.py", data]
@@ -322,7 +335,7 @@ def steps(train=False):
     # the variants' checkpoints are re-exported too (tier 3 re-scores every one); training
     # them is ablation.py's business: `python ablation.py --commands`
     lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()]
-    return lines
+    return lines + late
 
 
 def _export_step(m, regime, tag):

@@ -143,12 +143,14 @@ class SoftArgmaxHead(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(2 * cfg.keypoints, cfg.hidden), nn.ReLU(inplace=True),
                                  nn.Linear(cfg.hidden, 4))
 
-    def forward(self, x):                       # x: (B, 3, H, W) raw pixels
+    def _features(self, x):                     # x: (B, 3, H, W) raw pixels
         x = x / 127.5 - 1.0
         if self.coordconv:
             x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)  # (B, 5, H, W)
-        f = self.trunk(x)                       # (B, 64, S, S)
-        kp = self.softargmax(self.to_maps(f))   # (B, K, 2)
+        return self.trunk(x)                    # (B, C, S, S)
+
+    def forward(self, x):                       # x: (B, 3, H, W) raw pixels
+        kp = self.softargmax(self.to_maps(self._features(x)))   # (B, K, 2)
         return self.mlp(kp.flatten(1))          # (B, 2K) -> (B, 4)
 
 
@@ -186,12 +188,6 @@ class CentreHead(SoftArgmaxHead):
         rows, cols = torch.meshgrid(torch.arange(s), torch.arange(s), indexing="ij")
         self.register_buffer("cell_row", rows.reshape(1, 1, s * s).float())   # (1, 1, S*S)
         self.register_buffer("cell_col", cols.reshape(1, 1, s * s).float())   # (1, 1, S*S)
-
-    def _features(self, x):
-        x = x / 127.5 - 1.0
-        if self.coordconv:
-            x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)  # (B, 5, H, W)
-        return self.trunk(x)                                                  # (B, C, S, S)
 
     def _pose(self, f, peak_row, peak_col):
         b, s = f.shape[0], self.cfg.map_size

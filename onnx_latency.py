@@ -23,9 +23,11 @@ from common import (OUT_DIR, ONNX_INPUT, ROOT, UserError, environment_info, load
 
 
 def default_runs():
-    from ablation import deployed_run
-    runs = [run_dir("cnn_softargmax", "hard"), deployed_run()]
-    field = run_dir("cnn_centre", "field")
+    """The seed architecture's run, then the networks predict.py deploys on hard and field
+    (methods.NETWORK_BY_REGIME)."""
+    import methods
+    runs = [run_dir("cnn_softargmax", "hard"), methods.model_path("onnx", "hard").parent]
+    field = methods.model_path("onnx", "field").parent
     return runs + ([field] if (field / "model.onnx").exists() else [])
 
 

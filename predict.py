@@ -20,14 +20,14 @@ corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file.
 Methods (each one entry of methods.PREDICTORS: its loader here, its model file, the run
 that holds it; the default model of a method is methods.model_path(method, regime)):
   onnx    (default) the regime's deployed network through ONNX Runtime (no torch import):
-          hard runs/cnn_softargmax_hard_deploy, field runs/cnn_centre_field, easy
+          hard runs/cnn_softargmax_hard_deploy, field runs/cnn_centre_field_n24k, easy
           runs/cnn_softargmax_easy (methods.NETWORK_BY_REGIME)
   torch   the same network's final.pt, loaded with torch.load(weights_only=True)
   cv-sat  the saturation-mask baseline (baseline_cv.detect(rgb, 'sat'))
   cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_<R>/metrics.json
   cv-v3   the geometric baseline, baseline_v3.detect_v3 (imported only when chosen)
-  hybrid  the field network's answer refined by v3's fit (hybrid.py), falling back to the
-          network's answer where the fit diverges
+  hybrid  the field network's answer refined by v3's fit (hybrid.py); where that fit
+          diverges, v3's own candidate search answers, and where it finds nothing, the network
 --regime R (default hard) picks the tracked run of onnx / torch / cv-v2; --model FILE
 overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn nothing.
 

@@ -32,16 +32,19 @@ N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost
 
 
 def rows():
-    """(row label, predict.py method, model path or None): the methods the table compares."""
-    from ablation import deployed_run
+    """(row label, predict.py method, model path or None): the methods the table compares.
+    The networks are the registry's: the seed recipe, the deployed hard network and the
+    deployed field network (methods.NETWORK_BY_REGIME), which the hybrid starts from."""
+    import methods
     r = [("OpenCV saturation (v1)", "cv-sat", None), ("v2 (+1 scalar)", "cv-v2", None),
          ("v3 (robust silhouette fit)", "cv-v3", None),
          ("CNN soft-argmax, seed recipe, hard-trained", "onnx",
           run_dir("cnn_softargmax", "hard") / "model.onnx"),
-         ("CNN deployed (32² maps, 24 k), hard-trained", "onnx", deployed_run() / "model.onnx")]
-    field_net = run_dir("cnn_centre", "field") / "model.onnx"
+         ("CNN deployed (32² maps, 24 k), hard-trained", "onnx",
+          methods.model_path("onnx", "hard"))]
+    field_net = methods.model_path("onnx", "field")
     if field_net.exists():
-        r.append(("CNN centre head, field-trained", "onnx", field_net))
+        r.append(("CNN centre head (24 k), field-trained", "onnx", field_net))
         r.append(("hybrid: field CNN finds, v3 refines", "hybrid", None))
     return r
 

@@ -71,6 +71,22 @@ def test_analysis_tree_comparison():
                                               "a.ratio_median_xy", "a.rng"]
 
 
+def test_analysis_shares_are_counts_and_hand_overs_exact():
+    # one image of 2 000 changing side is a mismatch in an analysis too (0.05 % relative)
+    tracked = {"slice": {"n": 2000, "within_5mm": 0.989, "median_xy_mm": 0.54}}
+    moved = json.loads(json.dumps(tracked))
+    moved["slice"]["within_5mm"] = 1979 / 2000
+    bad = cc.compare_tree("a", tracked, moved)
+    assert len(bad) == 1 and "a.slice.within_5mm" in bad[0]
+    assert cc.compare_tree("a", tracked, json.loads(json.dumps(tracked))) == []
+    # the hybrid's hand-over counts are compared exactly when tracked
+    assert cc.compare("h", metrics(n_searched=19, n_fallback=0),
+                      metrics(n_searched=19, n_fallback=0)) == []
+    bad = cc.compare("h", metrics(n_searched=19, n_fallback=0),
+                     metrics(n_searched=20, n_fallback=0))
+    assert len(bad) == 1 and "n_searched" in bad[0]
+
+
 # --- the claims: registry <-> runs/ -------------------------------------------------------------
 def test_every_registered_pair_is_required_and_every_directory_must_be_claimed(tmp_path):
     (tmp_path / "cv_sat_hard").mkdir()

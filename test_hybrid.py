@@ -1,7 +1,10 @@
-"""Tier 1: the hybrid method (field network start, v3 refinement) and its fallback.
+"""Tier 1: the hybrid method (field network start, v3 refinement), its hand-over to v3's
+candidate search and its fallback.
 
-The fallback is checked where the fit must give up (a plain grey image: no edge to fit), and
-the success path on field val images, through predict.py exactly as a user calls it.
+The fallback is checked where both the fit and the search must give up (a plain grey image:
+no edge, no blob), the hand-over where the start is 60 mm from the cube (the answer must be
+v3's own search's), and the success path on field val images, also through predict.py
+exactly as a user calls it.
 """
 import json
 import subprocess
@@ -27,8 +30,25 @@ def test_fallback_returns_the_network_answer_when_the_fit_finds_nothing():
     grey = np.full((1, 128, 128, 3), 128, np.uint8)   # no cube: nothing for the fit to lock on
     net = outputs_to_pose(ort_outputs(h.sess, grey))
     out = h(grey)
-    assert h.fallbacks == 1 and h.n == 1
+    assert h.fallbacks == 1 and h.searched == 0 and h.n == 1
     assert np.array_equal(out, net)
+
+
+def test_a_start_on_nothing_hands_over_to_v3s_candidate_search():
+    # a network answer 60 mm from the cube (on bare table or a distractor): the fit from
+    # there must be judged diverged, and the answer must be v3's own search's, not the start
+    from baseline_v3 import detect_v3
+    images, labels, _ = field_val()
+    true = labels_to_pose(labels[:8])
+    imgs = np.asarray(images[:8])
+    h = Hybrid(default_model(), threads=1)
+    wrong = true.copy()
+    wrong[:, 0] += np.where(true[:, 0] > 0, -0.06, 0.06)   # stays on the table
+    out = h.from_starts(imgs, wrong)
+    assert h.searched == 8 and h.fallbacks == 0
+    np.testing.assert_array_equal(out, np.array([detect_v3(im) for im in imgs]))
+    xy, _ = pose_errors(out, true)
+    assert (xy < 5).all()
 
 
 def test_refinement_beats_the_network_on_field_val():
@@ -42,9 +62,11 @@ def test_refinement_beats_the_network_on_field_val():
     e_hyb, _ = pose_errors(out, true)
     ok = e_net < 5                                      # the net found the cube
     # where the network found the cube, the fit must improve it several-fold (field val:
-    # network 0.54 mm median, hybrid ~0.13 mm); a fallback keeps the network's answer
+    # the network's median is several times v3's, runs/*_field*/metrics.json)
     assert np.median(e_hyb[ok]) < 0.5 * np.median(e_net[ok])
-    assert h.fallbacks < len(idx) // 4
+    # hand-overs are about 1 % of field val (runs/hybrid_field/metrics.json): 2 of 40 at most
+    assert h.fallbacks + h.searched <= 2
+    assert (e_hyb < 5).all()
 
 
 def test_predict_hybrid_cli(tmp_path):

@@ -16,15 +16,13 @@ Writes out/yaw_snap_check.json (temporary name, then renamed)
 
     python yaw_snap_check.py        # ~3 s
 """
-import argparse
 import math
-from pathlib import Path
 
 import numpy as np
 
 from baseline_cv import contour_reading, largest_blob
-from common import (OUT_DIR, UserError, fold_yaw, labels_to_pose, load_split, pose_errors,
-                    run_dir, run_main, write_json_atomic)
+from common import (UserError, analysis_parser, fold_yaw, labels_to_pose, load_split,
+                    pose_errors, run_dir, run_main, write_json_atomic)
 
 REGIME, MASK = "hard", "sat"
 WORST_N = 100          # the "worst yaw errors" the snapped images are counted among
@@ -72,11 +70,7 @@ def snap_figures(old_yaw, new_pred, true):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
-    ap.add_argument("--runs", type=Path, default=None, help="runs root (default runs/)")
-    ap.add_argument("--out", type=Path, default=OUT_DIR / "yaw_snap_check.json")
-    ap.add_argument("--no-progress", action="store_true", help="(accepted; prints nothing)")
+    ap = analysis_parser(__doc__, "yaw_snap_check.json", runs=True)
     args = ap.parse_args(argv)
     images, labels, meta = load_split(REGIME, "val", args.data)
     true = labels_to_pose(labels)
