@@ -74,7 +74,7 @@ ROWS = [
     # the optimizer steps of 24 k x 40 on the seed's data
     Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
     Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
-    #   Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
+    Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
     Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
     # an idea of our own: CoordConv (Liu et al. 2018) gives the first conv the pixel's
     # position, which a soft-argmax reads only through the map's grid
