@@ -73,12 +73,12 @@ ROWS = [
     # data: 24 k and 48 k images at 40 epochs; the steps control: 12 k images for 80 epochs,
     # the optimizer steps of 24 k x 40 on the seed's data
     Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
-    Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
     Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
+    Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
     Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
     # an idea of our own: CoordConv (Liu et al. 2018) gives the first conv the pixel's
     # position, which a soft-argmax reads only through the map's grid
-    #   Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
+    Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
     # chosen before the single-seed rows had finished (training time on 2 shared cores): the
     # two levers the probes measured, at 30 epochs so one seed fits in 30 minutes
     Row("deployed: 32 x 32 maps + 24 k images, 30 epochs", "deploy",
