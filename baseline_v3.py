@@ -1138,14 +1138,17 @@ class Refined:
     """refine()'s diagnostics (see Fit for the shared fields).
     converged  the fit's last exact step was below tolerance (Fit.converged)
     diverged   True when the answer should not be trusted: the fit failed to run, travelled
-               more than MAX_MOVE_MM from the start, found no edge (contrast < MIN_CONTRAST)
-               or its silhouette does not match the image's masks there (iou < MIN_IOU)
+               more than MAX_MOVE_MM from the start, found no edge (contrast < MIN_CONTRAST),
+               its silhouette does not match the image's masks there (iou < MIN_IOU), or the
+               blob there fails detection's shape check (miss >= ACCEPT_MISS)
     residual   robust noise scale over the fitted colour contrast (Fit.residual): ~0.01 on
                a clean render, ~0.05 under field conditions
     sigma_px   the estimated PSF width (px)
     moved_mm   distance from the start to the answer
     iou        IoU of the fitted silhouette with the better of the opened `sat` and chroma
                masks, in the model's window
+    miss       detection's shape check (outline_miss) against the blob holding the fitted
+               silhouette's centre (1 when no blob holds it, or the IoU already failed)
     fit        the full Fit (pose not folded, shadow, inliers, last step's residual)
     """
     converged: bool
@@ -1154,6 +1157,7 @@ class Refined:
     sigma_px: float
     moved_mm: float
     iou: float
+    miss: float
     fit: Fit
 
 
@@ -1178,10 +1182,21 @@ def refine(rgb, start_pose, robust=True, fit_blur=True):
             iou = max(silhouette_iou(cam, f.pose, cv2.morphologyEx(m, cv2.MORPH_OPEN, KERNEL),
                                      (u0, v0, u1, v1))
                       for m in (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
+    miss = 1.0
+    if iou >= MIN_IOU:
+        # detection's shape check too: a disc of about the cube's area overlaps a fitted
+        # square by IoU ~0.8, but leaves its corners off the blob's outline. The blob is
+        # the one (in either mask) holding the fitted silhouette's centre.
+        centre = tuple(float(c) for c in pts.mean(0))
+        slack = max(f.sigma_px) if np.ndim(f.sigma_px) else f.sigma_px
+        for c in candidate_blobs(rgb) + blobs_of(chroma_mask(rgb)):
+            if cv2.pointPolygonTest(c, centre, False) >= 0:
+                miss = min(miss, outline_miss(cam, f.pose, c, rgb.shape, slack))
     diverged = (f.failed or not np.isfinite(f.pose).all() or moved > MAX_MOVE_MM
-                or f.contrast < MIN_CONTRAST or iou < MIN_IOU)
+                or f.contrast < MIN_CONTRAST or iou < MIN_IOU or miss >= ACCEPT_MISS)
     pose = (float(f.pose[0]), float(f.pose[1]), float(fold_yaw(f.pose[2])))
-    return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, f)
+    return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, miss,
+                         f)
 
 
 def main(argv=None):

@@ -381,6 +381,7 @@ def test_refine_from_an_offset_start_and_its_verdicts():
     assert info.converged and not info.diverged
     assert 0.0 <= est[2] < math.pi / 2              # folded
     assert abs(info.moved_mm - 2.5) < 0.01 and info.iou > 0.9
+    assert info.miss < v3.ACCEPT_MISS
     assert abs(info.sigma_px - 0.6) < 0.003         # measured 0.0025 px off
     # started on empty table far from the cube: flagged, whatever it answers
     _, info = v3.refine(img, np.array([-0.06, -0.06, 0.2]))
@@ -388,3 +389,23 @@ def test_refine_from_an_offset_start_and_its_verdicts():
     # a blank image: nothing to fit, flagged
     _, info = v3.refine(np.full((IMG, IMG, 3), 128, np.uint8), np.zeros(3))
     assert info.diverged
+
+
+def test_refine_refuses_a_disc_the_overlap_test_would_accept():
+    # a saturated disc of 0.8 times the cube's silhouette area, the fit started on it: the
+    # masks overlap a fitted square well (IoU 0.79 measured, above MIN_IOU), but the square's
+    # corners lie off the disc's outline (shape check 0.43 measured). Seen, left alone: a
+    # disc of the cube's full area passes both (IoU 0.83, corners within the blur slack);
+    # the hybrid then keeps the fit, which is how it misses 1 of 2 000 hold-out images.
+    import cv2
+    pose = np.array((0.02, -0.03, 0.3))
+    cam = v3.camera(IMG)
+    pts, _ = v3.corners_px(cam, *pose)
+    area = cv2.contourArea(pts[v3.hull_order(pts)].astype(np.float32))
+    img = np.full((IMG * 8, IMG * 8, 3), 128, np.uint8)     # drawn at 8x, then averaged down
+    cv2.circle(img, tuple(int(round(8 * c + 3.5)) for c in pts.mean(0)),
+               int(round(8 * math.sqrt(0.8 * area / math.pi))), (200, 40, 40), -1)
+    img = cv2.resize(img, (IMG, IMG), interpolation=cv2.INTER_AREA)
+    _, info = v3.refine(img, pose)
+    assert info.iou >= v3.MIN_IOU                   # the overlap test alone would accept it
+    assert info.miss >= v3.ACCEPT_MISS and info.diverged
