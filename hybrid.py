@@ -7,7 +7,8 @@ cluttered table -- which blob is the cube -- and its answer (within a few mm, a 
 two) starts v3's exact-silhouette fit (baseline_v3.refine), which needs no learning and
 reaches sub-0.1 mm where its model holds. The fit diverges when the network answered about
 something else (it fails, travels more than baseline_v3.MAX_MOVE_MM from the start, finds
-no edge, or its silhouette does not match the image there). Then the answer comes from
+no edge, its silhouette does not match the image there, or the blob there fails
+detection's shape check). Then the answer comes from
 v3's own candidate search (baseline_v3.detect_v3: every blob fitted, the one the cube model
 explains best wins), and only when that finds no blob at all is the network's answer kept
 (the fallback). The run counts both. A hand-over to the search means the model could not
