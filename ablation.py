@@ -143,31 +143,24 @@ def fmt(ms, nd=2):
     return f"{m:.{nd}f}" if math.isnan(s) else f"{m:.{nd}f} ± {s:.{nd}f}"
 
 
-def table(rows):
-    head = ["Row", "Seeds", "Train images", "Epochs", "Map", "Median xy (mm)", "p95 xy (mm)",
+def table(rows, fifth=("Map", lambda r: f"{r['map_size']}²")):
+    """The markdown table of aggregated rows; the fifth column is the row set's own (the
+    map side on hard, the hit rate on field), the others are shared."""
+    head = ["Row", "Seeds", "Train images", "Epochs", fifth[0], "Median xy (mm)", "p95 xy (mm)",
             "Median yaw (°)", "p95 yaw (°)", "Train wall (min)", "Train img/s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join([
             r["name"], str(r["n_seeds"]), f"{r['n_train']:,}".replace(",", " "),
-            str(r["epochs"]), f"{r['map_size']}²", fmt(r["median_xy_mm"]), fmt(r["p95_xy_mm"]),
+            str(r["epochs"]), fifth[1](r), fmt(r["median_xy_mm"]), fmt(r["p95_xy_mm"]),
             fmt(r["median_yaw_deg"]), fmt(r["p95_yaw_deg"]), fmt(r["wall_min"], 1),
             f"{r['img_per_s'][0]:.0f}"]) + " |")
     return "\n".join(lines)
 
 
 def field_table(rows):
-    head = ["Row", "Seeds", "Train images", "Epochs", "Within 5 mm (%)", "Median xy (mm)",
-            "p95 xy (mm)", "Median yaw (°)", "p95 yaw (°)", "Train wall (min)", "Train img/s"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        w, ws = r["within_5mm"]
-        lines.append("| " + " | ".join([
-            r["name"], str(r["n_seeds"]), f"{r['n_train']:,}".replace(",", " "),
-            str(r["epochs"]), fmt((100 * w, 100 * ws)), fmt(r["median_xy_mm"]),
-            fmt(r["p95_xy_mm"]), fmt(r["median_yaw_deg"]), fmt(r["p95_yaw_deg"]),
-            fmt(r["wall_min"], 1), f"{r['img_per_s'][0]:.0f}"]) + " |")
-    return "\n".join(lines)
+    return table(rows, ("Within 5 mm (%)",
+                        lambda r: fmt((100 * r["within_5mm"][0], 100 * r["within_5mm"][1]))))
 
 
 def field_reading(rows):
@@ -286,9 +279,8 @@ def readme_block(rows, speed, field_rows=()):
 
 
 def update_readme(block):
-    from report import replace_block
-    write_text_atomic(README, replace_block(README.read_text(), block, begin=MARK_BEGIN,
-                                            end=MARK_END))
+    from report import write_readme_block
+    write_readme_block(block, MARK_BEGIN, MARK_END, README)
 
 
 def build(missing_ok=False):

@@ -829,6 +829,12 @@ class Fit:
         """The noise scale relative to the contrast: how much of the edge is unexplained."""
         return self.scale / max(self.contrast, 1e-9)
 
+    @property
+    def outline_slack(self):
+        """The shape check's extra tolerance (px): a blurred silhouette's corners round off
+        by about the blur width, the widest one where widths are per channel group."""
+        return float(max(self.sigma_px) if np.ndim(self.sigma_px) else self.sigma_px)
+
 
 def fit_model(rgb, cam, start, tau=None, fit_blur=True, robust=True, max_fine=MAX_FINE,
               tol_px=TOL_PX, shadows=True):
@@ -1097,8 +1103,7 @@ def detect_full(rgb, robust=True, fit_blur=True):
             cd = cands[i]
             cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
             cd.miss = outline_miss(cam, cd.fit.pose, cd.contour, rgb.shape,
-                                   max(cd.fit.sigma_px) if np.ndim(cd.fit.sigma_px)
-                                   else cd.fit.sigma_px)
+                                   cd.fit.outline_slack)
             fitted.append(i)
             if cd.miss < ACCEPT_MISS and not cd.fit.failed:
                 return True
@@ -1171,27 +1176,25 @@ def refine(rgb, start_pose, robust=True, fit_blur=True):
     start = np.array(start_pose, np.float64)
     f = fit_model(rgb, cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
-    iou = 0.0
+    iou, miss = 0.0, 1.0
     if np.isfinite(f.pose).all():
         pts, _ = corners_px(cam, *f.pose)
         u0, v0 = (max(int(math.floor(c)) - 3, 0) for c in pts.min(0))
         u1, v1 = (min(int(math.ceil(c)) + 4, s) for c, s in zip(pts.max(0), rgb.shape[1::-1]))
+        # the two masks detection uses (a pale cube on a white table is only in the chroma
+        # mask), made once for both checks below
+        masks = (make_mask(rgb, MASK_METHOD), chroma_mask(rgb))
         if u1 > u0 and v1 > v0:
-            # the better of the two masks detection uses (a pale cube on a white table is
-            # only in the chroma mask)
             iou = max(silhouette_iou(cam, f.pose, cv2.morphologyEx(m, cv2.MORPH_OPEN, KERNEL),
-                                     (u0, v0, u1, v1))
-                      for m in (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
-    miss = 1.0
-    if iou >= MIN_IOU:
-        # detection's shape check too: a disc of about the cube's area overlaps a fitted
-        # square by IoU ~0.8, but leaves its corners off the blob's outline. The blob is
-        # the one (in either mask) holding the fitted silhouette's centre.
-        centre = tuple(float(c) for c in pts.mean(0))
-        slack = max(f.sigma_px) if np.ndim(f.sigma_px) else f.sigma_px
-        for c in candidate_blobs(rgb) + blobs_of(chroma_mask(rgb)):
-            if cv2.pointPolygonTest(c, centre, False) >= 0:
-                miss = min(miss, outline_miss(cam, f.pose, c, rgb.shape, slack))
+                                     (u0, v0, u1, v1)) for m in masks)
+        if iou >= MIN_IOU:
+            # detection's shape check too: a disc of about the cube's area overlaps a fitted
+            # square by IoU ~0.8, but leaves its corners off the blob's outline. The blob is
+            # the one (in either mask) holding the fitted silhouette's centre.
+            centre = tuple(float(c) for c in pts.mean(0))
+            for c in blobs_of(masks[0]) + blobs_of(masks[1]):
+                if cv2.pointPolygonTest(c, centre, False) >= 0:
+                    miss = min(miss, outline_miss(cam, f.pose, c, rgb.shape, f.outline_slack))
     diverged = (f.failed or not np.isfinite(f.pose).all() or moved > MAX_MOVE_MM
                 or f.contrast < MIN_CONTRAST or iou < MIN_IOU or miss >= ACCEPT_MISS)
     pose = (float(f.pose[0]), float(f.pose[1]), float(fold_yaw(f.pose[2])))

@@ -27,14 +27,10 @@ KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_y
 def runs(runs_dir=None):
     """(label, run dir) of every tracked field run: the registry's, then the field net's seeds."""
     import methods
-    from ablation import FIELD_ROWS
     out = [(m.id, m.run_dir(REGIME, runs_dir=runs_dir))
            for m, r in methods.registered_runs(regimes=[REGIME])]
-    for row in FIELD_ROWS:
-        for tag in row.tags():
-            if tag:
-                out.append((f"{row.method}_{tag}", run_dir(row.method, REGIME, tag, runs_dir)))
-    return out
+    return out + [(f"{method}_{tag}", run_dir(method, REGIME, tag, runs_dir))
+                  for method, regime, tag in methods.variant_runs() if regime == REGIME]
 
 
 def thirds(lo, hi):

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    run_dir, run_main, write_json_atomic, write_text_atomic)
+                    run_dir, run_main, write_json_atomic)
 from robustness import score
 
 HOLDOUT = DATA_DIR / "holdout7"
@@ -104,9 +104,8 @@ def main(argv=None):
         write_json_atomic(a.out, out)
         print(f"wrote {a.out}")
     if a.readme or a.from_json:
-        from report import replace_block
-        write_text_atomic(README, replace_block(README.read_text(), readme_block(out["results"]),
-                                                begin=MARK_BEGIN, end=MARK_END))
+        from report import write_readme_block
+        write_readme_block(readme_block(out["results"]), MARK_BEGIN, MARK_END, README)
 
 
 if __name__ == "__main__":

@@ -228,6 +228,12 @@ def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
     return head + begin + "\n" + block.strip("\n") + "\n" + end + tail
 
 
+def write_readme_block(block, begin, end, path=README):
+    """Rewrite one generated block of the README in place (temporary name, then renamed)."""
+    path = Path(path)
+    write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
+
+
 def marked_block(text, begin, end):
     """The text strictly between a pair of markers, stripped of surrounding newlines, or None."""
     if text.count(begin) != 1 or text.count(end) != 1:

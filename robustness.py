@@ -117,9 +117,8 @@ def heatmap(cols, table, path):
 
 
 def update_readme(block):
-    from report import replace_block
-    write_text_atomic(README, replace_block(README.read_text(), block, begin=MARK_BEGIN,
-                                            end=MARK_END))
+    from report import write_readme_block
+    write_readme_block(block, MARK_BEGIN, MARK_END, README)
 
 
 def readme_block(cols, table, n):
