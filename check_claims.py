@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 import methods as registry
-from common import (OUT_DIR, REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split,
+from common import (DATA_DIR, OUT_DIR, REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split,
                     ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main)
 
 ROOT = Path(__file__).resolve().parent
@@ -65,7 +65,7 @@ COUNT_SHARES = ("within_5mm", "detect_rate")
 # counts a run's metrics.json may carry beside the scoring (the hybrid's hand-overs)
 EXACT_COUNTS = ("n_searched", "n_fallback")
 # analysis JSON leaves that are measurements of the machine, not claims about the method
-ANALYSIS_SKIP = {"runtime_s", "env"}
+ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
 # given its figure and writes the JSON beside it)
 ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
@@ -255,6 +255,44 @@ def analyses_check(data, out_dir=OUT_DIR):
     return failures
 
 
+# (script, the tracked JSON under out/, the data folder under the data root it reads, or None
+# for the root itself): the README's robustness and hold-out tables, recomputed in full
+# (robustness: the first 200 val images of each column, as the table states; hold-out: the
+# 2 000 seed-11 images per regime) two at a time, one thread each
+REPORTS = (("robustness.py", "robustness.json", None),
+           ("holdout.py", "holdout.json", "holdout11"))
+
+
+def reports_check(data, out_dir=OUT_DIR):
+    """Recompute out/robustness.json and out/holdout.json side by side into a temporary
+    folder and compare every figure with the tracked files (counts exactly, medians and p95
+    within the tier tolerances): the README blocks are generated from exactly these files."""
+    failures = []
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = []
+        for script, fname, sub in REPORTS:
+            tracked_path = Path(out_dir) / fname
+            if not tracked_path.exists():
+                failures.append(f"{fname}: tracked report missing: run `python {script} --readme`")
+                continue
+            root = Path(data) if data else DATA_DIR
+            cmd = [sys.executable, script, "--out", str(Path(tmp) / fname), "--no-progress",
+                   "--threads", "1", "--data", str(root / sub if sub else root)]
+            env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+            procs.append((script, fname, tracked_path, cmd,
+                          subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                           text=True, cwd=ROOT, env=env)))
+        for script, fname, tracked_path, cmd, p in procs:
+            _, err = p.communicate()
+            if p.returncode != 0:
+                failures.append(f"{fname}: {' '.join(cmd[1:])} failed: {_last_line(err)}")
+                continue
+            bad = compare_tree(fname, load_json(tracked_path), load_json(Path(tmp) / fname))
+            print(f"  {'FAIL' if bad else 'ok  '} {fname:24s} recomputed, {len(bad)} figure(s) off")
+            failures += bad
+    return failures
+
+
 # --- tier 3 ------------------------------------------------------------------------------------
 def tier3(runs, data, threads, expected):
     import torch
@@ -366,6 +404,7 @@ def main(argv=None):
             print("  SKIPPED analyses (--skip-analyses): out/*.json not recomputed")
         else:
             failures += analyses_check(args.data, args.out_dir)
+            failures += reports_check(args.data, args.out_dir)
     else:
         checked, bad = tier3(args.runs, args.data, args.threads, expected)
         failures += bad

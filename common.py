@@ -449,3 +449,132 @@ def summary_line(name, m):
             f"median xy {m['median_xy_mm']:.2f} mm, p95 {m['p95_xy_mm']:.2f} mm, "
             f"median yaw {m['median_yaw_deg']:.2f} deg, p95 {m['p95_yaw_deg']:.2f} deg, "
             f"radial bias {m['radial_bias_mm']:+.2f} mm")
+
+
+# --- step stamps (reproduce.sh) ---------------------------------------------------------------
+# A git clone gives every tracked file the clone's time, so "output newer than input" says
+# nothing on a fresh checkout; reproduce.sh decides whether a step is up to date from the
+# contents of its inputs instead, recorded when the step last ran (out/step_stamps.json).
+_VOLATILE_META = ("render_img_per_s", "render_img_per_s_by_workers", "load_avg_1min_at_start",
+                  "env", "workers", "mujoco_gl", "content_sha256")
+
+
+def data_content_sha256(folder):
+    """sha256 over the arrays of a dataset folder (every *.npy, by name then bytes): what the
+    runs were measured on. meta.json's render rates and load average are left out: they are
+    measurements of the render, not part of the data."""
+    import hashlib
+    h = hashlib.sha256()
+    for p in sorted(Path(folder).glob("*.npy")):
+        h.update(p.name.encode() + b"\0")
+        with open(p, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 24), b""):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def _meta_digest(meta_path):
+    """A dataset's meta.json stands for its arrays: the content hash gen_dataset.py recorded
+    (computed once and recorded now for data made before it did), plus the meta fields that
+    are definitions (sizes, seeds, the regime record)."""
+    meta = json.loads(meta_path.read_text())
+    if "content_sha256" not in meta:
+        meta["content_sha256"] = data_content_sha256(meta_path.parent)
+        write_json_atomic(meta_path, meta)
+    fixed = {k: v for k, v in meta.items() if k not in _VOLATILE_META}
+    return meta["content_sha256"] + json.dumps(fixed, sort_keys=True)
+
+
+def step_digest(command, inputs, root=ROOT):
+    """sha256 of a reproduce.sh step: its command and the contents of its inputs (a file;
+    a data/<regime>/meta.json by its arrays; a folder by every *.json under it). A missing
+    input hashes as missing, so it differs from any present one."""
+    import hashlib
+    h = hashlib.sha256(command.encode() + b"\0")
+    for name in inputs:
+        p = Path(root) / name
+        h.update(name.encode() + b"\0")
+        if p.is_dir():
+            for f in sorted(p.rglob("*.json")):
+                h.update(str(f.relative_to(p)).encode() + b"\0" + f.read_bytes())
+        elif p.name == "meta.json" and (p.parent / "val_images.npy").exists():
+            h.update(_meta_digest(p).encode())
+        elif p.exists():
+            h.update(p.read_bytes())
+        else:
+            h.update(b"<missing>")
+    return h.hexdigest()
+
+
+def file_sha256(path):
+    import hashlib
+    p = Path(path)
+    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+
+
+STEP_STAMPS = OUT_DIR / "step_stamps.json"
+
+
+def output_digest(path):
+    """What a step made: a dataset by its arrays (so a re-render that draws the same images
+    is the same output, whatever its meta.json says about render speed), else the bytes."""
+    p = Path(path)
+    if p.name == "meta.json" and (p.parent / "val_images.npy").exists():
+        return _meta_digest(p)
+    return file_sha256(p)
+
+
+def step_up_to_date(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
+    """True when `output` is what step `name` last wrote and its inputs have not changed
+    since (out/step_stamps.json, written by record_step)."""
+    try:
+        rec = json.loads(Path(stamps).read_text()).get(name)
+    except (OSError, ValueError):
+        return False
+    return (rec is not None and (Path(root) / output).exists()
+            and rec.get("output") == output_digest(Path(root) / output)
+            and rec.get("inputs") == step_digest(command, inputs, root))
+
+
+def record_step(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
+    """Record step `name` as up to date; the file is rewritten only when a stamp moved."""
+    stamps = Path(stamps)
+    try:
+        all_ = json.loads(stamps.read_text())
+    except (OSError, ValueError):
+        all_ = {}
+    rec = {"inputs": step_digest(command, inputs, root),
+           "output": output_digest(Path(root) / output)}
+    if all_.get(name) != rec:
+        all_[name] = rec
+        write_json_atomic(stamps, dict(sorted(all_.items())))
+
+
+STEP_TIMES = OUT_DIR / "step_times.json"
+
+
+def record_time(path, name, seconds, top_level=False):
+    """Add one measured wall time to a step-times file ({"machine", "recorded", "steps":
+    {name: s}, and top-level totals such as reproduce_no_train_s}); the machine is recorded
+    with it, since times compare only within one machine."""
+    import datetime
+    path = Path(path)
+    try:
+        t = json.loads(path.read_text())
+    except (OSError, ValueError):
+        t = {}
+    t["machine"] = f"{_cpu_model()} ({os.cpu_count()} cores)"
+    t["recorded"] = datetime.date.today().isoformat()
+    if top_level:
+        t[name] = round(float(seconds), 1)
+    else:
+        t.setdefault("steps", {})[name] = round(float(seconds), 1)
+    write_json_atomic(path, t)
+
+
+def expected_seconds(name, default, path=STEP_TIMES):
+    """A step's measured wall time from the tracked step-times file, else the registry's guess."""
+    try:
+        return float(json.loads(Path(path).read_text())["steps"][name])
+    except (OSError, ValueError, KeyError, TypeError):
+        return float(default)

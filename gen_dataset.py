@@ -39,7 +39,7 @@ import numpy as np
 
 import regimes
 from common import (CUBE_HALF, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS, UserError,
-                    environment_info, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
+                    data_content_sha256, environment_info, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
 from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -294,12 +294,15 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                                          workers, progress, f"{regime}/{split}")
             np.save(tmp / f"{split}_labels.npy", labels_of(draws))
             np.savez(tmp / f"{split}_params.npz", **regimes.params_columns(draws))
+        # what the runs were measured on; reproduce.sh compares it, not file dates
+        content = data_content_sha256(tmp)
         meta = {"regime": regime, "regime_id": reg.id, "image_size": IMG, "px_per_m": px_per_m(IMG),
                 "label_columns": LABEL_COLUMNS, "n_train": n_train, "n_val": n_val, "seed": seed,
                 "seed_streams": stream_description(reg, seed), "record": reg.describe(),
                 "mujoco": mujoco.__version__, "mujoco_gl": os.environ.get("MUJOCO_GL"),
                 "workers": workers, "render_img_per_s": {k: round(v, 1) for k, v in rates.items()},
-                "load_avg_1min_at_start": round(load, 2), "env": environment_info()}
+                "load_avg_1min_at_start": round(load, 2), "env": environment_info(),
+                "content_sha256": content}
         if bench_rates:
             meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
         if regime in VARIANTS:

@@ -1,18 +1,25 @@
-"""Score the headline methods on renders this repo never trained, tuned or reported on.
+"""Score the headline methods on renders nothing in this repo was chosen on.
 
 Val is the split every figure in the README comes from, and nothing is selected on it, but a
 choice made while looking at val numbers (which recipe to deploy, which solver settings to
-keep) can still fit its noise. So the targets are checked once more on a freshly seeded
-set of the same regime: gen_dataset.py --seed 7 draws new poses, colours, lights and (on
-field) distractors, textures and camera effects from the same ranges.
+keep) can still fit its noise. So the headline methods are scored once more on a freshly
+seeded set of the same regimes: gen_dataset.py --seed 11 draws new poses, colours, lights
+and (on field) distractors, textures and camera effects from the same ranges.
 
-Reads  data/holdout7/<regime>/val_* (made by the commands below), the tracked model files
+What was chosen on what (so that this set stays a hold-out): the deployed recipe and v3's
+solver settings were chosen with val figures in view (v3's EDGE_ERR moved after an easy-val
+p95; see docs/v3.md), and the previous hold-out, seed 7, was used to choose v3's refine()
+shape check (its misses went 2 -> 1 of 2 000), which made it a tuning set. Seed 11 was drawn
+after that, the code frozen, and the set scored once; no setting has been chosen on it.
+verify.sh recomputes this table and compares it with out/holdout.json.
+
+Reads  data/holdout11/<regime>/val_* (made by the commands below), the tracked model files
 Writes out/holdout.json   per (regime, method): pose_metrics on the hold-out set; with
        --readme the README block between <!-- holdout:begin --> and <!-- holdout:end -->
 
-    python gen_dataset.py --regime hard --seed 7 --n 1 --n-val 2000 --data data/holdout7
-    python gen_dataset.py --regime field --seed 7 --n 1 --n-val 2000 --data data/holdout7 --workers 2
-    python holdout.py --readme     # ~5 min here (--from-json: only the block, ~1 s)
+    python gen_dataset.py --regime hard --seed 11 --n 1 --n-val 2000 --data data/holdout11
+    python gen_dataset.py --regime field --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2
+    python holdout.py --readme     # ~3 min here (--from-json: only the block, ~1 s)
 """
 import argparse
 import json
@@ -22,8 +29,8 @@ from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, load_s
                     run_dir, run_main, write_json_atomic)
 from robustness import score
 
-HOLDOUT = DATA_DIR / "holdout7"
-SEED = 7
+HOLDOUT = DATA_DIR / "holdout11"
+SEED = 11
 README = ROOT / "README.md"
 MARK_BEGIN, MARK_END = "<!-- holdout:begin -->", "<!-- holdout:end -->"
 
@@ -88,6 +95,7 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=OUT_DIR / "holdout.json")
     ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--no-progress", action="store_true", help="accepted for check_claims; prints rows only")
     ap.add_argument("--from-json", action="store_true",
                     help="only rewrite the README block from the tracked JSON")
     a = ap.parse_args(argv)

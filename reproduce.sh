@@ -1,36 +1,47 @@
 #!/usr/bin/env bash
 # Run the whole pipeline in order, from nothing to the report.
-#   ./reproduce.sh             everything, training included (~45 min on 2 cores)
-#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (~3 min)
+#   ./reproduce.sh             everything, training included (hours: see out/step_times.json)
+#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
-# A step is skipped when its output exists and is newer than every input. Outputs are
-# written under temporary names and renamed when complete, so an interrupted step is simply
-# redone on the next call. Re-running rewrites runs/ with this machine's measurements:
-# `git diff runs/` then shows what moved (latency will; accuracy should not).
+#   ./reproduce.sh --record-times   also write the measured step times into the tracked
+#                              out/step_times.json (the README's time estimates come from it)
+# A step is up to date when its output is what the step last wrote and its command and the
+# contents of its inputs are unchanged (out/step_stamps.json; a dataset counts by its arrays).
+# On a fresh clone that means: the datasets are rendered (nothing else exists), and every
+# later step is skipped when the renders are byte-identical to the ones the tracked runs were
+# measured on. Where they differ (another CPU can rasterise differently), or after a code
+# change, the affected steps re-run and rewrite runs/ and out/ with this machine's figures:
+# `git diff` then shows what moved (timings will; accuracy should not). Outputs are written
+# under temporary names and renamed when complete, so an interrupted step is redone.
+# Every run's step times go to data/step_times.json (not tracked).
 set -euo pipefail
 cd "$(dirname "$0")"
-train=1 force=0 list=0
+train=1 force=0 list=0 record=0
 for a in "$@"; do
   case "$a" in
     --no-train) train=0 ;;
     --force) force=1 ;;
     --list) list=1 ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    --record-times) record=1 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) echo "reproduce.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+# progress bars redraw in place on a terminal; in a log they would be thousands of lines
+[ -t 1 ] || export TQDM_DISABLE=1
 . ./setup.sh
 
-# name | expected seconds on this 2-core machine | output | inputs... -- command...
+# name | expected seconds | output | inputs... -- command...
 # Regimes come from common.REGIMES and the method runs from methods.py (its `steps`
-# command), so a new regime or method needs no edit here.
+# command), so a new regime or method needs no edit here. The expected seconds are replaced
+# by the measured ones in out/step_times.json where it has the step.
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
 for r in $regimes; do
-  add "generate $r|60|data/$r/meta.json|gen_dataset.py scene.xml common.py -- python gen_dataset.py --regime $r"
+  add "generate $r|60|data/$r/meta.json|gen_dataset.py regimes.py scene.xml common.py -- python gen_dataset.py --regime $r --workers 2"
 done
 for r in $regimes; do
   add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
@@ -43,42 +54,55 @@ add "yaw snap check|3|out/yaw_snap_check.json|yaw_snap_check.py baseline_cv.py r
 add "field breakdown|3|out/field_breakdown.json|field_breakdown.py ablation.py methods.py runs data/field/meta.json -- python field_breakdown.py"
 add "report|3|out/results.md|report.py methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|plot_results.py report.py runs data/hard/meta.json -- python plot_results.py"
+
+expected() {  # name default: measured seconds of the step, else the registry's guess
+  python -c "import common, sys; print(round(common.expected_seconds(sys.argv[1], sys.argv[2])))" "$1" "$2"
+}
 if [ "$list" = 1 ]; then
-  for s in "${steps[@]}"; do echo "$s"; done
+  for s in "${steps[@]}"; do
+    IFS='|' read -r name secs rest <<<"$s"
+    echo "$name|$(expected "$name" "$secs")|$rest"
+  done
   exit 0
 fi
 
-up_to_date() {  # output input...: output exists and is newer than every input file
-  local out=$1; shift
-  [ -e "$out" ] || return 1
-  local f
-  for f in "$@"; do
-    if [ -d "$f" ]; then
-      [ -z "$(find "$f" -newer "$out" -type f -name '*.json' -print -quit)" ] || return 1
-    elif [ -e "$f" ] && [ "$f" -nt "$out" ]; then
-      return 1
-    fi
-  done
+record_time() {  # name seconds [top]: data/step_times.json always, out/ with --record-times
+  python -c "import common, sys; common.record_time(sys.argv[1], sys.argv[2], float(sys.argv[3]), len(sys.argv) > 4)" data/step_times.json "$@"
+  if [ "$record" = 1 ]; then
+    python -c "import common, sys; common.record_time(common.STEP_TIMES, sys.argv[1], float(sys.argv[2]), len(sys.argv) > 3)" "$@"
+  fi
 }
 
+mkdir -p data
 remaining=0
-for s in "${steps[@]}"; do IFS='|' read -r _ secs _ _ <<<"$s"; remaining=$((remaining + secs)); done
-t_all=$SECONDS i=0
+exp_secs=()
 for s in "${steps[@]}"; do
+  IFS='|' read -r name secs _ <<<"$s"
+  e=$(expected "$name" "$secs"); exp_secs+=("$e"); remaining=$((remaining + e))
+done
+i=0 ran=0
+for s in "${steps[@]}"; do
+  IFS='|' read -r name _ out rest <<<"$s"
+  secs=${exp_secs[$i]}
   i=$((i + 1))
-  IFS='|' read -r name secs out rest <<<"$s"
   inputs=${rest%% -- *} cmd=${rest#* -- }
   remaining=$((remaining - secs))
   # shellcheck disable=SC2086
-  if [ "$force" = 0 ] && up_to_date "$out" $inputs; then
+  if [ "$force" = 0 ] && python -c "import common, sys; sys.exit(0 if common.step_up_to_date(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]) else 1)" "$name" "$cmd" "$out" $inputs; then
     printf '[%2d/%d] %-24s up to date (%s)\n' "$i" "${#steps[@]}" "$name" "$out"
     continue
   fi
   printf '[%2d/%d] %-24s running: %s\n' "$i" "${#steps[@]}" "$name" "$cmd"
   t=$SECONDS
   $cmd
+  # shellcheck disable=SC2086
+  python -c "import common, sys; common.record_step(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:])" "$name" "$cmd" "$out" $inputs
+  record_time "$name" "$((SECONDS - t))"
+  ran=$((ran + 1))
   printf '[%2d/%d] %-24s done in %d s; about %d min of steps left at most\n' \
     "$i" "${#steps[@]}" "$name" "$((SECONDS - t))" "$(((remaining + 59) / 60))"
 done
-echo "reproduce.sh: finished in $(((SECONDS - t_all) / 60)) min $(((SECONDS - t_all) % 60)) s;" \
-     "results in out/results.md and README.md, pictures in out/"
+total=$SECONDS      # since the script started: setup.sh included
+record_time "reproduce$([ "$train" = 0 ] && echo _no_train)_s" "$total" top
+echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
+     "the rest up to date); results in out/results.md and README.md, pictures in out/"

@@ -19,6 +19,7 @@ Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -59,11 +60,11 @@ def score(predict, images, labels):
     return pose_metrics(np.concatenate(preds), labels_to_pose(labels))
 
 
-def measure(threads=1, progress=True, n=N_PER_COLUMN):
+def measure(threads=1, progress=True, n=N_PER_COLUMN, data_dir=None):
     import methods
     from tqdm import tqdm
     cols = columns()
-    data = {c: tuple(a[:n] for a in load_split(c, "val")[:2]) for c in cols}  # memory-mapped
+    data = {c: tuple(a[:n] for a in load_split(c, "val", data_dir)[:2]) for c in cols}  # memory-mapped
     table = {}
     for label, name, path in rows():
         p = methods.predictor(name)
@@ -137,8 +138,11 @@ def main(argv=None):
     ap.add_argument("--from-json", action="store_true",
                     help="re-draw table and figure from out/robustness.json without scoring")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--out", type=Path, default=OUT_DIR / "robustness.json",
+                    help="the JSON to write; the .md and .png go beside it")
     a = ap.parse_args(argv)
-    path = OUT_DIR / "robustness.json"
+    path = a.out
     if a.n < 1:
         raise UserError(f"--n must be at least 1, got {a.n}")
     if a.from_json:
@@ -148,14 +152,14 @@ def main(argv=None):
         cols, table, n = rep["columns"], rep["rows"], rep["n_per_column"]
     else:
         from common import environment_info
-        cols, table, n = *measure(a.threads, not a.no_progress, a.n), a.n
+        cols, table, n = *measure(a.threads, not a.no_progress, a.n, a.data), a.n
         write_json_atomic(path, {"columns": cols, "rows": table, "n_per_column": a.n,
                                  "env": environment_info(a.threads)})
-    write_text_atomic(OUT_DIR / "robustness.md", markdown(cols, table) + "\n")
-    heatmap(cols, table, OUT_DIR / "robustness.png")
+    write_text_atomic(path.with_suffix(".md"), markdown(cols, table) + "\n")
+    heatmap(cols, table, path.with_suffix(".png"))
     if a.readme:
         update_readme(readme_block(cols, table, n))
-    print(f"wrote {path}, out/robustness.md, out/robustness.png")
+    print(f"wrote {path} and the .md and .png beside it")
 
 
 if __name__ == "__main__":

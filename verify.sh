@@ -40,6 +40,18 @@ if [ "$no_data" = 0 ]; then
       python gen_dataset.py --regime "$r" --workers 2
     fi
   done
+  # tier 2 recomputes the README's robustness table (the first 200 val images of every
+  # column) and the hold-out table (seed 11): their renders, when missing
+  if ! python -c "import sys, common, robustness; [common.load_split(c, 'val') for c in robustness.columns()]" 2>/dev/null; then
+    echo "== data/robust missing or incomplete: python gen_dataset.py --variant all --n-val 200"
+    python gen_dataset.py --variant all --n-val 200 --workers 2
+  fi
+  for r in hard field; do
+    if ! python -c "import sys, common; common.load_split('$r', 'val', 'data/holdout11')" 2>/dev/null; then
+      echo "== data/holdout11/$r missing: python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11"
+      python gen_dataset.py --regime "$r" --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2
+    fi
+  done
 fi
 echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
 python -m pytest -q -p no:cacheprovider
