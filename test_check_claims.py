@@ -87,6 +87,36 @@ def test_analysis_shares_are_counts_and_hand_overs_exact():
     assert len(bad) == 1 and "n_searched" in bad[0]
 
 
+def _scaled(obj, f):
+    """Every float of a JSON tree times f (ints are counts and stay)."""
+    if isinstance(obj, dict):
+        return {k: _scaled(v, f) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_scaled(v, f) for v in obj]
+    return obj * f if isinstance(obj, float) else obj
+
+
+@pytest.mark.parametrize("fname", [r[1] for r in cc.REPORTS])
+def test_a_report_scaled_by_1_3_fails_the_recomputation_check(fname):
+    # the issue's test: out/robustness.json or out/holdout.json with every figure x 1.3 must
+    # not pass as what the code recomputes; the recomputation is stood in for by the tracked
+    # file itself (identical -> green), the tracked side by the doctored copy
+    tracked = json.loads((cc.OUT_DIR / fname).read_text())
+    assert cc.compare_tree(fname, tracked, copy.deepcopy(tracked)) == []
+    bad = cc.compare_tree(fname, _scaled(tracked, 1.3), tracked)
+    cells = sum(1 for b in bad if "median_xy_mm" in b)
+    # every median of every cell is off (a NaN median, no detection, stays NaN)
+    assert cells >= 10 and any("within_5mm" in b for b in bad), bad[:5]
+
+
+def test_reports_are_recomputed_by_the_scripts_that_wrote_them():
+    # the tracked reports name the run root their script reads, so tier 2 can remake them
+    for script, fname, sub in cc.REPORTS:
+        assert (cc.ROOT / script).exists() and (cc.OUT_DIR / fname).exists()
+    assert dict((r[1], r[2]) for r in cc.REPORTS)["holdout.json"] == \
+        json.loads((cc.OUT_DIR / "holdout.json").read_text())["data"]
+
+
 # --- the claims: registry <-> runs/ -------------------------------------------------------------
 def test_every_registered_pair_is_required_and_every_directory_must_be_claimed(tmp_path):
     (tmp_path / "cv_sat_hard").mkdir()
