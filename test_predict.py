@@ -1,18 +1,23 @@
 """Tests of predict.py, run as the user runs it: a subprocess on files in tmp_path.
 
 Poses are rendered here with gen_dataset.Scene (no dataset needed), saved as PNGs and as a
-.npy, and every method's answer is checked against the labels: the median and p95 of its
-errors over the rendered poses must stay within 1.5x the figures of its tracked run's
-metrics.json (read from the file, not typed here). The network path is checked two ways:
-against the tracked runs (skipped only in a checkout without them), and always on a tiny
-random-weight softargmax model built and exported in the test, where onnx and torch must
-agree with each other and with common.ort_outputs. Channel order is checked with methods
-that see hue (the easy-trained network on a fixed red cube): RGB input must reproduce the
-tracked figures, the same pixels with red and blue swapped must not. Every bad input must
-give exit status 2, one stderr line naming the problem, no stdout and no --out file (nor a
-temporary one) left behind; memory must not grow with the number of images.
+.npy, and every classical method's answer is checked against the labels: the median and
+p95 of its errors over the rendered poses must stay within 1.5x the figures of its tracked
+run's metrics.json (read from the file, not typed here). The deployed networks are checked
+on the tracked hard val split itself (skipped, by name, without data/hard or the run): the
+figures predict.py gives there, worked out here from the labels, must equal the tracked
+figures of the very run predict.py loads (methods.model_path) within check_claims.py's
+tier tolerances. A network always answers, so instead of "every image detected" a network
+whose output is not finite must be an error (exit 2), never a quiet `detected: false`. The
+network path is also checked on a tiny random-weight softargmax model built and exported
+in the test, where onnx and torch must agree with each other and with common.ort_outputs.
+Channel order is checked with methods that see hue (the easy-trained network on a fixed
+red cube): RGB input must reproduce the tracked figures, the same pixels with red and blue
+swapped must not. Every bad input must give exit status 2, one stderr line naming the
+problem, no stdout and no --out file (nor a temporary one) left behind; memory must not
+grow with the number of images.
 
-    pytest -q test_predict.py          # ~60 s
+    pytest -q test_predict.py          # ~90 s
 """
 import csv
 import io
@@ -39,10 +44,12 @@ from common import IMG, UserError, run_dir, yaw_distance
 ROOT = Path(__file__).resolve().parent
 PREDICT = ROOT / "predict.py"
 NET = "cnn_softargmax"                           # the network onnx / torch load by default
+# the files predict.py itself loads by default (the registry decides which run that is)
 TRAINED_ONNX = methods.model_path("onnx", "hard")   # the regime's deployed network
-TRAINED_PT = run_dir(NET, "hard") / "final.pt"
-EASY_ONNX = run_dir(NET, "easy") / "model.onnx"
-EASY_PT = run_dir(NET, "easy") / "final.pt"
+TRAINED_PT = methods.model_path("torch", "hard")
+EASY_ONNX = methods.model_path("onnx", "easy")
+EASY_PT = methods.model_path("torch", "easy")
+HARD_VAL = [common.DATA_DIR / "hard" / f"val_{k}.npy" for k in ("images", "labels")]
 V2_METRICS = run_dir("cv_v2", "hard") / "metrics.json"
 TOL = 1.5                  # a tested figure may be at most 1.5x the tracked one it guards
 RSS_BUDGET_MB = 300        # issue 8: peak memory of any predict.py call, whatever N
@@ -81,12 +88,15 @@ def errors(records, poses):
 
 def pose_failures(records, poses, method, regime="hard"):
     """What is wrong with records against the true poses, judged by the tracked run of
-    `method`: every image detected, yaw in [0, 90), and median / p95 of the xy and yaw
-    errors each within TOL x the tracked figure. [] when all is well."""
+    `method`: a classical method must detect every image (a network always answers: its
+    non-finite output is an error, test_network_non_finite_output_is_an_error), yaw in
+    [0, 90), and median / p95 of the xy and yaw errors each within TOL x the tracked
+    figure. [] when all is well."""
     assert len(records) == len(poses)
-    missed = [r["input"] for r in records if r["detected"] is not True]
-    if missed:
-        return [f"not detected: {missed[:3]}"]
+    if methods.METHODS[method].kind == "classical":
+        missed = [r["input"] for r in records if r["detected"] is not True]
+        if missed:
+            return [f"not detected: {missed[:3]}"]
     assert all(0.0 <= r["yaw_deg"] < 90.0 for r in records)
     t = tracked(method, regime)
     xy, yaw = errors(records, poses)
@@ -307,16 +317,63 @@ def test_onnx_and_torch_agree_on_tiny_run(shots, tiny_run):
         assert a["yaw_deg"] == pytest.approx(math.degrees(fold_yaw(r[2])), abs=2e-3)
 
 
-@pytest.mark.skipif(not TRAINED_ONNX.exists(), reason=f"{TRAINED_ONNX} not trained/exported yet")
-def test_onnx_trained_run(shots):
-    """The default model, bounded by its tracked figures (p95 1.31 mm -> 1.97 mm, median
-    0.58 -> 0.87 mm): a half-pixel (1.9 mm) regression fails this."""
-    assert_poses(jsonl(run(*shots["pngs"]).stdout), shots["poses"], NET)
+def tracked_figures(method):
+    """(file, figures) a deployed network is held to: ONNX Runtime's own scoring in the run's
+    onnx_report.json for onnx, the run's metrics.json (PyTorch) for torch, both of the run
+    holding the file predict.py loads by default (methods.model_path)."""
+    run = methods.model_path(method, "hard").parent
+    if method == "onnx":
+        f = run / "onnx_report.json"
+        return f, json.loads(f.read_text())["onnx_metrics"]
+    f = run / "metrics.json"
+    return f, json.loads(f.read_text())
 
 
-@pytest.mark.skipif(not TRAINED_PT.exists(), reason=f"{TRAINED_PT} not trained yet")
-def test_torch_trained_run(shots):
-    assert_poses(jsonl(run(shots["npy"], "--method", "torch").stdout), shots["poses"], NET)
+def needed(*files):
+    missing = [str(f.relative_to(ROOT)) for f in files if not f.exists()]
+    return f"needs {', '.join(missing)}" if missing else ""
+
+
+@pytest.mark.parametrize("method,model", [("onnx", TRAINED_ONNX), ("torch", TRAINED_PT)])
+def test_deployed_network_reproduces_its_run_on_hard_val(method, model):
+    """predict.py --method onnx / torch on the tracked hard val split (the 2 000 images its
+    run was scored on): median and p95 of the xy and yaw errors, worked out here from the
+    labels, equal the run's tracked figures within the tier tolerances of check_claims.py
+    (0.02 mm / deg abs or 5 % rel on medians, 0.05 on p95s; deploy run: 0.28 / 0.58 mm).
+    A half-pixel offset, a swapped channel or another run's model fails this (~5 s each)."""
+    from check_claims import tolerance
+    report = model.parent / ("onnx_report.json" if method == "onnx" else "metrics.json")
+    why = needed(model, report, *HARD_VAL)
+    if why:
+        pytest.skip(why)
+    _, want = tracked_figures(method)
+    labels = np.load(HARD_VAL[1])
+    true = common.labels_to_pose(labels)
+    recs = jsonl(run(HARD_VAL[0], "--method", method, "--threads", "2").stdout)
+    assert len(recs) == len(true) == want["n"]
+    xy, yaw = errors(recs, [(x, y, t) for x, y, t in true])
+    got = {"median_xy_mm": np.median(xy), "p95_xy_mm": np.percentile(xy, 95),
+           "median_yaw_deg": np.median(yaw), "p95_yaw_deg": np.percentile(yaw, 95)}
+    bad = [f"{k} {v:.4f} vs tracked {want[k]:.4f} (tolerance {tolerance(k, want[k]):.4f})"
+           for k, v in got.items() if not abs(v - want[k]) <= tolerance(k, want[k])]
+    assert not bad, f"{method} {model.relative_to(ROOT)}: " + "; ".join(bad)
+
+
+def test_network_non_finite_output_is_an_error(shots, tiny_run, tmp_path):
+    """A network answers every image, so `detected` cannot tell a broken one: a model whose
+    output is NaN must stop predict.py with exit 2 and one line, with nothing on stdout,
+    rather than print `detected: false` records that look like misses."""
+    import torch
+    from export_onnx import export
+    from model import load_checkpoint
+    model, _ = load_checkpoint(tiny_run / "final.pt")
+    with torch.no_grad():
+        for prm in model.parameters():
+            prm.fill_(float("nan"))
+    export(model.eval(), tmp_path / "nan.onnx")
+    res = run(shots["npy"], "--model", tmp_path / "nan.onnx", "--threads", "1", ok=False)
+    assert res.returncode == 2 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1 and "non-finite" in res.stderr
 
 
 # --- channel order: methods that see hue -------------------------------------------------------
@@ -631,18 +688,36 @@ def test_unreadable_folder_simulated(tmp_path, monkeypatch, capsys):
     assert err.err.strip() == f"error: {d}: cannot list directory (Permission denied)"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads through chmod 000")
+def drop_dac_override():
+    """preexec_fn for a child of root: remove CAP_DAC_OVERRIDE (1) and CAP_DAC_READ_SEARCH (2)
+    from its capability bounding set (prctl PR_CAPBSET_DROP = 24), so that after exec it is
+    root without the right to read through permissions, and chmod 000 holds for it as for
+    anyone else. Root keeps CAP_SETPCAP in a container by default; without it, exit 97 and
+    the test fails saying so."""
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    for cap in (1, 2):
+        if libc.prctl(24, cap, 0, 0, 0) != 0:
+            os._exit(97)
+
+
 def test_unreadable_folder_real(tmp_path):
+    """A real chmod 000 folder, also when the tests run as root (CI): predict.py is then
+    started without the capabilities that let root read through it."""
     d = tmp_path / "locked"
     d.mkdir()
     _png(d / "a.png")
     d.chmod(0)
     try:
-        res = run(d, "--method", "cv-sat", ok=False)
+        res = subprocess.run([sys.executable, str(PREDICT), d, "--method", "cv-sat",
+                              "--no-progress"], capture_output=True, text=True, cwd=ROOT,
+                             timeout=120, preexec_fn=drop_dac_override if os.geteuid() == 0
+                             else None)
     finally:
         d.chmod(0o755)
-    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
-    assert "Permission denied" in res.stderr
+    assert res.returncode != 97, "could not drop CAP_DAC_OVERRIDE for the child (no CAP_SETPCAP)"
+    assert res.returncode == 2 and res.stdout == "", res.stderr
+    assert res.stderr.strip() == f"error: {d}: cannot list directory (Permission denied)"
 
 
 # --- writing: atomic, any exception, any file name ---------------------------------------------
