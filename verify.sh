@@ -10,15 +10,17 @@
 # the regenerated images are the ones the tracked numbers were measured on).
 #
 #   ./verify.sh              all tiers, regenerating data/ when missing
-#   ./verify.sh --no-data    tier 1 only; says how to run the rest
-# Exit status: 0 all checked claims hold, non-zero otherwise (pytest's 5, "no tests", too).
+#   ./verify.sh --no-data    tier 1 only; lists what it did NOT check (tiers 2-3 and each
+#                            skipped tier-1 test with its reason) and exits 3 ("partial")
+# Exit status: 0 all checked claims hold, 3 --no-data and tier 1 passed (partial: not a pass),
+# other non-zero when something failed (pytest's 5, "no tests", too).
 set -euo pipefail
 cd "$(dirname "$0")"
 no_data=0
 for a in "$@"; do
   case "$a" in
     --no-data) no_data=1 ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     *) echo "verify.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -42,14 +44,26 @@ if [ "$no_data" = 0 ]; then
   done
 fi
 echo "== tier 1: pytest (MUJOCO_GL=$MUJOCO_GL, threads=$VERIFY_THREADS)"
-python -m pytest -q -p no:cacheprovider
 if [ "$no_data" = 1 ]; then
-  echo "== tiers 2-3 SKIPPED (--no-data): run ./verify.sh, or generate data/ with"
+  # a partial check must not look like a pass: -rs lists every skipped test with its reason
+  # (mostly "needs data/..."), and the exit status is 3, not 0
+  log=$(mktemp)
+  python -m pytest -q -p no:cacheprovider -rs | tee "$log"
+  n_skip=$(awk '/^SKIPPED \[[0-9]+\]/ {gsub(/[][]/, "", $2); n += $2} END {print n + 0}' "$log")
+  rm -f "$log"
+  echo "=================================================================================="
+  echo "== verify.sh --no-data: PARTIAL CHECK, NOT A PASS (exit 3). NOT checked:"
+  echo "==   tier 2 (claims vs runs/, classical baselines re-run, out/*.json recomputed)"
+  echo "==   tier 3 (every tracked checkpoint re-scored through PyTorch and ONNX Runtime)"
+  echo "==   $n_skip tier-1 test(s) skipped, each named in pytest's SKIPPED lines above"
+  echo "== run ./verify.sh, or generate data/ first with"
   for r in $(python -c "import common; print(*common.REGIMES)"); do
-    echo "   python gen_dataset.py --regime $r"
+    echo "==   python gen_dataset.py --regime $r"
   done
-  exit 0
+  echo "=================================================================================="
+  exit 3
 fi
+python -m pytest -q -p no:cacheprovider
 echo "== tier 2: claims, classical baselines re-run on data/, analyses recomputed"
 python check_claims.py --tier 2
 echo "== tier 3: claims, tracked checkpoints re-scored through PyTorch and ONNX Runtime"
