@@ -19,6 +19,7 @@ Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the R
 import argparse
 import json
 import math
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -295,19 +296,21 @@ def main(argv=None):
     ap.add_argument("--commands", action="store_true", help="print the training commands")
     ap.add_argument("--partial", action="store_true", help="skip runs not trained yet")
     ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--out-dir", type=Path, default=OUT_DIR,
+                    help="folder of ablation.{json,md,png} (default out/; tests use a temporary one)")
     a = ap.parse_args(argv)
     if a.commands:
         for r in ROWS + FIELD_ROWS:
             print("\n".join(r.commands()))
         return
     rows, field_rows, speed = build(a.partial)
-    write_json_atomic(OUT_DIR / "ablation.json", {"rows": rows, "reading": reading(rows),
+    write_json_atomic(a.out_dir / "ablation.json", {"rows": rows, "reading": reading(rows),
                                                   "field_rows": field_rows,
                                                   "field_reading": field_reading(field_rows),
                                                   "train_speed": speed})
     tables = [table(rows)] + ([field_table(field_rows)] if field_rows else [])
-    write_text_atomic(OUT_DIR / "ablation.md", "\n\n".join(tables) + "\n")
-    plot(rows, OUT_DIR / "ablation.png")
+    write_text_atomic(a.out_dir / "ablation.md", "\n\n".join(tables) + "\n")
+    plot(rows, a.out_dir / "ablation.png")
     if a.readme:
         update_readme(readme_block(rows, speed, field_rows))
     print("\n\n".join(tables))

@@ -59,11 +59,12 @@ def main(argv=None):
     ap.add_argument("--calls", type=int, default=1000, help="timed calls per model")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--out", type=Path, default=OUT_DIR / "onnx_latency.json")
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     a = ap.parse_args(argv)
     if min(a.threads, a.calls, a.rounds) < 1:
         raise UserError("--threads, --calls and --rounds must be at least 1")
     runs = a.runs or default_runs()
-    images, _, _ = load_split("hard", "val")
+    images, _, _ = load_split("hard", "val", a.data)
     res = measure(runs, np.asarray(images[0]), a.threads, a.calls, a.rounds)
     rel = {str(Path(k).resolve().relative_to(ROOT)) if Path(k).resolve().is_relative_to(ROOT)
            else k: v for k, v in res.items()}

@@ -19,6 +19,7 @@ Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -59,11 +60,12 @@ def score(predict, images, labels):
     return pose_metrics(np.concatenate(preds), labels_to_pose(labels))
 
 
-def measure(threads=1, progress=True, n=N_PER_COLUMN):
+def measure(threads=1, progress=True, n=N_PER_COLUMN, data_dir=None, cols=None):
     import methods
     from tqdm import tqdm
-    cols = columns()
-    data = {c: tuple(a[:n] for a in load_split(c, "val")[:2]) for c in cols}  # memory-mapped
+    cols = cols or columns()
+    data = {c: tuple(a[:n] for a in load_split(c, "val", data_dir)[:2])  # memory-mapped
+            for c in cols}
     table = {}
     for label, name, path in rows():
         p = methods.predictor(name)
@@ -137,10 +139,20 @@ def main(argv=None):
     ap.add_argument("--from-json", action="store_true",
                     help="re-draw table and figure from out/robustness.json without scoring")
     ap.add_argument("--no-progress", action="store_true")
+    # for smoke tests: a small data root, a few columns, and an output folder outside out/
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--columns", nargs="+", default=None, help="a subset of the columns")
+    ap.add_argument("--out-dir", type=Path, default=OUT_DIR,
+                    help="folder of robustness.{json,md,png} (default out/)")
     a = ap.parse_args(argv)
-    path = OUT_DIR / "robustness.json"
+    out_dir = a.out_dir
+    path = out_dir / "robustness.json"
     if a.n < 1:
         raise UserError(f"--n must be at least 1, got {a.n}")
+    unknown = sorted(set(a.columns or ()) - set(columns()))
+    if unknown:
+        raise UserError(f"unknown column(s) {', '.join(unknown)} (choose from "
+                        f"{', '.join(columns())})")
     if a.from_json:
         if not path.exists():
             raise UserError(f"{path} not found: run `python robustness.py` first")
@@ -148,14 +160,14 @@ def main(argv=None):
         cols, table, n = rep["columns"], rep["rows"], rep["n_per_column"]
     else:
         from common import environment_info
-        cols, table, n = *measure(a.threads, not a.no_progress, a.n), a.n
+        cols, table, n = *measure(a.threads, not a.no_progress, a.n, a.data, a.columns), a.n
         write_json_atomic(path, {"columns": cols, "rows": table, "n_per_column": a.n,
                                  "env": environment_info(a.threads)})
-    write_text_atomic(OUT_DIR / "robustness.md", markdown(cols, table) + "\n")
-    heatmap(cols, table, OUT_DIR / "robustness.png")
+    write_text_atomic(out_dir / "robustness.md", markdown(cols, table) + "\n")
+    heatmap(cols, table, out_dir / "robustness.png")
     if a.readme:
         update_readme(readme_block(cols, table, n))
-    print(f"wrote {path}, out/robustness.md, out/robustness.png")
+    print(f"wrote {path}, {out_dir / 'robustness.md'}, {out_dir / 'robustness.png'}")
 
 
 if __name__ == "__main__":
