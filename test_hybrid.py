@@ -69,16 +69,34 @@ def test_refinement_beats_the_network_on_field_val():
     assert (e_hyb < 5).all()
 
 
-def test_predict_hybrid_cli(tmp_path):
+def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
+    """predict.py --method hybrid on 8 field val images, as a user calls it: the answers are
+    the v3 fit from the network's own start on every image (refined, not handed over to
+    v3's search, not the network's answer kept), and they are at the fit's level: median
+    under 0.25 mm (measured 0.16; runs/hybrid_field: 0.14 mm over val) and under 0.6x the
+    network's own (0.36 mm on these 8), where v1 is ~3.7 mm -- so neither fallback passes."""
+    from baseline_cv import detect_pose
+    from baseline_v3 import refine
     images, labels, _ = field_val()
-    npy = tmp_path / "two.npy"
-    np.save(npy, np.asarray(images[:2]))
+    imgs, true = np.asarray(images[:8]), labels_to_pose(labels[:8])
+    npy = tmp_path / "eight.npy"
+    np.save(npy, imgs)
     r = subprocess.run([sys.executable, "predict.py", str(npy), "--method", "hybrid",
                         "--regime", "field", "--no-progress"], cwd=ROOT, capture_output=True,
                        text=True)
     assert r.returncode == 0, r.stderr
     recs = [json.loads(line) for line in r.stdout.splitlines()]
-    assert len(recs) == 2 and all(x["detected"] for x in recs)
+    assert len(recs) == 8 and all(x["detected"] for x in recs)
     pred = np.array([[x["x_m"], x["y_m"], np.radians(x["yaw_deg"])] for x in recs])
-    xy, _ = pose_errors(pred, labels_to_pose(labels[:2]))
-    assert (xy < 5).all()
+    # the same pipeline by hand: network start, then baseline_v3.refine from it
+    h = Hybrid(default_model(), threads=1)
+    start = outputs_to_pose(ort_outputs(h.sess, imgs))
+    fits = [refine(im, s) for im, s in zip(imgs, start)]
+    assert not any(info.diverged for _, info in fits)          # every start was refined
+    np.testing.assert_allclose(pred[:, :2], [p[:2] for p, _ in fits], atol=1e-6)
+    xy, _ = pose_errors(pred, true)
+    net, _ = pose_errors(start, true)
+    v1, _ = pose_errors(np.array([detect_pose(im, "sat") for im in imgs], float), true)
+    assert np.median(xy) < 0.25 and np.median(xy) < 0.6 * np.median(net) \
+        and np.median(v1) > 2.0, \
+        (np.median(xy), np.median(net), np.median(v1))
