@@ -61,12 +61,49 @@ def test_main_end_to_end(tmp_path, capsys):
     out = tmp_path / "out"
     pr.main(["--runs", str(tmp_path / "runs"), "--data", str(tmp_path / "data"),
              "--out", str(out)])
-    for f in ("error_cdf.png", "worst_cases.png"):
-        assert (out / f).stat().st_size > 10_000
+    check_cdf_png(out / "error_cdf.png", n_curves=2)
+    check_worst_png(out / "worst_cases.png", n_rows=2)
     assert not list(out.glob("*.tmp*"))
     printed = capsys.readouterr()
     assert "error CDF: 2 hard run(s)" in printed.out
     assert "cv_v2_hard left out of the figures: preds_val.npy does not reproduce" in printed.err
+
+
+def colour_pixels(im, rgb):
+    return int((im == np.array(rgb, np.uint8)).all(-1).sum())
+
+
+def near_size(im, hw, rel=0.05):
+    """Pixel height and width within 5 % of figsize x dpi (savefig's bbox_inches="tight"
+    adds its padding and trims empty margins)."""
+    return all(abs(a - b) <= rel * b for a, b in zip(im.shape[:2], hw)) and im.shape[2] == 3
+
+
+def check_cdf_png(path, n_curves):
+    """The CDF figure decodes at about its figsize x dpi (15 x 7.2 in at 110 dpi; the tight
+    bounding box moves it by a few per cent), and shows one
+    curve per kept run: tab10 colour i for curve i has thousands of exact pixels (two
+    panels, lines ~3 pt wide), the next colour none (a left-out run drew no curve)."""
+    from PIL import Image
+    import matplotlib
+    im = np.asarray(Image.open(path).convert("RGB"))
+    assert near_size(im, (7.2 * 110, 15 * 110))
+    tab10 = [tuple(round(255 * c) for c in rgb) for rgb in matplotlib.colormaps["tab10"].colors]
+    for i in range(n_curves):
+        assert colour_pixels(im, tab10[i]) > 1000, f"curve {i} ({tab10[i]}) missing"
+    assert colour_pixels(im, tab10[n_curves]) == 0, "a curve too many"
+
+
+def check_worst_png(path, n_rows):
+    """The worst-cases figure: about its figsize x dpi in pixels, a magenta prediction mark
+    on the tiles, and red tile frames for the run with undetected images (cv_red here)."""
+    from PIL import Image
+    im = np.asarray(Image.open(path).convert("RGB"))
+    tile, dpi = 2.35, round(2.2 * 128 / 2.35)
+    want = (round((n_rows * (tile + 0.55) + 0.6) * dpi), round((pr.N_WORST * tile + 1.6) * dpi))
+    assert near_size(im, want)
+    assert colour_pixels(im, (255, 0, 255)) > 50 * n_rows      # predicted poses drawn
+    assert colour_pixels(im, (255, 0, 0)) > 100                # undetected tiles framed
 
 
 def test_missing_data_names_the_generator(tmp_path):
