@@ -5,7 +5,8 @@ What is checked, and against what:
   * easy/hard byte-identical to the pre-registry generator (hashes of its output, commit
     690f858, and the first val images of data/ when it is there);
   * determinism: field serial == 2 workers == the same run again; another seed differs;
-  * the side file records the draws, and a few hundred draws respect every range of the
+  * the side file records the draws (each image re-rendered from its row alone is
+    byte-identical), and a few hundred draws respect every range of the
     issue's spec (HSV read back with colorsys, not with the sampler's own conversion);
   * distractor clearance worked out independently of the sampler (dense boundary samples
     and local-frame inside tests), and on renders: no distractor pixel inside the cube's
@@ -151,21 +152,59 @@ def test_field_is_deterministic_and_worker_count_free(field_runs):
     assert not list(a.parent.glob(".field.*"))               # no temporary directory left
 
 
+def draw_from_side_file(p, i, labels, key):
+    """Image i's draw dict rebuilt from the side-file columns alone (the inverse of what
+    the generator wrote, written here, not regimes.params_columns), its pose from the
+    labels, its per-image key from the documented stream key [seed, id, split, i]."""
+    kinds, types = [str(k) for k in p["texture_kinds"]], [str(t) for t in p["distractor_types"]]
+    x, y, yaw = C.labels_to_pose(labels[i:i + 1])[0]
+    tex = None if p["texture_kind"][i] < 0 else {
+        "kind": kinds[p["texture_kind"][i]], "period_m": float(p["texture_period_m"][i]),
+        "contrast": float(p["texture_contrast"][i]),
+        "phase_m": tuple(float(v) for v in p["texture_phase_m"][i])}
+    dis = [{"type": types[p["distractor_type"][i, k]], "x": float(p["distractor_pose"][i, k, 0]),
+            "y": float(p["distractor_pose"][i, k, 1]), "yaw": float(p["distractor_pose"][i, k, 2]),
+            "size": tuple(float(v) for v in p["distractor_size"][i, k]),
+            "rgb": tuple(float(v) for v in p["distractor_rgb"][i, k])}
+           for k in range(p["n_distractors"][i])]
+    cam = {"gain": float(p["exposure_gain"][i]), "wb": tuple(float(v) for v in p["white_balance"][i]),
+           "blur_px": float(p["blur_px"][i]), "noise_gain": float(p["noise_gain"][i]),
+           "read_noise": float(p["read_noise"][i]), "jpeg_quality": int(p["jpeg_quality"][i])}
+    return {"x": float(x), "y": float(y), "yaw": float(yaw),
+            "cube_rgba": (*map(float, p["cube_rgb"][i]), 1.0),
+            "table_rgba": (*map(float, p["table_rgb"][i]), 1.0),
+            "light_pos": tuple(float(v) for v in p["light_pos"][i]),
+            "light_diffuse": float(p["light_diffuse"][i]), "key": key, "texture": tex,
+            "distractors": dis, "camera": cam}
+
+
 def test_field_side_file_records_the_draws(field_runs):
-    from gen_dataset import draw_split, labels_of
+    """The side file holds what each image was rendered with: image i re-rendered from its
+    params.npz row (and its label) alone is byte-identical to the stored image. A column
+    recorded wrong (another image's light, the table shade before the tint, a distractor's
+    size in the wrong order) re-renders a different image."""
+    from gen_dataset import Scene, render_draw
     reg = R.get("field")
-    for split, n in (("train", 10), ("val", 6)):
-        draws = draw_split(reg, 0, split, n)
-        expect = R.params_columns(draws)
-        got = np.load(field_runs["serial"] / f"{split}_params.npz")
-        for f in expect:
-            np.testing.assert_array_equal(got[f], expect[f], err_msg=f)
-        np.testing.assert_array_equal(np.load(field_runs["serial"] / f"{split}_labels.npy"),
-                                      labels_of(draws))
-        # per-image streams: image i drawn alone is image i of the split
-        alone = R.params_columns([R.draw_image(reg, 0, split, n - 1)])
-        for f, col in R.params_columns(draws[-1:]).items():
-            np.testing.assert_array_equal(alone[f], col, err_msg=f)
+    d = field_runs["serial"]
+    scene = Scene(render_fx=reg.render)
+    try:
+        for s, (split, n) in enumerate((("train", 10), ("val", 6))):
+            p = np.load(d / f"{split}_params.npz")
+            labels, images = np.load(d / f"{split}_labels.npy"), np.load(d / f"{split}_images.npy")
+            for i in range(n):
+                again = render_draw(scene, draw_from_side_file(p, i, labels, [0, reg.id, s, i]))
+                assert np.array_equal(again, images[i]), f"{split} image {i}"
+    finally:
+        scene.close()
+    # per-image streams: image i drawn alone is image i of the split
+    alone = R.params_columns([R.draw_image(reg, 0, "val", 5)])
+    for f, col in R.params_columns(draw_split_field(6)[-1:]).items():
+        np.testing.assert_array_equal(alone[f], col, err_msg=f)
+
+
+def draw_split_field(n):
+    from gen_dataset import draw_split
+    return draw_split(R.get("field"), 0, "val", n)
 
 
 # --- ranges of the spec, read from the side-file columns of 400 draws ---------------------------
