@@ -259,8 +259,8 @@ def analyses_check(data, out_dir=OUT_DIR):
 # for the root itself): the README's robustness and hold-out tables, recomputed in full
 # (robustness: the first 200 val images of each column, as the table states; hold-out: the
 # 2 000 seed-11 images per regime) two at a time, one thread each
-REPORTS = (("robustness.py", "robustness.json", None),
-           ("holdout.py", "holdout.json", "holdout11"))
+REPORTS = (("robustness.py", "robustness.json", None, "--out-dir"),
+           ("holdout.py", "holdout.json", "holdout11", "--out"))
 
 
 def reports_check(data, out_dir=OUT_DIR):
@@ -270,13 +270,14 @@ def reports_check(data, out_dir=OUT_DIR):
     failures = []
     with tempfile.TemporaryDirectory() as tmp:
         procs = []
-        for script, fname, sub in REPORTS:
+        for script, fname, sub, out_flag in REPORTS:
             tracked_path = Path(out_dir) / fname
             if not tracked_path.exists():
                 failures.append(f"{fname}: tracked report missing: run `python {script} --readme`")
                 continue
             root = Path(data) if data else DATA_DIR
-            cmd = [sys.executable, script, "--out", str(Path(tmp) / fname), "--no-progress",
+            out_arg = tmp if out_flag == "--out-dir" else str(Path(tmp) / fname)
+            cmd = [sys.executable, script, out_flag, out_arg, "--no-progress",
                    "--threads", "1", "--data", str(root / sub if sub else root)]
             env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
             procs.append((script, fname, tracked_path, cmd,

@@ -111,7 +111,7 @@ def test_a_report_scaled_by_1_3_fails_the_recomputation_check(fname):
 
 def test_reports_are_recomputed_by_the_scripts_that_wrote_them():
     # the tracked reports name the run root their script reads, so tier 2 can remake them
-    for script, fname, sub in cc.REPORTS:
+    for script, fname, sub, _flag in cc.REPORTS:
         assert (cc.ROOT / script).exists() and (cc.OUT_DIR / fname).exists()
     assert dict((r[1], r[2]) for r in cc.REPORTS)["holdout.json"] == \
         json.loads((cc.OUT_DIR / "holdout.json").read_text())["data"]
