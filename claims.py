@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
+from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic  # noqa: F401
 
 DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md")
 ESTIMATE_FACTOR = 1.5          # an estimate passes within this factor of its source
@@ -622,7 +622,9 @@ def evaluate(docs, T, claims=None, untracked=None):
                     covered[name].append((a, b))
                     want = (v if isinstance(v, str) else estimate_as(tok, v)
                             if c.kind == "estimate" else written_as(tok, v))
-                    if c.kind in ("timing", "estimate"):
+                    # only the numbers whose own source is a measured time move: a timing
+                    # claim may also quote accuracy or an earlier commit's figure
+                    if c.kind == "estimate" or src.timing:
                         fixes.append((name, a, b, want))
                     if not number_ok(c.kind, tok, v):
                         how = (f" (an estimate: within {ESTIMATE_FACTOR}x)"

@@ -1,7 +1,6 @@
 """Tests for report.py: the table's formatting and registry order on synthetic runs, the
 README marker replacement, that the README copy of the table still matches runs/ (without
-importing matplotlib), that every number in the README's prose is backed by tracked JSON,
-and that the README's steps are numbered in the order reproduce.sh runs them.
+importing matplotlib), and that the README's steps are numbered in the order reproduce.sh runs them.
 
     pytest -q test_report.py     # ~5 s
 """
@@ -13,7 +12,7 @@ import pytest
 
 import methods
 import report
-from common import OUT_DIR, RUNS_DIR, UserError
+from common import RUNS_DIR, UserError
 from conftest import ROOT, run_script
 
 ENV = {"python": "3.11.7", "machine": "x86_64, 2 cores, Linux", "cpu": "Test CPU 9000"}
@@ -181,59 +180,6 @@ def test_readme_table_matches_tracked_runs_without_matplotlib():
             "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
     r = run_script("-c", code, check=False)
     assert r.returncode == 0, r.stderr.strip().splitlines()[-1]
-
-
-def test_every_readme_prose_number_is_in_tracked_json():
-    problems = report.readme_number_problems(report.README.read_text(), RUNS_DIR, OUT_DIR)
-    assert problems == [], "\n".join(problems[:20])
-
-
-def check(text, literals=()):
-    """The number check on a synthetic README, against the tracked runs."""
-    return report.readme_number_problems(text, RUNS_DIR, OUT_DIR, literals=list(literals))
-
-
-def test_number_check_catches_a_mistyped_figure():
-    v = json.loads((RUNS_DIR / "cnn_softargmax_hard/onnx_report.json").read_text())
-    true = f"{v['tensor_max_abs_diff']:.1e}".replace("e-0", "e-")           # e.g. 8.0e-7
-    mant, exp = true.split("e")
-    wrong = f"{float(mant) + 0.1:.1f}e{exp}"
-    text = lambda s: f"Intro.\n\nSame weights (max |Δ| {s} over val).\n"  # noqa: E731
-    assert check(text(true)) == []
-    bad = check(text(wrong))
-    assert len(bad) == 1 and wrong in bad[0] and "line 3" in bad[0]
-
-
-def test_number_check_rounds_as_written_and_reads_only_prose():
-    m = json.loads((RUNS_DIR / "cv_v3_hard/metrics.json").read_text())
-    med = m["median_xy_mm"]                                  # 0.0288...: 0.029 and 0.03
-    ok = f"v3 reaches {med:.3f} mm, about {med:.2f} mm.\n"
-    assert check(ok) == []
-    off = f"v3 reaches {med + 0.0041:.4f} mm.\n"
-    assert len(check(off)) == 1
-    ignored = (f"{report.BEGIN}\n| 9.87654 |\n{report.END}\n"
-               "```bash\npython x.py --n 48123.5\n```\nrun `--seed 77.77`; see [fig](out/a123.45.png)\n"
-               "1. **Step** one\n| 12 | table step number |\n~45 min, 8 worst images\n")
-    assert check(ignored) == []
-    # a ratio must be a DERIVED figure, not any tracked value that happens to match
-    n_red = json.loads((RUNS_DIR / "cv_red_hard/metrics.json").read_text())["n_detected"]
-    assert check(f"finds {n_red} cubes\n") == []
-    assert len(check(f"about {n_red}× faster\n")) == 1
-
-
-def test_number_check_flags_a_stale_literal():
-    lit = [("the seed published 9.99 mm", "the seed's figure")]
-    assert check("the seed\npublished 9.99 mm.\n", literals=lit) == []
-    assert len(check("the seed published 9.99 mm.\n")) == 1       # without the literal
-    bad = check("nothing here\n", literals=lit)
-    assert len(bad) == 1 and "no longer in the README" in bad[0]
-
-
-def test_every_derived_figure_is_computable():
-    J = report.tracked_json(RUNS_DIR, OUT_DIR)
-    for name, f in report.DERIVED.items():
-        v = f(J)
-        assert all(x == x and abs(x) < 1e6 for x in (v if isinstance(v, list) else [v])), name
 
 
 def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():

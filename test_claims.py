@@ -1,0 +1,208 @@
+"""Tests for claims.py: the tracked docs pass; doctored headlines, a one-digit change of any
+claimed number, an unsourced number and a vanished UNTRACKED snippet each fail with a line
+naming what is wrong; --write rewrites exactly the timing numbers whose source moved; an
+estimate passes within 1.5x of its step time and fails at 2x. Every check runs on temporary
+copies of the docs (and, where a source changes, of runs/ or out/).
+
+    pytest -q test_claims.py     # ~30 s
+"""
+import json
+import re
+import shutil
+
+import pytest
+
+import claims
+from common import OUT_DIR, ROOT, RUNS_DIR
+
+
+def docs_copy(tmp_path, edit=None):
+    """The tracked docs copied into tmp_path/docs, README.md passed through edit(text)."""
+    d = tmp_path / "docs"
+    d.mkdir(exist_ok=True)
+    for name in claims.DOCS:
+        if (ROOT / name).exists():
+            shutil.copy(ROOT / name, d / name)
+    if edit is not None:
+        p = d / "README.md"
+        p.write_text(edit(p.read_text()))
+    return d
+
+
+def replace_once(text, old, new):
+    assert text.count(old) == 1, f"{old!r} occurs {text.count(old)} times"
+    return text.replace(old, new)
+
+
+def line_of(text, needle):
+    return text[:text.index(needle)].count("\n") + 1
+
+
+def test_tracked_docs_pass():
+    assert claims.check(ROOT, RUNS_DIR, OUT_DIR) == []
+
+
+# (context as the README has it, the doctored context, written token, expected token,
+# source named in the message). Seven of these passed the old pooled check.
+DOCTORED = [
+    ("**0.029 mm median / 0.126 mm p95**", "**0.031 mm median / 0.126 mm p95**", "0.031",
+     "0.029", "runs/cv_v3_hard/metrics.json median_xy_mm"),
+    ("**0.029 mm median / 0.126 mm p95**", "**0.029 mm median / 0.136 mm p95**", "0.136",
+     "0.126", "runs/cv_v3_hard/metrics.json p95_xy_mm"),
+    ("closes **96.5 %**", "closes **97.5 %**", "97.5", "96.5", "derived 'v2 gap closed % hard'"),
+    ("(0.35 ms through ONNX Runtime, against 7.5 ms", "(0.25 ms through ONNX Runtime, against 7.5 ms",
+     "0.25", "0.35", "runs/cnn_softargmax_hard/onnx_report.json latency.onnx_1t_ms"),
+    ("(0.35 ms through ONNX Runtime, against 7.5 ms", "(0.35 ms through ONNX Runtime, against 9.5 ms",
+     "9.5", "7.5", "runs/cv_v3_hard/metrics.json latency_ms"),
+    ("precision (0.14 / 0.75 mm", "precision (0.13 / 0.75 mm", "0.13", "0.14",
+     "runs/hybrid_field/metrics.json median_xy_mm"),
+    ("precision (0.14 / 0.75 mm", "precision (0.14 / 0.74 mm", "0.74", "0.75",
+     "runs/hybrid_field/metrics.json p95_xy_mm"),
+    ("handed over 20 of 2 000", "handed over 21 of 2 000", "21", "20",
+     "runs/hybrid_field/metrics.json n_searched"),
+    ("(97.5 % within 5 mm with four", "(99.5 % within 5 mm with four", "99.5", "97.5",
+     "out/robustness.json rows.CNN centre head (24 k), field-trained.cells.distract4.within_5mm"),
+    ("2.3 times the multiply-adds", "2.9 times the multiply-adds", "2.9", "2.3",
+     "derived 'map32/map16 MACs'"),
+    ("with 4.8× fewer parameters", "with 4.9× fewer parameters", "4.9", "4.8",
+     "derived 'flat/softargmax params'"),
+]
+
+
+@pytest.mark.parametrize("old, new, written, expected, source", DOCTORED,
+                         ids=[f"{d[2]}-for-{d[3]}" for d in DOCTORED])
+def test_doctored_headline_fails_naming_line_tokens_and_source(tmp_path, old, new, written,
+                                                                expected, source):
+    text = (ROOT / "README.md").read_text()
+    d = docs_copy(tmp_path, lambda t: replace_once(t, old, new))
+    problems = claims.check(d, RUNS_DIR, OUT_DIR)
+    want = f"README.md line {line_of(text, old)}: {written} should read {expected} ({source}"
+    assert any(p.startswith(want) for p in problems), "\n".join(problems)
+    print(next(p for p in problems if p.startswith(want)))
+
+
+def bump(token):
+    """token with its last written digit raised by one (carrying), format kept."""
+    m = re.fullmatch(r"([+\-−]?)([\d .]+?)(e[\-−]?\d+)?", token)
+    sign, core, exp = m.group(1), list(m.group(2)), m.group(3) or ""
+    i = len(core) - 1
+    while i >= 0:
+        if core[i].isdigit():
+            if core[i] != "9":
+                core[i] = str(int(core[i]) + 1)
+                break
+            core[i] = "0"
+        i -= 1
+    else:
+        core.insert(0, "1")
+    return sign + "".join(core) + exp
+
+
+def test_bump():
+    assert [bump(t) for t in ("0.029", "2 000", "−0.0003", "8.0e-7", "99", "3.12")] == \
+        ["0.030", "2 001", "−0.0004", "8.1e-7", "100", "3.13"]
+
+
+def test_every_claimed_number_is_checked():
+    """Changing any marked number of any claim by one unit in its last digit (an estimate:
+    doubling it) makes the check fail on that claim: no entry is decorative."""
+    docs = claims.read_docs(ROOT)
+    T = claims.Tracked(RUNS_DIR, OUT_DIR)
+    assert claims.evaluate(docs, T)[0] == []
+    missed = []
+    for c in claims.CLAIMS:
+        name, m = next((n, m) for n, text in docs.items() for m in c.pattern.finditer(text))
+        for i in range(len(c.sources)):
+            tok, a, b = m.group(i + 1), m.start(i + 1), m.end(i + 1)
+            new = str(2 * int(float(tok)) or 1) if c.kind == "estimate" else bump(tok)
+            doctored = dict(docs, **{name: docs[name][:a] + new + docs[name][b:]})
+            problems = claims.evaluate(doctored, T)[0]
+            if not any(f"[claim {c.id}]" in p or f"claim {c.id} " in p for p in problems):
+                missed.append(f"{c.id} #{i}: {tok} -> {new}")
+    assert missed == []
+
+
+def test_unsourced_number_fails(tmp_path):
+    d = docs_copy(tmp_path, lambda t: replace_once(
+        t, "## What the numbers say\n", "## What the numbers say\n\nA new figure: 0.123 mm.\n"))
+    problems = claims.check(d, RUNS_DIR, OUT_DIR)
+    assert len(problems) == 1 and "0.123 has no source" in problems[0], problems
+
+
+def test_vanished_untracked_snippet_fails(tmp_path):
+    d = docs_copy(tmp_path, lambda t: replace_once(t, " (the review counted\n   81)", ""))
+    problems = claims.check(d, RUNS_DIR, OUT_DIR)
+    assert len(problems) == 1 and "UNTRACKED entry no longer in the docs" in problems[0], problems
+
+
+def test_phrases_are_found_in_whichever_doc_holds_them(tmp_path):
+    # the Corrections section moved out of the README into CORRECTIONS.md needs no table edit
+    d = docs_copy(tmp_path)
+    text = (d / "README.md").read_text()
+    head, corr = text.split("## Corrections", 1)
+    (d / "README.md").write_text(head)
+    (d / "CORRECTIONS.md").write_text("# Corrections" + corr)
+    assert claims.check(d, RUNS_DIR, OUT_DIR) == []
+
+
+def linked_copy(src, dst):
+    """dst mirrors src with a symlink per file, so single files can be replaced cheaply."""
+    for p in src.rglob("*"):
+        q = dst / p.relative_to(src)
+        if p.is_dir():
+            q.mkdir(parents=True, exist_ok=True)
+        else:
+            q.parent.mkdir(parents=True, exist_ok=True)
+            q.symlink_to(p)
+
+
+def replace_json(path, edit):
+    obj = json.loads(path.read_text())
+    edit(obj)
+    path.unlink()
+    path.write_text(json.dumps(obj))
+
+
+def test_write_rewrites_only_the_moved_timing_numbers(tmp_path):
+    runs = tmp_path / "runs"
+    linked_copy(RUNS_DIR, runs)
+
+    def edit(m):
+        m["latency_ms"] = 9.1234          # a timing: re-measured
+        m["median_xy_mm"] = 0.0333        # not a timing: --write must leave it to the check
+    replace_json(runs / "cv_v3_hard/metrics.json", edit)
+    d = docs_copy(tmp_path)
+    before = (d / "README.md").read_text()
+    changed = claims.write(d, runs, OUT_DIR)
+    after = (d / "README.md").read_text()
+    # the claims that quote cv_v3_hard's latency now, and nothing else
+    quoting = [c for c in claims.CLAIMS
+               if any(s.spec == "cv_v3_hard:latency_ms" for s in c.sources)]
+    assert {c.id for c in quoting} == {"say5-latency", "corr9"}
+    assert changed == [("README.md", "7.5", "9.1")] * 2
+    assert after == before.replace("against 7.5 ms", "against 9.1 ms").replace(
+        "to 7.5 ms on one thread", "to 9.1 ms on one thread")
+    problems = claims.check(d, runs, OUT_DIR)
+    assert problems and all("should read 0.033" in p for p in problems), problems
+
+
+@pytest.mark.parametrize("factor, ok", [(2.0, False), (1 / 2.0, False), (1.3, True),
+                                        (1 / 1.3, True)])
+def test_estimate_tolerance(tmp_path, factor, ok):
+    out = tmp_path / "out"
+    linked_copy(OUT_DIR, out)
+    replace_json(out / "step_times.json",
+                 lambda s: s.update(verify_s=s["verify_s"] * factor))
+    problems = claims.check(ROOT, RUNS_DIR, out)
+    if ok:
+        assert problems == []
+    else:
+        assert len(problems) == 1 and "[claim quick-start-verify]" in problems[0], problems
+        assert "an estimate: within 1.5x" in problems[0]
+
+
+def test_bad_source_is_a_one_line_error():
+    with pytest.raises(claims.UserError, match="unknown derived"):
+        claims.Claim("x", "a {1} b", "=no such figure")
+    with pytest.raises(claims.UserError, match="marks 1 numbers but names 2"):
+        claims.Claim("x", "a {1} b", "K:img px", "K:img px")
