@@ -877,7 +877,7 @@ CLAIMS = [
       "K:pixel centre offset"),
     C("projection-axis", "the optical axis is at **{63.5}, not {64}**", "K:principal point px",
       "K:img half px"),
-    C("projection-worth", "this half pixel was worth {1.9} mm", HP.format("hard", "seed-style W/2 = 64")),
+    C("projection-worth", "this half pixel was worth {1.9} mm", "K:half-pixel shift mm"),
     C("yaw-fold", "θ and θ + {90}° are the same target", "K:yaw period deg"),
     C("yaw-fold-range", "folded into [0°, {90}°)", "K:yaw period deg"),
     # the steps, in order
@@ -889,7 +889,8 @@ CLAIMS = [
     C("step-v1", "area floor {30} px²", "K:min area px2"),
     C("step-v1-time", "moments centroid and the blob's yaw | ~{5} s", "step:cv_sat hard",
       kind="estimate"),
-    C("step-v2", "(k = {0.951} on hard) | ~{10} s", "cv_v2_hard:k", "step:cv_v2 hard"),
+    C("step-v2", "(k = {0.951} on hard)", "cv_v2_hard:k"),
+    C("step-v2-time", "on hard) | ~{10} s", "step:cv_v2 hard", kind="estimate"),
     C("step-v3-time", "nothing fitted on data | ~{20} s", "step:cv_v3 hard", kind="estimate"),
     C("step-train", "| {40} epochs, AdamW {2e-3} cosine, SmoothL1, batch {64}", f"{SEED}:epochs",
       f"{SEED}:lr", f"{SEED}:batch"),
