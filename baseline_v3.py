@@ -1,89 +1,21 @@
-"""Step 4b: the classical method that knows the geometry -- zero learned parameters.
+"""Step 5: the classical method that knows the geometry -- zero learned parameters.
 
-v1 measures the silhouette and reads it as if it were the cube's footprint; v2 rescales
-that reading with one scalar fitted on train. v3 instead predicts the whole image of the
-cube from the pose and the constants in common.py, and moves the pose until the
-prediction matches the picture. Nothing is fitted on any dataset; every image is fitted on
-its own (its pose, the width of its blur, its shadow, a handful of colour coefficients).
-The solver settings below were chosen on train images only (hard and field train, and
-corruptions applied to them), never on val.
-
-The forward model, in pixel-index coordinates (common.project_points):
-  * the top face (z = 2h) projects to a square, larger than the bottom face (z = 0) and
-    shifted outward from the optical axis. The cube is convex, so its silhouette S is the
-    convex hull of the 8 projected corners; S minus the top face T is the side walls that
-    face the optical axis (at most two), which the camera sees because it is above the
-    table centre, not above the cube. Two walls are told apart by their shared vertical
-    edge, whose image lies on a ray from the principal point;
-  * each pixel integrates coverage over its square (the renderer approximates that with
-    4 samples), so an edge at signed distance d from a pixel centre covers G(-d), the CDF
-    of the pixel square projected on the edge normal -- the partial-area edge model
-    (Trujillo-Pino et al., "Accurate subpixel edge location based on partial area effect",
-    Image Vision Comput. 31, 2013);
-  * a camera blurs that further: the edge profile is the pixel square convolved with a
-    Gaussian point-spread function, G_sigma = box * N(0, sigma^2) (the edge spread function
-    of ISO 12233's slanted-edge method). sigma is a parameter of each image's fit, estimated
-    as tau = sigma^2 >= 0: the heat equation dG/dtau = G''/2 (Koenderink, "The structure of
-    images", Biol. Cybern. 50, 1984) gives its derivative in closed form and keeps it finite
-    at tau = 0, where the profile is exactly the unblurred one (a sharp render is fitted
-    with the same model as before: its sigma comes out at ~0.1 px);
-  * the cube's shadow, when one shows (shadow_search decides): the bottom square swept by
-    an offset d (two more parameters), with its own colour; the cube hides the shadow
-    behind it;
-  * image = table colour (1 - cov_S)(1 - cov_Sh) + shadow colour (1 - cov_S) cov_Sh + top
-    colour cov_T + wall colours (cov_S - cov_T): the table and the top face get a linear
-    colour gradient (the spot light is not uniform), each wall one colour. Colours enter
-    linearly and are re-solved at every step, so only (x, y, yaw, tau [, d]) is iterated:
-    Gauss-Newton on the residual of the pixels within a band of an edge (no other pixel
-    depends on the pose). These are variable-projection steps (Golub & Pereyra, SIAM J.
-    Numer. Anal. 10, 1973; Kaufman's approximation, BIT 15, 1975): the pose Jacobian is
-    projected off what a colour change could explain. On an image drawn from the model
-    itself the error falls to machine precision, blur width included.
-Pixels whose square (widened by the blur) contains a projected corner are left out: two
-edges meet there and the one-edge coverage formula does not hold.
-
-The residual is taken in JPEG's YCbCr and split into luma and chroma, each weighted by its
-own robust noise variance: a shadow is mostly a luma change, and JPEG quantises chroma
-coarser than luma. The loss is robust: iteratively reweighted least squares (Holland &
-Welsch, Commun. Stat. 6, 1977) with the Cauchy weight w = 1 / (1 + q / c^2), c = 2.385 (95 %
-efficiency under Gaussian noise), q a pixel's squared residual over its expected scale
-(the group's robust noise sigma, plus EDGE_ERR of the edge's colour step where an edge
-crosses it: the renderer's 4 samples quantise coverage there). A pixel the model cannot
-explain -- a shadow-map staircase, a tile edge of a textured table, a JPEG block, another
-object touching the silhouette -- gets a weight near zero instead of pulling the edge.
-
-Detection: v1's `sat` mask gives up to MAX_CANDIDATES blobs (and the pieces a wider opening
-cuts them into, for a cube joined to a neighbour); when none of them turns out to be the
-cube, a chroma-from-the-table mask gives more (a pale cube clipped on a white table is
-not saturated). Each candidate's start is v1's reading (contour centroid, minAreaRect
-angle) after two fixed-point steps that invert the model silhouette's area centroid, plus,
-for a blob too big or the wrong shape, a start on its thickest part. Candidates are fitted
-best-first, and the cube is the one whose fitted silhouette's outline the blob follows
-(outline_miss: the cube's projected size and shape are known from the camera model, so a
-disc, a mat or a sphere leaves corners or sides unmatched) -- hypothesise and verify, not
-the largest blob. An image with no blob above the floor in either mask is no detection.
-
-The fit itself: the model is exactly periodic in yaw with period 90 degrees (the corner set
-maps onto itself), so a yaw near any of the four equivalent answers converges to it, and
-the answer is folded at the end. The first steps use a 3-px "pixel", whose wider profile
-reaches edges misplaced by ~2 px, re-choosing the fitted pixels while the pose still
-travels; then a blur search and a shadow search; then exact 1-px steps with the blur (and
-the shadow) estimated too, until a step moves no corner more than TOL_PX and the blur width
-by less than TOL_SIGMA_PX. `refine(image, start_pose)` runs the same fit from a pose given
-by someone else (the hybrid method's network), with a converged / diverged verdict.
-
-What is left on clean renders is the renderer, not the model: the same poses rendered at
-4x and box-filtered down (64 samples per pixel instead of 4) fit ~8x better (0.004 mm,
-0.006 deg median; `python v3_residuals.py`). With 4 samples an edge's coverage comes in
-quarters, and only the spread of sub-pixel phases along an edge averages that out; edges of
-small-integer slope (yaw near 0, 18.4, 26.6, 33.7, 45 deg mod 90: slopes 0, 1/3, 1/2, 2/3,
-1) see few phases and make the tail.
+v3 predicts the whole image of the cube from the pose and the constants in common.py (an
+exact anti-aliased silhouette, the camera blur, the shadow, linear colours) and moves the
+pose until the prediction matches the picture: a robust Gauss-Newton fit of each image on
+its own, from v1's mask and start; the blob chosen is the one the fitted model explains.
+refine() runs the same fit from another method's start (the hybrid's entry point). The
+method, its phases, what each setting was chosen on (train images, except EDGE_ERR, moved
+for an easy val p95, and refine's shape check, added for seed-7 hold-out misses) and what
+limits it: docs/v3.md.
 
 Reads  data/<regime>/val_*.npy
 Writes runs/cv_v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0
        runs/cv_v3_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_v3.py --regime hard      # ~1 min (2 000 val images)
+    python baseline_v3.py --regime hard      # ~20 s here (2 000 val images, ~9 ms each)
+
+Expected on hard val: 100 % detected, median xy 0.029 mm, p95 0.13 mm.
 """
 import argparse
 import functools
@@ -136,7 +68,9 @@ EDGE_ERR = 0.5                # an edge pixel's error scale, in units of the edg
                               # step: 4 samples quantise its coverage to quarters, to halves
                               # when two share a row (an axis-aligned edge), so errors reach
                               # 1/4 of the step; at a scale of 1/2 such a pixel keeps a weight
-                              # >= 0.96 (0.25 cost easy train's p95 0.158 -> 0.194 mm)
+                              # >= 0.96. Chosen on easy VAL, not train: moved from 1/4 because
+                              # that put easy val p95 at 0.138 mm (0.129 at 1/2; commit
+                              # 1867a0c); on easy train 1/4 gave p95 0.194 mm, 1/2 0.158
 EDGE_SIGMA0 = (4.0 * math.pi ** 1.5) ** (-1.0 / 3.0)   # 0.356 px: see edge_var
 CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c)
 # JPEG's RGB -> YCbCr (JFIF, ITU-R BT.601 full range; offsets dropped, the colour model has
@@ -167,6 +101,8 @@ OUTLINE_PX = 2.0              # shape check: a model outline point this far from
 ACCEPT_MISS = 0.15            # outline is a miss; this few misses: the cube, stop looking
 MISS_TIE = 0.05               # fitted candidates this close in misses: the lower residual
 MIN_IOU = 0.75                # refine: the fitted silhouette must overlap the mask this well
+                              # (refine's shape check on top of it was added for the seed-7
+                              # hold-out's misses, 2 -> 1 of 2 000: commit 7b9e810)
 
 
 class Camera:
@@ -836,97 +772,183 @@ class Fit:
         return float(max(self.sigma_px) if np.ndim(self.sigma_px) else self.sigma_px)
 
 
+@dataclass
+class FitState:
+    """What fit_model's phases hand on: the estimate (pose, blur variance tau, shadow), the
+    model's edges at that pose, the fitted pixels (window, band indices, the blur width they
+    were chosen for, the last step's IRLS weights on them, or None after re-choosing), and
+    the record (the last Step, the last good step's lines, pixels, residual and weights,
+    the step count, how it ended)."""
+    pose: np.ndarray
+    tau: float
+    lines: Lines
+    win: Window = None
+    sel: np.ndarray = None
+    sig_sel: float = 0.0
+    shadow: Shadow = None
+    w_prev: np.ndarray = None
+    st: Step = None
+    last: tuple = None
+    steps: int = 0
+    converged: bool = False
+    failed: bool = False
+
+
+def choose_pixels(rgb, s, sigma):
+    """Choose the fitted pixels again around the model at s.lines, for blur width sigma."""
+    s.win = make_window(rgb, s.lines, sigma)
+    s.sel = s.win.band(s.lines, sigma)
+    s.sig_sel = sigma
+    s.w_prev = None
+
+
+def take_step(s, pix_size, fit_tau, robust, shadow):
+    """One Gauss-Newton step (gauss_newton_step) on the current pixels, recorded in s.
+    False, with s.failed set, when it cannot be taken: too few band pixels, a singular
+    system, or a non-finite step (s.st is then that step: the result reports its scale)."""
+    if len(s.sel) < MIN_BAND:
+        s.failed = True
+        return False
+    try:
+        s.st = gauss_newton_step(s.win, s.sel, s.lines, pix_size, s.tau, fit_tau, robust,
+                                 shadow, s.w_prev)
+    except np.linalg.LinAlgError:
+        s.failed = True
+        return False
+    if not np.isfinite(s.st.delta).all():
+        s.failed = True
+        return False
+    s.steps += 1
+    s.last = s.lines, s.win.pix_t[:, s.sel], s.st.r, s.st.w
+    s.w_prev = s.st.w
+    return True
+
+
+def limit_pose_step(delta, cam, pix_size):
+    """The step limiter for the pose: a step that moves a corner further than the profile
+    is wide (pix_size) leaves the region where the model is linear, so the whole step
+    (tau's part too) is scaled down to that. Returns (the step, the corner move in px
+    before scaling)."""
+    arm = CUBE_HALF * math.sqrt(2.0) * cam.s_top                   # corner radius (px)
+    move = max(abs(delta[0]) * cam.s_top, abs(delta[1]) * cam.s_top, abs(delta[2]) * arm)
+    if move > pix_size:
+        delta = delta * (pix_size / move)
+    return delta, move
+
+
+def limit_blur_step(tau, d_tau):
+    """The step limiter for the blur: tau moves by at most TAU_STEP and stays in
+    [0, SIGMA_MAX_PX^2]. Returns (the new tau, the change of the blur width in px)."""
+    new = min(max(tau + float(np.clip(d_tau, -TAU_STEP, TAU_STEP)), 0.0), SIGMA_MAX_PX ** 2)
+    return new, abs(math.sqrt(new) - math.sqrt(tau))
+
+
+def limit_shadow_step(d, dd):
+    """The step limiter for the shadow offset (m): a change of at most SHADOW_STEP (of the
+    unscaled step: the shadow has its own limit), an offset of at most SHADOW_MAX."""
+    n_dd = float(np.hypot(*dd))
+    if n_dd > SHADOW_STEP:
+        dd = dd * (SHADOW_STEP / n_dd)
+    d = d + dd
+    n_d = float(np.hypot(*d))
+    if n_d > SHADOW_MAX:
+        d = d * (SHADOW_MAX / n_d)
+    return d
+
+
+def move_model(rgb, cam, s, move, shadow_d=None):
+    """The model at the stepped pose (and shadow offset); the pixels are chosen again when
+    it is still travelling (the mask, hence the start, was off) or the blur estimate has
+    changed the band."""
+    s.lines = Lines(cam, s.pose)
+    if s.shadow is not None:
+        s.shadow = Shadow(cam, s.pose, shadow_d)
+    sig = math.sqrt(s.tau)
+    if move > SETTLED_PX or abs(sig - s.sig_sel) > 0.25:
+        choose_pixels(rgb, s, sig)
+
+
+def coarse_steps(rgb, cam, s, robust):
+    """Up to MAX_COARSE steps with a COARSE_PX pixel, whose wider profile reaches edges
+    misplaced by ~2 px, at a fixed blur and without a shadow, until a step moves no corner
+    more than SETTLED_PX. False when a step could not be taken."""
+    for _ in range(MAX_COARSE):
+        if not take_step(s, COARSE_PX, False, robust, None):
+            return False
+        step, move = limit_pose_step(s.st.delta, cam, COARSE_PX)
+        s.pose = s.pose + step[:3]
+        move_model(rgb, cam, s, move)
+        if move <= SETTLED_PX:
+            break
+    return True
+
+
+def search_blur_and_shadow(rgb, cam, s, shadows):
+    """The exact steps' start for the blur (blur_search) and, when `shadows`, whether to
+    model the shadow and from which offset (shadow_search), on pixels chosen for that blur."""
+    s.tau = blur_search(rgb, s.lines)
+    choose_pixels(rgb, s, math.sqrt(s.tau))
+    if shadows and len(s.sel) >= MIN_BAND:
+        s.shadow = shadow_search(s.win, s.sel, cam, s.lines, s.pose, s.tau)
+
+
+def fine_step(rgb, cam, s, fit_blur, robust, tol_px):
+    """One exact 1-px step on the pose [, tau] [, the shadow offset]. True when the fit
+    stops: the step could not be taken, or it converged (it moved no corner more than
+    tol_px and the blur width by less than TOL_SIGMA_PX; the model is then left where that
+    step started, the pose moved)."""
+    if not take_step(s, 1.0, fit_blur, robust, s.shadow):
+        return True
+    step, move = limit_pose_step(s.st.delta, cam, 1.0)
+    s.pose = s.pose + step[:3]
+    d_sigma = 0.0
+    if fit_blur:
+        s.tau, d_sigma = limit_blur_step(s.tau, step[3])
+    if move < tol_px and d_sigma < TOL_SIGMA_PX:
+        s.converged = True
+        return True
+    d = None if s.shadow is None else limit_shadow_step(s.shadow.d, s.st.delta[-2:])
+    move_model(rgb, cam, s, move, d)
+    return False
+
+
+def fine_steps(rgb, cam, s, fit_blur, robust, max_fine, tol_px):
+    """Up to max_fine exact steps (fine_step) until the fit stops."""
+    n_fine = 0
+    while n_fine < max_fine:
+        if fine_step(rgb, cam, s, fit_blur, robust, tol_px):
+            return
+        n_fine += 1
+
+
+def fit_result(s):
+    """The Fit from the final state: the last Step's noise scale, colour contrast (at the
+    window centre, where the gradient columns are (1, 0, 0)) and inliers."""
+    st = s.st
+    if st is None:
+        return Fit(s.pose, math.sqrt(s.tau), False, True, 0, float("nan"), 0.0, 0.0, 0)
+    contrast = float(np.linalg.norm(st.C[3] - st.C[0]))
+    lines, pix, _, w = s.last
+    return Fit(s.pose, math.sqrt(s.tau), s.converged, s.failed, s.steps, st.scale, contrast,
+               float(np.mean(st.w > 0.5)), len(st.r), (lines, pix, st.r @ YCC_INV.T, w),
+               s.shadow)
+
+
 def fit_model(rgb, cam, start, tau=None, fit_blur=True, robust=True, max_fine=MAX_FINE,
               tol_px=TOL_PX, shadows=True):
     """Fit (x, y, yaw) -- and the blur variance tau (px^2) when fit_blur -- to one image from
-    the pose `start`: coarse steps, a blur search (unless tau gives the start), exact steps
-    (see the module docstring). Without fit_blur the blur stays at tau (default 0, the
-    unblurred model). Returns a Fit."""
+    the pose `start`: coarse steps, a blur and a shadow search (unless tau gives the
+    start), exact steps (docs/v3.md, "The fit"). Without fit_blur the blur stays at tau
+    (default 0, the unblurred model). Returns a Fit."""
     pose = np.array(start, np.float64)
     search = fit_blur and tau is None
-    tau = 0.0 if tau is None else float(tau)
-    arm = CUBE_HALF * math.sqrt(2.0) * cam.s_top                   # corner radius (px)
-    lines = Lines(cam, pose)
-    sig_sel = math.sqrt(tau)
-    win = make_window(rgb, lines, sig_sel)
-    sel = win.band(lines, sig_sel)
-    last = st = shadow = w_prev = None
-    converged = failed = False
-    n_coarse = n_fine = steps = 0
-    while n_fine < max_fine:
-        coarse = n_coarse < MAX_COARSE
-        if not coarse and search:
-            tau = blur_search(rgb, lines)
-            search = False
-            sig_sel = math.sqrt(tau)
-            win = make_window(rgb, lines, sig_sel)
-            sel = win.band(lines, sig_sel)
-            w_prev = None
-            if shadows and len(sel) >= MIN_BAND:
-                shadow = shadow_search(win, sel, cam, lines, pose, tau)
-        pix_size = COARSE_PX if coarse else 1.0
-        est_tau = fit_blur and not coarse
-        if len(sel) < MIN_BAND:
-            failed = True
-            break
-        try:
-            st = gauss_newton_step(win, sel, lines, pix_size, tau, est_tau, robust,
-                                   None if coarse else shadow, w_prev)
-        except np.linalg.LinAlgError:
-            failed = True
-            break
-        step = st.delta
-        if not np.isfinite(step).all():
-            failed = True
-            break
-        steps += 1
-        last = lines, win.pix_t[:, sel], st.r, st.w
-        w_prev = st.w
-        # a step longer than the profile leaves the region where the model is linear
-        move = max(abs(step[0]) * cam.s_top, abs(step[1]) * cam.s_top, abs(step[2]) * arm)
-        if move > pix_size:
-            step = step * (pix_size / move)
-        pose = pose + step[:3]
-        d_sigma = 0.0
-        if est_tau:
-            new = min(max(tau + float(np.clip(step[3], -TAU_STEP, TAU_STEP)), 0.0),
-                      SIGMA_MAX_PX ** 2)
-            d_sigma = abs(math.sqrt(new) - math.sqrt(tau))
-            tau = new
-        if shadow is not None and not coarse:
-            dd = st.delta[-2:]                      # unscaled: the shadow has its own limit
-            n_dd = float(np.hypot(*dd))
-            if n_dd > SHADOW_STEP:
-                dd = dd * (SHADOW_STEP / n_dd)
-            d = shadow.d + dd
-            n_d = float(np.hypot(*d))
-            if n_d > SHADOW_MAX:
-                d = d * (SHADOW_MAX / n_d)
-        if coarse:
-            n_coarse = n_coarse + 1 if move > SETTLED_PX else MAX_COARSE
-        else:
-            n_fine += 1
-            if move < tol_px and d_sigma < TOL_SIGMA_PX:
-                converged = True
-                break
-        lines = Lines(cam, pose)
-        if shadow is not None:
-            shadow = Shadow(cam, pose, d if not coarse else shadow.d)
-        sig = math.sqrt(tau)
-        if move > SETTLED_PX or abs(sig - sig_sel) > 0.25:
-            # still travelling (the mask, hence the start, was off) or the blur estimate
-            # has changed the band: choose the pixels again around the moved model
-            win = make_window(rgb, lines, sig)
-            sel = win.band(lines, sig)
-            sig_sel = sig
-            w_prev = None
-    if st is None:
-        return Fit(pose, math.sqrt(tau), False, True, 0, float("nan"), 0.0, 0.0, 0)
-    contrast = float(np.linalg.norm(st.C[3] - st.C[0]))   # centre: gradient columns (1, 0, 0)
-    return Fit(pose, math.sqrt(tau), converged, failed, steps, st.scale, contrast,
-               float(np.mean(st.w > 0.5)), len(st.r), (last[0], last[1], st.r @ YCC_INV.T,
-                                                      last[3]), shadow)
-
+    s = FitState(pose, 0.0 if tau is None else float(tau), Lines(cam, pose))
+    choose_pixels(rgb, s, math.sqrt(s.tau))
+    if max_fine > 0 and coarse_steps(rgb, cam, s, robust):
+        if search:
+            search_blur_and_shadow(rgb, cam, s, shadows)
+        fine_steps(rgb, cam, s, fit_blur, robust, max_fine, tol_px)
+    return fit_result(s)
 
 def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **kw):
     """Refine (x, y, yaw) on one image from a blob (or from `init`). Returns the pose (yaw
@@ -1071,6 +1093,65 @@ class Candidate:
     miss: float = 1.0
 
 
+def shape_check(cam, fit, contours, shape):
+    """The verify-after-fit step detection and refine share: detection's shape check of a
+    fitted pose against the blobs it may be (outline_miss with the fit's blur slack, the
+    fewest misses over `contours`; 1 when there are none), and the verdict: the fit ran
+    and misses less than ACCEPT_MISS of the outline. Returns (miss, passed)."""
+    miss = 1.0
+    for c in contours:
+        miss = min(miss, outline_miss(cam, fit.pose, c, shape, fit.outline_slack))
+    return miss, not fit.failed and miss < ACCEPT_MISS
+
+
+def candidates_of(cam, rgb, contour):
+    """A blob's candidates, each with the shape check at its start: v1's debiased reading
+    (init_pose), and also a start on the blob's body (body_start) when that reading already
+    misses the outline or the blob has more area than the cube's silhouette there (perhaps
+    joined to a neighbour). A blob far smaller than the silhouette (a sphere, a fragment)
+    gets a miss above 1 instead of a shape check: it is tried last."""
+    p0 = init_pose(cam, contour)
+    pts, _ = corners_px(cam, *p0)
+    ratio = cv2.contourArea(contour) / cv2.contourArea(pts[hull_order(pts)].astype(np.float32))
+    if ratio < SMALL_AREA:
+        return [Candidate(contour, p0, 1.0 + SMALL_AREA - ratio)]
+    out = [Candidate(contour, p0, outline_miss(cam, p0, contour, rgb.shape))]
+    if out[0].miss0 > ACCEPT_MISS or ratio > MERGED_AREA:
+        p1 = body_start(cam, rgb, contour)
+        out.append(Candidate(contour, p1, outline_miss(cam, p1, contour, rgb.shape)))
+    return out
+
+
+def propose_candidates(cam, rgb, contours):
+    """Every blob's candidates (candidates_of), in blob order."""
+    return [cd for c in contours for cd in candidates_of(cam, rgb, c)]
+
+
+def fit_best_first(cam, rgb, cands, robust, fit_blur):
+    """Fit the candidates in order of their start's shape check, at most MAX_FITS of them,
+    until one passes the shape check after fitting (shape_check). Sets each fitted
+    Candidate's fit and miss; returns (their indices in fitting order, whether one passed)."""
+    fitted = []
+    for i in sorted(range(len(cands)), key=lambda i: cands[i].miss0)[:MAX_FITS]:
+        cd = cands[i]
+        cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
+        cd.miss, passed = shape_check(cam, cd.fit, [cd.contour], rgb.shape)
+        fitted.append(i)
+        if passed:
+            return fitted, True
+    return fitted, False
+
+
+def choose_candidate(cands, fitted):
+    """The winner among the fitted candidates (indices): the fewest outline misses, ties
+    within MISS_TIE going to the lower residual; None when none was fitted."""
+    if not fitted:
+        return None
+    best = min(cands[i].miss for i in fitted)
+    tied = [i for i in fitted if cands[i].miss <= best + MISS_TIE]
+    return min(tied, key=lambda i: cands[i].fit.residual)
+
+
 def detect_full(rgb, robust=True, fit_blur=True):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
@@ -1080,43 +1161,13 @@ def detect_full(rgb, robust=True, fit_blur=True):
     of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
     cam = camera(rgb.shape[0])
-    cands, fitted = [], []
-
-    def add_and_fit(contours):
-        first = len(cands)
-        for c in contours:
-            p0 = init_pose(cam, c)
-            pts, _ = corners_px(cam, *p0)
-            ratio = cv2.contourArea(c) / cv2.contourArea(pts[hull_order(pts)].astype(np.float32))
-            if ratio < SMALL_AREA:
-                # far smaller than the cube's silhouette there (a sphere, a fragment): last
-                cands.append(Candidate(c, p0, 1.0 + SMALL_AREA - ratio))
-                continue
-            cands.append(Candidate(c, p0, outline_miss(cam, p0, c, rgb.shape)))
-            if cands[-1].miss0 > ACCEPT_MISS or ratio > MERGED_AREA:
-                # a start that already misses the outline, or more area than the cube's
-                # silhouette there: perhaps joined to a neighbour, try its body too
-                p1 = body_start(cam, rgb, c)
-                cands.append(Candidate(c, p1, outline_miss(cam, p1, c, rgb.shape)))
-        order = sorted(range(first, len(cands)), key=lambda i: cands[i].miss0)
-        for i in order[:MAX_FITS]:
-            cd = cands[i]
-            cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
-            cd.miss = outline_miss(cam, cd.fit.pose, cd.contour, rgb.shape,
-                                   cd.fit.outline_slack)
-            fitted.append(i)
-            if cd.miss < ACCEPT_MISS and not cd.fit.failed:
-                return True
-        return False
-
-    if not add_and_fit(candidate_blobs(rgb)):
-        add_and_fit(blobs_of(chroma_mask(rgb)))
-    if not fitted:
-        return None, cands
-    best = min(cands[i].miss for i in fitted)
-    tied = [i for i in fitted if cands[i].miss <= best + MISS_TIE]
-    return min(tied, key=lambda i: cands[i].fit.residual), cands
-
+    cands = propose_candidates(cam, rgb, candidate_blobs(rgb))
+    fitted, passed = fit_best_first(cam, rgb, cands, robust, fit_blur)
+    if not passed:
+        more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb)))
+        fitted += [len(cands) + i for i in fit_best_first(cam, rgb, more, robust, fit_blur)[0]]
+        cands += more
+    return choose_candidate(cands, fitted), cands
 
 def detect_v3(rgb):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
@@ -1166,41 +1217,62 @@ class Refined:
     fit: Fit
 
 
+def mask_iou(cam, pose, masks, shape):
+    """refine's overlap check: the IoU of the fitted silhouette with the better of the
+    masks (each opened 3 x 3, v1's speckle removal), in a box around the model's corners
+    (0 when that box is empty)."""
+    pts, _ = corners_px(cam, *pose)
+    u0, v0 = (max(int(math.floor(c)) - 3, 0) for c in pts.min(0))
+    u1, v1 = (min(int(math.ceil(c)) + 4, s) for c, s in zip(pts.max(0), shape[1::-1]))
+    if not (u1 > u0 and v1 > v0):
+        return 0.0
+    return max(silhouette_iou(cam, pose, cv2.morphologyEx(m, cv2.MORPH_OPEN, KERNEL),
+                              (u0, v0, u1, v1)) for m in masks)
+
+
+def blobs_holding(cam, pose, masks):
+    """The blobs of the masks (blobs_of) that hold the fitted silhouette's centre: the ones
+    the shape check compares the fit with when no blob was given."""
+    pts, _ = corners_px(cam, *pose)
+    centre = tuple(float(c) for c in pts.mean(0))
+    return [c for m in masks for c in blobs_of(m) if cv2.pointPolygonTest(c, centre, False) >= 0]
+
+
+def verify_fit(cam, rgb, fit):
+    """Verify a fit that started from someone else's pose, where it landed: the overlap
+    check (mask_iou >= MIN_IOU: a fit on empty table matches no mask) and then the shape
+    check (shape_check) against the blobs there, in the two masks detection uses (a pale
+    cube on a white table is only in the chroma mask). The shape check matters because a
+    disc of about the cube's area overlaps a fitted square by IoU ~0.8 but leaves its
+    corners off the blob's outline; it was added here after the seed-7 hold-out showed such
+    misses (docs/v3.md, "What was chosen on what"). Returns (iou, miss, passed)."""
+    iou, contours = 0.0, []
+    finite = bool(np.isfinite(fit.pose).all())
+    if finite:
+        masks = (make_mask(rgb, MASK_METHOD), chroma_mask(rgb))       # made once for both
+        iou = mask_iou(cam, fit.pose, masks, rgb.shape)
+        if iou >= MIN_IOU:
+            contours = blobs_holding(cam, fit.pose, masks)
+    miss, passed = shape_check(cam, fit, contours, rgb.shape)
+    return iou, miss, passed and finite and iou >= MIN_IOU
+
+
 def refine(rgb, start_pose, robust=True, fit_blur=True):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
-    instead of from a blob (the yaw may be any of the four equivalent ones). Returns
-    ((x_m, y_m, yaw folded into [0, pi/2)), Refined). The caller decides what to do with a
-    diverged fit; the pose is the fit's answer either way."""
+    instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
+    (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
+    folded into [0, pi/2)), Refined). The caller decides what to do with a diverged fit;
+    the pose is the fit's answer either way."""
     rgb = np.asarray(rgb)
     cam = camera(rgb.shape[0])
     start = np.array(start_pose, np.float64)
     f = fit_model(rgb, cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
-    iou, miss = 0.0, 1.0
-    if np.isfinite(f.pose).all():
-        pts, _ = corners_px(cam, *f.pose)
-        u0, v0 = (max(int(math.floor(c)) - 3, 0) for c in pts.min(0))
-        u1, v1 = (min(int(math.ceil(c)) + 4, s) for c, s in zip(pts.max(0), rgb.shape[1::-1]))
-        # the two masks detection uses (a pale cube on a white table is only in the chroma
-        # mask), made once for both checks below
-        masks = (make_mask(rgb, MASK_METHOD), chroma_mask(rgb))
-        if u1 > u0 and v1 > v0:
-            iou = max(silhouette_iou(cam, f.pose, cv2.morphologyEx(m, cv2.MORPH_OPEN, KERNEL),
-                                     (u0, v0, u1, v1)) for m in masks)
-        if iou >= MIN_IOU:
-            # detection's shape check too: a disc of about the cube's area overlaps a fitted
-            # square by IoU ~0.8, but leaves its corners off the blob's outline. The blob is
-            # the one (in either mask) holding the fitted silhouette's centre.
-            centre = tuple(float(c) for c in pts.mean(0))
-            for c in blobs_of(masks[0]) + blobs_of(masks[1]):
-                if cv2.pointPolygonTest(c, centre, False) >= 0:
-                    miss = min(miss, outline_miss(cam, f.pose, c, rgb.shape, f.outline_slack))
-    diverged = (f.failed or not np.isfinite(f.pose).all() or moved > MAX_MOVE_MM
-                or f.contrast < MIN_CONTRAST or iou < MIN_IOU or miss >= ACCEPT_MISS)
+    iou, miss, passed = verify_fit(cam, rgb, f)
+    diverged = not passed or moved > MAX_MOVE_MM or f.contrast < MIN_CONTRAST
     pose = (float(f.pose[0]), float(f.pose[1]), float(fold_yaw(f.pose[2])))
     return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, miss,
                          f)
-
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

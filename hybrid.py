@@ -15,7 +15,10 @@ explains best wins), and only when that finds no blob at all is the network's an
 confirm the network's answer there: mostly a peak on a distractor, sometimes the cube
 under a fit that gave up (too little contrast, too little overlap with the masks).
 
-Nothing is fitted on any dataset here beyond the network's own training.
+Nothing is fitted on any dataset here beyond the network's own training, but one choice
+was made on an evaluation set: refine's shape check was added because it cut the misses on
+the seed-7 hold-out set from 2 to 1 of 2 000 (commit 7b9e810), so that set is no untouched
+test of this method (docs/v3.md, "What was chosen on what").
 
 Reads  data/<regime>/val_*.npy, the deployed field network's model.onnx
        (methods.FIELD_NETWORK: runs/cnn_centre_field_n24k; --model to change)

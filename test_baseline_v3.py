@@ -391,21 +391,55 @@ def test_refine_from_an_offset_start_and_its_verdicts():
     assert info.diverged
 
 
-def test_refine_refuses_a_disc_the_overlap_test_would_accept():
-    # a saturated disc of 0.8 times the cube's silhouette area, the fit started on it: the
-    # masks overlap a fitted square well (IoU 0.79 measured, above MIN_IOU), but the square's
-    # corners lie off the disc's outline (shape check 0.43 measured). Seen, left alone: a
-    # disc of the cube's full area passes both (IoU 0.83, corners within the blur slack);
-    # the hybrid then keeps the fit, which is how it misses 1 of 2 000 hold-out images.
-    import cv2
-    pose = np.array((0.02, -0.03, 0.3))
+def disc_image(pose, area_fraction):
+    """A saturated disc of area_fraction times the cube's silhouette area at pose, centred
+    where the silhouette is, on a grey table: drawn at 8x, then averaged down."""
     cam = v3.camera(IMG)
     pts, _ = v3.corners_px(cam, *pose)
     area = cv2.contourArea(pts[v3.hull_order(pts)].astype(np.float32))
-    img = np.full((IMG * 8, IMG * 8, 3), 128, np.uint8)     # drawn at 8x, then averaged down
+    img = np.full((IMG * 8, IMG * 8, 3), 128, np.uint8)
     cv2.circle(img, tuple(int(round(8 * c + 3.5)) for c in pts.mean(0)),
-               int(round(8 * math.sqrt(0.8 * area / math.pi))), (200, 40, 40), -1)
-    img = cv2.resize(img, (IMG, IMG), interpolation=cv2.INTER_AREA)
-    _, info = v3.refine(img, pose)
+               int(round(8 * math.sqrt(area_fraction * area / math.pi))), (200, 40, 40), -1)
+    return cv2.resize(img, (IMG, IMG), interpolation=cv2.INTER_AREA)
+
+
+def test_refine_refuses_a_disc_the_overlap_test_would_accept():
+    """A disc of 0.8 times the cube's silhouette area, the fit started on it: the masks
+    overlap a fitted square well (IoU 0.79 measured, above MIN_IOU), but the square's
+    corners lie off the disc's outline (shape check 0.43 measured)."""
+    _, info = v3.refine(disc_image(np.array((0.02, -0.03, 0.3)), 0.8), (0.02, -0.03, 0.3))
     assert info.iou >= v3.MIN_IOU                   # the overlap test alone would accept it
     assert info.miss >= v3.ACCEPT_MISS and info.diverged
+
+
+def test_refine_accepts_a_disc_of_the_cubes_full_area():
+    """The verification's known limit, pinned so that a change to it shows: on a disc of
+    the cube's full silhouette area the fit widens its blur (sigma 1.25 px measured) until
+    the square's rounded corners come within the shape check's blur slack of the disc's
+    outline (miss 0.010 measured), and the overlap passes too (IoU 0.83): refine trusts a
+    fit on such a disc (docs/v3.md, "What limits it")."""
+    _, info = v3.refine(disc_image(np.array((0.02, -0.03, 0.3)), 1.0), (0.02, -0.03, 0.3))
+    assert info.iou >= v3.MIN_IOU and info.miss < v3.ACCEPT_MISS
+    assert not info.diverged
+    assert info.sigma_px > 0.8                      # px: the blur is what rounds the corners
+
+
+def test_step_limiters():
+    """fit_model's step limiters: a pose step moving a corner further than the profile is
+    wide is scaled down to that (tau's part with it); tau moves by at most TAU_STEP and
+    stays in [0, SIGMA_MAX_PX^2]; the shadow offset moves by at most SHADOW_STEP and stays
+    within SHADOW_MAX."""
+    cam = v3.camera(IMG)
+    delta = np.array([0.01, 0.0, 0.0, 0.2])                 # 10 mm: ~4 px at the top face
+    step, move = v3.limit_pose_step(delta, cam, 1.0)
+    assert move == pytest.approx(0.01 * cam.s_top)
+    np.testing.assert_allclose(step, delta / move)
+    step, move = v3.limit_pose_step(delta * 1e-3, cam, 1.0)  # under a pixel: unchanged
+    np.testing.assert_array_equal(step, delta * 1e-3)
+    assert v3.limit_blur_step(0.25, 5.0) == (0.75, pytest.approx(math.sqrt(0.75) - 0.5))
+    assert v3.limit_blur_step(0.1, -0.3)[0] == 0.0
+    assert v3.limit_blur_step(8.9, 0.4)[0] == v3.SIGMA_MAX_PX ** 2
+    d = v3.limit_shadow_step(np.array([0.02, 0.0]), np.array([0.0, 0.03]))
+    np.testing.assert_allclose(d, [0.02, v3.SHADOW_STEP])
+    d = v3.limit_shadow_step(np.array([0.079, 0.0]), np.array([0.003, 0.0]))
+    np.testing.assert_allclose(d, [v3.SHADOW_MAX, 0.0])
