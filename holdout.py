@@ -23,6 +23,7 @@ Writes out/holdout.json   per (regime, method): pose_metrics on the hold-out set
 """
 import argparse
 import json
+import time
 from pathlib import Path
 
 from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, load_split,
@@ -107,8 +108,10 @@ def main(argv=None):
             raise UserError(f"cannot read {a.out} ({type(e).__name__}: {e}): run "
                             f"`python holdout.py` first")
     else:
+        t0 = time.perf_counter()
+        results = measure(a.data, a.threads)
         out = {"data": str(a.data.name), "seed": SEED, "env": environment_info(a.threads),
-               "results": measure(a.data, a.threads)}
+               "runtime_s": round(time.perf_counter() - t0, 1), "results": results}
         write_json_atomic(a.out, out)
         print(f"wrote {a.out}")
     if a.readme or a.from_json:

@@ -103,6 +103,7 @@ for s in "${steps[@]}"; do
     "$i" "${#steps[@]}" "$name" "$((SECONDS - t))" "$(((remaining + 59) / 60))"
 done
 total=$SECONDS      # since the script started: setup.sh included
-record_time "reproduce$([ "$train" = 0 ] && echo _no_train)_s" "$total" top
+# the quick start's figure is a run that found its steps as they were, not a forced one
+record_time "reproduce$([ "$train" = 0 ] && echo _no_train)$([ "$force" = 1 ] && echo _force)_s" "$total" top
 echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
      "the rest up to date); results in out/results.md and README.md, pictures in out/"

@@ -1,26 +1,31 @@
 #!/usr/bin/env bash
-# Re-check every claim in the README from this checkout, cheapest tier first.
-#   tier 1  pytest: conventions on paper, one render, every step at smoke size, the README's
-#           table and prose numbers against the tracked JSON                       (~2 min)
+# Re-check every claim of the docs from this checkout, cheapest tier first.
+#   tier 1  pytest: conventions on paper, renders, every script at smoke size, the README's
+#           generated tables against the tracked JSON, every prose number against its named
+#           source (claims.py)
 #   tier 2  the runs/ <-> methods.py claims; re-run the classical baselines on data/ and
-#           compare with runs/*/metrics.json; recompute out/*.json analyses         (~2 min)
+#           compare with runs/*/metrics.json; recompute the out/*.json analyses, the
+#           robustness table (first 200 val images per column) and the seed-11 hold-out
 #   tier 3  the claims again; re-score every tracked checkpoint through PyTorch and ONNX
-#           Runtime; predict.py on the val split saved as PNG files                 (~1 min)
-# data/ is generated first when it is missing (~1 min; the generator is deterministic, so
-# the regenerated images are the ones the tracked numbers were measured on).
+#           Runtime; predict.py on the val split saved as PNG files
+# Missing renders are generated first (the generator is deterministic, so they are the
+# images the tracked numbers were measured on). Timings are printed, never asserted.
+# The wall time of each tier is in out/step_times.json ("verify_s", "verify tier N").
 #
 #   ./verify.sh              all tiers, regenerating data/ when missing
 #   ./verify.sh --no-data    tier 1 only; lists what it did NOT check (tiers 2-3 and each
 #                            skipped tier-1 test with its reason) and exits 3 ("partial")
+#   ./verify.sh --record-time   also write the wall times into the tracked out/step_times.json
 # Exit status: 0 all checked claims hold, 3 --no-data and tier 1 passed (partial: not a pass),
 # other non-zero when something failed (pytest's 5, "no tests", too).
 set -euo pipefail
 cd "$(dirname "$0")"
-no_data=0
+no_data=0 record=0
 for a in "$@"; do
   case "$a" in
     --no-data) no_data=1 ;;
-    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    --record-time) record=1 ;;
+    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
     *) echo "verify.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -32,7 +37,6 @@ export OMP_NUM_THREADS="$VERIFY_THREADS" MKL_NUM_THREADS="$VERIFY_THREADS"
 # progress bars redraw in place on a terminal; in a log (CI) they would be thousands of lines
 [ -t 1 ] || export TQDM_DISABLE=1
 . ./setup.sh
-t0=$SECONDS
 # data/ first (when wanted), so that the few tier-1 tests that compare against the full val
 # split run too instead of skipping
 if [ "$no_data" = 0 ]; then
@@ -75,9 +79,23 @@ if [ "$no_data" = 1 ]; then
   echo "=================================================================================="
   exit 3
 fi
+record_time() {  # name seconds [top]: data/step_times.json always, out/ with --record-time
+  python -c "import common, sys; common.record_time(sys.argv[1], sys.argv[2], float(sys.argv[3]), len(sys.argv) > 4)" data/step_times.json "$@"
+  if [ "$record" = 1 ]; then
+    python -c "import common, sys; common.record_time(common.STEP_TIMES, sys.argv[1], float(sys.argv[2]), len(sys.argv) > 3)" "$@"
+  fi
+}
+t=$SECONDS
 python -m pytest -q -p no:cacheprovider
-echo "== tier 2: claims, classical baselines re-run on data/, analyses recomputed"
+record_time "verify tier 1" "$((SECONDS - t))"
+echo "== tier 2: claims, classical baselines re-run on data/, analyses and tables recomputed"
+t=$SECONDS
 python check_claims.py --tier 2
+record_time "verify tier 2" "$((SECONDS - t))"
 echo "== tier 3: claims, tracked checkpoints re-scored through PyTorch and ONNX Runtime"
+t=$SECONDS
 python check_claims.py --tier 3 --threads "$VERIFY_THREADS"
-echo "== verify.sh: all tiers passed in $((SECONDS - t0)) s"
+record_time "verify tier 3" "$((SECONDS - t))"
+# the whole command, setup.sh and any rendering included: the figure the quick start states
+record_time verify_s "$SECONDS" top
+echo "== verify.sh: all tiers passed in $SECONDS s"
