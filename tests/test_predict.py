@@ -41,7 +41,8 @@ import common
 import methods
 from common import IMG, UserError, run_dir, yaw_distance
 
-ROOT = Path(__file__).resolve().parent
+from conftest import ROOT  # noqa: E402  (the repo root, wherever this file lives)
+
 PREDICT = ROOT / "predict.py"
 NET = "cnn_softargmax"                           # the network onnx / torch load by default
 # the files predict.py itself loads by default (the registry decides which run that is)

@@ -13,12 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent
-
-
-def run(*args, check=True):
-    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, check=check,
-                          capture_output=True, text=True, timeout=600)
+from conftest import ROOT, run_script as run  # noqa: F401  (ROOT: some tests read files)
 
 
 @pytest.fixture(scope="module")
