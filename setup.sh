@@ -8,11 +8,11 @@ _here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 _py="${PYTHON:-python3}"
 _stamp="$_here/.venv/.requirements.installed"
 if [ ! -x "$_here/.venv/bin/python" ]; then
-  echo "[setup] creating .venv with $($_py --version 2>&1)"
+  echo "[setup] creating .venv with $($_py --version 2>&1)" >&2
   "$_py" -m venv "$_here/.venv"
 fi
 if [ ! -f "$_stamp" ] || ! cmp -s "$_here/requirements.txt" "$_stamp"; then
-  echo "[setup] installing requirements.txt into .venv"
+  echo "[setup] installing requirements.txt into .venv" >&2
   _links=()
   # torch==2.13.0+cpu lies in the machine's local wheel store; PyPI only has CUDA builds
   [ -d /opt/wheels ] && _links=(--find-links /opt/wheels)
