@@ -1,9 +1,11 @@
 """The network ablation: one change at a time from the seed recipe, every row a tracked run.
 
-ROWS is the one list of ablation rows: what each changes, the train.py arguments that make
-it, and its seeds. check_claims.py claims (and re-scores) every run it names through
-tracked_runs(); this script reads the runs' metrics.json and writes the table and the plot.
-Nothing here trains: `python ablation.py --commands` prints the training commands.
+The rows are named training recipes declared in methods.py (methods.RECIPES; methods.ROWS
+and methods.FIELD_ROWS say which the tables show, in order): what each changes, the train.py
+arguments that make it, and its seeds. check_claims.py claims (and re-scores) every run they
+declare through methods.tracked_runs(); this script reads the runs' metrics.json and writes
+the table and the plot. Nothing here trains: `python ablation.py --commands` prints the
+training commands (`python train.py --recipe KEY --seed S`).
 
 Only final-epoch figures are used (train.py selects nothing on val). Rows with 3 seeds are
 reported as mean +- sd (sample sd, n - 1) over seeds; one-seed rows are to be read against
@@ -20,89 +22,20 @@ import argparse
 import json
 import math
 from pathlib import Path
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from common import OUT_DIR, ROOT, UserError, run_dir, run_main, write_json_atomic, \
     write_text_atomic
+# the rows are methods.py's recipes; re-exported under their old names for old importers
+from methods import (BF16, DEPLOYED, FIELD_NET, FIELD_ROWS, ROWS, Recipe as Row,  # noqa: F401
+                     tracked_runs)
 
-METHOD, REGIME = "cnn_softargmax", "hard"
 README = ROOT / "README.md"
 MARK_BEGIN, MARK_END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 KEYS = ("median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_yaw_deg")
 # field rows also aggregate the hit rate: on a cluttered table it is the first figure to read
 FIELD_KEYS = ("within_5mm",) + KEYS
-
-
-@dataclass
-class Row:
-    name: str
-    """row label in the table"""
-    tag: str
-    """run-directory tag of seed 0 ('' = the untagged reference run)"""
-    args: list = field(default_factory=list)
-    """train.py arguments beyond --regime --head --seed --tag"""
-    seeds: tuple = (0,)
-    """training seeds; seed k > 0 lives at tag <tag>_s<k> (or s<k> for the untagged row)"""
-    method: str = METHOD
-    """registry id of the network (cnn_<head>)"""
-    regime: str = REGIME
-    """regime trained and scored on"""
-
-    def tags(self):
-        return [self.tag if s == 0 else (f"{self.tag}_s{s}" if self.tag else f"s{s}")
-                for s in self.seeds]
-
-    def runs(self):
-        return [run_dir(self.method, self.regime, t or None) for t in self.tags()]
-
-    def commands(self):
-        head = self.method.removeprefix("cnn_")
-        return [" ".join([f"python train.py --regime {self.regime} --head {head}", *self.args,
-                          f"--seed {s}"] + ([f"--tag {t}"] if t else []))
-                for s, t in zip(self.seeds, self.tags())]
-
-
-# bf16 autocast is used by every row but the seed recipe (fp32). The bf16 row is the check
-# that it keeps fp32's accuracy; it was trained after the rows that use it (the order the
-# session's time allowed), and the README reads it against the seed recipe's spread.
-BF16 = ["--bf16"]
-ROWS = [
-    Row("seed recipe (fp32)", "", [], (0, 1, 2)),
-    Row("+ bf16 autocast", "bf16", BF16),
-    # data: 24 k and 48 k images at 40 epochs; the steps control: 12 k images for 80 epochs,
-    # the optimizer steps of 24 k x 40 on the seed's data
-    Row("+ 24 k images", "n24k", BF16 + ["--n-train", "24000"]),
-    Row("+ 80 epochs (steps control)", "e80", BF16 + ["--epochs", "80"]),
-    Row("+ 48 k images", "n48k", BF16 + ["--n-train", "48000"]),
-    Row("+ 32 x 32 maps", "map32", BF16 + ["--map-size", "32"]),
-    # an idea of our own: CoordConv (Liu et al. 2018) gives the first conv the pixel's
-    # position, which a soft-argmax reads only through the map's grid
-    Row("+ CoordConv input", "coord", BF16 + ["--coordconv"]),
-    # chosen before the single-seed rows had finished (training time on 2 shared cores): the
-    # two levers the issue's probes measured, at 30 epochs so one seed fits in 30 minutes
-    Row("deployed: 32 x 32 maps + 24 k images, 30 epochs", "deploy",
-        BF16 + ["--map-size", "32", "--n-train", "24000", "--epochs", "30"], (0, 1, 2)),
-]
-DEPLOYED = ROWS[-1]
-# The field network (issue 10) is not a row of the hard ablation, but its runs are declared
-# the same way, and its table (field val) sits under the hard one. The 12 k row is the first
-# recipe (the hard rows' 32 x 32 maps in the centre head, the regime's default 12 000 images);
-# the 24 k row is the data lever the hard ablation measured, applied to field, and is the one
-# deployed (methods.NETWORK_BY_REGIME, and the hybrid's start).
-FIELD = dict(method="cnn_centre", regime="field")
-FIELD_ROWS = [
-    Row("field: centre head, 12 k images", "", BF16, (0,), **FIELD),
-    Row("field: centre head, 24 k images (deployed)", "n24k", BF16 + ["--n-train", "24000"],
-        (0, 1, 2), **FIELD),
-]
-FIELD_NET = FIELD_ROWS[-1]
-
-
-def tracked_runs():
-    """(method, regime, tag) of every run declared here (check_claims claims these)."""
-    return [(r.method, r.regime, t or None) for r in ROWS + FIELD_ROWS for t in r.tags()]
 
 
 def mean_sd(values):
@@ -280,7 +213,7 @@ def readme_block(rows, speed, field_rows=()):
 
 
 def update_readme(block):
-    from report import write_readme_block
+    from common import write_readme_block
     write_readme_block(block, MARK_BEGIN, MARK_END, README)
 
 

@@ -157,6 +157,31 @@ def save_classical(run, method, regime, pred, secs, labels, meta, params, title,
     return m
 
 
+# --- predict.py --method cv-sat (methods.PREDICTORS) ------------------------------------------
+def cv_predictor(detect_one):
+    """Wrap a per-image detector returning (x, y, yaw) or None into a batch predictor;
+    no detection (or a non-finite answer) is a NaN row."""
+    def predict(batch):
+        out = np.full((len(batch), 3), np.nan)
+        for i in range(len(batch)):
+            d = detect_one(np.ascontiguousarray(batch[i]))
+            if d is not None and np.all(np.isfinite(d)):
+                out[i] = d
+        return out
+    return predict
+
+
+def cv_sat_detector():
+    cv2.setNumThreads(1)          # 128 px images: one thread per image is fastest
+    return lambda rgb: detect_pose(rgb, "sat")
+
+
+def load_cv_sat(path=None, threads=1, make=None):
+    predict = cv_predictor(cv_sat_detector())
+    predict.description = "cv-sat"
+    return predict
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)

@@ -22,11 +22,13 @@ Writes runs/cv_v2_<regime>/metrics.json  pose_metrics on val + k + latency
     python baseline_v2.py --regime hard --method sat     # ~10 s
 """
 import argparse
+import json
+import math
 from pathlib import Path
 
 import numpy as np
 
-from baseline_cv import METHODS, detect_poses, save_classical
+from baseline_cv import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
 from common import REGIMES, UserError, labels_to_pose, load_split, run_dir, run_main
 
 # the tracked runs fitted k on 12 000 train images, the size every regime's train split had
@@ -48,6 +50,32 @@ def apply_radial_scale(pred, k):
     out = np.array(pred, dtype=np.float64, copy=True)
     out[:, :2] *= k
     return out
+
+
+# --- predict.py --method cv-v2 (methods.PREDICTORS) -------------------------------------------
+def read_k(path, make):
+    try:
+        k = json.loads(path.read_text())["k"]
+    except (ValueError, KeyError, TypeError, OSError) as e:
+        raise UserError(f"cannot read the radial scale \"k\" from {path} ({type(e).__name__}: "
+                        f"{str(e)[:80]}): re-create it with `{make}`")
+    if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k <= 0:
+        raise UserError(f"{path}: \"k\" = {k!r} is not a positive number: re-create it with "
+                        f"`{make}`")
+    return float(k)
+
+
+def load_cv_v2(path, threads=1, make=None):
+    if make is None:
+        import methods
+        make = methods.make_command("cv-v2")
+    k = read_k(Path(path), make)
+    sat = cv_predictor(cv_sat_detector())
+
+    def predict(batch):
+        return apply_radial_scale(sat(batch), k)
+    predict.description = f"cv-v2 (k = {k:.4f})"
+    return predict
 
 
 def main(argv=None):

@@ -1274,6 +1274,15 @@ def refine(rgb, start_pose, robust=True, fit_blur=True):
     return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, miss,
                          f)
 
+# --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
+def load_cv_v3(path=None, threads=1, make=None):
+    from baseline_cv import cv_predictor
+    cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
+    predict = cv_predictor(detect_v3)
+    predict.description = "cv-v3"
+    return predict
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)

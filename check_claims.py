@@ -1,12 +1,12 @@
 """Re-check the tracked results (verify.sh tiers 2 and 3) against freshly computed ones.
 
 Both tiers first check the claims themselves against methods.py: every directory under
-runs/ must be claimed by a registered (method, regime) pair or by a variant that
-ablation.tracked_runs() declares, and every registered pair and declared variant must have
+runs/ must be claimed by a registered (method, regime) pair or by a variant that a recipe
+declares (methods.tracked_runs()), and every registered pair and declared variant must have
 a complete run whose metrics.json names the same method and regime. A gap either way is a
 failure line, never a skip.
 
-Tier 2, classical: every registered classical run is made again by its registry command
+Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made again by its registry command
 (methods.py `script`) on the current data/ into a temporary folder, and each accuracy figure
 must match the tracked one within the tolerance below (the detection count exactly). The
 analyses are recomputed the same way, in full: out/half_pixel_check.json
@@ -22,7 +22,7 @@ one record per file and reproduce the same figures. Latency is printed beside th
 figure but not asserted: on a shared 2-core machine it is a measurement, not a
 reproducible claim.
 
-Reads  methods.py, ablation.py (when present), runs/*/{metrics.json,onnx_report.json,
+Reads  methods.py, runs/*/{metrics.json,onnx_report.json,
        final.pt,model.onnx}, data/,
        out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown}.json
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
@@ -42,10 +42,8 @@ from pathlib import Path
 import numpy as np
 
 import methods as registry
-from common import (DATA_DIR, OUT_DIR, REGIMES, RUNS_DIR, UserError, labels_to_pose, load_split,
-                    ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main)
-
-ROOT = Path(__file__).resolve().parent
+from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, labels_to_pose,
+                    load_split, ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main)
 
 # Rendering, the detector and the nets are deterministic on one machine kind, so a fresh run
 # normally reproduces the tracked figures exactly; the slack only covers another llvmpipe or
@@ -155,16 +153,16 @@ def _last_line(text):
 
 # --- the claims: registry <-> runs/ -----------------------------------------------------------
 def _make(m, regime, tag):
-    """How to make a missing run: its registry command, or for a variant ablation.py's list."""
+    """How to make a missing run: its registry command (a variant: its recipe's)."""
     if tag:
-        return (f"train it (`python ablation.py --commands` lists the command) or stop "
-                f"declaring it")
+        return (f"train it with `{' '.join(m.command(regime, tag))}` (`python ablation.py "
+                f"--commands` lists every recipe's) or stop declaring it")
     return f"make it with `{' '.join(m.command(regime))}`"
 
 
 def expected_runs(methods=None, regimes=None):
     """[(Method, regime, tag)] that must have a tracked run: the registered pairs, then the
-    variants ablation.tracked_runs() declares, optionally restricted to some method ids and
+    variants the recipes declare (methods.tracked_runs()), optionally restricted to some method ids and
     regimes (a restriction narrows what is required, never what counts as claimed)."""
     out = [(m, r, None) for m, r in registry.registered_runs(methods, regimes)]
     out += [(registry.METHODS[mid], r, tag) for mid, r, tag in registry.variant_runs()
@@ -175,7 +173,7 @@ def expected_runs(methods=None, regimes=None):
 def claim_failures(runs, expected):
     """One line per directory no entry claims and per expected run that is missing,
     incomplete or names another method or regime in its metrics.json."""
-    bad = [f"runs/{name}: no methods.py entry or ablation.tracked_runs() variant claims it "
+    bad = [f"runs/{name}: no methods.py entry or recipe (methods.tracked_runs()) claims it "
            f"(register the method, declare the variant, or remove the directory)"
            for name in registry.unclaimed_dirs(runs)]
     for m, regime, tag in expected:
@@ -183,7 +181,7 @@ def claim_failures(runs, expected):
         mp = d / "metrics.json"
         how = _make(m, regime, tag)
         if not d.is_dir():
-            who = (f"declared by ablation.tracked_runs() ({m.id} on {regime}, tag {tag})" if tag
+            who = (f"declared by methods.tracked_runs() ({m.id} on {regime}, tag {tag})" if tag
                    else f"registered in methods.py ({m.id} on {regime})")
             bad.append(f"{d.name}: {who} but runs/{d.name}/ does not exist: {how}")
             continue
@@ -201,7 +199,7 @@ def claim_failures(runs, expected):
 def tier2(runs, data, expected):
     failures, checked = [], 0
     for m, regime, tag in expected:
-        if m.kind != "classical":
+        if not m.rerun:
             continue
         d = m.run_dir(regime, tag, runs)
         if not (d / "metrics.json").exists():
@@ -390,8 +388,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     expected = expected_runs(args.methods, args.regimes)
     failures = claim_failures(args.runs, expected)
-    kind = "classical" if args.tier == 2 else "network"
-    n_claims = sum(m.kind == kind for m, _, _ in expected)
+    kind = "classical and hybrid" if args.tier == 2 else "network"
+    n_claims = sum(m.rerun == (args.tier == 2) for m, _, _ in expected)
     print(f"  {'FAIL' if failures else 'ok  '} claims: {len(expected)} runs required "
           f"({n_claims} {kind}) against the directories under {args.runs}/, "
           f"{len(failures)} problem(s)")

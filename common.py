@@ -37,17 +37,15 @@ XY_RANGE = 0.075         # m, cube centre sampled uniformly in [-XY_RANGE, XY_RA
 IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 
 # The regimes are records in regimes.py (seed-stream id, samplers, effects, sizes); this is
-# their names in registry order. regimes.py imports nothing from here at module level.
-from regimes import REGISTRY as _REGIME_REGISTRY, VARIANTS  # noqa: E402
+# their names in registry order. regimes.py imports nothing from the repo: its own data
+# (SPLITS, the easy regime's fixed appearance, UserError) are re-exported here for every
+# importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
+from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, SPLITS,  # noqa: E402,F401
+                     EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
+                     Geometry, UserError)
 REGIMES = tuple(_REGIME_REGISTRY)
-SPLITS = ("train", "val")
+GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
-
-# --- appearance (seed project's values) ---------------------------------------------------
-EASY_CUBE_RGBA = (0.80, 0.15, 0.15, 1.0)
-EASY_TABLE_RGBA = (0.75, 0.75, 0.72, 1.0)
-EASY_LIGHT_POS = (0.0, 0.0, 1.2)
-EASY_LIGHT_DIFFUSE = 0.7
 
 # --- the classical detector's masks (OpenCV HSV: H in 0..180, S and V in 0..255) ------------
 SAT_MIN_S, SAT_MIN_V = 90, 40                    # `sat`: any hue, saturated and not black
@@ -58,10 +56,6 @@ MIN_AREA_PX = 30.0                               # contour area floor; the cube 
 # --- yaw fold -------------------------------------------------------------------------------
 YAW_FOLD = 4                                     # a square repeats every 2*pi / 4
 YAW_PERIOD = 2 * math.pi / YAW_FOLD              # pi / 2
-
-
-class UserError(Exception):
-    """A problem the user can fix (missing data, bad input). Printed as one line, exit 2."""
 
 
 def run_main(main):
@@ -394,6 +388,33 @@ def write_text_atomic(path, text):
 
 def write_json_atomic(path, obj):
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+# --- generated README blocks: the text between a pair of marker lines ---------------------------
+def replace_block(text, block, where, begin, end):
+    """Replace what lies between a pair of markers (the results, ablation, robustness and
+    hold-out blocks each have their own); everything else is kept byte for byte."""
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise UserError(f"{where} needs exactly one `{begin}` followed by one `{end}` line "
+                        f"(found {text.count(begin)} / {text.count(end)}): add them where the "
+                        f"block belongs")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + begin + "\n" + block.strip("\n") + "\n" + end + tail
+
+
+def write_readme_block(block, begin, end, path=None):
+    """Rewrite one generated block of the README (default ROOT/README.md) in place
+    (temporary name, then renamed)."""
+    path = Path(path or ROOT / "README.md")
+    write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
+
+
+def marked_block(text, begin, end):
+    """The text strictly between a pair of markers, stripped of surrounding newlines, or None."""
+    if text.count(begin) != 1 or text.count(end) != 1:
+        return None
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
 
 
 def save_figure_atomic(fig, path, dpi=110):

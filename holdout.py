@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    run_dir, run_main, write_json_atomic)
+                    run_main, write_json_atomic)
 from robustness import score
 
 HOLDOUT = DATA_DIR / "holdout11"
@@ -37,20 +37,10 @@ MARK_BEGIN, MARK_END = "<!-- holdout:begin -->", "<!-- holdout:end -->"
 
 
 def rows():
-    """regime -> [(label, predict.py method, model file or None)]."""
+    """regime -> [(label, predict.py method, model file or None)], as methods.HOLDOUT_ROWS
+    lists them."""
     import methods
-    from ablation import DEPLOYED, FIELD_NET
-    hard = [("CNN soft-argmax, seed recipe (seed 0)", "onnx",
-             run_dir("cnn_softargmax", "hard") / "model.onnx")]
-    hard += [(f"CNN deployed (seed {s})", "onnx", p / "model.onnx")
-             for s, p in zip(DEPLOYED.seeds, DEPLOYED.runs())]
-    hard += [("v3", "cv-v3", None)]
-    field = [("OpenCV saturation (v1)", "cv-sat", None), ("v3", "cv-v3", None)]
-    field += [(f"CNN centre head, 24 k field images (seed {s})", "onnx", p / "model.onnx")
-              for s, p in zip(FIELD_NET.seeds, FIELD_NET.runs()) if (p / "model.onnx").exists()]
-    field += [("hybrid (seed-0 24 k field net + v3)", "hybrid",
-               methods.model_path("hybrid", "field"))]
-    return {"hard": hard, "field": field}
+    return {regime: methods.shown_rows(rs) for regime, rs in methods.HOLDOUT_ROWS.items()}
 
 
 def readme_block(results):
@@ -115,7 +105,7 @@ def main(argv=None):
         write_json_atomic(a.out, out)
         print(f"wrote {a.out}")
     if a.readme or a.from_json:
-        from report import write_readme_block
+        from common import write_readme_block
         write_readme_block(readme_block(out["results"]), MARK_BEGIN, MARK_END, README)
 
 

@@ -67,6 +67,8 @@ from pathlib import Path
 import common
 
 PREDICT_REGIME = "hard"      # the regime whose runs predict.py's default model files come from
+KINDS = ("classical", "hybrid", "network")
+RERUN_KINDS = ("classical", "hybrid")     # re-run by check_claims tier 2 (networks: tier 3)
 
 
 @dataclass(frozen=True)
@@ -78,7 +80,8 @@ class Method:
     short: str
     """figure-legend name"""
     kind: str
-    """"classical" (tier 2 re-runs it) or "network" (tier 3 re-scores its checkpoint)"""
+    """"classical" (tier 2 re-runs it), "hybrid" (tier 2 re-runs it too, but it reads a
+    trained network) or "network" (trained by a recipe; tier 3 re-scores its checkpoint)"""
     script: tuple
     """argv that makes its run, without --regime"""
     export: tuple = None
@@ -103,8 +106,18 @@ class Method:
     def run_dir(self, regime, tag=None, runs_dir=None):
         return common.run_dir(self.id, regime, tag, runs_dir)
 
-    def command(self, regime):
-        return ["python", *self.script, "--regime", regime]
+    @property
+    def rerun(self):
+        """True when tier 2 re-runs it from its script (classical and hybrid methods)."""
+        return self.kind in RERUN_KINDS
+
+    def command(self, regime, tag=None):
+        """argv that makes the run (a network's: its recipe's train.py command)."""
+        if self.kind == "network":
+            recipe, seed = recipe_for(self.id, regime, tag)
+            if recipe is not None:
+                return recipe.command(seed)
+        return ["python", *self.script, "--regime", regime] + (["--tag", tag] if tag else [])
 
     def export_command(self, regime):
         return None if self.export is None else ["python", *self.export, "--regime", regime]
@@ -139,8 +152,12 @@ class Predictor:
                 return method, self.run_regime or regime, tag
         return self.method, self.run_regime or regime, self.tag
 
-    def load(self, path, threads):
-        return load_callable(self.loader)(path, threads)
+    def load(self, path, threads, regime=PREDICT_REGIME):
+        """The one loading path (predict.py, robustness.py, holdout.py): imports the loader
+        and calls it; a loader that reads a model file is told the command that re-makes
+        it for regime (it only words its error messages)."""
+        kw = {"make": make_command(self.name, regime)} if self.model_file else {}
+        return load_callable(self.loader)(path, threads, **kw)
 
 
 def _rel(path):
@@ -150,24 +167,135 @@ def _rel(path):
         return str(path)
 
 
-def _net(head, label, short, regimes, secs, train_args=()):
-    """A network method; train_args: train.py options its registered runs were made with."""
-    return Method(f"cnn_{head}", label, short, "network", ("train.py", "--head", head, *train_args),
+def _net(head, label, short, regimes, secs):
+    """A network method; each of its runs is made by a recipe in RECIPES."""
+    return Method(f"cnn_{head}", label, short, "network", ("train.py", "--head", head),
                   export=("export_onnx.py", "--head", head), regimes=regimes,
                   deps=("model.py",), secs=secs)
 
 
-# the network each regime deploys: on hard the ablation's chosen net (ablation.DEPLOYED,
-# seed 0), on field the field-trained centre head (ablation.FIELD_NET, seed 0); easy keeps
-# its seed-recipe run. test_ablation.py holds these to the ablation's choices.
-FIELD_NET_METHOD, FIELD_NET_TAG = "cnn_centre", "n24k"
+# --- training recipes: every network run there is, named once ---------------------------------
+@dataclass(frozen=True)
+class Recipe:
+    """A named train.py recipe (`python train.py --recipe KEY --seed S`) and the runs it
+    declares: one per seed, seed 0 at `tag`, seed k at <tag>_s<k> (s<k> for the untagged
+    recipe). The ablation's rows, the field rows and the registered network runs are all
+    recipes; check_claims requires every run a recipe declares (tracked_runs())."""
+    key: str
+    """train.py --recipe value"""
+    name: str
+    """row label in the ablation tables"""
+    method: str
+    """registry id of the network (cnn_<head>)"""
+    regime: str
+    """regime trained and scored on"""
+    tag: str = ""
+    """run-directory tag of seed 0 ('' = the untagged run)"""
+    args: tuple = ()
+    """train.py arguments beyond --regime --head --seed --tag"""
+    seeds: tuple = (0,)
+    """the seeds it has tracked runs of"""
+
+    @property
+    def head(self):
+        return self.method.removeprefix("cnn_")
+
+    def tag_for(self, seed):
+        return self.tag if seed == 0 else (f"{self.tag}_s{seed}" if self.tag else f"s{seed}")
+
+    def tags(self):
+        return [self.tag_for(s) for s in self.seeds]
+
+    def runs(self, runs_dir=None):
+        return [common.run_dir(self.method, self.regime, t or None, runs_dir) for t in self.tags()]
+
+    def argv(self, seed=0):
+        """The train.py arguments the recipe stands for at one seed."""
+        t = self.tag_for(seed)
+        return ["--regime", self.regime, "--head", self.head, *self.args, "--seed", str(seed)] \
+            + (["--tag", t] if t else [])
+
+    def command(self, seed=0):
+        return ["python", "train.py", "--recipe", self.key, "--seed", str(seed)]
+
+    def commands(self):
+        """The training command of every tracked seed (strings)."""
+        return [" ".join(self.command(s)) for s in self.seeds]
+
+
+# RECIPES live here, not in train.py: the registry (this file) must list the runs they
+# declare without importing torch, and ablation.py, reproduce.sh (through `steps`),
+# check_claims and predict's hints all read them from here; train.py only expands them.
+# bf16 autocast is used by every ablation row but the seed recipe (fp32). The bf16 row is the
+# check that it keeps fp32's accuracy; it was trained after the rows that use it (the order
+# the session's time allowed), and the README reads it against the seed recipe's spread.
+BF16 = ("--bf16",)
+_HARD = dict(method="cnn_softargmax", regime="hard")
+_FIELD = dict(method="cnn_centre", regime="field")
+_RECIPES = [
+    Recipe("seed", "seed recipe (fp32)", tag="", seeds=(0, 1, 2), **_HARD),
+    Recipe("bf16", "+ bf16 autocast", tag="bf16", args=BF16, **_HARD),
+    # data: 24 k and 48 k images at 40 epochs; the steps control: 12 k images for 80 epochs,
+    # the optimizer steps of 24 k x 40 on the seed's data
+    Recipe("n24k", "+ 24 k images", tag="n24k", args=BF16 + ("--n-train", "24000"), **_HARD),
+    Recipe("e80", "+ 80 epochs (steps control)", tag="e80", args=BF16 + ("--epochs", "80"),
+           **_HARD),
+    Recipe("n48k", "+ 48 k images", tag="n48k", args=BF16 + ("--n-train", "48000"), **_HARD),
+    Recipe("map32", "+ 32 x 32 maps", tag="map32", args=BF16 + ("--map-size", "32"), **_HARD),
+    # an idea of our own: CoordConv (Liu et al. 2018) gives the first conv the pixel's
+    # position, which a soft-argmax reads only through the map's grid
+    Recipe("coord", "+ CoordConv input", tag="coord", args=BF16 + ("--coordconv",), **_HARD),
+    # chosen before the single-seed rows had finished (training time on 2 shared cores): the
+    # two levers the issue's probes measured, at 30 epochs so one seed fits in 30 minutes
+    Recipe("deploy", "deployed: 32 x 32 maps + 24 k images, 30 epochs", tag="deploy",
+           args=BF16 + ("--map-size", "32", "--n-train", "24000", "--epochs", "30"),
+           seeds=(0, 1, 2), **_HARD),
+    # The field network (issue 10) is not a row of the hard ablation, but its runs are
+    # declared the same way, and its table (field val) sits under the hard one. The 12 k row
+    # is the first recipe (the hard rows' 32 x 32 maps in the centre head, the regime's
+    # default 12 000 images); the 24 k row is the data lever the hard ablation measured,
+    # applied to field, and is the one deployed (NETWORK_BY_REGIME, and the hybrid's start).
+    Recipe("field", "field: centre head, 12 k images", args=BF16, **_FIELD),
+    Recipe("field_n24k", "field: centre head, 24 k images (deployed)", tag="n24k",
+           args=BF16 + ("--n-train", "24000"), seeds=(0, 1, 2), **_FIELD),
+    # registered runs that are no ablation row: the seed's flatten head, and the seed recipe
+    # on easy
+    Recipe("flat", "CNN flatten head (seed recipe)", method="cnn_flat", regime="hard"),
+    Recipe("easy", "seed recipe on easy", method="cnn_softargmax", regime="easy"),
+]
+RECIPES = {r.key: r for r in _RECIPES}
+# what the ablation tables show, in order (ablation.py reads these)
+ROWS = [RECIPES[k] for k in ("seed", "bf16", "n24k", "e80", "n48k", "map32", "coord", "deploy")]
+FIELD_ROWS = [RECIPES["field"], RECIPES["field_n24k"]]
+# the network each regime deploys: on hard the ablation's chosen net (seed 0), on field the
+# field-trained centre head (seed 0); easy keeps its seed-recipe run
+DEPLOYED, FIELD_NET = RECIPES["deploy"], RECIPES["field_n24k"]
+FIELD_NET_METHOD, FIELD_NET_TAG = FIELD_NET.method, FIELD_NET.tag
 FIELD_NETWORK = ("field", FIELD_NET_METHOD, FIELD_NET_TAG)    # (regime, method id, tag)
-NETWORK_BY_REGIME = (("hard", "cnn_softargmax", "deploy"), FIELD_NETWORK)
+NETWORK_BY_REGIME = (("hard", DEPLOYED.method, DEPLOYED.tag), FIELD_NETWORK)
 
 
-# Each method lists the regimes it has a tracked run on: a regime added to the registry is
-# required of a method only once the method lists it (and check_claims then insists on it).
-CLASSICAL_REGIMES = ("easy", "hard", "field")
+def recipe_for(method, regime, tag=None):
+    """(Recipe, seed) whose run is (method, regime, tag), or (None, None)."""
+    for r in _RECIPES:
+        if (r.method, r.regime) == (method, regime):
+            for s in r.seeds:
+                if r.tag_for(s) == (tag or ""):
+                    return r, s
+    return None, None
+
+
+def tracked_runs():
+    """(method, regime, tag) of every run a recipe declares (check_claims claims these)."""
+    return [(r.method, r.regime, t or None) for r in _RECIPES for t in r.tags()]
+
+
+# A classical or hybrid method runs on every regime unless it says otherwise (regimes=None):
+# a regime added to regimes.py is at once required of it (reproduce.sh makes the run and
+# check_claims insists on it). A network names the regimes it is trained on: training costs
+# minutes to hours, so a new regime reaches a network only when its tuple (and a recipe in
+# RECIPES) name it. The hybrid starts from the field network, so it runs on field only.
+CLASSICAL_REGIMES = None
 _METHODS = [
     Method("cv_red", "OpenCV fixed red hue", "OpenCV red hue", "classical",
            ("baseline_cv.py", "--method", "red"), regimes=CLASSICAL_REGIMES, secs=5),
@@ -181,12 +309,14 @@ _METHODS = [
            regimes=CLASSICAL_REGIMES, deps=("baseline_cv.py",), secs=10),
     _net("flat", "CNN flatten head", "CNN flatten", ("hard",), 900),
     _net("softargmax", "CNN soft-argmax head", "CNN soft-argmax", ("easy", "hard"), 800),
-    # the registered field run is the first recipe (12 000 images, ablation.FIELD_ROWS[0]);
+    # the registered field run is the first field recipe (12 000 images, RECIPES["field"]);
     # the deployed one (24 000 images, the hybrid's start) is a declared variant
     _net("centre", "CNN centre head (peak, then windowed soft-argmax), 12 k images",
-         "CNN centre head", ("field",), 900, train_args=("--bf16",)),
+         "CNN centre head", ("field",), 900),
+    # kind "hybrid": tier 2 re-runs it like a classical method, but it carries the start
+    # network's learned weights (its metrics.json "params", the table's Params column)
     Method("hybrid", "hybrid · field CNN (24 k, deployed) finds, v3 model fit refines", "hybrid",
-           "classical",
+           "hybrid",
            ("hybrid.py",), regimes=("field",),
            deps=("baseline_v3.py", _rel(common.run_dir(FIELD_NET_METHOD, "field", FIELD_NET_TAG)
                                          / "model.onnx")), secs=120),
@@ -198,9 +328,9 @@ _PREDICTORS = [
               "export", by_regime=NETWORK_BY_REGIME),
     Predictor("torch", "cnn_softargmax", "predict:load_torch", "final.pt", "checkpoint",
               by_regime=NETWORK_BY_REGIME),
-    Predictor("cv-sat", "cv_sat", "predict:load_cv_sat"),
-    Predictor("cv-v2", "cv_v2", "predict:load_cv_v2", "metrics.json", "calibration"),
-    Predictor("cv-v3", "cv_v3", "predict:load_cv_v3"),
+    Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat"),
+    Predictor("cv-v2", "cv_v2", "baseline_v2:load_cv_v2", "metrics.json", "calibration"),
+    Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3"),
     # the hybrid always starts from the field-trained network: it is the one that finds the
     # cube among distractors, and on a plain table it finds it too
     Predictor("hybrid", FIELD_NET_METHOD, "hybrid:load_hybrid", "model.onnx",
@@ -209,16 +339,78 @@ _PREDICTORS = [
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
 
+# --- the headline tables' rows: which predictors (and which trained runs) they show ---------
+@dataclass(frozen=True)
+class ShownRow:
+    """A row of the robustness or hold-out table: a predictor as predict.py runs it."""
+    label: str
+    """the row's label (its key in out/*.json); "{seed}" is replaced by the seed"""
+    predictor: str
+    """PREDICTORS name (predict.py --method)"""
+    recipe: str = None
+    """a network row: the RECIPES key whose run's model file it loads (None = the
+    predictor's default model, methods.model_path)"""
+    seeds: tuple = (0,)
+    """the recipe's seeds shown, one row each; None = every seed the recipe has"""
+    optional: bool = False
+    """skip the row while its model file does not exist (not trained / exported yet)"""
+
+
+ROBUSTNESS_ROWS = (
+    ShownRow("OpenCV saturation (v1)", "cv-sat"),
+    ShownRow("v2 (+1 scalar)", "cv-v2"),
+    ShownRow("v3 (robust silhouette fit)", "cv-v3"),
+    ShownRow("CNN soft-argmax, seed recipe, hard-trained", "onnx", "seed"),
+    ShownRow("CNN deployed (32² maps, 24 k), hard-trained", "onnx", DEPLOYED.key),
+    ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key, optional=True),
+    ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
+)
+HOLDOUT_ROWS = {
+    "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
+             ShownRow("CNN deployed (seed {seed})", "onnx", DEPLOYED.key, seeds=None),
+             ShownRow("v3", "cv-v3")),
+    "field": (ShownRow("OpenCV saturation (v1)", "cv-sat"),
+              ShownRow("v3", "cv-v3"),
+              ShownRow("CNN centre head, 24 k field images (seed {seed})", "onnx", FIELD_NET.key,
+                       seeds=None, optional=True),
+              ShownRow("hybrid (seed-0 24 k field net + v3)", "hybrid", FIELD_NET.key)),
+}
+
+
+def shown_rows(rows, runs_dir=None):
+    """[(label, predictor name, model file or None)] of a headline table's ShownRows; the
+    file is None where the predictor's default (or no file) is meant."""
+    out = []
+    for row in rows:
+        recipe = RECIPES[row.recipe] if row.recipe else None
+        seeds = (recipe.seeds if row.seeds is None else row.seeds) if recipe else (0,)
+        for seed in seeds:
+            path = None
+            if recipe is not None:
+                path = common.run_dir(recipe.method, recipe.regime, recipe.tag_for(seed) or None,
+                                      runs_dir) / PREDICTORS[row.predictor].model_file
+            needed = path if path is not None else model_path(row.predictor, runs_dir=runs_dir)
+            if row.optional and needed is not None and not needed.exists():
+                continue
+            out.append((row.label.format(seed=seed), row.predictor, path))
+    return out
+
+
 def _check_registry():
     """Import-time consistency: a typo here would otherwise surface as a missing run."""
     assert len(METHODS) == len(_METHODS), "duplicate method id in methods.py"
     assert len(PREDICTORS) == len(_PREDICTORS), "duplicate predictor name in methods.py"
     for m in _METHODS:
-        assert m.kind in ("classical", "network"), m
+        assert m.kind in KINDS, m
         assert (m.export is not None) == (m.kind == "network"), m
+    for row in ROBUSTNESS_ROWS + sum(HOLDOUT_ROWS.values(), ()):
+        assert row.predictor in PREDICTORS and (row.recipe is None or row.recipe in RECIPES), row
     for p in _PREDICTORS:
         assert p.method in METHODS and ":" in p.loader, p
         assert p.made_by in ("script", "export"), p
+    assert len(RECIPES) == len(_RECIPES), "duplicate recipe key in methods.py"
+    for r in _RECIPES:
+        assert r.method in METHODS and METHODS[r.method].kind == "network", r
 
 
 _check_registry()
@@ -238,22 +430,15 @@ def registered_runs(methods=None, regimes=None):
 
 
 def variant_runs():
-    """(method id, regime, tag) of the tagged runs ablation.py declares (seeds, ablation
-    rows), without the registered runs it also names. Imported lazily: without ablation.py
-    there are none; a broken one is an error."""
-    try:
-        import ablation
-    except ModuleNotFoundError as e:
-        if e.name == "ablation":
-            return []
-        raise
+    """(method id, regime, tag) of the tagged runs the recipes declare (seeds, ablation
+    rows), without the registered runs they also name."""
     registered = {(m.id, r, None) for m, r in registered_runs()}
     out = []
-    for method, regime, tag in ablation.tracked_runs():
+    for method, regime, tag in tracked_runs():
         if method not in METHODS:
-            raise common.UserError(f"ablation.tracked_runs() names method {method!r}, which "
+            raise common.UserError(f"methods.tracked_runs() names method {method!r}, which "
                                    f"methods.py does not register")
-        # an ablation row may be a registered run itself (the seed recipe, seed 0)
+        # a recipe's run may be a registered run itself (the seed recipe, seed 0)
         if (method, regime, tag or None) not in registered and \
                 (method, regime, tag or None) not in out:
             out.append((method, regime, tag or None))
@@ -305,8 +490,9 @@ def make_command(name, regime=PREDICT_REGIME):
     p = predictor(name)
     method, run_regime, tag = p.source(regime)
     m = METHODS[method]
-    argv = m.export_command(run_regime) if p.made_by == "export" else m.command(run_regime)
-    return " ".join(argv + (["--tag", tag] if tag else []))
+    if p.made_by == "export":
+        return " ".join(m.export_command(run_regime) + (["--tag", tag] if tag else []))
+    return " ".join(m.command(run_regime, tag))
 
 
 # --- reproduce.sh ----------------------------------------------------------------------------
@@ -319,7 +505,7 @@ def steps(train=False):
     for m, r in registered_runs():
         d = _rel(m.run_dir(r))
         data = f"data/{r}/meta.json"
-        if m.kind == "classical":
+        if m.rerun:
             ins = [m.script[0], *m.deps, "common.py", data]
             # a method that reads another run's file (the hybrid's start network) runs
             # after every export, the variants' included, so it never reads a stale one
@@ -333,7 +519,7 @@ def steps(train=False):
                          f"{' '.join(m.command(r))}")
         lines.append(_export_step(m, r, None))
     # the variants' checkpoints are re-exported too (tier 3 re-scores every one); training
-    # them is ablation.py's business: `python ablation.py --commands`
+    # them is the ablation's business: `python ablation.py --commands` (their recipes)
     lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()]
     return lines + late
 

@@ -20,9 +20,11 @@ location is exactly what we are asked for.
               convolutional neural networks and the CoordConv solution", NeurIPS 2018):
               +288 weights in the first conv.
 
-Each head's constructor arguments are one dataclass (FlatConfig, SoftArgmaxConfig): the
-defaults are declared there only, a checkpoint stores asdict(config), and build_model()
-rebuilds from it. Registering a new head is one entry in HEADS.
+Each head's constructor arguments are one dataclass (FlatConfig, SoftArgmaxConfig,
+CentreConfig): the defaults are declared there only, a checkpoint stores asdict(config), and
+build_model() rebuilds from it. Registering a new head is one entry in HEADS (its module and
+its config); a config field declared with metadata=TRAIN_OPTION is at once a train.py option
+(train.py derives its head choices and head options from HEADS; train_options() below).
 
 The soft-argmax keypoint layer follows Finn et al., "Deep Spatial Autoencoders for Visuomotor
 Learning" (ICRA 2016) and Levine et al., "End-to-End Training of Deep Visuomotor Policies"
@@ -34,13 +36,17 @@ Neural Networks" (2018).
 """
 import argparse
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 import torch
 import torch.nn as nn
 
 from common import to_nchw
+
+# metadata of a head-config field that train.py offers as an option (--map-size etc.): the
+# option's default is "unset" (0 / False / ""), which leaves the head's own default
+TRAIN_OPTION = {"train_option": True}
 
 
 @dataclass
@@ -57,13 +63,13 @@ class SoftArgmaxConfig:
     """input side in pixels (square images)"""
     widths: tuple = (3, 16, 32, 64)
     """channels in, then out of each conv block"""
-    keypoints: int = 16
+    keypoints: int = field(default=16, metadata=TRAIN_OPTION)
     """K: number of soft-argmax maps, each read as one expected (u, v)"""
     hidden: int = 64
     """width of the MLP that turns the 2K coordinates into the 4 outputs"""
-    map_size: int = 16
+    map_size: int = field(default=16, metadata=TRAIN_OPTION)
     """side of the keypoint maps; the trailing blocks run at stride 1 until the maps have it"""
-    coordconv: bool = False
+    coordconv: bool = field(default=False, metadata=TRAIN_OPTION)
     """append fixed u, v coordinate channels to the input image"""
 
 
@@ -156,7 +162,7 @@ class SoftArgmaxHead(nn.Module):
 
 @dataclass
 class CentreConfig(SoftArgmaxConfig):
-    map_size: int = 32
+    map_size: int = field(default=32, metadata=TRAIN_OPTION)
     """side of the keypoint and objectness maps (4 px per cell at 32)"""
     window: int = 5
     """half-side, in map cells, of the window around the objectness peak that the
@@ -242,6 +248,36 @@ class CentreHead(SoftArgmaxHead):
 # The one registry of heads: name -> (module, its config). Everything else reads this.
 HEADS = {"flat": (FlatHead, FlatConfig), "softargmax": (SoftArgmaxHead, SoftArgmaxConfig),
          "centre": (CentreHead, CentreConfig)}
+
+
+def train_options():
+    """{field name: (type, field doc, {head: its default})} of every head-config field marked
+    TRAIN_OPTION, in HEADS order: the head options train.py offers."""
+    out = {}
+    for head, (_, cls) in HEADS.items():
+        docs = field_docs(cls)
+        for f in fields(cls):
+            if f.metadata.get("train_option"):
+                kind, doc, defaults = out.setdefault(f.name, (f.type, docs.get(f.name, ""), {}))
+                defaults[head] = f.default
+    return out
+
+
+def field_docs(cls):
+    """Each dataclass field's doc line: the string literal right under it in the class body
+    (base classes first, so a subclass's own line wins)."""
+    import ast
+    import inspect
+    docs = {}
+    for c in reversed(cls.__mro__):
+        if not hasattr(c, "__dataclass_fields__"):
+            continue
+        body = ast.parse(inspect.getsource(c)).body[0].body
+        for a, b in zip(body, body[1:]):
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and \
+                    isinstance(b.value, ast.Constant):
+                docs[a.target.id] = b.value.value
+    return docs
 
 
 def head_config(head, **kwargs):

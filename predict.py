@@ -17,8 +17,9 @@ of images. Output goes to a temporary file that is renamed onto --out (or copied
 only when every image is done: an error at any point (an image whose data turns out
 corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file.
 
-Methods (each one entry of methods.PREDICTORS: its loader here, its model file, the run
-that holds it; the default model of a method is methods.model_path(method, regime)):
+Methods (each one entry of methods.PREDICTORS: its loader (the networks' here, a classical
+method's and the hybrid's in its own file), its model file, the run that holds it; the
+default model of a method is methods.model_path(method, regime)):
   onnx    (default) the regime's deployed network through ONNX Runtime (no torch import):
           hard runs/cnn_softargmax_hard_deploy, field runs/cnn_centre_field_n24k, easy
           runs/cnn_softargmax_easy (methods.NETWORK_BY_REGIME)
@@ -277,7 +278,8 @@ def batches(sources, size=BATCH):
     yield from files(run)
 
 
-# --- the methods (methods.PREDICTORS names them): loader(path, threads) -> predict(batch
+# --- the networks' loaders (methods.PREDICTORS names them; each classical method's and the
+# hybrid's loader lives in its own file): loader(path, threads) -> predict(batch
 # (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad], a NaN row = nothing found.
 # `make` (the command that re-creates the model file; default: the registry's for the
 # default regime) only words error messages; predict.description words the summary line.
@@ -325,64 +327,6 @@ def load_torch(path, threads, make=None):
     return predict
 
 
-def cv_predictor(detect_one):
-    """Wrap a per-image detector returning (x, y, yaw) or None into a batch predictor;
-    no detection (or a non-finite answer) is a NaN row."""
-    def predict(batch):
-        out = np.full((len(batch), 3), np.nan)
-        for i in range(len(batch)):
-            d = detect_one(np.ascontiguousarray(batch[i]))
-            if d is not None and np.all(np.isfinite(d)):
-                out[i] = d
-        return out
-    return predict
-
-
-def cv_sat_detector():
-    import cv2
-    from baseline_cv import detect_pose
-    cv2.setNumThreads(1)          # 128 px images: one thread per image is fastest
-    return lambda rgb: detect_pose(rgb, "sat")
-
-
-def load_cv_sat(path=None, threads=1, make=None):
-    predict = cv_predictor(cv_sat_detector())
-    predict.description = "cv-sat"
-    return predict
-
-
-def read_k(path, make):
-    try:
-        k = json.loads(path.read_text())["k"]
-    except (ValueError, KeyError, TypeError, OSError) as e:
-        raise UserError(f"cannot read the radial scale \"k\" from {path} ({type(e).__name__}: "
-                        f"{str(e)[:80]}): re-create it with `{make}`")
-    if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k <= 0:
-        raise UserError(f"{path}: \"k\" = {k!r} is not a positive number: re-create it with "
-                        f"`{make}`")
-    return float(k)
-
-
-def load_cv_v2(path, threads=1, make=None):
-    k = read_k(Path(path), make_hint("cv-v2", make))
-    from baseline_v2 import apply_radial_scale
-    sat = cv_predictor(cv_sat_detector())
-
-    def predict(batch):
-        return apply_radial_scale(sat(batch), k)
-    predict.description = f"cv-v2 (k = {k:.4f})"
-    return predict
-
-
-def load_cv_v3(path=None, threads=1, make=None):
-    import cv2
-    from baseline_v3 import detect_v3
-    cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    predict = cv_predictor(detect_v3)
-    predict.description = "cv-v3"
-    return predict
-
-
 def check_regime(regime):
     if regime not in REGIMES:
         raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)})")
@@ -420,15 +364,6 @@ def resolve_model(name, model, regime=DEFAULT_REGIME):
     return path
 
 
-def make_predictor(name, path, threads, regime=DEFAULT_REGIME):
-    """(predict, description) for --method name, its model loaded once; `path` comes from
-    resolve_model, which has already checked that the file exists."""
-    p = methods.predictor(name)
-    kw = {"make": methods.make_command(name, regime)} if p.model_file else {}
-    predict = methods.load_callable(p.loader)(path, threads, **kw)
-    return predict, getattr(predict, "description", name)
-
-
 # --- records and output ---------------------------------------------------------------------
 def to_record(name, pose):
     """One (x, y, yaw_rad) row -> output record; a NaN row is a failed detection."""
@@ -457,13 +392,6 @@ class RecordWriter:
         for r in records:
             self.csv.writerow(["" if r[k] is None else ("true" if r[k] else "false")
                                if k == "detected" else r[k] for k in FIELDS])
-
-
-def format_records(records, fmt):
-    """All records as one string (the streaming writer's output, for tests and callers)."""
-    buf = io.StringIO()
-    RecordWriter(buf, fmt).write(records)
-    return buf.getvalue()
 
 
 def stroke(img, a, b, colour, half_width=1.0):
@@ -615,7 +543,8 @@ def main(argv=None):
         check_draw(args.draw, paths)
     model_path = resolve_model(args.method, args.model, args.regime)
     sources = check_inputs(paths)                  # every input's header checked ...
-    predict, desc = make_predictor(args.method, model_path, args.threads, args.regime)
+    predict = methods.predictor(args.method).load(model_path, args.threads, args.regime)
+    desc = getattr(predict, "description", args.method)
     drawer = None
     if args.draw is not None:
         try:

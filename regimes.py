@@ -12,7 +12,7 @@ poses and appearance (the same seed stream, so the same images), plus exactly on
 a fixed severity. `python gen_dataset.py --variant all` builds them into data/robust/<name>/,
 and a scorer loops over ROBUSTNESS_COLUMNS with common.load_split(name, "val").
 
-Seed streams (numpy SeedSequence entropy lists; split = index in common.SPLITS):
+Seed streams (numpy SeedSequence entropy lists; split = index in SPLITS):
   * sequential regimes (easy id 0, hard id 1): one stream per split, [seed, id, split], drawn
     image after image -- exactly the pre-registry generator, so their data stay byte-identical;
   * per-image regimes (field id 2): image i draws pose, appearance and effects from
@@ -25,9 +25,11 @@ Seed streams (numpy SeedSequence entropy lists; split = index in common.SPLITS):
   [s, id, split, 0] are the same stream: that is why every extra stream carries a non-zero
   5th word, and why field's image 0 shares the (unused) split stream [s, 2, split].
 
-Reads and writes nothing; imports only numpy (cv2 inside the camera step). Constants come
-from common.py, imported inside the functions because common.py imports this module to
-build REGIMES (a top-level import would be circular).
+Reads and writes nothing; imports only numpy (cv2 inside the camera step) and nothing from
+the repo: it is the bottom of the import graph (common.py imports it to build REGIMES). Its
+own data live here (SPLITS, the easy regime's fixed appearance, UserError) and common.py
+re-exports them; the scene geometry a draw needs (XY_RANGE, CUBE_HALF, TABLE_HALF) is handed
+in by the caller as a Geometry record, common.GEOMETRY.
 """
 import math
 from dataclasses import asdict, dataclass
@@ -43,6 +45,29 @@ TEX_SIZE = 512                             # texels across the whole 0.8 m table
 GRAIN_TEXELS = 2                           # grain dot = 2 x 2 texels = 3.1 mm ~ one pixel
 CLEARANCE_M = 0.005                        # distractor footprint to cube circumscribed circle
 
+SPLITS = ("train", "val")                  # a split's index is its seed-stream word
+
+# --- the easy regime's fixed appearance (the seed project's values) ------------------------
+EASY_CUBE_RGBA = (0.80, 0.15, 0.15, 1.0)
+EASY_TABLE_RGBA = (0.75, 0.75, 0.72, 1.0)
+EASY_LIGHT_POS = (0.0, 0.0, 1.2)
+EASY_LIGHT_DIFFUSE = 0.7
+
+
+class UserError(Exception):
+    """A problem the user can fix (missing data, bad input). Printed as one line, exit 2.
+    Defined here, at the bottom of the import graph, so that this module imports nothing from
+    the repo; common.UserError is this class (every script imports it from common)."""
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """The scene geometry a draw needs, handed in by the caller (common.GEOMETRY), so that
+    this module does not import common.py."""
+    xy_range: float                            # cube centre uniform in [-xy_range, xy_range]^2
+    cube_half: float                           # half edge of the cube
+    table_half: float                          # half size of the table plane
+
 
 def hsv_to_rgb(h, s, v):
     """h, s, v in [0, 1] -> r, g, b in [0, 1] (the six-sector piecewise definition)."""
@@ -55,8 +80,7 @@ def hsv_to_rgb(h, s, v):
 # --- appearance samplers: rng -> (cube_rgba, table_rgba, light_pos, light_diffuse) ----------
 def easy_appearance(rng):
     """Everything fixed (the seed project's values); draws nothing from rng."""
-    import common as C
-    return C.EASY_CUBE_RGBA, C.EASY_TABLE_RGBA, C.EASY_LIGHT_POS, C.EASY_LIGHT_DIFFUSE
+    return EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE
 
 
 def hard_appearance(rng):
@@ -177,7 +201,6 @@ ROBUSTNESS_COLUMNS = ("hard", *VARIANTS, "field")
 
 def get(name):
     """The regime (or variant, as a regime record) called name; unknown -> one-line UserError."""
-    from common import UserError
     if name in REGISTRY:
         return REGISTRY[name]
     if name in VARIANTS:
@@ -187,15 +210,15 @@ def get(name):
 
 
 # --- drawing one image's parameters -------------------------------------------------------------
-def draw_image(reg, seed, split, i, seq_rng=None):
+def draw_image(reg, seed, split, i, seq_rng=None, *, geo):
     """Every random choice for image i of `split` as a plain dict (picklable, for the workers
     and the side file). Sequential regimes draw pose and appearance from seq_rng, the split's
-    stream, which the caller advances image after image."""
-    import common as C
-    s = C.SPLITS.index(split)
+    stream, which the caller advances image after image. geo: the scene's Geometry
+    (common.GEOMETRY)."""
+    s = SPLITS.index(split)
     key = [int(seed), reg.id, s, int(i)]
     rng = np.random.default_rng(key) if reg.per_image_streams else seq_rng
-    x, y = rng.uniform(-C.XY_RANGE, C.XY_RANGE, size=2)
+    x, y = rng.uniform(-geo.xy_range, geo.xy_range, size=2)
     yaw = rng.uniform(0.0, 2 * math.pi)
     cube, table, light_pos, diffuse = reg.appearance(rng)
     d = {"x": float(x), "y": float(y), "yaw": float(yaw), "cube_rgba": tuple(cube),
@@ -210,7 +233,7 @@ def draw_image(reg, seed, split, i, seq_rng=None):
         d["camera"] = draw_camera(fx, reg.camera)
     if reg.render is not None and reg.render.distractors[1] > 0:
         # last: rejection sampling draws a variable amount, and nothing comes after it
-        d["distractors"] = draw_distractors(fx, reg.render, x, y)
+        d["distractors"] = draw_distractors(fx, reg.render, x, y, geo.cube_half)
     return d
 
 
@@ -240,13 +263,12 @@ def draw_camera(rng, cam):
 
 
 # --- distractors: footprints in the table plane and rejection sampling -------------------------
-def draw_distractors(rng, fx, cube_x, cube_y, max_tries=10000):
+def draw_distractors(rng, fx, cube_x, cube_y, cube_half, max_tries=10000):
     """n ~ U{lo..hi} distractors, each drawn whole (type, centre, yaw, sizes, colour) and
-    redrawn until its footprint keeps CLEARANCE_M from the cube's circumscribed circle and
-    touches no earlier distractor."""
-    import common as C
+    redrawn until its footprint keeps CLEARANCE_M from the cube's circumscribed circle (the
+    cube of half edge cube_half) and touches no earlier distractor."""
     n = int(rng.integers(fx.distractors[0], fx.distractors[1] + 1))
-    cube_r = C.CUBE_HALF * math.sqrt(2.0) + CLEARANCE_M
+    cube_r = cube_half * math.sqrt(2.0) + CLEARANCE_M
     cube_core = np.array([[cube_x, cube_y]])
     out, shapes = [], []
     for _ in range(n):
@@ -345,13 +367,13 @@ def core_distance(A, B):
 
 
 # --- turning drawn parameters into pixels -------------------------------------------------------
-def texel_centres():
-    """World coordinate (m) of the texel centres along one axis of the table texture: column
-    c sits at x = centres[c], row r at y = -centres[r] (row 0 at +y, as MuJoCo maps a 2-D
-    texture onto a plane; test_regimes checks it on a render)."""
-    import common as C
-    w = 2 * C.TABLE_HALF / TEX_SIZE
-    return (np.arange(TEX_SIZE) + 0.5) * w - C.TABLE_HALF, w
+def texel_centres(table_half):
+    """World coordinate (m) of the texel centres along one axis of the table texture (a
+    table of half size table_half): column c sits at x = centres[c], row r at
+    y = -centres[r] (row 0 at +y, as MuJoCo maps a 2-D texture onto a plane; test_regimes
+    checks it on a render)."""
+    w = 2 * table_half / TEX_SIZE
+    return (np.arange(TEX_SIZE) + 0.5) * w - table_half, w
 
 
 def _square_wave_box(t, phase, period, w):
@@ -363,14 +385,15 @@ def _square_wave_box(t, phase, period, w):
     return (integral(t + w / 2) - integral(t - w / 2)) / w
 
 
-def texture_image(tex, key):
+def texture_image(tex, key, table_half):
     """(TEX_SIZE, TEX_SIZE, 3) uint8 grey pattern that multiplies the table's own colour:
     tiles (or dots) of relative brightness 1 and (1 - c) / (1 + c), c = contrast, so the
     Michelson contrast (hi - lo) / (hi + lo) of the table is c and the pattern is tinted by
     the table shade. The bright level is the drawn shade itself because OpenGL clamps the
     lit colour to 1 before it modulates a texture: a texture carrying the colour would lose
     all light fall-off wherever the light sums past 1 (most hard lights do), and a texture
-    above 1 cannot exist. A plain texture is all 255 and renders exactly as no texture."""
+    above 1 cannot exist. A plain texture is all 255 and renders exactly as no texture.
+    table_half: half size of the table plane (common.TABLE_HALF)."""
     n = TEX_SIZE
 
     def level(p):                        # pattern value(s) in [-1, 1] -> uint8 grey
@@ -387,7 +410,7 @@ def texture_image(tex, key):
         # nearest-neighbour upscaling = each dot repeated over GRAIN_TEXELS x GRAIN_TEXELS
         g = cv2.resize(level(np.array([-1.0, 1.0]))[dots], (n, n), interpolation=cv2.INTER_NEAREST)
     elif tex["kind"] == "checker":
-        t, w = texel_centres()
+        t, w = texel_centres(table_half)
         qx = _square_wave_box(t, tex["phase_m"][0], tex["period_m"], w)
         qy = _square_wave_box(-t, tex["phase_m"][1], tex["period_m"], w)
         # p = qy (x) qx; rows share a few distinct qy values (+-1 inside a tile), so grade

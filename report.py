@@ -33,6 +33,9 @@ from pathlib import Path
 
 import methods as registry
 from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
+# the README-block helpers live in common.py (every block writer uses them); re-exported here
+from common import marked_block, write_readme_block  # noqa: F401
+from common import replace_block as common_replace_block
 
 README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -213,28 +216,8 @@ def table_block(runs):
 
 # --- README ----------------------------------------------------------------------------------
 def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
-    """Replace what lies between a pair of markers (default: the results markers; the
-    ablation and robustness blocks use their own); everything else is kept byte for byte."""
-    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
-        raise UserError(f"{where} needs exactly one `{begin}` followed by one `{end}` line "
-                        f"(found {text.count(begin)} / {text.count(end)}): add them where the "
-                        f"block belongs")
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return head + begin + "\n" + block.strip("\n") + "\n" + end + tail
-
-
-def write_readme_block(block, begin, end, path=README):
-    """Rewrite one generated block of the README in place (temporary name, then renamed)."""
-    path = Path(path)
-    write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
-
-
-def marked_block(text, begin, end):
-    """The text strictly between a pair of markers, stripped of surrounding newlines, or None."""
-    if text.count(begin) != 1 or text.count(end) != 1:
-        return None
-    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
+    """common.replace_block with the results markers as the default pair."""
+    return common_replace_block(text, block, where, begin, end)
 
 
 def readme_block(text):

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
-                    run_dir, run_main, write_json_atomic, write_text_atomic)
+                    run_main, write_json_atomic, write_text_atomic)
 
 README = ROOT / "README.md"
 MARK_BEGIN, MARK_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
@@ -33,21 +33,11 @@ N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost
 
 
 def rows():
-    """(row label, predict.py method, model path or None): the methods the table compares.
-    The networks are the registry's: the seed recipe, the deployed hard network and the
-    deployed field network (methods.NETWORK_BY_REGIME), which the hybrid starts from."""
+    """(row label, predict.py method, model path or None): the methods the table compares,
+    as methods.ROBUSTNESS_ROWS lists them (the networks: the seed recipe, the deployed hard
+    network and the deployed field network, which the hybrid starts from)."""
     import methods
-    r = [("OpenCV saturation (v1)", "cv-sat", None), ("v2 (+1 scalar)", "cv-v2", None),
-         ("v3 (robust silhouette fit)", "cv-v3", None),
-         ("CNN soft-argmax, seed recipe, hard-trained", "onnx",
-          run_dir("cnn_softargmax", "hard") / "model.onnx"),
-         ("CNN deployed (32² maps, 24 k), hard-trained", "onnx",
-          methods.model_path("onnx", "hard"))]
-    field_net = methods.model_path("onnx", "field")
-    if field_net.exists():
-        r.append(("CNN centre head (24 k), field-trained", "onnx", field_net))
-        r.append(("hybrid: field CNN finds, v3 refines", "hybrid", None))
-    return r
+    return methods.shown_rows(methods.ROBUSTNESS_ROWS)
 
 
 def columns():
@@ -119,7 +109,7 @@ def heatmap(cols, table, path):
 
 
 def update_readme(block):
-    from report import write_readme_block
+    from common import write_readme_block
     write_readme_block(block, MARK_BEGIN, MARK_END, README)
 
 

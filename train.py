@@ -13,8 +13,11 @@ of being read from the memory-mapped file batch by batch, and model and input us
 channels_last memory format, which the CPU convolution kernels run faster. bf16 autocast is
 an option, off by default. `bench_train.py` measures each against the seed's loop.
 
-Every option is one field of TrainConfig below (its doc line is the --help text); the whole
-config is written into metrics.json and the checkpoint.
+Every option is one field of TrainConfig below (its doc line is the --help text): the shared
+ones in _Options, the head options derived from model.HEADS (each head config's fields marked
+TRAIN_OPTION); the whole config is written into metrics.json and the checkpoint. A named
+recipe (methods.RECIPES: every ablation row, the deployed networks) stands for its arguments:
+`python train.py --recipe deploy --seed 1`.
 
 Reads  data/<regime>/{train,val}_*.npy
 Writes <run>/final.pt      state_dict + head + model_args + the whole TrainConfig
@@ -25,6 +28,7 @@ Each file is written to a temporary name and renamed, so a killed run never leav
 checkpoint that looks finished. A retrain deletes the run's now-stale ONNX export.
 
     python train.py --regime hard --head softargmax     # 40 epochs on 12 000: ~8 min here
+    python train.py --recipe deploy --seed 1            # = the ablation's deployed row, seed 1
 """
 import argparse
 import dataclasses
@@ -44,13 +48,16 @@ import regimes
 from common import (REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
                     labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_dir,
                     run_main, save_npy_atomic, write_json_atomic)
-from model import HEADS, build_model, model_args, n_params, predict_outputs, to_input
+from methods import RECIPES
+from model import (HEADS, build_model, field_docs, model_args, n_params, predict_outputs,
+                   to_input, train_options)
 
 THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 1
 
 
 @dataclass
-class TrainConfig:
+class _Options:
+    """The options every head shares (TrainConfig adds each head option of model.HEADS)."""
     regime: str = field(default="hard", metadata={"choices": REGIMES})
     """dataset regime under data/ to train and score on"""
     head: str = field(default="softargmax", metadata={"choices": tuple(HEADS)})
@@ -70,13 +77,6 @@ class TrainConfig:
     n_train: int = 0
     """train on the first N images (0 = the regime's default size, 12 000, or all of a smaller
     set); a bigger set rendered with gen_dataset.py --n extends a smaller one"""
-    map_size: int = 0
-    """keypoint heads: side of the keypoint maps (0 = the head's default: softargmax 16, the
-    seed's; centre 32, i.e. the last block at stride 1)"""
-    keypoints: int = 0
-    """keypoint heads: number of keypoint maps (0 = the head's default, 16)"""
-    coordconv: bool = False
-    """keypoint heads: append fixed u, v coordinate channels to the input"""
     channels_last: bool = True
     """channels_last memory format for model and input (same arithmetic, faster kernels)"""
     bf16: bool = False
@@ -92,10 +92,26 @@ class TrainConfig:
     progress: bool = True
     """progress bar per epoch (off when not a terminal)"""
 
+
+# Head options: every head-config field model.py marks TRAIN_OPTION (model.train_options()),
+# one option each, default "unset" (0 / False), which keeps the head's own default. They sit
+# after n_train, where the hand-written fields stood, so the recorded config keeps its layout.
+HEAD_OPTIONS = train_options()
+_UNSET = {int: 0, bool: False, float: 0.0, str: ""}
+
+
+def _head_option_doc(name):
+    kind, doc, defaults = HEAD_OPTIONS[name]
+    heads = ", ".join(f"{h} {d}" for h, d in defaults.items())
+    if kind is bool:
+        return f"{doc} (heads {', '.join(defaults)})"
+    return f"{doc} ({_UNSET[kind]!r} = the head's default: {heads})"
+
+
+class _Methods:
     def head_args(self):
-        """The head's constructor arguments: the options given that the head has."""
-        given = {k: v for k, v in (("map_size", self.map_size), ("keypoints", self.keypoints),
-                                   ("coordconv", self.coordconv)) if v}
+        """The head's constructor arguments: the head options given that the head has."""
+        given = {k: getattr(self, k) for k in HEAD_OPTIONS if getattr(self, k)}
         try:
             return model_args(self.head, **given)
         except ValueError as e:
@@ -110,7 +126,8 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, "
                                 f"got {getattr(self, name)}")
-        for name in ("threads", "n_train", "keypoints", "map_size"):
+        counts = ["threads", "n_train"] + [k for k, (t, _, _) in HEAD_OPTIONS.items() if t is int]
+        for name in counts:
             if getattr(self, name) < 0:
                 raise UserError(f"--{name.replace('_', '-')} must be 0 (the default) or more, "
                                 f"got {getattr(self, name)}")
@@ -123,36 +140,59 @@ class TrainConfig:
             raise UserError(str(e))
 
 
+def _make_config():
+    shared = [(f.name, f.type, f) for f in dataclasses.fields(_Options)]
+    at = [n for n, _, _ in shared].index("n_train") + 1
+    heads = [(name, kind, field(default=_UNSET[kind])) for name, (kind, _, _) in HEAD_OPTIONS.items()]
+    return dataclasses.make_dataclass("TrainConfig", shared[:at] + heads + shared[at:],
+                                      bases=(_Methods,))
+
+
+TrainConfig = _make_config()
+TrainConfig.__doc__ = """Every train.py option: _Options' fields plus model.py's head options
+(its field docs are the --help texts); the whole config is written into metrics.json."""
+
+
 def parse_config(argv=None):
-    """argparse built from TrainConfig's fields: one declaration of every default."""
+    """argparse built from TrainConfig's fields: one declaration of every default. With
+    --recipe KEY (methods.RECIPES) the recipe's arguments at --seed come first, so any other
+    option given overrides them."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = expand_recipe(argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    docs = _field_docs()
-    hints = typing.get_type_hints(TrainConfig)
+    ap.add_argument("--recipe", choices=tuple(RECIPES), default=None,
+                    help="a named recipe of methods.RECIPES (the ablation rows, the deployed "
+                         "networks): its train.py arguments at --seed, tag included")
+    docs = {**field_docs(_Options), **{k: _head_option_doc(k) for k in HEAD_OPTIONS}}
+    hints = typing.get_type_hints(_Options)
     for f in dataclasses.fields(TrainConfig):
-        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
+        flag, kind = "--" + f.name.replace("_", "-"), hints.get(f.name, f.type)
         if kind is bool:
             ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
                             help=docs[f.name])
         else:
             ap.add_argument(flag, type=kind, default=f.default, help=docs[f.name],
                             choices=f.metadata.get("choices"))
-    cfg = TrainConfig(**vars(ap.parse_args(argv)))
+    opts = vars(ap.parse_args(argv))
+    opts.pop("recipe")
+    cfg = TrainConfig(**opts)
     cfg.validate()
     return cfg
 
 
-def _field_docs():
-    """Each field's doc line: the string literal right under it in the class body."""
-    import ast
-    import inspect
-    tree = ast.parse(inspect.getsource(TrainConfig))
-    body, docs = tree.body[0].body, {}
-    for a, b in zip(body, body[1:]):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and \
-                isinstance(b.value, ast.Constant):
-            docs[a.target.id] = b.value.value
-    return docs
+def expand_recipe(argv):
+    """argv with `--recipe KEY` replaced by the recipe's arguments at the --seed given (0 by
+    default), placed first so that every other option given overrides them."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--recipe", default=None)
+    pre.add_argument("--seed", type=int, default=0)
+    known, rest = pre.parse_known_args(argv)
+    if known.recipe is None:
+        return argv
+    if known.recipe not in RECIPES:
+        raise UserError(f"unknown recipe {known.recipe!r} (recipes: {', '.join(RECIPES)})")
+    return RECIPES[known.recipe].argv(known.seed) + rest
 
 
 def to_target(labels):

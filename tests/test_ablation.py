@@ -9,7 +9,7 @@ import ablation
 import holdout
 import robustness
 from common import OUT_DIR, ROOT
-from report import marked_block
+from common import marked_block
 
 
 def readme():

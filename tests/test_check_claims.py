@@ -152,7 +152,7 @@ def test_declared_variants_are_claimed_and_required(tmp_path, monkeypatch):
                                                  ("cnn_softargmax", "hard", "s9")]
     bad = cc.claim_failures(tmp_path, exp)
     assert bad[0].startswith("runs/cnn_softargmax_hard_s8: no methods.py entry")
-    assert any(b.startswith("cnn_softargmax_hard_s9: declared by ablation.tracked_runs()")
+    assert any(b.startswith("cnn_softargmax_hard_s9: declared by methods.tracked_runs()")
                and "ablation.py --commands" in b for b in bad)
 
 
@@ -196,9 +196,9 @@ def test_tier2_fails_on_an_unclaimed_run_directory(tiny):
         shutil.rmtree(stray)
     assert bad.returncode == 1
     lines = [l for l in bad.stdout.splitlines() if l.startswith("MISMATCH")]
-    assert lines == ["MISMATCH runs/v9_sat_hard: no methods.py entry or ablation.tracked_runs() "
-                     "variant claims it (register the method, declare the variant, or remove "
-                     "the directory)"]
+    assert lines == ["MISMATCH runs/v9_sat_hard: no methods.py entry or recipe "
+                     "(methods.tracked_runs()) claims it (register the method, declare the "
+                     "variant, or remove the directory)"]
 
 
 # --- tier 3 -----------------------------------------------------------------------------------
@@ -320,17 +320,13 @@ def test_predict_folder_check_fails_on_other_poses(net, monkeypatch):
     assert bad and all(b.startswith("predict.py folder:") for b in bad)
 
 
-def test_variants_come_from_ablation_tracked_runs(monkeypatch):
-    import sys
-    import ablation
+def test_variants_come_from_the_recipes(monkeypatch):
     from common import UserError
-    monkeypatch.setattr(ablation, "tracked_runs", lambda: [
+    monkeypatch.setattr(methods, "tracked_runs", lambda: [
         ("cnn_softargmax", "hard", None), ("cnn_softargmax", "hard", "s1"),
         ("cnn_softargmax", "hard", "s1")])
     # the seed recipe's seed 0 is the registered run itself; a repeated row counts once
     assert methods.variant_runs() == [("cnn_softargmax", "hard", "s1")]
-    monkeypatch.setattr(ablation, "tracked_runs", lambda: [("cnn_vit", "hard", "x")])
+    monkeypatch.setattr(methods, "tracked_runs", lambda: [("cnn_vit", "hard", "x")])
     with pytest.raises(UserError, match="'cnn_vit'"):
         methods.variant_runs()
-    monkeypatch.setitem(sys.modules, "ablation", None)      # as if ablation.py were absent
-    assert methods.variant_runs() == []

@@ -297,7 +297,7 @@ def test_cv_v3(shots):
 def test_onnx_path_does_not_import_torch(tiny_run):
     """The default method must stay light: ONNX Runtime only, no torch import (~2 s)."""
     code = ("import sys, predict; from pathlib import Path; "
-            f"predict.make_predictor('onnx', Path({str(tiny_run / 'model.onnx')!r}), 1); "
+            f"predict.methods.predictor('onnx').load(Path({str(tiny_run / 'model.onnx')!r}), 1); "
             "sys.exit('torch imported' if 'torch' in sys.modules else 0)")
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=120)
 
@@ -396,11 +396,11 @@ def test_channel_order_rgb(easy_shots, method, form):
 
 
 def test_channel_order_red_prior(easy_shots):
-    """The red-hue prior (baseline_cv 'red', through predict's batch wrapper on the .npy
+    """The red-hue prior (baseline_cv 'red', through the classical batch wrapper on the .npy
     path and on PNGs): finds every red cube, and none once red and blue are swapped."""
     import predict
-    from baseline_cv import detect_pose
-    red = predict.cv_predictor(lambda rgb: detect_pose(rgb, "red"))
+    from baseline_cv import cv_predictor, detect_pose
+    red = cv_predictor(lambda rgb: detect_pose(rgb, "red"))
     for s, want in ((easy_shots, len(POSES)), (easy_shots["swapped"], 0)):
         paths = [str(p) for p in s["pngs"]] + [str(s["npy"])]
         found = 0

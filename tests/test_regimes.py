@@ -197,7 +197,7 @@ def test_field_side_file_records_the_draws(field_runs):
     finally:
         scene.close()
     # per-image streams: image i drawn alone is image i of the split
-    alone = R.params_columns([R.draw_image(reg, 0, "val", 5)])
+    alone = R.params_columns([R.draw_image(reg, 0, "val", 5, geo=C.GEOMETRY)])
     for f, col in R.params_columns(draw_split_field(6)[-1:]).items():
         np.testing.assert_array_equal(alone[f], col, err_msg=f)
 
