@@ -5,14 +5,15 @@ predict.py).
 A method id (cv_sat, cnn_softargmax, ...) is at once the run-directory prefix
 (common.run_dir(id, regime, tag) = runs/<id>_<regime>[_<tag>]), the "method" field its
 script writes into metrics.json, and the key of its row in the results table. A run
-directory under runs/ that no record here (or ablation.tracked_runs()) claims, and a
+directory under runs/ that no record here (or a recipe, tracked_runs()) claims, and a
 registered (method, regime) pair that has no run, are both errors in check_claims.py; the
 report warns about them. Nothing is skipped without a word.
 
 API (stable; other scripts rely on exactly these names)
   METHODS                  dict id -> Method, in the results table's reading order
   Method fields            id, label (results table), short (figure legends), kind
-                           ("classical": re-run by tier 2 | "network": re-scored by tier 3),
+                           ("classical" | "hybrid": re-run by tier 2, Method.rerun |
+                           "network": made by a recipe, re-scored by tier 3),
                            script (argv tuple that makes the run; "--regime R" is appended,
                            and check_claims adds "--out DIR --no-progress [--data D]"),
                            export (networks: argv tuple of the ONNX export, else None),
@@ -22,10 +23,14 @@ API (stable; other scripts rely on exactly these names)
                            reproduce.sh's up-to-date check), secs (expected seconds per run)
   Method.run_regimes()     the regimes it must have a run on, in common.REGIMES order
   Method.run_dir(regime, tag=None, runs_dir=None)
-  Method.command(regime), Method.export_command(regime)   argv lists (start with "python")
+  Method.command(regime, tag=None), Method.export_command(regime)   argv lists ("python ...";
+                           a network's command is its recipe's train.py --recipe KEY)
   registered_runs(methods=None, regimes=None)   [(Method, regime)] in table order
-  variant_runs()           [(method id, regime, tag)] declared by ablation.tracked_runs()
-                           (ablation.py absent: none)
+  RECIPES                  dict key -> Recipe (train.py --recipe KEY): every network run;
+                           ROWS / FIELD_ROWS the ablation tables' rows, DEPLOYED / FIELD_NET
+                           the deployed networks (NETWORK_BY_REGIME is built from them)
+  tracked_runs()           [(method id, regime, tag)] every run a recipe declares
+  variant_runs()           those of tracked_runs() that are not registered runs
   claimed_dirs()           {dir name: (Method, regime, tag)} for all of the above
   unclaimed_dirs(runs_dir=None)  directories under runs/ nobody claims (sorted names)
   PREDICTORS               dict predict.py --method name -> Predictor, in predict's order
@@ -39,21 +44,24 @@ API (stable; other scripts rely on exactly these names)
                            reads, None = no file and --model refused), what (that file's
                            noun for error messages), made_by ("script" | "export": which
                            command makes model_file), tag (run tag of the default model)
-  Predictor.load(path, threads)  imports the loader and calls it
+  Predictor.load(path, threads, regime)  the one loading path: imports the loader, calls it
+  ROBUSTNESS_ROWS, HOLDOUT_ROWS, shown_rows(rows)   the headline tables' rows
   model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
   make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
 
-How to add
-  * a classical method: its own script (writes common.run_dir(id, regime)/metrics.json
-    with "method": id, e.g. through baseline_cv.save_classical; takes --regime, --out,
-    --data, --no-progress) plus one Method(...) entry below; a Predictor entry too if
-    predict.py should offer it (its loader lives in the method's own file).
-  * a network head: its entry in model.HEADS plus one Method entry below
-    (id cnn_<head>, kind "network", script train.py --head <head>, export
-    export_onnx.py --head <head>, regimes it is trained on).
-  * a regime: its record in regimes.py; gen_dataset.py, view_dataset.py, reproduce.sh and
-    verify.sh pick it up from common.REGIMES. A method is run on it once its entry here
-    lists the regime (then reproduce.sh makes the run and check_claims requires it).
+How to add (docs/extending.md has the full list of files per kind; tests/test_extending.py
+holds it to its word)
+  * a classical method: its own script (writes common.run_dir(id, regime)/metrics.json with
+    "method": id, e.g. through baseline_cv.save_classical; takes --regime, --out, --data,
+    --no-progress) plus one Method(...) entry below; for predict.py its loader in that same
+    file and a Predictor entry. It runs on every regime (CLASSICAL_REGIMES = None).
+  * a network head: its class and config in model.HEADS plus one _net(...) entry below and
+    a Recipe per regime it is trained on (reproduce.sh trains `train.py --recipe KEY`).
+  * a regime: its record in regimes.py. Classical methods run on it at once; a network only
+    once its _net regimes tuple names it and a recipe trains it (by design: training costs
+    minutes to hours).
+  * a headline-table row: a Recipe (+ its key in ROWS / FIELD_ROWS) or a ShownRow in
+    ROBUSTNESS_ROWS / HOLDOUT_ROWS.
 
     python methods.py                # one line per registered method and its runs
     python methods.py steps [--train]   reproduce.sh's step lines (name|secs|out|inputs -- cmd)
