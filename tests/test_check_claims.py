@@ -289,7 +289,7 @@ def test_tier3_fails_on_a_missing_checkpoint_and_a_changed_figure(net):
     (run / "final.pt").unlink()
     _, bad = tier3(data, runs)
     assert bad == ["cnn_softargmax_hard: final.pt missing: make it with "
-                   "`python train.py --head softargmax --regime hard`"]
+                   "`python train.py --recipe seed --seed 0`"]
 
 
 def test_predict_folder_check_green_then_wrong_record_count(net, monkeypatch):
