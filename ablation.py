@@ -11,8 +11,8 @@ the seed recipe's measured spread.
 
 Reads  runs/cnn_softargmax_hard*/metrics.json, runs/cnn_centre_field*/metrics.json,
        runs/cv_v3_hard/metrics.json (the reading's comparison), out/train_speed.json
-Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the README block
-       between <!-- ablation:begin --> and <!-- ablation:end -->
+Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the block of
+       FINDINGS.md between <!-- ablation:begin --> and <!-- ablation:end -->
 
     python ablation.py --readme      # ~3 s
 """
@@ -28,7 +28,7 @@ from common import OUT_DIR, ROOT, UserError, run_dir, run_main, write_json_atomi
     write_text_atomic
 
 METHOD, REGIME = "cnn_softargmax", "hard"
-README = ROOT / "README.md"
+DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
 MARK_BEGIN, MARK_END = "<!-- ablation:begin -->", "<!-- ablation:end -->"
 KEYS = ("median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_yaw_deg")
 # field rows also aggregate the hit rate: on a cluttered table it is the first figure to read
@@ -281,7 +281,7 @@ def readme_block(rows, speed, field_rows=()):
 
 def update_readme(block):
     from report import write_readme_block
-    write_readme_block(block, MARK_BEGIN, MARK_END, README)
+    write_readme_block(block, MARK_BEGIN, MARK_END, DOC)
 
 
 def build(missing_ok=False):
@@ -295,7 +295,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--commands", action="store_true", help="print the training commands")
     ap.add_argument("--partial", action="store_true", help="skip runs not trained yet")
-    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the block in FINDINGS.md")
     ap.add_argument("--out-dir", type=Path, default=OUT_DIR,
                     help="folder of ablation.{json,md,png} (default out/; tests use a temporary one)")
     a = ap.parse_args(argv)

@@ -690,6 +690,24 @@ CLAIMS = [
     # the opening and the machine
     C("image-size", "One {128}×{128} overhead picture", "K:img px", "K:img px"),
     C("yaw-period", "only defines modulo {90}°", "K:yaw period deg"),
+    # the headline answer
+    C("head-v3-hard", "On hard val it reaches {0.029} mm median / {0.126} mm p95 position error, "
+      "against {0.29} / {0.65} mm for the best network (the ablation's deployed recipe, mean of "
+      "{3} seeds)", f"{V3}:median_xy_mm", f"{V3}:p95_xy_mm",
+      "out/ablation.json:reading.median_xy_mm.deployed",
+      "out/ablation.json:reading.p95_xy_mm.deployed", "out/ablation.json:reading.deployed_seeds"),
+    C("head-v3-field", "it keeps {100} % of its answers within 5 mm at {0.14} mm median, against "
+      "{98.87} % at {0.45} mm for the deployed field-trained network",
+      "cv_v3_field:within_5mm *100", "cv_v3_field:median_xy_mm",
+      "out/ablation.json:field_rows.1.within_5mm.0 *100",
+      "out/ablation.json:field_rows.1.median_xy_mm.0"),
+    C("head-clutter", "the soft-argmax network keeps {60.5} % of its answers within 5 mm once one "
+      "distractor is on the table",
+      RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract1", "within_5mm") + " *100"),
+    C("head-speed", "({0.35} ms for the soft-argmax network of the results table, {0.58} ms for "
+      "the deployed one), against {7.5} ms for v3", f"{SEED}/onnx:latency.onnx_1t_ms",
+      OL.format("cnn_softargmax_hard_deploy"), f"{V3}:latency_ms"),
+    C("head-hybrid", "keeps v3's accuracy on field, at {30} ms per image", "hybrid_field:latency_ms"),
     C("machine-versions", "MuJoCo {3.12} rendering through EGL/llvmpipe, torch {2.13.0}+cpu",
       "V:mujoco", "V:torch"),
     C("quick-start-python", "(Python {3.11} and the system GL libraries", "V:python"),
@@ -903,10 +921,10 @@ CLAIMS = [
       "step:hybrid field /60", kind="estimate"),
     C("step-analyses-time", "(`out/field_breakdown.json`) | ~{15}–{40} s each",
       "=analysis steps shortest s", "=analysis steps longest s", kind="estimate"),
-    C("step-report-time", "`out/results.md` and the table above | ~{1} s", "step:report",
+    C("step-report-time", "`out/results.md` and the results and latency tables of README.md | ~{1} s", "step:report",
       kind="estimate"),
     C("step-figures-time", "`out/worst_cases.png` | ~{10} s", "step:figures", kind="estimate"),
-    C("extra-ablation-time", "the ablation block below | ~{20} min per run",
+    C("extra-ablation-time", "the ablation block of FINDINGS.md | ~{20} min per run",
       "=ablation median train wall min", kind="estimate"),
     C("extra-gen48k", "hard with {48 000} train images, for the data rows and the deployed "
       "recipe (its first {12 000} are the default set", "cnn_softargmax_hard_n48k:n_train",
@@ -1035,9 +1053,10 @@ UNTRACKED = [
     ("| ~3 min |", "bench_train.py's run time: estimate, not measured"),
     ("| ~2 min |", "rendering 48 000 images: estimate, not measured"),
     ("| ~5 min; ~3 min |", "rendering field and the variants: estimate, not measured"),
-    ("every single-effect column: `out/robustness.{json,md,png}` | ~20 min |",
+    ("every single-effect column: `out/robustness.{json,md,png}` and the robustness block of "
+     "FINDINGS.md | ~20 min |",
      "robustness.py's run time: estimate, not measured"),
-    ("hold-out block below | ~10 min |", "holdout.py's run time: estimate, not measured"),
+    ("hold-out block of FINDINGS.md | ~10 min |", "holdout.py's run time: estimate, not measured"),
     ("`out/onnx_latency.json` | ~30 s |", "onnx_latency.py's run time: estimate, not measured"),
     ("renders five cubes 0.7–3° off an axis", "a test's parameters (test_common.py)"),
     ("mask centroid at 63.5 ± 0.02 px", "a test's tolerance (test_common.py)"),

@@ -15,7 +15,7 @@ verify.sh recomputes this table and compares it with out/holdout.json.
 
 Reads  data/holdout11/<regime>/val_* (made by the commands below), the tracked model files
 Writes out/holdout.json   per (regime, method): pose_metrics on the hold-out set; with
-       --readme the README block between <!-- holdout:begin --> and <!-- holdout:end -->
+       --readme the block of FINDINGS.md between <!-- holdout:begin --> and <!-- holdout:end -->
 
     python gen_dataset.py --regime hard --seed 11 --n 1 --n-val 2000 --data data/holdout11
     python gen_dataset.py --regime field --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2
@@ -32,7 +32,7 @@ from robustness import score
 
 HOLDOUT = DATA_DIR / "holdout11"
 SEED = 11
-README = ROOT / "README.md"
+DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
 MARK_BEGIN, MARK_END = "<!-- holdout:begin -->", "<!-- holdout:end -->"
 
 
@@ -95,10 +95,10 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, default=HOLDOUT)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=OUT_DIR / "holdout.json")
-    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the block in FINDINGS.md")
     ap.add_argument("--no-progress", action="store_true", help="accepted for check_claims; prints rows only")
     ap.add_argument("--from-json", action="store_true",
-                    help="only rewrite the README block from the tracked JSON")
+                    help="only rewrite the block in FINDINGS.md from the tracked JSON")
     a = ap.parse_args(argv)
     if a.from_json:
         try:
@@ -116,7 +116,7 @@ def main(argv=None):
         print(f"wrote {a.out}")
     if a.readme or a.from_json:
         from report import write_readme_block
-        write_readme_block(readme_block(out["results"]), MARK_BEGIN, MARK_END, README)
+        write_readme_block(readme_block(out["results"]), MARK_BEGIN, MARK_END, DOC)
 
 
 if __name__ == "__main__":

@@ -1,28 +1,33 @@
-"""The results table and the README contract, generated from the tracked run dirs.
+"""The results and latency tables and the README contract, generated from the tracked run dirs.
 
 Nothing here measures anything: every number comes from a run dir written by an earlier
-step, so the table cannot drift from the runs it describes. The figures are drawn by
+step, so the tables cannot drift from the runs they describe. The figures are drawn by
 plot_results.py; this file never imports matplotlib, so the README drift test stays cheap.
 
-  * the results table: one row per registered (method, regime) run (methods.py, in
-    registry order, regimes in common.REGIMES order), then each exported network again
-    through ONNX Runtime at 1 thread and at all cores, plus a footnote naming the machine
-    and defining latency. `results_table(runs_dir)` returns exactly the block that
-    `--readme` places between the `<!-- results:begin -->` and `<!-- results:end -->`
-    markers of README.md; test_report.py checks that the README copy still equals the one
-    generated from runs/. Tagged variant runs (seeds, ablation rows) are not in this
-    table: ablation.py tabulates them.
+  * the accuracy table: one row per registered (method, regime) run (methods.py, in
+    registry order, regimes in common.REGIMES order), then a footnote defining the columns;
+  * the latency table: the same runs, one row each: PyTorch eager at all cores and ONNX
+    Runtime at 1 thread and at all cores for the exported networks, the per-image time on
+    1 thread for the classical methods; then the machine, the latency definition, and one
+    sentence on the ONNX Runtime accuracy (each export's onnx_metrics against its
+    metrics.json to two decimals: equal, or the cells that differ are named).
+    `results_table(runs_dir)` returns exactly the block that `--readme` places between the
+    `<!-- results:begin -->` and `<!-- results:end -->` markers of README.md;
+    tests/test_report.py checks that the README copy still equals the one generated from
+    runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: ablation.py
+    tabulates them (its block lives in FINDINGS.md).
   * the docs' prose numbers are claims.py's job (each tied to its named source);
-    `--readme` calls its writer after the table, so timing figures follow re-measured runs,
+    `--readme` calls its writer after the tables, so timing figures follow re-measured runs,
     and `--check-numbers` is an alias of `python claims.py`.
 
 Reads  methods.py, runs/*/metrics.json, runs/*/onnx_report.json (when exported)
 Writes out/results.md, and README.md between the results markers plus the timing and
-       estimate numbers of claims.py (only with --readme).
+       estimate numbers of claims.py in README.md, FINDINGS.md, CORRECTIONS.md (only with
+       --readme).
 Every file is written to a temporary name and renamed.
 
     python report.py              # < 1 s
-    python report.py --readme     # also refresh the table in README.md
+    python report.py --readme     # also refresh the tables in README.md
     python report.py --check-numbers   # = python claims.py: the docs' numbers vs their sources
 """
 import argparse
@@ -37,7 +42,11 @@ from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atom
 README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 HEADER = ["Method", "Params", "Regime", "Detect", "Within 5 mm", "Median xy (mm)", "p95 xy (mm)",
-          "Median yaw (°)", "p95 yaw (°)", "Radial bias (mm)", "Latency (ms)"]
+          "Median yaw (°)", "p95 yaw (°)", "Radial bias (mm)"]
+# the accuracy figures an ONNX export must reproduce to two decimals (export_onnx.PARITY_KEYS
+# without mean_xy_mm, which no table shows, plus within_5mm)
+PARITY_KEYS = ("detect_rate", "within_5mm", "median_xy_mm", "p95_xy_mm", "median_yaw_deg",
+               "p95_yaw_deg", "radial_bias_mm")
 METRIC_KEYS = ("n", "n_detected", "detect_rate", "median_xy_mm", "p95_xy_mm",
                "median_yaw_deg", "p95_yaw_deg", "radial_bias_mm")
 
@@ -126,33 +135,72 @@ def fmt_latency(v):
     return f"{v:.3f}" if v < 0.1 else f"{v:.2f}"
 
 
-def _row(label, params, regime, m, latency):
+def _row(label, params, regime, m):
     return [label, fmt_params(params), regime, fmt_detect(m), fmt_within(m),
             fmt_num(m["median_xy_mm"]),
             fmt_num(m["p95_xy_mm"]), fmt_num(m["median_yaw_deg"]), fmt_num(m["p95_yaw_deg"]),
-            fmt_signed(m["radial_bias_mm"]), fmt_latency(latency)]
+            fmt_signed(m["radial_bias_mm"])]
 
 
 def table_rows(runs):
-    """The table body as lists of cells (PyTorch / classical rows, then the ONNX rows)."""
-    rows, onnx_rows = [], []
+    """The accuracy table body as lists of cells: one row per run, PyTorch for the networks
+    (their ONNX Runtime figures are compared in the latency footnote, not repeated)."""
+    return [_row(r["method"].label, r["m"].get("params"), r["m"]["regime"], r["m"])
+            for r in runs]
+
+
+def _cores(runs):
+    """The sorted 'all cores' thread counts of the exports (empty if there is none)."""
+    cores = sorted({r["onnx"]["latency"]["cores"] for r in runs
+                    if r["method"].kind == "network" and r["onnx"]})
+    return cores
+
+
+def _threads(t):
+    return f"{t} thread{'s' if t > 1 else ''}"
+
+
+def latency_header(runs):
+    onnx_t = sorted({1, *_cores(runs)})
+    return (["Method", "Regime", "PyTorch eager (ms)"]
+            + [f"ONNX Runtime, {_threads(t)} (ms)" for t in onnx_t]
+            + ["Classical, 1 thread (ms)"])
+
+
+def latency_rows(runs):
+    """The latency table body: per run, PyTorch eager at all cores and ONNX Runtime at each
+    thread count of the header (networks), or the per-image time on 1 thread (classical)."""
+    onnx_t = sorted({1, *_cores(runs)})
+    rows = []
     for r in runs:
         m, label = r["m"], r["method"].label
         if r["method"].kind != "network":
-            rows.append(_row(label, m.get("params"), m["regime"], m, m.get("latency_ms")))
+            rows.append([label, m["regime"], "–"] + ["–"] * len(onnx_t)
+                        + [fmt_latency(m.get("latency_ms"))])
             continue
         lat = (r["onnx"] or {}).get("latency", {})
         cores = lat.get("cores")
-        rows.append(_row(label, m.get("params"), m["regime"], m,
-                         lat.get(f"torch_{cores}t_ms") if cores else None))
-        if r["onnx"] is None:
+        rows.append([label, m["regime"],
+                     fmt_latency(lat.get(f"torch_{cores}t_ms") if cores else None)]
+                    + [fmt_latency(lat.get(f"onnx_{t}t_ms")) for t in onnx_t] + ["–"])
+    return rows
+
+
+def onnx_parity(runs):
+    """[(label, regime, key, torch value, onnx value)] for every accuracy figure an export's
+    onnx_metrics does not reproduce to two decimals (empty: all equal)."""
+    out = []
+    for r in runs:
+        if r["method"].kind != "network" or not r["onnx"]:
             continue
         om = r["onnx"]["onnx_metrics"]
-        for t in sorted({1, cores}):
-            what = f"same weights, ONNX Runtime, {t} thread{'s' if t > 1 else ''}"
-            onnx_rows.append(_row(f"{label} · {what}", m.get("params"), m["regime"], om,
-                                  lat.get(f"onnx_{t}t_ms")))
-    return rows + onnx_rows
+        for k in PARITY_KEYS:
+            a, b = r["m"].get(k), om.get(k)
+            if _bad(a) and _bad(b):
+                continue
+            if _bad(a) or _bad(b) or round(a, 2) != round(b, 2):
+                out.append((r["method"].label, r["m"]["regime"], k, a, b))
+    return out
 
 
 def _machines(runs):
@@ -166,33 +214,49 @@ def _machines(runs):
 
 
 def footnote(runs):
-    machines = _machines(runs)
+    """The accuracy table's footnote: what the images and the columns are."""
     ns = sorted({(r["m"]["regime"], r["m"]["n"]) for r in runs})
     n_txt = ", ".join(f"{n} {reg}" for reg, n in ns)
+    return (f"Val split ({n_txt} images). Accuracy columns are over "
+            f"detected images only, so read them beside Detect. Yaw errors are folded (the cube "
+            f"repeats every 90°). Within 5 mm = share of all images detected and within 5 mm "
+            f"of the truth. Radial bias = mean of (predicted − true) · t̂, t̂ the unit vector "
+            f"of the true position away from the optical axis; positive = outward. Networks: "
+            f"PyTorch (`final.pt`).")
+
+
+def latency_footnote(runs):
+    """The latency table's footnote: the machine, what was timed, and the ONNX accuracy."""
+    machines = _machines(runs)
     cnn = [r for r in runs if r["method"].kind == "network"]
-    lines = [
-        f"Val split ({n_txt} images). Accuracy columns are over "
-        f"detected images only, so read them beside Detect. Yaw errors are folded (the cube "
-        f"repeats every 90°). Within 5 mm = share of all images detected and within 5 mm "
-        f"of the truth. Radial bias = mean of (predicted − true) · t̂, t̂ the unit vector "
-        f"of the true position away from the optical axis; positive = outward.",
-        f"Machine: {'; '.join(machines)}.",
-        "Latency: classical rows = median per-image time on 1 thread (HSV mask to pose, "
-        "image already in memory)",
-    ]
+    lines = [f"Machine: {'; '.join(machines)}. "
+             "Latency: classical rows = median per-image time on 1 thread (HSV mask to pose, "
+             "image already in memory)"]
+    exported = [r for r in cnn if r["onnx"]]
     if cnn:
-        reps = sorted({r["onnx"]["latency"].get("repeats") for r in cnn if r["onnx"]}
-                      - {None})
+        reps = sorted({r["onnx"]["latency"].get("repeats") for r in exported} - {None})
         rep_txt = f" over {'/'.join(map(str, reps))} timed calls after warm-up" if reps else ""
-        cores = "/".join(sorted({str(r["onnx"]["latency"]["cores"]) for r in cnn if r["onnx"]}))
+        cores = "/".join(map(str, _cores(runs)))
         lines[-1] += (f"; CNN rows = batch-1 median{rep_txt}: PyTorch eager at all "
                       f"{cores or '(all)'} cores, "
-                      f"ONNX Runtime rows at the stated thread count.")
+                      f"ONNX Runtime at the stated thread count.")
         if any(r["onnx"] is None for r in cnn):
             lines.append("A CNN row without latency (–) has not been exported yet: run "
                          "`python export_onnx.py --regime R --head H`.")
     else:
         lines[-1] += "."
+    if exported:
+        differ = onnx_parity(runs)
+        if not differ:
+            lines.append("Through ONNX Runtime the same weights give every accuracy figure of "
+                         "the table above to two decimals (`onnx_report.json`; `./verify.sh` "
+                         "tier 3 re-scores both engines), so each network has one accuracy row.")
+        else:
+            lines.append("Through ONNX Runtime the same weights differ from PyTorch at two "
+                         "decimals in: " + "; ".join(
+                             f"{label} {reg} {k} {fmt_num(a)} vs {fmt_num(b)}"
+                             for label, reg, k, a, b in differ)
+                         + "; every other figure is equal (`onnx_report.json`).")
     return "\n".join(lines)
 
 
@@ -201,14 +265,20 @@ def results_table(runs_dir, warn=True):
     return table_block(load_runs(runs_dir, warn))
 
 
-def table_block(runs):
-    """The markdown results block for runs already loaded by load_runs."""
-    rows = table_rows(runs)
-    right = [False, True, False] + [True] * (len(HEADER) - 3)
-    out = ["| " + " | ".join(HEADER) + " |",
+def _markdown(header, right, rows):
+    out = ["| " + " | ".join(header) + " |",
            "|" + "|".join("---:" if r else "---" for r in right) + "|"]
-    out += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(out) + "\n\n" + footnote(runs) + "\n"
+    return out + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+def table_block(runs):
+    """The markdown results block for runs already loaded by load_runs: the accuracy table
+    and its footnote, then the latency table and its footnote."""
+    acc = _markdown(HEADER, [False, True, False] + [True] * (len(HEADER) - 3), table_rows(runs))
+    lh = latency_header(runs)
+    lat = _markdown(lh, [False, False] + [True] * (len(lh) - 2), latency_rows(runs))
+    return ("\n".join(acc) + "\n\n" + footnote(runs) + "\n\n" + "\n".join(lat) + "\n\n"
+            + latency_footnote(runs) + "\n")
 
 
 # --- README ----------------------------------------------------------------------------------
@@ -225,8 +295,12 @@ def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
 
 
 def write_readme_block(block, begin, end, path=README):
-    """Rewrite one generated block of the README in place (temporary name, then renamed)."""
+    """Rewrite one generated block of a doc (README.md, or FINDINGS.md for the ablation,
+    robustness and hold-out blocks) in place (temporary name, then renamed); a missing doc
+    or missing markers are a UserError."""
     path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path} not found: it holds the `{begin}` / `{end}` block")
     write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
 
 
@@ -270,7 +344,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=Path, default=RUNS_DIR, help="runs root (default runs/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR, help="output dir (default out/)")
     ap.add_argument("--readme", action="store_true",
-                    help="also replace the table between the results markers in README.md")
+                    help="also replace the tables between the results markers in README.md")
     ap.add_argument("--check-numbers", action="store_true",
                     help="only run claims.py's check of the docs' numbers (exit 1 if any)")
     args = ap.parse_args(argv)
@@ -288,11 +362,10 @@ def main(argv=None):
           f"(+ `onnx_report.json`); do not edit by hand. Figures: `python plot_results.py`.\n\n"
           f"{block}\n![error CDF](error_cdf.png)\n\n![worst cases](worst_cases.png)\n")
     write_text_atomic(args.out / "results.md", md)
-    n_rows = block.count("\n|") - 1
-    print(f"results table: {n_rows} rows from {len(runs)} runs -> wrote {args.out / 'results.md'}")
+    print(f"results and latency tables: {len(runs)} runs -> wrote {args.out / 'results.md'}")
     if args.readme:
         changed = update_readme(README, block)
-        print(f"README table {'updated' if changed else 'already current'} -> {README}")
+        print(f"README tables {'updated' if changed else 'already current'} -> {README}")
         # re-measured timings (latency, img/s, wall minutes, step times) move the prose
         # figures that quote them; claims.py rewrites exactly those numbers
         import claims

@@ -12,7 +12,7 @@ counts every image, so an answer about a distractor is a miss, not a good detect
 Reads  data/<column>/val_* (python gen_dataset.py --variant all; --regime field),
        the tracked model files of each row (methods.PREDICTORS)
 Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme the
-       README block between <!-- robustness:begin --> and <!-- robustness:end -->
+       block of FINDINGS.md between <!-- robustness:begin --> and <!-- robustness:end -->
 
     python robustness.py --readme         # ~4 min here (2 000 images x 17 columns x rows)
 """
@@ -26,7 +26,7 @@ import numpy as np
 from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
                     run_dir, run_main, write_json_atomic, write_text_atomic)
 
-README = ROOT / "README.md"
+DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
 MARK_BEGIN, MARK_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
 BATCH = 256
 N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost ~30-150 ms/img here
@@ -120,7 +120,7 @@ def heatmap(cols, table, path):
 
 def update_readme(block):
     from report import write_readme_block
-    write_readme_block(block, MARK_BEGIN, MARK_END, README)
+    write_readme_block(block, MARK_BEGIN, MARK_END, DOC)
 
 
 def readme_block(cols, table, n):
@@ -135,7 +135,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--n", type=int, default=N_PER_COLUMN, help="val images per column")
-    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the block in FINDINGS.md")
     ap.add_argument("--from-json", action="store_true",
                     help="re-draw table and figure from out/robustness.json without scoring")
     ap.add_argument("--no-progress", action="store_true")

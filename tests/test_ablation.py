@@ -1,26 +1,52 @@
-"""Tier 1: the generated README blocks (ablation, robustness, hold-out) match their tracked sources.
+"""Tier 1: the generated blocks of FINDINGS.md (ablation, robustness, hold-out) match their
+tracked sources.
 
 The ablation block is rebuilt from the runs' metrics.json through ablation.py, the
-robustness block from out/robustness.json; a figure edited by hand in the README, or a run
-re-made without regenerating the block, fails here. Neither check imports matplotlib.
+robustness block from out/robustness.json, the hold-out block from out/holdout.json; each is
+read from the doc its writer writes (ablation.DOC, robustness.DOC, holdout.DOC). A figure
+edited by hand in the doc, or a run re-made without regenerating the block, fails here; so
+does a missing doc or a missing marker pair. No check imports matplotlib.
 """
 import json
 import ablation
 import holdout
 import robustness
-from common import OUT_DIR, ROOT
-from report import marked_block
+import pytest
+
+from common import OUT_DIR, ROOT, UserError
+from report import marked_block, write_readme_block
 
 
-def readme():
-    return (ROOT / "README.md").read_text()
+def block_in(module):
+    """The block between module's markers in the doc it writes; a missing doc or marker pair
+    fails (the drift check must not turn into a pass)."""
+    assert module.DOC.exists(), f"{module.DOC.name} is missing"
+    got = marked_block(module.DOC.read_text(), module.MARK_BEGIN, module.MARK_END)
+    assert got is not None, f"{module.DOC.name} has no {module.MARK_BEGIN} / {module.MARK_END} pair"
+    return got
+
+
+def test_blocks_live_in_findings():
+    for module in (ablation, robustness, holdout):
+        assert module.DOC == ROOT / "FINDINGS.md", module.__name__
+        assert module.MARK_BEGIN not in (ROOT / "README.md").read_text(), module.__name__
+
+
+def test_writer_fails_on_missing_doc_or_markers(tmp_path):
+    with pytest.raises(UserError, match="not found"):
+        write_readme_block("x", ablation.MARK_BEGIN, ablation.MARK_END, tmp_path / "FINDINGS.md")
+    p = tmp_path / "FINDINGS.md"
+    p.write_text("no markers\n")
+    with pytest.raises(UserError, match="ablation:begin"):
+        write_readme_block("x", ablation.MARK_BEGIN, ablation.MARK_END, p)
+    assert p.read_text() == "no markers\n"
 
 
 def test_ablation_block_matches_the_runs():
     rows, field_rows, speed = ablation.build()   # every declared run must exist: no partial table
     want = ablation.readme_block(rows, speed, field_rows).strip("\n")
-    got = marked_block(readme(), ablation.MARK_BEGIN, ablation.MARK_END)
-    assert got == want, "README ablation block is stale: run `python ablation.py --readme`"
+    got = block_in(ablation)
+    assert got == want, "FINDINGS.md ablation block is stale: run `python ablation.py --readme`"
 
 
 def test_ablation_json_matches_the_runs():
@@ -44,12 +70,12 @@ def test_deployed_networks_are_the_ablation_choices():
 def test_robustness_block_matches_its_json():
     rep = json.loads((OUT_DIR / "robustness.json").read_text())
     want = robustness.readme_block(rep["columns"], rep["rows"], rep["n_per_column"]).strip("\n")
-    got = marked_block(readme(), robustness.MARK_BEGIN, robustness.MARK_END)
-    assert got == want, "README robustness block is stale: run `python robustness.py --readme`"
+    got = block_in(robustness)
+    assert got == want, "FINDINGS.md robustness block is stale: run `python robustness.py --readme`"
 
 
 def test_holdout_block_matches_its_json():
     rep = json.loads((OUT_DIR / "holdout.json").read_text())
     want = holdout.readme_block(rep["results"]).strip("\n")
-    got = marked_block(readme(), holdout.MARK_BEGIN, holdout.MARK_END)
-    assert got == want, "README hold-out block is stale: run `python holdout.py --from-json`"
+    got = block_in(holdout)
+    assert got == want, "FINDINGS.md hold-out block is stale: run `python holdout.py --from-json`"

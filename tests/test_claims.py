@@ -4,7 +4,7 @@ naming what is wrong; --write rewrites exactly the timing numbers whose source m
 estimate passes within 1.5x of its step time and fails at 2x. Every check runs on temporary
 copies of the docs (and, where a source changes, of runs/ or out/).
 
-    pytest -q test_claims.py     # ~30 s
+    pytest -q tests/test_claims.py     # ~30 s
 """
 import json
 import re
@@ -16,17 +16,24 @@ import claims
 from common import OUT_DIR, ROOT, RUNS_DIR
 
 
-def docs_copy(tmp_path, edit=None):
-    """The tracked docs copied into tmp_path/docs, README.md passed through edit(text)."""
+def docs_copy(tmp_path, edit=None, name="README.md"):
+    """The tracked docs copied into tmp_path/docs, the doc `name` passed through edit(text)."""
     d = tmp_path / "docs"
     d.mkdir(exist_ok=True)
-    for name in claims.DOCS:
-        if (ROOT / name).exists():
-            shutil.copy(ROOT / name, d / name)
+    for doc in claims.DOCS:
+        if (ROOT / doc).exists():
+            shutil.copy(ROOT / doc, d / doc)
     if edit is not None:
-        p = d / "README.md"
+        p = d / name
         p.write_text(edit(p.read_text()))
     return d
+
+
+def doc_holding(needle):
+    """The one tracked doc (README.md, FINDINGS.md, CORRECTIONS.md) whose text holds needle."""
+    names = [n for n in claims.DOCS if (ROOT / n).exists() and needle in (ROOT / n).read_text()]
+    assert len(names) == 1, f"{needle!r} is in {names}"
+    return names[0]
 
 
 def replace_once(text, old, new):
@@ -42,7 +49,7 @@ def test_tracked_docs_pass():
     assert claims.check(ROOT, RUNS_DIR, OUT_DIR) == []
 
 
-# (context as the README has it, the doctored context, written token, expected token,
+# (context as the docs have it, the doctored context, written token, expected token,
 # source named in the message). Seven of these passed the old pooled check.
 DOCTORED = [
     ("**0.029 mm median / 0.126 mm p95**", "**0.031 mm median / 0.126 mm p95**", "0.031",
@@ -73,10 +80,11 @@ DOCTORED = [
                          ids=[f"{d[2]}-for-{d[3]}" for d in DOCTORED])
 def test_doctored_headline_fails_naming_line_tokens_and_source(tmp_path, old, new, written,
                                                                 expected, source):
-    text = (ROOT / "README.md").read_text()
-    d = docs_copy(tmp_path, lambda t: replace_once(t, old, new))
+    name = doc_holding(old)
+    text = (ROOT / name).read_text()
+    d = docs_copy(tmp_path, lambda t: replace_once(t, old, new), name)
     problems = claims.check(d, RUNS_DIR, OUT_DIR)
-    want = f"README.md line {line_of(text, old)}: {written} should read {expected} ({source}"
+    want = f"{name} line {line_of(text, old)}: {written} should read {expected} ({source}"
     assert any(p.startswith(want) for p in problems), "\n".join(problems)
     print(next(p for p in problems if p.startswith(want)))
 
@@ -124,24 +132,34 @@ def test_every_claimed_number_is_checked():
 
 def test_unsourced_number_fails(tmp_path):
     d = docs_copy(tmp_path, lambda t: replace_once(
-        t, "## What the numbers say\n", "## What the numbers say\n\nA new figure: 0.123 mm.\n"))
+        t, "## What the numbers say\n", "## What the numbers say\n\nA new figure: 0.123 mm.\n"),
+        doc_holding("## What the numbers say\n"))
     problems = claims.check(d, RUNS_DIR, OUT_DIR)
     assert len(problems) == 1 and "0.123 has no source" in problems[0], problems
 
 
 def test_vanished_untracked_snippet_fails(tmp_path):
-    d = docs_copy(tmp_path, lambda t: replace_once(t, " (the review counted\n   81)", ""))
+    d = docs_copy(tmp_path, lambda t: replace_once(t, " (the review counted\n   81)", ""),
+                  doc_holding(" (the review counted\n   81)"))
     problems = claims.check(d, RUNS_DIR, OUT_DIR)
     assert len(problems) == 1 and "UNTRACKED entry no longer in the docs" in problems[0], problems
 
 
 def test_phrases_are_found_in_whichever_doc_holds_them(tmp_path):
-    # the Corrections section moved out of the README into CORRECTIONS.md needs no table edit
+    # moving a section from one doc to another needs no table edit: FINDINGS.md and
+    # CORRECTIONS.md folded back into the README pass, and so does the README's "Quick
+    # start" moved into FINDINGS.md
     d = docs_copy(tmp_path)
-    text = (d / "README.md").read_text()
-    head, corr = text.split("## Corrections", 1)
-    (d / "README.md").write_text(head)
-    (d / "CORRECTIONS.md").write_text("# Corrections" + corr)
+    texts = {n: (d / n).read_text() for n in claims.DOCS}
+    (d / "README.md").write_text("\n".join(texts.values()))
+    for n in claims.DOCS[1:]:
+        (d / n).unlink()
+    assert claims.check(d, RUNS_DIR, OUT_DIR) == []
+    head, rest = texts["README.md"].split("## Quick start", 1)
+    quick, tail = rest.split("\n## ", 1)
+    (d / "README.md").write_text(head + "## " + tail)
+    (d / "FINDINGS.md").write_text(texts["FINDINGS.md"] + "\n## Quick start" + quick)
+    (d / "CORRECTIONS.md").write_text(texts["CORRECTIONS.md"])
     assert claims.check(d, RUNS_DIR, OUT_DIR) == []
 
 
@@ -172,15 +190,18 @@ def test_write_rewrites_only_the_moved_timing_numbers(tmp_path):
         m["median_xy_mm"] = 0.0333        # not a timing: --write must leave it to the check
     replace_json(runs / "cv_v3_hard/metrics.json", edit)
     d = docs_copy(tmp_path)
-    before = (d / "README.md").read_text()
+    before = {n: (d / n).read_text() for n in claims.DOCS}
     changed = claims.write(d, runs, OUT_DIR)
-    after = (d / "README.md").read_text()
+    after = {n: (d / n).read_text() for n in claims.DOCS}
     # the claims that quote cv_v3_hard's latency now, and nothing else
     quoting = [c for c in claims.CLAIMS
                if any(s.spec == "cv_v3_hard:latency_ms" for s in c.sources)]
-    assert {c.id for c in quoting} == {"say5-latency", "corr9"}
-    assert changed == [("README.md", "7.5", "9.1")] * 2
-    assert after == before.replace("against 7.5 ms", "against 9.1 ms").replace(
+    assert {c.id for c in quoting} == {"head-speed", "say5-latency", "corr9"}
+    assert sorted(changed) == [("CORRECTIONS.md", "7.5", "9.1"), ("FINDINGS.md", "7.5", "9.1"),
+                               ("README.md", "7.5", "9.1")]
+    assert after["README.md"] == before["README.md"].replace("7.5 ms for v3", "9.1 ms for v3")
+    assert after["FINDINGS.md"] == before["FINDINGS.md"].replace("against 7.5 ms", "against 9.1 ms")
+    assert after["CORRECTIONS.md"] == before["CORRECTIONS.md"].replace(
         "to 7.5 ms on one thread", "to 9.1 ms on one thread")
     problems = claims.check(d, runs, OUT_DIR)
     assert problems and all("should read 0.033" in p for p in problems), problems

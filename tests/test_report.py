@@ -1,8 +1,9 @@
-"""Tests for report.py: the table's formatting and registry order on synthetic runs, the
-README marker replacement, that the README copy of the table still matches runs/ (without
-importing matplotlib), and that the README's steps are numbered in the order reproduce.sh runs them.
+"""Tests for report.py: the accuracy and latency tables' formatting and registry order on
+synthetic runs, the ONNX accuracy sentence, the README marker replacement, that the README
+copy of both tables still matches runs/ (without importing matplotlib), and that the README's
+steps are numbered in the order reproduce.sh runs them.
 
-    pytest -q test_report.py     # ~5 s
+    pytest -q tests/test_report.py     # ~5 s
 """
 import json
 import re
@@ -65,47 +66,77 @@ def table_lines(block):
     return [l for l in block.splitlines() if l.startswith("|")]
 
 
+def tables(block):
+    """(accuracy lines, latency lines) of a results block: its two markdown tables."""
+    found, cur = [], []
+    for l in block.splitlines() + [""]:
+        if l.startswith("|"):
+            cur.append(l)
+        elif cur:
+            found.append(cur)
+            cur = []
+    assert len(found) == 2, found
+    return found
+
+
+def cells(lines):
+    return [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
+
+
 def test_results_table_values_and_registry_order(runs_dir):
     block = report.results_table(runs_dir, warn=False)
-    lines = table_lines(block)
-    assert lines[0].startswith("| Method | Params | Regime | Detect |")
-    assert lines[0].endswith("| Radial bias (mm) | Latency (ms) |")
-    cells = [[c.strip() for c in l.strip("|").split("|")] for l in lines[2:]]
+    acc, lat = tables(block)
+    assert acc[0].startswith("| Method | Params | Regime | Detect |")
+    assert acc[0].endswith("| p95 yaw (°) | Radial bias (mm) |")
+    rows = cells(acc)
     col = {h: i for i, h in enumerate(report.HEADER)}
-    # registry order: cv_red, cv_v2, cnn_flat, cnn_softargmax; then the ONNX rows
-    assert [c[0] for c in cells] == [
-        "OpenCV fixed red hue", "v2 · OpenCV + 1 calibrated scalar", "CNN flatten head",
-        "CNN soft-argmax head",
-        "CNN soft-argmax head · same weights, ONNX Runtime, 1 thread",
-        "CNN soft-argmax head · same weights, ONNX Runtime, 2 threads"]
+    # registry order: cv_red, cv_v2, cnn_flat, cnn_softargmax; one row per run, no ONNX copies
+    order = ["OpenCV fixed red hue", "v2 · OpenCV + 1 calibrated scalar", "CNN flatten head",
+             "CNN soft-argmax head"]
+    assert [c[0] for c in rows] == order
     pick = ["Params", "Regime", "Detect", "Median xy (mm)", "p95 xy (mm)", "Median yaw (°)",
-            "p95 yaw (°)", "Radial bias (mm)", "Latency (ms)"]
-    got = [[c[col[h]] for h in pick] for c in cells]
+            "p95 yaw (°)", "Radial bias (mm)"]
+    got = [[c[col[h]] for h in pick] for c in rows]
     assert got == [
-        ["0", "hard", "10.8 %", "3.33", "5.66", "0.23", "2.13", "+3.24", "0.092"],
-        ["1", "easy", "100.0 %", "0.69", "1.23", "0.21", "1.77", "+0.17", "0.12"],
-        ["130 452", "hard", "100.0 %", "12.35", "30.00", "4.00", "20.00", "-1.50", "–"],
-        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "1.23"],
-        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "0.23"],
-        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00", "0.046"],
+        ["0", "hard", "10.8 %", "3.33", "5.66", "0.23", "2.13", "+3.24"],
+        ["1", "easy", "100.0 %", "0.69", "1.23", "0.21", "1.77", "+0.17"],
+        ["130 452", "hard", "100.0 %", "12.35", "30.00", "4.00", "20.00", "-1.50"],
+        ["27 109", "hard", "100.0 %", "0.46", "1.23", "0.32", "0.99", "-0.00"],
     ]
-    foot = block.split("\n\n", 1)[1]
+    # the latency table: same runs, same order; PyTorch at all cores, ONNX at 1 and 2
+    # threads for an exported network, the 1-thread time for a classical method
+    assert lat[0] == ("| Method | Regime | PyTorch eager (ms) | ONNX Runtime, 1 thread (ms) | "
+                      "ONNX Runtime, 2 threads (ms) | Classical, 1 thread (ms) |")
+    assert cells(lat) == [
+        ["OpenCV fixed red hue", "hard", "–", "–", "–", "0.092"],
+        ["v2 · OpenCV + 1 calibrated scalar", "easy", "–", "–", "–", "0.12"],
+        ["CNN flatten head", "hard", "–", "–", "–", "–"],
+        ["CNN soft-argmax head", "hard", "1.23", "0.23", "0.046", "–"],
+    ]
+    foot = block.split(lat[-1], 1)[1]
     assert "Test CPU 9000 (x86_64, 2 cores, Linux)" in foot
     assert "1 thread" in foot and "batch-1 median" in foot and "all 2 cores" in foot
     assert "export_onnx.py" in foot                   # the flat run has no latency yet
+    # the ONNX metrics equal the PyTorch ones to two decimals: said, not tabulated again
+    assert "give every accuracy figure of the table above to two decimals" in foot
     assert report.results_table(runs_dir, warn=False) == block    # no timestamps
 
 
-def test_onnx_rows_use_onnx_metrics(tmp_path):
+def test_onnx_accuracy_that_differs_is_named(tmp_path):
     root = tmp_path / "runs"
     write_run(root, "cnn_softargmax_easy", metrics("cnn_softargmax", "easy", 5, med=1.0),
               onnx={"latency": {"onnx_1t_ms": 3.0, "torch_1t_ms": 4.0, "cores": 1},
                     "onnx_metrics": metrics("cnn_softargmax", "easy", 5, n_det=1000, med=9.0)})
-    lines = table_lines(report.results_table(root, warn=False))[2:]
-    assert len(lines) == 2                             # 1 core: a single ONNX row
-    assert "| 100.0 % |" in lines[0] and "| 1.00 |" in lines[0] and lines[0].endswith("| 4.00 |")
-    assert "ONNX Runtime, 1 thread |" in lines[1] and "| 50.0 % |" in lines[1]
-    assert "| 9.00 |" in lines[1] and lines[1].endswith("| 3.00 |")
+    block = report.results_table(root, warn=False)
+    acc, lat = tables(block)
+    assert len(acc) == 3 and "| 100.0 % |" in acc[2] and "| 1.00 |" in acc[2]
+    # 1 core: a single ONNX column
+    assert lat[0] == ("| Method | Regime | PyTorch eager (ms) | ONNX Runtime, 1 thread (ms) | "
+                      "Classical, 1 thread (ms) |")
+    assert cells(lat) == [["CNN soft-argmax head", "easy", "4.00", "3.00", "–"]]
+    assert "differ from PyTorch at two decimals in: CNN soft-argmax head easy detect_rate " \
+        "1.00 vs 0.50; CNN soft-argmax head easy median_xy_mm 1.00 vs 9.00;" in block
+    assert "give every accuracy figure" not in block
 
 
 def test_missing_and_unclaimed_runs_are_named_not_dropped_silently(runs_dir, capsys):
@@ -176,7 +207,7 @@ def test_readme_table_matches_tracked_runs_without_matplotlib():
             "block = report.readme_block(report.README.read_text())\n"
             "assert block is not None, 'README.md has no results markers'\n"
             "fresh = report.results_table(report.RUNS_DIR, warn=False).strip()\n"
-            "assert block == fresh, 'README results table is stale: python report.py --readme'\n"
+            "assert block == fresh, 'README results and latency tables are stale: python report.py --readme'\n"
             "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
     r = run_script("-c", code, check=False)
     assert r.returncode == 0, r.stderr.strip().splitlines()[-1]
