@@ -701,13 +701,17 @@ CLAIMS = [
       "cv_v3_field:within_5mm *100", "cv_v3_field:median_xy_mm",
       "out/ablation.json:field_rows.1.within_5mm.0 *100",
       "out/ablation.json:field_rows.1.median_xy_mm.0"),
-    C("head-clutter", "the soft-argmax network keeps {60.5} % of its answers within 5 mm once one "
-      "distractor is on the table",
-      RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract1", "within_5mm") + " *100"),
-    C("head-speed", "({0.35} ms for the soft-argmax network of the results table, {0.58} ms for "
-      "the deployed one), against {7.5} ms for v3", f"{SEED}/onnx:latency.onnx_1t_ms",
+    C("head-clutter", "the soft-argmax networks keep {60.5} % (seed recipe) and {70.0} % "
+      "(deployed) of their answers within 5 mm once one distractor is on the table",
+      RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract1",
+                "within_5mm") + " *100",
+      RB.format("CNN deployed (32² maps, 24 k), hard-trained", "distract1",
+                "within_5mm") + " *100"),
+    C("head-speed", "({0.35} ms for the soft-argmax network in the latency table, {0.58} ms "
+      "for the deployed one), against {7.5} ms for v3", f"{SEED}/onnx:latency.onnx_1t_ms",
       OL.format("cnn_softargmax_hard_deploy"), f"{V3}:latency_ms"),
-    C("head-hybrid", "keeps v3's accuracy on field, at {30} ms per image", "hybrid_field:latency_ms"),
+    C("head-hybrid", "keeps v3's accuracy on field, at {30} ms per image",
+      "hybrid_field:latency_ms"),
     C("machine-versions", "MuJoCo {3.12} rendering through EGL/llvmpipe, torch {2.13.0}+cpu",
       "V:mujoco", "V:torch"),
     C("quick-start-python", "(Python {3.11} and the system GL libraries", "V:python"),

@@ -246,13 +246,14 @@ def latency_footnote(runs):
     else:
         lines[-1] += "."
     if exported:
+        # the ONNX accuracy ends the first line: one paragraph, and the block one line shorter
         differ = onnx_parity(runs)
         if not differ:
-            lines.append("Through ONNX Runtime the same weights give every accuracy figure of "
-                         "the table above to two decimals (`onnx_report.json`; `./verify.sh` "
+            lines[0] += (" Through ONNX Runtime the same weights give every figure of the accuracy "
+                         "table to two decimals (`onnx_report.json`; `./verify.sh` "
                          "tier 3 re-scores both engines), so each network has one accuracy row.")
         else:
-            lines.append("Through ONNX Runtime the same weights differ from PyTorch at two "
+            lines[0] += (" Through ONNX Runtime the same weights differ from PyTorch at two "
                          "decimals in: " + "; ".join(
                              f"{label} {reg} {k} {fmt_num(a)} vs {fmt_num(b)}"
                              for label, reg, k, a, b in differ)

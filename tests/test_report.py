@@ -118,7 +118,7 @@ def test_results_table_values_and_registry_order(runs_dir):
     assert "1 thread" in foot and "batch-1 median" in foot and "all 2 cores" in foot
     assert "export_onnx.py" in foot                   # the flat run has no latency yet
     # the ONNX metrics equal the PyTorch ones to two decimals: said, not tabulated again
-    assert "give every accuracy figure of the table above to two decimals" in foot
+    assert "give every figure of the accuracy table to two decimals" in foot
     assert report.results_table(runs_dir, warn=False) == block    # no timestamps
 
 
@@ -136,7 +136,7 @@ def test_onnx_accuracy_that_differs_is_named(tmp_path):
     assert cells(lat) == [["CNN soft-argmax head", "easy", "4.00", "3.00", "–"]]
     assert "differ from PyTorch at two decimals in: CNN soft-argmax head easy detect_rate " \
         "1.00 vs 0.50; CNN soft-argmax head easy median_xy_mm 1.00 vs 9.00;" in block
-    assert "give every accuracy figure" not in block
+    assert "give every figure" not in block
 
 
 def test_missing_and_unclaimed_runs_are_named_not_dropped_silently(runs_dir, capsys):
