@@ -66,7 +66,7 @@ class Row:
 
 # bf16 autocast is used by every row but the seed recipe (fp32). The bf16 row is the check
 # that it keeps fp32's accuracy; it was trained after the rows that use it (the order the
-# session's time allowed), and the README reads it against the seed recipe's spread.
+# session's time allowed), and FINDINGS.md reads it against the seed recipe's spread.
 BF16 = ["--bf16"]
 ROWS = [
     Row("seed recipe (fp32)", "", [], (0, 1, 2)),
@@ -222,7 +222,7 @@ FIELD_TARGETS = {"within_5mm": (0.995, ">="), "median_xy_mm": (0.50, "<="),
 
 
 def reading(rows):
-    """The figures the README's reading quotes, computed here so they are tracked in
+    """The figures FINDINGS.md's reading quotes, computed here so they are tracked in
     out/ablation.json: deployed vs seed recipe, both against v3 on the same val split."""
     by = {r["name"]: r for r in rows}
     seed, dep = by.get(ROWS[0].name), by.get(DEPLOYED.name)
