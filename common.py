@@ -404,9 +404,12 @@ def replace_block(text, block, where, begin, end):
 
 
 def write_readme_block(block, begin, end, path=None):
-    """Rewrite one generated block of the README (default ROOT/README.md) in place
-    (temporary name, then renamed)."""
+    """Rewrite one generated block of a doc (default ROOT/README.md; FINDINGS.md holds the
+    ablation, robustness and hold-out blocks) in place (temporary name, then renamed); a
+    missing doc or missing markers are a UserError."""
     path = Path(path or ROOT / "README.md")
+    if not path.exists():
+        raise UserError(f"{path} not found: it holds the `{begin}` / `{end}` block")
     write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
 
 
