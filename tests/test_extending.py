@@ -1,4 +1,4 @@
-"""docs/extending.md keeps its word: a new classical method and a new regime, each added by
+"""the README's Extending section keeps its word: a new classical method and a new regime, each added by
 touching only the files that section names, reach every consumer.
 
 The repo's tracked files (`git ls-files`) are copied to a temporary folder (data/ and .venv
@@ -89,7 +89,7 @@ def copy(tmp_path_factory):
     for link in ("data", ".venv"):
         if (ROOT / link).exists() and not (dst / link).exists():
             (dst / link).symlink_to((ROOT / link).resolve())
-    # the additions: exactly the files docs/extending.md names
+    # the additions: exactly the files the README's Extending section names
     (dst / "dummy_cv.py").write_text(DUMMY_SCRIPT)
     m = (dst / "methods.py").read_text()
     m = insert_before(m, "]\nMETHODS = {m.id: m for m in _METHODS}", METHOD_ENTRY)

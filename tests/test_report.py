@@ -233,6 +233,6 @@ def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():
     # row 9 names three scripts, the second of which is read from the same cell
     assert [s for s in order if s in readme] == readme, (order, readme)
     # every registered method is run by reproduce.sh (its steps come from methods.py); a
-    # method added later needs no README row (docs/extending.md)
+    # method added later needs no README row (the README's Extending section)
     for m in methods.METHODS.values():
         assert m.script[0] in order, f"{m.script[0]} makes {m.id}'s runs but reproduce.sh skips it"
