@@ -484,12 +484,12 @@ _VOLATILE_META = ("render_img_per_s", "render_img_per_s_by_workers", "load_avg_1
 
 
 def data_content_sha256(folder):
-    """sha256 over the arrays of a dataset folder (every *.npy, by name then bytes): what the
-    runs were measured on. meta.json's render rates and load average are left out: they are
-    measurements of the render, not part of the data."""
+    """sha256 over the arrays of a dataset folder (every *.npy and *.npz, by name then bytes):
+    what the runs were measured on. meta.json's render rates and load average are left out:
+    they are measurements of the render, not part of the data."""
     import hashlib
     h = hashlib.sha256()
-    for p in sorted(Path(folder).glob("*.npy")):
+    for p in sorted([*Path(folder).glob("*.npy"), *Path(folder).glob("*.npz")]):
         h.update(p.name.encode() + b"\0")
         with open(p, "rb") as f:
             for chunk in iter(lambda: f.read(1 << 24), b""):
@@ -497,31 +497,78 @@ def data_content_sha256(folder):
     return h.hexdigest()
 
 
+def _is_dataset_meta(p):
+    return p.name == "meta.json" and (p.parent / "val_images.npy").exists()
+
+
 def _meta_digest(meta_path):
     """A dataset's meta.json stands for its arrays: the content hash gen_dataset.py recorded
-    (computed once and recorded now for data made before it did), plus the meta fields that
-    are definitions (sizes, seeds, the regime record)."""
-    meta = json.loads(meta_path.read_text())
+    (computed once and recorded now for data made before it did), the size of every array
+    file (so a truncated or deleted file is a change, without re-hashing gigabytes), plus the
+    meta fields that are definitions (sizes, seeds, the regime record)."""
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        return "<unreadable meta.json>"          # never equal to a recorded digest
     if "content_sha256" not in meta:
         meta["content_sha256"] = data_content_sha256(meta_path.parent)
         write_json_atomic(meta_path, meta)
+    sizes = {p.name: p.stat().st_size for p in sorted(meta_path.parent.iterdir())
+             if p.suffix in (".npy", ".npz")}
     fixed = {k: v for k, v in meta.items() if k not in _VOLATILE_META}
-    return meta["content_sha256"] + json.dumps(fixed, sort_keys=True)
+    return meta["content_sha256"] + json.dumps([sizes, fixed], sort_keys=True)
+
+
+def _local_imports(path, root):
+    """Repo modules a Python file imports anywhere in it (top level or inside functions)."""
+    import ast
+    try:
+        tree = ast.parse(Path(path).read_text())
+    except (OSError, SyntaxError):
+        return set()
+    out = set()
+    for n in ast.walk(tree):
+        names = ([a.name for a in n.names] if isinstance(n, ast.Import) else
+                 [n.module] if isinstance(n, ast.ImportFrom) and n.module and not n.level
+                 else [])
+        for name in names:
+            f = Path(root) / (name.split(".")[0] + ".py")
+            if f.exists():
+                out.add(f.name)
+    return out
+
+
+def step_inputs(command, inputs, root=ROOT):
+    """A step's inputs, completed: the script its command runs and every repo module that
+    script (or a listed .py input) imports, transitively -- a hand-written list would miss
+    the modules a change actually reaches (common.py, regimes.py, model.py...)."""
+    listed = list(inputs)
+    py = [w for w in command.split() if w.endswith(".py")][:1] + \
+        [i for i in listed if i.endswith(".py")]
+    seen, todo = set(), list(py)
+    while todo:
+        f = todo.pop()
+        if f in seen or not (Path(root) / f).exists():
+            continue
+        seen.add(f)
+        todo += sorted(_local_imports(Path(root) / f, root) - seen)
+    return sorted(set(listed) | seen)
 
 
 def step_digest(command, inputs, root=ROOT):
-    """sha256 of a reproduce.sh step: its command and the contents of its inputs (a file;
-    a data/<regime>/meta.json by its arrays; a folder by every *.json under it). A missing
+    """sha256 of a reproduce.sh step: its command and the contents of its inputs
+    (step_inputs: the listed ones plus the import closure of its script; a
+    data/<regime>/meta.json by its arrays; a folder by every *.json under it). A missing
     input hashes as missing, so it differs from any present one."""
     import hashlib
     h = hashlib.sha256(command.encode() + b"\0")
-    for name in inputs:
+    for name in step_inputs(command, inputs, root):
         p = Path(root) / name
         h.update(name.encode() + b"\0")
         if p.is_dir():
             for f in sorted(p.rglob("*.json")):
                 h.update(str(f.relative_to(p)).encode() + b"\0" + f.read_bytes())
-        elif p.name == "meta.json" and (p.parent / "val_images.npy").exists():
+        elif _is_dataset_meta(p):
             h.update(_meta_digest(p).encode())
         elif p.exists():
             h.update(p.read_bytes())
@@ -543,18 +590,20 @@ def output_digest(path):
     """What a step made: a dataset by its arrays (so a re-render that draws the same images
     is the same output, whatever its meta.json says about render speed), else the bytes."""
     p = Path(path)
-    if p.name == "meta.json" and (p.parent / "val_images.npy").exists():
-        return _meta_digest(p)
-    return file_sha256(p)
+    return _meta_digest(p) if _is_dataset_meta(p) else file_sha256(p)
+
+
+def _stamps(path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def step_up_to_date(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
-    """True when `output` is what step `name` last wrote and its inputs have not changed
-    since (out/step_stamps.json, written by record_step)."""
-    try:
-        rec = json.loads(Path(stamps).read_text()).get(name)
-    except (OSError, ValueError):
-        return False
+    """True when `output` is what step `name` last wrote and its command and inputs have not
+    changed since (out/step_stamps.json, written by record_step)."""
+    rec = _stamps(stamps).get(name)
     return (rec is not None and (Path(root) / output).exists()
             and rec.get("output") == output_digest(Path(root) / output)
             and rec.get("inputs") == step_digest(command, inputs, root))
@@ -562,11 +611,9 @@ def step_up_to_date(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT
 
 def record_step(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
     """Record step `name` as up to date; the file is rewritten only when a stamp moved."""
-    stamps = Path(stamps)
-    try:
-        all_ = json.loads(stamps.read_text())
-    except (OSError, ValueError):
-        all_ = {}
+    all_ = _stamps(stamps)
+    if not (Path(root) / output).exists():
+        raise UserError(f"step {name!r} finished without writing {output}")
     rec = {"inputs": step_digest(command, inputs, root),
            "output": output_digest(Path(root) / output)}
     if all_.get(name) != rec:
@@ -583,10 +630,8 @@ def record_time(path, name, seconds, top_level=False):
     with it, since times compare only within one machine."""
     import datetime
     path = Path(path)
-    try:
-        t = json.loads(path.read_text())
-    except (OSError, ValueError):
-        t = {}
+    t = _stamps(path)
+    t.pop("provisional", None)          # a measured value replaces every placeholder note
     t["machine"] = f"{_cpu_model()} ({os.cpu_count()} cores)"
     t["recorded"] = datetime.date.today().isoformat()
     if top_level:
@@ -599,6 +644,31 @@ def record_time(path, name, seconds, top_level=False):
 def expected_seconds(name, default, path=STEP_TIMES):
     """A step's measured wall time from the tracked step-times file, else the registry's guess."""
     try:
-        return float(json.loads(Path(path).read_text())["steps"][name])
-    except (OSError, ValueError, KeyError, TypeError):
+        return float(_stamps(path)["steps"][name])
+    except (KeyError, TypeError, ValueError):
         return float(default)
+
+
+def step_cli(argv=None):
+    """reproduce.sh's and verify.sh's one entry into the functions above (a traceback there
+    would be a shell script's error message):
+      check NAME CMD OUT INPUT...   exit 0 when the step is up to date, 1 when not
+      record NAME CMD OUT INPUT...  record the step as up to date
+      time FILE NAME SECONDS [top]  add a measured time to FILE
+      expected NAME DEFAULT         print the step's expected seconds"""
+    argv = sys.argv[1:] if argv is None else argv
+
+    def main(_=None):
+        if not argv:
+            raise UserError("step_cli: give check, record, time or expected")
+        verb, rest = argv[0], argv[1:]
+        if verb == "check" and len(rest) >= 3:
+            sys.exit(0 if step_up_to_date(rest[0], rest[1], rest[2], rest[3:]) else 1)
+        if verb == "record" and len(rest) >= 3:
+            return record_step(rest[0], rest[1], rest[2], rest[3:])
+        if verb == "time" and len(rest) in (3, 4):
+            return record_time(rest[0], rest[1], float(rest[2]), len(rest) == 4)
+        if verb == "expected" and len(rest) == 2:
+            return print(round(expected_seconds(rest[0], rest[1])))
+        raise UserError(f"step_cli: bad arguments {argv!r}")
+    run_main(main)

@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Run the whole pipeline in order, from nothing to the report.
-#   ./reproduce.sh             everything, training included (hours: see out/step_times.json)
+#   ./reproduce.sh             everything, training included (each network's wall_time_s in
+#                              its runs/*/metrics.json: 12-60 min per run on one core)
 #   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 #   ./reproduce.sh --record-times   also write the measured step times into the tracked
-#                              out/step_times.json (the README's time estimates come from it)
+#                              out/step_times.json and rewrite the docs' time figures from it
+#                              (python claims.py --write): the README's estimates come from it
 # A step is up to date when its output is what the step last wrote and its command and the
-# contents of its inputs are unchanged (out/step_stamps.json; a dataset counts by its arrays).
+# contents of its inputs are unchanged (out/step_stamps.json; a dataset counts by its arrays;
+# a step's inputs include every repo module its script imports, common.step_inputs).
 # On a fresh clone that means: the datasets are rendered (nothing else exists), and every
 # later step is skipped when the renders are byte-identical to the ones the tracked runs were
 # measured on. Where they differ (another CPU can rasterise differently), or after a code
@@ -15,16 +18,21 @@
 # `git diff` then shows what moved (timings will; accuracy should not). Outputs are written
 # under temporary names and renamed when complete, so an interrupted step is redone.
 # Every run's step times go to data/step_times.json (not tracked).
+#   ./reproduce.sh --adopt     run nothing: record every existing output as made by the
+#                              current inputs (for a maintainer whose outputs ./verify.sh has
+#                              just re-checked; used once, when the stamps were introduced,
+#                              to keep the idle-machine timings of the tracked runs)
 set -euo pipefail
 cd "$(dirname "$0")"
-train=1 force=0 list=0 record=0
+train=1 force=0 list=0 record=0 adopt=0
 for a in "$@"; do
   case "$a" in
     --no-train) train=0 ;;
     --force) force=1 ;;
     --list) list=1 ;;
-    --record-times) record=1 ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    --record-times|--record-time) record=1 ;;
+    --adopt) adopt=1 ;;
+    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
     *) echo "reproduce.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -48,16 +56,28 @@ for r in $regimes; do
 done
 method_steps=$(python methods.py steps $([ "$train" = 1 ] && echo --train))
 while IFS= read -r line; do add "$line"; done <<<"$method_steps"
-add "v3 residuals|20|out/v3_residuals.json|v3_residuals.py baseline_v3.py data/hard/meta.json -- python v3_residuals.py"
-add "half-pixel check|15|out/half_pixel_check.json|half_pixel_check.py baseline_cv.py baseline_v2.py data/easy/meta.json data/hard/meta.json -- python half_pixel_check.py"
-add "yaw snap check|3|out/yaw_snap_check.json|yaw_snap_check.py baseline_cv.py runs/cv_sat_hard/metrics.json -- python yaw_snap_check.py"
-add "field breakdown|3|out/field_breakdown.json|field_breakdown.py methods.py runs data/field/meta.json -- python field_breakdown.py"
-add "report|3|out/results.md|report.py methods.py runs -- python report.py --readme"
-add "figures|10|out/error_cdf.png|plot_results.py report.py runs data/hard/meta.json -- python plot_results.py"
+add "v3 residuals|20|out/v3_residuals.json|scene.xml data/hard/meta.json -- python v3_residuals.py"
+add "half-pixel check|15|out/half_pixel_check.json|data/easy/meta.json data/hard/meta.json -- python half_pixel_check.py"
+add "yaw snap check|3|out/yaw_snap_check.json|runs/cv_sat_hard/metrics.json -- python yaw_snap_check.py"
+add "field breakdown|3|out/field_breakdown.json|runs data/field/meta.json -- python field_breakdown.py"
+# the robustness columns (the first 200 val images each: all the table reads) and the
+# seed-11 hold-out sets, then the two tables made from them (FINDINGS.md)
+variants=$(python -c "import common; print(*common.VARIANTS)")
+for v in $variants; do
+  add "generate robust $v|5|data/robust/$v/meta.json|scene.xml -- python gen_dataset.py --variant $v --n-val 200 --workers 2"
+done
+for r in hard field; do
+  add "generate holdout11 $r|20|data/holdout11/$r/meta.json|scene.xml -- python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2"
+done
+robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns())"); do
+  python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
+add "robustness|160|out/robustness.json|runs $robust_in -- python robustness.py --readme --no-progress"
+add "holdout|90|out/holdout.json|runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python holdout.py --readme"
+add "report|3|out/results.md|runs -- python report.py --readme"
+add "figures|10|out/error_cdf.png|runs data/hard/meta.json -- python plot_results.py"
 
-expected() {  # name default: measured seconds of the step, else the registry's guess
-  python -c "import common, sys; print(round(common.expected_seconds(sys.argv[1], sys.argv[2])))" "$1" "$2"
-}
+stamp() { python -c "import common; common.step_cli()" "$@"; }
+expected() { stamp expected "$1" "$2"; }
 if [ "$list" = 1 ]; then
   for s in "${steps[@]}"; do
     IFS='|' read -r name secs rest <<<"$s"
@@ -66,14 +86,26 @@ if [ "$list" = 1 ]; then
   exit 0
 fi
 
+now() { date +%s.%N; }
+since() { python -c "import sys; print(round(float(sys.argv[2]) - float(sys.argv[1]), 1))" "$1" "$(now)"; }
 record_time() {  # name seconds [top]: data/step_times.json always, out/ with --record-times
-  python -c "import common, sys; common.record_time(sys.argv[1], sys.argv[2], float(sys.argv[3]), len(sys.argv) > 4)" data/step_times.json "$@"
-  if [ "$record" = 1 ]; then
-    python -c "import common, sys; common.record_time(common.STEP_TIMES, sys.argv[1], float(sys.argv[2]), len(sys.argv) > 3)" "$@"
-  fi
+  stamp time data/step_times.json "$@"
+  if [ "$record" = 1 ]; then stamp time out/step_times.json "$@"; fi
 }
 
 mkdir -p data
+if [ "$adopt" = 1 ]; then
+  n=0
+  for s in "${steps[@]}"; do
+    IFS='|' read -r name _ out rest <<<"$s"
+    inputs=${rest%% -- *} cmd=${rest#* -- }
+    [ -e "$out" ] || { echo "[adopt] $name: no $out, left to run"; continue; }
+    # shellcheck disable=SC2086
+    stamp record "$name" "$cmd" "$out" $inputs && n=$((n + 1))
+  done
+  echo "reproduce.sh --adopt: $n of ${#steps[@]} steps recorded as up to date in out/step_stamps.json"
+  exit 0
+fi
 remaining=0
 exp_secs=()
 for s in "${steps[@]}"; do
@@ -88,22 +120,27 @@ for s in "${steps[@]}"; do
   inputs=${rest%% -- *} cmd=${rest#* -- }
   remaining=$((remaining - secs))
   # shellcheck disable=SC2086
-  if [ "$force" = 0 ] && python -c "import common, sys; sys.exit(0 if common.step_up_to_date(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]) else 1)" "$name" "$cmd" "$out" $inputs; then
+  if [ "$force" = 0 ] && stamp check "$name" "$cmd" "$out" $inputs; then
     printf '[%2d/%d] %-24s up to date (%s)\n' "$i" "${#steps[@]}" "$name" "$out"
     continue
   fi
   printf '[%2d/%d] %-24s running: %s\n' "$i" "${#steps[@]}" "$name" "$cmd"
-  t=$SECONDS
+  t=$(now)
   $cmd
+  took=$(since "$t")
   # shellcheck disable=SC2086
-  python -c "import common, sys; common.record_step(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:])" "$name" "$cmd" "$out" $inputs
-  record_time "$name" "$((SECONDS - t))"
+  stamp record "$name" "$cmd" "$out" $inputs
+  record_time "$name" "$took"
   ran=$((ran + 1))
-  printf '[%2d/%d] %-24s done in %d s; about %d min of steps left at most\n' \
-    "$i" "${#steps[@]}" "$name" "$((SECONDS - t))" "$(((remaining + 59) / 60))"
+  printf '[%2d/%d] %-24s done in %s s; at most about %d min of steps left\n' \
+    "$i" "${#steps[@]}" "$name" "$took" "$(((remaining + 59) / 60))"
 done
-total=$SECONDS      # since the script started: setup.sh included
-# the quick start's figure is a run that found its steps as they were, not a forced one
+# setup.sh included (SECONDS counts from the script's start); the quick start's figure is a
+# run that found its steps as they were, not a forced one
+total=$SECONDS
 record_time "reproduce$([ "$train" = 0 ] && echo _no_train)$([ "$force" = 1 ] && echo _force)_s" "$total" top
+if [ "$record" = 1 ]; then
+  python claims.py --write     # the docs' time figures follow the times just recorded
+fi
 echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
      "the rest up to date); results in out/results.md and README.md, pictures in out/"

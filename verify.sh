@@ -24,7 +24,7 @@ no_data=0 record=0
 for a in "$@"; do
   case "$a" in
     --no-data) no_data=1 ;;
-    --record-time) record=1 ;;
+    --record-time|--record-times) record=1 ;;
     -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
     *) echo "verify.sh: unknown option $a (see --help)" >&2; exit 2 ;;
   esac
@@ -64,6 +64,7 @@ if [ "$no_data" = 1 ]; then
   # a partial check must not look like a pass: -rs lists every skipped test with its reason
   # (mostly "needs data/..."), and the exit status is 3, not 0
   log=$(mktemp)
+  trap 'rm -f "$log"' EXIT
   python -m pytest -q -p no:cacheprovider -rs | tee "$log"
   n_skip=$(awk '/^SKIPPED \[[0-9]+\]/ {gsub(/[][]/, "", $2); n += $2} END {print n + 0}' "$log")
   rm -f "$log"
@@ -80,10 +81,8 @@ if [ "$no_data" = 1 ]; then
   exit 3
 fi
 record_time() {  # name seconds [top]: data/step_times.json always, out/ with --record-time
-  python -c "import common, sys; common.record_time(sys.argv[1], sys.argv[2], float(sys.argv[3]), len(sys.argv) > 4)" data/step_times.json "$@"
-  if [ "$record" = 1 ]; then
-    python -c "import common, sys; common.record_time(common.STEP_TIMES, sys.argv[1], float(sys.argv[2]), len(sys.argv) > 3)" "$@"
-  fi
+  python -c "import common; common.step_cli()" time data/step_times.json "$@"
+  if [ "$record" = 1 ]; then python -c "import common; common.step_cli()" time out/step_times.json "$@"; fi
 }
 t=$SECONDS
 python -m pytest -q -p no:cacheprovider
@@ -98,4 +97,7 @@ python check_claims.py --tier 3 --threads "$VERIFY_THREADS"
 record_time "verify tier 3" "$((SECONDS - t))"
 # the whole command, setup.sh and any rendering included: the figure the quick start states
 record_time verify_s "$SECONDS" top
+if [ "$record" = 1 ]; then
+  python claims.py --write     # the docs' time figures follow the times just recorded
+fi
 echo "== verify.sh: all tiers passed in $SECONDS s"

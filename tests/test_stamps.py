@@ -1,0 +1,130 @@
+"""reproduce.sh's up-to-date rule (common.step_* functions): a step is up to date exactly when
+its output is what it last wrote and its command and the contents of its inputs, the import
+closure of its script included, are unchanged; a dataset counts by its arrays, not by the
+render speed its meta.json records. Each test builds a tiny repo in a temporary folder.
+
+    pytest -q tests/test_stamps.py      # ~2 s
+"""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import common
+from conftest import ROOT
+
+
+@pytest.fixture
+def repo(tmp_path):
+    (tmp_path / "step.py").write_text("import helper\n")
+    (tmp_path / "helper.py").write_text("def f():\n    import deep\n")
+    (tmp_path / "deep.py").write_text("X = 1\n")
+    (tmp_path / "other.py").write_text("Y = 1\n")
+    d = tmp_path / "data" / "r"
+    d.mkdir(parents=True)
+    np.save(d / "val_images.npy", np.zeros((2, 4, 4, 3), np.uint8))
+    np.savez(d / "val_params.npz", a=np.arange(3))
+    (d / "meta.json").write_text(json.dumps({"n_val": 2, "render_img_per_s": {"val": 600}}))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "o.json").write_text("{}")
+    return tmp_path
+
+
+def _up(repo, name="s", cmd="python step.py", out="out/o.json", inputs=("data/r/meta.json",)):
+    return common.step_up_to_date(name, cmd, out, list(inputs), repo / "stamps.json", repo)
+
+
+def _record(repo, name="s", cmd="python step.py", out="out/o.json",
+            inputs=("data/r/meta.json",)):
+    common.record_step(name, cmd, out, list(inputs), repo / "stamps.json", repo)
+
+
+def test_inputs_are_completed_by_the_scripts_import_closure(repo):
+    # a function-level import counts too: it runs when the step does
+    got = common.step_inputs("python step.py --x 1", ["data/r/meta.json"], repo)
+    assert got == ["data/r/meta.json", "deep.py", "helper.py", "step.py"]
+
+
+def test_unrecorded_step_is_not_up_to_date_then_recorded_is(repo):
+    assert not _up(repo)
+    _record(repo)
+    assert _up(repo)
+
+
+@pytest.mark.parametrize("change", ["deep module", "command", "array", "params", "truncated",
+                                    "output"])
+def test_a_change_to_anything_the_step_reads_or_wrote_makes_it_stale(repo, change):
+    _record(repo)
+    if change == "deep module":          # reached only through helper.f's import
+        (repo / "deep.py").write_text("X = 2\n")
+    elif change == "command":
+        assert not _up(repo, cmd="python step.py --other")
+        return
+    elif change == "array":
+        np.save(repo / "data" / "r" / "val_images.npy", np.ones((2, 4, 4, 3), np.uint8))
+        meta = json.loads((repo / "data" / "r" / "meta.json").read_text())
+        meta.pop("content_sha256")       # gen_dataset.py writes a new hash with new arrays
+        (repo / "data" / "r" / "meta.json").write_text(json.dumps(meta))
+    elif change == "params":
+        np.savez(repo / "data" / "r" / "val_params.npz", a=np.arange(4))
+        meta = json.loads((repo / "data" / "r" / "meta.json").read_text())
+        meta.pop("content_sha256")
+        (repo / "data" / "r" / "meta.json").write_text(json.dumps(meta))
+    elif change == "truncated":          # the recorded hash is trusted, but sizes are checked
+        p = repo / "data" / "r" / "val_images.npy"
+        p.write_bytes(p.read_bytes()[:-10])
+    elif change == "output":
+        (repo / "out" / "o.json").write_text('{"edited": 1}')
+    assert not _up(repo)
+
+
+def test_unrelated_files_and_render_speed_do_not_make_it_stale(repo):
+    _record(repo)
+    (repo / "other.py").write_text("Y = 2\n")
+    meta = json.loads((repo / "data" / "r" / "meta.json").read_text())
+    meta["render_img_per_s"] = {"val": 123}  # a re-render on a busier machine, same images
+    (repo / "data" / "r" / "meta.json").write_text(json.dumps(meta))
+    assert _up(repo)
+
+
+def test_the_content_hash_covers_arrays_and_side_files(repo):
+    a = common.data_content_sha256(repo / "data" / "r")
+    np.savez(repo / "data" / "r" / "val_params.npz", a=np.arange(5))
+    assert common.data_content_sha256(repo / "data" / "r") != a
+
+
+def test_record_time_replaces_a_provisional_note_and_keeps_the_machine(tmp_path):
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps({"provisional": "placeholder", "steps": {"a": 9.0}}))
+    common.record_time(p, "b", 1.26)
+    common.record_time(p, "total_s", 12.34, top_level=True)
+    t = json.loads(p.read_text())
+    assert "provisional" not in t and t["steps"] == {"a": 9.0, "b": 1.3} and t["total_s"] == 12.3
+    assert t["machine"].startswith(common._cpu_model())
+    assert common.expected_seconds("b", 99, p) == 1.3 and common.expected_seconds("z", 7, p) == 7
+
+
+def test_step_cli_bad_input_is_one_line_exit_2():
+    r = subprocess.run([sys.executable, "-c", "import common; common.step_cli()", "bogus"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "step_cli" in r.stderr
+
+
+def test_every_tracked_step_is_up_to_date_on_this_checkout():
+    # the promise of the quick start: with the tracked stamps and this machine's renders,
+    # a fresh clone re-runs nothing but the rendering. Needs the rendered data.
+    if not (common.DATA_DIR / "hard" / "val_images.npy").exists():
+        pytest.skip("needs data/ (python gen_dataset.py --regime hard, ...)")
+    listed = subprocess.run(["bash", str(ROOT / "reproduce.sh"), "--list", "--no-train"],
+                            cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    stale = []
+    for line in listed.splitlines():
+        name, _secs, out, rest = line.split("|", 3)
+        inputs, cmd = rest.split(" -- ", 1)
+        if not (ROOT / out).exists() and out.startswith("data/"):
+            continue                      # a dataset this checkout has not rendered
+        if not common.step_up_to_date(name, cmd, out, inputs.split()):
+            stale.append(name)
+    assert not stale, f"steps not up to date with out/step_stamps.json: {stale}"
