@@ -15,23 +15,28 @@ named source per marked number:
     common.py, check_claims.py's tolerances, the methods' settings);
   * `step:name`    - a measured step time from out/step_times.json (the `steps` entry of
     that name, or a top-level field such as `reproduce_no_train_s`).
-A trailing ` *100` or ` /60` scales the value (percent, minutes).
+A trailing ` *100` or ` /60` scales the value (percent, minutes). A trailing ` ==` makes the
+number an exact count: the source must equal the written number itself, not merely round to
+it (an "every ... (100 %)" fails on one miss in 2 000, where rounding would pass 99.95 %).
+Several sources joined by ` & ` are all checked against the one written number (a sentence
+saying "2 000 images per regime" or "on both hard and easy" asserts each of them).
 
 A claim's kind is "exact" (the written number must equal its source rounded as written:
 sign, decimals, thousands written "2 000", exponent), "timing" (the same, but its source is
 a measured time or throughput, so `--write` may rewrite it) or "estimate" (a "~N min" for
 the reader: passes within 1.5x of its measured source either way; `--write` rewrites it).
 UNTRACKED lists the few numbers no tracked file holds (the seed project's published figures,
-sampling ranges that are definitions, the review's own count), each with its reason; each
-snippet must still be in the docs.
+the issue's targets, the review's own count, literature references), each with its reason;
+each snippet must still be in the docs. A time in the docs is never UNTRACKED: it is tied to
+a measured source or it is not written.
 
-The check reads every doc of DOCS that exists (README.md, FINDINGS.md, CORRECTIONS.md: a
-phrase is found in whichever doc holds it), locates each phrase whitespace-insensitively
+The check reads every doc of DOCS that exists (README.md, FINDINGS.md, CORRECTIONS.md,
+docs/v3.md: a phrase is found in whichever doc holds it), locates each phrase whitespace-insensitively
 (line breaks anywhere), compares each captured number, and then requires every other number
 of the prose (outside generated blocks, code, link targets, list and step-table numbering,
 single-digit counts) to lie inside a claimed number or an UNTRACKED snippet.
 
-Reads  README.md, FINDINGS.md, CORRECTIONS.md (when present), runs/*/metrics.json,
+Reads  README.md, FINDINGS.md, CORRECTIONS.md, docs/v3.md (when present), runs/*/metrics.json,
        runs/*/onnx_report.json, out/*.json (out/step_times.json for the estimates), the
        SUPERSEDED files through `git show`, runs/*/final.pt (the MAC count's model args)
 Writes only with --write: the docs, in place (temporary name, then renamed), changing only
@@ -54,7 +59,7 @@ import numpy as np
 
 from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic  # noqa: F401
 
-DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md")
+DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md", "docs/v3.md")
 ESTIMATE_FACTOR = 1.5          # an estimate passes within this factor of its source
 
 
@@ -134,6 +139,12 @@ SUPERSEDED = [
         "cv_v3_easy", "cv_v3_hard", "cnn_flat_hard", "cnn_softargmax_easy",
         "cnn_softargmax_hard")],
     ("1e32f78", "out/robustness.json"),     # Correction 11: the robustness block before
+    ("7b9e810", "out/robustness.json"),     # Correction 11: ... and after (its commit)
+    ("7b9e810", "out/holdout.json"),        # docs/v3.md: the seed-7 hold-out, refine's check
+    # Correction 9's "after" (the commit that re-made the robust v3's runs); docs/v3.md's
+    # EDGE_ERR choice: 1/4 at 1e32f78 (easy val p95 0.138 mm), 1/2 at 1867a0c
+    ("1867a0c", "runs/cv_v3_hard/metrics.json"), ("1867a0c", "runs/cv_v3_easy/metrics.json"),
+    ("1e32f78", "runs/cv_v3_easy/metrics.json"),
 ]
 
 
@@ -207,12 +218,62 @@ def _analysis_steps(T):
     return [T.file("out/step_times.json")["steps"][s] for s in ANALYSIS_STEPS]
 
 
-def _v1v2_latency(T, before):
-    """Latency of every v1 (red, sat) and v2 run on easy and hard, now or at 5b06969."""
+def _v1v2_latency(T, commit):
+    """Latency of every v1 (red, sat) and v2 run on easy and hard as `commit` held it
+    (Correction 7's before, 5b06969, and after, c7fd0f5: history, never rewritten)."""
     runs = [f"cv_{m}_{r}" for m in ("red", "sat", "v2") for r in ("easy", "hard")]
-    if before:
-        return [_git_json("5b06969", f"runs/{r}/metrics.json")["latency_ms"] for r in runs]
-    return [T.metric(r, "latency_ms") for r in runs]
+    for r in runs:
+        if (commit, f"runs/{r}/metrics.json") not in SUPERSEDED:
+            raise KeyError(f"{commit}:runs/{r}/metrics.json is not in SUPERSEDED")
+    return [_git_json(commit, f"runs/{r}/metrics.json")["latency_ms"] for r in runs]
+
+
+def _steps(T, prefix):
+    """Every measured step time of out/step_times.json whose name starts with prefix."""
+    v = [t for k, t in T.file("out/step_times.json")["steps"].items() if k.startswith(prefix)]
+    if not v:
+        raise KeyError(f"no step {prefix!r}* in out/step_times.json")
+    return v
+
+
+def _step_or(T, name, fallback):
+    """A step's time as reproduce.sh records it in out/step_times.json, else the run time its
+    own output file measured (fallback(T), seconds)."""
+    steps = T.file("out/step_times.json")["steps"]
+    return float(steps[name]) if name in steps else fallback(T)
+
+
+def _render_projection_min(T, regime, n_train):
+    """Minutes to render regime with n_train train images (and the default val split), from
+    its default set's measured generate step, scaled by the image count."""
+    import regimes
+    r = regimes.get(regime)
+    return (T.file("out/step_times.json")["steps"][f"generate {regime}"]
+            * (n_train + r.n_val) / (r.n_train + r.n_val) / 60)
+
+
+def _onnx_calls(T):
+    """Timed calls of every tracked ONNX export (runs/*/onnx_report.json)."""
+    return [T.onnx(p.parent.name, "latency.repeats")
+            for p in sorted(T.runs_dir.glob("*/onnx_report.json"))]
+
+
+def _val_sizes(T):
+    """Val images scored by every registered run (each method on each of its regimes)."""
+    import methods as registry
+    return [T.metric(m.run_dir(r).name, "n") for m, r in registry.registered_runs()]
+
+
+def _holdout_sizes(T):
+    return [row["n"] for rows in T.file("out/holdout.json")["results"].values()
+            for row in rows.values()]
+
+
+def _ablation_cuts(T):
+    """The reading's % cut, seed recipe -> deployed, of each of the four error figures."""
+    rd = T.file("out/ablation.json")["reading"]
+    return [rd[k]["cut_pct"] for k in ("median_xy_mm", "p95_xy_mm", "median_yaw_deg",
+                                       "p95_yaw_deg")]
 
 
 @lru_cache(maxsize=None)
@@ -289,10 +350,61 @@ DERIVED = {
     "ablation median train wall min":
         (lambda T: float(np.median([r["wall_min"][0] for r in T.file("out/ablation.json")["rows"]])),
          True),
-    "v1v2 latency min hard easy": (lambda T: min(_v1v2_latency(T, False)), True),
-    "v1v2 latency max hard easy": (lambda T: max(_v1v2_latency(T, False)), True),
-    "v1v2 latency min before": (lambda T: min(_v1v2_latency(T, True)), True),
-    "v1v2 latency max before": (lambda T: max(_v1v2_latency(T, True)), True),
+    "seed7 hybrid misses":
+        (lambda T: round(walk(_git_json("7b9e810", "out/holdout.json"),
+                              "results.field.hybrid (seed-0 24 k field net + v3).n")
+                         * (1 - walk(_git_json("7b9e810", "out/holdout.json"),
+                                     "results.field.hybrid (seed-0 24 k field net + v3)"
+                                     ".within_5mm"))), False),
+    # Correction 7: the latencies as its commit measured them, and before (history: exact)
+    "v1v2 latency min c7fd0f5": (lambda T: min(_v1v2_latency(T, "c7fd0f5")), False),
+    "v1v2 latency max c7fd0f5": (lambda T: max(_v1v2_latency(T, "c7fd0f5")), False),
+    "v1v2 latency min before": (lambda T: min(_v1v2_latency(T, "5b06969")), False),
+    "v1v2 latency max before": (lambda T: max(_v1v2_latency(T, "5b06969")), False),
+    "generate steps shortest s": (lambda T: min(_steps(T, "generate ")), True),
+    "generate steps longest s": (lambda T: max(_steps(T, "generate ")), True),
+    "export steps shortest s": (lambda T: min(_steps(T, "export ")), True),
+    "export steps longest s": (lambda T: max(_steps(T, "export ")), True),
+    "hard 48k render projected min":
+        (lambda T: _render_projection_min(T, "hard", T.metric("cnn_softargmax_hard_n48k",
+                                                              "n_train")), True),
+    "field 24k render projected min":
+        (lambda T: _render_projection_min(T, "field", T.metric("cnn_centre_field_n24k",
+                                                               "n_train")), True),
+    # reproduce.sh's `robustness` / `holdout` steps once recorded; until then the scripts'
+    # own measurements: robustness.py's per-row seconds, holdout.py's runtime_s
+    "robustness run min":
+        (lambda T: _step_or(T, "robustness", lambda T: sum(
+            r["seconds"] for r in T.file("out/robustness.json")["rows"].values())) / 60, True),
+    "holdout run min":
+        (lambda T: _step_or(T, "holdout",
+                            lambda T: T.file("out/holdout.json")["runtime_s"]) / 60, True),
+    "onnx calls min": (lambda T: min(_onnx_calls(T)), False),
+    "onnx calls max": (lambda T: max(_onnx_calls(T)), False),
+    "val images min": (lambda T: min(_val_sizes(T)), False),
+    "val images max": (lambda T: max(_val_sizes(T)), False),
+    "holdout images min": (lambda T: min(_holdout_sizes(T)), False),
+    "holdout images max": (lambda T: max(_holdout_sizes(T)), False),
+    "ablation cut % min": (lambda T: min(_ablation_cuts(T)), False),
+    "ablation cut % max": (lambda T: max(_ablation_cuts(T)), False),
+    # share of the 24 000-image row's median cut (from the bf16 row, the same loop at 12 000
+    # images) that the steps control (12 000 images, 80 epochs) also made
+    "steps control share %":
+        (lambda T: 100.0 * (T.metric("cnn_softargmax_hard_bf16", "median_xy_mm")
+                            - T.metric("cnn_softargmax_hard_e80", "median_xy_mm"))
+         / (T.metric("cnn_softargmax_hard_bf16", "median_xy_mm")
+            - T.metric("cnn_softargmax_hard_n24k", "median_xy_mm")), False),
+    # docs/v3.md: EDGE_ERR 1/4's easy val p95 (1e32f78) above the non-robust v3's (5b06969)
+    "edge_err quarter excess %":
+        (lambda T: 100.0 * (_git_json("1e32f78", "runs/cv_v3_easy/metrics.json")["p95_xy_mm"]
+                            / _git_json("5b06969", "runs/cv_v3_easy/metrics.json")["p95_xy_mm"]
+                            - 1), False),
+    "seed/deployed robustness hard median":
+        (lambda T: walk(T.file("out/robustness.json"),
+                        "rows.CNN soft-argmax, seed recipe, hard-trained.cells.hard.median_xy_mm")
+         / walk(T.file("out/robustness.json"),
+                "rows.CNN deployed (32² maps, 24 k), hard-trained.cells.hard.median_xy_mm"),
+         False),
 }
 
 
@@ -324,6 +436,62 @@ def _rfx(field):
 def _mm_px():
     import common as C
     return 1000.0 / C.px_per_m()
+
+
+def _hard(name, i):
+    """One end of a hard-regime sampling range, as regimes.HARD_RANGES holds it."""
+    return __import__("regimes").HARD_RANGES[name][i]
+
+
+def _render_samples():
+    """Samples per pixel of the native renders: scene.xml's visual/quality offsamples (MuJoCo's
+    default when the scene does not set it)."""
+    import mujoco
+    return mujoco.MjModel.from_xml_path(str(ROOT / "scene.xml")).vis.quality.offsamples
+
+
+def _data_default_gb():
+    """Bytes of every regime's default train + val images (uint8 RGB), in GB (1e9)."""
+    import common as C
+    import regimes
+    return sum((r.n_train + r.n_val) * C.IMG * C.IMG * 3
+               for r in regimes.REGISTRY.values()) / 1e9
+
+
+def _v3(name):
+    return getattr(__import__("baseline_v3"), name)
+
+
+def _cauchy_efficiency(c, n=200001):
+    """Asymptotic efficiency under N(0, 1) of the Cauchy M-estimator psi(x) = x / (1 + x²/c²):
+    E[psi']² / E[psi²], by quadrature on +-12."""
+    x = np.linspace(-12, 12, n)
+    w = np.exp(-x ** 2 / 2)
+    u = 1 + x ** 2 / c ** 2
+    psi, dpsi = x / u, (1 - x ** 2 / c ** 2) / u ** 2
+    return float((dpsi * w).sum() ** 2 / ((psi ** 2 * w).sum() * w.sum()))
+
+
+def _norm_cdf_error():
+    """Largest error of baseline_v3.norm_cdf against math.erfc, on the grid its test uses."""
+    t = np.linspace(-10.0, 10.0, 20001)
+    ref = np.array([0.5 * math.erfc(-x / math.sqrt(2.0)) for x in t])
+    return float(np.abs(_v3("norm_cdf")(t) - ref).max())
+
+
+def _shadow_magnification_pct(z):
+    """% by which a point light at height z magnifies the top corners' shadow offset against
+    the bottom's: 2h / (z - 2h) (baseline_v3's shadow model)."""
+    h2 = 2 * _c("CUBE_HALF")
+    return 100 * h2 / (z - h2)
+
+
+def _code_constant(path, name):
+    """An integer constant `NAME = n` of a script, read from its source (no import)."""
+    m = re.search(rf"(?m)^{name} = (\d+)\b", (ROOT / path).read_text())
+    if not m:
+        raise KeyError(f"{name} in {path}")
+    return int(m.group(1))
 
 
 CONSTANTS = {
@@ -368,6 +536,27 @@ CONSTANTS = {
     "distractor gap mm": lambda: 1000 * __import__("regimes").CLEARANCE_M,
     "tol median yaw deg": lambda: __import__("check_claims").TOL_ABS["median_yaw_deg"],
     "noise mean se mm": lambda: NOISE_EXAMPLE["sigma_mm"] / math.sqrt(NOISE_EXAMPLE["n"]),
+    "hard sat min": lambda: _hard("saturation", 0), "hard sat max": lambda: _hard("saturation", 1),
+    "hard value min": lambda: _hard("value", 0), "hard value max": lambda: _hard("value", 1),
+    "hard grey min": lambda: _hard("table grey", 0), "hard grey max": lambda: _hard("table grey", 1),
+    "hard tint min": lambda: _hard("table tint", 0), "hard tint max": lambda: _hard("table tint", 1),
+    "hard light xy m": lambda: _hard("light xy m", 1),
+    "hard light xy -m": lambda: -_hard("light xy m", 0),
+    "hard light z min m": lambda: _hard("light height m", 0),
+    "hard light z max m": lambda: _hard("light height m", 1),
+    "hard diffuse min": lambda: _hard("light diffuse", 0),
+    "hard diffuse max": lambda: _hard("light diffuse", 1),
+    "render samples": _render_samples,
+    "data default GB": _data_default_gb,
+    "regime count": lambda: len(__import__("regimes").REGISTRY),
+    "worst n": lambda: _code_constant("plot_results.py", "N_WORST"),
+    # docs/v3.md: baseline_v3.py's settings and what they imply
+    "v3 cauchy c": lambda: _v3("ROBUST_C"),
+    "v3 cauchy efficiency %": lambda: 100 * _cauchy_efficiency(_v3("ROBUST_C")),
+    "v3 cdf grid per unit": lambda: 1 / _v3("_PHI_STEP"),
+    "v3 cdf max error": _norm_cdf_error,
+    "shadow magnification min %": lambda: _shadow_magnification_pct(_hard("light height m", 1)),
+    "shadow magnification max %": lambda: _shadow_magnification_pct(_hard("light height m", 0)),
 }
 
 
@@ -380,8 +569,15 @@ class Source:
 
     def __init__(self, spec):
         self.spec = spec
-        m = re.fullmatch(r"(.*?)\s*(?:([*/])\s*(\d+(?:\.\d+)?))?", spec.strip())
-        body, op, k = m.groups()
+        self.subs = None
+        if " & " in spec:                       # several sources for one written number
+            self.subs = [Source(p) for p in spec.split(" & ")]
+            self.kind, self.timing, self.exact = "all", any(s.timing for s in self.subs), False
+            self.body, self.scale = spec, 1.0
+            return
+        m = re.fullmatch(r"(.*?)\s*(?:([*/])\s*(\d+(?:\.\d+)?))?\s*(==)?", spec.strip())
+        body, op, k, eq = m.groups()
+        self.exact = bool(eq)
         self.scale = 1.0 if not op else (float(k) if op == "*" else 1.0 / float(k))
         self.body = body
         if body.startswith("="):
@@ -413,6 +609,8 @@ class Source:
                 or "train_speed" in path
 
     def value(self, T):
+        if self.kind == "all":
+            return [s.value(T) for s in self.subs]
         if self.kind == "derived":
             v = DERIVED[self.body[1:]][0](T)
         elif self.kind == "constant":
@@ -433,6 +631,10 @@ class Source:
     def regex(self):
         return r"(\d+(?:\.\d+)+)" if self.kind == "version" else f"({NUMBER})"
 
+    def checks(self, v):
+        """[(source, value)] the written number is compared with: one, or each of an `&`."""
+        return list(zip(self.subs, v)) if self.kind == "all" else [(self, v)]
+
     def describe(self, v):
         if self.kind == "version":
             return f"version of {self.key} = {v}"
@@ -446,7 +648,7 @@ class Source:
             what = f"{self.path} {self.key}"
         if self.scale != 1:
             what += f" {'*' if self.scale > 1 else '/'}{self.scale if self.scale > 1 else 1 / self.scale:g}"
-        return f"{what} = {v:.4g}"
+        return f"{what} = {v:.4g}" + (", exactly" if self.exact else "")
 
 
 class Claim:
@@ -467,7 +669,7 @@ class Claim:
 
 # a number as the prose writes it: sign, thousands grouped by spaces ("2 000"), decimals,
 # exponent
-NUMBER = r"[+\-−]?(?:\d{1,3}(?: \d{3})+(?![\d.])|\d+(?:\.\d+)?)(?:e[\-−]?\d+)?"
+NUMBER = r"[+\-−]?(?:\d{1,3}(?: \d{3})+(?!\d|\.\d)|\d+(?:\.\d+)?)(?:e[\-−]?\d+)?"
 
 
 def _literal(s):
@@ -546,7 +748,7 @@ def number_ok(kind, token, v):
 
 
 # --- the prose -------------------------------------------------------------------------------
-_NUM = re.compile(r"(?<![\w.\-−+])([+\-−]?)(\d{1,3}(?: \d{3})+(?![\d.])|\d+(?:\.\d+)*)"
+_NUM = re.compile(r"(?<![\w.\-−+])([+\-−]?)(\d{1,3}(?: \d{3})+(?!\d|\.\d)|\d+(?:\.\d+)*)"
                   r"(e[\-−]?\d+)?(?![\w])(\s?×(?!\d)|\s?%)?")
 
 
@@ -617,20 +819,26 @@ def evaluate(docs, T, claims=None, untracked=None):
         for name, text in docs.items():
             for m in c.pattern.finditer(text):
                 found = True
-                for i, (src, v) in enumerate(zip(c.sources, values)):
+                for i, (group, gv) in enumerate(zip(c.sources, values)):
                     tok, a, b = m.group(i + 1), m.start(i + 1), m.end(i + 1)
                     covered[name].append((a, b))
-                    want = (v if isinstance(v, str) else estimate_as(tok, v)
-                            if c.kind == "estimate" else written_as(tok, v))
-                    # only the numbers whose own source is a measured time move: a timing
-                    # claim may also quote accuracy or an earlier commit's figure
-                    if c.kind == "estimate" or src.timing:
-                        fixes.append((name, a, b, want))
-                    if not number_ok(c.kind, tok, v):
-                        how = (f" (an estimate: within {ESTIMATE_FACTOR}x)"
-                               if c.kind == "estimate" else "")
-                        problems.append(f"{name} line {_line(text, a)}: {tok} should read "
-                                        f"{want}{how} ({src.describe(v)}) [claim {c.id}]")
+                    for j, (src, v) in enumerate(group.checks(gv)):
+                        want = (v if isinstance(v, str) else estimate_as(tok, v)
+                                if c.kind == "estimate" else written_as(tok, v))
+                        # only the numbers whose own source is a measured time move: a timing
+                        # claim may also quote accuracy or an earlier commit's figure (one
+                        # rewrite per number: its first source's)
+                        if (c.kind == "estimate" or src.timing) and j == 0:
+                            fixes.append((name, a, b, want))
+                        if src.exact and not isinstance(v, str) and \
+                                abs(_value(tok) - v) > 1e-9 * max(1.0, abs(v)):
+                            problems.append(f"{name} line {_line(text, a)}: {tok} is not exactly "
+                                            f"{src.describe(v)} [claim {c.id}]")
+                        elif not number_ok(c.kind, tok, v):
+                            how = (f" (an estimate: within {ESTIMATE_FACTOR}x)"
+                                   if c.kind == "estimate" else "")
+                            problems.append(f"{name} line {_line(text, a)}: {tok} should read "
+                                            f"{want}{how} ({src.describe(v)}) [claim {c.id}]")
         if not found:
             problems.append(f"claim {c.id} not found in {', '.join(docs)}: {c.phrase[:70]!r}")
     for snippet, _why in untracked:
@@ -682,7 +890,8 @@ YS = "out/yaw_snap_check.json:{}"
 OL = "out/onnx_latency.json:models.runs/{}.median_ms"
 AB = "out/ablation.json:rows.{}.{}.0"            # an ablation row's mean (or only) value
 G = "git:5b06969:runs/{}/metrics.json:{}"        # the Corrections' "before" figures
-G8 = "git:c7fd0f5:runs/{}/metrics.json:{}"       # Correction 8's "after": the rescore commit
+G8 = "git:c7fd0f5:runs/{}/metrics.json:{}"       # Corrections 7-8's "after": their commit
+G9 = "git:1867a0c:runs/{}/metrics.json:{}"       # Correction 9's "after": the robust v3's runs
 SEED, SAT, V2, V3, RED = ("cnn_softargmax_hard", "cv_sat_hard", "cv_v2_hard", "cv_v3_hard",
                           "cv_red_hard")
 C = Claim
@@ -698,7 +907,7 @@ CLAIMS = [
       "out/ablation.json:reading.p95_xy_mm.deployed", "out/ablation.json:reading.deployed_seeds"),
     C("head-v3-field", "it keeps {100} % of its answers within 5 mm at {0.14} mm median, against "
       "{98.87} % at {0.45} mm for the deployed field-trained network",
-      "cv_v3_field:within_5mm *100", "cv_v3_field:median_xy_mm",
+      "cv_v3_field:within_5mm *100 ==", "cv_v3_field:median_xy_mm",
       "out/ablation.json:field_rows.1.within_5mm.0 *100",
       "out/ablation.json:field_rows.1.median_xy_mm.0"),
     C("head-clutter", "the soft-argmax networks keep {60.5} % (seed recipe) and {70.0} % "
@@ -722,14 +931,14 @@ CLAIMS = [
     C("full-retrain", "(~{1} h on these 2 cores", "=registered network train wall total h",
       kind="estimate"),
     C("holdout-seed", "Seed {11} was drawn after that", "out/holdout.json:seed"),
-    C("val-size", "Validation split, {2 000} images per regime", "cv_v3_hard:n"),
+    C("val-size", "Validation split, {2 000} images per regime", "=val images min & =val images max"),
     C("cdf-caption", "stops at its {10.8} % detection rate", "cv_red_hard:detect_rate *100"),
     # What the numbers say
     C("say1-red", 'finds {217} of {2 000} hard cubes ({10.8} %), and on those its error '
       '({3.33} mm median)', "cv_red_hard:n_detected", "cv_red_hard:n",
       "cv_red_hard:detect_rate *100", "cv_red_hard:median_xy_mm"),
     C("say2-sat", "finds {100} % on hard with the same error as on easy ({3.24} vs {3.40} mm)",
-      "cv_sat_hard:detect_rate *100", "cv_sat_hard:median_xy_mm", "cv_sat_easy:median_xy_mm"),
+      "cv_sat_hard:detect_rate *100 ==", "cv_sat_hard:median_xy_mm", "cv_sat_easy:median_xy_mm"),
     C("say3-bias", "Of its {3.24} mm median, {+3.11} mm is a mean outward radial bias",
       "cv_sat_hard:median_xy_mm", "cv_sat_hard:radial_bias_mm"),
     C("say3-v2", "(k = {0.951}) brings the median to {0.67} mm and p95 to {1.25} mm, bias "
@@ -737,8 +946,6 @@ CLAIMS = [
       "cv_v2_hard:radial_bias_mm"),
     C("say3-gap", "That closes **{96.5} %** of the median gap between v1 and the soft-argmax "
       "network ({0.58} mm)", "=v2 gap closed % hard", "cnn_softargmax_hard:median_xy_mm"),
-    C("say3-seed-rest", "most of the seed's remaining {1.9} mm was a half-pixel",
-      HP.format("hard", "seed-style W/2 = 64")),
     C("say4", "Median xy {0.58} vs {0.67} mm, p95 xy {1.31} vs {1.25} mm",
       f"{SEED}:median_xy_mm", f"{V2}:median_xy_mm", f"{SEED}:p95_xy_mm", f"{V2}:p95_xy_mm"),
     C("say4-yaw", "the baseline is ahead: {0.070}° vs {0.21}° median, {0.26}° vs {0.66}° p95",
@@ -783,8 +990,9 @@ CLAIMS = [
     C("say8-classical", "(v1 {3.40} vs {3.24} mm, v3 {0.028} vs {0.029} mm)",
       "cv_sat_easy:median_xy_mm", f"{SAT}:median_xy_mm", "cv_v3_easy:median_xy_mm",
       f"{V3}:median_xy_mm"),
-    C("latency-note", "(a median over {2 000} images for the classical methods, over {1 000} "
-      "calls for the networks)", f"{V3}:n", f"{SEED}/onnx:latency.repeats"),
+    C("latency-note", "(a median over {2 000} images for the classical methods, over {300} or "
+      "{1 000} timed calls for the networks", "=val images min & =val images max",
+      "=onnx calls min", "=onnx calls max"),
     C("latency-note-spread", "interleaved timing rounds of one ONNX export differ by up to {2}×",
       "=timing round spread"),
     C("red-no-blob", "on hard {89} % of its masks hold no blob", "=red misses % hard"),
@@ -818,8 +1026,12 @@ CLAIMS = [
       "cnn_softargmax_hard_bf16:median_xy_mm", "cnn_softargmax_hard_bf16:p95_xy_mm",
       "cnn_softargmax_hard_bf16:median_yaw_deg", "cnn_softargmax_hard_bf16:p95_yaw_deg",
       "cnn_softargmax_hard_bf16:n_train", "cnn_softargmax_hard_bf16:epochs"),
-    C("abl-steps-share", "about three quarters of the {24 000}-image row's cut",
-      "cnn_softargmax_hard_n24k:n_train"),
+    C("abl-steps-share", "about {74} % of the {24 000}-image row's cut",
+      "=steps control share %", "cnn_softargmax_hard_n24k:n_train"),
+    C("abl-recipe-share", "was the recipe:** {47}–{51} % of every error", "=ablation cut % min",
+      "=ablation cut % max"),
+    C("abl-latency-ratio", "The deployed net takes {1.97} times the seed architecture's time",
+      "=deployed/seed onnx latency"),
     C("abl-spread", "the seed recipe's spread (± {0.03} mm median, ± {0.08} mm p95)",
       "out/ablation.json:rows.0.median_xy_mm.1", "out/ablation.json:rows.0.p95_xy_mm.1"),
     C("abl-coord", "{27 397} weights instead of {27 109}) give {0.55} / {1.19} mm, {0.21}° / "
@@ -853,10 +1065,14 @@ CLAIMS = [
     C("fr-clutter", "one distractor takes it to {60.5} % and four to {26.0} %",
       RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract1", "within_5mm") + " *100",
       RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract4", "within_5mm") + " *100"),
+    C("fr-deployed-hard", "at half the seed network's median error on hard ({0.28} against "
+      "{0.56} mm in the block's `hard` column)",
+      RB.format("CNN deployed (32² maps, 24 k), hard-trained", "hard", "median_xy_mm"),
+      RB.format("CNN soft-argmax, seed recipe, hard-trained", "hard", "median_xy_mm")),
     C("fr-deployed", "is no more robust ({70.0} %, {28.0} %)",
       RB.format("CNN deployed (32² maps, 24 k), hard-trained", "distract1", "within_5mm") + " *100",
       RB.format("CNN deployed (32² maps, 24 k), hard-trained", "distract4", "within_5mm") + " *100"),
-    C("fr-v3-every", "stays at {100} % within 5 mm in every", "=v3 robustness worst within %"),
+    C("fr-v3-every", "stays at {100} % within 5 mm in every", "=v3 robustness worst within % =="),
     C("fr-v3-jpeg", "JPEG ({0.14} mm median in the `jpeg50` column, {0.03} clean)",
       RB.format("v3 (robust silhouette fit)", "jpeg50", "median_xy_mm"),
       RB.format("v3 (robust silhouette fit)", "hard", "median_xy_mm")),
@@ -882,12 +1098,16 @@ CLAIMS = [
       "out/ablation.json:field_reading.within_5mm.target *100"),
     C("fr-hybrid", "On field val it handed over {20} of {2 000} images and fell back on none, "
       "and every answer is within 5 mm ({100} %, against {99.0} % for its start",
-      "hybrid_field:n_searched", "hybrid_field:n", "hybrid_field:within_5mm *100",
+      "hybrid_field:n_searched", "hybrid_field:n", "hybrid_field:within_5mm *100 ==",
       "cnn_centre_field_n24k:within_5mm *100"),
     C("fr-hybrid-precision", "at v3's precision ({0.14} / {0.75} mm, yaw {0.11}° / {0.77}°)",
       "hybrid_field:median_xy_mm", "hybrid_field:p95_xy_mm", "hybrid_field:median_yaw_deg",
       "hybrid_field:p95_yaw_deg"),
-    C("holdout-sizes", "{2 000} val images each of hard and field", "out/holdout.json:results.hard.v3.n"),
+    C("holdout-sizes", "{2 000} val images each of hard and field",
+      "=holdout images min & =holdout images max"),
+    C("model-cost", "and costs {7.5} ms per image on hard and {12.6} ms on field",
+      f"{V3}:latency_ms", "cv_v3_field:latency_ms"),
+    C("v3-samples", "the renderer's {4}-sample anti-aliasing", "K:render samples"),
     # the task, precisely
     C("scene", "camera `top` at (0, 0, {0.45} m) looking straight down with a {45}° vertical "
       "field of view", "K:cam height m", "K:fovy deg"),
@@ -906,7 +1126,8 @@ CLAIMS = [
     # the steps, in order
     C("step-generate", "render {12 000} train + {2 000} val images", "K:default n train",
       "K:default n val"),
-    C("step-generate-time", "`data/<regime>/` | ~{30} s each", "step:generate hard", kind="estimate"),
+    C("step-generate-time", "`data/<regime>/` | ~{20}–{140} s, by regime",
+      "=generate steps shortest s", "=generate steps longest s", kind="estimate"),
     C("step-label-time", "look at it before anything else | ~{2} s", "step:label check hard",
       kind="estimate"),
     C("step-v1", "area floor {30} px²", "K:min area px2"),
@@ -919,8 +1140,8 @@ CLAIMS = [
       f"{SEED}:lr", f"{SEED}:batch"),
     C("step-train-time", "final epoch reported | {12}–{16} min per run",
       "=network train wall shortest min", "=network train wall longest min"),
-    C("step-export-time", "batch-1 latency | ~{30} s", "step:export cnn_softargmax_hard",
-      kind="estimate"),
+    C("step-export-time", "batch-1 latency | ~{6}–{60} s each", "=export steps shortest s",
+      "=export steps longest s", kind="estimate"),
     C("step-hybrid-time", "(the network's answer only when that finds nothing) | ~{1} min",
       "step:hybrid field /60", kind="estimate"),
     C("step-analyses-time", "(`out/field_breakdown.json`) | ~{15}–{40} s each",
@@ -930,6 +1151,24 @@ CLAIMS = [
     C("step-figures-time", "`out/worst_cases.png` | ~{10} s", "step:figures", kind="estimate"),
     C("extra-ablation-time", "the ablation block of FINDINGS.md | ~{20} min per run",
       "=ablation median train wall min", kind="estimate"),
+    C("extra-gen48k-time", "the default set, byte for byte) | ~{1} min",
+      "=hard 48k render projected min", kind="estimate"),
+    C("extra-genfield-time", "(`data/robust/`) | ~{4} min; not timed", "=field 24k render projected min",
+      kind="estimate"),
+    C("extra-robustness-time", "the robustness block of FINDINGS.md | ~{3} min",
+      "=robustness run min", kind="estimate"),
+    C("extra-holdout-time", "the hold-out block of FINDINGS.md | ~{1.5} min", "=holdout run min",
+      kind="estimate"),
+    C("data-size", "(≈{2.1} GB of images for the {3} regimes' default sets", "K:data default GB",
+      "K:regime count"),
+    C("worst-caption", "*The {8} worst hard-val images of every method", "K:worst n"),
+    C("hard-ranges", "cube hue over the whole wheel (saturation {0.6}–{1}, value {0.5}–{1}), a "
+      "near-grey table ({0.25}–{0.85}, green and blue tinted by ×{0.9}–{1.1}), the light's "
+      "position (x, y in ±{0.5} m, height {0.9}–{1.4} m) and its diffuse level ({0.4}–{1.0})",
+      "K:hard sat min", "K:hard sat max", "K:hard value min", "K:hard value max",
+      "K:hard grey min", "K:hard grey max", "K:hard tint min", "K:hard tint max",
+      "K:hard light xy m & K:hard light xy -m", "K:hard light z min m", "K:hard light z max m",
+      "K:hard diffuse min", "K:hard diffuse max"),
     C("extra-gen48k", "hard with {48 000} train images, for the data rows and the deployed "
       "recipe (its first {12 000} are the default set", "cnn_softargmax_hard_n48k:n_train",
       "K:default n train"),
@@ -958,19 +1197,19 @@ CLAIMS = [
     C("env-torch", "torch {2.13.0}+cpu (the seed's runs", "V:torch"),
     C("env-ort", "ONNX Runtime {1.32.0}; OpenCV {5.1}.", "V:onnxruntime", "V:cv2"),
     # Corrections
-    C("corr1-title", "The seed's calibrated baseline ({1.91} mm)",
-      HP.format("hard", "seed-style W/2 = 64")),
     C("corr1-axis", "continuous coordinate j + {0.5}, so in OpenCV's pixel-index coordinates the "
       "optical axis is at (W − 1)/2 = {63.5}, not W/2 = {64}. Using {64} shifts",
       "K:pixel centre offset", "K:principal point px", "K:img half px", "K:img half px"),
     C("corr1-shift", "in u and in v: {0.71} px ≈ {1.92} mm", "K:half-pixel shift px",
       "K:half-pixel shift mm"),
     C("corr1-both", "with {64}, v2 gives **{1.91} mm** median on both hard and easy",
-      "K:img half px", HP.format("hard", "seed-style W/2 = 64")),
+      "K:img half px",
+      HP.format("hard", "seed-style W/2 = 64") + " & " + HP.format("easy", "seed-style W/2 = 64")),
     C("corr1-fixed", "and with {63.5} it gives **{0.67} / {0.69} mm**", "K:principal point px",
       HP.format("hard", "correct (W-1)/2 = 63.5"), HP.format("easy", "correct (W-1)/2 = 63.5")),
     C("corr1-test", "mask centroid at {63.5} ±", "K:principal point px"),
     C("corr1-gap", "v1→network gap ({96.5} %)", "=v2 gap closed % hard"),
+    C("corr3-samples", "anti-aliased ({4} samples each)", "K:render samples"),
     C("corr2", "the top face, {0.03} m nearer the camera than the cube centre, is magnified by "
       "{0.42}/{0.39}", "K:cube half m", "K:cube centre depth m", "K:top face depth m"),
     C("corr3", "v3 reaches {0.029} mm median on hard val, and {0.004} mm on {64}-sample renders",
@@ -989,13 +1228,13 @@ CLAIMS = [
       "/ {1.77}° → {0.066}° / {0.27}°; red hard {0.23}° / {2.13}° → {0.070}° / {0.23}°, easy "
       "{0.22}° / {1.48}° → {0.066}° / {0.27}°",
       G.format(SAT, "median_yaw_deg"), G.format(SAT, "p95_yaw_deg"),
-      f"{SAT}:median_yaw_deg", f"{SAT}:p95_yaw_deg",
+      G8.format(SAT, "median_yaw_deg"), G8.format(SAT, "p95_yaw_deg"),
       G.format("cv_sat_easy", "median_yaw_deg"), G.format("cv_sat_easy", "p95_yaw_deg"),
-      "cv_sat_easy:median_yaw_deg", "cv_sat_easy:p95_yaw_deg",
+      G8.format("cv_sat_easy", "median_yaw_deg"), G8.format("cv_sat_easy", "p95_yaw_deg"),
       G.format(RED, "median_yaw_deg"), G.format(RED, "p95_yaw_deg"),
-      f"{RED}:median_yaw_deg", f"{RED}:p95_yaw_deg",
+      G8.format(RED, "median_yaw_deg"), G8.format(RED, "p95_yaw_deg"),
       G.format("cv_red_easy", "median_yaw_deg"), G.format("cv_red_easy", "p95_yaw_deg"),
-      "cv_red_easy:median_yaw_deg", "cv_red_easy:p95_yaw_deg"),
+      G8.format("cv_red_easy", "median_yaw_deg"), G8.format("cv_red_easy", "p95_yaw_deg")),
     C("corr7-snapped", "on the {160} formerly snapped images the median error fell from {1.63}° "
       "to {0.12}°", YS.format("n_exactly_0deg"), YS.format("snapped_median_yaw_deg_old"),
       YS.format("snapped_median_yaw_deg_new")),
@@ -1006,7 +1245,7 @@ CLAIMS = [
     C("corr7-test", "which the old reading returned as exactly 0° or {45}°",
       "K:half yaw period deg"),
     C("corr7-latency", "the re-made v1/v2 latencies ({0.13}–{0.29} ms, was {0.07}–{0.15} ms)",
-      "=v1v2 latency min hard easy", "=v1v2 latency max hard easy",
+      "=v1v2 latency min c7fd0f5", "=v1v2 latency max c7fd0f5",
       "=v1v2 latency min before", "=v1v2 latency max before"),
     C("corr8-noise", "reads {+0.42} mm the old way (the Rice mean, on paper) and 0 ± {0.014} mm "
       "the new", "K:noise rice offset mm", "K:noise mean se mm"),
@@ -1022,16 +1261,52 @@ CLAIMS = [
     C("corr9", "moved hard val from {0.029} / {0.12} mm (median / p95) to {0.029} / {0.126} mm and "
       "easy from {0.028} / {0.12} to {0.028} / {0.129} mm — within the issue's 10 % — and its "
       "median time per image from {1.6} ms to {7.5} ms",
-      G.format(V3, "median_xy_mm"), G.format(V3, "p95_xy_mm"), f"{V3}:median_xy_mm",
-      f"{V3}:p95_xy_mm", G.format("cv_v3_easy", "median_xy_mm"),
-      G.format("cv_v3_easy", "p95_xy_mm"), "cv_v3_easy:median_xy_mm", "cv_v3_easy:p95_xy_mm",
-      G.format(V3, "latency_ms"), f"{V3}:latency_ms"),
+      G.format(V3, "median_xy_mm"), G.format(V3, "p95_xy_mm"), G9.format(V3, "median_xy_mm"),
+      G9.format(V3, "p95_xy_mm"), G.format("cv_v3_easy", "median_xy_mm"),
+      G.format("cv_v3_easy", "p95_xy_mm"), G9.format("cv_v3_easy", "median_xy_mm"),
+      G9.format("cv_v3_easy", "p95_xy_mm"), G.format(V3, "latency_ms"),
+      G9.format(V3, "latency_ms")),
     C("corr10", "re-rendered with {48 000} images for the data rows, so they trained on {48 000} "
       "images instead of the row's {12 000} images", "cnn_softargmax_hard_n48k:n_train",
       "cnn_softargmax_hard_n48k:n_train", "cnn_softargmax_hard_bf16:n_train"),
     C("corr10-default", "the regime's default size ({12 000})", "K:default n train"),
-    C("corr11", "figure went from {0.15} to {0.14} mm", "git:1e32f78:out/robustness.json:rows.v3 (robust silhouette fit).cells.jpeg50.median_xy_mm",
-      RB.format("v3 (robust silhouette fit)", "jpeg50", "median_xy_mm")),
+    C("corr11", "figure went from {0.15} to {0.14} mm",
+      "git:1e32f78:out/robustness.json:rows.v3 (robust silhouette fit).cells.jpeg50.median_xy_mm",
+      "git:7b9e810:out/robustness.json:rows.v3 (robust silhouette fit).cells.jpeg50.median_xy_mm"),
+    # docs/v3.md
+    C("v3md-samples", "The renderer approximates this with {4} samples", "K:render samples"),
+    C("v3md-cdf", "on a 1/{256} grid, within {3.3e-13} of it", "K:v3 cdf grid per unit",
+      "K:v3 cdf max error"),
+    C("v3md-shadow", "share one offset up to a magnification of {4.5}–{7.1} % (over the light "
+      "heights hard draws)", "K:shadow magnification min %", "K:shadow magnification max %"),
+    C("v3md-period", "exactly periodic in yaw with a period of {90}°", "K:yaw period deg"),
+    C("v3md-cauchy", "c = {2.385} gives {95} % efficiency under Gaussian noise", "K:v3 cauchy c",
+      "K:v3 cauchy efficiency %"),
+    C("v3md-edge-samples", "because the renderer's {4} samples quantise coverage",
+      "K:render samples"),
+    C("v3md-edge-err", "put easy val p95 at {0.138} mm, {13} % above the {0.122} mm the commit "
+      "compared it with; at 1/2 it is {0.129} mm", "git:1e32f78:runs/cv_v3_easy/metrics.json:p95_xy_mm",
+      "=edge_err quarter excess %", "git:5b06969:runs/cv_v3_easy/metrics.json:p95_xy_mm",
+      "git:1867a0c:runs/cv_v3_easy/metrics.json:p95_xy_mm"),
+    C("v3md-seed7", "hold-out misses from 2 to {1} of {2 000}", "=seed7 hybrid misses",
+      "git:7b9e810:out/holdout.json:results.field.hybrid (seed-0 24 k field net + v3).n"),
+    C("v3md-seed11", "It has been replaced: seed {11} was drawn after this change",
+      "out/holdout.json:seed"),
+    C("v3md-limit", "rendered at {4}× and box-filtered down ({64} samples per pixel instead of "
+      "{4}) fit about {8}× better: {0.004} mm and {0.006}° median",
+      "out/v3_residuals.json:supersampling.factor",
+      "out/v3_residuals.json:supersampling.samples_per_px_supersampled",
+      "out/v3_residuals.json:supersampling.samples_per_px_native",
+      "out/v3_residuals.json:supersampling.ratio_median_xy",
+      "out/v3_residuals.json:supersampling.supersampled.median_xy_mm",
+      "out/v3_residuals.json:supersampling.supersampled.median_yaw_deg"),
+    C("v3md-quarters", "With {4} samples an edge's coverage comes in quarters", "K:render samples"),
+    C("v3md-slopes", "yaw near {0}, {18.4}, {26.6}, {33.7} or {45}° mod {90}",
+      "out/v3_residuals.json:slope_angles.angles_deg.0",
+      "out/v3_residuals.json:slope_angles.angles_deg.1",
+      "out/v3_residuals.json:slope_angles.angles_deg.2",
+      "out/v3_residuals.json:slope_angles.angles_deg.3",
+      "out/v3_residuals.json:slope_angles.angles_deg.4", "K:yaw period deg"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1043,30 +1318,41 @@ UNTRACKED = [
     ("the seed project's 2.6×", "the seed project's published figure"),
     ("torch==2.14.0+cpu", "the seed's pin, quoted as the thing that does not hold"),
     ("(the review counted 81)", "the review's own count, quoted beside ours"),
-    ("cube hue over the whole wheel (saturation 0.6–1, value 0.5–1), a near-grey table "
-     "(0.25–0.85, green and blue tinted by ×0.9–1.1), the light's position (x, y in ±0.5 m, "
-     "height 0.9–1.4 m) and its diffuse level (0.4–1.0)",
-     "the hard regime's sampling ranges: definitions (gen_dataset.py), not measurements"),
     ("the \"+0.27 mm unexplained bias\" in the v3 issue", "the v3 issue's figure, quoted"),
     ('"aggregate quantisation floor near 0.12 mm"', "the seed's claim, quoted"),
     ("over the 30-minute budget", "the issue's training budget: a target, not a measurement"),
     ("do not fit the 30-minute budget", "the issue's training budget: a target"),
     ("against a target of at most 1.5 times", "the issue's latency target"),
     ("for issue 10's precision targets", "an issue number"),
-    ("(≈1.4 GB)", "size of the git-ignored data/, estimate, not measured"),
-    ("| ~3 min |", "bench_train.py's run time: estimate, not measured"),
-    ("| ~2 min |", "rendering 48 000 images: estimate, not measured"),
-    ("| ~5 min; ~3 min |", "rendering field and the variants: estimate, not measured"),
-    ("every single-effect column: `out/robustness.{json,md,png}` and the robustness block of "
-     "FINDINGS.md | ~20 min |",
-     "robustness.py's run time: estimate, not measured"),
-    ("hold-out block of FINDINGS.md | ~10 min |", "holdout.py's run time: estimate, not measured"),
-    ("`out/onnx_latency.json` | ~30 s |", "onnx_latency.py's run time: estimate, not measured"),
+    ("The seed's calibrated baseline (1.91 mm)", "the seed project's published figure"),
+    ("the seed's remaining 1.9 mm", "the seed project's published figure (1.91 mm, hard)"),
     ("renders five cubes 0.7–3° off an axis", "a test's parameters (test_common.py)"),
     ("mask centroid at 63.5 ± 0.02 px", "a test's tolerance (test_common.py)"),
     ("89° and 1° are neighbours", "an example of the fold"),
     ("within the issue's 10 %", "the issue's tolerance, quoted"),
-    ("; 1 s |", "ablation.py --readme's run time: estimate, not measured"),
+    # docs/v3.md
+    ('"Accurate subpixel edge location based on partial area effect", Image Vision Comput. 31, '
+     '2013', "a literature reference"),
+    ("ISO 12233's", "a standard's number"),
+    ('"The structure of images", Biol. Cybern. 50, 1984', "a literature reference"),
+    ("SIAM J. Numer. Anal. 10, 1973", "a literature reference"),
+    ("(BIT 15, 1975)", "a literature reference"),
+    ("Commun. Stat. 6, 1977", "a literature reference"),
+    ("its σ comes out at about 0.1 px", "observed on sharp renders (baseline_v3.py's fit "
+     "docstring); no tracked file holds it"),
+    ("On easy train, 1/4 had given p95 0.194 mm against 0.158 mm at 1/2",
+     "measured by hand on easy train when EDGE_ERR was chosen (baseline_v3.py's comment); "
+     "train images are scored by no tracked run"),
+    ("each alone lets 5–25 % through", "measured by hand on hard train images when the shadow "
+     "criteria were set (baseline_v3.py's docstring); no tracked file holds it"),
+    ("made field train p95 worse, 0.74 → 0.84 mm", "measured by hand on field train when the "
+     "pre-test was set; no tracked file holds it"),
+    ("misses about 0.3 or more of the outline there", "read from val-free mini renders when "
+     "the threshold was set (baseline_v3.py's comment); no tracked file holds it"),
+    ("A disc of about 0.8 times the cube's silhouette area overlaps a fitted square well, IoU "
+     "about 0.8", "a test's setup and its measured IoU (tests/test_baseline_v3.py)"),
+    ("(to about 1.25 px in the test case)", "a test's measured figure "
+     "(tests/test_baseline_v3.py)"),
 ]
 
 

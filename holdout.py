@@ -1,8 +1,8 @@
 """Score the headline methods on renders nothing in this repo was chosen on.
 
-Val is the split every figure in the docs comes from, and nothing is selected on it, but a
-choice made while looking at val numbers (which recipe to deploy, which solver settings to
-keep) can still fit its noise. So the headline methods are scored once more on a freshly
+Val is the split every figure in the docs comes from. Nothing is trained on it, but choices
+were made while looking at val numbers (which recipe to deploy, which solver settings to
+keep, and v3's EDGE_ERR on easy val outright, below), and such a choice can fit its noise. So the headline methods are scored once more on a freshly
 seeded set of the same regimes: gen_dataset.py --seed 11 draws new poses, colours, lights
 and (on field) distractors, textures and camera effects from the same ranges.
 

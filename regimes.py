@@ -83,15 +83,28 @@ def easy_appearance(rng):
     return EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE
 
 
+# hard's sampling ranges (uniform lo, hi), named so the docs can quote them (claims.py)
+HARD_RANGES = {
+    "hue": (0.0, 1.0), "saturation": (0.6, 1.0), "value": (0.5, 1.0),
+    "table grey": (0.25, 0.85), "table tint": (0.9, 1.1),       # green and blue, x grey
+    "light xy m": (-0.5, 0.5), "light height m": (0.9, 1.4), "light diffuse": (0.4, 1.0),
+}
+
+
 def hard_appearance(rng):
     """Cube hue over the whole wheel (S 0.6-1, V 0.5-1), a near-grey table (0.25-0.85, green
-    and blue tinted x0.9-1.1), light x, y in +-0.5 m at 0.9-1.4 m, diffuse 0.4-1.0. The draw
-    order is the data: changing it re-draws every hard image."""
-    r, g, b = hsv_to_rgb(rng.uniform(0, 1), rng.uniform(0.6, 1.0), rng.uniform(0.5, 1.0))
-    grey = rng.uniform(0.25, 0.85)
-    table = (grey, grey * rng.uniform(0.9, 1.1), grey * rng.uniform(0.9, 1.1), 1.0)
-    light = (rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(0.9, 1.4))
-    return (r, g, b, 1.0), table, light, rng.uniform(0.4, 1.0)
+    and blue tinted x0.9-1.1), light x, y in +-0.5 m at 0.9-1.4 m, diffuse 0.4-1.0 (the
+    ranges of HARD_RANGES). The draw order is the data: changing it re-draws every hard
+    image."""
+    R = HARD_RANGES
+    r, g, b = hsv_to_rgb(rng.uniform(*R["hue"]), rng.uniform(*R["saturation"]),
+                         rng.uniform(*R["value"]))
+    grey = rng.uniform(*R["table grey"])
+    table = (grey, grey * rng.uniform(*R["table tint"]), grey * rng.uniform(*R["table tint"]),
+             1.0)
+    light = (rng.uniform(*R["light xy m"]), rng.uniform(*R["light xy m"]),
+             rng.uniform(*R["light height m"]))
+    return (r, g, b, 1.0), table, light, rng.uniform(*R["light diffuse"])
 
 
 # --- effect records ---------------------------------------------------------------------------

@@ -22,6 +22,7 @@ def docs_copy(tmp_path, edit=None, name="README.md"):
     d.mkdir(exist_ok=True)
     for doc in claims.DOCS:
         if (ROOT / doc).exists():
+            (d / doc).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy(ROOT / doc, d / doc)
     if edit is not None:
         p = d / name
@@ -30,7 +31,7 @@ def docs_copy(tmp_path, edit=None, name="README.md"):
 
 
 def doc_holding(needle):
-    """The one tracked doc (README.md, FINDINGS.md, CORRECTIONS.md) whose text holds needle."""
+    """The one tracked doc of claims.DOCS whose text holds needle."""
     names = [n for n in claims.DOCS if (ROOT / n).exists() and needle in (ROOT / n).read_text()]
     assert len(names) == 1, f"{needle!r} is in {names}"
     return names[0]
@@ -122,7 +123,7 @@ def test_every_claimed_number_is_checked():
         name, m = next((n, m) for n, text in docs.items() for m in c.pattern.finditer(text))
         for i in range(len(c.sources)):
             tok, a, b = m.group(i + 1), m.start(i + 1), m.end(i + 1)
-            new = str(2 * int(float(tok)) or 1) if c.kind == "estimate" else bump(tok)
+            new = f"{2 * float(tok):g}" if c.kind == "estimate" else bump(tok)
             doctored = dict(docs, **{name: docs[name][:a] + new + docs[name][b:]})
             problems = claims.evaluate(doctored, T)[0]
             if not any(f"[claim {c.id}]" in p or f"claim {c.id} " in p for p in problems):
@@ -159,7 +160,8 @@ def test_phrases_are_found_in_whichever_doc_holds_them(tmp_path):
     quick, tail = rest.split("\n## ", 1)
     (d / "README.md").write_text(head + "## " + tail)
     (d / "FINDINGS.md").write_text(texts["FINDINGS.md"] + "\n## Quick start" + quick)
-    (d / "CORRECTIONS.md").write_text(texts["CORRECTIONS.md"])
+    for n in claims.DOCS[2:]:
+        (d / n).write_text(texts[n])
     assert claims.check(d, RUNS_DIR, OUT_DIR) == []
 
 
@@ -196,13 +198,15 @@ def test_write_rewrites_only_the_moved_timing_numbers(tmp_path):
     # the claims that quote cv_v3_hard's latency now, and nothing else
     quoting = [c for c in claims.CLAIMS
                if any(s.spec == "cv_v3_hard:latency_ms" for s in c.sources)]
-    assert {c.id for c in quoting} == {"head-speed", "say5-latency", "corr9"}
-    assert sorted(changed) == [("CORRECTIONS.md", "7.5", "9.1"), ("FINDINGS.md", "7.5", "9.1"),
+    # (Correction 9 quotes the 7.5 ms its commit measured: pinned to git, never rewritten)
+    assert {c.id for c in quoting} == {"head-speed", "say5-latency", "model-cost"}
+    assert sorted(changed) == [("FINDINGS.md", "7.5", "9.1"), ("FINDINGS.md", "7.5", "9.1"),
                                ("README.md", "7.5", "9.1")]
     assert after["README.md"] == before["README.md"].replace("7.5 ms for v3", "9.1 ms for v3")
-    assert after["FINDINGS.md"] == before["FINDINGS.md"].replace("against 7.5 ms", "against 9.1 ms")
-    assert after["CORRECTIONS.md"] == before["CORRECTIONS.md"].replace(
-        "to 7.5 ms on one thread", "to 9.1 ms on one thread")
+    assert after["FINDINGS.md"] == before["FINDINGS.md"].replace(
+        "against 7.5 ms", "against 9.1 ms").replace("costs 7.5 ms", "costs 9.1 ms")
+    assert after["CORRECTIONS.md"] == before["CORRECTIONS.md"]
+    assert after["docs/v3.md"] == before["docs/v3.md"]
     problems = claims.check(d, runs, OUT_DIR)
     assert problems and all("should read 0.033" in p for p in problems), problems
 
@@ -227,3 +231,35 @@ def test_bad_source_is_a_one_line_error():
         claims.Claim("x", "a {1} b", "=no such figure")
     with pytest.raises(claims.UserError, match="marks 1 numbers but names 2"):
         claims.Claim("x", "a {1} b", "K:img px", "K:img px")
+
+
+def test_every_is_an_exact_count(tmp_path):
+    # "every answer is within 5 mm (100 %)": one miss in 2 000 rounds to 100 % but fails
+    runs = tmp_path / "runs"
+    linked_copy(RUNS_DIR, runs)
+    replace_json(runs / "hybrid_field/metrics.json", lambda m: m.update(within_5mm=0.9995))
+    problems = claims.check(ROOT, runs, OUT_DIR)
+    assert any("[claim fr-hybrid]" in p and "is not exactly" in p for p in problems), problems
+
+
+def test_one_number_for_several_quantities_checks_each(tmp_path):
+    # "2 000 val images each of hard and field": one field row scored on fewer images fails
+    out = tmp_path / "out"
+    linked_copy(OUT_DIR, out)
+
+    def edit(h):
+        next(iter(h["results"]["field"].values()))["n"] = 1999
+    replace_json(out / "holdout.json", edit)
+    problems = claims.check(ROOT, RUNS_DIR, out)
+    assert [p for p in problems if "[claim holdout-sizes]" in p], problems
+    assert all("[claim holdout-sizes]" in p for p in problems), problems
+
+
+def test_history_is_pinned_to_git():
+    # a Correction's figures are as its commit measured them: no live source, no rewrite
+    for cid in ("corr7-latency", "corr9", "corr11", "v3md-edge-err"):
+        c = next(c for c in claims.CLAIMS if c.id == cid)
+        for s in c.sources:
+            assert s.kind == "git" or s.body.endswith(("c7fd0f5", "before")) \
+                or s.body == "=edge_err quarter excess %", (cid, s.spec)
+            assert not s.timing, (cid, s.spec)
