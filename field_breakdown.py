@@ -12,7 +12,7 @@ Reads  data/field/val_{labels.npy,params.npz}, runs/*_field*/preds_val.npy (the 
        field runs and the deployed field network's seeds)
 Writes out/field_breakdown.json (temporary name, then renamed)
 
-    python field_breakdown.py       # ~2 s
+    python field_breakdown.py       # its time: "field breakdown" in out/step_times.json
 """
 
 import numpy as np

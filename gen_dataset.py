@@ -21,8 +21,8 @@ Each dataset directory is built under a temporary name and renamed when complete
 temporary one is removed on any failure, so an interrupted run never leaves a dataset that
 looks finished.
 
-    python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~30 s here
-    python gen_dataset.py --regime field --workers 2    # shadows make it ~5x slower per image
+    python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~19 s here
+    python gen_dataset.py --regime field --workers 2    # ~139 s here (out/step_times.json)
     python gen_dataset.py --variant all                 # every robustness column, val only
 """
 import argparse

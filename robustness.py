@@ -14,7 +14,8 @@ Reads  data/<column>/val_* (python gen_dataset.py --variant all; --regime field)
 Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme the
        block of FINDINGS.md between <!-- robustness:begin --> and <!-- robustness:end -->
 
-    python robustness.py --readme         # ~4 min here (2 000 images x 17 columns x rows)
+    python robustness.py --readme         # ~3 min here (200 images x 17 columns x rows;
+                                          # out/robustness.json: each row's seconds)
 """
 import argparse
 import json
