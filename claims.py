@@ -258,6 +258,12 @@ def _onnx_calls(T):
             for p in sorted(T.runs_dir.glob("*/onnx_report.json"))]
 
 
+def _onnx_rounds(T):
+    """Interleaved timing rounds of every tracked ONNX export."""
+    return [T.onnx(p.parent.name, "latency.rounds")
+            for p in sorted(T.runs_dir.glob("*/onnx_report.json"))]
+
+
 def _val_sizes(T):
     """Val images scored by every registered run (each method on each of its regimes)."""
     import methods as registry
@@ -379,6 +385,8 @@ DERIVED = {
     "holdout run min":
         (lambda T: _step_or(T, "holdout",
                             lambda T: T.file("out/holdout.json")["runtime_s"]) / 60, True),
+    "onnx rounds min": (lambda T: min(_onnx_rounds(T)), False),
+    "onnx rounds max": (lambda T: max(_onnx_rounds(T)), False),
     "onnx calls min": (lambda T: min(_onnx_calls(T)), False),
     "onnx calls max": (lambda T: max(_onnx_calls(T)), False),
     "val images min": (lambda T: min(_val_sizes(T)), False),
@@ -547,6 +555,7 @@ CONSTANTS = {
     "hard diffuse min": lambda: _hard("light diffuse", 0),
     "hard diffuse max": lambda: _hard("light diffuse", 1),
     "render samples": _render_samples,
+    "field jpeg %": lambda: 100 * __import__("regimes").FIELD_CAMERA.jpeg_prob,
     "data default GB": _data_default_gb,
     "regime count": lambda: len(__import__("regimes").REGISTRY),
     "worst n": lambda: _code_constant("plot_results.py", "N_WORST"),
@@ -976,7 +985,11 @@ CLAIMS = [
     C("say6-speed", "seed project's 2.6×: {0.35} vs {0.46} ms through ONNX Runtime on one thread "
       "(about {1.3}×", f"{SEED}/onnx:latency.onnx_1t_ms", "cnn_flat_hard/onnx:latency.onnx_1t_ms",
       "=flat/softargmax onnx 1t hard"),
-    C("say6-spread", "rounds of one setting differ by up to {2}×", "=timing round spread"),
+    C("say6-spread", "within one export the {5} interleaved timing rounds of one setting differ "
+      "by up to {2}×", f"{SEED}/onnx:latency.rounds & cnn_flat_hard/onnx:latency.rounds",
+      "=timing round spread"),
+    C("say7-rounds", "median of each of the {5} interleaved timing rounds",
+      f"{SEED}/onnx:latency.rounds"),
     C("say6-torch", "and {1.13} vs {1.19} ms in PyTorch eager", f"{SEED}/onnx:latency.torch_2t_ms",
       "cnn_flat_hard/onnx:latency.torch_2t_ms"),
     C("say7-identical", "(max |Δ| {8.0e-7} over all {2 000} val outputs",
@@ -993,8 +1006,8 @@ CLAIMS = [
     C("latency-note", "(a median over {2 000} images for the classical methods, over {300} or "
       "{1 000} timed calls for the networks", "=val images min & =val images max",
       "=onnx calls min", "=onnx calls max"),
-    C("latency-note-spread", "interleaved timing rounds of one ONNX export differ by up to {2}×",
-      "=timing round spread"),
+    C("latency-note-spread", "(the {5} interleaved timing rounds of one ONNX export differ by up "
+      "to {2}×", "=onnx rounds min & =onnx rounds max", "=timing round spread"),
     C("red-no-blob", "on hard {89} % of its masks hold no blob", "=red misses % hard"),
     # Reading the ablation
     C("abl-levers", "the same {27 109} weights with the last block at stride 1) takes the bf16 "
@@ -1061,6 +1074,7 @@ CLAIMS = [
     C("field-texture", "checker of {1}–{5} cm period", "K:checker min cm", "K:checker max cm"),
     C("field-contrast", "contrast up to {15} % of the table shade", "K:texture contrast %"),
     C("field-distractors", "{0}–{4} distractors", "K:distractors min", "K:distractors max"),
+    C("field-jpeg", "JPEG on {50} % of the images", "K:field jpeg %"),
     C("field-distractor-gap", "never within {5} mm of its circumscribed", "K:distractor gap mm"),
     C("fr-clutter", "one distractor takes it to {60.5} % and four to {26.0} %",
       RB.format("CNN soft-argmax, seed recipe, hard-trained", "distract1", "within_5mm") + " *100",
