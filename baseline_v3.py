@@ -309,7 +309,7 @@ class Shadow:
 
 # --- the normal CDF without SciPy ------------------------------------------------------------
 # NumPy has no erf. A cubic Hermite interpolant of math.erfc on a 1/256 grid, with the
-# exact density as node slopes, is within 3.4e-13 of it everywhere (test_baseline_v3 checks);
+# exact density as node slopes, is within 3.3e-13 of it everywhere (test_baseline_v3 checks);
 # beyond +-9 the CDF is 0 or 1 to double precision.
 _PHI_LIM, _PHI_STEP = 9.0, 1.0 / 256
 _PHI_T = np.arange(-_PHI_LIM, _PHI_LIM + 0.5 * _PHI_STEP, _PHI_STEP)

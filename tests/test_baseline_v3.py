@@ -211,7 +211,7 @@ def test_rendered_poses_recovered_well_under_a_millimetre():
 def test_normal_cdf_table_matches_math_erfc():
     t = np.linspace(-10.0, 10.0, 20001)
     ref = np.array([0.5 * math.erfc(-x / math.sqrt(2.0)) for x in t])
-    assert np.abs(v3.norm_cdf(t) - ref).max() < 5e-13          # measured 3.4e-13
+    assert np.abs(v3.norm_cdf(t) - ref).max() < 5e-13          # measured 3.3e-13 (claims.py: docs/v3.md)
 
 
 def test_blurred_profile_matches_brute_force_integration():

@@ -4,7 +4,7 @@ naming what is wrong; --write rewrites exactly the timing numbers whose source m
 estimate passes within 1.5x of its step time and fails at 2x. Every check runs on temporary
 copies of the docs (and, where a source changes, of runs/ or out/).
 
-    pytest -q tests/test_claims.py     # ~30 s
+    pytest -q tests/test_claims.py     # ~1.5 min here (82 s on 2 shared cores)
 """
 import json
 import re
