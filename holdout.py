@@ -1,8 +1,8 @@
 """Score the headline methods on renders nothing in this repo was chosen on.
 
-Val is the split every figure in the docs comes from, and nothing is selected on it, but a
-choice made while looking at val numbers (which recipe to deploy, which solver settings to
-keep) can still fit its noise. So the headline methods are scored once more on a freshly
+Val is the split every figure in the docs comes from. Nothing is trained on it, but choices
+were made while looking at val numbers (which recipe to deploy, which solver settings to
+keep, and v3's EDGE_ERR on easy val outright, below), and such a choice can fit its noise. So the headline methods are scored once more on a freshly
 seeded set of the same regimes: gen_dataset.py --seed 11 draws new poses, colours, lights
 and (on field) distractors, textures and camera effects from the same ranges.
 
@@ -19,7 +19,7 @@ Writes out/holdout.json   per (regime, method): pose_metrics on the hold-out set
 
     python gen_dataset.py --regime hard --seed 11 --n 1 --n-val 2000 --data data/holdout11
     python gen_dataset.py --regime field --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2
-    python holdout.py --readme     # ~3 min here (--from-json: only the block, ~1 s)
+    python holdout.py --readme     # ~1.5 min here (out/holdout.json runtime_s)
 """
 import argparse
 import json
