@@ -519,29 +519,45 @@ def _meta_digest(meta_path):
     return meta["content_sha256"] + json.dumps([sizes, fixed], sort_keys=True)
 
 
+# The registry is not followed as an input: it names every method, so any entry added there
+# would make every step stale (and, with training, retrain every network). A step's command
+# carries what the registry decided for it (script, options, regime, tag); what the registry
+# changes beyond that is the step's own listed inputs (robustness and holdout list it).
+_NOT_FOLLOWED = {"methods.py"}
+
+
 def _local_imports(path, root):
-    """Repo modules a Python file imports anywhere in it (top level or inside functions)."""
+    """Repo modules a Python file uses: imported anywhere in it (top level or inside a
+    function), or named by a "module:function" loader string (methods.Predictor.loader,
+    imported by name at run time)."""
     import ast
+    import re
     try:
         tree = ast.parse(Path(path).read_text())
     except (OSError, SyntaxError):
         return set()
-    out = set()
+    names = []
     for n in ast.walk(tree):
-        names = ([a.name for a in n.names] if isinstance(n, ast.Import) else
-                 [n.module] if isinstance(n, ast.ImportFrom) and n.module and not n.level
-                 else [])
-        for name in names:
-            f = Path(root) / (name.split(".")[0] + ".py")
-            if f.exists():
-                out.add(f.name)
+        if isinstance(n, ast.Import):
+            names += [a.name for a in n.names]
+        elif isinstance(n, ast.ImportFrom) and n.module and not n.level:
+            names.append(n.module)
+        elif isinstance(n, ast.Constant) and isinstance(n.value, str) and \
+                re.fullmatch(r"[A-Za-z_]\w*:[A-Za-z_]\w*", n.value):
+            names.append(n.value.split(":")[0])
+    out = set()
+    for name in names:
+        f = Path(root) / (name.split(".")[0] + ".py")
+        if f.exists():
+            out.add(f.name)
     return out
 
 
 def step_inputs(command, inputs, root=ROOT):
     """A step's inputs, completed: the script its command runs and every repo module that
-    script (or a listed .py input) imports, transitively -- a hand-written list would miss
-    the modules a change actually reaches (common.py, regimes.py, model.py...)."""
+    script (or a listed .py input) uses, transitively -- a hand-written list would miss the
+    modules a change actually reaches (common.py, regimes.py, model.py...). methods.py is
+    followed only when listed (_NOT_FOLLOWED)."""
     listed = list(inputs)
     py = [w for w in command.split() if w.endswith(".py")][:1] + \
         [i for i in listed if i.endswith(".py")]
@@ -551,7 +567,7 @@ def step_inputs(command, inputs, root=ROOT):
         if f in seen or not (Path(root) / f).exists():
             continue
         seen.add(f)
-        todo += sorted(_local_imports(Path(root) / f, root) - seen)
+        todo += sorted(_local_imports(Path(root) / f, root) - seen - _NOT_FOLLOWED)
     return sorted(set(listed) | seen)
 
 
@@ -565,8 +581,8 @@ def step_digest(command, inputs, root=ROOT):
     for name in step_inputs(command, inputs, root):
         p = Path(root) / name
         h.update(name.encode() + b"\0")
-        if p.is_dir():
-            for f in sorted(p.rglob("*.json")):
+        if p.is_dir():            # a runs/ folder: its reports and the exported models
+            for f in sorted([*p.rglob("*.json"), *p.rglob("*.onnx")]):
                 h.update(str(f.relative_to(p)).encode() + b"\0" + f.read_bytes())
         elif _is_dataset_meta(p):
             h.update(_meta_digest(p).encode())

@@ -71,10 +71,10 @@ for r in hard field; do
 done
 robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns())"); do
   python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
-add "robustness|160|out/robustness.json|runs $robust_in -- python robustness.py --readme --no-progress"
-add "holdout|90|out/holdout.json|runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python holdout.py --readme"
-add "report|3|out/results.md|runs -- python report.py --readme"
-add "figures|10|out/error_cdf.png|runs data/hard/meta.json -- python plot_results.py"
+add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python robustness.py --readme --no-progress"
+add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python holdout.py --readme"
+add "report|3|out/results.md|methods.py runs -- python report.py --readme"
+add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 
 stamp() { python -c "import common; common.step_cli()" "$@"; }
 expected() { stamp expected "$1" "$2"; }

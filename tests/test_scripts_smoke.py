@@ -80,7 +80,7 @@ def test_robustness_script_one_column(tiny_hard_data, tmp_path):
     assert bad.returncode == 2 and "nowhere" in bad.stderr
 
 
-def test_holdout_script_on_four_seed7_images(tiny_seeded, tiny_hard_data, tmp_path):
+def test_holdout_script_on_four_holdout_seed_images(tiny_seeded, tiny_hard_data, tmp_path):
     """Both regimes, every row of holdout.rows(), 4 images each: n = 4 per row, the seed is
     recorded, and on a plain hard table v3 and the deployed network are all within 5 mm."""
     rows = holdout.rows()
@@ -97,7 +97,7 @@ def test_holdout_script_on_four_seed7_images(tiny_seeded, tiny_hard_data, tmp_pa
     # a data root drawn with another seed is refused, not scored
     bad = run_script("holdout.py", "--data", tiny_hard_data, "--out", tmp_path / "x.json",
                      check=False)
-    assert bad.returncode == 2 and "drawn with seed 0, not 7" in bad.stderr, bad.stderr
+    assert bad.returncode == 2 and f"drawn with seed 0, not {holdout.SEED}" in bad.stderr, bad.stderr
 
 
 def test_onnx_latency_script(tiny_hard_data, tmp_path):

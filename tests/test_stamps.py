@@ -128,3 +128,15 @@ def test_every_tracked_step_is_up_to_date_on_this_checkout():
         if not common.step_up_to_date(name, cmd, out, inputs.split()):
             stale.append(name)
     assert not stale, f"steps not up to date with out/step_stamps.json: {stale}"
+
+
+def test_loader_strings_are_followed_and_the_registry_only_when_listed(repo):
+    # a predictor named as "module:function" is imported at run time: a change to it must
+    # reach the steps that load it; the registry itself is followed only where listed, so a
+    # new entry there does not make every step (and every training) stale
+    (repo / "methods.py").write_text('P = "loader:load"\nimport helper\n')
+    (repo / "loader.py").write_text("def load():\n    pass\n")
+    (repo / "table.py").write_text("import methods\n")
+    assert common.step_inputs("python table.py", [], repo) == ["table.py"]
+    assert common.step_inputs("python table.py", ["methods.py"], repo) == \
+        ["deep.py", "helper.py", "loader.py", "methods.py", "table.py"]
