@@ -939,6 +939,8 @@ CLAIMS = [
       kind="estimate"),
     C("full-retrain", "(~{1} h on these 2 cores", "=registered network train wall total h",
       kind="estimate"),
+    C("corr12-48k", "32² maps with {48 000} images were said", "cnn_softargmax_hard_n48k:n_train"),
+    C("corr14-seed", "is a new draw (seed {11}), scored once", "out/holdout.json:seed"),
     C("holdout-seed", "Seed {11} was drawn after that", "out/holdout.json:seed"),
     C("val-size", "Validation split, {2 000} images per regime", "=val images min & =val images max"),
     C("cdf-caption", "stops at its {10.8} % detection rate", "cv_red_hard:detect_rate *100"),
@@ -1326,6 +1328,12 @@ CLAIMS = [
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
 # occur verbatim (up to whitespace); the numbers inside it are not checked.
 UNTRACKED = [
+    ("`./reproduce.sh --no-train` took 693 s", "the issue's fresh-clone measurement, quoted"),
+    ("rewrote 30 tracked files", "the issue's count, quoted"),
+    ("about 45 minutes per seed", "the wrong estimate being corrected, quoted"),
+    ("the v3 step about 5 s", "the wrong estimate being corrected, quoted"),
+    ("about 4 500 values pooled", "the issue's count of the old check's pool, quoted"),
+    ("7 of 11 headline", "the issue's doctoring experiment, quoted"),
     ("the seed published 1.91 mm (hard) and 1.94 mm (easy)", "the seed project's published figures"),
     ("not the 53 % the seed", "the seed project's published figure"),
     ("not 53 %", "the seed project's published figure"),
