@@ -65,10 +65,9 @@ def read_k(path, make):
     return float(k)
 
 
-def load_cv_v2(path, threads=1, make=None):
-    if make is None:
-        import methods
-        make = methods.make_command("cv-v2")
+def load_cv_v2(path, threads=1, make="python baseline_v2.py --regime R --method sat"):
+    """methods.PREDICTORS loader: path = a metrics.json holding "k" (make: the command that
+    re-creates it, which methods.Predictor.load passes for the error messages)."""
     k = read_k(Path(path), make)
     sat = cv_predictor(cv_sat_detector())
 

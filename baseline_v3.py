@@ -35,7 +35,8 @@ import numpy as np  # noqa: E402
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
 from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, focal_px, fold_yaw,
-                    load_split, pixel_to_world, principal_point, px_per_m, run_dir, run_main)
+                    load_split, ort_outputs, ort_session, outputs_to_pose, pixel_to_world,
+                    principal_point, px_per_m, run_dir, run_main)
 
 MASK_METHOD = "sat"
 # cube-frame corners of a face, counter-clockwise seen from above; wall k joins corner k to
@@ -1273,6 +1274,47 @@ def refine(rgb, start_pose, robust=True, fit_blur=True):
     pose = (float(f.pose[0]), float(f.pose[1]), float(fold_yaw(f.pose[2])))
     return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, miss,
                          f)
+
+# --- the hybrid's stages (hybrid.py; predict.py --method hybrid, methods.PREDICTORS) ----------
+class Hybrid:
+    """The hybrid method (hybrid.py): an ONNX network finds the cube, refine() fits from its
+    answer, detect_v3 searches where that fit diverges. predict(batch) -> (B, 3) poses.
+    Counts per image: n, searched (the fit from the network's start diverged, v3's candidate
+    search answered), fallbacks (the search found nothing either: the network's answer was
+    kept). It lives here, not in hybrid.py, so that its loader's module does not import the
+    registry (hybrid.py reads its default start network from methods.py)."""
+
+    def __init__(self, model_path, threads=1, make="python export_onnx.py --regime R --head H"):
+        self.sess = ort_session(model_path, threads, make_cmd=make)
+        self.n = self.searched = self.fallbacks = 0
+
+    def __call__(self, batch):
+        batch = np.asarray(batch)
+        return self.from_starts(batch, outputs_to_pose(ort_outputs(self.sess, batch)))
+
+    def from_starts(self, batch, starts):
+        """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
+        out = np.array(starts, np.float64)
+        for i, (rgb, start) in enumerate(zip(batch, starts)):
+            pose, info = refine(np.asarray(rgb), start)
+            if not info.diverged:
+                out[i] = pose
+                continue
+            found = detect_v3(np.asarray(rgb))
+            if found is None:
+                self.fallbacks += 1            # out[i] stays the network's answer
+            else:
+                out[i] = found
+                self.searched += 1
+        self.n += len(batch)
+        return out
+
+
+def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H"):
+    """predict.py --method hybrid's loader: path = the starting network's model.onnx (make:
+    the command that creates it, which methods.Predictor.load passes for its errors)."""
+    return Hybrid(path, threads, make)
+
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
 def load_cv_v3(path=None, threads=1, make=None):

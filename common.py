@@ -238,6 +238,29 @@ def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head
         raise UserError(f"cannot load ONNX model {path} ({msg}): re-create it with `{make_cmd}`")
 
 
+def load_onnx(path, threads, make="python export_onnx.py --regime R --head H"):
+    """methods.PREDICTORS loader of predict.py --method onnx: a cube-pose export -> predict(
+    batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. ONNX Runtime only, no
+    torch import. `make` (the command that re-creates the file; methods.Predictor.load
+    passes the registry's) only words error messages."""
+    sess = ort_session(path, threads, make)
+    ins, outs = sess.get_inputs(), sess.get_outputs()
+    if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
+            or list(ins[0].shape[1:]) != [3, IMG, IMG]):
+        raise UserError(f"{path} is not a cube-pose export (inputs "
+                        f"{[(i.name, i.shape) for i in ins]}; want {ONNX_INPUT!r} "
+                        f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
+
+    def predict(batch):
+        out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch)})[0]
+        if out.shape != (len(batch), 4):
+            raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
+                            f"({len(batch)}, 4): re-create it with `{make}`")
+        return outputs_to_pose(out)
+    predict.description = f"onnx {path}"
+    return predict
+
+
 def ort_outputs(sess, images, batch=256):
     """Raw graph outputs (N, 4) float64 for an image array (N, H, W, 3) uint8, in order."""
     outs = [sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(images[i:i + batch])})[0]

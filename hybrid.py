@@ -37,8 +37,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 
 import numpy as np
 
-from common import (REGIMES, ROOT, environment_info, labels_to_pose, load_split, ort_outputs,
-                    ort_session, outputs_to_pose, run_dir, run_main, save_run, summary_line)
+from baseline_v3 import Hybrid    # the method's stages and predict's loader live there
+from common import (REGIMES, ROOT, environment_info, labels_to_pose, load_split, run_dir,
+                    run_main, save_run, summary_line)
 
 
 def default_model():
@@ -52,48 +53,9 @@ def export_command():
     return methods.make_command("hybrid", "field")
 
 
-class Hybrid:
-    """predict(batch) -> (B, 3) poses. Counts per image: n, searched (the fit from the
-    network's start diverged, v3's candidate search answered), fallbacks (the search found
-    nothing either: the network's answer was kept)."""
-
-    def __init__(self, model_path=None, threads=1):
-        self.sess = ort_session(model_path or default_model(), threads,
-                                make_cmd=export_command())
-        self.n = self.searched = self.fallbacks = 0
-
-    def __call__(self, batch):
-        batch = np.asarray(batch)
-        return self.from_starts(batch, outputs_to_pose(ort_outputs(self.sess, batch)))
-
-    def from_starts(self, batch, starts):
-        """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
-        from baseline_v3 import detect_v3, refine
-        out = np.array(starts, np.float64)
-        for i, (rgb, start) in enumerate(zip(batch, starts)):
-            pose, info = refine(np.asarray(rgb), start)
-            if not info.diverged:
-                out[i] = pose
-                continue
-            found = detect_v3(np.asarray(rgb))
-            if found is None:
-                self.fallbacks += 1            # out[i] stays the network's answer
-            else:
-                out[i] = found
-                self.searched += 1
-        self.n += len(batch)
-        return out
-
-
-def load_hybrid(path, threads, make=None):
-    """methods.PREDICTORS loader: path = the starting network's model.onnx (make: the
-    command that creates it, which predict.py passes for its error messages)."""
-    return Hybrid(path, threads)
-
-
 def run(images, progress=True, model_path=None, threads=1, batch=64):
     from tqdm import tqdm
-    h = Hybrid(model_path, threads)
+    h = Hybrid(model_path or default_model(), threads, export_command())
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])

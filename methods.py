@@ -36,11 +36,14 @@ API (stable; other scripts rely on exactly these names)
   PREDICTORS               dict predict.py --method name -> Predictor, in predict's order
   Predictor fields         name (the user-facing --method value: onnx, torch, cv-sat, ...),
                            method (its Method id: the run its default model file lives in),
-                           loader ("module:function"; the function is called as
-                           function(path, threads) and returns predict(batch), batch =
-                           (B, 128, 128, 3) uint8 RGB -> (B, 3) float [x_m, y_m, yaw_rad],
-                           a NaN row = nothing found; path is model_path() or --model, None
-                           when model_file is None), model_file (file inside the run dir it
+                           loader ("module:function" of a module that does not import
+                           this one; the function is called as function(path, threads,
+                           make=CMD) -- make= only when model_file is set: the command that
+                           re-makes that file, for its error messages -- and returns
+                           predict(batch), batch = (B, 128, 128, 3) uint8 RGB -> (B, 3) float
+                           [x_m, y_m, yaw_rad], a NaN row = nothing found; path is
+                           model_path() or --model, None when model_file is None),
+                           model_file (file inside the run dir it
                            reads, None = no file and --model refused), what (that file's
                            noun for error messages), made_by ("script" | "export": which
                            command makes model_file), tag (run tag of the default model)
@@ -138,7 +141,8 @@ class Predictor:
     method: str
     """Method id whose run holds the default model file"""
     loader: str
-    """"module:function"; function(path, threads) -> predict(batch) -> (B, 3)"""
+    """"module:function" (its module must not import methods); function(path, threads[,
+    make=CMD]) -> predict(batch) -> (B, 3)"""
     model_file: str = None
     """file inside the run dir the loader reads; None = no model file"""
     what: str = ""
@@ -332,16 +336,16 @@ _METHODS = [
 METHODS = {m.id: m for m in _METHODS}
 
 _PREDICTORS = [
-    Predictor("onnx", "cnn_softargmax", "predict:load_onnx", "model.onnx", "ONNX model",
+    Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME),
-    Predictor("torch", "cnn_softargmax", "predict:load_torch", "final.pt", "checkpoint",
+    Predictor("torch", "cnn_softargmax", "model:load_torch", "final.pt", "checkpoint",
               by_regime=NETWORK_BY_REGIME),
     Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat"),
     Predictor("cv-v2", "cv_v2", "baseline_v2:load_cv_v2", "metrics.json", "calibration"),
     Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3"),
     # the hybrid always starts from the field-trained network: it is the one that finds the
     # cube among distractors, and on a plain table it finds it too
-    Predictor("hybrid", FIELD_NET_METHOD, "hybrid:load_hybrid", "model.onnx",
+    Predictor("hybrid", FIELD_NET_METHOD, "baseline_v3:load_hybrid", "model.onnx",
               "starting network (ONNX model)", "export", tag=FIELD_NET_TAG, run_regime="field"),
 ]
 PREDICTORS = {p.name: p for p in _PREDICTORS}

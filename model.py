@@ -363,6 +363,27 @@ def load_checkpoint(path):
     return model, ck
 
 
+def load_torch(path, threads, make="python train.py --recipe KEY"):
+    """methods.PREDICTORS loader of predict.py --method torch: final.pt -> predict(batch
+    (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
+    re-creates the file; methods.Predictor.load passes the registry's) only words errors."""
+    from common import IMG, UserError, outputs_to_pose
+    torch.set_num_threads(threads)
+    try:
+        model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
+    except UserError as e:
+        raise UserError(f"{e}; re-create it with `{make}`") from None
+    img = ck.get("model_args", {}).get("img", IMG)
+    if img != IMG:
+        raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
+
+    def predict(batch):
+        with torch.inference_mode():
+            return outputs_to_pose(model(to_input(batch)).numpy())
+    predict.description = f"torch {path}"
+    return predict
+
+
 def main():
     ap = argparse.ArgumentParser(description="print the parameter count of each head")
     ap.parse_args()

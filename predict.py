@@ -17,9 +17,10 @@ of images. Output goes to a temporary file that is renamed onto --out (or copied
 only when every image is done: an error at any point (an image whose data turns out
 corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file.
 
-Methods (each one entry of methods.PREDICTORS: its loader (the networks' here, a classical
-method's and the hybrid's in its own file), its model file, the run that holds it; the
-default model of a method is methods.model_path(method, regime)):
+Methods (each one entry of methods.PREDICTORS: its loader (onnx's common.load_onnx, torch's
+model.load_torch, a classical method's in its own file, the hybrid's baseline_v3.load_hybrid),
+its model file, the run that holds it; the default model of a method is
+methods.model_path(method, regime)):
   onnx    (default) the regime's deployed network through ONNX Runtime (no torch import):
           hard runs/cnn_softargmax_hard_deploy, field runs/cnn_centre_field_n24k, easy
           runs/cnn_softargmax_easy (methods.NETWORK_BY_REGIME)
@@ -63,9 +64,8 @@ from pathlib import Path
 import numpy as np
 
 import methods
-from common import (CUBE_HALF, IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, TEXT_ENCODING,
-                    YAW_PERIOD, UserError, atomic_open, atomic_write, cube_corners, fold_yaw,
-                    ort_session, outputs_to_pose, project_points, run_main, to_nchw)
+from common import (CUBE_HALF, IMG, REGIMES, TEXT_ENCODING, YAW_PERIOD, UserError,
+                    atomic_open, atomic_write, cube_corners, fold_yaw, project_points, run_main)
 
 FORMATS = ("jsonl", "csv")
 FIELDS = ("input", "x_m", "y_m", "yaw_deg", "detected")
@@ -276,55 +276,6 @@ def batches(sources, size=BATCH):
             yield ([f"{path}#{j}" for j in js], [f"{Path(path).stem}_{j}" for j in js],
                    read_npy_rows(path, offset, i, m))
     yield from files(run)
-
-
-# --- the networks' loaders (methods.PREDICTORS names them; each classical method's and the
-# hybrid's loader lives in its own file): loader(path, threads) -> predict(batch
-# (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad], a NaN row = nothing found.
-# `make` (the command that re-creates the model file; default: the registry's for the
-# default regime) only words error messages; predict.description words the summary line.
-def make_hint(name, make):
-    return make or methods.make_command(name)
-
-
-def load_onnx(path, threads, make=None):
-    make = make_hint("onnx", make)
-    sess = ort_session(path, threads, make)
-    ins, outs = sess.get_inputs(), sess.get_outputs()
-    if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
-            or list(ins[0].shape[1:]) != [3, IMG, IMG]):
-        raise UserError(f"{path} is not a cube-pose export (inputs "
-                        f"{[(i.name, i.shape) for i in ins]}; want {ONNX_INPUT!r} "
-                        f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
-
-    def predict(batch):
-        out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch)})[0]
-        if out.shape != (len(batch), 4):
-            raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
-                            f"({len(batch)}, 4): re-create it with `{make}`")
-        return outputs_to_pose(out)
-    predict.description = f"onnx {path}"
-    return predict
-
-
-def load_torch(path, threads, make=None):
-    make = make_hint("torch", make)
-    import torch
-    from model import load_checkpoint, to_input
-    torch.set_num_threads(threads)
-    try:
-        model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
-    except UserError as e:
-        raise UserError(f"{e}; re-create it with `{make}`") from None
-    img = ck.get("model_args", {}).get("img", IMG)
-    if img != IMG:
-        raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
-
-    def predict(batch):
-        with torch.inference_mode():
-            return outputs_to_pose(model(to_input(batch)).numpy())
-    predict.description = f"torch {path}"
-    return predict
 
 
 def check_regime(regime):

@@ -2,14 +2,20 @@
 
 Every top-level *.py and tests/*.py is parsed with ast; an edge a -> b is any `import b` or
 `from b import ...` of a repo module b anywhere in a's file (at module level or inside a
-function: a lazy import hides a cycle from the interpreter, not from the reader). The
-layering this keeps: regimes.py imports nothing from the repo, common.py only regimes.py,
-methods.py only common.py; the README-block helpers are common's, the run declarations and
-recipes methods'. < 1 s, no imports executed.
+function: a lazy import hides a cycle from the interpreter, not from the reader), and any
+string constant "b:function" naming a repo module b (methods.PREDICTORS' loaders, imported
+by name at run time: a loader's module must not import the registry). The layering this
+keeps: regimes.py imports nothing from the repo, common.py only regimes.py, methods.py only
+common.py and, through its loader strings, the modules holding the loaders (none of which
+imports methods); the README-block helpers are common's, the run declarations and recipes
+methods'. ~1 s; only methods is imported (to list its loaders).
 """
 import ast
+import re
 
 from conftest import ROOT
+
+LOADER = re.compile(r"([A-Za-z_]\w*):[A-Za-z_]\w*")     # "module:function"
 
 
 def files():
@@ -27,6 +33,10 @@ def import_graph(paths):
                 deps |= {a.name.split(".")[0] for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 deps.add(node.module.split(".")[0])
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                m = LOADER.fullmatch(node.value)
+                if m:
+                    deps.add(m.group(1))
         graph[p.stem] = sorted((deps & mods) - {p.stem})
     return graph
 
@@ -58,6 +68,21 @@ def test_find_cycle_finds_one():
     assert find_cycle({"a": ["b"], "b": [], "c": ["a", "b"]}) is None
 
 
+def test_loader_strings_are_edges(tmp_path):
+    (tmp_path / "reg.py").write_text('L = "impl:load"\nOTHER = "nomodule:x"\n')
+    (tmp_path / "impl.py").write_text("def load():\n    import reg\n")
+    graph = import_graph([tmp_path / "reg.py", tmp_path / "impl.py"])
+    assert graph == {"reg": ["impl"], "impl": ["reg"]}
+    assert find_cycle(graph) == ["reg", "impl", "reg"]
+
+
+def test_every_predictor_loader_is_an_edge():
+    import methods
+    graph = import_graph(files())
+    for p in methods.PREDICTORS.values():
+        assert p.loader.split(":")[0] in graph["methods"], p
+
+
 def test_no_import_cycle():
     graph = import_graph(files())
     assert {"common", "regimes", "methods", "report", "ablation"} <= set(graph)
@@ -69,4 +94,6 @@ def test_the_bottom_layers():
     graph = import_graph(files())
     assert graph["regimes"] == [], graph["regimes"]
     assert graph["common"] == ["regimes"], graph["common"]
-    assert graph["methods"] == ["common"], graph["methods"]
+    # common.py, and the modules its PREDICTORS' loader strings name (none imports methods)
+    assert graph["methods"] == ["baseline_cv", "baseline_v2", "baseline_v3", "common",
+                                "model"], graph["methods"]
