@@ -45,8 +45,10 @@ import torch.nn as nn
 from common import to_nchw
 
 # metadata of a head-config field that train.py offers as an option (--map-size etc.): the
-# option's default is "unset" (0 / False / ""), which leaves the head's own default
+# option's default is "unset" (None), which leaves the head's own default; the field's type
+# must be one of TRAIN_OPTION_TYPES (a bool becomes --name / --no-name)
 TRAIN_OPTION = {"train_option": True}
+TRAIN_OPTION_TYPES = (bool, int, float, str)
 
 
 @dataclass
@@ -252,14 +254,24 @@ HEADS = {"flat": (FlatHead, FlatConfig), "softargmax": (SoftArgmaxHead, SoftArgm
 
 def train_options():
     """{field name: (type, field doc, {head: its default})} of every head-config field marked
-    TRAIN_OPTION, in HEADS order: the head options train.py offers."""
+    TRAIN_OPTION, in HEADS order: the head options train.py offers. A field whose type is not
+    one of TRAIN_OPTION_TYPES, or that two heads declare with different types, is an error."""
     out = {}
     for head, (_, cls) in HEADS.items():
         docs = field_docs(cls)
         for f in fields(cls):
-            if f.metadata.get("train_option"):
-                kind, doc, defaults = out.setdefault(f.name, (f.type, docs.get(f.name, ""), {}))
-                defaults[head] = f.default
+            if not f.metadata.get("train_option"):
+                continue
+            if f.type not in TRAIN_OPTION_TYPES:
+                raise TypeError(f"model.py: {cls.__name__}.{f.name} is marked TRAIN_OPTION but "
+                                f"has type {getattr(f.type, '__name__', f.type)}; a train.py "
+                                f"option must be one of "
+                                f"{', '.join(t.__name__ for t in TRAIN_OPTION_TYPES)}")
+            kind, doc, defaults = out.setdefault(f.name, (f.type, docs.get(f.name, ""), {}))
+            if kind is not f.type:
+                raise TypeError(f"model.py: head option {f.name!r} is {kind.__name__} in one "
+                                f"head and {f.type.__name__} in {cls.__name__}")
+            defaults[head] = f.default
     return out
 
 

@@ -94,24 +94,27 @@ class _Options:
 
 
 # Head options: every head-config field model.py marks TRAIN_OPTION (model.train_options()),
-# one option each, default "unset" (0 / False), which keeps the head's own default. They sit
-# after n_train, where the hand-written fields stood, so the recorded config keeps its layout.
+# one option each, default None ("unset"), which keeps the head's own default; so a bool
+# defaulting to True can be switched off (--no-<name>) and 0 can be given explicitly. They
+# sit after n_train, where the hand-written fields stood, in the order the tracked runs
+# recorded them (RECORDED_ORDER; an option added later goes after those), so the recorded
+# config keeps its layout.
 HEAD_OPTIONS = train_options()
-_UNSET = {int: 0, bool: False, float: 0.0, str: ""}
+RECORDED_ORDER = ("map_size", "keypoints", "coordconv")
+HEAD_OPTION_NAMES = sorted(HEAD_OPTIONS, key=lambda k: RECORDED_ORDER.index(k)
+                           if k in RECORDED_ORDER else len(RECORDED_ORDER))
 
 
 def _head_option_doc(name):
     kind, doc, defaults = HEAD_OPTIONS[name]
     heads = ", ".join(f"{h} {d}" for h, d in defaults.items())
-    if kind is bool:
-        return f"{doc} (heads {', '.join(defaults)})"
-    return f"{doc} ({_UNSET[kind]!r} = the head's default: {heads})"
+    return f"{doc} (unset = the head's default: {heads})"
 
 
 class _Methods:
     def head_args(self):
         """The head's constructor arguments: the head options given that the head has."""
-        given = {k: getattr(self, k) for k in HEAD_OPTIONS if getattr(self, k)}
+        given = {k: getattr(self, k) for k in HEAD_OPTION_NAMES if getattr(self, k) is not None}
         try:
             return model_args(self.head, **given)
         except ValueError as e:
@@ -126,11 +129,14 @@ class _Methods:
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, "
                                 f"got {getattr(self, name)}")
-        counts = ["threads", "n_train"] + [k for k, (t, _, _) in HEAD_OPTIONS.items() if t is int]
-        for name in counts:
+        for name in ("threads", "n_train"):
             if getattr(self, name) < 0:
                 raise UserError(f"--{name.replace('_', '-')} must be 0 (the default) or more, "
                                 f"got {getattr(self, name)}")
+        for name in HEAD_OPTION_NAMES:
+            v = getattr(self, name)
+            if HEAD_OPTIONS[name][0] is int and v is not None and v < 0:
+                raise UserError(f"--{name.replace('_', '-')} must be 0 or more, got {v}")
         if not self.lr > 0:
             raise UserError(f"--lr must be positive, got {self.lr}")
         args = self.head_args()
@@ -143,7 +149,8 @@ class _Methods:
 def _make_config():
     shared = [(f.name, f.type, f) for f in dataclasses.fields(_Options)]
     at = [n for n, _, _ in shared].index("n_train") + 1
-    heads = [(name, kind, field(default=_UNSET[kind])) for name, (kind, _, _) in HEAD_OPTIONS.items()]
+    heads = [(name, typing.Optional[HEAD_OPTIONS[name][0]], field(default=None))
+             for name in HEAD_OPTION_NAMES]
     return dataclasses.make_dataclass("TrainConfig", shared[:at] + heads + shared[at:],
                                       bases=(_Methods,))
 
@@ -165,9 +172,9 @@ def parse_config(argv=None):
                     help="a named recipe of methods.RECIPES (the ablation rows, the deployed "
                          "networks): its train.py arguments at --seed, tag included")
     docs = {**field_docs(_Options), **{k: _head_option_doc(k) for k in HEAD_OPTIONS}}
-    hints = typing.get_type_hints(_Options)
+    hints = {**typing.get_type_hints(_Options), **{k: t for k, (t, _, _) in HEAD_OPTIONS.items()}}
     for f in dataclasses.fields(TrainConfig):
-        flag, kind = "--" + f.name.replace("_", "-"), hints.get(f.name, f.type)
+        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
         if kind is bool:
             ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
                             help=docs[f.name])

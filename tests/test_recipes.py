@@ -9,6 +9,7 @@ Options that describe the machine, not the recipe (threads, progress bar, data a
 folders), are not part of a recipe. Needs torch (train.py builds the model to validate);
 no data, ~3 s.
 """
+import dataclasses
 import json
 
 import pytest
@@ -20,6 +21,8 @@ from common import RUNS_DIR
 train = pytest.importorskip("train")
 
 MACHINE = {"threads", "progress", "data", "out"}      # how a run was made, not what it is
+OLD_UNSET = {int: 0, bool: False, float: 0.0, str: ""}   # "unset" head options, as recorded
+                                                         # before train.py used None
 # `python ablation.py --commands` before the recipes existed (commit 9359746): every
 # ablation and field row's command, exactly
 ABLATION_COMMANDS_BEFORE = """\
@@ -75,12 +78,18 @@ def test_recipe_equals_the_tracked_runs_recorded_config(key, seed):
     if recorded is None:            # trained before train.py recorded its config
         return
     ours = vars(cfg)
-    assert set(recorded) == set(ours), "the config layout changed"
+    # a head option added after the run was trained is absent from its config: ignored
+    # while it is unset (None); any other field missing, extra or moved is a layout change
+    assert list(recorded) == [k for k in ours if k in recorded or not (
+        k in train.HEAD_OPTIONS and ours[k] is None)], "the config layout changed"
     for k, v in recorded.items():
         if k in MACHINE:
             continue
         if k == "n_train":          # 0 and 12000 both train on the regime's default 12 000
             assert effective_n_train(cfg.regime, ours[k]) == effective_n_train(cfg.regime, v)
+        elif k in train.HEAD_OPTIONS and ours[k] is None:
+            # unset; runs trained before None meant unset recorded it as 0 / False
+            assert v in (None, OLD_UNSET[train.HEAD_OPTIONS[k][0]]), (k, v)
         else:
             assert ours[k] == v, (k, ours[k], v)
 
@@ -98,6 +107,42 @@ def test_every_registered_network_run_is_a_recipe():
             assert recipe is not None and seed == 0, (m.id, regime)
             assert m.command(regime) == ["python", "train.py", "--recipe", recipe.key,
                                          "--seed", "0"]
+
+
+def test_a_head_option_added_later_is_ignored_while_unset(monkeypatch):
+    """A run's recorded config lacks options added after it was trained: the layout check
+    keeps only the unset ones out (the same rule as the test above)."""
+    recorded = {"n_train": 0, "map_size": 0, "keypoints": 0, "coordconv": False, "bf16": True}
+    ours = {"n_train": 0, "map_size": None, "keypoints": None, "coordconv": None,
+            "new_opt": None, "bf16": True}
+    monkeypatch.setitem(train.HEAD_OPTIONS, "new_opt", (int, "", {}))
+    kept = [k for k in ours if k in recorded or not (k in train.HEAD_OPTIONS and ours[k] is None)]
+    assert kept == list(recorded)
+    ours["new_opt"] = 3
+    kept = [k for k in ours if k in recorded or not (k in train.HEAD_OPTIONS and ours[k] is None)]
+    assert kept != list(recorded)
+
+
+def test_head_options_unset_is_none_and_explicit_values_pass():
+    base = ["--regime", "hard", "--head", "softargmax"]
+    assert train.parse_config(base).head_args() == train.model_args("softargmax")
+    cfg = train.parse_config(base + ["--no-coordconv", "--map-size", "32"])
+    assert (cfg.coordconv, cfg.map_size, cfg.keypoints) == (False, 32, None)
+    assert cfg.head_args()["coordconv"] is False
+    assert train.parse_config(base + ["--coordconv"]).head_args()["coordconv"] is True
+
+
+@dataclasses.dataclass
+class Bad:
+    sizes: tuple = dataclasses.field(default=(1, 2), metadata={"train_option": True})
+    """a tuple: no train.py option type"""
+
+
+def test_head_option_types_are_checked(monkeypatch):
+    import model
+    monkeypatch.setitem(model.HEADS, "bad", (None, Bad))
+    with pytest.raises(TypeError, match="Bad.sizes is marked TRAIN_OPTION but has type tuple"):
+        model.train_options()
 
 
 def test_head_options_come_from_model_heads():
