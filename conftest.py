@@ -1,7 +1,8 @@
 """Shared pytest helpers (pytest loads this file before any test module).
 
-  run_script(*args, check=True, timeout=600)  a repo script as a subprocess from the repo
-      root, with this interpreter; stdout and stderr captured as text. Test modules import
+  run_script(*args, check=True, timeout=600, cwd=ROOT, env=None)  a repo script as a
+      subprocess from the repo root (or cwd), with this interpreter; stdout and stderr
+      captured as text. Test modules import
       it (`from conftest import run_script`): it is a plain function so that module-scoped
       fixtures can call it too.
   tiny_hard_data   session fixture: a 64-train / 32-val `hard` dataset rendered once into a
@@ -23,8 +24,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent
 
 
-def run_script(*args, check=True, timeout=600):
-    return subprocess.run([sys.executable, *map(str, args)], cwd=ROOT, check=check,
+def run_script(*args, check=True, timeout=600, cwd=ROOT, env=None):
+    return subprocess.run([sys.executable, *map(str, args)], cwd=cwd, check=check, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 

@@ -6,21 +6,24 @@ are symlinked: nothing is written there), then:
   * a dummy classical method: a new file dummy_cv.py (script + predict loader) and one
     Method and one Predictor entry in methods.py;
   * a dummy regime: one Regime record added to regimes.REGISTRY;
-and in that copy: `python methods.py` lists the method with a run on every regime,
+every file of the copy is hashed before and after the additions, and only those files (and
+the new one) may differ; and in that copy: `python methods.py` lists the method with a run on every regime,
 `./reproduce.sh --list` has its steps and the regime's, check_claims requires their runs,
 predict.py --method dummy answers on 3 PNGs, and gen_dataset.py renders the regime at
 2 + 2 images. ~25 s (one tiny render).
 """
+import hashlib
 import json
 import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, run_script
 
 DUMMY_SCRIPT = '''"""A dummy classical method (tests/test_extending.py): the table centre, yaw 0."""
 import argparse
@@ -75,8 +78,21 @@ def insert_before(text, anchor, new):
     return text[:i] + new + text[i:]
 
 
+def file_hashes(root):
+    """{relative path: sha256} of every regular file under root (symlinks not followed)."""
+    out = {}
+    for d, dirs, names in os.walk(root):
+        for n in names:
+            f = Path(d) / n
+            if not f.is_symlink():
+                out[str(f.relative_to(root))] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
 @pytest.fixture(scope="module")
-def copy(tmp_path_factory):
+def made(tmp_path_factory):
+    """(the copy, the files the additions changed or created, by hashing every file of the
+    copy before and after them)."""
     dst = tmp_path_factory.mktemp("repo")
     files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
                            check=True).stdout.decode().split("\0")
@@ -89,6 +105,7 @@ def copy(tmp_path_factory):
     for link in ("data", ".venv"):
         if (ROOT / link).exists() and not (dst / link).exists():
             (dst / link).symlink_to((ROOT / link).resolve())
+    before = file_hashes(dst)
     # the additions: exactly the files the README's Extending section names
     (dst / "dummy_cv.py").write_text(DUMMY_SCRIPT)
     m = (dst / "methods.py").read_text()
@@ -96,25 +113,30 @@ def copy(tmp_path_factory):
     m = insert_before(m, "]\nPREDICTORS = {p.name: p for p in _PREDICTORS}", PREDICTOR_ENTRY)
     (dst / "methods.py").write_text(m)
     (dst / "regimes.py").write_text((dst / "regimes.py").read_text() + REGIME_ENTRY)
-    return dst
+    after = file_hashes(dst)
+    changed = {f for f in before.keys() | after.keys() if before.get(f) != after.get(f)}
+    return dst, changed
 
 
-def run(copy, *args, **kw):
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-           "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")}
-    r = subprocess.run(list(args), cwd=copy, capture_output=True, text=True, env=env,
-                       timeout=300, **kw)
+@pytest.fixture(scope="module")
+def copy(made):
+    return made[0]
+
+
+# the copy's scripts run with this interpreter first on PATH (reproduce.sh calls `python`)
+ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+       "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")}
+
+
+def py(copy, *args):
+    r = run_script(*args, cwd=copy, env=ENV, check=False, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     return r
 
 
-def py(copy, *args):
-    return run(copy, sys.executable, *args)
-
-
-def test_only_the_named_files_changed(copy):
-    changed = {p.name for p in copy.glob("*.py")
-               if not (ROOT / p.name).exists() or (ROOT / p.name).read_bytes() != p.read_bytes()}
+def test_only_the_named_files_changed(made):
+    copy, changed = made
+    assert len(file_hashes(copy)) > 50          # the whole tracked tree was hashed
     assert changed == {"dummy_cv.py", "methods.py", "regimes.py"}
 
 
@@ -127,7 +149,10 @@ def test_methods_lists_it_on_every_regime(copy):
 
 
 def test_reproduce_lists_their_steps(copy):
-    out = run(copy, "bash", "reproduce.sh", "--list").stdout
+    r = subprocess.run(["bash", "reproduce.sh", "--list"], cwd=copy, capture_output=True,
+                       text=True, env=ENV, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
     assert "generate dummy|" in out and "label check dummy|" in out
     for r in ("easy", "hard", "field", "dummy"):
         assert f"dummy_cv {r}|" in out and f"-- python dummy_cv.py --regime {r}" in out
