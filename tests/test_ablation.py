@@ -13,7 +13,8 @@ import holdout
 import robustness
 import pytest
 
-from common import OUT_DIR, ROOT, UserError, marked_block, write_readme_block
+from common import OUT_DIR, UserError, marked_block, write_readme_block
+from conftest import ROOT
 
 
 def block_in(module):

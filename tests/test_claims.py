@@ -13,7 +13,8 @@ import shutil
 import pytest
 
 import claims
-from common import OUT_DIR, ROOT, RUNS_DIR
+from common import OUT_DIR, RUNS_DIR
+from conftest import ROOT
 
 
 def docs_copy(tmp_path, edit=None, name="README.md"):

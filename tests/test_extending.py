@@ -1,16 +1,16 @@
-"""the README's Extending section keeps its word: a new classical method and a new regime, each added by
-touching only the files that section names, reach every consumer.
+"""The README's Extending section keeps its word: a new classical method and a new regime,
+each added by touching only the files that section names, reach every consumer.
 
 The repo's tracked files (`git ls-files`) are copied to a temporary folder (data/ and .venv
 are symlinked: nothing is written there), then:
   * a dummy classical method: a new file dummy_cv.py (script + predict loader) and one
     Method and one Predictor entry in methods.py;
-  * a dummy regime: one Regime record added to regimes.REGISTRY;
-every file of the copy is hashed before and after the additions, and only those files (and
-the new one) may differ; and in that copy: `python methods.py` lists the method with a run on every regime,
-`./reproduce.sh --list` has its steps and the regime's, check_claims requires their runs,
-predict.py --method dummy answers on 3 PNGs, and gen_dataset.py renders the regime at
-2 + 2 images. ~25 s (one tiny render).
+  * a dummy regime: one Regime record added to regimes.REGISTRY.
+Every file of the copy is hashed before and after the additions: only those files (and the
+new one) may differ. Then, in that copy: `python methods.py` lists the method with a run on
+every regime, `./reproduce.sh --list` has its steps and the regime's, check_claims requires
+their runs, predict.py --method dummy answers on 3 PNGs, and gen_dataset.py renders the
+regime at 2 + 2 images. ~30 s (one tiny render).
 """
 import hashlib
 import json

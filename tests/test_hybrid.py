@@ -7,14 +7,12 @@ v3's own search's), and the success path on field val images, also through predi
 exactly as a user calls it.
 """
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from common import (ROOT, labels_to_pose, load_split, ort_outputs, outputs_to_pose,
-                    pose_errors)
+from common import labels_to_pose, load_split, ort_outputs, outputs_to_pose, pose_errors
+from conftest import run_script
 from hybrid import Hybrid, default_model
 
 
@@ -81,9 +79,8 @@ def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
     imgs, true = np.asarray(images[:8]), labels_to_pose(labels[:8])
     npy = tmp_path / "eight.npy"
     np.save(npy, imgs)
-    r = subprocess.run([sys.executable, "predict.py", str(npy), "--method", "hybrid",
-                        "--regime", "field", "--no-progress"], cwd=ROOT, capture_output=True,
-                       text=True)
+    r = run_script("predict.py", npy, "--method", "hybrid", "--regime", "field",
+                   "--no-progress", check=False)
     assert r.returncode == 0, r.stderr
     recs = [json.loads(line) for line in r.stdout.splitlines()]
     assert len(recs) == 8 and all(x["detected"] for x in recs)

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from common import XY_RANGE, world_to_pixel
+from conftest import run_script
 from model import (HEADS, build_model, model_args, n_params, predict_outputs, to_input)
 
 
@@ -195,11 +196,8 @@ def test_onnx_export_matches_torch(head, kw, tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
-    import subprocess
-    import sys
     d = tmp_path_factory.mktemp("data")
-    subprocess.run([sys.executable, "gen_dataset.py", "--regime", "hard", "--n", "96",
-                    "--n-val", "32", "--data", str(d)], check=True, capture_output=True)
+    run_script("gen_dataset.py", "--regime", "hard", "--n", 96, "--n-val", 32, "--data", d)
     return d
 
 
@@ -209,14 +207,11 @@ def test_train_option_smoke(extra, tiny_data, tmp_path):
     """Every training option runs end to end at tiny size, records itself in metrics.json
     and the checkpoint, and rebuilds from the checkpoint to the recorded val predictions."""
     import json
-    import subprocess
-    import sys
     from model import load_checkpoint
     from common import labels_to_pose, load_split, outputs_to_pose, pose_metrics
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "train.py", "--regime", "hard", "--epochs", "2",
-                        "--batch", "16", "--data", str(tiny_data), "--out", str(out),
-                        "--no-progress", *extra], capture_output=True, text=True)
+    r = run_script("train.py", "--regime", "hard", "--epochs", 2, "--batch", 16, "--data",
+                   tiny_data, "--out", out, "--no-progress", *extra, check=False)
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "metrics.json").read_text())
     flags = {"--map-size": ("map_size", 32), "--bf16": ("bf16", True),

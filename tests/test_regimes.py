@@ -63,10 +63,8 @@ def test_unknown_names_are_one_line_errors(call):
                                        (["--regime", "field", "--workers", "0"], "--workers must be"),
                                        (["--variant", "jpeg75", "--n-val", "0"], "--n-val must be")])
 def test_gen_dataset_bad_options_are_one_line(args, msg, tmp_path):
-    import subprocess
-    import sys
-    r = subprocess.run([sys.executable, "gen_dataset.py", *args, "--data", str(tmp_path)],
-                       cwd=C.ROOT, capture_output=True, text=True, timeout=120)
+    from conftest import run_script
+    r = run_script("gen_dataset.py", *args, "--data", tmp_path, check=False, timeout=120)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and msg in r.stderr, r.stderr
     assert not list(tmp_path.iterdir())
 

@@ -20,8 +20,8 @@ import bench_train
 import holdout
 import methods
 import robustness
-from common import ROOT, labels_to_pose, pose_errors
-from conftest import run_script
+from common import labels_to_pose, pose_errors
+from conftest import ROOT, run_script
 
 
 def needs(*files):

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import yaw_snap_check as ysc
-from common import DATA_DIR, ROOT, labels_to_pose, yaw_distance
-from conftest import run_script
+from common import DATA_DIR, labels_to_pose, yaw_distance
+from conftest import ROOT, run_script
 
 TRACKED = ROOT / "out" / "yaw_snap_check.json"
 NEEDS = [DATA_DIR / "hard" / "val_images.npy", DATA_DIR / "hard" / "val_labels.npy",
