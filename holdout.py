@@ -37,8 +37,8 @@ MARK_BEGIN, MARK_END = "<!-- holdout:begin -->", "<!-- holdout:end -->"
 
 
 def rows():
-    """regime -> [(label, predict.py method, model file or None)], as methods.HOLDOUT_ROWS
-    lists them."""
+    """regime -> [(label, predict.py method, model file or None, the row's regime)], as
+    methods.HOLDOUT_ROWS lists them."""
     import methods
     return {regime: methods.shown_rows(rs) for regime, rs in methods.HOLDOUT_ROWS.items()}
 
@@ -64,10 +64,10 @@ def measure(data, threads):
             raise UserError(f"{data}/{regime} was drawn with seed {meta.get('seed')}, not "
                             f"{SEED}: regenerate it with the commands in holdout.py")
         res = {}
-        for label, name, path in rs:
+        for label, name, path, row_regime in rs:
             if path is not None and not Path(path).exists():
                 raise UserError(f"{path} missing: export the run first")
-            predict = methods.predictor(name).load(path, threads)
+            predict = methods.predictor(name).load(path, threads, row_regime)
             m = score(predict, images, labels)
             if hasattr(predict, "fallbacks"):
                 m["fallback_rate"] = predict.fallbacks / max(predict.n, 1)

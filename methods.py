@@ -390,8 +390,10 @@ HOLDOUT_ROWS = {
 
 
 def shown_rows(rows, runs_dir=None):
-    """[(label, predictor name, model file or None)] of a headline table's ShownRows; the
-    file is None where the predictor's default (or no file) is meant."""
+    """[(label, predictor name, model file or None, regime)] of a headline table's
+    ShownRows; the file is None where the predictor's default (or no file) is meant, and the
+    regime (the row's recipe's, else PREDICT_REGIME) is the one to pass Predictor.load, so a
+    missing or broken file's hint names the command of the right regime's model."""
     out = []
     for row in rows:
         recipe = RECIPES[row.recipe] if row.recipe else None
@@ -404,7 +406,8 @@ def shown_rows(rows, runs_dir=None):
             needed = path if path is not None else model_path(row.predictor, runs_dir=runs_dir)
             if row.optional and needed is not None and not needed.exists():
                 continue
-            out.append((row.label.format(seed=seed), row.predictor, path))
+            out.append((row.label.format(seed=seed), row.predictor, path,
+                        recipe.regime if recipe is not None else PREDICT_REGIME))
     return out
 
 

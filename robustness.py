@@ -34,9 +34,9 @@ N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost
 
 
 def rows():
-    """(row label, predict.py method, model path or None): the methods the table compares,
-    as methods.ROBUSTNESS_ROWS lists them (the networks: the seed recipe, the deployed hard
-    network and the deployed field network, which the hybrid starts from)."""
+    """(row label, predict.py method, model path or None, regime): the methods the table
+    compares, as methods.ROBUSTNESS_ROWS lists them (the networks: the seed recipe, the
+    deployed hard network and the deployed field network, which the hybrid starts from)."""
     import methods
     return methods.shown_rows(methods.ROBUSTNESS_ROWS)
 
@@ -58,9 +58,10 @@ def measure(threads=1, progress=True, n=N_PER_COLUMN, data_dir=None, cols=None):
     data = {c: tuple(a[:n] for a in load_split(c, "val", data_dir)[:2])  # memory-mapped
             for c in cols}
     table = {}
-    for label, name, path in rows():
+    for label, name, path, regime in rows():
         p = methods.predictor(name)
-        predict = p.load(path if path is not None else methods.model_path(name), threads)
+        predict = p.load(path if path is not None else methods.model_path(name), threads,
+                         regime)
         cells, t0 = {}, time.perf_counter()
         for c in tqdm(cols, desc=label[:30], disable=not progress, leave=False):
             cells[c] = score(predict, *data[c])

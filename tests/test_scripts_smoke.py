@@ -62,12 +62,12 @@ def test_robustness_script_one_column(tiny_hard_data, tmp_path):
     per row with n = 4, v3 finds every cube within 5 mm, and the markdown has a line per
     row."""
     rows = robustness.rows()
-    needs(*[p for _, _, p in rows])
+    needs(*[p for _, _, p, _ in rows])
     r = run_script("robustness.py", "--columns", "hard", "--n", 4, "--data", tiny_hard_data,
                    "--out-dir", tmp_path, "--no-progress")
     rep = json.loads((tmp_path / "robustness.json").read_text())
     assert rep["columns"] == ["hard"] and rep["n_per_column"] == 4
-    assert list(rep["rows"]) == [label for label, _, _ in rows]
+    assert list(rep["rows"]) == [label for label, *_ in rows]
     for label, row in rep["rows"].items():
         assert row["cells"]["hard"]["n"] == 4, label
     v3 = rep["rows"]["v3 (robust silhouette fit)"]["cells"]["hard"]
@@ -84,13 +84,13 @@ def test_holdout_script_on_four_holdout_seed_images(tiny_seeded, tiny_hard_data,
     """Both regimes, every row of holdout.rows(), 4 images each: n = 4 per row, the seed is
     recorded, and on a plain hard table v3 and the deployed network are all within 5 mm."""
     rows = holdout.rows()
-    needs(*[p for rs in rows.values() for _, _, p in rs])
+    needs(*[p for rs in rows.values() for _, _, p, _ in rs])
     out = tmp_path / "holdout.json"
     run_script("holdout.py", "--data", tiny_seeded / "holdout", "--out", out)
     rep = json.loads(out.read_text())
     assert rep["seed"] == holdout.SEED
     for regime, rs in rows.items():
-        assert list(rep["results"][regime]) == [label for label, _, _ in rs]
+        assert list(rep["results"][regime]) == [label for label, *_ in rs]
         assert all(m["n"] == 4 for m in rep["results"][regime].values())
     hard = rep["results"]["hard"]
     assert hard["v3"]["within_5mm"] == 1.0 and hard["CNN deployed (seed 0)"]["within_5mm"] == 1.0
@@ -161,3 +161,14 @@ def test_ablation_script_writes_its_tables_elsewhere(tmp_path):
     md = (tmp_path / "ablation.md").read_text()
     assert all(r.name in md for r in ablation.ROWS)
     assert (tmp_path / "ablation.png").stat().st_size > 0
+
+
+def test_headline_rows_load_with_their_own_regime():
+    """A field-network row's model-file hint names the field export, not the hard one."""
+    import methods
+    rows = methods.shown_rows(methods.ROBUSTNESS_ROWS) + [
+        r for rs in methods.HOLDOUT_ROWS.values() for r in methods.shown_rows(rs)]
+    for label, name, path, regime in rows:
+        if path is not None and methods.PREDICTORS[name].model_file:
+            assert f"--regime {regime} " in methods.make_command(name, regime) + " "
+            assert path.parts[-2].split("_")[2] == regime, (label, path)
