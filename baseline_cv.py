@@ -1,4 +1,4 @@
-"""Step 2: the classical baseline -- a colour mask, a blob, its centroid and its rectangle.
+"""Step 3: the classical baseline -- a colour mask, a blob, its centroid and its rectangle.
 
 No learning and no training data. Two priors differ only in the mask:
   red  a fixed hue window: "the cube is red" (true on easy, false on hard)

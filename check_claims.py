@@ -6,14 +6,15 @@ declares (methods.tracked_runs()), and every registered pair and declared varian
 a complete run whose metrics.json names the same method and regime. A gap either way is a
 failure line, never a skip.
 
-Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made again by its registry command
-(methods.py `script`) on the current data/ into a temporary folder, and each accuracy figure
-must match the tracked one within the tolerance below (the detection count exactly). The
-analyses are recomputed the same way, in full: out/half_pixel_check.json
-(half_pixel_check.py, ~15 s), out/v3_residuals.json (v3_residuals.py, all 400 supersampled
-poses, ~15 s), out/yaw_snap_check.json (yaw_snap_check.py, ~3 s) and
-out/field_breakdown.json (field_breakdown.py, ~2 s); every figure in them
-is compared, timings and versions excepted.
+Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made
+again by its registry command (methods.py `script`) on the current data/ into a temporary
+folder, and each accuracy figure must match the tracked one within the tolerance below (the
+detection count exactly). The analyses are recomputed the same way, in full:
+out/half_pixel_check.json (half_pixel_check.py), out/v3_residuals.json (v3_residuals.py,
+all 400 supersampled poses), out/yaw_snap_check.json (yaw_snap_check.py),
+out/field_breakdown.json (field_breakdown.py), and the robustness and hold-out reports
+(out/robustness.json, out/holdout.json); every figure in them is compared, timings and
+versions excepted. Each step's time here: out/step_times.json.
 Tier 3, learned: every registered network run and every declared variant is re-scored on
 val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
 against onnx_report.json), with max |torch - onnx| <= 1e-4 over the val outputs; then
@@ -24,10 +25,11 @@ reproducible claim.
 
 Reads  methods.py, runs/*/{metrics.json,onnx_report.json,
        final.pt,model.onnx}, data/,
-       out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown}.json
+       out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown,robustness,
+       holdout}.json
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
-    python check_claims.py --tier 2      # ~1.5 min
+    python check_claims.py --tier 2      # its steps' times: out/step_times.json
     python check_claims.py --tier 3      # ~1 min per 10 checkpoints
     python check_claims.py --tier 2 --methods cv_sat --regimes hard --skip-analyses
 """

@@ -515,7 +515,7 @@ def steps(train=False):
     """reproduce.sh's step lines for every registered run, in table order:
     name|expected seconds|output|input files... -- command. A network's training step is
     listed only with train=True; its export step always (it re-measures latency), and so
-    are the exports of the variants ablation.py declares."""
+    are the exports of the variants the recipes declare."""
     lines, late = [], []
     for m, r in registered_runs():
         d = _rel(m.run_dir(r))

@@ -329,7 +329,7 @@ def main(argv=None):
                     help="only run claims.py's check of the docs' numbers (exit 1 if any)")
     args = ap.parse_args(argv)
     if args.check_numbers:
-        import claims                     # imported here: claims.py reads report's helpers
+        import claims                     # imported here: only --check-numbers needs it
         problems = claims.check(README.parent, args.runs, args.out)
         for p in problems:
             print(p)
