@@ -167,12 +167,13 @@ def latency_header(runs):
     onnx_t = sorted({1, *_cores(runs)})
     return (["Method", "Regime", "PyTorch eager (ms)"]
             + [f"ONNX Runtime, {_threads(t)} (ms)" for t in onnx_t]
-            + ["Classical, 1 thread (ms)"])
+            + ["Per image, 1 thread (ms)"])
 
 
 def latency_rows(runs):
     """The latency table body: per run, PyTorch eager at all cores and ONNX Runtime at each
-    thread count of the header (networks), or the per-image time on 1 thread (classical)."""
+    thread count of the header (networks), or the per-image time on 1 thread (classical and
+    hybrid)."""
     onnx_t = sorted({1, *_cores(runs)})
     rows = []
     for r in runs:
@@ -235,6 +236,9 @@ def latency_footnote(runs):
     lines = [f"Machine: {'; '.join(machines)}. "
              "Latency: classical rows = median per-image time on 1 thread (HSV mask to pose, "
              "image already in memory)"]
+    if any(r["method"].kind == "hybrid" for r in runs):
+        lines[-1] += ("; hybrid rows = median per-image time on 1 thread over batches of 64 "
+                      "(ONNX start, v3 refine, v3's search where the fit diverged)")
     exported = [r for r in cnn if r["onnx"]]
     if cnn:
         reps = sorted({r["onnx"]["latency"].get("repeats") for r in exported} - {None})

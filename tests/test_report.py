@@ -106,7 +106,7 @@ def test_results_table_values_and_registry_order(runs_dir):
     # the latency table: same runs, same order; PyTorch at all cores, ONNX at 1 and 2
     # threads for an exported network, the 1-thread time for a classical method
     assert lat[0] == ("| Method | Regime | PyTorch eager (ms) | ONNX Runtime, 1 thread (ms) | "
-                      "ONNX Runtime, 2 threads (ms) | Classical, 1 thread (ms) |")
+                      "ONNX Runtime, 2 threads (ms) | Per image, 1 thread (ms) |")
     assert cells(lat) == [
         ["OpenCV fixed red hue", "hard", "–", "–", "–", "0.092"],
         ["v2 · OpenCV + 1 calibrated scalar", "easy", "–", "–", "–", "0.12"],
@@ -132,7 +132,7 @@ def test_onnx_accuracy_that_differs_is_named(tmp_path):
     assert len(acc) == 3 and "| 100.0 % |" in acc[2] and "| 1.00 |" in acc[2]
     # 1 core: a single ONNX column
     assert lat[0] == ("| Method | Regime | PyTorch eager (ms) | ONNX Runtime, 1 thread (ms) | "
-                      "Classical, 1 thread (ms) |")
+                      "Per image, 1 thread (ms) |")
     assert cells(lat) == [["CNN soft-argmax head", "easy", "4.00", "3.00", "–"]]
     assert "differ from PyTorch at two decimals in: CNN soft-argmax head easy detect_rate " \
         "1.00 vs 0.50; CNN soft-argmax head easy median_xy_mm 1.00 vs 9.00;" in block
