@@ -27,9 +27,7 @@ import numpy as np
 
 from common import OUT_DIR, ROOT, UserError, run_dir, run_main, write_json_atomic, \
     write_text_atomic
-# the rows are methods.py's recipes; re-exported under their old names for old importers
-from methods import (BF16, DEPLOYED, FIELD_NET, FIELD_ROWS, ROWS, Recipe as Row,  # noqa: F401
-                     tracked_runs)
+from methods import DEPLOYED, FIELD_NET, FIELD_ROWS, ROWS      # the rows: methods.py's recipes
 
 DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
 MARK_BEGIN, MARK_END = "<!-- ablation:begin -->", "<!-- ablation:end -->"

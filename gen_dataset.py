@@ -39,7 +39,8 @@ import numpy as np
 
 import regimes
 from common import (CUBE_HALF, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS,
-                    TABLE_HALF, UserError, data_content_sha256, environment_info, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
+                    UserError, data_content_sha256, environment_info, px_per_m, regime_dir,
+                    run_main, setup_gl, yaw_to_target)
 from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -122,7 +123,7 @@ class Scene:
         """Apply one image's render-side draws (texture, distractors) from regimes.draw_image."""
         m = self.model
         if self.textured:
-            tex = regimes.texture_image(draw["texture"], draw["key"], TABLE_HALF)
+            tex = regimes.texture_image(draw["texture"], draw["key"], GEOMETRY.table_half)
             a = m.tex_adr[0]
             m.tex_data[a:a + tex.size] = tex.ravel()
             mujoco.mjr_uploadTexture(m, self.renderer._mjr_context, 0)

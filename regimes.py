@@ -406,7 +406,7 @@ def texture_image(tex, key, table_half):
     lit colour to 1 before it modulates a texture: a texture carrying the colour would lose
     all light fall-off wherever the light sums past 1 (most hard lights do), and a texture
     above 1 cannot exist. A plain texture is all 255 and renders exactly as no texture.
-    table_half: half size of the table plane (common.TABLE_HALF)."""
+    table_half: half size of the table plane (common.GEOMETRY.table_half)."""
     n = TEX_SIZE
 
     def level(p):                        # pattern value(s) in [-1, 1] -> uint8 grey

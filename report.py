@@ -37,9 +37,8 @@ import sys
 from pathlib import Path
 
 import methods as registry
-from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
-# the README-block helpers live in common.py (every block writer uses them); re-exported here
-from common import marked_block, write_readme_block  # noqa: F401
+from common import (OUT_DIR, ROOT, RUNS_DIR, UserError, marked_block, run_main,
+                    write_readme_block, write_text_atomic)
 from common import replace_block as common_replace_block
 
 README = ROOT / "README.md"
@@ -296,22 +295,19 @@ def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
 
 
 def readme_block(text):
-    """The text between the markers (stripped of the surrounding newlines), or None."""
-    if BEGIN not in text or END not in text or text.index(BEGIN) > text.index(END):
-        return None
-    return text.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n")
+    """The text between the results markers (common.marked_block), or None."""
+    return marked_block(text, BEGIN, END)
 
 
 def update_readme(path, block):
+    """Rewrite the README's results block (common.write_readme_block) unless it already
+    holds `block`; True when it changed."""
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path} not found: create it with a `{BEGIN}` / `{END}` marker pair "
-                        f"where the results table belongs")
-    text = path.read_text()
-    new = replace_block(text, block, path.name)
-    if new != text:
-        write_text_atomic(path, new)
-    return new != text
+    text = path.read_text() if path.exists() else None
+    if text is not None and replace_block(text, block, path.name) == text:
+        return False
+    write_readme_block(block, BEGIN, END, path)
+    return True
 
 
 def _show(path):

@@ -163,9 +163,14 @@ TrainConfig.__doc__ = """Every train.py option: _Options' fields plus model.py's
 def parse_config(argv=None):
     """argparse built from TrainConfig's fields: one declaration of every default. With
     --recipe KEY (methods.RECIPES) the recipe's arguments at --seed come first, so any other
-    option given overrides them."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    argv = expand_recipe(argv)
+    option given overrides them; with --help too, the expanded arguments are printed first."""
+    given = list(sys.argv[1:] if argv is None else argv)
+    argv = expand_recipe(given)
+    help_flags = ("-h", "--help")
+    if argv != given and any(a in help_flags for a in given):
+        # the defaults below are train.py's own; say first what the recipe sets over them
+        print("--recipe expands to: python train.py "
+              + " ".join(a for a in argv if a not in help_flags) + "\n")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--recipe", choices=tuple(RECIPES), default=None,

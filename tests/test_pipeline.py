@@ -6,14 +6,11 @@ They check behaviour, not timings: outputs exist and agree with their inputs, tr
 lowers the loss, the export reproduces PyTorch, and bad input fails with one line and exit 2.
 """
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, run_script as run  # noqa: F401  (ROOT: some tests read files)
+from conftest import run_script as run
 
 
 @pytest.fixture(scope="module")

@@ -100,6 +100,19 @@ def test_options_after_a_recipe_override_it():
     assert (cfg.epochs, cfg.threads, cfg.tag, cfg.seed, cfg.map_size) == (2, 1, "mine", 1, 32)
 
 
+def test_recipe_help_prints_the_expanded_arguments_first(capsys):
+    with pytest.raises(SystemExit):
+        train.parse_config(["--recipe", "deploy", "--seed", "1", "--help"])
+    out = capsys.readouterr().out
+    first = out.splitlines()[0]
+    assert first == "--recipe expands to: python train.py " + " ".join(
+        methods.RECIPES["deploy"].argv(1))
+    assert "usage:" in out
+    with pytest.raises(SystemExit):
+        train.parse_config(["--help"])
+    assert "expands to" not in capsys.readouterr().out
+
+
 def test_every_registered_network_run_is_a_recipe():
     for m, regime in methods.registered_runs():
         if m.kind == "network":

@@ -20,7 +20,6 @@ import bench_train
 import holdout
 import methods
 import robustness
-from common import labels_to_pose, pose_errors
 from conftest import ROOT, run_script
 
 
