@@ -37,9 +37,8 @@ import sys
 from pathlib import Path
 
 import methods as registry
-from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic
-# the README-block helpers live in common.py (every block writer uses them); re-exported here
-from common import marked_block, write_readme_block  # noqa: F401
+from common import (OUT_DIR, ROOT, RUNS_DIR, UserError, marked_block, run_main,
+                    write_readme_block, write_text_atomic)
 from common import replace_block as common_replace_block
 
 README = ROOT / "README.md"
@@ -167,12 +166,13 @@ def latency_header(runs):
     onnx_t = sorted({1, *_cores(runs)})
     return (["Method", "Regime", "PyTorch eager (ms)"]
             + [f"ONNX Runtime, {_threads(t)} (ms)" for t in onnx_t]
-            + ["Classical, 1 thread (ms)"])
+            + ["Per image, 1 thread (ms)"])
 
 
 def latency_rows(runs):
     """The latency table body: per run, PyTorch eager at all cores and ONNX Runtime at each
-    thread count of the header (networks), or the per-image time on 1 thread (classical)."""
+    thread count of the header (networks), or the per-image time on 1 thread (classical and
+    hybrid)."""
     onnx_t = sorted({1, *_cores(runs)})
     rows = []
     for r in runs:
@@ -235,6 +235,9 @@ def latency_footnote(runs):
     lines = [f"Machine: {'; '.join(machines)}. "
              "Latency: classical rows = median per-image time on 1 thread (HSV mask to pose, "
              "image already in memory)"]
+    if any(r["method"].kind == "hybrid" for r in runs):
+        lines[-1] += ("; hybrid rows = median per-image time on 1 thread over batches of 64 "
+                      "(ONNX start, v3 refine, v3's search where the fit diverged)")
     exported = [r for r in cnn if r["onnx"]]
     if cnn:
         reps = sorted({r["onnx"]["latency"].get("repeats") for r in exported} - {None})
@@ -292,22 +295,19 @@ def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
 
 
 def readme_block(text):
-    """The text between the markers (stripped of the surrounding newlines), or None."""
-    if BEGIN not in text or END not in text or text.index(BEGIN) > text.index(END):
-        return None
-    return text.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n")
+    """The text between the results markers (common.marked_block), or None."""
+    return marked_block(text, BEGIN, END)
 
 
 def update_readme(path, block):
+    """Rewrite the README's results block (common.write_readme_block) unless it already
+    holds `block`; True when it changed."""
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path} not found: create it with a `{BEGIN}` / `{END}` marker pair "
-                        f"where the results table belongs")
-    text = path.read_text()
-    new = replace_block(text, block, path.name)
-    if new != text:
-        write_text_atomic(path, new)
-    return new != text
+    text = path.read_text() if path.exists() else None
+    if text is not None and replace_block(text, block, path.name) == text:
+        return False
+    write_readme_block(block, BEGIN, END, path)
+    return True
 
 
 def _show(path):
@@ -329,7 +329,7 @@ def main(argv=None):
                     help="only run claims.py's check of the docs' numbers (exit 1 if any)")
     args = ap.parse_args(argv)
     if args.check_numbers:
-        import claims                     # imported here: claims.py reads report's helpers
+        import claims                     # imported here: only --check-numbers needs it
         problems = claims.check(README.parent, args.runs, args.out)
         for p in problems:
             print(p)
