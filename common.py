@@ -154,6 +154,58 @@ def cube_corners(x, y, yaw):
     return np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, 2 * h)]], axis=0)
 
 
+# --- the camera's tone response ------------------------------------------------------------
+# sRGB (IEC 61966-2-1): linear x -> 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055; its
+# inverse switches at 0.04045 = 12.92 * 0.0031308. The pbr regime's camera ends in this curve
+# (render_pbr.expose); the MuJoCo regimes' pixels are the rasteriser's linear output.
+SRGB_SLOPE, SRGB_EXPONENT, SRGB_OFFSET = 12.92, 2.4, 0.055
+SRGB_THRESHOLD = 0.04045                       # encoded value where the two pieces meet
+SRGB_LINEAR_THRESHOLD = SRGB_THRESHOLD / SRGB_SLOPE   # the same point in linear units
+
+
+def _unit(v):
+    """uint8 pixels -> floats in [0, 1]; floats are taken as they are (already in [0, 1])."""
+    a = np.asarray(v)
+    return a / 255.0 if a.dtype == np.uint8 else a.astype(np.float64)
+
+
+def srgb_to_linear(v):
+    """sRGB-encoded values (uint8 0..255, or floats in [0, 1]) -> linear floats in [0, 1]."""
+    e = _unit(v)
+    return np.where(e <= SRGB_THRESHOLD, e / SRGB_SLOPE,
+                    ((np.maximum(e, SRGB_THRESHOLD) + SRGB_OFFSET) / (1 + SRGB_OFFSET)) ** SRGB_EXPONENT)
+
+
+def linear_to_srgb(x):
+    """Linear floats in [0, 1] (or uint8, read as /255) -> sRGB-encoded floats in [0, 1],
+    not quantised (multiply by 255 and round for 8-bit pixels)."""
+    x = _unit(x)
+    return np.where(x <= SRGB_LINEAR_THRESHOLD, x * SRGB_SLOPE,
+                    (1 + SRGB_OFFSET) * np.maximum(x, SRGB_LINEAR_THRESHOLD) ** (1 / SRGB_EXPONENT)
+                    - SRGB_OFFSET)
+
+
+def _identity(v):
+    return _unit(v)
+
+
+class Response(tuple):
+    """A camera response by name: .encode (linear -> camera values) and .decode (camera
+    values -> linear), both on floats in [0, 1] (uint8 input is read as /255)."""
+    __slots__ = ()
+
+    def __new__(cls, encode, decode):
+        return super().__new__(cls, (encode, decode))
+
+    encode = property(lambda self: self[0])
+    decode = property(lambda self: self[1])
+
+
+# select a camera response by name: RESPONSES["srgb"].decode(img) linearises an sRGB image
+RESPONSES = {"linear": Response(_identity, _identity),
+             "srgb": Response(linear_to_srgb, srgb_to_linear)}
+
+
 # --- poses and scoring ----------------------------------------------------------------------
 def labels_to_pose(labels):
     """Label rows [x, y, sin4yaw, cos4yaw, yaw] -> pose rows [x, y, yaw]."""

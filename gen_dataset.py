@@ -152,6 +152,28 @@ class Scene:
         self.renderer.close()     # explicit: a renderer freed at interpreter exit warns under EGL
 
 
+def make_scene(fx):
+    """The renderer a regime's record asks for: Mitsuba for a regimes.PbrEffects (the pbr
+    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml)."""
+    if isinstance(fx, regimes.PbrEffects):
+        import render_pbr
+        return render_pbr.PbrScene(fx)
+    return Scene(IMG, fx)
+
+
+def scene_effects(reg):
+    """What make_scene needs from a regime record."""
+    return reg.pbr if reg.pbr is not None else reg.render
+
+
+def render_one(scene, d):
+    """(image, per-image render record or None): the pbr renderer also reports what it
+    measured (its automatic exposure gain), which goes into the side file."""
+    if hasattr(scene, "render_draw"):
+        return scene.render_draw(d)
+    return render_draw(scene, d), None
+
+
 def render_draw(scene, d):
     """One image from its draws: appearance, render effects, render, camera step."""
     scene.set_appearance(d["cube_rgba"], d["table_rgba"], d["light_pos"], d["light_diffuse"])
@@ -174,7 +196,7 @@ _SCENE = None
 def _init_worker(render_fx):
     global _SCENE
     import multiprocessing.util
-    _SCENE = Scene(IMG, render_fx)
+    _SCENE = make_scene(render_fx)
     # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
     multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
 
@@ -185,19 +207,24 @@ def _ping(_):
 
 
 def _render_chunk(path, start, draws, scene=None):
-    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file)."""
+    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file);
+    returns (start, [per-image render record or None, ...])."""
     scene = scene or _SCENE
     images = np.load(path, mmap_mode="r+")
+    infos = []
     for j, d in enumerate(draws):
-        images[start + j] = render_draw(scene, d)
+        images[start + j], info = render_one(scene, d)
+        infos.append(info)
     images.flush()
     del images
-    return len(draws)
+    return start, infos
 
 
-def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None):
     """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
-    rendering itself (worker start-up excluded)."""
+    rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
+    None (scene_effects(reg)). A list passed as `infos` receives each image's render record
+    (None for MuJoCo), in image order."""
     from tqdm import tqdm
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
@@ -206,13 +233,19 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
     step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
     tasks = [(str(path), a, draws[a:a + step]) for a in range(0, len(draws), step)]
     bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
+    got = [None] * len(draws)
+
+    def done(start, chunk_infos):
+        got[start:start + len(chunk_infos)] = chunk_infos
+        bar.update(len(chunk_infos))
+
     try:
         if workers == 1:
-            scene = Scene(IMG, render_fx)
+            scene = make_scene(render_fx)
             try:
                 t0 = time.perf_counter()
                 for t in tasks:
-                    bar.update(_render_chunk(*t, scene=scene))
+                    done(*_render_chunk(*t, scene=scene))
             finally:
                 scene.close()
         else:
@@ -224,7 +257,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
                 list(ex.map(_ping, range(workers)))
                 t0 = time.perf_counter()
                 for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
-                    bar.update(f.result())
+                    done(*f.result())
             except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
                 raise UserError(f"a render worker process died ({e}); try --workers 1, "
                                 f"which reports the underlying error")
@@ -232,7 +265,10 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
                 ex.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
-    return len(draws) / max(time.perf_counter() - t0, 1e-9)
+    rate = len(draws) / max(time.perf_counter() - t0, 1e-9)
+    if infos is not None:
+        infos[:] = got
+    return rate
 
 
 def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
@@ -241,7 +277,7 @@ def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
     rates = {}
     for w in worker_counts:
         p = out_dir / f".bench{w}.npy"
-        rates[str(w)] = round(render_images(reg.render, draws, p, w, progress=False), 1)
+        rates[str(w)] = round(render_images(scene_effects(reg), draws, p, w, progress=False), 2)
         p.unlink()
     return rates
 
@@ -259,7 +295,10 @@ def stream_description(reg, seed):
             out[split] = f"image i: [{seed}, {reg.id}, {s}, i]"
         else:
             out[split] = [seed, reg.id, s]
-    if reg.render or reg.camera:
+    if reg.pbr is not None:
+        out["extra"] = (f"table noise <image key> + [{regimes.PBR_NOISE_TAG}]; Mitsuba's sampler "
+                        f"seed drawn per image (params pbr_seed); image key [seed, id, split, i]")
+    elif reg.render or reg.camera:
         extra = "" if reg.per_image_streams else f"effects [{seed}, {reg.id}, split, i, {regimes.FX_TAG}]; "
         out["extra"] = (f"{extra}noise <image key> + [{regimes.NOISE_TAG}]; "
                         f"grain <image key> + [{regimes.GRAIN_TAG}]; image key [seed, id, split, i]")
@@ -290,8 +329,12 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             if n == 0:
                 continue
             draws = draw_split(reg, seed, split, n)
-            rates[split] = render_images(reg.render, draws, tmp / f"{split}_images.npy",
-                                         workers, progress, f"{regime}/{split}")
+            infos = []
+            rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
+                                         workers, progress, f"{regime}/{split}", infos)
+            for d, info in zip(draws, infos):
+                if info:
+                    d.update(info)
             np.save(tmp / f"{split}_labels.npy", labels_of(draws))
             np.savez(tmp / f"{split}_params.npz", **regimes.params_columns(draws))
         # what the runs were measured on; reproduce.sh compares it, not file dates
@@ -300,9 +343,16 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                 "label_columns": LABEL_COLUMNS, "n_train": n_train, "n_val": n_val, "seed": seed,
                 "seed_streams": stream_description(reg, seed), "record": reg.describe(),
                 "mujoco": mujoco.__version__, "mujoco_gl": os.environ.get("MUJOCO_GL"),
-                "workers": workers, "render_img_per_s": {k: round(v, 1) for k, v in rates.items()},
+                "workers": workers,
+                "render_img_per_s": {k: round(v, 2 if reg.pbr else 1) for k, v in rates.items()},
                 "load_avg_1min_at_start": round(load, 2), "env": environment_info(),
                 "content_sha256": content}
+        if reg.pbr is not None:
+            import drjit
+            import mitsuba
+            meta.update(mitsuba=mitsuba.__version__, drjit=drjit.__version__,
+                        mitsuba_variant=reg.pbr.variant,
+                        threads_per_worker=reg.pbr.threads)
         if bench_rates:
             meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
         if regime in VARIANTS:

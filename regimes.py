@@ -36,6 +36,7 @@ from typing import Callable, Optional
 import numpy as np
 
 FX_TAG, NOISE_TAG, GRAIN_TAG = 1, 2, 3     # 5th words of the extra per-image streams
+PBR_NOISE_TAG = 4                          # ... and of the pbr table-noise stream
 TEXTURE_KINDS = ("plain", "checker", "grain")
 DISTRACTOR_TYPES = ("sphere", "cylinder", "disc", "mat", "capsule")
 MAX_DISTRACTORS = 4                        # columns in the side file, slots in the scene
@@ -98,6 +99,33 @@ class CameraEffects:
 
 
 @dataclass(frozen=True)
+class PbrEffects:
+    """The pbr regime (issue 16): the scene path-traced by Mitsuba 3 (render_pbr.py) instead
+    of rasterised by MuJoCo. Pose and hard's appearance draws come first, then these, in
+    this order (draw_pbr). Ranges are (lo, hi) of uniform draws."""
+    light_side_m: tuple = (0.05, 0.40)         # square area light facing down at hard's light_pos
+    sky: tuple = (0.1, 0.5)                    # radiance of the uniform environment
+    alpha: tuple = (0.05, 0.35)                # GGX roughness of the cube's rough-plastic coat
+    bevel_m: tuple = (0.0, 0.0015)             # edge (and corner) rounding radius
+    texture_prob: float = 0.5                  # table noise on this fraction of the images
+    texture_contrast: tuple = (0.03, 0.12)     # its Michelson contrast
+    texture_scale_m: tuple = (0.003, 0.015)    # its Gaussian correlation length (sigma)
+    exposure: tuple = (0.85, 1.15)             # times the automatic exposure
+    auto_percentile: float = 99.0              # automatic exposure: this percentile of the
+    auto_level: float = 0.8                    # per-pixel max channel maps to this linear level
+    # irradiance (linear units) a light_diffuse-1 light gives 1 m straight below it; a uniform
+    # sky of radiance s gives pi * s, so the sky fills a shadow by ~10-60 % of the light
+    light_irradiance_1m: float = 2 * math.pi
+    spp: int = 64                              # samples per pixel (stratified)
+    rfilter: str = "gaussian"                  # reconstruction filter (Mitsuba's, sigma 0.5 px)
+    max_depth: int = 5                         # path length: direct light + 3 bounces
+    matte: bool = False                        # diffuse cube, no coat (test_pbr's camera check)
+    variant: str = "llvm_ad_rgb"               # Mitsuba variant (chosen by measurement, issue 16)
+    threads: int = 1                           # render threads per worker process: more makes
+                                               # llvm's film accumulation order, so its bytes, vary
+
+
+@dataclass(frozen=True)
 class Regime:
     name: str
     id: int                                    # seed-stream id: fixed forever, never reused
@@ -108,13 +136,17 @@ class Regime:
     n_val: int = 2000
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
+    pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
 
     def describe(self):
         """JSON-ready summary for meta.json (the sampler by name, effects field by field)."""
-        return {"id": self.id, "appearance": self.appearance.__name__,
-                "render": asdict(self.render) if self.render else None,
-                "camera": asdict(self.camera) if self.camera else None,
-                "per_image_streams": self.per_image_streams, "doc": self.doc}
+        out = {"id": self.id, "appearance": self.appearance.__name__,
+               "render": asdict(self.render) if self.render else None,
+               "camera": asdict(self.camera) if self.camera else None,
+               "per_image_streams": self.per_image_streams, "doc": self.doc}
+        if self.pbr is not None:        # only then: the other regimes' meta.json stay as they were
+            out["pbr"] = asdict(self.pbr)
+        return out
 
 
 @dataclass(frozen=True)
@@ -147,6 +179,9 @@ REGISTRY = {r.name: r for r in (
            doc="cube hue, table shade and the light drawn per image"),
     Regime("field", 2, hard_appearance, FIELD_RENDER, FIELD_CAMERA, per_image_streams=True,
            doc="hard + shadows, table texture, 0-4 distractors, camera exposure/blur/noise/JPEG"),
+    Regime("pbr", 3, hard_appearance, per_image_streams=True, pbr=PbrEffects(),
+           doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
+               "table noise, auto exposure, sRGB"),
 )}
 
 # single effects at fixed severity; the drawn parts that remain (distractor placement, checker
@@ -201,6 +236,8 @@ def draw_image(reg, seed, split, i, seq_rng=None):
     d = {"x": float(x), "y": float(y), "yaw": float(yaw), "cube_rgba": tuple(cube),
          "table_rgba": tuple(table), "light_pos": tuple(light_pos), "light_diffuse": float(diffuse),
          "key": key, "texture": None, "distractors": [], "camera": None}
+    if reg.pbr is not None:
+        d["pbr"] = draw_pbr(rng, reg.pbr)
     if reg.render is None and reg.camera is None:
         return d
     fx = rng if reg.per_image_streams else np.random.default_rng(key + [FX_TAG])
@@ -212,6 +249,31 @@ def draw_image(reg, seed, split, i, seq_rng=None):
         # last: rejection sampling draws a variable amount, and nothing comes after it
         d["distractors"] = draw_distractors(fx, reg.render, x, y)
     return d
+
+
+def draw_pbr(rng, fx):
+    """The pbr regime's draws after pose and appearance: every value is drawn on every image
+    (a fixed count, so the order is the data), and the unused ones recorded as what shaped
+    the image (texture contrast / scale NaN on an untextured table). `seed` seeds Mitsuba's
+    sampler; the table noise comes from <image key> + [PBR_NOISE_TAG]."""
+    side = float(rng.uniform(*fx.light_side_m))
+    sky = float(rng.uniform(*fx.sky))
+    alpha = float(rng.uniform(*fx.alpha))
+    bevel = float(rng.uniform(*fx.bevel_m))
+    textured = bool(rng.random() < fx.texture_prob)
+    contrast = float(rng.uniform(*fx.texture_contrast))
+    scale = float(rng.uniform(*fx.texture_scale_m))
+    exposure = float(rng.uniform(*fx.exposure))
+    seed = int(rng.integers(0, 2 ** 32))
+    if not textured:
+        contrast = scale = float("nan")
+    return {"light_side_m": side, "sky": sky, "alpha": float("nan") if fx.matte else alpha,
+            "bevel_m": bevel, "textured": textured, "texture_contrast": contrast,
+            "texture_scale_m": scale, "exposure": exposure, "seed": seed}
+
+
+PBR_COLUMNS = ("light_side_m", "sky", "alpha", "bevel_m", "textured", "texture_contrast",
+               "texture_scale_m", "exposure", "seed")
 
 
 def draw_texture(rng, fx):
@@ -454,4 +516,11 @@ def params_columns(draws):
             col["exposure_gain"][i], col["white_balance"][i] = c["gain"], c["wb"]
             col["blur_px"][i], col["noise_gain"][i] = c["blur_px"], c["noise_gain"]
             col["read_noise"][i], col["jpeg_quality"][i] = c["read_noise"], c["jpeg_quality"]
+    if any("pbr" in d for d in draws):   # pbr columns only for pbr: the others' files stay as they were
+        for k in PBR_COLUMNS:
+            dtype = {"textured": bool, "seed": np.uint32}.get(k, np.float64)
+            col["pbr_" + k] = np.array([d["pbr"][k] for d in draws], dtype)
+        # measured by the renderer, not drawn: gen_dataset fills it in (linear = decoded
+        # pixel / (auto_gain * exposure))
+        col["pbr_auto_gain"] = np.array([d.get("auto_gain", np.nan) for d in draws], np.float64)
     return col
