@@ -28,7 +28,9 @@ API
   rounded_box(half, radius, k)    (vertices, normals, faces) of a rounded box, numpy
   cube_mesh(x, y, yaw, bevel)     the same placed in the world (bottom face on z = 0)
   table_noise(key, contrast, scale_m)   (TEX, TEX) albedo multiplier, Michelson contrast c
-  PbrScene(fx)                    one Mitsuba scene, re-parameterised per image:
+  sensor_dict(mi, fx)             common.py's camera as a Mitsuba sensor dict
+  render_square(fx, x, y, z, half, yaw)  linear image of an emitting square (calibration)
+  PbrScene(fx)                    the renderer; a fresh Mitsuba scene per image:
       .render_linear(d)           (IMG, IMG, 3) float32 linear radiance of draw d
       .render_draw(d)             (uint8 image, {"auto_gain": g}) -- the regime's image
   expose(linear, exposure, fx)    linear -> uint8 through auto exposure and sRGB; + gain
@@ -165,6 +167,39 @@ def expose(linear, exposure, fx):
 
 
 # --- the scene ----------------------------------------------------------------------------------
+def sensor_dict(mi, fx, size=C.IMG, spp=None):
+    """common.py's camera `top` as a Mitsuba sensor: at CAM_HEIGHT looking down -z, FOVY_DEG
+    vertical, size x size. Mitsuba's film puts pixel j's centre at continuous j + 0.5, so the
+    optical axis (the film centre, size / 2) is pixel index (size - 1) / 2, as in common."""
+    T = mi.ScalarTransform4f
+    return {"type": "perspective", "fov": C.FOVY_DEG, "fov_axis": "y",
+            "near_clip": 0.01, "far_clip": 10.0,
+            # looking down -z with image up = +y, so image right = +x (test_pbr checks it)
+            "to_world": T().look_at(origin=[0, 0, C.CAM_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": size, "height": size, "pixel_format": "rgb",
+                     "rfilter": {"type": fx.rfilter}},
+            "sampler": {"type": "stratified", "sample_count": spp or fx.spp}}
+
+
+def render_square(fx, x, y, z, half, yaw=0.0, spp=256, seed=0, size=C.IMG):
+    """A calibration target: a horizontal square (half side `half`, centre (x, y, z), turned
+    by yaw) that emits radiance 1 toward the camera, on black, through the regime's camera.
+    Returns the linear (size, size) image: each pixel is the square's coverage under the
+    reconstruction filter, so its sum is the projected area and its centroid the projected
+    centre (test_pbr compares both with common.project_points)."""
+    mi = set_variant(fx.variant)
+    T = mi.ScalarTransform4f
+    scene = mi.load_dict({
+        "type": "scene", "integrator": {"type": "direct"},
+        "sensor": sensor_dict(mi, fx, size, spp),
+        "square": {"type": "rectangle",
+                   "to_world": T().translate([x, y, z]) @ T().rotate([0, 0, 1], math.degrees(yaw))
+                   @ T().scale([half, half, 1.0]),
+                   "emitter": {"type": "area", "radiance": 1.0}}})
+    return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[:, :, 0]
+
+
+# --- the scene ----------------------------------------------------------------------------------
 class PbrScene:
     """The Mitsuba renderer for a regimes.PbrEffects record; render_draw(d) loads a scene,
     sets one image's draws (mesh, colours, light, sky, texture) through mi.traverse and
@@ -205,15 +240,7 @@ class PbrScene:
         self.scene = mi.load_dict({
             "type": "scene",
             "integrator": {"type": "path", "max_depth": fx.max_depth, "rr_depth": fx.max_depth},
-            "sensor": {
-                "type": "perspective", "fov": C.FOVY_DEG, "fov_axis": "y",
-                "near_clip": 0.01, "far_clip": 10.0,
-                # looking down -z with image up = +y, so image right = +x (test_pbr checks it)
-                "to_world": T().look_at(origin=[0, 0, C.CAM_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
-                "film": {"type": "hdrfilm", "width": size, "height": size, "pixel_format": "rgb",
-                         "rfilter": {"type": fx.rfilter}},
-                "sampler": {"type": "stratified", "sample_count": fx.spp},
-            },
+            "sensor": sensor_dict(mi, fx, size),
             "sky": {"type": "constant", "radiance": 0.3},
             "table": {"type": "rectangle", "to_world": T().scale([C.TABLE_HALF, C.TABLE_HALF, 1.0]),
                       "bsdf": {"type": "diffuse", "reflectance": {

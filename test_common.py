@@ -333,3 +333,36 @@ def test_generation_is_deterministic(tmp_path):
     assert not np.isin(tr[:, 0], va[:, 0]).any()          # separate seed streams
     assert np.abs(tr[:, :2]).max() <= C.XY_RANGE
     np.testing.assert_allclose(tr[:, 2:4], C.yaw_to_target(tr[:, 4]), atol=1e-12)
+
+
+# --- the camera's tone response (common.srgb_to_linear, linear_to_srgb, RESPONSES) ----------
+def test_srgb_curve_on_paper():
+    # IEC 61966-2-1: decode e <= 0.04045 -> e / 12.92, else ((e + 0.055) / 1.055) ** 2.4
+    dec = C.srgb_to_linear
+    assert dec(0.0) == 0.0 and dec(1.0) == pytest.approx(1.0, abs=1e-15)
+    assert dec(0.04045) == pytest.approx(0.04045 / 12.92, rel=1e-12)       # 0.0031308..., linear piece
+    assert dec(0.02) == pytest.approx(0.02 / 12.92, rel=1e-12)
+    assert dec(0.5) == pytest.approx(0.21404114, abs=1e-8)                 # (0.555 / 1.055) ** 2.4
+    assert dec(np.uint8(128)) == pytest.approx(0.21586050, abs=1e-8)       # 128 / 255 = 0.50196
+    assert dec(np.uint8(255)) == pytest.approx(1.0, abs=1e-15) and dec(np.uint8(0)) == 0.0
+    # encode x <= 0.0031308 -> 12.92 x, else 1.055 x ** (1 / 2.4) - 0.055
+    enc = C.linear_to_srgb
+    assert enc(0.001) == pytest.approx(0.01292, rel=1e-12)
+    assert enc(0.18) == pytest.approx(0.46135612, abs=1e-8)                # 18 % grey -> 117.6 / 255
+    assert enc(1.0) == pytest.approx(1.0, abs=1e-15)
+    # the two pieces meet at the threshold (continuous to ~1e-7: the standard's rounding)
+    t = 0.04045 / 12.92
+    assert abs(enc(t - 1e-12) - enc(t + 1e-12)) < 1e-6
+    x = np.linspace(0, 1, 1001)
+    assert np.allclose(dec(enc(x)), x, atol=1e-12) and np.all(np.diff(enc(x)) > 0)
+    u8 = np.arange(256, dtype=np.uint8)
+    assert np.array_equal(np.rint(255 * enc(dec(u8))).astype(np.uint8), u8)
+
+
+def test_responses_by_name():
+    assert set(C.RESPONSES) == {"linear", "srgb"}
+    u8 = np.array([0, 10, 128, 255], np.uint8)
+    assert np.allclose(C.RESPONSES["linear"].decode(u8), u8 / 255.0)
+    assert np.allclose(C.RESPONSES["linear"].encode(0.25), 0.25)
+    assert np.allclose(C.RESPONSES["srgb"].decode(u8), C.srgb_to_linear(u8))
+    assert np.allclose(C.RESPONSES["srgb"].encode(0.18), C.linear_to_srgb(0.18))
