@@ -1,4 +1,4 @@
-"""Step 1: render labelled overhead images of the cube with MuJoCo.
+"""Step 1: render labelled overhead images of the cube with MuJoCo (pbr: with Mitsuba 3).
 
 The label is the input: each pose is written into qpos, mj_forward recomputes the scene
 (no physics is stepped), and camera `top` renders it. What else is drawn per image -- cube
@@ -24,6 +24,12 @@ looks finished.
     python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~30 s here
     python gen_dataset.py --regime field --workers 2    # shadows make it ~5x slower per image
     python gen_dataset.py --variant all                 # every robustness column, val only
+    python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
+
+The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
+builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
+measured (recorded as pbr_auto_gain in the side file), and meta.json adds the Mitsuba and
+Dr.Jit versions, the variant and the threads per worker.
 """
 import argparse
 import json

@@ -7,6 +7,10 @@ renders whatever a record says, common.REGIMES is the tuple of the names in regi
 and common.load_split accepts them. Adding a regime = adding a record to REGISTRY (and, if
 it needs a new appearance sampler, that function beside it); nothing else changes.
 
+The pbr regime (issue 16) is drawn by Mitsuba 3 instead of MuJoCo: its record carries a
+PbrEffects (Regime.pbr), gen_dataset.make_scene hands it to render_pbr.PbrScene, and its
+side file gains pbr_* columns (params_columns; the other regimes' files keep theirs).
+
 VARIANTS are the columns of the robustness table (issue 10, item 6): hard val, with its exact
 poses and appearance (the same seed stream, so the same images), plus exactly one effect at
 a fixed severity. `python gen_dataset.py --variant all` builds them into data/robust/<name>/,
@@ -15,12 +19,13 @@ and a scorer loops over ROBUSTNESS_COLUMNS with common.load_split(name, "val").
 Seed streams (numpy SeedSequence entropy lists; split = index in common.SPLITS):
   * sequential regimes (easy id 0, hard id 1): one stream per split, [seed, id, split], drawn
     image after image -- exactly the pre-registry generator, so their data stay byte-identical;
-  * per-image regimes (field id 2): image i draws pose, appearance and effects from
+  * per-image regimes (field id 2, pbr id 3): image i draws pose, appearance and effects from
     [seed, id, split, i], so any worker can render any image and a serial run equals a
     parallel one, and a single image can be re-drawn to trace a failure;
   * a variant draws its effect parameters from [seed, base id, split, i, FX_TAG]; camera noise
     comes from <image key> + [NOISE_TAG] and the grain texture from <image key> + [GRAIN_TAG]
-    (image key = [seed, id, split, i]), so neither shifts any other draw.
+    (image key = [seed, id, split, i]), so neither shifts any other draw; pbr's table noise
+    comes from <image key> + [PBR_NOISE_TAG], and its Mitsuba sampler seed is a draw.
   SeedSequence pads entropy shorter than 4 words with zeros, so [s, id, split] and
   [s, id, split, 0] are the same stream: that is why every extra stream carries a non-zero
   5th word, and why field's image 0 shares the (unused) split stream [s, 2, split].

@@ -61,8 +61,12 @@ def _find_libllvm():
     except (OSError, subprocess.SubprocessError):
         return None
     libs = [line.split("=>")[-1].strip() for line in out.splitlines() if "libLLVM" in line]
-    version = lambda p: int((re.findall(r"libLLVM[-.]?(?:so\.)?(\d+)", p) or ["0"])[0])
-    return max(libs, key=version) if libs else None
+    return max(libs, key=_llvm_version) if libs else None
+
+
+def _llvm_version(path):
+    """Major version in a libLLVM file name (libLLVM-15.so.1, libLLVM.so.19.1), 0 if none."""
+    return int((re.findall(r"libLLVM[-.]?(?:so\.)?(\d+)", str(path)) or ["0"])[0])
 
 
 def set_variant(name=None):
@@ -71,8 +75,11 @@ def set_variant(name=None):
     name = name or DEFAULT_VARIANT
     if name.startswith("llvm") and "DRJIT_LIBLLVM_PATH" not in os.environ:
         lib = _find_libllvm()
-        if lib:
-            os.environ["DRJIT_LIBLLVM_PATH"] = lib
+        if lib is None or _llvm_version(lib) < 16:
+            # LLVM 15 aborts the process on one of Mitsuba's kernels: refuse it up front
+            raise C.UserError(f"Mitsuba's {name} needs a libLLVM >= 16 (found {lib}): "
+                              "apt-get install libllvm19, or set DRJIT_LIBLLVM_PATH")
+        os.environ["DRJIT_LIBLLVM_PATH"] = lib
     try:
         import mitsuba as mi
     except ImportError as e:

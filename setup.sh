@@ -22,5 +22,18 @@ if [ ! -f "$_stamp" ] || ! cmp -s "$_here/requirements.txt" "$_stamp"; then
       || { return 1 2>/dev/null || exit 1; }
   cp "$_here/requirements.txt" "$_stamp"
 fi
+# the pbr regime's Mitsuba variant (llvm_ad_rgb) JIT-compiles through the system's libLLVM,
+# and Dr.Jit 1.5 needs LLVM 16 or newer (15 fails on Mitsuba 3.9's kernels): Debian's
+# libllvm19 when no such library is there and apt-get can install it (root)
+if ! ldconfig -p 2>/dev/null | grep -qE 'libLLVM(-1[6-9]|-[2-9][0-9]|\.so\.(1[6-9]|[2-9][0-9]))'; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "[setup] installing libllvm19 (Debian) for Mitsuba's llvm variant"
+    { apt-get install -y -q --no-install-recommends libllvm19 >/dev/null 2>&1 \
+      || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q --no-install-recommends libllvm19 >/dev/null 2>&1; }; } \
+      || echo "[setup] warning: no libLLVM >= 16; the pbr regime cannot render" >&2
+  else
+    echo "[setup] warning: no libLLVM >= 16 (apt-get install libllvm19); the pbr regime cannot render" >&2
+  fi
+fi
 # shellcheck disable=SC1091
 . "$_here/.venv/bin/activate"

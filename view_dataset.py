@@ -9,6 +9,8 @@ silently wrong -- so look at this picture before trusting anything else.
 Where the dataset has effects (field, the robustness variants), each title gets a second line
 from <split>_params.npz: texture kind, period and contrast, distractor count, exposure, blur
 sigma, noise g / sigma_r, JPEG quality -- so an odd-looking image can be read off its draws.
+For pbr the line is: light side (cm), sky radiance, GGX alpha, bevel radius (mm), table noise
+contrast (when textured), exposure factor.
 
 Reads  data/<regime>/<split>_{images,labels}.npy, <split>_params.npz (if present)
        (data/robust/<variant>/val_* with --variant)
@@ -36,6 +38,13 @@ def effect_captions(params, n):
     out = []
     for i in range(n):
         parts = []
+        if "pbr_sky" in params:          # pbr: light side, sky, GGX alpha, bevel, noise, exposure
+            parts += [f"L{100 * params['pbr_light_side_m'][i]:.0f}cm",
+                      f"sky{params['pbr_sky'][i]:.2f}", f"a{params['pbr_alpha'][i]:.2f}",
+                      f"r{1000 * params['pbr_bevel_m'][i]:.1f}mm"]
+            if params["pbr_textured"][i]:
+                parts.append(f"n{100 * params['pbr_texture_contrast'][i]:.0f}%")
+            parts.append(f"x{params['pbr_exposure'][i]:.2f}")
         k = int(params["texture_kind"][i])
         if k >= 0:
             parts.append(kinds[k] + (f" {100 * params['texture_period_m'][i]:.1f}cm"
