@@ -36,7 +36,8 @@ import numpy as np
 
 from common import (MIN_AREA_PX, RED_HUE_HI, RED_HUE_LO, RED_MIN_S, RED_MIN_V, REGIMES,
                     SAT_MIN_S, SAT_MIN_V, environment_info, fold_yaw, labels_to_pose,
-                    load_split, pixel_to_world, run_dir, run_main, save_run, summary_line)
+                    load_split, pixel_to_world, run_dir, run_main, save_run, summary_line,
+                    tracked_run_dir)
 
 METHODS = ("red", "sat")
 KERNEL = np.ones((3, 3), np.uint8)
@@ -192,7 +193,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     images, labels, meta = load_split(args.regime, "val", args.data)
     pred, secs = detect_poses(images, args.method, not args.no_progress)
-    save_classical(args.out or run_dir(f"cv_{args.method}", args.regime),
+    save_classical(args.out or tracked_run_dir(f"cv_{args.method}", args.regime, meta),
                    f"cv_{args.method}", args.regime, pred, secs, labels, meta, params=0,
                    title=f"cv {args.method}/{args.regime}")
 

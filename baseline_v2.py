@@ -6,7 +6,8 @@ camera also sees (the ones facing the axis) pull the silhouette back only part o
 Its centroid therefore sits outward of the true centre by an amount that grows with the
 distance from the axis. The network absorbs that
 from 12 000 labels; the baseline gets the same privilege and no more: one radial scale k,
-fitted in closed form by least squares on the TRAIN split,
+fitted in closed form by least squares on the TRAIN split (of the regime itself; an
+evaluation-only regime, pbr, names the one it fits on, regimes.Regime.fit_regime = hard),
 
     k = sum(r_meas * r_true) / sum(r_meas ** 2),    r = |(x, y)|,
 
@@ -29,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from baseline_cv import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
-from common import REGIMES, UserError, labels_to_pose, load_split, run_dir, run_main
+from common import (REGIMES, UserError, get_regime, labels_to_pose, load_split, run_dir, run_main,
+                    tracked_run_dir)
 
 # the tracked runs fitted k on 12 000 train images, the size every regime's train split had
 K_FIT_IMAGES = 12000
@@ -90,17 +92,21 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.n_fit < 1:
         raise UserError("--n-fit must be at least 1")
-    tr_img, tr_lab, meta = load_split(args.regime, "train", args.data)
+    # an evaluation-only regime (pbr) fits on the regime its record names (hard): nothing
+    # is fitted on its own images, as for the networks scored there
+    fit_on = get_regime(args.regime).fit_regime or args.regime
+    tr_img, tr_lab, _ = load_split(fit_on, "train", args.data)
     tr_img, tr_lab = tr_img[:args.n_fit], tr_lab[:args.n_fit]
-    va_img, va_lab, _ = load_split(args.regime, "val", args.data)
+    va_img, va_lab, meta = load_split(args.regime, "val", args.data)
     tr_pred, _ = detect_poses(tr_img, args.method, not args.no_progress, "fit on train")
     k, n_fit = fit_radial_scale(tr_pred, labels_to_pose(tr_lab))
     va_pred, secs = detect_poses(va_img, args.method, not args.no_progress, "score val")
     method_id = "cv_v2" if args.method == "sat" else f"cv_v2_{args.method}"   # methods.py id
-    save_classical(args.out or run_dir(method_id, args.regime),
+    save_classical(args.out or tracked_run_dir(method_id, args.regime, meta),
                    method_id, args.regime, apply_radial_scale(va_pred, k), secs,
                    va_lab, meta, params=1, title=f"v2 {args.method}/{args.regime} (k = {k:.4f})",
-                   k=k, k_fit_rows=n_fit, k_fit_split="train", k_fit_images=len(tr_img))
+                   k=k, k_fit_rows=n_fit, k_fit_split="train", k_fit_images=len(tr_img),
+                   **({} if fit_on == args.regime else {"k_fit_regime": fit_on}))
 
 
 if __name__ == "__main__":

@@ -34,8 +34,9 @@ import numpy as np  # noqa: E402
 
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
-from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, focal_px, fold_yaw,
-                    load_split, pixel_to_world, principal_point, px_per_m, run_dir, run_main)
+from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, RESPONSES, UserError,  # noqa: F401
+                    focal_px, fold_yaw, get_regime, load_split, pixel_to_world, principal_point,
+                    px_per_m, run_dir, run_main, tracked_run_dir)
 
 MASK_METHOD = "sat"
 # cube-frame corners of a face, counter-clockwise seen from above; wall k joins corner k to
@@ -1152,36 +1153,54 @@ def choose_candidate(cands, fitted):
     return min(tied, key=lambda i: cands[i].fit.residual)
 
 
-def detect_full(rgb, robust=True, fit_blur=True):
+def linearised(rgb, response="linear"):
+    """The image the colour and coverage model is fitted to: the camera's values decoded to
+    linear intensity (common.RESPONSES[response].decode), in 8-bit units (0..255 float), so
+    that the model's linear mixing of colours at an edge holds and the scales in levels
+    (SCALE_FLOOR, MIN_CONTRAST) keep their meaning at the top of the range. With the
+    `linear` response the image itself is returned, untouched: the MuJoCo regimes' fits are
+    byte-identical to what they were before responses existed. The masks and the starts are
+    always read from the camera's values (v1's thresholds are defined on them)."""
+    if response == "linear":
+        return rgb
+    if response not in RESPONSES:
+        raise UserError(f"unknown camera response {response!r} (choose from {', '.join(RESPONSES)})")
+    return 255.0 * RESPONSES[response].decode(rgb)
+
+
+def detect_full(rgb, robust=True, fit_blur=True, response="linear"):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
     (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
     blobs are tried the same way (at most MAX_FITS more). The fitted candidate with the
-    fewest outline misses wins (ties within MISS_TIE: the lower residual). Returns (index
-    of the winner or None, [Candidate, ...])."""
+    fewest outline misses wins (ties within MISS_TIE: the lower residual). The fits read
+    the image decoded through the camera's response (linearised); blobs and starts the
+    image as it is. Returns (index of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
     cam = camera(rgb.shape[0])
+    lin = linearised(rgb, response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb))
-    fitted, passed = fit_best_first(cam, rgb, cands, robust, fit_blur)
+    fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
     if not passed:
         more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb)))
-        fitted += [len(cands) + i for i in fit_best_first(cam, rgb, more, robust, fit_blur)[0]]
+        fitted += [len(cands) + i for i in fit_best_first(cam, lin, more, robust, fit_blur)[0]]
         cands += more
     return choose_candidate(cands, fitted), cands
 
-def detect_v3(rgb):
+def detect_v3(rgb, response="linear"):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
-    when the `sat` prior finds no blob above the area floor."""
-    i, cands = detect_full(rgb)
+    when the `sat` prior finds no blob above the area floor. response: the camera's
+    (common.RESPONSES; a regime's is regimes.Regime.response)."""
+    i, cands = detect_full(rgb, response=response)
     if i is None:
         return None
     pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
-def detect_poses_v3(images, progress=True, desc="v3"):
+def detect_poses_v3(images, progress=True, desc="v3", response="linear"):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
-    return run_timed(images, detect_v3, progress, desc)
+    return run_timed(images, functools.partial(detect_v3, response=response), progress, desc)
 
 
 # --- refinement from a given start (the hybrid method's entry point) --------------------------
@@ -1257,16 +1276,17 @@ def verify_fit(cam, rgb, fit):
     return iou, miss, passed and finite and iou >= MIN_IOU
 
 
-def refine(rgb, start_pose, robust=True, fit_blur=True):
+def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear"):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
     instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
     folded into [0, pi/2)), Refined). The caller decides what to do with a diverged fit;
-    the pose is the fit's answer either way."""
+    the pose is the fit's answer either way. The fit reads the image linearised through the
+    camera's response (linearised), the checks the image as it is."""
     rgb = np.asarray(rgb)
     cam = camera(rgb.shape[0])
     start = np.array(start_pose, np.float64)
-    f = fit_model(rgb, cam, start, fit_blur=fit_blur, robust=robust)
+    f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
     iou, miss, passed = verify_fit(cam, rgb, f)
     diverged = not passed or moved > MAX_MOVE_MM or f.contrast < MIN_CONTRAST
@@ -1275,11 +1295,11 @@ def refine(rgb, start_pose, robust=True, fit_blur=True):
                          f)
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
-def load_cv_v3(path=None, threads=1, make=None):
+def load_cv_v3(path=None, threads=1, make=None, response="linear"):
     from baseline_cv import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    predict = cv_predictor(detect_v3)
-    predict.description = "cv-v3"
+    predict = cv_predictor(functools.partial(detect_v3, response=response))
+    predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     return predict
 
 
@@ -1288,13 +1308,22 @@ def main(argv=None):
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/cv_v3_<regime>)")
+    ap.add_argument("--response", default=None, choices=RESPONSES,
+                    help="the camera response the fit decodes (default: the regime's, "
+                         "regimes.Regime.response); another one needs --out (no tracked run)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    own = get_regime(args.regime).response
+    response = args.response or own
+    if response != own and args.out is None:
+        raise UserError(f"--response {response} is not the {args.regime} regime's ({own}): "
+                        f"that is no tracked run, give --out DIR")
     images, labels, meta = load_split(args.regime, "val", args.data)
-    pred, secs = detect_poses_v3(images, not args.no_progress)
-    save_classical(args.out or run_dir("cv_v3", args.regime), "cv_v3",
+    pred, secs = detect_poses_v3(images, not args.no_progress, response=response)
+    extra = {} if response == "linear" else {"response": response}
+    save_classical(args.out or tracked_run_dir("cv_v3", args.regime, meta), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
-                   title=f"v3 {MASK_METHOD}/{args.regime}")
+                   title=f"v3 {MASK_METHOD}/{args.regime} ({response} response)", **extra)
 
 
 if __name__ == "__main__":

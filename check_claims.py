@@ -42,8 +42,9 @@ from pathlib import Path
 import numpy as np
 
 import methods as registry
-from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, labels_to_pose,
-                    load_split, ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main)
+from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, image_sha256,
+                    labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
+                    pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
 
 # Rendering, the detector and the nets are deterministic on one machine kind, so a fresh run
 # normally reproduces the tracked figures exactly; the slack only covers another llvmpipe or
@@ -57,6 +58,11 @@ TOL_FLOOR = 0.002
 TOL_DETECTED = 0          # the detection count must be identical
 TOL_K = 1e-3              # v2's fitted radial scale
 TOL_TORCH_ONNX = 1e-4     # max abs difference of the raw outputs over val
+# a quick-start subset (pbr's first Regime.quick_val val images) is compared per image with
+# the first rows of the tracked preds_val.npy: the same code on the same bytes gives the same
+# answer (a re-run of v3 has moved single images by ~1e-6 m), so the bounds are tight
+TOL_PRED_XY_M = 1e-5      # per image, |x|, |y| (10 um: a third of v3's median error on hard)
+TOL_PRED_YAW = 1e-4       # per image, folded yaw (rad)
 # shares of a dict's "n" images: compared as counts, exactly (a 5 % relative tolerance on
 # 98.9 % would let ~100 images change side)
 COUNT_SHARES = ("within_5mm", "detect_rate")
@@ -195,9 +201,50 @@ def claim_failures(runs, expected):
     return bad
 
 
+# --- a quick-start subset: per image against the tracked run's first rows ---------------------
+def hash_failures(regime, images, out_dir=OUT_DIR):
+    """The re-rendered subset must be the tracked full set's first images, byte for byte
+    (out/<regime>_val_sha256.json, written by gen_dataset.py with the full set)."""
+    path = val_sha256_path(regime, out_dir)
+    if not path.exists():
+        return [f"{path.name}: tracked per-image hashes missing: render the full set "
+                f"(`python gen_dataset.py --regime {regime} --workers 2`) or run "
+                f"`python gen_dataset.py --regime {regime} --hashes`"]
+    want = load_json(path)["sha256"]
+    got = image_sha256(images)
+    if len(got) > len(want):
+        return [f"data/{regime}: {len(got)} val images, the tracked hashes cover {len(want)}"]
+    bad = [i for i, (a, b) in enumerate(zip(got, want)) if a != b]
+    return [f"data/{regime}: {len(bad)} of its {len(got)} re-rendered val images differ from the "
+            f"tracked set's (first: image {bad[0]}): the renderer does not reproduce the bytes"] \
+        if bad else []
+
+
+def compare_preds(name, tracked, fresh):
+    """Per-image comparison of a run on the first n images with the tracked run's first n
+    rows: the same rows detected, x and y within TOL_PRED_XY_M, yaw within TOL_PRED_YAW."""
+    tracked = np.asarray(tracked, np.float64)[:len(fresh)]
+    nan_t, nan_f = np.isnan(tracked).any(1), np.isnan(fresh).any(1)
+    if not np.array_equal(nan_t, nan_f):
+        i = int(np.flatnonzero(nan_t != nan_f)[0])
+        return [f"{name}: detections differ from the tracked run's first {len(fresh)} rows "
+                f"(first: image {i})"]
+    ok = ~nan_t
+    dxy = np.abs(fresh[ok, :2] - tracked[ok, :2]).max(initial=0.0)
+    dyaw = np.abs(yaw_distance(fresh[ok, 2], tracked[ok, 2])).max(initial=0.0)
+    bad = []
+    if not dxy <= TOL_PRED_XY_M:
+        bad.append(f"{name}: max |xy - tracked| {dxy:.2e} m over the first {len(fresh)} images "
+                   f"(> {TOL_PRED_XY_M:g})")
+    if not dyaw <= TOL_PRED_YAW:
+        bad.append(f"{name}: max |yaw - tracked| {dyaw:.2e} rad over the first {len(fresh)} "
+                   f"images (> {TOL_PRED_YAW:g})")
+    return bad
+
+
 # --- tier 2 ------------------------------------------------------------------------------------
 def tier2(runs, data, expected):
-    failures, checked = [], 0
+    failures, checked, hashed = [], 0, set()
     for m, regime, tag in expected:
         if not m.rerun:
             continue
@@ -205,11 +252,12 @@ def tier2(runs, data, expected):
         if not (d / "metrics.json").exists():
             continue                    # already a claim failure; nothing to compare with
         name, tracked = d.name, load_json(d / "metrics.json")
-        _, _, meta = load_split(regime, "val", data)   # one line if data/ is missing
+        images, _, meta = load_split(regime, "val", data)   # one line if data/ is missing
         if meta.get("seed") != tracked.get("data_seed"):
             failures.append(f"{name}: data/{regime} was generated with seed "
                             f"{meta.get('seed')}, the tracked run with {tracked.get('data_seed')}")
             continue
+        subset = regime in quick_regimes() and len(images) < tracked.get("n", 0)
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, *m.command(regime)[1:], "--out", tmp, "--no-progress"] + \
                   (["--data", str(data)] if data else [])
@@ -218,13 +266,25 @@ def tier2(runs, data, expected):
                 failures.append(f"{name}: {' '.join(cmd[1:])} failed: {_last_line(r.stderr)}")
                 continue
             fresh = load_json(Path(tmp) / "metrics.json")
-        bad = compare(name, tracked, fresh)
+            fresh_pred = np.load(Path(tmp) / "preds_val.npy")
+        if subset:
+            # the quick start's subset: its bytes are the tracked set's first images, and the
+            # method answers on each as the tracked run did (the full-set figures are not
+            # recomputed: reproduce.sh's full mode renders the rest)
+            bad = [] if regime in hashed else hash_failures(regime, images)
+            hashed.add(regime)
+            bad += compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred)
+            said = (f"first {len(images)} of {tracked['n']} val images (quick subset): per image "
+                    f"as tracked, bytes as tracked; median xy on them {fresh['median_xy_mm']:.3f} mm")
+        else:
+            bad = compare(name, tracked, fresh)
+            said = (f"median xy {fresh['median_xy_mm']:.2f} mm (tracked "
+                    f"{tracked['median_xy_mm']:.2f}), detect {fresh['n_detected']}/{fresh['n']}, "
+                    f"latency {fresh['latency_ms']:.3f} ms (tracked {tracked['latency_ms']:.3f})")
         if "k" in tracked and abs(tracked["k"] - fresh["k"]) > TOL_K:
             bad.append(f"{name}: k {fresh['k']:.5f}, tracked {tracked['k']:.5f}")
         checked += 1
-        print(f"  {'FAIL' if bad else 'ok  '} {name:16s} median xy {fresh['median_xy_mm']:.2f} mm "
-              f"(tracked {tracked['median_xy_mm']:.2f}), detect {fresh['n_detected']}/{fresh['n']}"
-              f", latency {fresh['latency_ms']:.3f} ms (tracked {tracked['latency_ms']:.3f})")
+        print(f"  {'FAIL' if bad else 'ok  '} {name:16s} {said}")
         failures += bad
     return checked, failures
 

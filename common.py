@@ -41,7 +41,7 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 # (SPLITS, the easy regime's fixed appearance, UserError) are re-exported here for every
 # importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, SPLITS,  # noqa: E402,F401
-                     EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
+                     get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
                      Geometry, UserError)
 REGIMES = tuple(_REGIME_REGISTRY)
 GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
@@ -306,6 +306,36 @@ def run_dir(method, regime, tag=None, runs_dir=None):
     return Path(runs_dir or RUNS_DIR) / name
 
 
+def tracked_run_dir(method, regime, meta):
+    """run_dir(method, regime) for a script writing its default (tracked) run from a split
+    whose meta.json is `meta`, refused when that split is a quick-start subset (meta
+    "quick", fewer val images than the regime's n_val): the tracked run is on the full set,
+    and a run on its first images must go to --out (check_claims compares those per image)."""
+    reg = get_regime(regime)
+    if meta.get("quick") or int(meta.get("n_val", reg.n_val)) < reg.n_val:
+        raise UserError(f"data/{regime} holds the quick-start subset ({meta.get('n_val')} of "
+                        f"{reg.n_val} val images); the tracked run is on the full set: render it "
+                        f"with `python gen_dataset.py --regime {regime} --workers 2`, or write "
+                        f"this run elsewhere with --out DIR")
+    return run_dir(method, regime)
+
+
+def quick_regimes():
+    """The regimes whose quick start renders only their first Regime.quick_val val images."""
+    return [r for r in REGIMES if get_regime(r).quick_val]
+
+
+def image_sha256(images):
+    """sha256 (hex) of each image's bytes, in order: what a re-render is compared with."""
+    import hashlib
+    return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest() for im in images]
+
+
+def val_sha256_path(regime, out_dir=None):
+    """The tracked per-image sha256 of a quick regime's full val split (gen_dataset.py)."""
+    return Path(out_dir or OUT_DIR) / f"{regime}_val_sha256.json"
+
+
 def analysis_parser(doc, out_name, runs=False):
     """The argument parser of an analysis script (out/<out_name>): check_claims.py's tier 2
     recomputes each one as `script --out TMP --no-progress [--data D]` and compares."""
@@ -475,6 +505,10 @@ def save_figure_atomic(fig, path, dpi=110):
 
 def save_npy_atomic(path, arr):
     atomic_write(path, lambda tmp: np.save(tmp, arr))
+
+
+def save_npz_atomic(path, arrays):
+    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
 
 
 def environment_info(threads=None):

@@ -25,6 +25,7 @@ looks finished.
     python gen_dataset.py --regime field --workers 2    # shadows make it ~5x slower per image
     python gen_dataset.py --variant all                 # every robustness column, val only
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
+    python gen_dataset.py --regime pbr --quick          # the quick start's first 100 val images
 
 The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
 builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
@@ -45,7 +46,9 @@ import numpy as np
 
 import regimes
 from common import (CUBE_HALF, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS,
-                    TABLE_HALF, UserError, data_content_sha256, environment_info, px_per_m, regime_dir, run_main, setup_gl, yaw_to_target)
+                    TABLE_HALF, UserError, data_content_sha256, environment_info, image_sha256,
+                    load_split, px_per_m, regime_dir, run_main, setup_gl, val_sha256_path,
+                    write_json_atomic, yaw_to_target)
 from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -311,11 +314,33 @@ def stream_description(reg, seed):
     return out
 
 
-def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
-             workers=1, bench=0):
-    """Render one regime (or robustness variant) into its data directory; returns
-    (directory, {split: img/s})."""
+def write_val_hashes(regime, data_dir=None, out_dir=None):
+    """The tracked per-image sha256 of a quick regime's full val split (seed 0), from the
+    dataset on disk: check_claims compares a quick start's re-render of the first
+    Regime.quick_val images with its first entries. Returns the path written."""
+    images, _, meta = load_split(regime, "val", data_dir)
     reg = regimes.get(regime)
+    if meta.get("quick") or meta["n_val"] != reg.n_val or meta.get("seed") != 0:
+        raise UserError(f"{regime_dir(regime, data_dir)} is not the full seed-0 val split "
+                        f"({meta['n_val']} images, seed {meta.get('seed')}): the tracked hashes "
+                        f"are of that one")
+    path = val_sha256_path(regime, out_dir)
+    write_json_atomic(path, {"regime": regime, "split": "val", "seed": 0, "n": len(images),
+                             "what": "sha256 of each val image's bytes (H, W, 3 uint8), in order",
+                             "sha256": image_sha256(images)})
+    return path
+
+
+def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
+             workers=1, bench=0, quick=False):
+    """Render one regime (or robustness variant) into its data directory; returns
+    (directory, {split: img/s}). quick: the quick-start subset of a regime with a
+    Regime.quick_val (its first quick_val val images, no train split; meta "quick")."""
+    reg = regimes.get(regime)
+    if quick:
+        if not reg.quick_val:
+            raise UserError(f"regime {regime!r} has no quick subset (regimes.Regime.quick_val)")
+        n_train, n_val = 0, reg.quick_val
     n_train = reg.n_train if n_train is None else n_train
     n_val = reg.n_val if n_val is None else n_val
     final = regime_dir(regime, data_dir)
@@ -353,6 +378,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                 "render_img_per_s": {k: round(v, 2 if reg.pbr else 1) for k, v in rates.items()},
                 "load_avg_1min_at_start": round(load, 2), "env": environment_info(),
                 "content_sha256": content}
+        if quick:
+            meta["quick"] = True        # a subset: tracked runs are not written from it
         if reg.pbr is not None:
             import drjit
             import mitsuba
@@ -370,6 +397,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             os.replace(final, old)
         os.replace(tmp, final)
         shutil.rmtree(old, ignore_errors=True)
+        if reg.quick_val and not quick and data_dir is None and seed == 0 and n_val == reg.n_val:
+            write_val_hashes(regime)    # the full set of a quick regime: its tracked hashes
     except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
         if isinstance(e, OSError):
@@ -391,8 +420,30 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=1, help="render processes (output is identical)")
     ap.add_argument("--bench", type=int, default=0, metavar="N",
                     help="first time N images at 1 and 2 workers, recorded in meta.json")
+    ap.add_argument("--quick", action="store_true",
+                    help="a regime with a quick subset (pbr): render only its first "
+                         "Regime.quick_val val images, no train split (the quick start); "
+                         "nothing is done when the full set is already there")
+    ap.add_argument("--hashes", action="store_true",
+                    help="render nothing: write the tracked per-image sha256 of the regime's "
+                         "full val split on disk (out/<regime>_val_sha256.json)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.quick or args.hashes:
+        if not args.regime or args.n is not None or args.n_val is not None or args.seed != 0:
+            raise UserError("--quick / --hashes take --regime and no --n, --n-val or --seed")
+        if args.hashes:
+            print(f"wrote {write_val_hashes(args.regime, args.data)}")
+            return
+        try:
+            _, _, meta = load_split(args.regime, "val", args.data)
+            full = not meta.get("quick") and meta.get("seed") == 0
+        except UserError:
+            full = False
+        if full:
+            print(f"{regime_dir(args.regime, args.data)} holds the full set "
+                  f"({meta['n_val']} val images), which starts with the quick subset: nothing to do")
+            return
     if args.workers < 1:
         raise UserError("--workers must be at least 1")
     if args.bench < 0:
@@ -409,7 +460,7 @@ def main(argv=None):
         names = [args.regime]
     for name in names:
         out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
-                              not args.no_progress, args.workers, args.bench)
+                              not args.no_progress, args.workers, args.bench, args.quick)
         meta = json.loads((out / "meta.json").read_text())
         print(f"wrote {out}: {meta['n_train']} train + {meta['n_val']} val images, "
               + ", ".join(f"{r:.0f} img/s ({s})" for s, r in rates.items())

@@ -26,6 +26,8 @@ Writes runs/hybrid_<regime>/metrics.json  pose_metrics + v3-search and fallback 
        runs/hybrid_<regime>/preds_val.npy per-image [x, y, yaw]
 
     python hybrid.py --regime field        # ~1 min here (2 000 images, ~30 ms each)
+    python hybrid.py --regime pbr          # the same network and v3 on the second renderer;
+                                           # v3 decodes the regime's camera response (sRGB)
 """
 import argparse
 import json
@@ -37,8 +39,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 
 import numpy as np
 
-from common import (REGIMES, ROOT, environment_info, labels_to_pose, load_split, ort_outputs,
-                    ort_session, outputs_to_pose, run_dir, run_main, save_run, summary_line)
+from common import (REGIMES, ROOT, environment_info, get_regime, labels_to_pose, load_split, ort_outputs,
+                    ort_session, outputs_to_pose, run_dir, run_main, save_run, summary_line,
+                    tracked_run_dir)
 
 
 def default_model():
@@ -57,7 +60,8 @@ class Hybrid:
     network's start diverged, v3's candidate search answered), fallbacks (the search found
     nothing either: the network's answer was kept)."""
 
-    def __init__(self, model_path=None, threads=1):
+    def __init__(self, model_path=None, threads=1, response="linear"):
+        self.response = response        # the camera's (regimes.Regime.response): v3 decodes it
         self.sess = ort_session(model_path or default_model(), threads,
                                 make_cmd=export_command())
         self.n = self.searched = self.fallbacks = 0
@@ -71,11 +75,11 @@ class Hybrid:
         from baseline_v3 import detect_v3, refine
         out = np.array(starts, np.float64)
         for i, (rgb, start) in enumerate(zip(batch, starts)):
-            pose, info = refine(np.asarray(rgb), start)
+            pose, info = refine(np.asarray(rgb), start, response=self.response)
             if not info.diverged:
                 out[i] = pose
                 continue
-            found = detect_v3(np.asarray(rgb))
+            found = detect_v3(np.asarray(rgb), self.response)
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
@@ -85,15 +89,16 @@ class Hybrid:
         return out
 
 
-def load_hybrid(path, threads, make=None):
+def load_hybrid(path, threads, make=None, response="linear"):
     """methods.PREDICTORS loader: path = the starting network's model.onnx (make: the
-    command that creates it, which predict.py passes for its error messages)."""
-    return Hybrid(path, threads)
+    command that creates it, which predict.py passes for its error messages; response:
+    the camera's, from --regime)."""
+    return Hybrid(path, threads, response)
 
 
-def run(images, progress=True, model_path=None, threads=1, batch=64):
+def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear"):
     from tqdm import tqdm
-    h = Hybrid(model_path, threads)
+    h = Hybrid(model_path, threads, response)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -112,18 +117,20 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     images, labels, meta = load_split(a.regime, "val", a.data)
-    pred, h, ms = run(images, not a.no_progress, a.model)
+    response = get_regime(a.regime).response
+    pred, h, ms = run(images, not a.no_progress, a.model, response=response)
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
             "start_network": str(a.model or default_model().relative_to(ROOT)),
             "n_searched": h.searched, "searched_rate": h.searched / max(h.n, 1),
             "n_fallback": h.fallbacks, "fallback_rate": h.fallbacks / max(h.n, 1),
+            **({} if response == "linear" else {"response": response}),
             "latency_ms": round(ms, 4),
             "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
                             "(+ v3 search where the fit diverged), 1 thread",
             "data_seed": meta.get("seed"), "env": environment_info(1)}
-    out = a.out or run_dir("hybrid", a.regime)
+    out = a.out or tracked_run_dir("hybrid", a.regime, meta)
     m = save_run(out, pred, labels_to_pose(labels), info)
     print(summary_line(f"hybrid/{a.regime}", m) +
           f", v3 search {h.searched}/{h.n}, "

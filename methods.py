@@ -152,12 +152,21 @@ class Predictor:
     than (method, tag) -- the deployed network on hard, the field network on field"""
     run_regime: str = None
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
+    response: bool = False
+    """the loader takes the camera response of --regime (regimes.Regime.response) as its
+    keyword `response`: a method that models pixel values (v3 and the hybrid built on it)"""
 
     def source(self, regime):
-        """(method id, run regime, tag) of the run holding the default model for regime."""
+        """(method id, run regime, tag) of the run holding the default model for regime. An
+        evaluation-only regime (regimes.Regime.fit_regime set: pbr) on which the method has
+        no registered run takes that regime's default (pbr: hard's deployed network, hard's
+        k)."""
         for r, method, tag in self.by_regime:
             if r == regime:
                 return method, self.run_regime or regime, tag
+        fit = common.get_regime(regime).fit_regime if regime in common.REGIMES else None
+        if fit and regime not in METHODS[self.method].run_regimes():
+            return self.source(fit)
         return self.method, self.run_regime or regime, self.tag
 
     def load(self, path, threads, regime=PREDICT_REGIME):
@@ -165,6 +174,8 @@ class Predictor:
         and calls it; a loader that reads a model file is told the command that re-makes
         it for regime (it only words its error messages)."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
+        if self.response:
+            kw["response"] = common.get_regime(regime).response
         return load_callable(self.loader)(path, threads, **kw)
 
 
@@ -302,7 +313,8 @@ def tracked_runs():
 # a regime added to regimes.py is at once required of it (reproduce.sh makes the run and
 # check_claims insists on it). A network names the regimes it is trained on: training costs
 # minutes to hours, so a new regime reaches a network only when its tuple (and a recipe in
-# RECIPES) name it. The hybrid starts from the field network, so it runs on field only.
+# RECIPES) name it. The hybrid starts from the field network: it runs on field, and on pbr
+# (nothing is trained there; the field network and v3 both transfer, renderers.py).
 CLASSICAL_REGIMES = None
 _METHODS = [
     Method("cv_red", "OpenCV fixed red hue", "OpenCV red hue", "classical",
@@ -325,7 +337,7 @@ _METHODS = [
     # network's learned weights (its metrics.json "params", the table's Params column)
     Method("hybrid", "hybrid · field CNN (24 k, deployed) finds, v3 model fit refines", "hybrid",
            "hybrid",
-           ("hybrid.py",), regimes=("field",),
+           ("hybrid.py",), regimes=("field", "pbr"),
            deps=("baseline_v3.py", _rel(common.run_dir(FIELD_NET_METHOD, "field", FIELD_NET_TAG)
                                          / "model.onnx")), secs=120),
 ]
@@ -338,11 +350,12 @@ _PREDICTORS = [
               by_regime=NETWORK_BY_REGIME),
     Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat"),
     Predictor("cv-v2", "cv_v2", "baseline_v2:load_cv_v2", "metrics.json", "calibration"),
-    Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3"),
+    Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3", response=True),
     # the hybrid always starts from the field-trained network: it is the one that finds the
     # cube among distractors, and on a plain table it finds it too
     Predictor("hybrid", FIELD_NET_METHOD, "hybrid:load_hybrid", "model.onnx",
-              "starting network (ONNX model)", "export", tag=FIELD_NET_TAG, run_regime="field"),
+              "starting network (ONNX model)", "export", tag=FIELD_NET_TAG, run_regime="field",
+              response=True),
 ]
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
@@ -373,6 +386,8 @@ ROBUSTNESS_ROWS = (
     ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key, optional=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
 )
+# the cross-renderer table (renderers.py: hard, field, pbr val) shows the robustness rows
+RENDERER_ROWS = ROBUSTNESS_ROWS
 HOLDOUT_ROWS = {
     "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
              ShownRow("CNN deployed (seed {seed})", "onnx", DEPLOYED.key, seeds=None),
@@ -508,12 +523,19 @@ def steps(train=False):
     """reproduce.sh's step lines for every registered run, in table order:
     name|expected seconds|output|input files... -- command. A network's training step is
     listed only with train=True; its export step always (it re-measures latency), and so
-    are the exports of the variants ablation.py declares."""
+    are the exports of the variants ablation.py declares. Without train (the quick start)
+    the runs on a regime with a quick subset (Regime.quick_val: pbr) are left out: the quick
+    start renders only that subset, and check_claims tier 2 re-runs them on it against the
+    tracked runs' first rows; the full run is reproduce's full mode."""
     lines, late = [], []
+    quick = set(common.quick_regimes())
     for m, r in registered_runs():
         d = _rel(m.run_dir(r))
-        data = f"data/{r}/meta.json"
+        fit = common.get_regime(r).fit_regime
+        data = f"data/{r}/meta.json" + (f" data/{fit}/meta.json" if fit else "")
         if m.rerun:
+            if r in quick and not train:
+                continue
             ins = [m.script[0], *m.deps, "common.py", data]
             # a method that reads another run's file (the hybrid's start network) runs
             # after every export, the variants' included, so it never reads a stale one

@@ -31,6 +31,9 @@ default model of a method is methods.model_path(method, regime)):
           diverges, v3's own candidate search answers, and where it finds nothing, the network
 --regime R (default hard) picks the tracked run of onnx / torch / cv-v2; --model FILE
 overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn nothing.
+--regime also names the camera: cv-v3 and the hybrid decode its response (regimes.Regime
+.response; pbr: sRGB) before fitting. pbr is evaluation-only: onnx / torch / cv-v2 load
+hard's deployed network and k there (methods.Predictor.source).
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 detected (false when a classical method finds nothing; the pose fields are then null).
@@ -520,8 +523,9 @@ def main(argv=None):
                          f"or directories of them (dot-files skipped)")
     ap.add_argument("--method", default="onnx", choices=list(PREDICTORS))
     ap.add_argument("--regime", default=DEFAULT_REGIME,
-                    help=f"which regime's tracked run onnx/torch/cv-v2 load "
-                         f"({', '.join(REGIMES)}; default {DEFAULT_REGIME})")
+                    help=f"which regime's tracked run onnx/torch/cv-v2 load, and whose camera "
+                         f"response cv-v3/hybrid decode ({', '.join(REGIMES)}; default "
+                         f"{DEFAULT_REGIME})")
     ap.add_argument("--model", default=None,
                     help="model file instead of the tracked one: .onnx (onnx), .pt (torch), "
                          "metrics.json with k (cv-v2)")

@@ -166,6 +166,16 @@ class Regime:
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
     pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
+    response: str = "linear"                   # the camera's response (common.RESPONSES): how
+                                               # pixel values map to linear intensity; v3
+                                               # decodes through it before its colour model
+    quick_val: Optional[int] = None            # the quick start renders only the first this
+                                               # many val images (None = the whole split): for
+                                               # a regime too slow to render in CI (see
+                                               # common.QUICK_NOTE and README "Steps")
+    fit_regime: Optional[str] = None           # an evaluation-only regime: whatever a method
+                                               # fits on train (v2's k) it fits on this
+                                               # regime's train split (None = its own)
 
     def describe(self):
         """JSON-ready summary for meta.json (the sampler by name, effects field by field)."""
@@ -193,7 +203,7 @@ class Variant:
         appearance come from the base's val stream; n_train 0 (val only)."""
         b = REGISTRY[self.base]
         return Regime(self.name, b.id, b.appearance, self.render, self.camera, 0, self.n_val,
-                      b.per_image_streams, self.doc)
+                      b.per_image_streams, self.doc, response=b.response)
 
 
 FIELD_RENDER = RenderEffects(shadows=True, textures=TEXTURE_KINDS, distractors=(0, MAX_DISTRACTORS))
@@ -208,7 +218,11 @@ REGISTRY = {r.name: r for r in (
            doc="cube hue, table shade and the light drawn per image"),
     Regime("field", 2, hard_appearance, FIELD_RENDER, FIELD_CAMERA, per_image_streams=True,
            doc="hard + shadows, table texture, 0-4 distractors, camera exposure/blur/noise/JPEG"),
-    Regime("pbr", 3, hard_appearance, per_image_streams=True, pbr=PbrEffects(),
+    # evaluation only: nothing is trained or fitted on it (v2's k comes from hard's train),
+    # its 200 train images are where v3's solver settings may be chosen (docs/v3.md); the
+    # quick start renders its first 100 val images, the full 2 000 are their own step
+    Regime("pbr", 3, hard_appearance, n_train=200, per_image_streams=True, pbr=PbrEffects(),
+           response="srgb", quick_val=100, fit_regime="hard",
            doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
                "table noise, auto exposure, sRGB"),
 )}
@@ -237,6 +251,9 @@ VARIANTS = {v.name: v for v in (
 
 # the robustness table's columns in order: the clean reference, each effect alone, all at once
 ROBUSTNESS_COLUMNS = ("hard", *VARIANTS, "field")
+# the cross-renderer table's columns (renderers.py): MuJoCo's clean and field regimes, then
+# every regime drawn by another renderer
+RENDERER_COLUMNS = ("hard", "field", *(n for n, r in REGISTRY.items() if r.pbr is not None))
 
 
 def get(name):

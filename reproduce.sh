@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Run the whole pipeline in order, from nothing to the report.
 #   ./reproduce.sh             everything, training included (hours: see out/step_times.json)
-#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start)
+#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start); pbr:
+#                              only its first 100 val images are rendered, its runs not made
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 #   ./reproduce.sh --record-times   also write the measured step times into the tracked
@@ -40,9 +41,21 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
-for r in $regimes; do
-  add "generate $r|60|data/$r/meta.json|gen_dataset.py regimes.py scene.xml common.py -- python gen_dataset.py --regime $r --workers 2"
-done
+# A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~2 img/s) is
+# rendered in full (and its runs made) only in the full mode; the quick start (--no-train)
+# renders its first quick_val val images, on which verify.sh re-checks the tracked runs.
+while IFS='|' read -r r q extra secs; do
+  ins="gen_dataset.py regimes.py scene.xml common.py$extra"
+  if [ "$train" = 0 ] && [ "$q" = 1 ]; then
+    add "generate $r (quick subset)|60|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --quick --workers 2"
+  else
+    add "generate $r|$secs|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --workers 2"
+  fi
+done < <(python -c "
+import common
+for r in common.REGIMES:
+    g = common.get_regime(r)   # a Mitsuba regime also depends on its renderer (~2 img/s)
+    print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 1000 if g.pbr else 60, sep='|')")
 for r in $regimes; do
   add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
 done

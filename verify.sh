@@ -40,8 +40,16 @@ export OMP_NUM_THREADS="$VERIFY_THREADS" MKL_NUM_THREADS="$VERIFY_THREADS"
 # data/ first (when wanted), so that the few tier-1 tests that compare against the full val
 # split run too instead of skipping
 if [ "$no_data" = 0 ]; then
+  quick=" $(python -c "import common; print(*common.quick_regimes())") "
   for r in $(python -c "import common; print(*common.REGIMES)"); do
-    if ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
+    if [[ "$quick" == *" $r "* ]]; then
+      # pbr (path-traced, ~2 img/s): the quick subset (its first Regime.quick_val val
+      # images) unless a full set is there; tier 2 checks the tracked runs on what it finds
+      if ! python -c "import sys, common; common.load_split('$r', 'val')" 2>/dev/null; then
+        echo "== data/$r missing: python gen_dataset.py --regime $r --quick"
+        python gen_dataset.py --regime "$r" --quick --workers 2
+      fi
+    elif ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
       echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
       python gen_dataset.py --regime "$r" --workers 2
     fi

@@ -8,9 +8,10 @@ What is checked, and against what:
   * the camera, on renders: an emitting square's coverage centroid and area against
     common.project_points and the focal length, and an axis-aligned square's edges (so
     its corner) against the projected corner, to ~0.01 px;
-  * v3 (baseline_v3.detect_v3, not modified) on a sharp-edged matte cube rendered at 256
-    samples per pixel, after the sRGB curve is inverted per pixel: <= 0.05 mm (the raw
-    sRGB image is fitted too, for comparison: the tone curve moves v3's edges);
+  * v3 (baseline_v3.detect_v3 with the regime's response, sRGB: it decodes the image to
+    linear intensity before its colour model) on a sharp-edged matte cube rendered at 256
+    samples per pixel: <= 0.05 mm (the raw sRGB values fitted as linear too, for
+    comparison: the tone curve moves v3's edges);
   * determinism: the same draw re-rendered by a new scene is byte-identical, and a 1- and
     a 2-worker gen_dataset run write the same bytes.
 The rendering tests are skipped only when mitsuba cannot be imported. Runtime ~30 s.
@@ -71,7 +72,8 @@ def test_rounded_box_on_paper():
 def test_pbr_draws_ranges_and_side_file():
     from gen_dataset import draw_split
     fx = REG.pbr
-    assert REG.id == 3 and REG.per_image_streams and (REG.n_train, REG.n_val) == (12000, 2000)
+    assert REG.id == 3 and REG.per_image_streams and (REG.n_train, REG.n_val) == (200, 2000)
+    assert (REG.response, REG.quick_val, REG.fit_regime) == ("srgb", 100, "hard")
     draws = draw_split(REG, 0, "val", 200)
     q = {k: np.array([d["pbr"][k] for d in draws], float) for k in R.PBR_COLUMNS}
     for k in ("light_side_m", "sky", "alpha", "bevel_m", "exposure"):
@@ -130,7 +132,7 @@ def test_projected_corner_is_where_the_render_shows_it(x, y):
 
 
 def _sharp_matte_draws(n=4):
-    draws = [R.draw_image(REG, 0, "val", i) for i in range(n)]
+    draws = [R.draw_image(REG, 0, "val", i, geo=C.GEOMETRY) for i in range(n)]
     for d in draws:
         d["pbr"].update(bevel_m=0.0, textured=False)
     return draws
@@ -143,10 +145,11 @@ def test_v3_fits_a_linearised_sharp_matte_render():
     errs = {"linear": [], "srgb": []}
     for d in _sharp_matte_draws():
         img, _ = sc.render_draw(d)
-        lin = np.rint(255 * C.RESPONSES["srgb"].decode(img)).astype(np.uint8)
         true = np.array([[d["x"], d["y"], d["yaw"]]])
-        for name, im in (("linear", lin), ("srgb", img)):
-            p = baseline_v3.detect_v3(im)
+        # "linear": v3 told the camera's response (the regime's, sRGB) decodes it before its
+        # colour model; "srgb": the raw camera values fitted as if they were linear
+        for name, response in (("linear", REG.response), ("srgb", "linear")):
+            p = baseline_v3.detect_v3(img, response)
             assert p is not None, name
             xy, yaw = C.pose_errors(np.array([p]), true)
             errs[name].append((float(xy[0]), float(yaw[0])))
@@ -160,10 +163,10 @@ def test_v3_fits_a_linearised_sharp_matte_render():
 # --- determinism -------------------------------------------------------------------------------
 @needs_mitsuba
 def test_same_seed_rerenders_byte_identical_and_seed_matters():
-    d = R.draw_image(REG, 0, "val", 3)
+    d = R.draw_image(REG, 0, "val", 3, geo=C.GEOMETRY)
     a, ia = P.PbrScene(REG.pbr).render_draw(d)
     sc = P.PbrScene(REG.pbr)
-    sc.render_draw(R.draw_image(REG, 0, "val", 5))           # another image first: no history
+    sc.render_draw(R.draw_image(REG, 0, "val", 5, geo=C.GEOMETRY))           # another image first: no history
     b, ib = sc.render_draw(d)
     assert np.array_equal(a, b) and ia == ib
     d2 = {**d, "pbr": {**d["pbr"], "seed": d["pbr"]["seed"] + 1}}

@@ -1,0 +1,205 @@
+"""The cross-renderer table: every headline method on hard, field and pbr val (issue 16).
+
+hard and field are drawn by MuJoCo's rasteriser, the renderer v3's forward model was written
+for and the networks were trained on; pbr is the same scene path-traced by Mitsuba 3
+(render_pbr.py: area light, sky, rough plastic, bevels, table noise, auto exposure, sRGB).
+Nothing is trained or fitted on pbr: the networks are the hard- and field-trained ones, v2's
+k is hard's (regimes.Regime.fit_regime), v3 knows only the camera's response (sRGB, decoded
+before its colour model: regimes.Regime.response). A row is a method as predict.py runs it
+with --regime <column> (methods.RENDERER_ROWS, the robustness table's rows); a cell is its
+pose_metrics over the column's whole val split (2 000 images).
+
+Where a row's method has a tracked run on the column with the row's model (the classical
+methods everywhere, the hybrid on field and pbr) the cell is scored from that run's
+preds_val.npy; every other cell (the networks everywhere, the hybrid on hard) is predicted
+here and its per-image answers are kept in out/renderers_preds.npz, so that check_claims
+tier 3 can re-predict the first images of each (check()) and tier 1 can re-score the table
+without data (test_renderers.py).
+
+Reads  data/{hard,field,pbr}/val_*, runs/*/preds_val.npy, the rows' model files
+Writes out/renderers.json, out/renderers_preds.npz; with --readme the block between
+       <!-- renderers:begin --> and <!-- renderers:end --> of FINDINGS.md if it exists,
+       else README.md (section "A second renderer")
+
+    python renderers.py --readme      # ~3 min here (the networks and the hybrid on hard)
+"""
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
+                    run_main, write_json_atomic)
+
+MARK_BEGIN, MARK_END = "<!-- renderers:begin -->", "<!-- renderers:end -->"
+BATCH = 256
+SHOWN = (("within_5mm", "within 5 mm (%)"), ("median_xy_mm", "median xy (mm)"),
+         ("p95_xy_mm", "p95 xy (mm)"), ("radial_bias_mm", "radial bias (mm)"))
+
+
+def doc_path(root=ROOT):
+    """FINDINGS.md when the tree has one (the README's findings move there), else README.md."""
+    f = Path(root) / "FINDINGS.md"
+    return f if f.exists() else Path(root) / "README.md"
+
+
+def columns():
+    import regimes
+    return list(regimes.RENDERER_COLUMNS)
+
+
+def rows(runs_dir=None):
+    """(label, predictor name, model path or None) of methods.RENDERER_ROWS."""
+    import methods
+    return methods.shown_rows(methods.RENDERER_ROWS, runs_dir)
+
+
+def tracked_run(name, path, column, runs_dir=None):
+    """The tracked run whose preds_val.npy is this cell (a rerun method's registered run on
+    the column, with the predictor's default model), or None when the cell is predicted."""
+    import methods
+    p = methods.predictor(name)
+    m = methods.METHODS[p.method]
+    if path is not None or not m.rerun or column not in m.run_regimes():
+        return None
+    return m.run_dir(column, runs_dir=runs_dir)
+
+
+def predict_all(predict, images):
+    return np.concatenate([predict(np.asarray(images[i:i + BATCH]))
+                           for i in range(0, len(images), BATCH)])
+
+
+def load_row(name, path, column, threads=1):
+    import methods
+    return methods.predictor(name).load(path if path is not None else
+                                        methods.model_path(name, column), threads, column)
+
+
+def key(i, column):
+    return f"row{i}_{column}"
+
+
+def measure(threads=1, data_dir=None, runs_dir=None, cols=None, progress=True):
+    """(columns, {label: {method, model, cells: {column: metrics + source}}}, {npz key: preds})."""
+    cols = cols or columns()
+    data = {c: load_split(c, "val", data_dir)[:2] for c in cols}
+    table, preds = {}, {}
+    for i, (label, name, path) in enumerate(rows(runs_dir)):
+        cells, t0 = {}, time.perf_counter()
+        for c in cols:
+            images, labels = data[c]
+            run = tracked_run(name, path, c, runs_dir)
+            if run is not None:
+                pred = np.load(run / "preds_val.npy")
+                src = f"runs/{run.name}/preds_val.npy"
+            else:
+                pred = predict_all(load_row(name, path, c, threads), images)
+                preds[key(i, c)] = pred
+                src = f"out/renderers_preds.npz:{key(i, c)}"
+            if len(pred) != len(labels):
+                raise UserError(f"{src}: {len(pred)} rows for {len(labels)} {c} val images "
+                                f"(render the full set: python gen_dataset.py --regime {c})")
+            cells[c] = {**pose_metrics(pred, labels_to_pose(labels)), "source": src}
+        table[label] = {"method": name, "model": None if path is None else
+                        str(Path(path).relative_to(ROOT)), "cells": cells,
+                        "seconds": round(time.perf_counter() - t0, 1)}
+        if progress:
+            print(f"{label}: " + ", ".join(f"{c} {m['median_xy_mm']:.3f} mm / "
+                                           f"{100 * m['within_5mm']:.1f} %"
+                                           for c, m in cells.items()), flush=True)
+    for c in cols:
+        preds[f"truth_{c}"] = labels_to_pose(data[c][1])
+    return cols, table, preds
+
+
+def fmt(k, v):
+    if not np.isfinite(v):
+        return "—"
+    if k == "within_5mm":
+        return f"{100 * v:.1f}"
+    return f"{v:+.3f}" if k == "radial_bias_mm" else f"{v:.3f}"
+
+
+def markdown(cols, table):
+    head = "| Method | " + " | ".join(f"{c}: {t}" for c in cols for _, t in SHOWN) + " |"
+    lines = [head, "|---|" + "---:|" * (len(cols) * len(SHOWN))]
+    for label, row in table.items():
+        lines.append(f"| {label} | " + " | ".join(fmt(k, row["cells"][c][k])
+                                                  for c in cols for k, _ in SHOWN) + " |")
+    return "\n".join(lines)
+
+
+def readme_block(cols, table, n):
+    return "\n".join([markdown(cols, table), "",
+                      f"Over the whole val split of each column ({', '.join(f'{c} {n[c]}' for c in cols)} "
+                      "images); within 5 mm counts every image, the other figures the detected "
+                      "ones (radial bias: positive = outward). Nothing is trained or fitted on "
+                      "pbr. Generated by `python renderers.py --readme` from `out/renderers.json`."])
+
+
+def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None, tol_xy=1e-5, tol_yaw=1e-4):
+    """Tier 3: re-predict the first n images (default: each column's quick subset size,
+    else all) of every cell kept in out/renderers_preds.npz -- on whatever the data root holds
+    (pbr: the quick start's first 100) -- and compare per image. Returns failure lines."""
+    import regimes
+    from common import yaw_distance
+    rep = json.loads((Path(out_dir) / "renderers.json").read_text())
+    kept = np.load(Path(out_dir) / "renderers_preds.npz")
+    bad = []
+    for i, (label, name, path) in enumerate(rows()):
+        for c in rep["columns"]:
+            k = key(i, c)
+            if k not in kept:
+                continue
+            images = load_split(c, "val", data_dir)[0]
+            m = n or regimes.get(c).quick_val or len(images)
+            m = min(m, len(images))
+            fresh = predict_all(load_row(name, path, c, threads), images[:m])
+            want = kept[k][:m]
+            same_nan = np.array_equal(np.isnan(fresh).any(1), np.isnan(want).any(1))
+            ok = ~np.isnan(want).any(1)
+            dxy = np.abs(fresh[ok, :2] - want[ok, :2]).max(initial=0.0) if same_nan else np.inf
+            dyaw = np.abs(yaw_distance(fresh[ok, 2], want[ok, 2])).max(initial=0.0) if same_nan else np.inf
+            good = dxy <= tol_xy and dyaw <= tol_yaw
+            print(f"  {'ok  ' if good else 'FAIL'} renderers {label[:40]:40s} {c:5s} first {m}: "
+                  f"max |dxy| {dxy:.1e} m, |dyaw| {dyaw:.1e} rad")
+            if not good:
+                bad.append(f"renderers.json {label} on {c}: first {m} images re-predicted differ "
+                           f"from out/renderers_preds.npz (|dxy| {dxy:.2e} m, |dyaw| {dyaw:.2e})")
+    return bad
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--readme", action="store_true", help="also rewrite the doc block")
+    ap.add_argument("--from-json", action="store_true",
+                    help="only rewrite the doc block from out/renderers.json")
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--out-dir", type=Path, default=OUT_DIR)
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    path = a.out_dir / "renderers.json"
+    if a.from_json:
+        rep = json.loads(path.read_text())
+    else:
+        from common import environment_info, save_npz_atomic
+        cols, table, preds = measure(a.threads, a.data, progress=not a.no_progress)
+        rep = {"columns": cols, "rows": table,
+               "n": {c: table[next(iter(table))]["cells"][c]["n"] for c in cols},
+               "env": environment_info(a.threads)}
+        save_npz_atomic(a.out_dir / "renderers_preds.npz", preds)
+        write_json_atomic(path, rep)
+    if a.readme:
+        from common import write_readme_block
+        write_readme_block(readme_block(rep["columns"], rep["rows"], rep["n"]), MARK_BEGIN,
+                           MARK_END, doc_path())
+    print(markdown(rep["columns"], rep["rows"]))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    run_main(main)
