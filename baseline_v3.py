@@ -111,11 +111,17 @@ class Camera:
     bottom-face heights, the principal point, and the pose-independent parts of the
     corner Jacobian."""
 
-    def __init__(self, size=IMG):
+    def __init__(self, size=IMG, edge_m=0.0):
         f = focal_px(size)
         self.size = size
         self.s_top = f / (CAM_HEIGHT - 2 * CUBE_HALF)     # top face is nearer: larger scale
         self.s_bot = f / CAM_HEIGHT
+        if edge_m:
+            # rounded edges of radius r: for near-vertical rays the silhouette's limbs lie on
+            # the rounded edges ~r below the top face and ~r above the bottom face, at the
+            # full half-width (the model's square outline, at those two heights)
+            self.s_top = f / (CAM_HEIGHT - 2 * CUBE_HALF + edge_m)
+            self.s_bot = f / (CAM_HEIGHT - edge_m)
         self.c = principal_point(size)
         self.scale = np.r_[np.full(4, self.s_top), np.full(4, self.s_bot)]
         self.lx, self.ly = np.tile(LOCAL[:, 0], 2), np.tile(LOCAL[:, 1], 2)
@@ -961,10 +967,10 @@ def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **k
     return f.pose, (f.last[:3] if f.last is not None else None)
 
 
-@functools.lru_cache(maxsize=4)
-def camera(size=IMG):
-    """The Camera for a size, built once."""
-    return Camera(size)
+@functools.lru_cache(maxsize=8)
+def camera(size=IMG, edge_m=0.0):
+    """The Camera for a size (and an assumed edge radius, m), built once."""
+    return Camera(size, edge_m)
 
 
 # --- detection: candidate blobs, each fitted, the best-explained one kept ----------------------
@@ -1168,16 +1174,17 @@ def linearised(rgb, response="linear"):
     return 255.0 * RESPONSES[response].decode(rgb)
 
 
-def detect_full(rgb, robust=True, fit_blur=True, response="linear"):
+def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
     (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
     blobs are tried the same way (at most MAX_FITS more). The fitted candidate with the
     fewest outline misses wins (ties within MISS_TIE: the lower residual). The fits read
     the image decoded through the camera's response (linearised); blobs and starts the
-    image as it is. Returns (index of the winner or None, [Candidate, ...])."""
+    image as it is. edge_m: the cube's edge radius the model assumes (regimes.Regime
+    .edge_radius_m; 0 = sharp). Returns (index of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0])
+    cam = camera(rgb.shape[0], edge_m)
     lin = linearised(rgb, response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb))
     fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
@@ -1187,20 +1194,22 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear"):
         cands += more
     return choose_candidate(cands, fitted), cands
 
-def detect_v3(rgb, response="linear"):
+def detect_v3(rgb, response="linear", edge_m=0.0):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
     when the `sat` prior finds no blob above the area floor. response: the camera's
-    (common.RESPONSES; a regime's is regimes.Regime.response)."""
-    i, cands = detect_full(rgb, response=response)
+    (common.RESPONSES; a regime's is regimes.Regime.response); edge_m: the cube's edge
+    radius the model assumes (regimes.Regime.edge_radius_m)."""
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m)
     if i is None:
         return None
     pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
-def detect_poses_v3(images, progress=True, desc="v3", response="linear"):
+def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
-    return run_timed(images, functools.partial(detect_v3, response=response), progress, desc)
+    return run_timed(images, functools.partial(detect_v3, response=response, edge_m=edge_m),
+                     progress, desc)
 
 
 # --- refinement from a given start (the hybrid method's entry point) --------------------------
@@ -1276,7 +1285,7 @@ def verify_fit(cam, rgb, fit):
     return iou, miss, passed and finite and iou >= MIN_IOU
 
 
-def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear"):
+def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_m=0.0):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
     instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
@@ -1284,7 +1293,7 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear"):
     the pose is the fit's answer either way. The fit reads the image linearised through the
     camera's response (linearised), the checks the image as it is."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0])
+    cam = camera(rgb.shape[0], edge_m)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
@@ -1295,10 +1304,10 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear"):
                          f)
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
-def load_cv_v3(path=None, threads=1, make=None, response="linear"):
+def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0):
     from baseline_cv import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    predict = cv_predictor(functools.partial(detect_v3, response=response))
+    predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     return predict
 
@@ -1311,16 +1320,26 @@ def main(argv=None):
     ap.add_argument("--response", default=None, choices=RESPONSES,
                     help="the camera response the fit decodes (default: the regime's, "
                          "regimes.Regime.response); another one needs --out (no tracked run)")
+    ap.add_argument("--edge-mm", type=float, default=None,
+                    help="the cube's edge radius the model assumes, mm (default: the regime's, "
+                         "regimes.Regime.edge_radius_m); another one needs --out")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    own = get_regime(args.regime).response
+    reg = get_regime(args.regime)
+    own = reg.response
+    edge_m = reg.edge_radius_m if args.edge_mm is None else args.edge_mm / 1000.0
+    if edge_m != reg.edge_radius_m and args.out is None:
+        raise UserError(f"--edge-mm {args.edge_mm:g} is not the {args.regime} regime's "
+                        f"({1000 * reg.edge_radius_m:g} mm): that is no tracked run, give --out DIR")
     response = args.response or own
     if response != own and args.out is None:
         raise UserError(f"--response {response} is not the {args.regime} regime's ({own}): "
                         f"that is no tracked run, give --out DIR")
     images, labels, meta = load_split(args.regime, "val", args.data)
-    pred, secs = detect_poses_v3(images, not args.no_progress, response=response)
+    pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m)
     extra = {} if response == "linear" else {"response": response}
+    if edge_m:
+        extra["edge_radius_m"] = edge_m
     save_classical(args.out or tracked_run_dir("cv_v3", args.regime, meta), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
                    title=f"v3 {MASK_METHOD}/{args.regime} ({response} response)", **extra)

@@ -8,13 +8,19 @@ failure line, never a skip.
 
 Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made again by its registry command
 (methods.py `script`) on the current data/ into a temporary folder, and each accuracy figure
-must match the tracked one within the tolerance below (the detection count exactly). The
+must match the tracked one within the tolerance below (the detection count exactly). On a
+regime whose data/ holds only its quick-start subset (Regime.quick_val: pbr's first val
+images, gen_dataset.py --quick) the run is compared image by image with the first rows of
+the tracked preds_val.npy (TOL_PRED_XY_M, TOL_PRED_YAW, the same detections), and the
+images with the tracked per-image sha256 (out/<regime>_val_sha256.json). The
 analyses are recomputed the same way, in full: out/half_pixel_check.json
 (half_pixel_check.py, ~15 s), out/v3_residuals.json (v3_residuals.py, all 400 supersampled
 poses, ~15 s), out/yaw_snap_check.json (yaw_snap_check.py, ~3 s) and
 out/field_breakdown.json (field_breakdown.py, ~2 s); every figure in them
 is compared, timings and versions excepted.
-Tier 3, learned: every registered network run and every declared variant is re-scored on
+Tier 3, learned: the network answers renderers.py keeps (out/renderers_preds.npz: the
+networks on hard, field and pbr val) are re-predicted on the first images of each column
+(renderers.check); every registered network run and every declared variant is re-scored on
 val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
 against onnx_report.json), with max |torch - onnx| <= 1e-4 over the val outputs; then
 predict.py, run on the val split of its default ONNX model saved as PNG files, must give
@@ -397,6 +403,15 @@ def tier3(runs, data, threads, expected):
     return checked, failures
 
 
+def renderers_check(data, threads, out_dir=OUT_DIR):
+    """The cross-renderer table's kept network answers, re-predicted on each column's first
+    images (renderers.check); a missing table is a failure line."""
+    import renderers
+    if not (Path(out_dir) / "renderers.json").exists():
+        return ["renderers.json: tracked table missing: run `python renderers.py --readme`"]
+    return renderers.check(threads, data, out_dir)
+
+
 def predict_folder_check(runs, data, threads, name="onnx"):
     """predict.py, the user's entry point, run on its default model's val split written out
     as PNG files, must return one record per file and reproduce the tracked ONNX metrics
@@ -467,6 +482,7 @@ def main(argv=None):
     else:
         checked, bad = tier3(args.runs, args.data, args.threads, expected)
         failures += bad
+        failures += renderers_check(args.data, args.threads, args.out_dir)
         if args.skip_predict:
             print("  SKIPPED predict.py folder check (--skip-predict)")
         else:

@@ -316,6 +316,11 @@ def _c(name):
     return getattr(C, name)
 
 
+def _pbr(field):
+    """A pbr-regime record field (regimes.REGISTRY["pbr"]): split sizes, quick subset."""
+    return getattr(__import__("regimes").REGISTRY["pbr"], field)
+
+
 def _rfx(field):
     """A field-regime render setting as regimes.FIELD_RENDER holds it."""
     return getattr(__import__("regimes").FIELD_RENDER, field)
@@ -327,6 +332,9 @@ def _mm_px():
 
 
 CONSTANTS = {
+    "pbr n train": lambda: _pbr("n_train"),
+    "pbr n val": lambda: _pbr("n_val"),
+    "pbr quick val": lambda: _pbr("quick_val"),
     "cam height m": lambda: _c("CAM_HEIGHT"),
     "fovy deg": lambda: _c("FOVY_DEG"),
     "half fovy deg": lambda: _c("FOVY_DEG") / 2,
@@ -870,6 +878,9 @@ CLAIMS = [
     C("scene", "camera `top` at (0, 0, {0.45} m) looking straight down with a {45}° vertical "
       "field of view", "K:cam height m", "K:fovy deg"),
     C("scene-cube", "a cube of half-edge {0.03} m", "K:cube half m"),
+    C("pbr-steps", "path-traced by Mitsuba 3: {200} train + {2 000} val images", "K:pbr n train",
+      "K:pbr n val"),
+    C("pbr-quick", "renders only the first {100} val images of `pbr`", "K:pbr quick val"),
     C("scene-range", "Cube centre uniform in ±{0.075} m", "K:xy range m"),
     C("projection", "f = {64} / tan {22.5}° = {154.5} px, and on the plane through the cube "
       "centre ({0.42} m from the camera) {367.9} px/m, one pixel = {2.72} mm", "K:img half px",

@@ -60,8 +60,9 @@ class Hybrid:
     network's start diverged, v3's candidate search answered), fallbacks (the search found
     nothing either: the network's answer was kept)."""
 
-    def __init__(self, model_path=None, threads=1, response="linear"):
+    def __init__(self, model_path=None, threads=1, response="linear", edge_m=0.0):
         self.response = response        # the camera's (regimes.Regime.response): v3 decodes it
+        self.edge_m = edge_m            # the cube's edge radius v3 assumes (Regime.edge_radius_m)
         self.sess = ort_session(model_path or default_model(), threads,
                                 make_cmd=export_command())
         self.n = self.searched = self.fallbacks = 0
@@ -75,11 +76,12 @@ class Hybrid:
         from baseline_v3 import detect_v3, refine
         out = np.array(starts, np.float64)
         for i, (rgb, start) in enumerate(zip(batch, starts)):
-            pose, info = refine(np.asarray(rgb), start, response=self.response)
+            pose, info = refine(np.asarray(rgb), start, response=self.response,
+                                edge_m=self.edge_m)
             if not info.diverged:
                 out[i] = pose
                 continue
-            found = detect_v3(np.asarray(rgb), self.response)
+            found = detect_v3(np.asarray(rgb), self.response, self.edge_m)
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
@@ -89,16 +91,17 @@ class Hybrid:
         return out
 
 
-def load_hybrid(path, threads, make=None, response="linear"):
+def load_hybrid(path, threads, make=None, response="linear", edge_m=0.0):
     """methods.PREDICTORS loader: path = the starting network's model.onnx (make: the
     command that creates it, which predict.py passes for its error messages; response:
     the camera's, from --regime)."""
-    return Hybrid(path, threads, response)
+    return Hybrid(path, threads, response, edge_m)
 
 
-def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear"):
+def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear",
+        edge_m=0.0):
     from tqdm import tqdm
-    h = Hybrid(model_path, threads, response)
+    h = Hybrid(model_path, threads, response, edge_m)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -117,8 +120,10 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     images, labels, meta = load_split(a.regime, "val", a.data)
-    response = get_regime(a.regime).response
-    pred, h, ms = run(images, not a.no_progress, a.model, response=response)
+    reg = get_regime(a.regime)
+    response = reg.response
+    pred, h, ms = run(images, not a.no_progress, a.model, response=response,
+                      edge_m=reg.edge_radius_m)
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
@@ -126,6 +131,7 @@ def main(argv=None):
             "n_searched": h.searched, "searched_rate": h.searched / max(h.n, 1),
             "n_fallback": h.fallbacks, "fallback_rate": h.fallbacks / max(h.n, 1),
             **({} if response == "linear" else {"response": response}),
+            **({"edge_radius_m": reg.edge_radius_m} if reg.edge_radius_m else {}),
             "latency_ms": round(ms, 4),
             "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
                             "(+ v3 search where the fit diverged), 1 thread",

@@ -153,8 +153,9 @@ class Predictor:
     run_regime: str = None
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
     response: bool = False
-    """the loader takes the camera response of --regime (regimes.Regime.response) as its
-    keyword `response`: a method that models pixel values (v3 and the hybrid built on it)"""
+    """the loader takes --regime's camera response and cube edge radius (regimes.Regime
+    .response, .edge_radius_m) as its keywords `response`, `edge_m`: a method that models
+    pixel values (v3 and the hybrid built on it)"""
 
     def source(self, regime):
         """(method id, run regime, tag) of the run holding the default model for regime. An
@@ -175,7 +176,8 @@ class Predictor:
         it for regime (it only words its error messages)."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
         if self.response:
-            kw["response"] = common.get_regime(regime).response
+            reg = common.get_regime(regime)
+            kw.update(response=reg.response, edge_m=reg.edge_radius_m)
         return load_callable(self.loader)(path, threads, **kw)
 
 

@@ -173,6 +173,10 @@ class Regime:
                                                # many val images (None = the whole split): for
                                                # a regime too slow to render in CI (see
                                                # common.QUICK_NOTE and README "Steps")
+    edge_radius_m: float = 0.0                 # the cube's edge radius v3's model assumes
+                                               # (0 = sharp, MuJoCo's box); pbr's are drawn
+                                               # per image, its one value was chosen on pbr
+                                               # train (docs/v3.md "What was chosen on what")
     fit_regime: Optional[str] = None           # an evaluation-only regime: whatever a method
                                                # fits on train (v2's k) it fits on this
                                                # regime's train split (None = its own)
@@ -203,7 +207,8 @@ class Variant:
         appearance come from the base's val stream; n_train 0 (val only)."""
         b = REGISTRY[self.base]
         return Regime(self.name, b.id, b.appearance, self.render, self.camera, 0, self.n_val,
-                      b.per_image_streams, self.doc, response=b.response)
+                      b.per_image_streams, self.doc, response=b.response,
+                      edge_radius_m=b.edge_radius_m)
 
 
 FIELD_RENDER = RenderEffects(shadows=True, textures=TEXTURE_KINDS, distractors=(0, MAX_DISTRACTORS))
@@ -222,7 +227,7 @@ REGISTRY = {r.name: r for r in (
     # its 200 train images are where v3's solver settings may be chosen (docs/v3.md); the
     # quick start renders its first 100 val images, the full 2 000 are their own step
     Regime("pbr", 3, hard_appearance, n_train=200, per_image_streams=True, pbr=PbrEffects(),
-           response="srgb", quick_val=100, fit_regime="hard",
+           response="srgb", quick_val=100, fit_regime="hard", edge_radius_m=0.00075,
            doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
                "table noise, auto exposure, sRGB"),
 )}
