@@ -65,6 +65,9 @@ add "v3 residuals|20|out/v3_residuals.json|v3_residuals.py baseline_v3.py data/h
 add "half-pixel check|15|out/half_pixel_check.json|half_pixel_check.py baseline_cv.py baseline_v2.py data/easy/meta.json data/hard/meta.json -- python half_pixel_check.py"
 add "yaw snap check|3|out/yaw_snap_check.json|yaw_snap_check.py baseline_cv.py runs/cv_sat_hard/metrics.json -- python yaw_snap_check.py"
 add "field breakdown|3|out/field_breakdown.json|field_breakdown.py methods.py runs data/field/meta.json -- python field_breakdown.py"
+if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
+  add "renderers|300|out/renderers.json|renderers.py methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
+fi
 add "report|3|out/results.md|report.py methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|plot_results.py report.py runs data/hard/meta.json -- python plot_results.py"
 
