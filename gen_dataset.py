@@ -437,7 +437,8 @@ def main(argv=None):
             return
         try:
             _, _, meta = load_split(args.regime, "val", args.data)
-            full = not meta.get("quick") and meta.get("seed") == 0
+            full = (not meta.get("quick") and meta.get("seed") == 0
+                    and meta["n_val"] >= (regimes.get(args.regime).quick_val or 0))
         except UserError:
             full = False
         if full:
