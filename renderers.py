@@ -124,11 +124,13 @@ def fmt(k, v):
 
 
 def markdown(cols, table):
-    head = "| Method | " + " | ".join(f"{c}: {t}" for c in cols for _, t in SHOWN) + " |"
-    lines = [head, "|---|" + "---:|" * (len(cols) * len(SHOWN))]
+    """One row per method and column (renderer), the method named on its first row."""
+    lines = ["| Method | val | " + " | ".join(t for _, t in SHOWN) + " |",
+             "|---|---|" + "---:|" * len(SHOWN)]
     for label, row in table.items():
-        lines.append(f"| {label} | " + " | ".join(fmt(k, row["cells"][c][k])
-                                                  for c in cols for k, _ in SHOWN) + " |")
+        for j, c in enumerate(cols):
+            lines.append(f"| {label if j == 0 else ''} | {c} | "
+                         + " | ".join(fmt(k, row["cells"][c][k]) for k, _ in SHOWN) + " |")
     return "\n".join(lines)
 
 
