@@ -9,9 +9,10 @@ before its colour model: regimes.Regime.response). A row is a method as predict.
 with --regime <column> (methods.RENDERER_ROWS, the robustness table's rows); a cell is its
 pose_metrics over the column's whole val split (2 000 images).
 
-Where a row's method has a tracked run on the column with the row's model (the classical
-methods everywhere, the hybrid on field and pbr) the cell is scored from that run's
-preds_val.npy; every other cell (the networks everywhere, the hybrid on hard) is predicted
+Where a row's predictor reads no model of another run and its method has a tracked run on
+the column (the classical methods, everywhere) the cell is scored from that run's
+preds_val.npy; every other cell (the networks, and the hybrid, whose predictor loads the
+field network's file: its field and pbr cells equal runs/hybrid_{field,pbr}) is predicted
 here and its per-image answers are kept in out/renderers_preds.npz, so that check_claims
 tier 3 can re-predict the first images of each (check()) and tier 1 can re-score the table
 without data (test_renderers.py).
@@ -21,7 +22,7 @@ Writes out/renderers.json, out/renderers_preds.npz; with --readme the block betw
        <!-- renderers:begin --> and <!-- renderers:end --> of FINDINGS.md if it exists,
        else README.md (section "A second renderer")
 
-    python renderers.py --readme      # ~3 min here (the networks and the hybrid on hard)
+    python renderers.py --readme      # ~5 min here (the networks, and the hybrid on all three)
 """
 import argparse
 import json
