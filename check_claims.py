@@ -280,8 +280,8 @@ def tier2(runs, data, expected):
             bad = [] if regime in hashed else hash_failures(regime, images)
             hashed.add(regime)
             bad += compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred)
-            said = (f"first {len(images)} of {tracked['n']} val images (quick subset): per image "
-                    f"as tracked, bytes as tracked; median xy on them {fresh['median_xy_mm']:.3f} mm")
+            said = (f"first {len(images)} of {tracked['n']} val images (quick subset), per image "
+                    f"and by bytes; median xy on them {fresh['median_xy_mm']:.3f} mm")
         else:
             bad = compare(name, tracked, fresh)
             said = (f"median xy {fresh['median_xy_mm']:.2f} mm (tracked "

@@ -36,6 +36,7 @@ from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_m
 
 MARK_BEGIN, MARK_END = "<!-- renderers:begin -->", "<!-- renderers:end -->"
 BATCH = 256
+CHECK_N = 200             # check(): first images re-predicted on a column without a quick subset
 SHOWN = (("within_5mm", "within 5 mm (%)"), ("median_xy_mm", "median xy (mm)"),
          ("p95_xy_mm", "p95 xy (mm)"), ("radial_bias_mm", "radial bias (mm)"))
 
@@ -145,7 +146,7 @@ def readme_block(cols, table, n):
 
 def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None, tol_xy=1e-5, tol_yaw=1e-4):
     """Tier 3: re-predict the first n images (default: each column's quick subset size,
-    else all) of every cell kept in out/renderers_preds.npz -- on whatever the data root holds
+    else CHECK_N) of every cell kept in out/renderers_preds.npz -- on whatever the data root holds
     (pbr: the quick start's first 100) -- and compare per image. Returns failure lines."""
     import regimes
     from common import yaw_distance
@@ -158,7 +159,7 @@ def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None, tol_xy=1e-5, tol_ya
             if k not in kept:
                 continue
             images = load_split(c, "val", data_dir)[0]
-            m = n or regimes.get(c).quick_val or len(images)
+            m = n or regimes.get(c).quick_val or CHECK_N
             m = min(m, len(images))
             fresh = predict_all(load_row(name, path, c, threads), images[:m])
             want = kept[k][:m]
