@@ -41,7 +41,7 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 # (SPLITS, the easy regime's fixed appearance, UserError) are re-exported here for every
 # importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, SPLITS,  # noqa: E402,F401
-                     EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
+                     get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
                      Geometry, UserError)
 REGIMES = tuple(_REGIME_REGISTRY)
 GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
@@ -146,6 +146,58 @@ def cube_corners(x, y, yaw):
     c, s = math.cos(yaw), math.sin(yaw)
     xy = local @ np.array([[c, s], [-s, c]]) + np.array([x, y])           # rotate by +yaw
     return np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, 2 * h)]], axis=0)
+
+
+# --- the camera's tone response ------------------------------------------------------------
+# sRGB (IEC 61966-2-1): linear x -> 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055; its
+# inverse switches at 0.04045 = 12.92 * 0.0031308. The pbr regime's camera ends in this curve
+# (render_pbr.expose); the MuJoCo regimes' pixels are the rasteriser's linear output.
+SRGB_SLOPE, SRGB_EXPONENT, SRGB_OFFSET = 12.92, 2.4, 0.055
+SRGB_THRESHOLD = 0.04045                       # encoded value where the two pieces meet
+SRGB_LINEAR_THRESHOLD = SRGB_THRESHOLD / SRGB_SLOPE   # the same point in linear units
+
+
+def _unit(v):
+    """uint8 pixels -> floats in [0, 1]; floats are taken as they are (already in [0, 1])."""
+    a = np.asarray(v)
+    return a / 255.0 if a.dtype == np.uint8 else a.astype(np.float64)
+
+
+def srgb_to_linear(v):
+    """sRGB-encoded values (uint8 0..255, or floats in [0, 1]) -> linear floats in [0, 1]."""
+    e = _unit(v)
+    return np.where(e <= SRGB_THRESHOLD, e / SRGB_SLOPE,
+                    ((np.maximum(e, SRGB_THRESHOLD) + SRGB_OFFSET) / (1 + SRGB_OFFSET)) ** SRGB_EXPONENT)
+
+
+def linear_to_srgb(x):
+    """Linear floats in [0, 1] (or uint8, read as /255) -> sRGB-encoded floats in [0, 1],
+    not quantised (multiply by 255 and round for 8-bit pixels)."""
+    x = _unit(x)
+    return np.where(x <= SRGB_LINEAR_THRESHOLD, x * SRGB_SLOPE,
+                    (1 + SRGB_OFFSET) * np.maximum(x, SRGB_LINEAR_THRESHOLD) ** (1 / SRGB_EXPONENT)
+                    - SRGB_OFFSET)
+
+
+def _identity(v):
+    return _unit(v)
+
+
+class Response(tuple):
+    """A camera response by name: .encode (linear -> camera values) and .decode (camera
+    values -> linear), both on floats in [0, 1] (uint8 input is read as /255)."""
+    __slots__ = ()
+
+    def __new__(cls, encode, decode):
+        return super().__new__(cls, (encode, decode))
+
+    encode = property(lambda self: self[0])
+    decode = property(lambda self: self[1])
+
+
+# select a camera response by name: RESPONSES["srgb"].decode(img) linearises an sRGB image
+RESPONSES = {"linear": Response(_identity, _identity),
+             "srgb": Response(linear_to_srgb, srgb_to_linear)}
 
 
 # --- poses and scoring ----------------------------------------------------------------------
@@ -275,6 +327,36 @@ def run_dir(method, regime, tag=None, runs_dir=None):
     training seed s1, an ablation row n24k). Every script that writes or reads a run asks here."""
     name = f"{method}_{regime}" + (f"_{tag}" if tag else "")
     return Path(runs_dir or RUNS_DIR) / name
+
+
+def tracked_run_dir(method, regime, meta):
+    """run_dir(method, regime) for a script writing its default (tracked) run from a split
+    whose meta.json is `meta`, refused when that split is a quick-start subset (meta
+    "quick", fewer val images than the regime's n_val): the tracked run is on the full set,
+    and a run on its first images must go to --out (check_claims compares those per image)."""
+    reg = get_regime(regime)
+    if meta.get("quick") or int(meta.get("n_val", reg.n_val)) < reg.n_val:
+        raise UserError(f"data/{regime} holds the quick-start subset ({meta.get('n_val')} of "
+                        f"{reg.n_val} val images); the tracked run is on the full set: render it "
+                        f"with `python gen_dataset.py --regime {regime} --workers 2`, or write "
+                        f"this run elsewhere with --out DIR")
+    return run_dir(method, regime)
+
+
+def quick_regimes():
+    """The regimes whose quick start renders only their first Regime.quick_val val images."""
+    return [r for r in REGIMES if get_regime(r).quick_val]
+
+
+def image_sha256(images):
+    """sha256 (hex) of each image's bytes, in order: what a re-render is compared with."""
+    import hashlib
+    return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest() for im in images]
+
+
+def val_sha256_path(regime, out_dir=None):
+    """The tracked per-image sha256 of a quick regime's full val split (gen_dataset.py)."""
+    return Path(out_dir or OUT_DIR) / f"{regime}_val_sha256.json"
 
 
 def analysis_parser(doc, out_name, runs=False):
@@ -449,6 +531,10 @@ def save_figure_atomic(fig, path, dpi=110):
 
 def save_npy_atomic(path, arr):
     atomic_write(path, lambda tmp: np.save(tmp, arr))
+
+
+def save_npz_atomic(path, arrays):
+    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
 
 
 def environment_info(threads=None):

@@ -1,4 +1,4 @@
-"""Step 1: render labelled overhead images of the cube with MuJoCo.
+"""Step 1: render labelled overhead images of the cube with MuJoCo (pbr: with Mitsuba 3).
 
 The label is the input: each pose is written into qpos, mj_forward recomputes the scene
 (no physics is stepped), and camera `top` renders it. What else is drawn per image -- cube
@@ -24,6 +24,13 @@ looks finished.
     python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~19 s here
     python gen_dataset.py --regime field --workers 2    # ~139 s here (out/step_times.json)
     python gen_dataset.py --variant all                 # every robustness column, val only
+    python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
+    python gen_dataset.py --regime pbr --quick          # the quick start's first 100 val images
+
+The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
+builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
+measured (recorded as pbr_auto_gain in the side file), and meta.json adds the Mitsuba and
+Dr.Jit versions, the variant and the threads per worker.
 """
 import argparse
 import json
@@ -39,8 +46,9 @@ import numpy as np
 
 import regimes
 from common import (CUBE_HALF, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS,
-                    UserError, data_content_sha256, environment_info, px_per_m, regime_dir,
-                    run_main, setup_gl, yaw_to_target)
+                    UserError, data_content_sha256, environment_info, image_sha256, load_split,
+                    px_per_m, regime_dir, run_main, setup_gl, val_sha256_path, write_json_atomic,
+                    yaw_to_target)
 from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -153,6 +161,28 @@ class Scene:
         self.renderer.close()     # explicit: a renderer freed at interpreter exit warns under EGL
 
 
+def make_scene(fx):
+    """The renderer a regime's record asks for: Mitsuba for a regimes.PbrEffects (the pbr
+    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml)."""
+    if isinstance(fx, regimes.PbrEffects):
+        import render_pbr
+        return render_pbr.PbrScene(fx)
+    return Scene(IMG, fx)
+
+
+def scene_effects(reg):
+    """What make_scene needs from a regime record."""
+    return reg.pbr if reg.pbr is not None else reg.render
+
+
+def render_one(scene, d):
+    """(image, per-image render record or None): the pbr renderer also reports what it
+    measured (its automatic exposure gain), which goes into the side file."""
+    if hasattr(scene, "render_draw"):
+        return scene.render_draw(d)
+    return render_draw(scene, d), None
+
+
 def render_draw(scene, d):
     """One image from its draws: appearance, render effects, render, camera step."""
     scene.set_appearance(d["cube_rgba"], d["table_rgba"], d["light_pos"], d["light_diffuse"])
@@ -175,7 +205,7 @@ _SCENE = None
 def _init_worker(render_fx):
     global _SCENE
     import multiprocessing.util
-    _SCENE = Scene(IMG, render_fx)
+    _SCENE = make_scene(render_fx)
     # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
     multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
 
@@ -186,19 +216,24 @@ def _ping(_):
 
 
 def _render_chunk(path, start, draws, scene=None):
-    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file)."""
+    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file);
+    returns (start, [per-image render record or None, ...])."""
     scene = scene or _SCENE
     images = np.load(path, mmap_mode="r+")
+    infos = []
     for j, d in enumerate(draws):
-        images[start + j] = render_draw(scene, d)
+        images[start + j], info = render_one(scene, d)
+        infos.append(info)
     images.flush()
     del images
-    return len(draws)
+    return start, infos
 
 
-def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None):
     """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
-    rendering itself (worker start-up excluded)."""
+    rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
+    None (scene_effects(reg)). A list passed as `infos` receives each image's render record
+    (None for MuJoCo), in image order."""
     from tqdm import tqdm
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
@@ -207,13 +242,19 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
     step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
     tasks = [(str(path), a, draws[a:a + step]) for a in range(0, len(draws), step)]
     bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
+    got = [None] * len(draws)
+
+    def done(start, chunk_infos):
+        got[start:start + len(chunk_infos)] = chunk_infos
+        bar.update(len(chunk_infos))
+
     try:
         if workers == 1:
-            scene = Scene(IMG, render_fx)
+            scene = make_scene(render_fx)
             try:
                 t0 = time.perf_counter()
                 for t in tasks:
-                    bar.update(_render_chunk(*t, scene=scene))
+                    done(*_render_chunk(*t, scene=scene))
             finally:
                 scene.close()
         else:
@@ -225,7 +266,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
                 list(ex.map(_ping, range(workers)))
                 t0 = time.perf_counter()
                 for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
-                    bar.update(f.result())
+                    done(*f.result())
             except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
                 raise UserError(f"a render worker process died ({e}); try --workers 1, "
                                 f"which reports the underlying error")
@@ -233,7 +274,10 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc=""):
                 ex.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
-    return len(draws) / max(time.perf_counter() - t0, 1e-9)
+    rate = len(draws) / max(time.perf_counter() - t0, 1e-9)
+    if infos is not None:
+        infos[:] = got
+    return rate
 
 
 def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
@@ -242,7 +286,7 @@ def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
     rates = {}
     for w in worker_counts:
         p = out_dir / f".bench{w}.npy"
-        rates[str(w)] = round(render_images(reg.render, draws, p, w, progress=False), 1)
+        rates[str(w)] = round(render_images(scene_effects(reg), draws, p, w, progress=False), 2)
         p.unlink()
     return rates
 
@@ -260,18 +304,43 @@ def stream_description(reg, seed):
             out[split] = f"image i: [{seed}, {reg.id}, {s}, i]"
         else:
             out[split] = [seed, reg.id, s]
-    if reg.render or reg.camera:
+    if reg.pbr is not None:
+        out["extra"] = (f"table noise <image key> + [{regimes.PBR_NOISE_TAG}]; Mitsuba's sampler "
+                        f"seed drawn per image (params pbr_seed); image key [seed, id, split, i]")
+    elif reg.render or reg.camera:
         extra = "" if reg.per_image_streams else f"effects [{seed}, {reg.id}, split, i, {regimes.FX_TAG}]; "
         out["extra"] = (f"{extra}noise <image key> + [{regimes.NOISE_TAG}]; "
                         f"grain <image key> + [{regimes.GRAIN_TAG}]; image key [seed, id, split, i]")
     return out
 
 
-def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
-             workers=1, bench=0):
-    """Render one regime (or robustness variant) into its data directory; returns
-    (directory, {split: img/s})."""
+def write_val_hashes(regime, data_dir=None, out_dir=None):
+    """The tracked per-image sha256 of a quick regime's full val split (seed 0), from the
+    dataset on disk: check_claims compares a quick start's re-render of the first
+    Regime.quick_val images with its first entries. Returns the path written."""
+    images, _, meta = load_split(regime, "val", data_dir)
     reg = regimes.get(regime)
+    if meta.get("quick") or meta["n_val"] != reg.n_val or meta.get("seed") != 0:
+        raise UserError(f"{regime_dir(regime, data_dir)} is not the full seed-0 val split "
+                        f"({meta['n_val']} images, seed {meta.get('seed')}): the tracked hashes "
+                        f"are of that one")
+    path = val_sha256_path(regime, out_dir)
+    write_json_atomic(path, {"regime": regime, "split": "val", "seed": 0, "n": len(images),
+                             "what": "sha256 of each val image's bytes (H, W, 3 uint8), in order",
+                             "sha256": image_sha256(images)})
+    return path
+
+
+def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
+             workers=1, bench=0, quick=False):
+    """Render one regime (or robustness variant) into its data directory; returns
+    (directory, {split: img/s}). quick: the quick-start subset of a regime with a
+    Regime.quick_val (its first quick_val val images, no train split; meta "quick")."""
+    reg = regimes.get(regime)
+    if quick:
+        if not reg.quick_val:
+            raise UserError(f"regime {regime!r} has no quick subset (regimes.Regime.quick_val)")
+        n_train, n_val = 0, reg.quick_val
     n_train = reg.n_train if n_train is None else n_train
     n_val = reg.n_val if n_val is None else n_val
     final = regime_dir(regime, data_dir)
@@ -291,8 +360,12 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             if n == 0:
                 continue
             draws = draw_split(reg, seed, split, n)
-            rates[split] = render_images(reg.render, draws, tmp / f"{split}_images.npy",
-                                         workers, progress, f"{regime}/{split}")
+            infos = []
+            rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
+                                         workers, progress, f"{regime}/{split}", infos)
+            for d, info in zip(draws, infos):
+                if info:
+                    d.update(info)
             np.save(tmp / f"{split}_labels.npy", labels_of(draws))
             np.savez(tmp / f"{split}_params.npz", **regimes.params_columns(draws))
         # what the runs were measured on; reproduce.sh compares it, not file dates
@@ -301,9 +374,18 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                 "label_columns": LABEL_COLUMNS, "n_train": n_train, "n_val": n_val, "seed": seed,
                 "seed_streams": stream_description(reg, seed), "record": reg.describe(),
                 "mujoco": mujoco.__version__, "mujoco_gl": os.environ.get("MUJOCO_GL"),
-                "workers": workers, "render_img_per_s": {k: round(v, 1) for k, v in rates.items()},
+                "workers": workers,
+                "render_img_per_s": {k: round(v, 2 if reg.pbr else 1) for k, v in rates.items()},
                 "load_avg_1min_at_start": round(load, 2), "env": environment_info(),
                 "content_sha256": content}
+        if quick:
+            meta["quick"] = True        # a subset: tracked runs are not written from it
+        if reg.pbr is not None:
+            import drjit
+            import mitsuba
+            meta.update(mitsuba=mitsuba.__version__, drjit=drjit.__version__,
+                        mitsuba_variant=reg.pbr.variant,
+                        threads_per_worker=reg.pbr.threads)
         if bench_rates:
             meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
         if regime in VARIANTS:
@@ -315,6 +397,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             os.replace(final, old)
         os.replace(tmp, final)
         shutil.rmtree(old, ignore_errors=True)
+        if reg.quick_val and not quick and data_dir is None and seed == 0 and n_val == reg.n_val:
+            write_val_hashes(regime)    # the full set of a quick regime: its tracked hashes
     except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
         if isinstance(e, OSError):
@@ -336,8 +420,31 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=1, help="render processes (output is identical)")
     ap.add_argument("--bench", type=int, default=0, metavar="N",
                     help="first time N images at 1 and 2 workers, recorded in meta.json")
+    ap.add_argument("--quick", action="store_true",
+                    help="a regime with a quick subset (pbr): render only its first "
+                         "Regime.quick_val val images, no train split (the quick start); "
+                         "nothing is done when the full set is already there")
+    ap.add_argument("--hashes", action="store_true",
+                    help="render nothing: write the tracked per-image sha256 of the regime's "
+                         "full val split on disk (out/<regime>_val_sha256.json)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.quick or args.hashes:
+        if not args.regime or args.n is not None or args.n_val is not None or args.seed != 0:
+            raise UserError("--quick / --hashes take --regime and no --n, --n-val or --seed")
+        if args.hashes:
+            print(f"wrote {write_val_hashes(args.regime, args.data)}")
+            return
+        try:
+            _, _, meta = load_split(args.regime, "val", args.data)
+            full = (not meta.get("quick") and meta.get("seed") == 0
+                    and meta["n_val"] >= (regimes.get(args.regime).quick_val or 0))
+        except UserError:
+            full = False
+        if full:
+            print(f"{regime_dir(args.regime, args.data)} holds the full set "
+                  f"({meta['n_val']} val images), which starts with the quick subset: nothing to do")
+            return
     if args.workers < 1:
         raise UserError("--workers must be at least 1")
     if args.bench < 0:
@@ -354,7 +461,7 @@ def main(argv=None):
         names = [args.regime]
     for name in names:
         out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
-                              not args.no_progress, args.workers, args.bench)
+                              not args.no_progress, args.workers, args.bench, args.quick)
         meta = json.loads((out / "meta.json").read_text())
         print(f"wrote {out}: {meta['n_train']} train + {meta['n_val']} val images, "
               + ", ".join(f"{r:.0f} img/s ({s})" for s, r in rates.items())

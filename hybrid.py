@@ -26,6 +26,8 @@ Writes runs/hybrid_<regime>/metrics.json  pose_metrics + v3-search and fallback 
        runs/hybrid_<regime>/preds_val.npy per-image [x, y, yaw]
 
     python hybrid.py --regime field        # ~1 min here (2 000 images, ~30 ms each)
+    python hybrid.py --regime pbr          # the same network and v3 on the second renderer;
+                                           # v3 decodes the regime's camera response (sRGB)
 """
 import argparse
 import json
@@ -38,8 +40,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 import numpy as np
 
 from baseline_v3 import Hybrid    # the method's stages and predict's loader live there
-from common import (REGIMES, ROOT, environment_info, labels_to_pose, load_split, run_dir,
-                    run_main, save_run, summary_line)
+from common import (REGIMES, ROOT, environment_info, get_regime, labels_to_pose, load_split,
+                    run_dir, run_main, save_run, summary_line, tracked_run_dir)
 
 
 def default_model():
@@ -53,9 +55,10 @@ def export_command():
     return methods.make_command("hybrid", "field")
 
 
-def run(images, progress=True, model_path=None, threads=1, batch=64):
+def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear",
+        edge_m=0.0):
     from tqdm import tqdm
-    h = Hybrid(model_path or default_model(), threads, export_command())
+    h = Hybrid(model_path or default_model(), threads, export_command(), response, edge_m)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -74,18 +77,23 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     images, labels, meta = load_split(a.regime, "val", a.data)
-    pred, h, ms = run(images, not a.no_progress, a.model)
+    reg = get_regime(a.regime)
+    response = reg.response
+    pred, h, ms = run(images, not a.no_progress, a.model, response=response,
+                      edge_m=reg.edge_radius_m)
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
             "start_network": str(a.model or default_model().relative_to(ROOT)),
             "n_searched": h.searched, "searched_rate": h.searched / max(h.n, 1),
             "n_fallback": h.fallbacks, "fallback_rate": h.fallbacks / max(h.n, 1),
+            **({} if response == "linear" else {"response": response}),
+            **({"edge_radius_m": reg.edge_radius_m} if reg.edge_radius_m else {}),
             "latency_ms": round(ms, 4),
             "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
                             "(+ v3 search where the fit diverged), 1 thread",
             "data_seed": meta.get("seed"), "env": environment_info(1)}
-    out = a.out or run_dir("hybrid", a.regime)
+    out = a.out or tracked_run_dir("hybrid", a.regime, meta)
     m = save_run(out, pred, labels_to_pose(labels), info)
     print(summary_line(f"hybrid/{a.regime}", m) +
           f", v3 search {h.searched}/{h.n}, "

@@ -7,6 +7,10 @@ renders whatever a record says, common.REGIMES is the tuple of the names in regi
 and common.load_split accepts them. Adding a regime = adding a record to REGISTRY (and, if
 it needs a new appearance sampler, that function beside it); nothing else changes.
 
+The pbr regime (issue 16) is drawn by Mitsuba 3 instead of MuJoCo: its record carries a
+PbrEffects (Regime.pbr), gen_dataset.make_scene hands it to render_pbr.PbrScene, and its
+side file gains pbr_* columns (params_columns; the other regimes' files keep theirs).
+
 VARIANTS are the columns of the robustness table (issue 10, item 6): hard val, with its exact
 poses and appearance (the same seed stream, so the same images), plus exactly one effect at
 a fixed severity. `python gen_dataset.py --variant all` builds them into data/robust/<name>/,
@@ -15,12 +19,13 @@ and a scorer loops over ROBUSTNESS_COLUMNS with common.load_split(name, "val").
 Seed streams (numpy SeedSequence entropy lists; split = index in SPLITS):
   * sequential regimes (easy id 0, hard id 1): one stream per split, [seed, id, split], drawn
     image after image -- exactly the pre-registry generator, so their data stay byte-identical;
-  * per-image regimes (field id 2): image i draws pose, appearance and effects from
+  * per-image regimes (field id 2, pbr id 3): image i draws pose, appearance and effects from
     [seed, id, split, i], so any worker can render any image and a serial run equals a
     parallel one, and a single image can be re-drawn to trace a failure;
   * a variant draws its effect parameters from [seed, base id, split, i, FX_TAG]; camera noise
     comes from <image key> + [NOISE_TAG] and the grain texture from <image key> + [GRAIN_TAG]
-    (image key = [seed, id, split, i]), so neither shifts any other draw.
+    (image key = [seed, id, split, i]), so neither shifts any other draw; pbr's table noise
+    comes from <image key> + [PBR_NOISE_TAG], and its Mitsuba sampler seed is a draw.
   SeedSequence pads entropy shorter than 4 words with zeros, so [s, id, split] and
   [s, id, split, 0] are the same stream: that is why every extra stream carries a non-zero
   5th word, and why field's image 0 shares the (unused) split stream [s, 2, split].
@@ -38,6 +43,7 @@ from typing import Callable, Optional
 import numpy as np
 
 FX_TAG, NOISE_TAG, GRAIN_TAG = 1, 2, 3     # 5th words of the extra per-image streams
+PBR_NOISE_TAG = 4                          # ... and of the pbr table-noise stream
 TEXTURE_KINDS = ("plain", "checker", "grain")
 DISTRACTOR_TYPES = ("sphere", "cylinder", "disc", "mat", "capsule")
 MAX_DISTRACTORS = 4                        # columns in the side file, slots in the scene
@@ -135,6 +141,33 @@ class CameraEffects:
 
 
 @dataclass(frozen=True)
+class PbrEffects:
+    """The pbr regime (issue 16): the scene path-traced by Mitsuba 3 (render_pbr.py) instead
+    of rasterised by MuJoCo. Pose and hard's appearance draws come first, then these, in
+    this order (draw_pbr). Ranges are (lo, hi) of uniform draws."""
+    light_side_m: tuple = (0.05, 0.40)         # square area light facing down at hard's light_pos
+    sky: tuple = (0.1, 0.5)                    # radiance of the uniform environment
+    alpha: tuple = (0.05, 0.35)                # GGX roughness of the cube's rough-plastic coat
+    bevel_m: tuple = (0.0, 0.0015)             # edge (and corner) rounding radius
+    texture_prob: float = 0.5                  # table noise on this fraction of the images
+    texture_contrast: tuple = (0.03, 0.12)     # its Michelson contrast
+    texture_scale_m: tuple = (0.003, 0.015)    # its Gaussian correlation length (sigma)
+    exposure: tuple = (0.85, 1.15)             # times the automatic exposure
+    auto_percentile: float = 99.0              # automatic exposure: this percentile of the
+    auto_level: float = 0.8                    # per-pixel max channel maps to this linear level
+    # irradiance (linear units) a light_diffuse-1 light gives 1 m straight below it; a uniform
+    # sky of radiance s gives pi * s, so the sky fills a shadow by ~10-60 % of the light
+    light_irradiance_1m: float = 2 * math.pi
+    spp: int = 64                              # samples per pixel (stratified)
+    rfilter: str = "gaussian"                  # reconstruction filter (Mitsuba's, sigma 0.5 px)
+    max_depth: int = 5                         # path length: direct light + 3 bounces
+    matte: bool = False                        # diffuse cube, no coat (test_pbr's camera check)
+    variant: str = "llvm_ad_rgb"               # Mitsuba variant (chosen by measurement, issue 16)
+    threads: int = 1                           # render threads per worker process: more makes
+                                               # llvm's film accumulation order, so its bytes, vary
+
+
+@dataclass(frozen=True)
 class Regime:
     name: str
     id: int                                    # seed-stream id: fixed forever, never reused
@@ -145,13 +178,31 @@ class Regime:
     n_val: int = 2000
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
+    pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
+    response: str = "linear"                   # the camera's response (common.RESPONSES): how
+                                               # pixel values map to linear intensity; v3
+                                               # decodes through it before its colour model
+    quick_val: Optional[int] = None            # the quick start renders only the first this
+                                               # many val images (None = the whole split): for
+                                               # a regime too slow to render in CI (see
+                                               # common.QUICK_NOTE and README "Steps")
+    edge_radius_m: float = 0.0                 # the cube's edge radius v3's model assumes
+                                               # (0 = sharp, MuJoCo's box); pbr's are drawn
+                                               # per image, its one value was chosen on pbr
+                                               # train (docs/v3.md "What was chosen on what")
+    fit_regime: Optional[str] = None           # an evaluation-only regime: whatever a method
+                                               # fits on train (v2's k) it fits on this
+                                               # regime's train split (None = its own)
 
     def describe(self):
         """JSON-ready summary for meta.json (the sampler by name, effects field by field)."""
-        return {"id": self.id, "appearance": self.appearance.__name__,
-                "render": asdict(self.render) if self.render else None,
-                "camera": asdict(self.camera) if self.camera else None,
-                "per_image_streams": self.per_image_streams, "doc": self.doc}
+        out = {"id": self.id, "appearance": self.appearance.__name__,
+               "render": asdict(self.render) if self.render else None,
+               "camera": asdict(self.camera) if self.camera else None,
+               "per_image_streams": self.per_image_streams, "doc": self.doc}
+        if self.pbr is not None:        # only then: the other regimes' meta.json stay as they were
+            out["pbr"] = asdict(self.pbr)
+        return out
 
 
 @dataclass(frozen=True)
@@ -169,7 +220,8 @@ class Variant:
         appearance come from the base's val stream; n_train 0 (val only)."""
         b = REGISTRY[self.base]
         return Regime(self.name, b.id, b.appearance, self.render, self.camera, 0, self.n_val,
-                      b.per_image_streams, self.doc)
+                      b.per_image_streams, self.doc, response=b.response,
+                      edge_radius_m=b.edge_radius_m)
 
 
 FIELD_RENDER = RenderEffects(shadows=True, textures=TEXTURE_KINDS, distractors=(0, MAX_DISTRACTORS))
@@ -184,6 +236,13 @@ REGISTRY = {r.name: r for r in (
            doc="cube hue, table shade and the light drawn per image"),
     Regime("field", 2, hard_appearance, FIELD_RENDER, FIELD_CAMERA, per_image_streams=True,
            doc="hard + shadows, table texture, 0-4 distractors, camera exposure/blur/noise/JPEG"),
+    # evaluation only: nothing is trained or fitted on it (v2's k comes from hard's train),
+    # its 200 train images are where v3's solver settings may be chosen (docs/v3.md); the
+    # quick start renders its first 100 val images, the full 2 000 are their own step
+    Regime("pbr", 3, hard_appearance, n_train=200, per_image_streams=True, pbr=PbrEffects(),
+           response="srgb", quick_val=100, fit_regime="hard", edge_radius_m=0.00075,
+           doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
+               "table noise, auto exposure, sRGB"),
 )}
 
 # single effects at fixed severity; the drawn parts that remain (distractor placement, checker
@@ -210,6 +269,9 @@ VARIANTS = {v.name: v for v in (
 
 # the robustness table's columns in order: the clean reference, each effect alone, all at once
 ROBUSTNESS_COLUMNS = ("hard", *VARIANTS, "field")
+# the cross-renderer table's columns (renderers.py): MuJoCo's clean and field regimes, then
+# every regime drawn by another renderer
+RENDERER_COLUMNS = ("hard", "field", *(n for n, r in REGISTRY.items() if r.pbr is not None))
 
 
 def get(name):
@@ -237,6 +299,8 @@ def draw_image(reg, seed, split, i, seq_rng=None, *, geo):
     d = {"x": float(x), "y": float(y), "yaw": float(yaw), "cube_rgba": tuple(cube),
          "table_rgba": tuple(table), "light_pos": tuple(light_pos), "light_diffuse": float(diffuse),
          "key": key, "texture": None, "distractors": [], "camera": None}
+    if reg.pbr is not None:
+        d["pbr"] = draw_pbr(rng, reg.pbr)
     if reg.render is None and reg.camera is None:
         return d
     fx = rng if reg.per_image_streams else np.random.default_rng(key + [FX_TAG])
@@ -248,6 +312,31 @@ def draw_image(reg, seed, split, i, seq_rng=None, *, geo):
         # last: rejection sampling draws a variable amount, and nothing comes after it
         d["distractors"] = draw_distractors(fx, reg.render, x, y, geo.cube_half)
     return d
+
+
+def draw_pbr(rng, fx):
+    """The pbr regime's draws after pose and appearance: every value is drawn on every image
+    (a fixed count, so the order is the data), and the unused ones recorded as what shaped
+    the image (texture contrast / scale NaN on an untextured table). `seed` seeds Mitsuba's
+    sampler; the table noise comes from <image key> + [PBR_NOISE_TAG]."""
+    side = float(rng.uniform(*fx.light_side_m))
+    sky = float(rng.uniform(*fx.sky))
+    alpha = float(rng.uniform(*fx.alpha))
+    bevel = float(rng.uniform(*fx.bevel_m))
+    textured = bool(rng.random() < fx.texture_prob)
+    contrast = float(rng.uniform(*fx.texture_contrast))
+    scale = float(rng.uniform(*fx.texture_scale_m))
+    exposure = float(rng.uniform(*fx.exposure))
+    seed = int(rng.integers(0, 2 ** 32))
+    if not textured:
+        contrast = scale = float("nan")
+    return {"light_side_m": side, "sky": sky, "alpha": float("nan") if fx.matte else alpha,
+            "bevel_m": bevel, "textured": textured, "texture_contrast": contrast,
+            "texture_scale_m": scale, "exposure": exposure, "seed": seed}
+
+
+PBR_COLUMNS = ("light_side_m", "sky", "alpha", "bevel_m", "textured", "texture_contrast",
+               "texture_scale_m", "exposure", "seed")
 
 
 def draw_texture(rng, fx):
@@ -490,4 +579,11 @@ def params_columns(draws):
             col["exposure_gain"][i], col["white_balance"][i] = c["gain"], c["wb"]
             col["blur_px"][i], col["noise_gain"][i] = c["blur_px"], c["noise_gain"]
             col["read_noise"][i], col["jpeg_quality"][i] = c["read_noise"], c["jpeg_quality"]
+    if any("pbr" in d for d in draws):   # pbr columns only for pbr: the others' files stay as they were
+        for k in PBR_COLUMNS:
+            dtype = {"textured": bool, "seed": np.uint32}.get(k, np.float64)
+            col["pbr_" + k] = np.array([d["pbr"][k] for d in draws], dtype)
+        # measured by the renderer, not drawn: gen_dataset fills it in (linear = decoded
+        # pixel / (auto_gain * exposure))
+        col["pbr_auto_gain"] = np.array([d.get("auto_gain", np.nan) for d in draws], np.float64)
     return col

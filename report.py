@@ -11,8 +11,10 @@ plot_results.py; this file never imports matplotlib, so the README drift test st
     1 thread for the classical methods; then the machine, the latency definition, and one
     sentence on the ONNX Runtime accuracy (each export's onnx_metrics against its
     metrics.json to two decimals: equal, or the cells that differ are named).
-    `results_table(runs_dir)` returns exactly the block that `--readme` places between the
-    `<!-- results:begin -->` and `<!-- results:end -->` markers of README.md;
+    `results_table(runs_dir)` is out/results.md's block; `readme_table(runs_dir)` returns
+    exactly the one `--readme` places between the `<!-- results:begin -->` and
+    `<!-- results:end -->` markers of README.md (the same without the regimes with a
+    quick-start subset, pbr: FINDINGS.md's "A second renderer" holds those);
     tests/test_report.py checks that the README copy still equals the one generated from
     runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: ablation.py
     tabulates them (its block lives in FINDINGS.md).
@@ -272,6 +274,20 @@ def results_table(runs_dir, warn=True):
     return table_block(load_runs(runs_dir, warn))
 
 
+def readme_runs(runs):
+    """The runs README.md's tables show: every regime's but those with a quick-start subset
+    (regimes.Regime.quick_val: pbr), whose rows stay in out/results.md and whose figures
+    FINDINGS.md's "A second renderer" gives (renderers.py)."""
+    from common import quick_regimes
+    quick = set(quick_regimes())
+    return [r for r in runs if r["m"]["regime"] not in quick]
+
+
+def readme_table(runs_dir, warn=True):
+    """The README's results block: results_table without the quick-subset regimes."""
+    return table_block(readme_runs(load_runs(runs_dir, warn)))
+
+
 def _markdown(header, right, rows):
     out = ["| " + " | ".join(header) + " |",
            "|" + "|".join("---:" if r else "---" for r in right) + "|"]
@@ -344,7 +360,7 @@ def main(argv=None):
     write_text_atomic(args.out / "results.md", md)
     print(f"results and latency tables: {len(runs)} runs -> wrote {args.out / 'results.md'}")
     if args.readme:
-        changed = update_readme(README, block)
+        changed = update_readme(README, table_block(readme_runs(runs)))
         print(f"README tables {'updated' if changed else 'already current'} -> {README}")
         # re-measured timings (latency, img/s, wall minutes, step times) move the prose
         # figures that quote them; claims.py rewrites exactly those numbers

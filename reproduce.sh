@@ -2,7 +2,8 @@
 # Run the whole pipeline in order, from nothing to the report.
 #   ./reproduce.sh             everything, training included (each network's wall_time_s in
 #                              its runs/*/metrics.json: 12-60 min per run on one core)
-#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start)
+#   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start); pbr:
+#                              only its first 100 val images are rendered, its runs not made
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 #   ./reproduce.sh --record-times   also write the measured step times into the tracked
@@ -48,9 +49,21 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
-for r in $regimes; do
-  add "generate $r|60|data/$r/meta.json|gen_dataset.py regimes.py scene.xml common.py -- python gen_dataset.py --regime $r --workers 2"
-done
+# A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~2 img/s) is
+# rendered in full (and its runs made) only in the full mode; the quick start (--no-train)
+# renders its first quick_val val images, on which verify.sh re-checks the tracked runs.
+while IFS='|' read -r r q extra secs; do
+  ins="gen_dataset.py regimes.py scene.xml common.py$extra"
+  if [ "$train" = 0 ] && [ "$q" = 1 ]; then
+    add "generate $r (quick subset)|60|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --quick --workers 2"
+  else
+    add "generate $r|$secs|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --workers 2"
+  fi
+done < <(python -c "
+import common
+for r in common.REGIMES:
+    g = common.get_regime(r)   # a Mitsuba regime also depends on its renderer (~2 img/s)
+    print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 1000 if g.pbr else 60, sep='|')")
 for r in $regimes; do
   add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
 done
@@ -73,6 +86,9 @@ robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns()
   python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
 add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python robustness.py --readme --no-progress"
 add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python holdout.py --readme"
+if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
+  add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
+fi
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 

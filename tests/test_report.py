@@ -206,7 +206,7 @@ def test_readme_table_matches_tracked_runs_without_matplotlib():
             "assert report.README.exists(), 'README.md is missing'\n"
             "block = report.readme_block(report.README.read_text())\n"
             "assert block is not None, 'README.md has no results markers'\n"
-            "fresh = report.results_table(report.RUNS_DIR, warn=False).strip()\n"
+            "fresh = report.readme_table(report.RUNS_DIR, warn=False).strip()\n"
             "assert block == fresh, 'README results and latency tables are stale: python report.py --readme'\n"
             "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
     r = run_script("-c", code, check=False)
