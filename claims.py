@@ -511,6 +511,8 @@ CONSTANTS = {
     "pbr n train": lambda: _pbr("n_train"),
     "pbr n val": lambda: _pbr("n_val"),
     "pbr quick val": lambda: _pbr("quick_val"),
+    "pbr edge radius mm": lambda: _pbr("edge_radius_m") * 1000,
+    "pbr bevel max mm": lambda: _pbr("pbr").bevel_m[1] * 1000,
     "cam height m": lambda: _c("CAM_HEIGHT"),
     "fovy deg": lambda: _c("FOVY_DEG"),
     "half fovy deg": lambda: _c("FOVY_DEG") / 2,
@@ -1138,6 +1140,17 @@ CLAIMS = [
     C("scene-cube", "a cube of half-edge {0.03} m", "K:cube half m"),
     C("pbr-steps", "path-traced by Mitsuba 3: {200} train + {2 000} val images", "K:pbr n train",
       "K:pbr n val"),
+    # docs/v3.md: the pbr regime's two model terms and its val run
+    C("v3-pbr-train", "were chosen on the {200} **pbr train**", "K:pbr n train"),
+    C("v3-pbr-bevel", "radius drawn per image up to {1.5} mm", "K:pbr bevel max mm"),
+    C("v3-pbr-edge", "from five candidates: {0.75} mm, the", "K:pbr edge radius mm"),
+    C("v3-pbr-val", "after both choices were made ({2 000} images): the tracked run "
+      "(`runs/cv_v3_pbr`) is **{0.132} / {0.536} mm median / p95, radial bias {−0.040} mm, "
+      "{99.60} % within 5 mm** ({1 997} of {2 000} detected)", "cv_v3_pbr:n",
+      "cv_v3_pbr:median_xy_mm", "cv_v3_pbr:p95_xy_mm", "cv_v3_pbr:radial_bias_mm",
+      "cv_v3_pbr:within_5mm *100", "cv_v3_pbr:n_detected ==", "cv_v3_pbr:n =="),
+    C("v3-pbr-gamma-edge", "both with the {0.75} mm edge", "K:pbr edge radius mm"),
+    C("v3-pbr-limit-edge", "deviation from the assumed {0.75} mm", "K:pbr edge radius mm"),
     C("pbr-quick", "renders only the first {100} val images of `pbr`", "K:pbr quick val"),
     C("scene-range", "Cube centre uniform in ±{0.075} m", "K:xy range m"),
     C("projection", "f = {64} / tan {22.5}° = {154.5} px, and on the plane through the cube "
@@ -1364,6 +1377,20 @@ UNTRACKED = [
     ("89° and 1° are neighbours", "an example of the fold"),
     ("within the issue's 10 %", "the issue's tolerance, quoted"),
     # docs/v3.md
+    ("from 0.255 / 0.770 mm (median / p95, raw sRGB fitted as linear) to 0.184 / 0.526 mm",
+     "measured once on pbr train by hand when the response was added; train images are "
+     "scored by no tracked run"),
+    ("the lowest median (0.124 / 0.396 mm against 0.184 / 0.526 mm with a sharp edge)",
+     "measured once on pbr train by hand when the edge radius was chosen, not tracked"),
+    ("give 0.101 / 0.355 mm", "measured once on pbr train by hand (the true-radius oracle), "
+     "not tracked"),
+    ("(0.163 / 0.449 mm)", "measured once on pbr train by hand (a trial not adopted), "
+     "not tracked"),
+    ("it was 0.272 / 0.971 mm", "a temporary pbr val run (`--response linear --edge-mm 0`), "
+     "not kept"),
+    ("(<= 0.08 / 0.30 mm, >= 99.9 %)", "the issue's targets, quoted"),
+    ("(0.170 / 0.508 mm against 0.124 / 0.396 mm", "measured once on pbr train by hand "
+     "(a trial not adopted), not tracked"),
     ('"Accurate subpixel edge location based on partial area effect", Image Vision Comput. 31, '
      '2013', "a literature reference"),
     ("ISO 12233's", "a standard's number"),
