@@ -228,6 +228,12 @@ def _v1v2_latency(T, commit):
     return [_git_json(commit, f"runs/{r}/metrics.json")["latency_ms"] for r in runs]
 
 
+def _regime_generate(T):
+    import common
+    steps = T.file("out/step_times.json")["steps"]
+    return [steps[f"generate {r}"] for r in common.REGIMES]
+
+
 def _steps(T, prefix):
     """Every measured step time of out/step_times.json whose name starts with prefix."""
     v = [t for k, t in T.file("out/step_times.json")["steps"].items() if k.startswith(prefix)]
@@ -367,8 +373,10 @@ DERIVED = {
     "v1v2 latency max c7fd0f5": (lambda T: max(_v1v2_latency(T, "c7fd0f5")), False),
     "v1v2 latency min before": (lambda T: min(_v1v2_latency(T, "5b06969")), False),
     "v1v2 latency max before": (lambda T: max(_v1v2_latency(T, "5b06969")), False),
-    "generate steps shortest s": (lambda T: min(_steps(T, "generate ")), True),
-    "generate steps longest s": (lambda T: max(_steps(T, "generate ")), True),
+    # the steps-table row is about the regimes' own sets, not the robustness columns or the
+    # hold-out (their steps are also named "generate ...")
+    "generate steps shortest s": (lambda T: min(_regime_generate(T)), True),
+    "generate steps longest s": (lambda T: max(_regime_generate(T)), True),
     "export steps shortest s": (lambda T: min(_steps(T, "export ")), True),
     "export steps longest s": (lambda T: max(_steps(T, "export ")), True),
     "hard 48k render projected min":
