@@ -52,9 +52,10 @@ def columns():
 
 
 def rows(runs_dir=None):
-    """(label, predictor name, model path or None) of methods.RENDERER_ROWS."""
+    """(label, predictor name, model path or None) of methods.RENDERER_ROWS (shown_rows also
+    names the row's regime; a column of this table picks its own response and camera)."""
     import methods
-    return methods.shown_rows(methods.RENDERER_ROWS, runs_dir)
+    return [r[:3] for r in methods.shown_rows(methods.RENDERER_ROWS, runs_dir)]
 
 
 def tracked_run(name, path, column, runs_dir=None):
