@@ -26,6 +26,16 @@ looks finished.
     python gen_dataset.py --variant all                 # every robustness column, val only
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
     python gen_dataset.py --regime pbr --quick          # the quick start's first 100 val images
+    python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (README)
+
+--ray [ADDRESS] renders on Ray instead of local processes (the optional extra,
+requirements-ray.txt): no address starts a local Ray, an address joins that cluster
+(ray.init(address=...), the repo's code shipped as the job's working_dir). The draws are made
+here, in image order, exactly as for local workers; the split is cut into chunks of draws,
+each rendered by one Ray actor holding one renderer (one CPU each; a pbr renderer asks for
+its PbrEffects.threads), and the pixels come back to this process, which writes them in
+place. So the output is byte-for-byte the local run's whatever the cluster's size or order
+of completion (tests/test_ray.py checks it); meta.json adds what ran it ("ray").
 
 The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
 builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
@@ -229,15 +239,19 @@ def _render_chunk(path, start, draws, scene=None):
     return start, infos
 
 
-def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None,
+                  ray=None):
     """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
     rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
     None (scene_effects(reg)). A list passed as `infos` receives each image's render record
-    (None for MuJoCo), in image order."""
+    (None for MuJoCo), in image order. ray: a RayRender (ray_connect) to render on its
+    actors instead of `workers` local processes."""
     from tqdm import tqdm
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
     del images                    # header and size on disk before any worker opens the file
+    if ray is not None:
+        workers = ray.actors
     # at least 4 tasks per worker, so that a small run is still spread over every worker
     step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
     tasks = [(str(path), a, draws[a:a + step]) for a in range(0, len(draws), step)]
@@ -249,7 +263,9 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
         bar.update(len(chunk_infos))
 
     try:
-        if workers == 1:
+        if ray is not None:
+            t0 = ray.render(render_fx, path, [t[1:] for t in tasks], done)
+        elif workers == 1:
             scene = make_scene(render_fx)
             try:
                 t0 = time.perf_counter()
@@ -278,6 +294,124 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
     if infos is not None:
         infos[:] = got
     return rate
+
+
+# --- Ray (the optional extra, requirements-ray.txt) ------------------------------------------
+# what a cluster job need not upload as its working_dir: renders, the venv, runs, history
+RAY_EXCLUDES = ["data/", ".venv/", "runs/", "out/", ".git/", "**/__pycache__/"]
+# the worker environment a remote node must share for identical bytes: the GL backend picks
+# the rasteriser, and one BLAS/OpenMP thread per renderer
+RAY_ENV = ("MUJOCO_GL", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class _RayRenderer:
+    """One renderer in a Ray actor (ray.remote(...) of this class, in RayRender): a chunk of
+    draws in, its pixels and render records out. The pixels travel back to the driver, which
+    alone writes the file, so no worker needs the driver's disk."""
+
+    def __init__(self, render_fx):
+        self.scene = make_scene(render_fx)
+
+    def ready(self):
+        return os.getpid()
+
+    def render(self, start, draws):
+        out = np.empty((len(draws), IMG, IMG, 3), np.uint8)
+        infos = []
+        for j, d in enumerate(draws):
+            out[j], info = render_one(self.scene, d)
+            infos.append(info)
+        return start, out, infos
+
+    def close(self):
+        self.scene.close()
+
+
+class RayRender:
+    """A Ray session to render on (ray_connect): actors = renderers to start per split."""
+
+    def __init__(self, ray, address, actors, started):
+        self.ray, self.address, self.actors, self.started = ray, address, actors, started
+
+    def cpus_per_renderer(self, render_fx):
+        return render_fx.threads if isinstance(render_fx, regimes.PbrEffects) else 1
+
+    def render(self, render_fx, path, tasks, done):
+        """Render tasks [(start, draws)] on self.actors actors, write each chunk into the .npy
+        at path as it arrives, call done(start, infos); returns the perf_counter time at
+        which every actor was up (the rate excludes start-up, as for local workers)."""
+        ray = self.ray
+        from ray.util import ActorPool
+        actor = ray.remote(num_cpus=self.cpus_per_renderer(render_fx))(_RayRenderer)
+        actors = [actor.remote(render_fx) for _ in range(self.actors)]
+        try:
+            ray.get([a.ready.remote() for a in actors])
+            t0 = time.perf_counter()
+            images = np.load(path, mmap_mode="r+")
+            pool = ActorPool(actors)
+            for start, chunk, infos in pool.map_unordered(
+                    lambda a, t: a.render.remote(*t), tasks):
+                images[start:start + len(chunk)] = chunk
+                done(start, infos)
+            images.flush()
+            del images
+            ray.get([a.close.remote() for a in actors])
+        except ray.exceptions.RayError as e:   # a renderer died (no GL, out of memory)
+            raise UserError(f"a Ray render actor failed ({type(e).__name__}: "
+                            f"{(str(e).strip().splitlines() or [''])[-1][:300]}); try without --ray, "
+                            f"which reports the underlying error")
+        finally:
+            for a in actors:
+                ray.kill(a)
+        return t0
+
+    def describe(self):
+        ray = self.ray
+        return {"address": self.address, "ray": ray.__version__, "actors": self.actors,
+                "nodes": sum(1 for n in ray.nodes() if n.get("Alive")),
+                "cluster_cpus": ray.cluster_resources().get("CPU", 0)}
+
+    def close(self):
+        if self.started:
+            self.ray.shutdown()
+
+
+def ray_connect(address="local", actors=None, render_fx=None):
+    """The Ray session for --ray: address "local" starts a local Ray (or uses the one this
+    process already initialised: the tests' fixture), any other joins that cluster with
+    this repo's code as the job's working_dir. actors: renderers per split (default: as many
+    as the cluster's CPUs hold)."""
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--ray needs the optional Ray extra: pip install -r requirements-ray.txt "
+                        "(setup.sh installs it into .venv)")
+    # Ray >= 2.5 warns on every init that it will stop overriding accelerator variables
+    os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
+    started = not ray.is_initialized()
+    if started:
+        try:
+            if address == "local":
+                ray.init(include_dashboard=False, log_to_driver=False)
+            else:
+                env = {k: os.environ[k] for k in RAY_ENV if k in os.environ}
+                ray.init(address=address, log_to_driver=False, runtime_env={
+                    "working_dir": str(Path(__file__).resolve().parent),
+                    "excludes": RAY_EXCLUDES, "env_vars": env})
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise UserError(f"cannot start or join Ray at {address!r} "
+                            f"({(str(e).strip().splitlines() or [''])[0][:300]})")
+    per = 1
+    if render_fx is not None and isinstance(render_fx, regimes.PbrEffects):
+        per = render_fx.threads
+    cpus = int(ray.cluster_resources().get("CPU", 0))
+    n = actors or max(1, cpus // per)
+    if n * per > cpus:
+        if started:
+            ray.shutdown()
+        raise UserError(f"--workers {n} renderers need {n * per} CPUs; the Ray cluster at "
+                        f"{address!r} has {cpus}")
+    return RayRender(ray, address, n, started)
 
 
 def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
@@ -332,10 +466,12 @@ def write_val_hashes(regime, data_dir=None, out_dir=None):
 
 
 def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
-             workers=1, bench=0, quick=False):
+             workers=1, bench=0, quick=False, ray=None):
     """Render one regime (or robustness variant) into its data directory; returns
     (directory, {split: img/s}). quick: the quick-start subset of a regime with a
-    Regime.quick_val (its first quick_val val images, no train split; meta "quick")."""
+    Regime.quick_val (its first quick_val val images, no train split; meta "quick").
+    ray: None (local processes), "local" (a local Ray) or a Ray cluster address; workers
+    then counts Ray actors (None = as many as the cluster's CPUs hold)."""
     reg = regimes.get(regime)
     if quick:
         if not reg.quick_val:
@@ -352,9 +488,14 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
     except OSError as e:
         raise UserError(f"cannot create the dataset folder under {final.parent} "
                         f"({e.strerror or e})")
+    session = None
     try:
         load = os.getloadavg()[0]
         bench_rates = measure_rates(reg, seed, bench, tmp) if bench else None
+        if ray is not None:
+            session = ray_connect(ray, workers, scene_effects(reg))
+            workers = session.actors
+        workers = workers or 1
         rates = {}
         for split, n in (("train", n_train), ("val", n_val)):
             if n == 0:
@@ -362,7 +503,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             draws = draw_split(reg, seed, split, n)
             infos = []
             rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
-                                         workers, progress, f"{regime}/{split}", infos)
+                                         workers, progress, f"{regime}/{split}", infos,
+                                         ray=session)
             for d, info in zip(draws, infos):
                 if info:
                     d.update(info)
@@ -386,6 +528,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             meta.update(mitsuba=mitsuba.__version__, drjit=drjit.__version__,
                         mitsuba_variant=reg.pbr.variant,
                         threads_per_worker=reg.pbr.threads)
+        if session is not None:
+            meta["ray"] = session.describe()
         if bench_rates:
             meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
         if regime in VARIANTS:
@@ -404,6 +548,9 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
         if isinstance(e, OSError):
             raise UserError(f"cannot write the dataset under {final.parent} ({e.strerror or e})")
         raise
+    finally:
+        if session is not None:
+            session.close()
     return final, rates
 
 
@@ -417,7 +564,13 @@ def main(argv=None):
     ap.add_argument("--n-val", type=int, default=None, help="val images (default: the regime's, 2000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
-    ap.add_argument("--workers", type=int, default=1, help="render processes (output is identical)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="render processes (output is identical; default 1); with --ray, Ray "
+                         "actors (default: as many as the cluster's CPUs hold)")
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="render on Ray (pip install -r requirements-ray.txt): no ADDRESS "
+                         "starts a local Ray, an ADDRESS (host:port of a `ray start --head`) "
+                         "joins that cluster; the output is the local run's, byte for byte")
     ap.add_argument("--bench", type=int, default=0, metavar="N",
                     help="first time N images at 1 and 2 workers, recorded in meta.json")
     ap.add_argument("--quick", action="store_true",
@@ -445,10 +598,14 @@ def main(argv=None):
             print(f"{regime_dir(args.regime, args.data)} holds the full set "
                   f"({meta['n_val']} val images), which starts with the quick subset: nothing to do")
             return
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise UserError("--workers must be at least 1")
     if args.bench < 0:
         raise UserError("--bench must be 0 or more")
+    if args.ray is not None and args.bench:
+        raise UserError("--bench times local workers: give it without --ray")
+    if args.ray is None and args.workers is None:
+        args.workers = 1
     if args.variant:
         if args.n is not None:
             raise UserError("a variant has a val split only: give --n-val, not --n")
@@ -461,11 +618,14 @@ def main(argv=None):
         names = [args.regime]
     for name in names:
         out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
-                              not args.no_progress, args.workers, args.bench, args.quick)
+                              not args.no_progress, args.workers, args.bench, args.quick,
+                              ray=args.ray)
         meta = json.loads((out / "meta.json").read_text())
+        where = (f"{meta['workers']} Ray actor(s) on {meta['ray']['nodes']} node(s)"
+                 if "ray" in meta else f"{meta['workers']} worker(s)")
         print(f"wrote {out}: {meta['n_train']} train + {meta['n_val']} val images, "
               + ", ".join(f"{r:.0f} img/s ({s})" for s, r in rates.items())
-              + f", {args.workers} worker(s), MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
+              + f", {where}, MUJOCO_GL={os.environ.get('MUJOCO_GL')}")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv and install requirements.txt into it when missing or out of date.
+# Create .venv and install requirements.txt into it when missing or out of date, then the
+# Ray extra (requirements-ray.txt: gen_dataset.py --ray), constrained by requirements.txt.
 # Sourced by reproduce.sh, verify.sh and .ci/run; also runnable on its own: ./setup.sh
 # ~1 min on a fresh machine (torch comes from the local wheel store, not the network).
 # Strict mode only when run directly: sourced, it would leak into the caller's shell.
@@ -21,6 +22,19 @@ if [ ! -f "$_stamp" ] || ! cmp -s "$_here/requirements.txt" "$_stamp"; then
   "$_here/.venv/bin/python" -c "import torch, sys; sys.exit(0 if torch.version.cuda is None else 'a CUDA torch build was installed; this repo wants the CPU wheel')" \
       || { return 1 2>/dev/null || exit 1; }
   cp "$_here/requirements.txt" "$_stamp"
+fi
+# the Ray extra, with its own stamp (a change to requirements-ray.txt re-installs it). The
+# constraint (-c requirements.txt) keeps numpy, torch and the rest at their pins; CI's Ray
+# test (tests/test_ray.py) fails rather than skips when it is missing
+_ray_stamp="$_here/.venv/.requirements-ray.installed"
+if [ ! -f "$_ray_stamp" ] || ! cmp -s "$_here/requirements-ray.txt" "$_ray_stamp"; then
+  echo "[setup] installing requirements-ray.txt (the Ray extra) into .venv" >&2
+  _links=()
+  [ -d /opt/wheels ] && _links=(--find-links /opt/wheels)
+  "$_here/.venv/bin/python" -m pip install -q --disable-pip-version-check "${_links[@]}" \
+      -r "$_here/requirements-ray.txt" -c "$_here/requirements.txt" \
+      || { echo "[setup] pip install of requirements-ray.txt failed" >&2; return 1 2>/dev/null || exit 1; }
+  cp "$_here/requirements-ray.txt" "$_ray_stamp"
 fi
 # the pbr regime's Mitsuba variant (llvm_ad_rgb) JIT-compiles through the system's libLLVM,
 # and Dr.Jit 1.5 needs LLVM 16 or newer (15 fails on Mitsuba 3.9's kernels): Debian's
