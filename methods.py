@@ -287,6 +287,13 @@ _RECIPES = [
     # on easy
     Recipe("flat", "CNN flatten head (seed recipe)", method="cnn_flat", regime="hard"),
     Recipe("easy", "seed recipe on easy", method="cnn_softargmax", regime="easy"),
+    # issue 16 (part 4): the deployed hard recipe retrained with augment.py's camera-style
+    # photometric ops, never on a pbr image; scored on hard, field and pbr val by
+    # `augment.py --score` and a row of the cross-renderer table. It misses the issue's rule
+    # (hard val within 10 % of the deployed net's), so DEPLOYED stays the default
+    Recipe("deploy_aug", "deployed + camera augmentation", tag="deploy_aug",
+           args=BF16 + ("--map-size", "32", "--n-train", "24000", "--epochs", "30",
+                        "--augment", "camera"), seeds=(0, 1, 2), **_HARD),
 ]
 RECIPES = {r.key: r for r in _RECIPES}
 # what the ablation tables show, in order (ablation.py reads these)
@@ -392,8 +399,11 @@ ROBUSTNESS_ROWS = (
     ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key, optional=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
 )
-# the cross-renderer table (renderers.py: hard, field, pbr val) shows the robustness rows
-RENDERER_ROWS = ROBUSTNESS_ROWS
+# the cross-renderer table (renderers.py: hard, field, pbr val) shows the robustness rows,
+# and (issue 16) the deployed recipe retrained with camera augmentation, seed 0
+RENDERER_ROWS = ROBUSTNESS_ROWS + (
+    ShownRow("CNN deployed + camera augmentation, hard-trained", "onnx", "deploy_aug"),
+)
 HOLDOUT_ROWS = {
     "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
              ShownRow("CNN deployed (seed {seed})", "onnx", DEPLOYED.key, seeds=None),

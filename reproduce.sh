@@ -88,6 +88,8 @@ add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python rob
 add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python holdout.py --readme"
 if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
   add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
+  # issue 16: the camera-augmented recipe's seeds against the deployed ones on all three
+  add "augment|60|out/augment.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python augment.py --score"
 fi
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"

@@ -3,8 +3,9 @@
 Targets are put on one scale: x and y divided by XY_RANGE land in [-1, 1] like sin 4yaw and
 cos 4yaw; unscaled, a 0.075 m position error would weigh ~1000x less than a yaw error and
 the net would learn yaw only. SmoothL1 (beta 0.1), AdamW with a per-step cosine schedule,
-no augmentation (on purpose: the field regime's randomisation is the augmentation result,
-and it needs this plain reference). Nothing is selected on val: picking the best val epoch
+no augmentation by default (on purpose: the field regime's randomisation is one augmentation
+result, and it needs this plain reference); `--augment camera` applies augment.py's
+camera-style photometric ops to each train batch (issue 16: recipe deploy_aug). Nothing is selected on val: picking the best val epoch
 and then reporting val would leak the split we report on into the choice.
 
 Speed (the only change to the seed's loop, and it changes no arithmetic that matters): the
@@ -43,6 +44,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+import augment as augment_mod
 import regimes
 
 from common import (REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
@@ -91,6 +93,11 @@ class _Options:
     """suffix of the default run directory, e.g. s1 or n24k"""
     progress: bool = True
     """progress bar per epoch (off when not a terminal)"""
+    # last: added after the earlier runs were trained, so their recorded configs keep their
+    # layout (a run without it recorded was trained with its default, no augmentation)
+    augment: str = field(default="", metadata={"choices": tuple(augment_mod.AUGMENTS)})
+    """photometric augmentation of each train batch ("" = none; "camera" = augment.CAMERA:
+    tone curve, exposure, white balance, blur, sensor noise, JPEG, shading, shadow blob)"""
 
 
 # Head options: every head-config field model.py marks TRAIN_OPTION (model.train_options()),
@@ -246,6 +253,7 @@ def train(cfg: TrainConfig):
     # a head with its own training objective (the centre head's objectness term) says so
     head_loss = getattr(model, "train_loss", None)
     history, rates, warnings = [], [], []
+    aug_rng = augment_mod.make_rng(cfg.seed) if cfg.augment else None
     t_start = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
@@ -256,7 +264,11 @@ def train(cfg: TrainConfig):
         for b in bar:
             # sorted: the seed's order within a batch, so its batches hold the same images
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
-            x, y = to_input(images[idx], cfg.channels_last), targets[idx]
+            batch = images[idx]
+            if aug_rng is not None:     # own stream: the batch order is the unaugmented run's
+                batch = augment_mod.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
+                                            augment_mod.AUGMENTS[cfg.augment])
+            x, y = to_input(batch, cfg.channels_last), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)
             opt.zero_grad(set_to_none=True)

@@ -78,10 +78,13 @@ def test_recipe_equals_the_tracked_runs_recorded_config(key, seed):
     if recorded is None:            # trained before train.py recorded its config
         return
     ours = vars(cfg)
-    # a head option added after the run was trained is absent from its config: ignored
-    # while it is unset (None); any other field missing, extra or moved is a layout change
-    assert list(recorded) == [k for k in ours if k in recorded or not (
-        k in train.HEAD_OPTIONS and ours[k] is None)], "the config layout changed"
+    # an option added after the run was trained is absent from its config: ignored while
+    # it keeps its default (a head option: unset, None; a shared one, such as --augment:
+    # its declared default, which is what the older run trained with); any other field
+    # missing, extra or moved is a layout change
+    defaults = {f.name: f.default for f in dataclasses.fields(train.TrainConfig)}
+    assert list(recorded) == [k for k in ours if k in recorded or ours[k] != defaults[k]], \
+        "the config layout changed"
     for k, v in recorded.items():
         if k in MACHINE:
             continue

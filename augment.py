@@ -1,0 +1,470 @@
+"""Camera-style photometric augmentation of MuJoCo renders, so a net trained on them survives
+another renderer (issue 16, item 4).
+
+Why: a physically based path tracer (Mitsuba) drawing the same scene costs the deployed hard
+network 2.5x in error, mostly through the camera's tone curve. MuJoCo writes linear
+intensities; a real camera (and a path tracer's default film) encodes them with sRGB or a
+gamma, and adds soft shadows, highlights, blur, sensor noise and compression. `augment()`
+draws each of those per image, so the net never sees the renderer's one look often enough to
+lean on it.
+
+What we follow:
+  * Tobin et al. 2017, "Domain Randomization for Transferring Deep Neural Networks from
+    Simulation to the Real World" (IROS): randomise appearance in simulation widely enough
+    that the real world looks like one more sample. We randomise the camera, not the scene
+    (the field regime already randomises the scene).
+  * Hodan et al. 2020, "BOP Challenge 2020 on 6D Object Localization" (ECCV workshops): the
+    baselines trained on synthetic (PBR) images used imgaug colour, blur and noise ops
+    (contrast/brightness multiply, Gaussian blur, additive Gaussian noise, ...). We keep
+    that family and make each op camera-shaped: a tone curve instead of a free contrast, an
+    exposure gain, white-balance gains, a Gaussian blur, Poisson-Gaussian sensor noise
+    (Foi et al. 2008, "Practical Poissonian-Gaussian noise modeling and fitting for
+    single-image raw-data", IEEE TIP: variance a*I + b^2 on the linear signal), JPEG.
+  * The sRGB encoding is IEC 61966-2-1's piecewise curve (common.linear_to_srgb; inlined
+    through cv2.pow below for speed, and tested equal to it).
+
+Only geometry-preserving ops: no flip, crop, scale or rotation, because the label is the
+metric pose of the cube and the camera is calibrated. The two spatial ops (a smooth shading
+field and a shadow blob) change brightness only, never where anything is.
+
+Order (the camera's own): the render is taken as linear radiance; illumination changes
+(shading field, shadow blob) multiply it; exposure and white balance scale it; optics blur
+it; the sensor adds Poisson-Gaussian noise; the tone curve encodes; 8-bit quantisation;
+JPEG last. Each op has its own probability (PROB_* in CAMERA) and is drawn per image.
+
+Cost: ~24 ms per 64-image batch against ~106 ms per training step of the deployed recipe
+(1 thread), i.e. ~23 % (`python augment.py --bench`, recorded in out/augment.json). What
+keeps it there: one float32 pass per image in (H, W*3) rows (numpy's broadcast over a last
+axis of 3 is ~10x slower), OpenCV for blur, pow and JPEG, the blob computed in its bounding
+box only, and the noise cut from a fixed bank of normals instead of drawn afresh.
+
+The runs it scores are two recipes of methods.py, 3 seeds each: `deploy` (the deployed hard
+net) and `deploy_aug` (the same recipe + `--augment camera`, trained on MuJoCo renders only:
+`python train.py --recipe deploy_aug --seed S --data data/big`, ~75 min per seed here).
+
+Reads  runs/cnn_softargmax_hard_deploy{,_aug}{,_s1,_s2}/{model.onnx,metrics.json},
+       data/{hard,field,pbr}/val_* (pbr: the full 2 000-image val split)
+Writes out/augment.json: each run's pose_metrics on hard, field, pbr val and on hard val
+       sRGB-encoded (hard_srgb), the mean and sd over seeds, and the issue's default rule
+       (augmented hard-val median within 10 % of the deployed net's: it is not, 0.464 vs
+       0.290 mm, so the deployed net stays the default)
+
+    python augment.py --bench          # time a 64-image batch
+    python augment.py --score          # score the runs -> out/augment.json, ~2 min here
+"""
+import argparse
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import OUT_DIR, ROOT, linear_to_srgb, world_to_pixel
+
+# name -> probability of the op on one image. The tone curve has three outcomes: linear (the
+# MuJoCo look, kept for 1 - PROB so the net does not forget the training renderer), sRGB or
+# a gamma, half each.
+CAMERA = {
+    "shading": 0.5,     # a real table is never evenly lit; the path tracer's area light falls off
+    "blob": 0.5,        # soft shadows: MuJoCo's shadow map is hard or absent
+    "exposure": 0.8,    # auto-exposure differs between renderers and cameras
+    "white_balance": 0.5,
+    "blur": 0.5,        # defocus / antialiasing filter differences
+    "noise": 0.5,       # a path tracer's Monte-Carlo noise and a sensor's shot/read noise
+    "tone": 0.7,        # THE failure mode: sRGB / gamma encoding of linear intensities
+    "jpeg": 0.5,        # compression artefacts of a real camera stream
+}
+NONE = {k: 0.0 for k in CAMERA}
+AUGMENTS = {"": None, "camera": CAMERA}
+
+# ranges (and why)
+EXPOSURE = (0.75, 1.3)        # log-uniform gain: +-1/3 stop, beyond it the cube clips
+WB_GAIN = (0.9, 1.1)          # R and B gains relative to G: a mis-set white balance
+GAMMA = (1.6, 2.6)            # encode with I^(1/gamma): the span of camera/display gammas
+BLUR_SIGMA = (0.0, 1.2)       # px: a 128 px render is sharp; a real lens/AA filter is ~1 px
+SHOT_A = (1e-4, 2e-3)         # log-uniform Poisson gain a (variance a*I, I in [0, 1])
+READ_B = (0.0, 0.01)          # Gaussian read-noise std on [0, 1]
+JPEG_Q = (50, 95)             # OpenCV JPEG quality, inclusive
+SHADE_TILT = 0.2              # linear gradient amplitude across the image, up to +-20 %
+SHADE_VIGNETTE = (-0.15, 0.05)  # quadratic radial term (negative = darker corners)
+BLOB_DARK = (0.10, 0.40)      # fraction of light removed inside the blob
+BLOB_RADIUS = (5.0, 12.0)     # px, flat core of the blob (the cube is ~22 px across)
+BLOB_SOFT = (2.0, 5.0)        # px, Gaussian edge width
+BLOB_DIST = (16.0, 28.0)      # px from the cube's projected centre to the blob's centre
+BLOB_CLEAR = 3.0              # px: the blob (core + 3 edge widths) stays this far off the centre
+
+_GRIDS = {}
+
+
+def _grid(h, w):
+    """Pixel-index coordinates u, v (h, w) and the normalised p_u, p_v in [-1, 1] and
+    |p|^2 - 2/3 (its mean over the image is ~0), made once per image size."""
+    if (h, w) not in _GRIDS:
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        pu, pv = 2 * u / (w - 1) - 1, 2 * v / (h - 1) - 1
+        _GRIDS[h, w] = (u, v, pu, pv, (pu ** 2 + pv ** 2 - 2 / 3).astype(np.float32))
+    return _GRIDS[h, w]
+
+
+def _loguniform(rng, lo, hi, n):
+    return np.exp(rng.uniform(math.log(lo), math.log(hi), n))
+
+
+def blob_params(rng, n):
+    """Per image: direction, distance, core radius, edge width, darkening. The radius is
+    clipped so that the blob's reach (core + 3 edge widths) ends BLOB_CLEAR px short of the
+    cube's centre: the darkening there is exactly 0."""
+    theta = rng.uniform(0, 2 * np.pi, n)
+    dist = rng.uniform(*BLOB_DIST, n)
+    soft = rng.uniform(*BLOB_SOFT, n)
+    radius = np.minimum(rng.uniform(*BLOB_RADIUS, n), dist - 3 * soft - BLOB_CLEAR)
+    radius = np.maximum(radius, 0.0)
+    soft = np.minimum(soft, (dist - BLOB_CLEAR) / 3)
+    dark = rng.uniform(*BLOB_DARK, n)
+    return theta, dist, radius, soft, dark
+
+
+def shading_field(h, w, theta, tilt, vignette):
+    """Multiplicative smooth field (h, w): 1 + tilt * (direction . p) + vignette * (|p|^2 - 2/3),
+    p in [-1, 1]^2 over the image (2/3 is the mean of |p|^2, so the mean gain stays ~1)."""
+    _, _, pu, pv, r2 = _grid(h, w)
+    g = pu * np.float32(tilt * np.cos(theta))
+    g += pv * np.float32(tilt * np.sin(theta))
+    g += r2 * np.float32(vignette)
+    g += np.float32(1)
+    return g
+
+
+_BANK = None
+BANK_SIDE = 384            # px, side of the fixed bank of unit normals the noise is cut from
+
+
+def _noise_bank():
+    """A fixed (BANK_SIDE, BANK_SIDE, 3) array of unit normals, made once per process from a
+    constant seed. An image's noise is a window of it at an offset (and a sign) drawn from
+    the caller's rng: drawing 49 k fresh normals per image would cost more than the rest of
+    augment() together, and a net cannot memorise 65 k windows of 440 k values."""
+    global _BANK
+    if _BANK is None:
+        _BANK = np.random.default_rng(20240616).standard_normal((BANK_SIDE, BANK_SIDE, 3),
+                                                                dtype=np.float32)
+    return _BANK
+
+
+def augment(images, rng, xy=None, probs=CAMERA):
+    """(B, H, W, 3) uint8 -> augmented (B, H, W, 3) uint8, a new array. rng: a numpy
+    Generator (the only source of randomness: same rng state, same output). xy: (B, 2) cube
+    centres in metres (the labels), where the shadow blob is placed beside; without it the
+    blob is skipped. probs: op name -> probability (CAMERA; NONE gives the input back)."""
+    import cv2
+    images = np.asarray(images)
+    if images.dtype != np.uint8 or images.ndim != 4 or images.shape[-1] != 3:
+        raise ValueError(f"augment wants (B, H, W, 3) uint8, got {images.shape} {images.dtype}")
+    b, h, w, _ = images.shape
+    p = {**NONE, **(probs or {})}
+    unknown = set(p) - set(CAMERA)
+    if unknown:
+        raise ValueError(f"unknown augmentation op(s) {sorted(unknown)}: choose from {list(CAMERA)}")
+    # every draw is made for every image, whether its op fires or not: an image's draws do
+    # not depend on which ops fired, and changing one probability leaves the others' values
+    on = {k: rng.random(b) < p[k] for k in CAMERA}
+    sh = (rng.uniform(0, 2 * np.pi, b), rng.uniform(0, SHADE_TILT, b),
+          rng.uniform(*SHADE_VIGNETTE, b))
+    bl = blob_params(rng, b)
+    gain = _loguniform(rng, *EXPOSURE, b)
+    wb = rng.uniform(*WB_GAIN, (b, 3))
+    wb[:, 1] = 1.0
+    sigma = rng.uniform(*BLUR_SIGMA, b)
+    shot, read = _loguniform(rng, *SHOT_A, b), rng.uniform(*READ_B, b)
+    use_srgb = rng.random(b) < 0.5                   # tone: sRGB, else gamma
+    gamma = rng.uniform(*GAMMA, b)
+    quality = rng.integers(JPEG_Q[0], JPEG_Q[1] + 1, b)
+    bank = _noise_bank()
+    n_off = rng.integers(0, BANK_SIDE - max(h, w) + 1, (b, 2))
+    n_sign = np.where(rng.random(b) < 0.5, -1.0, 1.0)
+    if xy is not None:
+        cu, cv = world_to_pixel(*np.asarray(xy, np.float64)[:, :2].T, size=w)
+    on["blob"] &= xy is not None
+
+    out = images.copy()
+    float_ops = ("shading", "blob", "exposure", "white_balance", "blur", "noise", "tone")
+    for i in range(b):
+        if not any(on[k][i] for k in float_ops):
+            continue
+        # the render's linear intensities, on the 0..255 scale
+        # (h, w * 3) rows: numpy's broadcast over a last axis of 3 is ~10x slower
+        x = images[i].reshape(h, w * 3).astype(np.float32)
+        # illumination (linear, multiplicative) and the camera's per-channel gains, fused
+        g = np.ones(3, np.float32)
+        if on["exposure"][i]:
+            g *= gain[i]
+        if on["white_balance"][i]:
+            g *= wb[i]
+        if on["shading"][i] or on["blob"][i]:
+            f = shading_field(h, w, sh[0][i], sh[1][i], sh[2][i]) if on["shading"][i] \
+                else np.ones((h, w), np.float32)
+            if on["blob"][i]:
+                _apply_blob(f, cu[i], cv[i], *(a[i] for a in bl))
+            x *= np.repeat(f, 3, axis=1) * np.tile(g, w)
+        elif (g != 1).any():
+            x *= np.tile(g, w)
+        # optics
+        if on["blur"][i] and sigma[i] > 0.05:
+            x = cv2.GaussianBlur(x.reshape(h, w, 3), (0, 0), sigmaX=float(sigma[i]),
+                                 sigmaY=float(sigma[i]), borderType=cv2.BORDER_REFLECT
+                                 ).reshape(h, w * 3)
+        np.minimum(x, 255.0, out=x)                  # the sensor saturates
+        # sensor: Poisson-Gaussian (normal approximation), std 255 sqrt(a I + b^2), I = x / 255
+        if on["noise"][i]:
+            oy, ox = n_off[i]
+            std = np.sqrt(x * np.float32(255 * shot[i]) + np.float32((255 * read[i]) ** 2))
+            x += std * (np.float32(n_sign[i]) * bank[oy:oy + h, ox:ox + w].reshape(h, w * 3))
+            np.clip(x, 0, 255, out=x)
+        # tone curve
+        if on["tone"][i]:
+            x *= np.float32(1 / 255)
+            if use_srgb[i]:
+                dark = x <= 0.0031308
+                lin = x * np.float32(12.92 * 255) if dark.any() else None
+                x = cv2.pow(x, 1 / 2.4)
+                x *= np.float32(1.055 * 255)
+                x -= np.float32(0.055 * 255)
+                if lin is not None:
+                    x[dark] = lin[dark]
+            else:
+                x = cv2.pow(x, float(1 / gamma[i]))
+                x *= np.float32(255)
+        out[i] = cv2.convertScaleAbs(x).reshape(h, w, 3)  # round, saturate to uint8
+    # compression (OpenCV's codec takes BGR; the channel order matters for chroma subsampling)
+    for i in np.flatnonzero(on["jpeg"]):
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out[i], cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_JPEG_QUALITY, int(quality[i])])
+        out[i] = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return out
+
+
+def _apply_blob(field, cu, cv, theta, dist, radius, soft, dark):
+    """Multiply field (h, w) in place by one blob, computed in its bounding box only."""
+    h, w = field.shape
+    bu, bv = cu + dist * np.cos(theta), cv + dist * np.sin(theta)
+    reach = radius + 3 * soft
+    u0, u1 = max(int(np.floor(bu - reach)), 0), min(int(np.ceil(bu + reach)) + 1, w)
+    v0, v1 = max(int(np.floor(bv - reach)), 0), min(int(np.ceil(bv + reach)) + 1, h)
+    if u0 >= u1 or v0 >= v1:
+        return
+    u, v = _grid(h, w)[:2]
+    r = np.hypot(u[v0:v1, u0:u1] - bu, v[v0:v1, u0:u1] - bv) - radius
+    edge = np.exp(-0.5 * (np.maximum(r, 0) / max(soft, 1e-6)) ** 2)
+    edge[r > 3 * soft] = 0.0
+    field[v0:v1, u0:u1] *= (1.0 - dark * edge).astype(np.float32)
+
+
+def make_rng(seed):
+    """The augmentation stream of a training run: its own stream, so the batch order (drawn
+    from default_rng(seed)) is the same with and without augmentation."""
+    return np.random.default_rng([seed, 7])
+
+
+# --- measurement and scoring ------------------------------------------------------------------
+# the two groups compared: recipes of methods.py (every seed each declares)
+GROUPS = {"deployed": "deploy", "augmented": "deploy_aug"}
+
+
+def runs():
+    """{group: [run-directory names]} from the methods.py recipes of GROUPS."""
+    import methods
+    return {g: [p.name for p in methods.RECIPES[k].runs()] for g, k in GROUPS.items()}
+
+
+VAL_SETS = ("hard", "field", "pbr")   # + hard_srgb, derived from hard val (score_runs)
+SUMMARY_KEYS = ("median_xy_mm", "p95_xy_mm", "within_5mm", "radial_bias_mm")
+
+
+def bench(n=64, repeats=20, seed=0, data_dir=None):
+    """Seconds to augment an n-image hard-train batch (median of repeats)."""
+    from common import load_split
+    import torch
+    torch.set_num_threads(1)
+    img, lab, _ = load_split("hard", "train", data_dir)
+    batch, xy = np.ascontiguousarray(img[:n]), np.asarray(lab[:n, :2])
+    rng = make_rng(seed)
+    augment(batch, rng, xy)
+    t = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        augment(batch, rng, xy)
+        t.append(time.perf_counter() - t0)
+    return float(np.median(t))
+
+
+def step_time(n=64, repeats=10, data_dir=None):
+    """Seconds of one training step of the deployed recipe (bf16, 32² maps, 1 thread)."""
+    import torch
+    import torch.nn as nn
+    from common import XY_RANGE, load_split
+    from model import build_model, model_args, to_input
+    torch.set_num_threads(1)
+    img, lab, _ = load_split("hard", "train", data_dir)
+    batch = np.ascontiguousarray(img[:n])
+    y = torch.from_numpy(np.c_[lab[:n, :2] / XY_RANGE, lab[:n, 2:4]].astype(np.float32))
+    model = build_model("softargmax", **model_args("softargmax", map_size=32))
+    model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    loss_fn = nn.SmoothL1Loss(beta=0.1)
+    t = []
+    for k in range(repeats + 2):
+        t0 = time.perf_counter()
+        x = to_input(batch, True)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = loss_fn(model(x).float(), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if k >= 2:
+            t.append(time.perf_counter() - t0)
+    return float(np.median(t))
+
+
+def load_val(name, data_dir=None):
+    """(images, labels) of a regime's val split, or None when it is not rendered; a quick
+    subset (pbr's first images) is refused: the report is over the whole split."""
+    from common import UserError, load_split
+    try:
+        img, lab, meta = load_split(name, "val", data_dir)
+    except UserError:
+        return None
+    if meta.get("quick"):
+        raise UserError(f"data/{name} holds the quick-start subset ({len(img)} val images): "
+                        f"render the full set first (python gen_dataset.py --regime {name})")
+    return img, lab
+
+
+def score_runs(runs_dir=None, data_dir=None, threads=1):
+    """Each run's ONNX model on every val set: {run: {set: pose_metrics}}, and its own
+    metrics.json's hard-val figures (torch, written by train.py) beside them. A val set not
+    rendered or a run not there is an error: the report compares all of them."""
+    import methods
+    from common import SCORING_KEYS, UserError, file_sha256, labels_to_pose, ort_outputs, \
+        ort_session, outputs_to_pose, pose_metrics
+    runs_dir = Path(runs_dir or ROOT / "runs")
+    sets = {}
+    for n in VAL_SETS:
+        if (v := load_val(n, data_dir)) is None:
+            raise UserError(f"no {n} val split under the data root: "
+                            f"python gen_dataset.py --regime {n}")
+        sets[n] = v
+    # the failure the issue names, alone: hard val sRGB-encoded
+    img, lab = sets["hard"]
+    lut = np.rint(255 * linear_to_srgb(np.arange(256) / 255)).astype(np.uint8)
+    sets["hard_srgb"] = (lut[np.asarray(img)], lab)
+    out = {}
+    for group, names in runs().items():
+        for run in names:
+            path = runs_dir / run / "model.onnx"
+            if not (path.exists() and (runs_dir / run / "metrics.json").exists()):
+                recipe = methods.RECIPES[GROUPS[group]]
+                raise UserError(f"{runs_dir / run} has no model.onnx / metrics.json: train it "
+                                f"({' or '.join(recipe.commands())}) and export it")
+            sess = ort_session(path, threads)
+            m = json.loads((runs_dir / run / "metrics.json").read_text())
+            out[run] = {"group": group, "model_sha256": file_sha256(path), "sets": {},
+                        "metrics_json_hard": {k: m[k] for k in SCORING_KEYS},
+                        "train_config": m["config"], "wall_time_s": m["wall_time_s"],
+                        "img_per_s_median": m["img_per_s_median"], "train_env": m["env"]}
+            for s, (img, lab) in sets.items():
+                pred = outputs_to_pose(ort_outputs(sess, img))
+                out[run]["sets"][s] = pose_metrics(pred, labels_to_pose(lab))
+    digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+    info = {n: {"n": int(len(lab)), "images_sha256": digest(img), "labels_sha256": digest(lab)}
+            for n, (img, lab) in sets.items()}
+    return out, list(sets), info
+
+
+def summarise(scores, sets):
+    """mean and sd over each group's seeds, per val set and key."""
+    summ = {}
+    for group in GROUPS:
+        runs = [r for r, v in scores.items() if v["group"] == group]
+        summ[group] = {"runs": runs, "sets": {}}
+        for s in sets:
+            vals = {k: [scores[r]["sets"][s][k] for r in runs] for k in SUMMARY_KEYS}
+            summ[group]["sets"][s] = {k: {"mean": float(np.mean(v)), "sd": float(np.std(v, ddof=1))
+                                          if len(v) > 1 else float("nan"), "n_seeds": len(v)}
+                                      for k, v in vals.items() if v}
+    return summ
+
+
+def table(summ, sets):
+    lines = ["| val set | net | median xy (mm) | p95 xy (mm) | within 5 mm (%) | radial bias (mm) |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for s in sets:
+        for group, g in summ.items():
+            c = g["sets"].get(s, {})
+            if not c:
+                continue
+            f = lambda k, sc=1: f"{sc * c[k]['mean']:.3f} ± {sc * c[k]['sd']:.3f}"
+            lines.append(f"| {s} | {group} ({len(g['runs'])} seeds) | {f('median_xy_mm')} | "
+                         f"{f('p95_xy_mm')} | {f('within_5mm', 100)} | {f('radial_bias_mm')} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    from common import environment_info, run_main, write_json_atomic  # noqa: F401
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--bench", action="store_true", help="time augment on a 64-image batch")
+    ap.add_argument("--score", action="store_true", help="score the runs -> out/augment.json")
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--runs", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=OUT_DIR / "augment.json")
+    args = ap.parse_args(argv)
+    if not (args.bench or args.score):
+        ap.error("give --bench and/or --score")
+    t_aug = t_step = None
+    if args.bench:
+        t_aug, t_step = bench(data_dir=args.data), step_time(data_dir=args.data)
+        print(f"augment 64 images: {1000 * t_aug:.1f} ms; training step: {1000 * t_step:.1f} ms "
+              f"({100 * t_aug / t_step:.1f} %)")
+    if args.score:
+        t0 = time.perf_counter()
+        scores, sets, set_info = score_runs(args.runs, args.data)
+        summ = summarise(scores, sets)
+        dep = summ["deployed"]["sets"]["hard"]["median_xy_mm"]["mean"]
+        aug = summ["augmented"]["sets"].get("hard", {}).get("median_xy_mm", {}).get("mean")
+        rule = None
+        if aug is not None and not math.isnan(aug):
+            rule = {"rule": "augmented hard-val median xy (mean over seeds) within 10 % of the "
+                            "deployed net's", "deployed_mm": dep, "augmented_mm": aug,
+                    "ratio": aug / dep, "qualifies": bool(aug <= 1.10 * dep)}
+        report = {"command": "python augment.py --score" + (" --bench" if args.bench else ""),
+                  "val_sets": set_info, "runs": scores, "summary": summ, "default_rule": rule,
+                  "ops": {"probabilities": CAMERA, "exposure": EXPOSURE, "wb_gain": WB_GAIN,
+                          "gamma": GAMMA, "blur_sigma_px": BLUR_SIGMA, "shot_a": SHOT_A,
+                          "read_b": READ_B, "jpeg_quality": JPEG_Q, "shade_tilt": SHADE_TILT,
+                          "shade_vignette": SHADE_VIGNETTE, "blob_dark": BLOB_DARK,
+                          "blob_radius_px": BLOB_RADIUS, "blob_soft_px": BLOB_SOFT,
+                          "blob_dist_px": BLOB_DIST, "rng": "numpy default_rng([seed, 7])"},
+                  "env": environment_info(1), "score_threads": 1,
+                  "score_seconds": round(time.perf_counter() - t0, 1)}
+        if t_aug is not None:
+            report["bench"] = {"augment_64_ms": round(1000 * t_aug, 2),
+                               "train_step_64_ms": round(1000 * t_step, 2),
+                               "overhead": round(t_aug / t_step, 4)}
+        elif args.out.exists():
+            old = json.loads(args.out.read_text()).get("bench")
+            if old:
+                report["bench"] = old
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(args.out, report)
+        print(table(summ, sets))
+        if rule:
+            print(f"hard val median xy: augmented {aug:.3f} mm vs deployed {dep:.3f} mm "
+                  f"({100 * (rule['ratio'] - 1):+.1f} %): "
+                  f"{'qualifies' if rule['qualifies'] else 'does not qualify'} (10 % rule)")
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    from common import run_main
+    run_main(main)
