@@ -332,6 +332,14 @@ DERIVED = {
                           f"latency.torch_{T.onnx('cnn_softargmax_hard', 'latency.cores')}t_ms")
          / T.onnx("cnn_softargmax_hard", "latency.onnx_1t_ms"), True),
     "timing round spread": (_round_spread, True),
+    # issue 16: the augmented recipe's hard-val excess over the deployed one, and what a
+    # default-size pbr train split would cost at the quick start's pbr rate
+    "augmented/deployed hard median excess %":
+        (lambda T: 100 * (walk(T.file("out/augment.json"), "default_rule.ratio") - 1), False),
+    "pbr train render min at the quick rate":
+        (lambda T: __import__("regimes").REGISTRY["hard"].n_train
+         * T.file("out/step_times.json")["steps"]["generate pbr (quick subset)"]
+         / _pbr("quick_val") / 60, True),
     "network train wall shortest min":
         (lambda T: min(T.metric(r, "wall_time_s") for r in _network_runs()) / 60, True),
     "network train wall longest min":
@@ -921,6 +929,8 @@ AB = "out/ablation.json:rows.{}.{}.0"            # an ablation row's mean (or on
 G = "git:5b06969:runs/{}/metrics.json:{}"        # the Corrections' "before" figures
 G8 = "git:c7fd0f5:runs/{}/metrics.json:{}"       # Corrections 7-8's "after": their commit
 G9 = "git:1867a0c:runs/{}/metrics.json:{}"       # Correction 9's "after": the robust v3's runs
+AG = "out/augment.json:summary.{}.sets.{}.{}.{}"   # group, val set, key, mean / sd / n_seeds
+RR = "out/renderers.json:rows.CNN deployed (32² maps, 24 k), hard-trained.cells.{}.{}"
 SEED, SAT, V2, V3, RED = ("cnn_softargmax_hard", "cv_sat_hard", "cv_v2_hard", "cv_v3_hard",
                           "cv_red_hard")
 C = Claim
@@ -1357,6 +1367,49 @@ CLAIMS = [
       "out/v3_residuals.json:slope_angles.angles_deg.2",
       "out/v3_residuals.json:slope_angles.angles_deg.3",
       "out/v3_residuals.json:slope_angles.angles_deg.4", "K:yaw period deg"),
+    # issue 16 (FINDINGS.md, "A second renderer"): the camera-augmented recipe and the status
+    # of the issue's targets
+    C("aug-gamma", "or a gamma of {1.6}–{2.6}", "out/augment.json:ops.gamma.0",
+      "out/augment.json:ops.gamma.1"),
+    C("aug-hard", "Over {3} seeds each (`python augment.py --score`, `out/augment.json`) it "
+      "reaches **{0.464} ± {0.026} mm median on hard val against {0.290} ± {0.013} mm** for the "
+      "deployed recipe, {60} % worse",
+      AG.format("augmented", "hard", "median_xy_mm", "n_seeds") + " & "
+      + AG.format("deployed", "hard", "median_xy_mm", "n_seeds"),
+      AG.format("augmented", "hard", "median_xy_mm", "mean"),
+      AG.format("augmented", "hard", "median_xy_mm", "sd"),
+      AG.format("deployed", "hard", "median_xy_mm", "mean"),
+      AG.format("deployed", "hard", "median_xy_mm", "sd"),
+      "=augmented/deployed hard median excess %"),
+    C("aug-pbr", "{96.3} % within 5 mm against {93.4} % and p95 {4.32} against {6.58} mm, at a "
+      "median of {1.43} against {0.76} mm",
+      AG.format("augmented", "pbr", "within_5mm", "mean") + " *100",
+      AG.format("deployed", "pbr", "within_5mm", "mean") + " *100",
+      AG.format("augmented", "pbr", "p95_xy_mm", "mean"),
+      AG.format("deployed", "pbr", "p95_xy_mm", "mean"),
+      AG.format("augmented", "pbr", "median_xy_mm", "mean"),
+      AG.format("deployed", "pbr", "median_xy_mm", "mean")),
+    C("aug-srgb", "the tone curve alone, {0.447} against {0.543} mm",
+      AG.format("augmented", "hard_srgb", "median_xy_mm", "mean"),
+      AG.format("deployed", "hard_srgb", "median_xy_mm", "mean")),
+    C("aug-field", "({45.9} against {50.9} % within 5 mm)",
+      AG.format("augmented", "field", "within_5mm", "mean") + " *100",
+      AG.format("deployed", "field", "within_5mm", "mean") + " *100"),
+    C("i16-v3-pbr", "v3 on pbr val is at {0.132} / {0.536} mm median / p95 with {99.6} % within "
+      "5 mm", "cv_v3_pbr:median_xy_mm", "cv_v3_pbr:p95_xy_mm", "cv_v3_pbr:within_5mm *100"),
+    C("i16-v3-hard", "hard is unchanged, {0.029} / {0.126} mm", f"{V3}:median_xy_mm",
+      f"{V3}:p95_xy_mm"),
+    C("i16-net-pbr", "seed 0) is at {0.657} / {6.070} mm, {94.0} % within 5 mm and a radial bias "
+      "of {−0.036} mm on pbr", RR.format("pbr", "median_xy_mm"), RR.format("pbr", "p95_xy_mm"),
+      RR.format("pbr", "within_5mm") + " *100", RR.format("pbr", "radial_bias_mm")),
+    C("i16-net-hard", "(and its hard median, {0.275} mm)",
+      "cnn_softargmax_hard_deploy:median_xy_mm & " + RR.format("hard", "median_xy_mm")),
+    C("i16-pbr-train", "(the regime's {200} train images", "K:pbr n train"),
+    C("i16-pbr-rate", "({100} images in {17.2} s on both cores", "K:pbr quick val",
+      "step:generate pbr (quick subset)"),
+    C("i16-pbr-n", "{12 000} train images would take", "K:default n train"),
+    C("i16-pbr-cost", "would take about {34} min of rendering here",
+      "=pbr train render min at the quick rate", kind="estimate"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1423,6 +1476,13 @@ UNTRACKED = [
      "about 0.8", "a test's setup and its measured IoU (tests/test_baseline_v3.py)"),
     ("(to about 1.25 px in the test case)", "a test's measured figure "
      "(tests/test_baseline_v3.py)"),
+    # issue 16 (FINDINGS.md, "A second renderer")
+    ("Camera augmentation (issue 16, part 4)", "an issue number"),
+    ("Issue 16's targets, as they stand", "an issue number"),
+    ("(hard val within 10 % of the deployed net's)", "the issue's rule, quoted"),
+    ("against targets of at most 0.08 / 0.30 mm and at least 99.9 %", "the issue's targets"),
+    ("against at most 0.40 / 1.20 mm, at least 99.5 % and a bias within 0.10 mm",
+     "the issue's targets"),
 ]
 
 
