@@ -327,14 +327,16 @@ class _RayRenderer:
         self.scene.close()
 
 
+def _cpus_per_renderer(render_fx):
+    """CPUs one renderer occupies: Mitsuba's thread count for pbr, else one."""
+    return render_fx.threads if isinstance(render_fx, regimes.PbrEffects) else 1
+
+
 class RayRender:
     """A Ray session to render on (ray_connect): actors = renderers to start per split."""
 
     def __init__(self, ray, address, actors, started):
         self.ray, self.address, self.actors, self.started = ray, address, actors, started
-
-    def cpus_per_renderer(self, render_fx):
-        return render_fx.threads if isinstance(render_fx, regimes.PbrEffects) else 1
 
     def render(self, render_fx, path, tasks, done):
         """Render tasks [(start, draws)] on self.actors actors, write each chunk into the .npy
@@ -342,7 +344,7 @@ class RayRender:
         which every actor was up (the rate excludes start-up, as for local workers)."""
         ray = self.ray
         from ray.util import ActorPool
-        actor = ray.remote(num_cpus=self.cpus_per_renderer(render_fx))(_RayRenderer)
+        actor = ray.remote(num_cpus=_cpus_per_renderer(render_fx))(_RayRenderer)
         actors = [actor.remote(render_fx) for _ in range(self.actors)]
         try:
             ray.get([a.ready.remote() for a in actors])
@@ -357,9 +359,9 @@ class RayRender:
             del images
             ray.get([a.close.remote() for a in actors])
         except ray.exceptions.RayError as e:   # a renderer died (no GL, out of memory)
-            raise UserError(f"a Ray render actor failed ({type(e).__name__}: "
-                            f"{(str(e).strip().splitlines() or [''])[-1][:300]}); try without --ray, "
-                            f"which reports the underlying error")
+            last = (str(e).strip().splitlines() or [""])[-1][:300]
+            raise UserError(f"a Ray render actor failed ({type(e).__name__}: {last}); try "
+                            f"without --ray, which reports the underlying error")
         finally:
             for a in actors:
                 ray.kill(a)
@@ -386,7 +388,7 @@ def ray_connect(address="local", actors=None, render_fx=None):
     except ImportError:
         raise UserError("--ray needs the optional Ray extra: pip install -r requirements-ray.txt "
                         "(setup.sh installs it into .venv)")
-    # Ray >= 2.5 warns on every init that it will stop overriding accelerator variables
+    # Ray 2.52 warns on every init that it will stop overriding accelerator variables
     os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
     started = not ray.is_initialized()
     if started:
@@ -401,9 +403,7 @@ def ray_connect(address="local", actors=None, render_fx=None):
         except (ConnectionError, ValueError, RuntimeError) as e:
             raise UserError(f"cannot start or join Ray at {address!r} "
                             f"({(str(e).strip().splitlines() or [''])[0][:300]})")
-    per = 1
-    if render_fx is not None and isinstance(render_fx, regimes.PbrEffects):
-        per = render_fx.threads
+    per = _cpus_per_renderer(render_fx)
     cpus = int(ray.cluster_resources().get("CPU", 0))
     n = actors or max(1, cpus // per)
     if n * per > cpus:
