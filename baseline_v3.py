@@ -35,8 +35,9 @@ import numpy as np  # noqa: E402
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
 from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, RESPONSES, UserError,  # noqa: F401
-                    focal_px, fold_yaw, get_regime, load_split, ort_outputs, ort_session,
-                    outputs_to_pose, pixel_to_world, principal_point, px_per_m, run_dir,
+                    DEFAULT_CAMERA, CameraSpec, focal_px, fold_yaw, get_regime, load_split,
+                    ort_outputs, ort_session, outputs_to_pose, pixel_to_world, principal_point,
+                    px_per_m, run_dir, world_to_pixel,
                     run_main, tracked_run_dir)
 
 MASK_METHOD = "sat"
@@ -108,24 +109,36 @@ MIN_IOU = 0.75                # refine: the fitted silhouette must overlap the m
 
 
 class Camera:
-    """Per-size constants of the overhead pinhole: the scale (px per m) at the top-face and
-    bottom-face heights, the principal point, and the pose-independent parts of the
-    corner Jacobian."""
+    """Per-camera constants of the overhead pinhole: the scale (px per m) at the top-face
+    and bottom-face heights, the principal point, the cube's half edge, the blob area
+    floor, and the pose-independent parts of the corner Jacobian. spec: a
+    common.CameraSpec (None = the scene's camera at this image size)."""
 
-    def __init__(self, size=IMG, edge_m=0.0):
-        f = focal_px(size)
+    def __init__(self, size=IMG, edge_m=0.0, spec=None):
+        spec = spec if spec is not None else CameraSpec(width=size, height=size)
+        if not math.isclose(spec.fx, spec.fy, rel_tol=1e-9):
+            # one scale per face height is the model's; two would change every Jacobian
+            raise UserError(f"v3 models square pixels: the camera's fx {spec.fx:g} and fy "
+                            f"{spec.fy:g} differ")
+        f = spec.fy
+        height, half = spec.camera_height_m, spec.cube_half_m
+        self.spec, self.half = spec, half
         self.size = size
-        self.s_top = f / (CAM_HEIGHT - 2 * CUBE_HALF)     # top face is nearer: larger scale
-        self.s_bot = f / CAM_HEIGHT
+        self.s_top = f / (height - 2 * half)              # top face is nearer: larger scale
+        self.s_bot = f / height
         if edge_m:
             # rounded edges of radius r: for near-vertical rays the silhouette's limbs lie on
             # the rounded edges ~r below the top face and ~r above the bottom face, at the
             # full half-width (the model's square outline, at those two heights)
-            self.s_top = f / (CAM_HEIGHT - 2 * CUBE_HALF + edge_m)
-            self.s_bot = f / (CAM_HEIGHT - edge_m)
-        self.c = principal_point(size)
+            self.s_top = f / (height - 2 * half + edge_m)
+            self.s_bot = f / (height - edge_m)
+        self.cu, self.cv = spec.cx, spec.cy
+        self.c = spec.cy if spec.cx == spec.cy else None  # square-image default: one number
+        # the area floor scales with the cube's expected silhouette (1x: MIN_AREA_PX)
+        self.min_area = MIN_AREA_PX * spec.silhouette_scale
         self.scale = np.r_[np.full(4, self.s_top), np.full(4, self.s_bot)]
-        self.lx, self.ly = np.tile(LOCAL[:, 0], 2), np.tile(LOCAL[:, 1], 2)
+        local = LOCAL if half == CUBE_HALF else LOCAL * (half / CUBE_HALF)
+        self.lx, self.ly = np.tile(local[:, 0], 2), np.tile(local[:, 1], 2)
         self.dpts = np.zeros((8, 2, 3))
         self.dpts[:, 0, 0] = self.scale                    # u = c + s X
         self.dpts[:, 1, 1] = -self.scale                   # v = c - s Y
@@ -139,22 +152,22 @@ def corners_px(cam, x, y, yaw):
     rx = cam.lx * co - cam.ly * si                         # +yaw turns counter-clockwise
     ry = cam.lx * si + cam.ly * co
     pts = np.empty((8, 2))
-    pts[:, 0] = cam.c + cam.scale * (x + rx)
-    pts[:, 1] = cam.c - cam.scale * (y + ry)
+    pts[:, 0] = cam.cu + cam.scale * (x + rx)
+    pts[:, 1] = cam.cv - cam.scale * (y + ry)
     dpts = cam.dpts.copy()
     dpts[:, 0, 2] = -cam.scale * ry                        # d rx / d yaw = -ry
     dpts[:, 1, 2] = -cam.scale * rx                        # d (-ry) / d yaw = -rx
     return pts, dpts
 
 
-def visible_walls(x, y, yaw):
+def visible_walls(x, y, yaw, half=CUBE_HALF):
     """The side walls the camera sees, in increasing order: those whose plane has the optical
     axis on its outer side, (x, y) . n < -h for the wall's outward normal n. They face the
     axis; a cube over the axis shows none, and never more than two (adjacent) show."""
     co, si = math.cos(yaw), math.sin(yaw)
     out = []
     for k, (nx, ny) in enumerate(WALL_NORMALS):
-        if x * (nx * co - ny * si) + y * (nx * si + ny * co) < -CUBE_HALF:
+        if x * (nx * co - ny * si) + y * (nx * si + ny * co) < -half:
             out.append(k)
     return out
 
@@ -222,7 +235,7 @@ class Lines:
         inside = np.broadcast_to(pts[:4].mean(0), (12, 2))        # inside T, hence inside S
         self.K, self.nabs = edge_lines(pts[EDGE_A], pts[EDGE_B], dpts[EDGE_A], dpts[EDGE_B],
                                        inside)
-        self.walls = walls = visible_walls(x, y, yaw)
+        self.walls = walls = visible_walls(x, y, yaw, cam.half)
         seen = [k in walls for k in range(4)]
         s_cols = [k for k in range(4) if not seen[k]] + [4 + k for k in walls]
         s_cols += [8 + k for k in range(4) if seen[k - 1] != seen[k]]
@@ -728,8 +741,8 @@ def init_pose(cam, contour, steps=2):
     """v1's reading (contour centroid, minAreaRect angle), with the outward shift of the
     silhouette centroid undone by inverting the model silhouette's area centroid."""
     u_obs, v_obs, yaw = contour_reading(contour)
-    x, y = (float(c) for c in pixel_to_world(u_obs, v_obs, cam.size))
-    s = px_per_m(cam.size)
+    x, y = (float(c) for c in pixel_to_world(u_obs, v_obs, cam.spec))
+    s = px_per_m(cam.spec)
     for _ in range(steps):
         pts, _ = corners_px(cam, x, y, yaw)
         m = cv2.moments(pts[hull_order(pts)].astype(np.float32))
@@ -837,7 +850,7 @@ def limit_pose_step(delta, cam, pix_size):
     is wide (pix_size) leaves the region where the model is linear, so the whole step
     (tau's part too) is scaled down to that. Returns (the step, the corner move in px
     before scaling)."""
-    arm = CUBE_HALF * math.sqrt(2.0) * cam.s_top                   # corner radius (px)
+    arm = cam.half * math.sqrt(2.0) * cam.s_top                   # corner radius (px)
     move = max(abs(delta[0]) * cam.s_top, abs(delta[1]) * cam.s_top, abs(delta[2]) * arm)
     if move > pix_size:
         delta = delta * (pix_size / move)
@@ -969,29 +982,30 @@ def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **k
 
 
 @functools.lru_cache(maxsize=8)
-def camera(size=IMG, edge_m=0.0):
-    """The Camera for a size (and an assumed edge radius, m), built once."""
-    return Camera(size, edge_m)
+def camera(size=IMG, edge_m=0.0, spec=None):
+    """The Camera for a size (and an assumed edge radius, m; a common.CameraSpec, None =
+    the scene's camera), built once."""
+    return Camera(size, edge_m, spec)
 
 
 # --- detection: candidate blobs, each fitted, the best-explained one kept ----------------------
-def mask_blobs(mask):
-    """Outer contours of a binary mask above the area floor, largest first."""
+def mask_blobs(mask, min_area=MIN_AREA_PX):
+    """Outer contours of a binary mask above the area floor (Camera.min_area), largest first."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     areas = [cv2.contourArea(c) for c in contours]
-    order = sorted((i for i, a in enumerate(areas) if a >= MIN_AREA_PX), key=lambda i: -areas[i])
+    order = sorted((i for i, a in enumerate(areas) if a >= min_area), key=lambda i: -areas[i])
     return [contours[i] for i in order], [areas[i] for i in order]
 
 
-def blobs_of(mask, k=MAX_CANDIDATES):
+def blobs_of(mask, k=MAX_CANDIDATES, min_area=MIN_AREA_PX):
     """The blobs of a mask, opened 3 x 3 (v1's speckle removal), then the pieces a wider
     opening (SPLIT_PX disc) cuts them into: a cube whose image touches a neighbour's (a
     tall object nearer the axis leans onto it, a blur joins them) is one blob, but its
     ~20 px body survives an opening that cuts the neighbour's narrow joint off. Pieces
     whose area matches a blob's (nothing was cut) are left out. Largest first, k of each."""
     base = cv2.morphologyEx(mask, cv2.MORPH_OPEN, KERNEL)
-    blobs, areas = mask_blobs(base)
-    pieces, p_areas = mask_blobs(cv2.morphologyEx(base, cv2.MORPH_OPEN, SPLIT_KERNEL))
+    blobs, areas = mask_blobs(base, min_area)
+    pieces, p_areas = mask_blobs(cv2.morphologyEx(base, cv2.MORPH_OPEN, SPLIT_KERNEL), min_area)
     new = [c for c, a in zip(pieces, p_areas)
            if all(abs(a - b) > SPLIT_SAME * b for b in areas)]
     return blobs[:k] + new[:k]
@@ -1008,10 +1022,10 @@ def chroma_mask(rgb):
     return ((d * d).sum(1) >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
 
 
-def candidate_blobs(rgb, k=MAX_CANDIDATES):
+def candidate_blobs(rgb, k=MAX_CANDIDATES, min_area=MIN_AREA_PX):
     """v1's `sat` blobs and their split pieces (blobs_of), largest first: the cube is among
     the saturated things, not necessarily the biggest."""
-    return blobs_of(make_mask(rgb, MASK_METHOD), k)
+    return blobs_of(make_mask(rgb, MASK_METHOD), k, min_area)
 
 
 def silhouette_iou(cam, pose, mask, box):
@@ -1075,7 +1089,7 @@ def body_start(cam, rgb, contour):
     dt = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     vc, uc = np.unravel_index(int(np.argmax(dt)), dt.shape)
     uc, vc = uc + u0, vc + v0
-    r = int(math.ceil(CUBE_HALF * math.sqrt(2.0) * cam.s_top)) + 2
+    r = int(math.ceil(cam.half * math.sqrt(2.0) * cam.s_top)) + 2
     a0, b0 = max(uc - r, 0), max(vc - r, 0)
     crop = rgb[b0:vc + r + 1, a0:uc + r + 1].astype(np.float32) @ YCC.T.astype(np.float32)
     yy, xx = np.mgrid[b0:b0 + crop.shape[0], a0:a0 + crop.shape[1]]
@@ -1087,7 +1101,7 @@ def body_start(cam, rgb, contour):
         g = (gx + 1j * gy)[inside].astype(np.complex128)
         s4 += (g ** 4 / np.maximum(np.abs(g) ** 2, 1e-12)).sum()
     yaw = math.atan2(s4.imag, s4.real) / 4
-    return np.array([(uc - cam.c) / cam.s_top, (cam.c - vc) / cam.s_top, yaw])
+    return np.array([(uc - cam.cu) / cam.s_top, (cam.cv - vc) / cam.s_top, yaw])
 
 
 @dataclass
@@ -1175,7 +1189,7 @@ def linearised(rgb, response="linear"):
     return 255.0 * RESPONSES[response].decode(rgb)
 
 
-def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0):
+def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
     (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
@@ -1183,33 +1197,36 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0):
     fewest outline misses wins (ties within MISS_TIE: the lower residual). The fits read
     the image decoded through the camera's response (linearised); blobs and starts the
     image as it is. edge_m: the cube's edge radius the model assumes (regimes.Regime
-    .edge_radius_m; 0 = sharp). Returns (index of the winner or None, [Candidate, ...])."""
+    .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera).
+    Returns (index of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m)
+    cam = camera(rgb.shape[0], edge_m, spec)
     lin = linearised(rgb, response)
-    cands = propose_candidates(cam, rgb, candidate_blobs(rgb))
+    cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
     fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
     if not passed:
-        more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb)))
+        more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb), min_area=cam.min_area))
         fitted += [len(cands) + i for i in fit_best_first(cam, lin, more, robust, fit_blur)[0]]
         cands += more
     return choose_candidate(cands, fitted), cands
 
-def detect_v3(rgb, response="linear", edge_m=0.0):
+def detect_v3(rgb, response="linear", edge_m=0.0, spec=None):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
     when the `sat` prior finds no blob above the area floor. response: the camera's
     (common.RESPONSES; a regime's is regimes.Regime.response); edge_m: the cube's edge
-    radius the model assumes (regimes.Regime.edge_radius_m)."""
-    i, cands = detect_full(rgb, response=response, edge_m=edge_m)
+    radius the model assumes (regimes.Regime.edge_radius_m); spec: the camera
+    (common.CameraSpec, None = the scene's)."""
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec)
     if i is None:
         return None
     pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
-def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0):
+def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0, spec=None):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
-    return run_timed(images, functools.partial(detect_v3, response=response, edge_m=edge_m),
+    return run_timed(images, functools.partial(detect_v3, response=response, edge_m=edge_m,
+                                               spec=spec),
                      progress, desc)
 
 
@@ -1264,7 +1281,8 @@ def blobs_holding(cam, pose, masks):
     the shape check compares the fit with when no blob was given."""
     pts, _ = corners_px(cam, *pose)
     centre = tuple(float(c) for c in pts.mean(0))
-    return [c for m in masks for c in blobs_of(m) if cv2.pointPolygonTest(c, centre, False) >= 0]
+    return [c for m in masks for c in blobs_of(m, min_area=cam.min_area)
+            if cv2.pointPolygonTest(c, centre, False) >= 0]
 
 
 def verify_fit(cam, rgb, fit):
@@ -1286,7 +1304,8 @@ def verify_fit(cam, rgb, fit):
     return iou, miss, passed and finite and iou >= MIN_IOU
 
 
-def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_m=0.0):
+def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_m=0.0,
+           spec=None):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
     instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
@@ -1294,7 +1313,7 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
     the pose is the fit's answer either way. The fit reads the image linearised through the
     camera's response (linearised), the checks the image as it is."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m)
+    cam = camera(rgb.shape[0], edge_m, spec)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
@@ -1311,31 +1330,47 @@ class Hybrid:
     Counts per image: n, searched (the fit from the network's start diverged, v3's candidate
     search answered), fallbacks (the search found nothing either: the network's answer was
     kept). response: the camera's (regimes.Regime.response), which v3 decodes; edge_m: the
-    cube's edge radius v3 assumes (Regime.edge_radius_m). It lives here, not in hybrid.py, so
-    that its loader's module does not import the registry (hybrid.py reads its default start
-    network from methods.py)."""
+    cube's edge radius v3 assumes (Regime.edge_radius_m); spec: the camera (common.CameraSpec,
+    None = the scene's, which the network was trained on). Under another camera the
+    network's answer is read as the pixel it names in the training camera and carried back
+    to the table through `spec` (to_camera): the start v3 refines. It lives here, not in
+    hybrid.py, so that its loader's module does not import the registry (hybrid.py reads its
+    default start network from methods.py)."""
 
     def __init__(self, model_path, threads=1, make="python export_onnx.py --regime R --head H",
-                 response="linear", edge_m=0.0):
+                 response="linear", edge_m=0.0, spec=None):
         self.response = response
         self.edge_m = edge_m
+        self.spec = spec
+        if spec is not None:
+            Camera(spec.height, edge_m, spec)      # refuses what v3 cannot model, before any image
         self.sess = ort_session(model_path, threads, make_cmd=make)
         self.n = self.searched = self.fallbacks = 0
 
     def __call__(self, batch):
         batch = np.asarray(batch)
-        return self.from_starts(batch, outputs_to_pose(ort_outputs(self.sess, batch)))
+        return self.from_starts(batch, self.to_camera(outputs_to_pose(ort_outputs(self.sess, batch))))
+
+    def to_camera(self, starts):
+        """The network's poses (trained on the scene's camera) -> the same image positions
+        seen through self.spec; yaw is kept (both cameras look straight down)."""
+        if self.spec is None or not self.spec.differences(DEFAULT_CAMERA):
+            return starts
+        out = np.array(starts, np.float64)
+        u, v = world_to_pixel(out[:, 0], out[:, 1], DEFAULT_CAMERA)
+        out[:, 0], out[:, 1] = pixel_to_world(u, v, self.spec)
+        return out
 
     def from_starts(self, batch, starts):
         """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
         out = np.array(starts, np.float64)
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start, response=self.response,
-                                edge_m=self.edge_m)
+                                edge_m=self.edge_m, spec=self.spec)
             if not info.diverged:
                 out[i] = pose
                 continue
-            found = detect_v3(np.asarray(rgb), self.response, self.edge_m)
+            found = detect_v3(np.asarray(rgb), self.response, self.edge_m, self.spec)
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
@@ -1346,19 +1381,25 @@ class Hybrid:
 
 
 def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H",
-                response="linear", edge_m=0.0):
+                response="linear", edge_m=0.0, camera=None):
     """predict.py --method hybrid's loader: path = the starting network's model.onnx (make:
     the command that creates it, which methods.Predictor.load passes for its errors;
-    response, edge_m: the camera's and the cube's, from --regime)."""
-    return Hybrid(path, threads, make, response, edge_m)
+    response, edge_m: the camera's and the cube's, from --regime; camera: --camera's
+    common.CameraSpec, None = the scene's)."""
+    return Hybrid(path, threads, make, response, edge_m, camera)
 
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
-def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0):
+def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None):
     from baseline_cv import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m))
+    if camera is not None:
+        Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
+    predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m,
+                                             spec=camera))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
+    if camera is not None and camera.differences(DEFAULT_CAMERA):
+        predict.description += " (camera from --camera)"
     return predict
 
 

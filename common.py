@@ -18,6 +18,7 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -101,47 +102,228 @@ def yaw_distance(a, b):
     return np.minimum(d, YAW_PERIOD - d)
 
 
+# --- the camera: one description, read by every projection ----------------------------------
+CAMERA_FIELDS = ("width", "height", "fovy_deg", "fx", "fy", "cx", "cy", "camera_height_m",
+                 "cube_half_m", "response")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The overhead camera and the cube it looks at: everything v3's model and the
+    projections below take from the scene. The default is the scene's (scene.xml's `top`,
+    the constants above); `predict.py --camera FILE` reads another with load_camera.
+    width, height     image size in px (predict reads 128 x 128 images only)
+    fx, fy            focal lengths in px; fovy_deg, when the camera was given by its
+                      vertical field of view (MuJoCo's square pixels: fx = fy =
+                      (height / 2) / tan(fovy / 2)), else None
+    cx, cy            the optical axis in pixel-index coordinates (pixel j's centre at j,
+                      OpenCV's convention): (W - 1) / 2, (H - 1) / 2 for a centred axis
+    camera_height_m   the camera's height above the table, looking straight down
+    cube_half_m       half the cube's edge; its centre rests at this height
+    response          the camera's tone response, a RESPONSES name (v3 decodes it)"""
+    width: int = IMG
+    height: int = IMG
+    fx: float = None
+    fy: float = None
+    cx: float = None
+    cy: float = None
+    camera_height_m: float = CAM_HEIGHT
+    cube_half_m: float = CUBE_HALF
+    response: str = "linear"
+    fovy_deg: float = FOVY_DEG
+
+    def __post_init__(self):
+        # the focal length is computed by exactly the expression the constants always used,
+        # so the default camera's projections stay bit-identical
+        if self.fy is None:
+            f = (self.height / 2.0) / math.tan(math.radians(self.fovy_deg) / 2.0)
+            object.__setattr__(self, "fy", f)
+            if self.fx is None:
+                object.__setattr__(self, "fx", f)
+        if self.cx is None:
+            object.__setattr__(self, "cx", (self.width - 1) / 2.0)
+        if self.cy is None:
+            object.__setattr__(self, "cy", (self.height - 1) / 2.0)
+
+    def as_dict(self):
+        """The JSON form load_camera reads back (fovy_deg or fx..cy, as it was given)."""
+        d = {"width": self.width, "height": self.height}
+        if self.fovy_deg is not None:
+            d["fovy_deg"] = self.fovy_deg
+        else:
+            d.update(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy)
+        d.update(camera_height_m=self.camera_height_m, cube_half_m=self.cube_half_m,
+                 response=self.response)
+        return d
+
+    @property
+    def px_per_m(self):
+        """Scale (vertical focal) on the plane through the cube centre."""
+        return self.fy / (self.camera_height_m - self.cube_half_m)
+
+    @property
+    def silhouette_scale(self):
+        """How much larger (in area) the cube's image is than under the default camera:
+        area floors in pixels are scaled by it."""
+        return (self.fx * self.fy) / (DEFAULT_CAMERA.fx * DEFAULT_CAMERA.fy) * \
+            ((DEFAULT_CAMERA.camera_height_m - DEFAULT_CAMERA.cube_half_m)
+             / (self.camera_height_m - self.cube_half_m)) ** 2 * \
+            (self.cube_half_m / DEFAULT_CAMERA.cube_half_m) ** 2
+
+    def differences(self, other):
+        """The fields in which two cameras differ, as 'name value (other value)' strings;
+        [] when they are the same camera (a focal length given as fovy_deg or as fx, fy is
+        compared as the focal length)."""
+        out = []
+        for k in ("width", "height", "camera_height_m", "cube_half_m", "response"):
+            a, b = getattr(self, k), getattr(other, k)
+            if (a != b) if isinstance(a, str) else not math.isclose(a, b, rel_tol=1e-9):
+                out.append(f"{k} {a:g} ({b:g})" if not isinstance(a, str) else f"{k} {a} ({b})")
+        same_f = all(math.isclose(getattr(self, k), getattr(other, k), rel_tol=1e-9)
+                     for k in ("fx", "fy"))
+        if not same_f:
+            if self.fovy_deg is not None and other.fovy_deg is not None:
+                out.append(f"fovy_deg {self.fovy_deg:g} ({other.fovy_deg:g})")
+            else:
+                out += [f"{k} {getattr(self, k):.4g} ({getattr(other, k):.4g})" for k in ("fx", "fy")
+                        if not math.isclose(getattr(self, k), getattr(other, k), rel_tol=1e-9)]
+        out += [f"{k} {getattr(self, k):g} ({getattr(other, k):g})" for k in ("cx", "cy")
+                if not math.isclose(getattr(self, k), getattr(other, k), rel_tol=1e-9, abs_tol=1e-9)]
+        return out
+
+
+DEFAULT_CAMERA = CameraSpec()
+
+
+def _number(d, key, where, lo=None, hi=None, lo_open=True):
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise UserError(f"{where}: {key} must be a finite number, got {json.dumps(v)}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise UserError(f"{where}: {key} {v:g} must be {'>' if lo_open else '>='} {lo:g}")
+    if hi is not None and v >= hi:
+        raise UserError(f"{where}: {key} {v:g} must be < {hi:g}")
+    return float(v)
+
+
+def camera_from_dict(d, where="camera"):
+    """A CameraSpec from its JSON form, every field checked; anything wrong is one UserError
+    naming the field. Required: width, height, camera_height_m, cube_half_m and either
+    fovy_deg or all of fx, fy, cx, cy; response optional (default linear)."""
+    if not isinstance(d, dict):
+        raise UserError(f"{where}: expected a JSON object with {', '.join(CAMERA_FIELDS)}")
+    unknown = sorted(set(d) - set(CAMERA_FIELDS))
+    if unknown:
+        raise UserError(f"{where}: unknown field(s) {', '.join(unknown)} (known: "
+                        f"{', '.join(CAMERA_FIELDS)})")
+    missing = [k for k in ("width", "height", "camera_height_m", "cube_half_m") if k not in d]
+    intr = [k for k in ("fx", "fy", "cx", "cy") if k in d]
+    if "fovy_deg" in d and intr:
+        raise UserError(f"{where}: give fovy_deg or fx, fy, cx, cy, not both")
+    if "fovy_deg" not in d and len(intr) != 4:
+        missing.append("fovy_deg (or fx, fy, cx, cy)" if not intr else
+                       ", ".join(k for k in ("fx", "fy", "cx", "cy") if k not in d))
+    if missing:
+        raise UserError(f"{where}: missing field(s) {', '.join(missing)}")
+    for k in ("width", "height"):
+        v = d[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise UserError(f"{where}: {k} must be a positive integer (px), got {json.dumps(v)}")
+        if v != IMG:
+            raise UserError(f"{where}: {k} {v} px: only {IMG} x {IMG} images are supported "
+                            f"(predict reads {IMG} x {IMG}, the networks were trained on it)")
+    half = _number(d, "cube_half_m", where, 0.0, 1.0)
+    height = _number(d, "camera_height_m", where, 2 * half, 100.0)
+    kw = {}
+    if "fovy_deg" in d:
+        kw["fovy_deg"] = _number(d, "fovy_deg", where, 0.0, 180.0)
+    else:
+        kw.update(fovy_deg=None, fx=_number(d, "fx", where, 0.0), fy=_number(d, "fy", where, 0.0),
+                  cx=_number(d, "cx", where, 0.0, d["width"] - 1, lo_open=False),
+                  cy=_number(d, "cy", where, 0.0, d["height"] - 1, lo_open=False))
+    response = d.get("response", "linear")
+    if response not in RESPONSES:
+        raise UserError(f"{where}: response {json.dumps(response)} unknown (choose from "
+                        f"{', '.join(RESPONSES)})")
+    return CameraSpec(width=d["width"], height=d["height"], camera_height_m=height,
+                      cube_half_m=half, response=response, **kw)
+
+
+def load_camera(path):
+    """`--camera FILE`: a JSON camera, e.g. {"width": 128, "height": 128, "fovy_deg": 45.0,
+    "camera_height_m": 0.45, "cube_half_m": 0.03, "response": "linear"} -> CameraSpec, or
+    one UserError line naming what is wrong."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise UserError(f"--camera {path}: cannot read ({e.strerror or type(e).__name__})") from None
+    except UnicodeDecodeError:
+        raise UserError(f"--camera {path}: not UTF-8 text (expected a JSON camera)") from None
+    try:
+        d = json.loads(text)
+    except ValueError as e:
+        raise UserError(f"--camera {path}: not valid JSON ({str(e)[:100]})") from None
+    return camera_from_dict(d, f"--camera {path}")
+
+
+def _camera(size):
+    """A projection's camera argument: a CameraSpec, or an image size (the default camera)."""
+    if isinstance(size, CameraSpec):
+        return size
+    return DEFAULT_CAMERA if size == IMG else CameraSpec(width=size, height=size)
+
+
 # --- overhead pinhole projection -------------------------------------------------------------
+# Each takes the camera as `size`: an int is the default camera at that image size (what
+# every caller passed before cameras existed), a CameraSpec is that camera.
 def focal_px(size=IMG):
-    """Focal length in pixels of `top` for a size x size render (square pixels)."""
-    return (size / 2.0) / math.tan(math.radians(FOVY_DEG) / 2.0)
+    """Vertical focal length in pixels of the camera (of `top` for a size x size render)."""
+    return _camera(size).fy
 
 
 def px_per_m(size=IMG):
     """Scale on the object plane through the cube centre (depth CAM_HEIGHT - CUBE_HALF)."""
-    return focal_px(size) / (CAM_HEIGHT - CUBE_HALF)
+    return _camera(size).px_per_m
 
 
 def principal_point(size=IMG):
     """Optical axis in pixel-index coordinates: pixel j's centre is at j, so the axis sits
-    between the two middle pixels, at (size - 1) / 2, not size / 2."""
-    return (size - 1) / 2.0
+    between the two middle pixels, at (size - 1) / 2, not size / 2. A CameraSpec with
+    cx != cy: its (cx, cy)."""
+    cam = _camera(size)
+    return cam.cy if cam.cx == cam.cy else (cam.cx, cam.cy)
 
 
 def world_to_pixel(x, y, size=IMG):
     """Cube-centre-plane point (m) -> pixel-index coordinates (u right, v down)."""
-    s, c = px_per_m(size), principal_point(size)
-    return c + np.asarray(x) * s, c - np.asarray(y) * s
+    cam = _camera(size)
+    d = cam.camera_height_m - cam.cube_half_m
+    su, sv = cam.fx / d, cam.fy / d
+    return cam.cx + np.asarray(x) * su, cam.cy - np.asarray(y) * sv
 
 
 def pixel_to_world(u, v, size=IMG):
     """Inverse of world_to_pixel, on the plane through the cube centre."""
-    s, c = px_per_m(size), principal_point(size)
-    return (np.asarray(u) - c) / s, (c - np.asarray(v)) / s
+    cam = _camera(size)
+    d = cam.camera_height_m - cam.cube_half_m
+    su, sv = cam.fx / d, cam.fy / d
+    return (np.asarray(u) - cam.cx) / su, (cam.cy - np.asarray(v)) / sv
 
 
 def project_points(pts, size=IMG):
     """3-D world points (..., 3) -> pixel-index coordinates (..., 2) under the overhead pinhole.
     A point at height z is seen at depth CAM_HEIGHT - z, so higher points spread further out."""
+    cam = _camera(size)
     pts = np.asarray(pts, dtype=np.float64)
-    depth = CAM_HEIGHT - pts[..., 2]
-    f, c = focal_px(size), principal_point(size)
-    return np.stack([c + f * pts[..., 0] / depth, c - f * pts[..., 1] / depth], axis=-1)
+    depth = cam.camera_height_m - pts[..., 2]
+    return np.stack([cam.cx + cam.fx * pts[..., 0] / depth, cam.cy - cam.fy * pts[..., 1] / depth],
+                    axis=-1)
 
 
-def cube_corners(x, y, yaw):
-    """The cube's 8 corners (8, 3) in world coordinates for pose (x, y, yaw); bottom at z = 0."""
-    h = CUBE_HALF
+def cube_corners(x, y, yaw, half=CUBE_HALF):
+    """The cube's 8 corners (8, 3) in world coordinates for pose (x, y, yaw); bottom at z = 0
+    (half: the cube's half edge)."""
+    h = half
     local = np.array([[sx * h, sy * h] for sx in (-1, 1) for sy in (-1, 1)])
     c, s = math.cos(yaw), math.sin(yaw)
     xy = local @ np.array([[c, s], [-s, c]]) + np.array([x, y])           # rotate by +yaw

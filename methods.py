@@ -174,14 +174,26 @@ class Predictor:
             return self.source(fit)
         return self.method, self.run_regime or regime, self.tag
 
-    def load(self, path, threads, regime=PREDICT_REGIME):
+    def load(self, path, threads, regime=PREDICT_REGIME, camera=None):
         """The one loading path (predict.py, robustness.py, holdout.py): imports the loader
         and calls it; a loader that reads a model file is told the command that re-makes
-        it for regime (it only words its error messages)."""
+        it for regime (it only words its error messages). camera: predict.py --camera's
+        common.CameraSpec (None = the scene's). A method that models the camera (response
+        True: v3, the hybrid) gets it as `camera`, and the camera's response replaces the
+        regime's; every other one was made for the scene's camera (a network trained on
+        its renders, v2's k calibrated there) and refuses any other, naming what differs."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
+        diff = camera.differences(common.DEFAULT_CAMERA) if camera is not None else []
+        if diff and not self.response:
+            raise common.UserError(
+                f"--method {self.name} only knows the camera it was trained or calibrated "
+                f"for; --camera differs in {', '.join(diff)} (that camera's value in "
+                f"brackets): use --method cv-v3 or hybrid, which model the camera")
         if self.response:
             reg = common.get_regime(regime)
             kw.update(response=reg.response, edge_m=reg.edge_radius_m)
+            if camera is not None:
+                kw.update(response=camera.response, camera=camera)
         return load_callable(self.loader)(path, threads, **kw)
 
 

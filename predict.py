@@ -67,15 +67,17 @@ from pathlib import Path
 import numpy as np
 
 import methods
-from common import (CUBE_HALF, IMG, REGIMES, TEXT_ENCODING, YAW_PERIOD, UserError,
-                    atomic_open, atomic_write, cube_corners, fold_yaw, project_points, run_main)
+from common import (DEFAULT_CAMERA, IMG, REGIMES, TEXT_ENCODING, YAW_PERIOD, UserError,
+                    atomic_open, atomic_write, cube_corners, fold_yaw, load_camera,
+                    project_points, run_main)
 
 FORMATS = ("jsonl", "csv")
 FIELDS = ("input", "x_m", "y_m", "yaw_deg", "detected")
 BATCH = 16     # images decoded and predicted at once; peak RSS is set by this, not by N
                # (ONNX Runtime at 256 holds ~480 MB; at 16 no slower, ~90 MB)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-IMAGE_FORMATS = ("PNG", "JPEG")
+IMAGE_FORMATS = ("PNG", "JPEG", "MPO")   # MPO: a phone's "JPEG" (stereo/depth frames after
+                                          # the first); read as JPEG, its first frame
 GREY_MODES = ("1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F")
 DEFAULT_REGIME = methods.PREDICT_REGIME         # whose tracked runs the default models are
 DRAW_SCALE = 4                                   # --draw upscales each image 4x
@@ -166,6 +168,13 @@ def open_image(path):
         if im.size != (IMG, IMG):
             raise UserError(f"{short(path)}: wrong size {im.size[0]}x{im.size[1]} px, "
                             f"expected {IMG}x{IMG}")
+        if sixteen_bit(im):
+            # PIL would keep only the high byte of RGB and refuse grey; which 8-bit values a
+            # 16-bit file stands for (x 257, or 0..255 in a wide container, or linear) only
+            # its maker knows, so both are refused alike
+            raise UserError(f"{short(path)}: 16-bit image (mode {im.mode}, "
+                            f"{sixteen_bit(im)}), expected 8 bits per channel: convert it to "
+                            f"8-bit RGB first, choosing how its values map to 0..255")
         if im.mode in GREY_MODES:
             raise UserError(f"{short(path)}: greyscale image (mode {im.mode}), expected RGB: "
                             f"the cube is found by its colour")
@@ -175,6 +184,18 @@ def open_image(path):
         im.close()
         raise
     return im
+
+
+def sixteen_bit(im):
+    """The raw mode of an image stored at 16 bits per sample (PNG's RGB;16B, I;16B, ...),
+    read from its header; None for an 8-bit one."""
+    if im.mode.startswith("I;16"):
+        return im.mode
+    for t in getattr(im, "tile", None) or ():
+        raw = t.args if isinstance(t.args, str) else (t.args[0] if t.args else "")
+        if isinstance(raw, str) and ";16" in raw:
+            return raw
+    return None
 
 
 def read_image(path):
@@ -365,7 +386,7 @@ def stroke(img, a, b, colour, half_width=1.0):
     img[vv[near], uu[near]] = colour
 
 
-def draw_pose(rgb, pose, scale=DRAW_SCALE):
+def draw_pose(rgb, pose, scale=DRAW_SCALE, camera=DEFAULT_CAMERA):
     """An (IMG, IMG, 3) image upscaled `scale` x (each pixel a block) with the pose drawn on
     it: the cube's top face projected by common.project_points (the model's own geometry)
     as a 2-px magenta square, and a tick from the face's centre to the midpoint of the edge
@@ -376,11 +397,12 @@ def draw_pose(rgb, pose, scale=DRAW_SCALE):
         return img
     x, y = float(pose[0]), float(pose[1])
     yaw = float(fold_yaw(pose[2]))                 # the yaw the record reports, in [0, 90)
-    top = cube_corners(x, y, yaw)[4:][[0, 1, 3, 2]]       # the top face, in polygon order
-    centre = np.array([x, y, 2 * CUBE_HALF])
-    edge = centre + CUBE_HALF * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    half = camera.cube_half_m
+    top = cube_corners(x, y, yaw, half)[4:][[0, 1, 3, 2]]  # the top face, in polygon order
+    centre = np.array([x, y, 2 * half])
+    edge = centre + half * np.array([math.cos(yaw), math.sin(yaw), 0.0])
     # pixel-index coordinate c of the original is (c + 0.5) * scale - 0.5 once upscaled
-    uv = (project_points(np.vstack([top, centre, edge])) + 0.5) * scale - 0.5
+    uv = (project_points(np.vstack([top, centre, edge]), camera) + 0.5) * scale - 0.5
     for j in range(4):
         stroke(img, uv[j], uv[(j + 1) % 4], DRAW_COLOUR)
     stroke(img, uv[4], uv[5], DRAW_COLOUR)
@@ -388,19 +410,54 @@ def draw_pose(rgb, pose, scale=DRAW_SCALE):
 
 
 class Drawer:
-    """--draw DIR: one PNG per input, DIR/<record index>_<input name>.png, each written under
-    a temporary name and renamed when complete."""
+    """--draw DIR: one PNG per input, DIR/<record index>_<input name>.png. They are written
+    into a temporary folder (a hidden sibling of a new DIR, or hidden inside an existing
+    one) and moved into DIR only by finish(), once every image is done; close() removes
+    whatever is left, so a call that fails midway leaves no drawing behind."""
 
-    def __init__(self, d, n):
+    def __init__(self, d, n, camera=DEFAULT_CAMERA):
         self.dir, self.k, self.width = d, 0, max(6, len(str(n - 1)))
+        self.camera = camera
+        self.existed = path_kind(d, f"--draw {short(d)}") == "dir"
+        where = d if self.existed else d.parent
+        try:
+            self.tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.tmp", dir=where))
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(self.tmp, 0o777 & ~mask)     # mkdtemp's 0700 would outlive the rename
+        except OSError as e:
+            raise UserError(f"--draw {short(d)}: cannot create ({e.strerror})") from None
+        self.names = []
 
     def write(self, stems, images, poses):
         from PIL import Image
         for stem, im, pose in zip(stems, images, poses):
-            drawn = Image.fromarray(draw_pose(im, pose))
-            atomic_write(self.dir / f"{self.k:0{self.width}d}_{stem}.png",
-                         lambda tmp: drawn.save(tmp, format="PNG"))
+            drawn = Image.fromarray(draw_pose(im, pose, camera=self.camera))
+            name = f"{self.k:0{self.width}d}_{stem}.png"
+            try:
+                drawn.save(self.tmp / name, format="PNG")
+            except OSError as e:
+                raise UserError(f"--draw {short(self.dir)}: cannot write {name} "
+                                f"({e.strerror or e})") from None
+            self.names.append(name)
             self.k += 1
+
+    def finish(self):
+        """Every drawing into DIR: the temporary folder renamed to DIR when DIR is new, else
+        each file renamed into it (same file system: no copy)."""
+        try:
+            if not self.existed:
+                os.rename(self.tmp, self.dir)
+            else:
+                for name in self.names:
+                    os.replace(self.tmp / name, self.dir / name)
+                self.tmp.rmdir()
+        except OSError as e:
+            raise UserError(f"--draw {short(self.dir)}: cannot move the drawings in "
+                            f"({e.strerror or e})") from None
+
+    def close(self):
+        shutil.rmtree(self.tmp, ignore_errors=True)
 
 
 def check_out(out, inputs):
@@ -454,6 +511,62 @@ def predict_stream(sources, predict, sink, drawer=None, progress=True, check_fin
     return n, det, secs
 
 
+def out_target(out):
+    """Where --out is written and how: ("replace", path) for a regular file or a new name,
+    through a symlink to the file it names (the link is kept); ("direct", path) for
+    anything that is not a regular file (a FIFO, /dev/stdout, a terminal), which cannot be
+    replaced by a rename: the finished output is copied into it."""
+    kind = path_kind(out, f"--out {short(out)}")          # follows a symlink
+    target = Path(os.path.realpath(out))
+    # /dev/stdout, /dev/fd/N name a file descriptor, not a file of their own: even when it
+    # is a regular file, replacing the name the link leads to would orphan the shell's copy
+    if kind == "other" or target.parts[1:2] in (("dev",), ("proc",)) or \
+            Path(out).absolute().parts[1:2] == ("dev",):
+        return "direct", Path(out)
+    return "replace", target
+
+
+def write_output(args, sources, predict, drawer):
+    """Predict every input into --out (or stdout) and finish the drawings; the records are
+    complete before anything reaches the destination. Returns (n, detected, secs, what was
+    written)."""
+    def run(sink):
+        out = predict_stream(sources, predict, sink, drawer, not args.no_progress,
+                             check_finite=args.method in ("onnx", "torch"))
+        if drawer is not None:
+            drawer.finish()                # before the records land: both or neither
+        return out
+
+    how, target = out_target(args.out) if args.out is not None else ("stdout", None)
+    if how == "replace":
+        with atomic_open(target) as f:           # ... then decoded and written per batch
+            n, det, secs = run(RecordWriter(f, args.format).write)
+        what = f"wrote {args.out}" + (f" (-> {target})" if target != args.out.absolute() else "")
+        return n, det, secs, what
+    # spooled to an anonymous file: an error midway writes nothing
+    with tempfile.TemporaryFile() as raw:
+        f = io.TextIOWrapper(raw, newline="", **TEXT_ENCODING)
+        n, det, secs = run(RecordWriter(f, args.format).write)
+        f.flush()
+        if how == "stdout":
+            copy_to_stdout(f.detach())
+            return n, det, secs, "wrote stdout"
+        copy_to_file(f.detach(), target, args.out)
+    return n, det, secs, f"wrote {args.out} (not a regular file: written directly)"
+
+
+def copy_to_file(f, target, label):
+    """Copy a finished spool file into a non-regular --out (a FIFO, a device)."""
+    f.seek(0)
+    try:
+        with open(target, "wb") as dst:
+            shutil.copyfileobj(f, dst)
+    except BrokenPipeError:
+        pass                               # the reader left: as for stdout
+    except OSError as e:
+        raise UserError(f"--out {short(label)}: cannot write ({e.strerror or e})") from None
+
+
 def copy_to_stdout(f):
     """Copy a finished spool file to stdout; a reader that left (`| head`) is fine."""
     f.seek(0)
@@ -466,9 +579,15 @@ def copy_to_stdout(f):
 
 def main(argv=None):
     t_start = time.perf_counter()
+    cam = json.dumps(DEFAULT_CAMERA.as_dict())
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
-        epilog=f".npy input is RGB channel order (N, {IMG}, {IMG}, 3) uint8, not OpenCV's BGR.")
+        epilog=f".npy input is RGB channel order (N, {IMG}, {IMG}, 3) uint8, not OpenCV's BGR. "
+               f"Geometry: every method assumes the scene's camera, straight down over the "
+               f"table, and its cube: {cam}. Another camera: write it in that form (or with "
+               f"fx, fy, cx, cy in px instead of fovy_deg; response linear or srgb) and pass "
+               f"--camera FILE; cv-v3 and hybrid use it, the networks, cv-sat and cv-v2 refuse "
+               f"one that differs.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
                     help=f"PNG/JPEG files, .npy arrays (N, {IMG}, {IMG}, 3) uint8 in RGB order, "
                          f"or directories of them (dot-files skipped)")
@@ -480,6 +599,11 @@ def main(argv=None):
     ap.add_argument("--model", default=None,
                     help="model file instead of the tracked one: .onnx (onnx), .pt (torch), "
                          "metrics.json with k (cv-v2)")
+    ap.add_argument("--camera", type=Path, default=None, metavar="FILE",
+                    help=f"a JSON camera (see below; default: the scene's, "
+                         f"{DEFAULT_CAMERA.camera_height_m:g} m high, {DEFAULT_CAMERA.fovy_deg:g} "
+                         f"deg vertical FOV, a cube of half-edge {DEFAULT_CAMERA.cube_half_m:g} "
+                         f"m): cv-v3 / hybrid fit with it")
     ap.add_argument("--format", default="jsonl", choices=FORMATS)
     ap.add_argument("--out", type=Path, default=None, help="output file (default stdout)")
     ap.add_argument("--draw", type=Path, default=None, metavar="DIR",
@@ -496,33 +620,19 @@ def main(argv=None):
         check_out(args.out, paths)
     if args.draw is not None:
         check_draw(args.draw, paths)
+    camera = load_camera(args.camera) if args.camera is not None else None
     model_path = resolve_model(args.method, args.model, args.regime)
     sources = check_inputs(paths)                  # every input's header checked ...
-    predict = methods.predictor(args.method).load(model_path, args.threads, args.regime)
+    predict = methods.predictor(args.method).load(model_path, args.threads, args.regime, camera)
     desc = getattr(predict, "description", args.method)
     drawer = None
     if args.draw is not None:
-        try:
-            args.draw.mkdir(exist_ok=True)
-        except OSError as e:
-            raise UserError(f"--draw {short(args.draw)}: cannot create ({e.strerror})") from None
-        drawer = Drawer(args.draw, sum(n for _, n, _ in sources))
-
-    def run(sink):
-        return predict_stream(sources, predict, sink, drawer, not args.no_progress,
-                              check_finite=args.method in ("onnx", "torch"))
-
-    if args.out is not None:
-        with atomic_open(args.out) as f:           # ... then decoded and written per batch
-            n, det, secs = run(RecordWriter(f, args.format).write)
-        dest = f"wrote {args.out}"
-    else:                  # spooled to an anonymous file: an error midway prints nothing
-        with tempfile.TemporaryFile() as raw:
-            f = io.TextIOWrapper(raw, newline="", **TEXT_ENCODING)
-            n, det, secs = run(RecordWriter(f, args.format).write)
-            f.flush()
-            copy_to_stdout(f.detach())
-        dest = "wrote stdout"
+        drawer = Drawer(args.draw, sum(n for _, n, _ in sources), camera or DEFAULT_CAMERA)
+    try:
+        n, det, secs, dest = write_output(args, sources, predict, drawer)
+    finally:
+        if drawer is not None:
+            drawer.close()
     if drawer is not None:
         dest += f", drew {drawer.k} to {args.draw}/"
     print(f"predict: {n} image{'s' * (n != 1)}, {desc}, {n / max(secs, 1e-9):.0f} img/s in "
