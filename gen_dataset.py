@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 
 import regimes
-from common import (CUBE_HALF, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML, SPLITS,
-                    UserError, data_content_sha256, environment_info, image_sha256, load_split,
+from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML,
+                    SPLITS, UserError, data_content_sha256, load_camera, environment_info, image_sha256, load_split,
                     px_per_m, regime_dir, run_main, setup_gl, val_sha256_path, write_json_atomic,
                     yaw_to_target)
 from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
@@ -93,15 +93,41 @@ def _effects_model(fx):
     return spec.compile()
 
 
+def render_camera(camera):
+    """(height m, vertical FOV deg) MuJoCo's camera `top` is given for a common.CameraSpec,
+    or a UserError naming what MuJoCo's pinhole (square pixels, centred axis) or this scene
+    (its cube, its linear pixels, IMG x IMG) cannot draw."""
+    problems = []
+    if camera.cube_half_m != CUBE_HALF:
+        problems.append(f"cube_half_m {camera.cube_half_m:g} (the scene's cube is {CUBE_HALF:g})")
+    if camera.response != "linear":
+        problems.append(f"response {camera.response} (MuJoCo's pixels are linear)")
+    if (camera.width, camera.height) != (IMG, IMG):
+        problems.append(f"{camera.width} x {camera.height} px (renders are {IMG} x {IMG})")
+    if not (math.isclose(camera.fx, camera.fy, rel_tol=1e-9)
+            and math.isclose(camera.cx, (camera.width - 1) / 2) and math.isclose(camera.cy, (camera.height - 1) / 2)):
+        problems.append("fx != fy or an off-centre cx, cy (MuJoCo's camera has neither)")
+    if problems:
+        raise UserError("cannot render camera: " + "; ".join(problems))
+    fovy = camera.fovy_deg
+    if fovy is None:
+        fovy = math.degrees(2 * math.atan((camera.height / 2.0) / camera.fy))
+    return camera.camera_height_m, fovy
+
+
 class Scene:
     """scene.xml compiled once, with one offscreen renderer at size x size. With render
     effects (a regimes.RenderEffects) the model gains what they need; without, it is
-    scene.xml exactly as before the registry."""
+    scene.xml exactly as before the registry. camera: a common.CameraSpec, set on `top`
+    (its height and vertical FOV) at load; None = scene.xml's."""
 
-    def __init__(self, size=IMG, render_fx=None):
+    def __init__(self, size=IMG, render_fx=None, camera=None):
         self.fx = render_fx
         self.model = (mujoco.MjModel.from_xml_path(str(SCENE_XML)) if render_fx is None
                       else _effects_model(render_fx))
+        if camera is not None:
+            top = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+            self.model.cam_pos[top][2], self.model.cam_fovy[top] = render_camera(camera)
         self.data = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, size, size)
         self.cube = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
@@ -161,13 +187,16 @@ class Scene:
         self.renderer.close()     # explicit: a renderer freed at interpreter exit warns under EGL
 
 
-def make_scene(fx):
+def make_scene(fx, camera=None):
     """The renderer a regime's record asks for: Mitsuba for a regimes.PbrEffects (the pbr
-    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml)."""
+    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml)
+    and camera (a common.CameraSpec; None = scene.xml's)."""
     if isinstance(fx, regimes.PbrEffects):
+        if camera is not None:
+            raise UserError("--camera renders MuJoCo regimes only (pbr's camera is render_pbr's)")
         import render_pbr
         return render_pbr.PbrScene(fx)
-    return Scene(IMG, fx)
+    return Scene(IMG, fx, camera)
 
 
 def scene_effects(reg):
@@ -202,10 +231,10 @@ def draw_split(reg, seed, split, n):
 _SCENE = None
 
 
-def _init_worker(render_fx):
+def _init_worker(render_fx, camera=None):
     global _SCENE
     import multiprocessing.util
-    _SCENE = make_scene(render_fx)
+    _SCENE = make_scene(render_fx, camera)
     # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
     multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
 
@@ -229,11 +258,13 @@ def _render_chunk(path, start, draws, scene=None):
     return start, infos
 
 
-def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None,
+                  camera=None):
     """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
     rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
     None (scene_effects(reg)). A list passed as `infos` receives each image's render record
-    (None for MuJoCo), in image order."""
+    (None for MuJoCo), in image order. camera: a common.CameraSpec for `top` (None =
+    scene.xml's)."""
     from tqdm import tqdm
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
@@ -250,7 +281,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
 
     try:
         if workers == 1:
-            scene = make_scene(render_fx)
+            scene = make_scene(render_fx, camera)
             try:
                 t0 = time.perf_counter()
                 for t in tasks:
@@ -261,7 +292,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
             import multiprocessing
             ctx = multiprocessing.get_context("spawn")   # a fresh process per renderer: no GL state is forked
             ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(render_fx,))
+                                     initargs=(render_fx, camera))
             try:
                 list(ex.map(_ping, range(workers)))
                 t0 = time.perf_counter()
@@ -332,11 +363,21 @@ def write_val_hashes(regime, data_dir=None, out_dir=None):
 
 
 def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
-             workers=1, bench=0, quick=False):
+             workers=1, bench=0, quick=False, camera=None):
     """Render one regime (or robustness variant) into its data directory; returns
     (directory, {split: img/s}). quick: the quick-start subset of a regime with a
-    Regime.quick_val (its first quick_val val images, no train split; meta "quick")."""
+    Regime.quick_val (its first quick_val val images, no train split; meta "quick").
+    camera: a common.CameraSpec for `top` (None = scene.xml's), recorded in meta.json."""
     reg = regimes.get(regime)
+    if camera is not None and not camera.differences(DEFAULT_CAMERA):
+        camera = None                    # the scene's own: the dataset is the usual one
+    if camera is not None:
+        if reg.pbr is not None:
+            raise UserError("--camera renders MuJoCo regimes only (pbr's camera is render_pbr's)")
+        render_camera(camera)            # refused before anything is rendered
+        if data_dir is None:
+            raise UserError("--camera renders another camera's images: give --data DIR "
+                            "(data/<regime> holds the scene camera's)")
     if quick:
         if not reg.quick_val:
             raise UserError(f"regime {regime!r} has no quick subset (regimes.Regime.quick_val)")
@@ -362,7 +403,7 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             draws = draw_split(reg, seed, split, n)
             infos = []
             rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
-                                         workers, progress, f"{regime}/{split}", infos)
+                                         workers, progress, f"{regime}/{split}", infos, camera)
             for d, info in zip(draws, infos):
                 if info:
                     d.update(info)
@@ -380,6 +421,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                 "content_sha256": content}
         if quick:
             meta["quick"] = True        # a subset: tracked runs are not written from it
+        if camera is not None:          # only then: every other meta.json stays as it was
+            meta.update(camera=camera.as_dict(), px_per_m=camera.px_per_m)
         if reg.pbr is not None:
             import drjit
             import mitsuba
@@ -427,8 +470,12 @@ def main(argv=None):
     ap.add_argument("--hashes", action="store_true",
                     help="render nothing: write the tracked per-image sha256 of the regime's "
                          "full val split on disk (out/<regime>_val_sha256.json)")
+    ap.add_argument("--camera", type=Path, default=None, metavar="FILE",
+                    help="a JSON camera (common.load_camera; predict.py --help shows the form): "
+                         "render from it (its height and vertical FOV set on `top`); needs --data")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    camera = load_camera(args.camera) if args.camera is not None else None
     if args.quick or args.hashes:
         if not args.regime or args.n is not None or args.n_val is not None or args.seed != 0:
             raise UserError("--quick / --hashes take --regime and no --n, --n-val or --seed")
@@ -461,7 +508,7 @@ def main(argv=None):
         names = [args.regime]
     for name in names:
         out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
-                              not args.no_progress, args.workers, args.bench, args.quick)
+                              not args.no_progress, args.workers, args.bench, args.quick, camera)
         meta = json.loads((out / "meta.json").read_text())
         print(f"wrote {out}: {meta['n_train']} train + {meta['n_val']} val images, "
               + ", ".join(f"{r:.0f} img/s ({s})" for s, r in rates.items())

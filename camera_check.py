@@ -1,0 +1,188 @@
+"""Issue 17: v3 under another camera (`--camera FILE`) and its sensitivity to calibration error.
+
+600 field-regime draws (shadows, textured tables, distractors, camera effects; seed 3852, a
+seed stream no other set uses) rendered by MuJoCo from the camera in cameras/low_wide.json
+(lower and wider than the scene's; the image and the cube unchanged) are fitted by v3 given:
+that file; no file (the scene's camera, what v3 assumed before --camera existed); and that
+file with its height or its vertical FOV off by +-1 % (a calibration error). The hybrid (the
+field network's answer carried through the training camera to pixels and back through the
+file's, then v3's refinement) and the field network itself (which knows no camera and
+refuses a file) are scored on the same images. Nothing is tuned here: every setting is v3's
+own, chosen on the scene camera's train splits before this set existed.
+
+Reads  data/camera3852/field/val_*.npy, meta.json; cameras/low_wide.json; runs/ (the hybrid's
+       and the field network's model.onnx)
+Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), the cameras,
+       seeds, versions, CPU and threads; with --readme the README block between
+       <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
+
+    python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
+    python camera_check.py --readme        # ~2 min here (6 v3 passes, the hybrid, the network)
+
+Expected: with the right file v3 0.19 mm median / 0.52 mm p95, 100 % within 5 mm; with the
+scene's camera 2.6 mm median and a +2.4 mm outward bias; +-1 % height or FOV ~0.4-0.5 mm.
+"""
+import argparse
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # per-image latency on one thread
+
+import numpy as np  # noqa: E402
+
+from common import (DEFAULT_CAMERA, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
+                    load_camera, load_split, pose_metrics, run_main, summary_line,
+                    write_json_atomic, write_readme_block)
+
+BEGIN, END = "<!-- camera:begin -->", "<!-- camera:end -->"
+REGIME = "field"
+SEED = 3852                    # gen_dataset --seed: [3852, 2, split, i], used by no other set
+DATA = ROOT / "data" / "camera3852"
+CAMERA_FILE = ROOT / "cameras" / "low_wide.json"
+OUT = OUT_DIR / "camera.json"
+CALIBRATION_ERROR = 0.01       # the +-1 % rows
+# the issue's targets for v3 given the right file (independent renders of its spec)
+TARGETS = {"median_xy_mm": 0.20, "p95_xy_mm": 0.80, "within_5mm": 0.998}
+
+
+@dataclass
+class Config:
+    data: Path = DATA
+    camera: Path = CAMERA_FILE
+    out: Path = OUT
+    readme: bool = False
+    progress: bool = True
+
+
+def v3_rows(cam):
+    """(key, label, camera given to v3 or None) for every v3 row: the right file, none, and
+    the file off by +-1 % in height, then in vertical FOV."""
+    e = CALIBRATION_ERROR
+    return [("right", "the right file", cam),
+            ("scene", "no file (the scene's camera)", None),
+            ("height_plus1", "height +1 %", replace(cam, camera_height_m=cam.camera_height_m * (1 + e))),
+            ("height_minus1", "height -1 %", replace(cam, camera_height_m=cam.camera_height_m * (1 - e))),
+            ("fov_plus1", "vertical FOV +1 %", _fov(cam, cam.fovy_deg * (1 + e))),
+            ("fov_minus1", "vertical FOV -1 %", _fov(cam, cam.fovy_deg * (1 - e)))]
+
+
+def _fov(cam, fovy):
+    """cam with another vertical FOV (its focal lengths re-derived from it)."""
+    return replace(cam, fovy_deg=fovy, fx=None, fy=None)
+
+
+def check_data(cfg, cam):
+    images, labels, meta = load_split(REGIME, "val", cfg.data)
+    if meta.get("seed") != SEED or meta.get("camera") != cam.as_dict():
+        raise UserError(f"{cfg.data}/{REGIME} was drawn with seed {meta.get('seed')} from camera "
+                        f"{meta.get('camera')}, not seed {SEED} from {cfg.camera}: render it with "
+                        f"the first command of `python camera_check.py --help`")
+    return images, labels, meta
+
+
+def run_v3(images, cam, progress, desc):
+    import baseline_v3 as v3
+    return v3.detect_poses_v3(images, progress, desc, response=cam.response if cam else "linear",
+                              spec=cam)
+
+
+def run_predictor(name, images, cam, batch=64):
+    """A predict.py method through the one loading path (methods.Predictor.load), on the
+    field regime's tracked model, one thread; (pred, per-image seconds of each batch)."""
+    import methods
+    p = methods.predictor(name)
+    pred = p.load(methods.model_path(name, REGIME), 1, REGIME, cam)
+    out, secs = [], []
+    for i in range(0, len(images), batch):
+        b = np.asarray(images[i:i + batch])
+        t0 = time.perf_counter()
+        out.append(pred(b))
+        secs += [(time.perf_counter() - t0) / len(b)] * len(b)
+    return np.concatenate(out), np.array(secs)
+
+
+def measure(cfg):
+    cam = load_camera(cfg.camera)
+    images, labels, meta = check_data(cfg, cam)
+    true = labels_to_pose(labels)
+    rows = {}
+    t_all = time.perf_counter()
+
+    def add(key, label, method, given, pred, secs):
+        m = pose_metrics(pred, true)
+        rows[key] = {"label": label, "method": method,
+                     "camera": given.as_dict() if given is not None else None,
+                     **m, "median_ms_per_image": float(np.median(secs) * 1000.0)}
+        print(summary_line(f"{method} / {label}", m))
+
+    for key, label, given in v3_rows(cam):
+        add(key, label, "cv-v3", given, *run_v3(images, given, cfg.progress, f"v3 {key}"))
+    add("hybrid_right", "the right file", "hybrid", cam, *run_predictor("hybrid", images, cam))
+    add("network", "no file (it takes none)", "onnx", None, *run_predictor("onnx", images, None))
+    right = rows["right"]
+    meets = {k: (right[k] >= v if k == "within_5mm" else right[k] <= v) for k, v in TARGETS.items()}
+    return {"regime": REGIME, "seed": SEED, "n": len(images), "data": str(cfg.data.relative_to(ROOT))
+            if cfg.data.is_relative_to(ROOT) else str(cfg.data),
+            "camera_file": str(cfg.camera.relative_to(ROOT)) if cfg.camera.is_relative_to(ROOT)
+            else str(cfg.camera),
+            "camera": cam.as_dict(), "scene_camera": DEFAULT_CAMERA.as_dict(),
+            "calibration_error": CALIBRATION_ERROR, "targets": TARGETS, "meets_targets": meets,
+            "rows": rows, "wall_s": round(time.perf_counter() - t_all, 1),
+            "render_img_per_s": meta.get("render_img_per_s"),
+            "env": environment_info(threads=1)}
+
+
+def _pct(v):
+    return f"{100 * v:.2f} %"
+
+
+def block(res):
+    """The README block: one row per camera given, from out/camera.json."""
+    c = res["camera"]
+    lines = [f"{res['n']} field-regime renders (seed {res['seed']}) from a camera "
+             f"{c['camera_height_m']:g} m high with a {c['fovy_deg']:g}° vertical FOV "
+             f"(`{res['camera_file']}`; the scene's: {res['scene_camera']['camera_height_m']:g} m, "
+             f"{res['scene_camera']['fovy_deg']:g}°), image and cube unchanged. Generated by "
+             f"`python camera_check.py --readme` from `out/camera.json`.",
+             "",
+             "| Method | Camera given | Within 5 mm | Median xy (mm) | p95 xy (mm) | Median yaw (°) "
+             "| Radial bias (mm) | Per image (ms) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in res["rows"].values():
+        lines.append(f"| {r['method']} | {r['label']} | {_pct(r['within_5mm'])} | "
+                     f"{r['median_xy_mm']:.2f} | {r['p95_xy_mm']:.2f} | {r['median_yaw_deg']:.2f} | "
+                     f"{r['radial_bias_mm']:+.2f} | {r['median_ms_per_image']:.1f} |")
+    t = res["targets"]
+    ok = all(res["meets_targets"].values())
+    lines += ["", f"Targets for v3 with the right file (issue 17): ≤ {t['median_xy_mm']:.2f} mm "
+                  f"median, ≤ {t['p95_xy_mm']:.2f} mm p95, ≥ {_pct(t['within_5mm'])} within 5 mm: "
+                  f"{'met' if ok else 'NOT met'}. The ±1 % rows give v3 the right file with its "
+                  f"height or vertical FOV scaled by {1 + res['calibration_error']:g} or "
+                  f"{1 - res['calibration_error']:g}. The hybrid carries the network's answer "
+                  f"to pixels through the scene's camera and back through the file's; the "
+                  f"network takes no file (predict.py refuses one). Per image: median, 1 thread "
+                  f"({res['env']['cpu']})."]
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=DATA, help="data root of the render")
+    ap.add_argument("--camera", type=Path, default=CAMERA_FILE, help="the camera it was rendered from")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    cfg = Config(a.data.resolve(), a.camera.resolve(), a.out, a.readme, not a.no_progress)
+    res = measure(cfg)
+    write_json_atomic(cfg.out, res)
+    print(f"wrote {cfg.out} ({res['wall_s']} s)")
+    if cfg.readme:
+        write_readme_block(block(res), BEGIN, END)
+        print("rewrote the README camera block")
+
+
+if __name__ == "__main__":
+    run_main(main)
