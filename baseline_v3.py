@@ -1,7 +1,8 @@
 """Step 5: the classical method that knows the geometry -- zero learned parameters.
 
-v3 predicts the whole image of the cube from the pose and the constants in common.py (an
-exact anti-aliased silhouette, the camera blur, the shadow, linear colours) and moves the
+v3 predicts the whole image of the cube from the pose and the camera (a common.CameraSpec:
+the scene's constants by default, another with predict.py --camera FILE) -- an exact
+anti-aliased silhouette, the camera blur, the shadow, linear colours -- and moves the
 pose until the prediction matches the picture: a robust Gauss-Newton fit of each image on
 its own, from v1's mask and start; the blob chosen is the one the fitted model explains.
 refine() runs the same fit from another method's start (the hybrid's entry point). The

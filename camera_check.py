@@ -120,7 +120,7 @@ def measure(cfg):
     for key, label, given in v3_rows(cam):
         add(key, label, "cv-v3", given, *run_v3(images, given, cfg.progress, f"v3 {key}"))
     add("hybrid_right", "the right file", "hybrid", cam, *run_predictor("hybrid", images, cam))
-    add("network", "no file (it takes none)", "onnx", None, *run_predictor("onnx", images, None))
+    add("network", "no file (it takes none)", "onnx (field network)", None, *run_predictor("onnx", images, None))
     right = rows["right"]
     meets = {k: (right[k] >= v if k == "within_5mm" else right[k] <= v) for k, v in TARGETS.items()}
     return {"regime": REGIME, "seed": SEED, "n": len(images), "data": str(cfg.data.relative_to(ROOT))

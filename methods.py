@@ -158,8 +158,9 @@ class Predictor:
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
     response: bool = False
     """the loader takes --regime's camera response and cube edge radius (regimes.Regime
-    .response, .edge_radius_m) as its keywords `response`, `edge_m`: a method that models
-    pixel values (v3 and the hybrid built on it)"""
+    .response, .edge_radius_m) as its keywords `response`, `edge_m`, and predict.py
+    --camera's common.CameraSpec as `camera`: a method that models pixel values and the
+    camera (v3 and the hybrid built on it); any other refuses a camera that differs"""
 
     def source(self, regime):
         """(method id, run regime, tag) of the run holding the default model for regime. An

@@ -4,7 +4,10 @@ Inputs (any mix, several per call, records come out in the order given):
   * PNG or JPEG files, 128 x 128, RGB. An alpha channel is dropped (not composited), a
     palette image is expanded to its RGB colours; greyscale (L, LA, 1, I, I;16) and other
     colour modes (CMYK, ...) are REFUSED: every method needs the three colour channels.
-    JPEG is accepted, but its compression shifts pixels, so expect slightly worse poses.
+    16-bit files (PNG's RGB;16B, I;16) are refused alike, RGB or grey: which 8-bit values
+    they stand for (x 257? 0..255 in a wide container? linear?) only their maker knows.
+    JPEG is accepted, but its compression shifts pixels, so expect slightly worse poses; a
+    phone's MPO "JPEG" (extra frames after the first) is read as its first frame.
   * a .npy array (N, 128, 128, 3) uint8 in RGB channel order (NOT OpenCV's BGR: an array
     from cv2.imread must be flipped with a[..., ::-1] first); record names are `path#index`.
   * a directory: its *.png / *.jpg / *.jpeg / *.npy files (not recursive), sorted by name;
@@ -15,7 +18,9 @@ a one-line message and exit status 2. Images are then decoded and predicted a ba
 time and each batch's records are written out at once, so memory stays flat in the number
 of images. Output goes to a temporary file that is renamed onto --out (or copied to stdout)
 only when every image is done: an error at any point (an image whose data turns out
-corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file.
+corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file. An --out
+symlink is followed (its target is replaced, the link kept); an --out that is not a regular
+file (a FIFO, /dev/stdout) gets the finished output written into it directly.
 
 Methods (each one entry of methods.PREDICTORS: its loader (onnx's common.load_onnx, torch's
 model.load_torch, a classical method's in its own file, the hybrid's baseline_v3.load_hybrid),
@@ -35,6 +40,12 @@ overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn noth
 --regime also names the camera: cv-v3 and the hybrid decode its response (regimes.Regime
 .response; pbr: sRGB) before fitting. pbr is evaluation-only: onnx / torch / cv-v2 load
 hard's deployed network and k there (methods.Predictor.source).
+--camera FILE describes another camera (common.load_camera: width, height, fovy_deg or fx,
+fy, cx, cy, camera_height_m, cube_half_m, response; --help prints the scene's): cv-v3 and
+the hybrid fit with it (its response replaces the regime's); the hybrid's network answer is
+carried to pixels through the scene's camera and back through the file's. Every other
+method knows only the scene's camera and refuses a file that differs (exit 2, naming the
+fields).
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 detected (false when a classical method finds nothing; the pose fields are then null).
@@ -43,6 +54,8 @@ header row (empty cells for null), UTF-8, to stdout or to --out. A one-line summ
 to stderr. --draw DIR also writes every input as a PNG, upscaled 4x, with the predicted
 top face of the cube (magenta square) and a yaw tick from its centre along the folded yaw
 direction; an image without a detection is written with a red frame and nothing else.
+The drawings are made in a temporary folder and moved into DIR only when every image is
+done, so a call that fails leaves none.
 
 Reads  the INPUT files; the chosen method's run under runs/ (or --model)
 Writes stdout, or --out FILE; with --draw, DIR/<index>_<name>.png
@@ -172,9 +185,9 @@ def open_image(path):
             # PIL would keep only the high byte of RGB and refuse grey; which 8-bit values a
             # 16-bit file stands for (x 257, or 0..255 in a wide container, or linear) only
             # its maker knows, so both are refused alike
-            raise UserError(f"{short(path)}: 16-bit image (mode {im.mode}, "
-                            f"{sixteen_bit(im)}), expected 8 bits per channel: convert it to "
-                            f"8-bit RGB first, choosing how its values map to 0..255")
+            raise UserError(f"{short(path)}: 16-bit image ({sixteen_bit(im)}), expected 8 "
+                            f"bits per channel: convert it to 8-bit RGB first, choosing how "
+                            f"its values map to 0..255")
         if im.mode in GREY_MODES:
             raise UserError(f"{short(path)}: greyscale image (mode {im.mode}), expected RGB: "
                             f"the cube is found by its colour")
