@@ -13,14 +13,15 @@ own, chosen on the scene camera's train splits before this set existed.
 Reads  data/camera3852/field/val_*.npy, meta.json; cameras/low_wide.json; runs/ (the hybrid's
        and the field network's model.onnx)
 Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), the cameras,
-       seeds, versions, CPU and threads; with --readme the README block between
+       seeds, versions, CPU, threads and load; with --readme the README block between
        <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
 
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
-    python camera_check.py --readme        # ~2 min here (6 v3 passes, the hybrid, the network)
+    python camera_check.py --readme        # ~75 s here idle (6 v3 passes, the hybrid, the network)
 
-Expected: with the right file v3 0.19 mm median / 0.52 mm p95, 100 % within 5 mm; with the
-scene's camera 2.6 mm median and a +2.4 mm outward bias; +-1 % height or FOV ~0.4-0.5 mm.
+Expected: with the right file v3 0.12 mm median / 0.63 mm p95, 100 % within 5 mm; with the
+scene's camera 2.69 mm median and a +2.51 mm outward bias; height or FOV off by +-1 %:
+~0.8 mm median, ~+-0.8 mm bias (the sign of the error).
 """
 import argparse
 import os
@@ -109,6 +110,7 @@ def measure(cfg):
     true = labels_to_pose(labels)
     rows = {}
     t_all = time.perf_counter()
+    load = os.getloadavg()[0]
 
     def add(key, label, method, given, pred, secs):
         m = pose_metrics(pred, true)
@@ -130,7 +132,8 @@ def measure(cfg):
             "camera": cam.as_dict(), "scene_camera": DEFAULT_CAMERA.as_dict(),
             "calibration_error": CALIBRATION_ERROR, "targets": TARGETS, "meets_targets": meets,
             "rows": rows, "wall_s": round(time.perf_counter() - t_all, 1),
-            "render_img_per_s": meta.get("render_img_per_s"),
+            "load_avg_1min_at_start": round(load, 2),
+            "render": {k: meta.get(k) for k in ("mujoco", "mujoco_gl", "render_img_per_s", "seed_streams")},
             "env": environment_info(threads=1)}
 
 
@@ -148,12 +151,12 @@ def block(res):
              f"`python camera_check.py --readme` from `out/camera.json`.",
              "",
              "| Method | Camera given | Within 5 mm | Median xy (mm) | p95 xy (mm) | Median yaw (°) "
-             "| Radial bias (mm) | Per image (ms) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "| Radial bias (mm) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for r in res["rows"].values():
         lines.append(f"| {r['method']} | {r['label']} | {_pct(r['within_5mm'])} | "
                      f"{r['median_xy_mm']:.2f} | {r['p95_xy_mm']:.2f} | {r['median_yaw_deg']:.2f} | "
-                     f"{r['radial_bias_mm']:+.2f} | {r['median_ms_per_image']:.1f} |")
+                     f"{r['radial_bias_mm']:+.2f} |")
     t = res["targets"]
     ok = all(res["meets_targets"].values())
     lines += ["", f"Targets for v3 with the right file (issue 17): ≤ {t['median_xy_mm']:.2f} mm "
@@ -162,8 +165,8 @@ def block(res):
                   f"height or vertical FOV scaled by {1 + res['calibration_error']:g} or "
                   f"{1 - res['calibration_error']:g}. The hybrid carries the network's answer "
                   f"to pixels through the scene's camera and back through the file's; the "
-                  f"network takes no file (predict.py refuses one). Per image: median, 1 thread "
-                  f"({res['env']['cpu']})."]
+                  f"network takes no file (predict.py refuses one). Per-image times are in "
+                  f"`out/camera.json` (1 thread, a shared machine: not quoted here)."]
     return "\n".join(lines)
 
 
