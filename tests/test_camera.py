@@ -115,7 +115,7 @@ def other_renders():
 
 def test_v3_fits_another_camera_with_its_file_and_is_biased_without(other_renders):
     """With the right spec v3 is as accurate as on the scene camera's clean renders (hard
-    val: 0.13 mm p95; measured here: every error under 0.1 mm); with the scene's camera
+    val: 0.13 mm p95; measured here: at most 0.064 mm); with the scene's camera
     (the constants v3 used before --camera) every cube is read too far out: its error is
     more than ten times larger, points away from the axis, and exceeds what the bottom
     face's scale ratio alone gives on paper (f_other / 0.38 m against f_scene / 0.45 m:
@@ -130,7 +130,7 @@ def test_v3_fits_another_camera_with_its_file_and_is_biased_without(other_render
         err = np.hypot(*(pred[:, :2] - true[:, :2]).T) * 1000
         radial = ((pred[:, :2] - true[:, :2]) * (true[:, :2] / r[:, None])).sum(1) * 1000
         got[name] = err, radial
-    assert got["right"][0].max() < 0.15, got["right"][0]
+    assert got["right"][0].max() < 0.1, got["right"][0]        # measured: 0.064 mm
     err, radial = got["scene"]
     bottom = (cam.fy / 0.38) / (DEFAULT_CAMERA.fy / 0.45) - 1
     assert (err > 10 * got["right"][0].max()).all(), err
@@ -186,7 +186,7 @@ def test_predict_cv_v3_uses_the_file(tmp_path, other_renders):
                      "--no-progress")
     recs = [json.loads(s) for s in res.stdout.splitlines()]
     err = [math.hypot(r["x_m"] - x, r["y_m"] - y) * 1000 for r, (x, y, _) in zip(recs, POSES)]
-    assert max(err) < 0.15, err
+    assert max(err) < 0.1, err
     assert "--camera FILE" in run_script("predict.py", "--help").stdout
 
 
