@@ -203,3 +203,18 @@ def test_readme_camera_block_matches_json():
     assert rows["fov_minus1"]["camera"]["fovy_deg"] == pytest.approx(c["fovy_deg"] * 0.99)
     assert rows["right"]["camera"] == c == OTHER and rows["scene"]["camera"] is None
     assert res["seed"] == camera_check.SEED and res["n"] == 600
+
+
+def test_hybrid_start_keeps_the_pixel_the_network_named():
+    """The hybrid's choice under another camera: the network's answer (trained on the scene's
+    camera) is the pixel it names there, carried back to the table through the file's camera;
+    the scene's camera leaves it untouched. On paper: x' = x * s_scene / s_other."""
+    from types import SimpleNamespace
+    import baseline_v3 as v3
+    cam = camera_from_dict(OTHER)
+    starts = np.array([[0.05, -0.03, 0.7], [-0.06, 0.04, 1.3]])
+    out = v3.Hybrid.to_camera(SimpleNamespace(spec=cam), starts)
+    ratio = DEFAULT_CAMERA.px_per_m / cam.px_per_m
+    assert np.allclose(out[:, :2], starts[:, :2] * ratio) and np.array_equal(out[:, 2], starts[:, 2])
+    for spec in (None, DEFAULT_CAMERA):
+        assert v3.Hybrid.to_camera(SimpleNamespace(spec=spec), starts) is starts
