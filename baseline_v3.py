@@ -297,6 +297,43 @@ class Shadow:
                            profile_table(np.abs(n), 1.0)[k], tau, False)
         return G
 
+    @staticmethod
+    def outline_coverages(cam, pose, offsets, pix_t, tau):
+        """outline_coverage for several offsets at once (T, N), without a hull per trial:
+        the square B swept by o is the Minkowski sum B + [0, o], whose edge lines are B's
+        own (each moved out by max(0, n . o), the support function of the segment) and two
+        parallel to o through B's extreme corners across it. These are the hull's edges
+        (one line twice when o is parallel to a side), so the largest signed distance, and
+        with it the coverage, is outline_coverage's up to rounding."""
+        pts, _ = corners_px(cam, *pose)
+        b = pts[4:]                                            # bottom corners, on the table
+        e = np.roll(b, -1, axis=0) - b
+        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+        n *= np.where(((b.mean(0) - b) * n).sum(1) > 0, -1.0, 1.0)[:, None]   # outward
+        o = np.array([[cam.s_bot * d[0], -cam.s_bot * d[1]] for d in offsets])  # (T, 2)
+        T, npx = len(o), pix_t.shape[1]
+        m = np.stack([-o[:, 1], o[:, 0]], axis=1) / np.hypot(o[:, 0], o[:, 1])[:, None]
+        m = np.concatenate([m, -m], axis=1).reshape(T, 2, 2)   # both sides of the sweep
+        nn = np.concatenate([np.broadcast_to(n, (T, 4, 2)), m], axis=1)     # (T, 6, 2)
+        cc = np.concatenate([(n * b).sum(1)[None] + np.maximum(o @ n.T, 0.0),
+                             (m @ b.T).max(2)], axis=1)                          # (T, 6)
+        D0 = n @ pix_t[:2]                                                     # (4, N)
+        D = np.concatenate([D0[None] - cc[:, :4, None],
+                            (m.reshape(-1, 2) @ pix_t[:2]).reshape(T, 2, npx) - cc[:, 4:, None]],
+                           axis=1)                                             # (T, 6, N)
+        k = np.argmax(D, axis=1)                                             # (T, N)
+        z = -np.take_along_axis(D, k[:, None, :], axis=1)[:, 0].ravel()
+        # only pixels the blurred profile reaches need the profile: beyond the square's
+        # half support (<= 1/sqrt 2 px) plus _PHI_LIM blur widths the coverage is 0 or 1
+        # (where blur_cdf's sum of quadratics gives it to ~1e-13)
+        G = (z > 0).astype(np.float64)
+        near = np.flatnonzero(np.abs(z) < 0.75 + _PHI_LIM * math.sqrt(tau))
+        if len(near):
+            idx = (k.ravel() + 6 * np.repeat(np.arange(T), npx))[near]
+            G[near] = blur_cdf(z[near], profile_table(np.abs(nn.reshape(-1, 2)), 1.0)[idx], tau,
+                               False)[0]
+        return G.reshape(T, npx)
+
     def coverage(self, pix_t, pix_size, tau, d_tau, derivs=True):
         """Coverage (N,) of the shadow polygon and its derivatives (N, 5 [+1 for tau]) w.r.t.
         (x, y, yaw, d_x, d_y [, tau]): as for the cube, the edge with the largest signed
@@ -509,30 +546,33 @@ def make_window(rgb, lines, sigma):
     return Window(rgb, lines.corners, band_widths(sigma)[0] + 1.0)
 
 
-def edge_var(C, edge, nw, tau):
+def edge_var(C, edge, nw, tau, edge2=None):
     """Per pixel, the model's expected squared error on the channels of colours C (m, c):
     EDGE_ERR of the colour step of each edge it straddles (edge-ness 4 cov (1 - cov) of S
     and T; steps at the window centre, where the gradient columns are (1, 0, 0)). A camera
     blur averages the 4-sample quantisation along an edge away: a line of independent
     per-pixel errors blurred by a Gaussian of width sigma keeps a fraction
-    (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px)."""
+    (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px).
+    edge2: edge squared, when the caller has it (a step needs it four times)."""
     c_w = C[6:6 + nw].mean(0) if nw else C[3]
     step_s, step_t = np.sum((c_w - C[0]) ** 2), np.sum((C[3] - c_w) ** 2)
     att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)     # (sigma0 / sigma)^1.5
-    return (EDGE_ERR * att) ** 2 * (edge[0] ** 2 * step_s + edge[1] ** 2 * step_t)
+    e2 = edge * edge if edge2 is None else edge2
+    return (EDGE_ERR * att) ** 2 * (e2[0] * step_s + e2[1] * step_t)
 
 
-def normalised(r, C, edge, nw, tau):
+def normalised(r, C, edge, nw, tau, edge2=None):
     """Per pixel, the squared residual over its expected scale, summed over the channel
     groups: each group's noise (noise_scale of its channels) plus the model's own error on
     edges (edge_var). Returns it and the groups' noise sigmas, which also weight the groups
-    in the pose step."""
+    in the pose step. edge2: edge squared (edge_var)."""
     q = np.zeros(len(r))
     s_n = []
+    e2 = edge * edge if edge2 is None else edge2
     for sl in GROUPS:
         s = noise_scale(r[:, sl])
         q += np.einsum("ij,ij->i", r[:, sl], r[:, sl]) / (s * s + edge_var(C[:, sl], edge, nw,
-                                                                            tau))
+                                                                            tau, e2))
         s_n.append(s)
     return q, s_n
 
@@ -623,12 +663,13 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     y = win.y[sel]
     n, m = A.shape
     w = np.ones(n) if w0 is None else w0
+    edge2 = edge * edge                     # the same for every re-weighting of this step
     for _ in range(0 if not robust else ROBUST_INNER if w0 is None else 1):
         C, _, _ = solve_colours(A, y, w)
-        w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau)[0])
+        w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau, edge2)[0])
     C, AtA, Aw = solve_colours(A, y, w)
     r = y - A @ C
-    s_n = normalised(r, C, edge, nw, tau)[1]
+    s_n = [noise_scale(r[:, sl]) for sl in GROUPS]       # normalised's sigmas, without its q
     scale = math.sqrt(sum(s * s * (sl.stop - sl.start) for s, sl in zip(s_n, GROUPS)) / 3.0)
     # variable projection: d model / d theta at fixed colours is dA/d theta @ C; the colours
     # re-fit after any pose change, so only the part no colour change can mimic (in the
@@ -640,8 +681,9 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     for s, sl in zip(s_n, GROUPS):
         cw[sl] = 1.0 / (s * s)
     wJ = J * (w[:, None] * cw[None, :])[:, :, None]
-    H = np.einsum("ncp,ncq->pq", J, wJ)
-    b = np.einsum("ncp,nc->p", wJ, r)
+    wJ2 = wJ.reshape(-1, p)                 # sums over pixels and channels as one product
+    H = J.reshape(-1, p).T @ wJ2
+    b = wJ2.T @ r.reshape(-1)
     # a parameter no pixel depends on (a shadow whose far side is outside the band) gets
     # no step instead of a singular system
     H.flat[::p + 1] += 1e-9 * max(float(H.diagonal().max()), 1e-30)
@@ -691,37 +733,58 @@ def shadow_search(win, sel, cam, lines, pose, tau):
     Returns a Shadow or None."""
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
     cov, _ = model_terms(lines, pix_t, 1.0, tau, derivs=False)
-    ones = np.ones(len(sel))
-
-    def fit(cov_sh):
-        A, _, _ = colour_design(cov, grad, lines, cov_sh)
-        C, _, _ = solve_colours(A, y, ones)
-        r = y - A @ C
-        return float(np.sum(r * r)), C
-    none, C0 = fit(None)
+    A0, _, _ = colour_design(cov, grad, lines)
+    C0, _, _ = solve_colours(A0, y, np.ones(len(sel)))
+    r0 = y - A0 @ C0
+    none = float(np.sum(r0 * r0))
     # a quick no first: too few table-side pixels darker than the shadow-free fit's table
     # to make half of SHADOW_MIN_AREA. Half the drop and half the area of the criteria
     # below, because that fit's table gradient soaks up part of a shadow (at the full
     # criteria this test lost field train p95 0.74 -> 0.84 mm)
-    A0, _, _ = colour_design(cov, grad, lines)
-    r_l = y[:, 0] - A0 @ C0[:, 0]
+    r_l = r0[:, 0]
     s_n = noise_scale(r_l[:, None])
     dark = (cov[0] < 0.5) & (r_l < -max(0.5 * SHADOW_MIN_DROP * abs(C0[0, 0]), 2.0 * s_n))
     if np.mean(dark) < 0.5 * SHADOW_MIN_AREA:
         return None
-    best = None
-    for r_len in SHADOW_LENGTHS:
-        for a in np.arange(8) * (math.pi / 4):
-            d = (r_len * math.cos(a), r_len * math.sin(a))
-            cov_sh = Shadow.outline_coverage(cam, pose, d, pix_t, tau)
-            e, C = fit(cov_sh)
-            if best is None or e < best[0]:
-                best = e, d, C, float(np.mean(cov_sh * (1.0 - cov[0]) > 0.5))
-    e, d, C, area = best
+    # all trial offsets at once: one coverage pass and one batched colour solve (the same
+    # per-trial arithmetic as fit(), without a Python loop around small NumPy calls)
+    offs = [(r_len * math.cos(a), r_len * math.sin(a))
+            for r_len in SHADOW_LENGTHS for a in np.arange(8) * (math.pi / 4)]
+    # the shadow's coverage enters only times the table's share 1 - cov_S: where the cube
+    # covers the pixel (to 1e-9) it changes no design entry by more than that, so it is
+    # computed on the other pixels only (about half the band) and left 0 there
+    outside = np.flatnonzero(cov[0] < 1.0 - 1e-9)
+    cov_sh = np.zeros((len(offs), len(sel)))
+    cov_sh[:, outside] = Shadow.outline_coverages(cam, pose, offs, pix_t[:, outside], tau)
+    sse, Cs = fit_shadows(A0, cov[0], grad, y, cov_sh)
+    j = int(np.argmin(sse))                     # the first of equal minima, as the loop did
+    e, d, C = float(sse[j]), offs[j], Cs[j]
+    area = float(np.mean(cov_sh[j] * (1.0 - cov[0]) > 0.5))
     drop = (C[0, 0] - C[-1, 0]) / max(abs(C[0, 0]), 1e-9)     # luma: table vs shadow
     if e > (1.0 - SHADOW_GAIN) * none or area < SHADOW_MIN_AREA or drop < SHADOW_MIN_DROP:
         return None
     return Shadow(cam, pose, d)
+
+
+def fit_shadows(A0, cov_s, grad, y, cov_sh):
+    """shadow_search's plain least-squares fits for T trial shadows at once: the design
+    colour_design builds with each shadow coverage (T, N) (the table columns shaded, one
+    shadow colour column), solved with unit weights as solve_colours does. Returns (the
+    residual sums of squares (T,), the colours (T, m + 1, 3))."""
+    table = 1.0 - cov_s
+    sh = table[None, :] * cov_sh                                        # (T, N)
+    T, n = cov_sh.shape
+    m = A0.shape[1] + 1
+    A = np.empty((T, n, m))
+    A[:, :, 0:3] = grad[None] * (table[None, :] - sh)[:, :, None]
+    A[:, :, 3:m - 1] = A0[None, :, 3:]
+    A[:, :, m - 1] = sh
+    At = A.transpose(0, 2, 1)
+    AtA = At @ A
+    AtA[:, np.arange(m), np.arange(m)] += RIDGE
+    C = np.linalg.solve(AtA, At @ y)
+    r = y[None] - A @ C
+    return np.einsum("tnc,tnc->t", r, r), C
 
 
 def init_pose(cam, contour, steps=2):

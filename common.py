@@ -797,3 +797,33 @@ def step_cli(argv=None):
             return print(round(expected_seconds(rest[0], rest[1])))
         raise UserError(f"step_cli: bad arguments {argv!r}")
     run_main(main)
+
+
+# --- an earlier commit's version of a module (issue 18: old v3 against new, side by side) ----
+def module_at_commit(name, commit, root=ROOT):
+    """Import repo module `name` (e.g. "baseline_v3") as a commit held it, under the new
+    module name `<name>_<commit[:8]>`, from `git show` written to a temporary directory (kept
+    for the process's life; its own imports resolve to the current tree). Returns (module,
+    the full commit hash). A commit git cannot read is a UserError."""
+    import importlib.util
+    import subprocess
+    import tempfile
+    try:
+        full = subprocess.run(["git", "rev-parse", "--verify", f"{commit}^{{commit}}"], cwd=root,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        src = subprocess.run(["git", "show", f"{full}:{name}.py"], cwd=root,
+                             capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise UserError(f"cannot read {name}.py at commit {commit!r} from git "
+                        f"({getattr(e, 'stderr', '') or e})".strip()) from None
+    alias = f"{name}_{full[:8]}"
+    if alias in sys.modules:
+        return sys.modules[alias], full
+    tmp = Path(tempfile.mkdtemp(prefix=f"{alias}_"))
+    path = tmp / f"{alias}.py"
+    path.write_text(src, **TEXT_ENCODING)
+    spec = importlib.util.spec_from_file_location(alias, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[alias] = mod
+    spec.loader.exec_module(mod)
+    return mod, full
