@@ -31,6 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
@@ -317,22 +318,14 @@ class Shadow:
         nn = np.concatenate([np.broadcast_to(n, (T, 4, 2)), m], axis=1)     # (T, 6, 2)
         cc = np.concatenate([(n * b).sum(1)[None] + np.maximum(o @ n.T, 0.0),
                              (m @ b.T).max(2)], axis=1)                          # (T, 6)
-        D0 = n @ pix_t[:2]                                                     # (4, N)
-        D = np.concatenate([D0[None] - cc[:, :4, None],
-                            (m.reshape(-1, 2) @ pix_t[:2]).reshape(T, 2, npx) - cc[:, 4:, None]],
-                           axis=1)                                             # (T, 6, N)
-        k = np.argmax(D, axis=1)                                             # (T, N)
-        z = -np.take_along_axis(D, k[:, None, :], axis=1)[:, 0].ravel()
         # only pixels the blurred profile reaches need the profile: beyond the square's
         # half support (<= 1/sqrt 2 px) plus _PHI_LIM blur widths the coverage is 0 or 1
         # (where blur_cdf's sum of quadratics gives it to ~1e-13)
-        G = (z > 0).astype(np.float64)
-        near = np.flatnonzero(np.abs(z) < 0.75 + _PHI_LIM * math.sqrt(tau))
-        if len(near):
-            idx = (k.ravel() + 6 * np.repeat(np.arange(T), npx))[near]
-            G[near] = blur_cdf(z[near], profile_table(np.abs(nn.reshape(-1, 2)), 1.0)[idx], tau,
-                               False)[0]
-        return G.reshape(T, npx)
+        G = np.empty((T, npx))
+        _shadow_cov_nb(np.ascontiguousarray(nn), np.ascontiguousarray(cc),
+                       np.ascontiguousarray(pix_t[:2]), float(tau),
+                       0.75 + _PHI_LIM * math.sqrt(tau), G)
+        return G
 
     def coverage(self, pix_t, pix_size, tau, d_tau, derivs=True):
         """Coverage (N,) of the shadow polygon and its derivatives (N, 5 [+1 for tau]) w.r.t.
@@ -366,6 +359,78 @@ _PHI_XMAX = len(_PHI_T) - 1 - 1e-9
 INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
 
+# The blurred profile is the fit's innermost arithmetic (every blurred step, the blur and
+# the shadow search): compiled (numba), one pass per pixel, instead of ~30 NumPy passes
+# over (4, M) temporaries. The same formulas, in the same order, as norm_cdf and the NumPy
+# expressions they replace (the tests compare them; they agree to ~1e-13).
+@njit(cache=True, inline="always")
+def _phi(q):
+    x = (q + _PHI_LIM) * (1.0 / _PHI_STEP)
+    x = min(max(x, 0.0), _PHI_XMAX)
+    k = int(x)
+    s = x - k
+    return _PHI_F[k] + s * (_PHI_D[k] + s * (_PHI_C2[k] + s * _PHI_C3[k]))
+
+
+@njit(cache=True, inline="always")
+def _knot(t, tau, sig):
+    """Q, Q' and Phi at one knot (see blur_cdf)."""
+    q = t * (1.0 / sig)
+    P = _phi(q)
+    p = math.exp(-0.5 * q * q) * INV_SQRT_2PI
+    return 0.5 * ((t * t + tau) * P + (t * sig) * p), t * P + sig * p, P
+
+
+@njit(cache=True)
+def _blur_cdf_nb(z, tab, tau, derivs, G, dG, dT):
+    sig = math.sqrt(tau)
+    for i in range(z.shape[0]):
+        half, B, invAB = tab[i, 0], tab[i, 1], tab[i, 4]
+        q0, r0, p0 = _knot(z[i] + half, tau, sig)
+        q1, r1, p1 = _knot(z[i] + (half - B), tau, sig)
+        q2, r2, p2 = _knot(z[i] - (half - B), tau, sig)
+        q3, r3, p3 = _knot(z[i] - half, tau, sig)
+        G[i] = invAB * ((q0 - q1) - (q2 - q3))
+        if derivs:
+            dG[i] = invAB * ((r0 - r1) - (r2 - r3))
+            dT[i] = 0.5 * invAB * ((p0 - p1) - (p2 - p3))
+
+
+@njit(cache=True)
+def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
+    """outline_coverages' inner loop: per trial and pixel the edge of largest signed
+    distance, its profile constants (profile_table at pix_size 1) and the blurred coverage
+    (the box profile at tau <= TAU_EXACT), 0 or 1 beyond `reach`."""
+    sig = math.sqrt(tau)
+    T, E = cc.shape
+    for t in range(T):
+        for i in range(pix.shape[1]):
+            u, v = pix[0, i], pix[1, i]
+            best, j = nn[t, 0, 0] * u + nn[t, 0, 1] * v - cc[t, 0], 0
+            for e in range(1, E):
+                d = nn[t, e, 0] * u + nn[t, e, 1] * v - cc[t, e]
+                if d > best:
+                    best, j = d, e
+            z = -best
+            if abs(z) >= reach:
+                out[t, i] = 1.0 if z > 0 else 0.0
+                continue
+            nu, nv = abs(nn[t, j, 0]), abs(nn[t, j, 1])
+            A = max(max(nu, nv), 1e-9)
+            B = max(min(nu, nv), 1e-6)
+            half, invA, invAB = 0.5 * (A + B), 1.0 / A, 1.0 / (A * B)
+            if tau <= TAU_EXACT:
+                w = max(half - abs(z), 0.0)
+                g = 0.5 * w * w * invAB if w < B else (w - 0.5 * B) * invA
+                out[t, i] = g if z <= 0 else 1.0 - g
+            else:
+                q0 = _knot(z + half, tau, sig)[0]
+                q1 = _knot(z + (half - B), tau, sig)[0]
+                q2 = _knot(z - (half - B), tau, sig)[0]
+                q3 = _knot(z - half, tau, sig)[0]
+                out[t, i] = invAB * ((q0 - q1) - (q2 - q3))
+
+
 def norm_cdf(t):
     """Standard normal CDF of an array (Hermite interpolation of a math.erfc table)."""
     x = (np.asarray(t, np.float64) + _PHI_LIM) * (1.0 / _PHI_STEP)
@@ -392,19 +457,12 @@ def blur_cdf(z, tab, tau, derivs=True):
         w = half - np.abs(z)
         dtau = np.where((w > 0) & (w < B), np.where(z < 0, 0.5, -0.5) * invAB, 0.0)
         return G, dens, dtau
-    sig = math.sqrt(tau)
-    t = np.stack([z + half, z + (half - B), z - (half - B), z - half])          # (4, M)
-    q = t * (1.0 / sig)
-    P = norm_cdf(q)
-    p = np.exp(-0.5 * q * q) * INV_SQRT_2PI
-    Q = 0.5 * ((t * t + tau) * P + (t * sig) * p)
-
-    def alt(a):                                    # the (+, -, -, +) sum over the knots
-        return (a[0] - a[1]) - (a[2] - a[3])
-    if not derivs:
-        return invAB * alt(Q), None, None
-    R = t * P + sig * p
-    return invAB * alt(Q), invAB * alt(R), 0.5 * invAB * alt(P)
+    # the (+, -, -, +) sums over the knots, compiled (_blur_cdf_nb)
+    z = np.ascontiguousarray(z, np.float64)
+    G = np.empty(len(z))
+    dG, dT = (np.empty(len(z)), np.empty(len(z))) if derivs else (G, G)
+    _blur_cdf_nb(z, np.ascontiguousarray(tab, np.float64), float(tau), derivs, G, dG, dT)
+    return (G, dG, dT) if derivs else (G, None, None)
 
 
 def active_edges(lines, pix_t):
@@ -703,13 +761,16 @@ def blur_search(rgb, lines):
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
     e, act, k = active_edges(lines, pix_t)
     tab = profile_table(lines.nabs, 1.0)[e]
-    ones = np.ones(len(sel))
-    sse = np.empty(len(SIGMA_GRID))
-    for j, s in enumerate(SIGMA_GRID):
-        cov, _ = coverages(act, tab, k, s * s, derivs=False)
-        A, _, _ = colour_design(cov, grad, lines)
-        C, _, _ = solve_colours(A, y, ones)
-        sse[j] = np.sum((y - A @ C) ** 2)
+    # every grid point's design at once, one batched solve (solve_colours' arithmetic with
+    # unit weights): the per-point Python calls cost more than their arithmetic here
+    A = np.stack([colour_design(coverages(act, tab, k, s * s, derivs=False)[0], grad, lines)[0]
+                  for s in SIGMA_GRID])                                     # (J, N, m)
+    At = A.transpose(0, 2, 1)
+    AtA = At @ A
+    m = A.shape[2]
+    AtA[:, np.arange(m), np.arange(m)] += RIDGE
+    r = y[None] - A @ np.linalg.solve(AtA, At @ y)
+    sse = np.einsum("jnc,jnc->j", r, r)
     grid = np.asarray(SIGMA_GRID)
     j = int(np.argmin(sse))
     s = grid[j]

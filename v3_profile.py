@@ -164,6 +164,10 @@ def run(cfg):
     field = np.asarray(load_split("field", "val")[0][:cfg.n])
     h = mod.Hybrid(methods.model_path("hybrid", "field"), 1)
     starts = outputs_to_pose(ort_outputs(h.sess, field))
+    for im, st in zip(field[:2], starts[:2]):    # warm-up: compiled kernels load on first call
+        mod.detect_v3(hard[0])
+        h.from_starts(im[None], st[None])
+    h.n = h.searched = h.fallbacks = 0
     prof = Profiler(mod)
     sets = {
         "hard v3": profile_set(mod, prof, mod.detect_v3, [(im,) for im in hard], "hard v3",
