@@ -1,0 +1,167 @@
+"""Old v3 against new, side by side (issue 18): one run, the same images, 1 thread, interleaved.
+
+The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before issue 18's speed-ups)
+held it, imported from `git show` as a separate module (common.module_at_commit); the new
+one is the working tree's. Each method is called the way predict.py calls it (methods
+.PREDICTORS' loaders, batches of predict.BATCH images, "img/s in the model" = images over
+the seconds spent inside the predictor's call): the deployed hard ONNX net, old and new v3
+on hard; the deployed field ONNX net, old and new v3 and old and new hybrid on field. The
+methods take turns batch by batch, their order rotated every batch, so a load on the
+machine (it is shared) falls on all of them alike and the ratios stay honest even when the
+absolute rates do not. Every method is warmed up on one batch first (ONNX sessions, the
+numba kernels' cache load).
+
+The images are an independent render, not the val split: 500 per regime at seed 18 (no
+other set here uses it), rendered by the two gen_dataset.py commands below.
+
+Reads  data/bench18/{hard,field}/val_*.npy, the deployed networks' model.onnx, git (OLD_COMMIT)
+Writes out/bench_v3.json: per method img/s; the ratios old/new v3 (hard, field) and hybrid,
+       ONNX/v3 on hard and ONNX-field/hybrid on field (old and new); max and median |dxy|
+       old vs new; each method's pose_metrics on the set; CPU model, versions, threads
+
+    python gen_dataset.py --regime hard --seed 18 --n 1 --n-val 500 --data data/bench18
+    python gen_dataset.py --regime field --seed 18 --n 1 --n-val 500 --data data/bench18
+    python bench_v3.py                     # ~1.5 min here on an idle machine (2 x 500 images)
+"""
+import argparse
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")            # the issue's figures are on one thread
+
+import numpy as np  # noqa: E402
+
+from common import (OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
+                    load_split, module_at_commit, pose_metrics, run_main, write_json_atomic)
+
+OLD_COMMIT = "d6e0c7ce62abc7014639187068a7f11ffb905871"   # main before issue 18's changes
+DATA = ROOT / "data" / "bench18"
+SEED = 18
+OUT = OUT_DIR / "bench_v3.json"
+
+
+@dataclass
+class Config:
+    data: Path = DATA
+    n: int = 500
+    out: Path = OUT
+    progress: bool = True
+
+
+def predictors(old):
+    """{regime: {name: batch predictor}}: predict.py's loaders (methods.PREDICTORS) for the
+    new code, the old module's own loaders for the old."""
+    import methods
+    field_net = methods.model_path("hybrid", "field")
+    load = lambda m, r: methods.predictor(m).load(methods.model_path(m, r), 1, r)  # noqa: E731
+    return {
+        "hard": {"onnx": load("onnx", "hard"), "v3_old": old.load_cv_v3(None, 1),
+                 "v3_new": load("cv-v3", "hard")},
+        "field": {"onnx": load("onnx", "field"), "v3_old": old.load_cv_v3(None, 1),
+                  "v3_new": load("cv-v3", "field"), "hybrid_old": old.load_hybrid(field_net, 1),
+                  "hybrid_new": load("hybrid", "field")},
+    }
+
+
+def interleaved(preds, images, batch, progress, desc):
+    """Each predictor on every batch, taking turns (order rotated per batch). Returns
+    ({name: seconds inside its calls}, {name: poses (N, 3)})."""
+    from tqdm import tqdm
+    names = list(preds)
+    for name in names:                                   # warm-up, not timed
+        preds[name](images[:batch])
+    secs = dict.fromkeys(names, 0.0)
+    out = {name: [] for name in names}
+    for j, i in enumerate(tqdm(range(0, len(images), batch), desc=desc, disable=not progress)):
+        chunk = np.ascontiguousarray(images[i:i + batch])
+        for name in names[j % len(names):] + names[:j % len(names)]:
+            t0 = time.perf_counter()
+            p = preds[name](chunk)
+            secs[name] += time.perf_counter() - t0
+            out[name].append(np.asarray(p, np.float64))
+    return secs, {k: np.concatenate(v) for k, v in out.items()}
+
+
+def agreement(a, b):
+    """Old vs new answers: max and median |dxy| (m) over images both detected, and how many
+    images only one of them detected."""
+    both = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+    d = np.hypot(*(a[both, :2] - b[both, :2]).T)
+    return {"max_dxy_m": float(d.max()) if len(d) else 0.0,
+            "median_dxy_m": float(np.median(d)) if len(d) else 0.0,
+            "n_compared": int(both.sum()),
+            "n_detected_differently": int((np.isfinite(a).all(1) != np.isfinite(b).all(1)).sum())}
+
+
+def run(cfg):
+    import cv2
+    from predict import BATCH
+    cv2.setNumThreads(1)
+    old, commit = module_at_commit("baseline_v3", OLD_COMMIT)
+    preds = predictors(old)
+    res = {"old_commit": commit, "images": {}, "img_per_s": {}, "pose_metrics": {}}
+    for regime, ps in preds.items():
+        if not (cfg.data / regime / "meta.json").exists():
+            raise UserError(f"no bench set {cfg.data / regime}: render it with python gen_dataset.py "
+                            f"--regime {regime} --seed {SEED} --n 1 --n-val 500 --data {cfg.data}")
+        images, labels, meta = load_split(regime, "val", cfg.data)
+        if meta.get("seed") != SEED:
+            raise UserError(f"{cfg.data / regime} was drawn with seed {meta.get('seed')}, not {SEED}")
+        images = np.asarray(images[:cfg.n])
+        t0 = time.perf_counter()
+        secs, poses = interleaved(ps, images, BATCH, cfg.progress, regime)
+        n = len(images)
+        res["images"][regime] = {"n": n, "seed": SEED, "data": str(cfg.data / regime),
+                                 "wall_s": round(time.perf_counter() - t0, 1)}
+        res["img_per_s"][regime] = {k: round(n / s, 2) for k, s in secs.items()}
+        truth = labels_to_pose(np.asarray(labels[:n]))
+        res["pose_metrics"][regime] = {k: pose_metrics(p, truth) for k, p in poses.items()}
+        res.setdefault("agreement_old_new", {})[f"v3 {regime}"] = agreement(poses["v3_old"],
+                                                                             poses["v3_new"])
+        if "hybrid_old" in poses:
+            res["agreement_old_new"][f"hybrid {regime}"] = agreement(poses["hybrid_old"],
+                                                                     poses["hybrid_new"])
+    r = res["img_per_s"]
+    res["ratios"] = {
+        "v3_new_over_old_hard": round(r["hard"]["v3_new"] / r["hard"]["v3_old"], 3),
+        "v3_new_over_old_field": round(r["field"]["v3_new"] / r["field"]["v3_old"], 3),
+        "hybrid_new_over_old_field": round(r["field"]["hybrid_new"] / r["field"]["hybrid_old"], 3),
+        "onnx_over_v3_new_hard": round(r["hard"]["onnx"] / r["hard"]["v3_new"], 2),
+        "onnx_over_v3_old_hard": round(r["hard"]["onnx"] / r["hard"]["v3_old"], 2),
+        "onnx_field_over_hybrid_new_field": round(r["field"]["onnx"] / r["field"]["hybrid_new"], 2),
+        "onnx_field_over_hybrid_old_field": round(r["field"]["onnx"] / r["field"]["hybrid_old"], 2),
+    }
+    res["targets"] = {"onnx_over_v3_hard_at_most": 4.0, "onnx_field_over_hybrid_field_at_most": 5.0}
+    res["timing_note"] = (f"img/s in the model as predict.py --threads 1 counts it (batches of "
+                          f"{BATCH}), methods interleaved batch by batch, 1 thread; the machine "
+                          f"may have been shared: read the ratios")
+    res["env"] = environment_info(1)
+    res["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=DATA, help="the bench sets' root")
+    ap.add_argument("--n", type=int, default=Config.n, help="images per regime")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if a.n < 1:
+        raise UserError(f"--n must be at least 1, got {a.n}")
+    res = run(Config(a.data, a.n, a.out, not a.no_progress))
+    write_json_atomic(a.out, res)
+    for regime, rates in res["img_per_s"].items():
+        print(f"{regime}: " + ", ".join(f"{k} {v:.0f} img/s" for k, v in rates.items()))
+    print("ratios: " + ", ".join(f"{k} {v}" for k, v in res["ratios"].items()))
+    for k, v in res["agreement_old_new"].items():
+        print(f"old vs new {k}: max |dxy| {v['max_dxy_m']:.1e} m, median {v['median_dxy_m']:.1e} m, "
+              f"{v['n_detected_differently']} detected differently")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    run_main(main)
