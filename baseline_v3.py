@@ -331,18 +331,9 @@ class Shadow:
         """Coverage (N,) of the shadow polygon and its derivatives (N, 5 [+1 for tau]) w.r.t.
         (x, y, yaw, d_x, d_y [, tau]): as for the cube, the edge with the largest signed
         distance decides."""
-        E, P1 = self.K.shape[:2]
-        D = (self.K.reshape(-1, 3) @ pix_t).reshape(E, P1, -1)
-        n = pix_t.shape[1]
-        e = np.argmax(D[:, 0], axis=0)
-        act = D[e, :, np.arange(n)]                                       # (N, 1 + 5)
-        G, dens, dtau = blur_cdf(-act[:, 0], profile_table(self.nabs, pix_size)[e], tau, derivs)
-        if not derivs:
-            return G, None
-        dG = -dens[:, None] * act[:, 1:]
-        if d_tau:
-            dG = np.concatenate([dG[:, :3], dtau[:, None], dG[:, 3:]], axis=1)
-        return G, dG
+        G, dG = edge_coverages(self.K, [np.arange(len(self.K))], profile_table(self.nabs, pix_size),
+                               pix_t, tau, derivs, d_tau)
+        return G[0], (dG[:, 0] if derivs else None)
 
 
 # --- the normal CDF without SciPy ------------------------------------------------------------
@@ -431,6 +422,75 @@ def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
                 out[t, i] = invAB * ((q0 - q1) - (q2 - q3))
 
 
+@njit(cache=True, inline="always")
+def _profile(z, half, B, invA, invAB, tau, sig):
+    """blur_cdf for one pixel: (G, dG/dz, dG/dtau), the box profile at tau <= TAU_EXACT."""
+    if tau <= TAU_EXACT:
+        w0 = half - abs(z)
+        w = max(w0, 0.0)
+        if w < B:
+            g, dens = 0.5 * w * w * invAB, w * invAB
+        else:
+            g, dens = (w - 0.5 * B) * invA, invA
+        dtau = 0.0
+        if w0 > 0 and w0 < B:
+            dtau = (0.5 if z < 0 else -0.5) * invAB
+        return (g if z <= 0 else 1.0 - g), dens, dtau
+    q0, r0, p0 = _knot(z + half, tau, sig)
+    q1, r1, p1 = _knot(z + (half - B), tau, sig)
+    q2, r2, p2 = _knot(z - (half - B), tau, sig)
+    q3, r3, p3 = _knot(z - half, tau, sig)
+    return (invAB * ((q0 - q1) - (q2 - q3)), invAB * ((r0 - r1) - (r2 - r3)),
+            0.5 * invAB * ((p0 - p1) - (p2 - p3)))
+
+
+@njit(cache=True)
+def _edge_cov_nb(D, groups, glen, tab, tau, derivs, tau_col, cov, dcov):
+    """model_terms' and Shadow.coverage's work in one pass per pixel, from the signed
+    distances and their parameter derivatives D (E, 1 + P, N): for each coverage c the
+    edge of largest distance among groups[c, :glen[c]] (the first of equal ones, as
+    np.argmax), its blurred profile (tab: profile_table per edge), the coverage cov[c]
+    and, when derivs, dcov[:, c] = -dG/dz times the distance's derivatives, with dG/dtau
+    in column tau_col (none when < 0)."""
+    sig = math.sqrt(tau)
+    P = D.shape[1] - 1
+    for i in range(D.shape[2]):
+        for c in range(groups.shape[0]):
+            e = groups[c, 0]
+            best = D[e, 0, i]
+            for j in range(1, glen[c]):
+                f = groups[c, j]
+                if D[f, 0, i] > best:
+                    best, e = D[f, 0, i], f
+            G, dens, dtau = _profile(-best, tab[e, 0], tab[e, 1], tab[e, 3], tab[e, 4], tau,
+                                     sig)
+            cov[c, i] = G
+            if derivs:
+                for j in range(P):
+                    col = j if (tau_col < 0 or j < tau_col) else j + 1
+                    dcov[i, c, col] = -dens * D[e, 1 + j, i]
+                if tau_col >= 0:
+                    dcov[i, c, tau_col] = dtau
+
+
+def edge_coverages(K, groups, tab, pix_t, tau, derivs, d_tau, extra=0):
+    """_edge_cov_nb's caller: coverages (k, N) and derivatives (N, k, P [+1 for tau at
+    column 3] [+ extra zero columns]) or None. The distances are one matrix product, as
+    before the kernel existed, so the coverages are those of the NumPy code to the last
+    bits (a model-drawn test image rounds the same)."""
+    k, n = len(groups), pix_t.shape[1]
+    D = (K.reshape(-1, 3) @ pix_t).reshape(K.shape[0], K.shape[1], n)
+    g = np.zeros((k, max(len(x) for x in groups)), np.int64)
+    for c, x in enumerate(groups):
+        g[c, :len(x)] = x
+    cov = np.empty((k, n))
+    ncol = K.shape[1] - 1 + bool(d_tau) + extra
+    dcov = np.zeros((n, k, ncol) if derivs else (1, 1, 1))
+    _edge_cov_nb(D, g, np.array([len(x) for x in groups], np.int64), np.ascontiguousarray(tab),
+                 float(tau), derivs, 3 if d_tau else -1, cov, dcov)
+    return cov, (dcov if derivs else None)
+
+
 def norm_cdf(t):
     """Standard normal CDF of an array (Hermite interpolation of a math.erfc table)."""
     x = (np.asarray(t, np.float64) + _PHI_LIM) * (1.0 / _PHI_STEP)
@@ -465,40 +525,13 @@ def blur_cdf(z, tab, tau, derivs=True):
     return (G, dG, dT) if derivs else (G, None, None)
 
 
-def active_edges(lines, pix_t):
-    """For each pixel, the edge that decides each coverage (S, T [, the split]): a convex
-    polygon's coverage is decided by its edge with the largest signed distance, exact
-    wherever the pixel square (and the blur) meets one edge only. Returns (edge index per
-    coverage and pixel (k N,), their distances and derivatives (k N, 4), k)."""
-    D = lines.distances(pix_t)
-    n = pix_t.shape[1]
-    parts = [lines.s_cols[np.argmax(D[lines.s_cols, 0], axis=0)], np.argmax(D[0:4, 0], axis=0)]
-    if lines.split is not None:
-        parts.append(np.full(n, lines.split))
-    e = np.concatenate(parts)
-    return e, D[e, :, np.tile(np.arange(n), len(parts))], len(parts)
-
-
-def coverages(act, tab, k, tau, d_tau=False, derivs=True):
-    """Coverages (k, N) and their derivatives (N, k, 3 [+1 for tau]) from active_edges'
-    distances, for the profile constants tab (k N, 5) blurred by variance tau (derivatives
-    None unless derivs)."""
-    G, dens, dtau = blur_cdf(-act[:, 0], tab, tau, derivs)
-    n = len(G) // k
-    if not derivs:
-        return G.reshape(k, n), None
-    dG = -dens[:, None] * act[:, 1:]
-    if d_tau:
-        dG = np.concatenate([dG, dtau[:, None]], axis=1)
-    return G.reshape(k, n), dG.reshape(k, n, -1).transpose(1, 0, 2)
-
-
 def model_terms(lines, pix_t, pix_size, tau=0.0, d_tau=False, derivs=True):
     """Coverages (k, N) of S, T [and the split's negative side] on pixels pix_t (3, N) and
     their derivatives (N, k, 3) w.r.t. the pose -- (N, k, 4) with d/dtau last when d_tau --
     for a pixel of side pix_size blurred by a Gaussian of variance tau (px^2)."""
-    e, act, k = active_edges(lines, pix_t)
-    return coverages(act, profile_table(lines.nabs, pix_size)[e], k, tau, d_tau, derivs)
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    return edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t, tau,
+                          derivs, d_tau)
 
 
 def band(lines, win, halfwidth, radius):
@@ -681,11 +714,13 @@ class Design:
 def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None):
     """The Design on pixels pix_t: coverages and their derivatives w.r.t. (x, y, yaw
     [, tau] [, d_x, d_y]), the colour design matrix."""
-    cov, dcov = model_terms(lines, pix_t, pix_size, tau, d_tau)
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    # with a shadow, the cube's coverages get zero derivatives w.r.t. its offset (2 columns)
+    cov, dcov = edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t,
+                               tau, True, d_tau, 2 if shadow is not None else 0)
     csh = dcsh = None
     if shadow is not None:
         csh, dcsh = shadow.coverage(pix_t, pix_size, tau, d_tau)
-        dcov = np.concatenate([dcov, np.zeros(dcov.shape[:2] + (2,))], axis=2)
     A, cov_w, g = colour_design(cov, grad, lines, csh)
     nw = A.shape[1] - 6 - (shadow is not None)
     edge = np.stack([4.0 * cov[0] * (1.0 - cov[0]), 4.0 * cov[1] * (1.0 - cov[1])])
@@ -759,12 +794,10 @@ def blur_search(rgb, lines):
     if len(sel) < MIN_BAND:
         return 0.0
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
-    e, act, k = active_edges(lines, pix_t)
-    tab = profile_table(lines.nabs, 1.0)[e]
     # every grid point's design at once, one batched solve (solve_colours' arithmetic with
     # unit weights): the per-point Python calls cost more than their arithmetic here
-    A = np.stack([colour_design(coverages(act, tab, k, s * s, derivs=False)[0], grad, lines)[0]
-                  for s in SIGMA_GRID])                                     # (J, N, m)
+    A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
+                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
     At = A.transpose(0, 2, 1)
     AtA = At @ A
     m = A.shape[2]
