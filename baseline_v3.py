@@ -1160,9 +1160,12 @@ def chroma_mask(rgb):
     Relative to the table, so a white balance that tints it, or an exposure that clips a
     pale cube on a white table to S < SAT_MIN_S, does not decide; a grey table's shadows
     and texture change its luma, not its chroma."""
-    cc = rgb.reshape(-1, 3).astype(np.float32) @ YCC[1:].T.astype(np.float32)
-    d = cc - np.median(cc, axis=0)
-    return ((d * d).sum(1) >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
+    cc = np.ascontiguousarray((rgb.reshape(-1, 3).astype(np.float32)
+                               @ YCC[1:].T.astype(np.float32)).T)                 # (2, N)
+    # per channel on contiguous rows: the same medians and sums as over axis 0 of (N, 2),
+    # several times faster (the hybrid verifies every fit with this mask)
+    d0, d1 = cc[0] - np.median(cc[0]), cc[1] - np.median(cc[1])
+    return (d0 * d0 + d1 * d1 >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
 
 
 def candidate_blobs(rgb, k=MAX_CANDIDATES):

@@ -11,16 +11,18 @@ another is not counted twice). It also counts, per image, the candidates propose
 fitted, the Gauss-Newton steps (coarse and fine) and the shadow searches. The network's own
 time is not in the hybrid's figures (its starts are computed before timing).
 
---commit C profiles baseline_v3.py as commit C held it (common.module_at_commit), so the
-'before' section can be re-made after the code changed; --label names the section
-(out/v3_profile.json keeps one section per label, each with the commit it measured).
+Both versions are profiled in one run, image by image in turn (the machine is shared:
+a load then falls on both alike): "before" is baseline_v3.py as --commit held it (default:
+main before issue 18, bench_v3.OLD_COMMIT; common.module_at_commit), "after" the working
+tree's. Each section records the commit it measured. The very first profile, made alone
+before any change (the same 300 + 300 + 300 images), is kept as "first_before".
 
 Reads  data/hard/val_*.npy, data/field/val_*.npy, runs/cnn_centre_field_n24k/model.onnx
-Writes out/v3_profile.json (section --label), with --readme the block of FINDINGS.md
-       between <!-- v3profile:begin --> and <!-- v3profile:end -->
+Writes out/v3_profile.json, with --readme the block of FINDINGS.md between
+       <!-- v3profile:begin --> and <!-- v3profile:end -->
 
-    python v3_profile.py --label before --commit d6e0c7c   # ~40 s (300 + 300 + 300 images)
-    python v3_profile.py --label after --readme            # the working tree's v3
+    python v3_profile.py --readme          # ~1 min here (300 + 300 + 300 images, twice)
+    python v3_profile.py --block-only      # only rewrite the block from the JSON
 """
 import argparse
 import functools
@@ -57,8 +59,7 @@ SETS = ("hard v3", "field v3", "field hybrid")
 @dataclass
 class Config:
     n: int = 300
-    commit: str = None
-    label: str = "after"
+    commit: str = "d6e0c7ce62abc7014639187068a7f11ffb905871"   # = bench_v3.OLD_COMMIT
     readme: bool = False
     progress: bool = True
 
@@ -115,22 +116,27 @@ class Profiler:
         self.proposed = self.shadows = 0
 
 
-def profile_set(mod, prof, call, items, desc, progress):
-    """Per image: total ms, each phase's ms, the counts."""
+def profile_sets(runs, items, call, desc, progress):
+    """Per image, each version's call in turn (their order alternating image by image, so
+    a load on the shared machine falls on both alike): {label: summarise(rows)}."""
     from tqdm import tqdm
-    rows = []
-    for item in tqdm(items, desc=desc, disable=not progress):
-        prof.reset()
-        t0 = time.perf_counter()
-        call(*item)
-        total = (time.perf_counter() - t0) * 1e3
-        ph = {p: v * 1e3 for p, v in prof.t.items()}
-        ph["other"] = total - sum(ph.values())
-        rows.append({"total": total, **ph, "proposed": prof.proposed,
-                     "fitted": prof.calls["fit_model"], "steps": prof.calls["gauss_newton_step"],
-                     "shadow_searches": prof.calls["shadow_search"],
-                     "shadows_kept": prof.shadows})
-    return summarise(rows)
+    rows = {label: [] for label in runs}
+    labels = list(runs)
+    for j, item in enumerate(tqdm(items, desc=desc, disable=not progress)):
+        for label in labels[j % 2:] + labels[:j % 2]:
+            prof, h = runs[label]
+            prof.reset()
+            t0 = time.perf_counter()
+            call(prof.mod, h, *item)
+            total = (time.perf_counter() - t0) * 1e3
+            ph = {p: v * 1e3 for p, v in prof.t.items()}
+            ph["other"] = total - sum(ph.values())
+            rows[label].append({"total": total, **ph, "proposed": prof.proposed,
+                                "fitted": prof.calls["fit_model"],
+                                "steps": prof.calls["gauss_newton_step"],
+                                "shadow_searches": prof.calls["shadow_search"],
+                                "shadows_kept": prof.shadows})
+    return {label: summarise(r) for label, r in rows.items()}
 
 
 def summarise(rows):
@@ -145,41 +151,41 @@ def summarise(rows):
 
 
 def run(cfg):
+    """Both versions, interleaved: {"before": section, "after": section}."""
+    import subprocess
     import cv2
+    import methods
+    import baseline_v3 as new
     cv2.setNumThreads(1)
-    if cfg.commit:
-        mod, commit = module_at_commit("baseline_v3", cfg.commit)
-    else:
-        import subprocess
-        import baseline_v3 as mod
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "baseline_v3.py"], cwd=ROOT,
-                               capture_output=True, text=True).stdout.strip()
-        commit += " (+ working tree changes)" if dirty else ""
     if cfg.n < 1:
         raise UserError(f"--n must be at least 1, got {cfg.n}")
-    import methods
+    old, old_commit = module_at_commit("baseline_v3", cfg.commit)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "baseline_v3.py"], cwd=ROOT,
+                           capture_output=True, text=True).stdout.strip()
     hard = np.asarray(load_split("hard", "val")[0][:cfg.n])
     field = np.asarray(load_split("field", "val")[0][:cfg.n])
-    h = mod.Hybrid(methods.model_path("hybrid", "field"), 1)
-    starts = outputs_to_pose(ort_outputs(h.sess, field))
-    for im, st in zip(field[:2], starts[:2]):    # warm-up: compiled kernels load on first call
-        mod.detect_v3(hard[0])
-        h.from_starts(im[None], st[None])
-    h.n = h.searched = h.fallbacks = 0
-    prof = Profiler(mod)
-    sets = {
-        "hard v3": profile_set(mod, prof, mod.detect_v3, [(im,) for im in hard], "hard v3",
-                               cfg.progress),
-        "field v3": profile_set(mod, prof, mod.detect_v3, [(im,) for im in field], "field v3",
-                                cfg.progress),
-        "field hybrid": profile_set(mod, prof, lambda im, s: h.from_starts(im[None], s[None]),
-                                    list(zip(field, starts)), "field hybrid", cfg.progress),
-    }
-    return {"commit": commit, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "images": f"first {cfg.n} val images of hard and field",
-            "env": environment_info(1), "sets": sets}
+    runs = {}
+    for label, mod in (("before", old), ("after", new)):
+        h = mod.Hybrid(methods.model_path("hybrid", "field"), 1)
+        for im in field[:2]:            # warm-up: compiled kernels load on their first call
+            mod.detect_v3(hard[0])
+            h.from_starts(im[None], outputs_to_pose(ort_outputs(h.sess, im[None])))
+        runs[label] = (Profiler(mod), h)
+    starts = outputs_to_pose(ort_outputs(runs["after"][1].sess, field))
+    v3 = lambda mod, h, im: mod.detect_v3(im)                                # noqa: E731
+    hyb = lambda mod, h, im, s: h.from_starts(im[None], s[None])             # noqa: E731
+    sets = {"hard v3": profile_sets(runs, [(im,) for im in hard], v3, "hard v3", cfg.progress),
+            "field v3": profile_sets(runs, [(im,) for im in field], v3, "field v3", cfg.progress),
+            "field hybrid": profile_sets(runs, list(zip(field, starts)), hyb, "field hybrid",
+                                         cfg.progress)}
+    common = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+              "images": f"first {cfg.n} val images of hard and field",
+              "env": environment_info(1)}
+    return {label: {"commit": commit, **common, "sets": {k: v[label] for k, v in sets.items()}}
+            for label, commit in (("before", old_commit),
+                                  ("after", head + (" + working tree" if dirty else "")))}
 
 
 def block(doc):
@@ -213,23 +219,28 @@ def block(doc):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=Config.n, help="images per set")
-    ap.add_argument("--commit", default=None, help="profile baseline_v3.py as this commit held it")
-    ap.add_argument("--label", default=Config.label, help="the section of out/v3_profile.json")
+    ap.add_argument("--commit", default=Config.commit,
+                    help="the 'before' version: baseline_v3.py as this commit held it")
     ap.add_argument("--readme", action="store_true", help="rewrite FINDINGS.md's block")
     ap.add_argument("--block-only", action="store_true",
                     help="only rewrite FINDINGS.md's block from the JSON")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     import json
-    doc = json.loads(OUT.read_text()) if OUT.exists() else {"sections": {}}
+    doc = json.loads(OUT.read_text()) if OUT.exists() else None
+    if a.block_only and doc is None:
+        raise UserError(f"no {OUT}: run python v3_profile.py first")
     if not a.block_only:
-        cfg = Config(a.n, a.commit, a.label, a.readme, not a.no_progress)
-        doc["sections"][a.label] = run(cfg)
+        first = (doc or {}).get("first_before")
+        doc = {"sections": run(Config(a.n, a.commit, a.readme, not a.no_progress))}
+        if first:
+            doc["first_before"] = first
         write_json_atomic(OUT, doc)
-        for s in SETS:
-            r = doc["sections"][a.label]["sets"][s]
-            print(f"{a.label} {s}: {r['ms']['total']['mean']:.2f} ms/img mean, " + ", ".join(
-                f"{p} {r['ms'][p]['mean']:.2f}" for p in (*PHASES, "other")))
+        for label, sec in doc["sections"].items():
+            for s in SETS:
+                r = sec["sets"][s]
+                print(f"{label} {s}: {r['ms']['total']['mean']:.2f} ms/img mean, " + ", ".join(
+                    f"{p} {r['ms'][p]['mean']:.2f}" for p in (*PHASES, "other")))
         print(f"wrote {OUT}")
     if a.readme or a.block_only:
         write_readme_block(block(doc), MARK_BEGIN, MARK_END, FINDINGS)
