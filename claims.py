@@ -586,6 +586,9 @@ CONSTANTS = {
     "v3 cdf max error": _norm_cdf_error,
     "shadow magnification min %": lambda: _shadow_magnification_pct(_hard("light height m", 1)),
     "shadow magnification max %": lambda: _shadow_magnification_pct(_hard("light height m", 0)),
+    # issue 18: the bench set's seed and the shadow search's trial count
+    "bench seed": lambda: _code_constant("bench_v3.py", "SEED"),
+    "v3 shadow trials": lambda: 8 * len(_v3("SHADOW_LENGTHS")),
 }
 
 
@@ -1357,6 +1360,9 @@ CLAIMS = [
       "out/v3_residuals.json:slope_angles.angles_deg.2",
       "out/v3_residuals.json:slope_angles.angles_deg.3",
       "out/v3_residuals.json:slope_angles.angles_deg.4", "K:yaw period deg"),
+    # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
+    C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
+    C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1423,6 +1429,11 @@ UNTRACKED = [
      "about 0.8", "a test's setup and its measured IoU (tests/test_baseline_v3.py)"),
     ("(to about 1.25 px in the test case)", "a test's measured figure "
      "(tests/test_baseline_v3.py)"),
+    # issue 18
+    ("what issue 18's speed-ups bought", "an issue number"),
+    ("v3's time, phase by phase (issue 18)", "an issue number"),
+    ("what issue 18's changes bought", "an issue number"),
+    ("the way issue 18 states its targets", "an issue number"),
 ]
 
 

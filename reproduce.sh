@@ -89,6 +89,16 @@ add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json d
 if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
   add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
 fi
+# issue 18: v3's profile (old and new side by side) and the old-vs-new bench on its own
+# seed-18 render; timings only, so the full mode alone makes them (the quick start keeps the
+# tracked ones)
+if [ "$train" = 1 ]; then
+  for r in hard field; do
+    add "generate bench18 $r|20|data/bench18/$r/meta.json|scene.xml -- python gen_dataset.py --regime $r --seed 18 --n 1 --n-val 500 --data data/bench18 --workers 2"
+  done
+  add "v3 profile|60|out/v3_profile.json|data/hard/meta.json data/field/meta.json runs/cnn_centre_field_n24k/model.onnx -- python v3_profile.py --readme --no-progress"
+  add "bench v3|90|out/bench_v3.json|methods.py data/bench18/hard/meta.json data/bench18/field/meta.json runs/cnn_softargmax_hard_deploy/model.onnx runs/cnn_centre_field_n24k/model.onnx -- python bench_v3.py --readme --no-progress"
+fi
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 

@@ -51,6 +51,10 @@ def test_tracked_docs_pass():
     assert claims.check(ROOT, RUNS_DIR, OUT_DIR) == []
 
 
+# v3's hard latency as the docs write it (a timing: `claims.py --write` follows the tracked
+# run, so the doctored context is built from it) and a wrong value for it
+V3_HARD_MS = f"{json.loads((RUNS_DIR / 'cv_v3_hard' / 'metrics.json').read_text())['latency_ms']:.1f}"
+V3_DOCTORED = f"{float(V3_HARD_MS) + 2.0:.1f}"
 # (context as the docs have it, the doctored context, written token, expected token,
 # source named in the message). Seven of these passed the old pooled check.
 DOCTORED = [
@@ -59,10 +63,12 @@ DOCTORED = [
     ("**0.029 mm median / 0.126 mm p95**", "**0.029 mm median / 0.136 mm p95**", "0.136",
      "0.126", "runs/cv_v3_hard/metrics.json p95_xy_mm"),
     ("closes **96.5 %**", "closes **97.5 %**", "97.5", "96.5", "derived 'v2 gap closed % hard'"),
-    ("(0.35 ms through ONNX Runtime, against 7.5 ms", "(0.25 ms through ONNX Runtime, against 7.5 ms",
+    (f"(0.35 ms through ONNX Runtime, against {V3_HARD_MS} ms",
+     f"(0.25 ms through ONNX Runtime, against {V3_HARD_MS} ms",
      "0.25", "0.35", "runs/cnn_softargmax_hard/onnx_report.json latency.onnx_1t_ms"),
-    ("(0.35 ms through ONNX Runtime, against 7.5 ms", "(0.35 ms through ONNX Runtime, against 9.5 ms",
-     "9.5", "7.5", "runs/cv_v3_hard/metrics.json latency_ms"),
+    (f"(0.35 ms through ONNX Runtime, against {V3_HARD_MS} ms",
+     f"(0.35 ms through ONNX Runtime, against {V3_DOCTORED} ms",
+     V3_DOCTORED, V3_HARD_MS, "runs/cv_v3_hard/metrics.json latency_ms"),
     ("precision (0.14 / 0.75 mm", "precision (0.13 / 0.75 mm", "0.13", "0.14",
      "runs/hybrid_field/metrics.json median_xy_mm"),
     ("precision (0.14 / 0.75 mm", "precision (0.14 / 0.74 mm", "0.74", "0.75",
@@ -201,11 +207,12 @@ def test_write_rewrites_only_the_moved_timing_numbers(tmp_path):
                if any(s.spec == "cv_v3_hard:latency_ms" for s in c.sources)]
     # (Correction 9 quotes the 7.5 ms its commit measured: pinned to git, never rewritten)
     assert {c.id for c in quoting} == {"head-speed", "say5-latency", "model-cost"}
-    assert sorted(changed) == [("FINDINGS.md", "7.5", "9.1"), ("FINDINGS.md", "7.5", "9.1"),
-                               ("README.md", "7.5", "9.1")]
-    assert after["README.md"] == before["README.md"].replace("7.5 ms for v3", "9.1 ms for v3")
+    was = V3_HARD_MS                       # as the docs write the tracked run's latency
+    assert sorted(changed) == [("FINDINGS.md", was, "9.1"), ("FINDINGS.md", was, "9.1"),
+                               ("README.md", was, "9.1")]
+    assert after["README.md"] == before["README.md"].replace(f"{was} ms for v3", "9.1 ms for v3")
     assert after["FINDINGS.md"] == before["FINDINGS.md"].replace(
-        "against 7.5 ms", "against 9.1 ms").replace("costs 7.5 ms", "costs 9.1 ms")
+        f"against {was} ms", "against 9.1 ms").replace(f"costs {was} ms", "costs 9.1 ms")
     assert after["CORRECTIONS.md"] == before["CORRECTIONS.md"]
     assert after["docs/v3.md"] == before["docs/v3.md"]
     problems = claims.check(d, runs, OUT_DIR)
