@@ -22,7 +22,7 @@ Writes out/bench_v3.json (with --readme also FINDINGS.md's block between <!-- be
 
     python gen_dataset.py --regime hard --seed 18 --n 1 --n-val 500 --data data/bench18
     python gen_dataset.py --regime field --seed 18 --n 1 --n-val 500 --data data/bench18
-    python bench_v3.py --readme            # ~1.5 min here on an idle machine (2 x 500 images)
+    python bench_v3.py --readme            # ~1 min on an idle machine, 1.5 with it shared
 """
 import argparse
 import os
@@ -122,7 +122,12 @@ def run(cfg):
         t0 = time.perf_counter()
         secs, poses = interleaved(ps, images, BATCH, cfg.progress, regime)
         n = len(images)
-        res["images"][regime] = {"n": n, "seed": SEED, "data": str(cfg.data / regime),
+        where = cfg.data / regime
+        try:
+            where = where.resolve().relative_to(ROOT)
+        except ValueError:
+            pass
+        res["images"][regime] = {"n": n, "seed": SEED, "data": str(where),
                                  "wall_s": round(time.perf_counter() - t0, 1)}
         res["img_per_s"][regime] = {k: round(n / s, 2) for k, s in secs.items()}
         truth = labels_to_pose(np.asarray(labels[:n]))

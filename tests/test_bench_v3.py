@@ -2,7 +2,7 @@
 bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection and refine;
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
-FINDINGS.md's profile block against out/v3_profile.json; bench_v3.py end to end at smoke
+FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; bench_v3.py end to end at smoke
 size (its ratios are its rates' ratios). Tolerances ~10x the largest differences measured
 when this was written (quoted beside each).
 
@@ -109,6 +109,12 @@ def test_findings_block_is_the_profile_json():
     doc = json.loads(v3_profile.OUT.read_text())
     assert {"before", "after"} <= set(doc["sections"])
     assert v3_profile.block_in_findings() == v3_profile.block(doc).strip("\n")
+
+
+def test_findings_bench_block_is_the_bench_json():
+    res = json.loads(bench_v3.OUT.read_text())
+    assert res["old_commit"] == bench_v3.OLD_COMMIT and res["images"]["hard"]["n"] == 500
+    assert bench_v3.block_in_findings() == bench_v3.block(res).strip("\n")
 
 
 def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
