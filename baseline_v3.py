@@ -32,6 +32,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
@@ -311,22 +312,42 @@ class Shadow:
                            profile_table(np.abs(n), 1.0)[k], tau, False)
         return G
 
+    @staticmethod
+    def outline_coverages(cam, pose, offsets, pix_t, tau):
+        """outline_coverage for several offsets at once (T, N), without a hull per trial:
+        the square B swept by o is the Minkowski sum B + [0, o], whose edge lines are B's
+        own (each moved out by max(0, n . o), the support function of the segment) and two
+        parallel to o through B's extreme corners across it. These are the hull's edges
+        (one line twice when o is parallel to a side), so the largest signed distance, and
+        with it the coverage, is outline_coverage's up to rounding."""
+        pts, _ = corners_px(cam, *pose)
+        b = pts[4:]                                            # bottom corners, on the table
+        e = np.roll(b, -1, axis=0) - b
+        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+        n *= np.where(((b.mean(0) - b) * n).sum(1) > 0, -1.0, 1.0)[:, None]   # outward
+        o = np.array([[cam.s_bot * d[0], -cam.s_bot * d[1]] for d in offsets])  # (T, 2)
+        T, npx = len(o), pix_t.shape[1]
+        m = np.stack([-o[:, 1], o[:, 0]], axis=1) / np.hypot(o[:, 0], o[:, 1])[:, None]
+        m = np.concatenate([m, -m], axis=1).reshape(T, 2, 2)   # both sides of the sweep
+        nn = np.concatenate([np.broadcast_to(n, (T, 4, 2)), m], axis=1)     # (T, 6, 2)
+        cc = np.concatenate([(n * b).sum(1)[None] + np.maximum(o @ n.T, 0.0),
+                             (m @ b.T).max(2)], axis=1)                          # (T, 6)
+        # only pixels the blurred profile reaches need the profile: beyond the square's
+        # half support (<= 1/sqrt 2 px) plus _PHI_LIM blur widths the coverage is 0 or 1
+        # (where blur_cdf's sum of quadratics gives it to ~1e-13)
+        G = np.empty((T, npx))
+        _shadow_cov_nb(np.ascontiguousarray(nn), np.ascontiguousarray(cc),
+                       np.ascontiguousarray(pix_t[:2]), float(tau),
+                       0.75 + _PHI_LIM * math.sqrt(tau), G)
+        return G
+
     def coverage(self, pix_t, pix_size, tau, d_tau, derivs=True):
         """Coverage (N,) of the shadow polygon and its derivatives (N, 5 [+1 for tau]) w.r.t.
         (x, y, yaw, d_x, d_y [, tau]): as for the cube, the edge with the largest signed
         distance decides."""
-        E, P1 = self.K.shape[:2]
-        D = (self.K.reshape(-1, 3) @ pix_t).reshape(E, P1, -1)
-        n = pix_t.shape[1]
-        e = np.argmax(D[:, 0], axis=0)
-        act = D[e, :, np.arange(n)]                                       # (N, 1 + 5)
-        G, dens, dtau = blur_cdf(-act[:, 0], profile_table(self.nabs, pix_size)[e], tau, derivs)
-        if not derivs:
-            return G, None
-        dG = -dens[:, None] * act[:, 1:]
-        if d_tau:
-            dG = np.concatenate([dG[:, :3], dtau[:, None], dG[:, 3:]], axis=1)
-        return G, dG
+        G, dG = edge_coverages(self.K, [np.arange(len(self.K))], profile_table(self.nabs, pix_size),
+                               pix_t, tau, derivs, d_tau)
+        return G[0], (dG[:, 0] if derivs else None)
 
 
 # --- the normal CDF without SciPy ------------------------------------------------------------
@@ -341,6 +362,147 @@ _PHI_C2 = 3.0 * np.diff(_PHI_F) - 2.0 * _PHI_D[:-1] - _PHI_D[1:]
 _PHI_C3 = -2.0 * np.diff(_PHI_F) + _PHI_D[:-1] + _PHI_D[1:]
 _PHI_XMAX = len(_PHI_T) - 1 - 1e-9
 INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+# The blurred profile is the fit's innermost arithmetic (every blurred step, the blur and
+# the shadow search): compiled (numba), one pass per pixel, instead of ~30 NumPy passes
+# over (4, M) temporaries. The same formulas, in the same order, as norm_cdf and the NumPy
+# expressions they replace (the tests compare them; they agree to ~1e-13).
+@njit(cache=True, inline="always")
+def _phi(q):
+    x = (q + _PHI_LIM) * (1.0 / _PHI_STEP)
+    x = min(max(x, 0.0), _PHI_XMAX)
+    k = int(x)
+    s = x - k
+    return _PHI_F[k] + s * (_PHI_D[k] + s * (_PHI_C2[k] + s * _PHI_C3[k]))
+
+
+@njit(cache=True, inline="always")
+def _knot(t, tau, sig):
+    """Q, Q' and Phi at one knot (see blur_cdf)."""
+    q = t * (1.0 / sig)
+    P = _phi(q)
+    p = math.exp(-0.5 * q * q) * INV_SQRT_2PI
+    return 0.5 * ((t * t + tau) * P + (t * sig) * p), t * P + sig * p, P
+
+
+@njit(cache=True)
+def _blur_cdf_nb(z, tab, tau, derivs, G, dG, dT):
+    sig = math.sqrt(tau)
+    for i in range(z.shape[0]):
+        half, B, invAB = tab[i, 0], tab[i, 1], tab[i, 4]
+        q0, r0, p0 = _knot(z[i] + half, tau, sig)
+        q1, r1, p1 = _knot(z[i] + (half - B), tau, sig)
+        q2, r2, p2 = _knot(z[i] - (half - B), tau, sig)
+        q3, r3, p3 = _knot(z[i] - half, tau, sig)
+        G[i] = invAB * ((q0 - q1) - (q2 - q3))
+        if derivs:
+            dG[i] = invAB * ((r0 - r1) - (r2 - r3))
+            dT[i] = 0.5 * invAB * ((p0 - p1) - (p2 - p3))
+
+
+@njit(cache=True)
+def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
+    """outline_coverages' inner loop: per trial and pixel the edge of largest signed
+    distance, its profile constants (profile_table at pix_size 1) and the blurred coverage
+    (the box profile at tau <= TAU_EXACT), 0 or 1 beyond `reach`."""
+    sig = math.sqrt(tau)
+    T, E = cc.shape
+    for t in range(T):
+        for i in range(pix.shape[1]):
+            u, v = pix[0, i], pix[1, i]
+            best, j = nn[t, 0, 0] * u + nn[t, 0, 1] * v - cc[t, 0], 0
+            for e in range(1, E):
+                d = nn[t, e, 0] * u + nn[t, e, 1] * v - cc[t, e]
+                if d > best:
+                    best, j = d, e
+            z = -best
+            if abs(z) >= reach:
+                out[t, i] = 1.0 if z > 0 else 0.0
+                continue
+            nu, nv = abs(nn[t, j, 0]), abs(nn[t, j, 1])
+            A = max(max(nu, nv), 1e-9)
+            B = max(min(nu, nv), 1e-6)
+            half, invA, invAB = 0.5 * (A + B), 1.0 / A, 1.0 / (A * B)
+            if tau <= TAU_EXACT:
+                w = max(half - abs(z), 0.0)
+                g = 0.5 * w * w * invAB if w < B else (w - 0.5 * B) * invA
+                out[t, i] = g if z <= 0 else 1.0 - g
+            else:
+                q0 = _knot(z + half, tau, sig)[0]
+                q1 = _knot(z + (half - B), tau, sig)[0]
+                q2 = _knot(z - (half - B), tau, sig)[0]
+                q3 = _knot(z - half, tau, sig)[0]
+                out[t, i] = invAB * ((q0 - q1) - (q2 - q3))
+
+
+@njit(cache=True, inline="always")
+def _profile(z, half, B, invA, invAB, tau, sig):
+    """blur_cdf for one pixel: (G, dG/dz, dG/dtau), the box profile at tau <= TAU_EXACT."""
+    if tau <= TAU_EXACT:
+        w0 = half - abs(z)
+        w = max(w0, 0.0)
+        if w < B:
+            g, dens = 0.5 * w * w * invAB, w * invAB
+        else:
+            g, dens = (w - 0.5 * B) * invA, invA
+        dtau = 0.0
+        if w0 > 0 and w0 < B:
+            dtau = (0.5 if z < 0 else -0.5) * invAB
+        return (g if z <= 0 else 1.0 - g), dens, dtau
+    q0, r0, p0 = _knot(z + half, tau, sig)
+    q1, r1, p1 = _knot(z + (half - B), tau, sig)
+    q2, r2, p2 = _knot(z - (half - B), tau, sig)
+    q3, r3, p3 = _knot(z - half, tau, sig)
+    return (invAB * ((q0 - q1) - (q2 - q3)), invAB * ((r0 - r1) - (r2 - r3)),
+            0.5 * invAB * ((p0 - p1) - (p2 - p3)))
+
+
+@njit(cache=True)
+def _edge_cov_nb(D, groups, glen, tab, tau, derivs, tau_col, cov, dcov):
+    """model_terms' and Shadow.coverage's work in one pass per pixel, from the signed
+    distances and their parameter derivatives D (E, 1 + P, N): for each coverage c the
+    edge of largest distance among groups[c, :glen[c]] (the first of equal ones, as
+    np.argmax), its blurred profile (tab: profile_table per edge), the coverage cov[c]
+    and, when derivs, dcov[:, c] = -dG/dz times the distance's derivatives, with dG/dtau
+    in column tau_col (none when < 0)."""
+    sig = math.sqrt(tau)
+    P = D.shape[1] - 1
+    for i in range(D.shape[2]):
+        for c in range(groups.shape[0]):
+            e = groups[c, 0]
+            best = D[e, 0, i]
+            for j in range(1, glen[c]):
+                f = groups[c, j]
+                if D[f, 0, i] > best:
+                    best, e = D[f, 0, i], f
+            G, dens, dtau = _profile(-best, tab[e, 0], tab[e, 1], tab[e, 3], tab[e, 4], tau,
+                                     sig)
+            cov[c, i] = G
+            if derivs:
+                for j in range(P):
+                    col = j if (tau_col < 0 or j < tau_col) else j + 1
+                    dcov[i, c, col] = -dens * D[e, 1 + j, i]
+                if tau_col >= 0:
+                    dcov[i, c, tau_col] = dtau
+
+
+def edge_coverages(K, groups, tab, pix_t, tau, derivs, d_tau, extra=0):
+    """_edge_cov_nb's caller: coverages (k, N) and derivatives (N, k, P [+1 for tau at
+    column 3] [+ extra zero columns]) or None. The distances are one matrix product, as
+    before the kernel existed, so the coverages are those of the NumPy code to the last
+    bits (a model-drawn test image rounds the same)."""
+    k, n = len(groups), pix_t.shape[1]
+    D = (K.reshape(-1, 3) @ pix_t).reshape(K.shape[0], K.shape[1], n)
+    g = np.zeros((k, max(len(x) for x in groups)), np.int64)
+    for c, x in enumerate(groups):
+        g[c, :len(x)] = x
+    cov = np.empty((k, n))
+    ncol = K.shape[1] - 1 + bool(d_tau) + extra
+    dcov = np.zeros((n, k, ncol) if derivs else (1, 1, 1))
+    _edge_cov_nb(D, g, np.array([len(x) for x in groups], np.int64), np.ascontiguousarray(tab),
+                 float(tau), derivs, 3 if d_tau else -1, cov, dcov)
+    return cov, (dcov if derivs else None)
 
 
 def norm_cdf(t):
@@ -369,55 +531,21 @@ def blur_cdf(z, tab, tau, derivs=True):
         w = half - np.abs(z)
         dtau = np.where((w > 0) & (w < B), np.where(z < 0, 0.5, -0.5) * invAB, 0.0)
         return G, dens, dtau
-    sig = math.sqrt(tau)
-    t = np.stack([z + half, z + (half - B), z - (half - B), z - half])          # (4, M)
-    q = t * (1.0 / sig)
-    P = norm_cdf(q)
-    p = np.exp(-0.5 * q * q) * INV_SQRT_2PI
-    Q = 0.5 * ((t * t + tau) * P + (t * sig) * p)
-
-    def alt(a):                                    # the (+, -, -, +) sum over the knots
-        return (a[0] - a[1]) - (a[2] - a[3])
-    if not derivs:
-        return invAB * alt(Q), None, None
-    R = t * P + sig * p
-    return invAB * alt(Q), invAB * alt(R), 0.5 * invAB * alt(P)
-
-
-def active_edges(lines, pix_t):
-    """For each pixel, the edge that decides each coverage (S, T [, the split]): a convex
-    polygon's coverage is decided by its edge with the largest signed distance, exact
-    wherever the pixel square (and the blur) meets one edge only. Returns (edge index per
-    coverage and pixel (k N,), their distances and derivatives (k N, 4), k)."""
-    D = lines.distances(pix_t)
-    n = pix_t.shape[1]
-    parts = [lines.s_cols[np.argmax(D[lines.s_cols, 0], axis=0)], np.argmax(D[0:4, 0], axis=0)]
-    if lines.split is not None:
-        parts.append(np.full(n, lines.split))
-    e = np.concatenate(parts)
-    return e, D[e, :, np.tile(np.arange(n), len(parts))], len(parts)
-
-
-def coverages(act, tab, k, tau, d_tau=False, derivs=True):
-    """Coverages (k, N) and their derivatives (N, k, 3 [+1 for tau]) from active_edges'
-    distances, for the profile constants tab (k N, 5) blurred by variance tau (derivatives
-    None unless derivs)."""
-    G, dens, dtau = blur_cdf(-act[:, 0], tab, tau, derivs)
-    n = len(G) // k
-    if not derivs:
-        return G.reshape(k, n), None
-    dG = -dens[:, None] * act[:, 1:]
-    if d_tau:
-        dG = np.concatenate([dG, dtau[:, None]], axis=1)
-    return G.reshape(k, n), dG.reshape(k, n, -1).transpose(1, 0, 2)
+    # the (+, -, -, +) sums over the knots, compiled (_blur_cdf_nb)
+    z = np.ascontiguousarray(z, np.float64)
+    G = np.empty(len(z))
+    dG, dT = (np.empty(len(z)), np.empty(len(z))) if derivs else (G, G)
+    _blur_cdf_nb(z, np.ascontiguousarray(tab, np.float64), float(tau), derivs, G, dG, dT)
+    return (G, dG, dT) if derivs else (G, None, None)
 
 
 def model_terms(lines, pix_t, pix_size, tau=0.0, d_tau=False, derivs=True):
     """Coverages (k, N) of S, T [and the split's negative side] on pixels pix_t (3, N) and
     their derivatives (N, k, 3) w.r.t. the pose -- (N, k, 4) with d/dtau last when d_tau --
     for a pixel of side pix_size blurred by a Gaussian of variance tau (px^2)."""
-    e, act, k = active_edges(lines, pix_t)
-    return coverages(act, profile_table(lines.nabs, pix_size)[e], k, tau, d_tau, derivs)
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    return edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t, tau,
+                          derivs, d_tau)
 
 
 def band(lines, win, halfwidth, radius):
@@ -523,30 +651,33 @@ def make_window(rgb, lines, sigma):
     return Window(rgb, lines.corners, band_widths(sigma)[0] + 1.0)
 
 
-def edge_var(C, edge, nw, tau):
+def edge_var(C, edge, nw, tau, edge2=None):
     """Per pixel, the model's expected squared error on the channels of colours C (m, c):
     EDGE_ERR of the colour step of each edge it straddles (edge-ness 4 cov (1 - cov) of S
     and T; steps at the window centre, where the gradient columns are (1, 0, 0)). A camera
     blur averages the 4-sample quantisation along an edge away: a line of independent
     per-pixel errors blurred by a Gaussian of width sigma keeps a fraction
-    (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px)."""
+    (4 pi^1.5 sigma^3)^-1/2 of its standard deviation (1 for sigma below 0.36 px).
+    edge2: edge squared, when the caller has it (a step needs it four times)."""
     c_w = C[6:6 + nw].mean(0) if nw else C[3]
     step_s, step_t = np.sum((c_w - C[0]) ** 2), np.sum((C[3] - c_w) ** 2)
     att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)     # (sigma0 / sigma)^1.5
-    return (EDGE_ERR * att) ** 2 * (edge[0] ** 2 * step_s + edge[1] ** 2 * step_t)
+    e2 = edge * edge if edge2 is None else edge2
+    return (EDGE_ERR * att) ** 2 * (e2[0] * step_s + e2[1] * step_t)
 
 
-def normalised(r, C, edge, nw, tau):
+def normalised(r, C, edge, nw, tau, edge2=None):
     """Per pixel, the squared residual over its expected scale, summed over the channel
     groups: each group's noise (noise_scale of its channels) plus the model's own error on
     edges (edge_var). Returns it and the groups' noise sigmas, which also weight the groups
-    in the pose step."""
+    in the pose step. edge2: edge squared (edge_var)."""
     q = np.zeros(len(r))
     s_n = []
+    e2 = edge * edge if edge2 is None else edge2
     for sl in GROUPS:
         s = noise_scale(r[:, sl])
         q += np.einsum("ij,ij->i", r[:, sl], r[:, sl]) / (s * s + edge_var(C[:, sl], edge, nw,
-                                                                            tau))
+                                                                            tau, e2))
         s_n.append(s)
     return q, s_n
 
@@ -597,11 +728,13 @@ class Design:
 def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None):
     """The Design on pixels pix_t: coverages and their derivatives w.r.t. (x, y, yaw
     [, tau] [, d_x, d_y]), the colour design matrix."""
-    cov, dcov = model_terms(lines, pix_t, pix_size, tau, d_tau)
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    # with a shadow, the cube's coverages get zero derivatives w.r.t. its offset (2 columns)
+    cov, dcov = edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t,
+                               tau, True, d_tau, 2 if shadow is not None else 0)
     csh = dcsh = None
     if shadow is not None:
         csh, dcsh = shadow.coverage(pix_t, pix_size, tau, d_tau)
-        dcov = np.concatenate([dcov, np.zeros(dcov.shape[:2] + (2,))], axis=2)
     A, cov_w, g = colour_design(cov, grad, lines, csh)
     nw = A.shape[1] - 6 - (shadow is not None)
     edge = np.stack([4.0 * cov[0] * (1.0 - cov[0]), 4.0 * cov[1] * (1.0 - cov[1])])
@@ -637,12 +770,13 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     y = win.y[sel]
     n, m = A.shape
     w = np.ones(n) if w0 is None else w0
+    edge2 = edge * edge                     # the same for every re-weighting of this step
     for _ in range(0 if not robust else ROBUST_INNER if w0 is None else 1):
         C, _, _ = solve_colours(A, y, w)
-        w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau)[0])
+        w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau, edge2)[0])
     C, AtA, Aw = solve_colours(A, y, w)
     r = y - A @ C
-    s_n = normalised(r, C, edge, nw, tau)[1]
+    s_n = [noise_scale(r[:, sl]) for sl in GROUPS]       # normalised's sigmas, without its q
     scale = math.sqrt(sum(s * s * (sl.stop - sl.start) for s, sl in zip(s_n, GROUPS)) / 3.0)
     # variable projection: d model / d theta at fixed colours is dA/d theta @ C; the colours
     # re-fit after any pose change, so only the part no colour change can mimic (in the
@@ -654,8 +788,9 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     for s, sl in zip(s_n, GROUPS):
         cw[sl] = 1.0 / (s * s)
     wJ = J * (w[:, None] * cw[None, :])[:, :, None]
-    H = np.einsum("ncp,ncq->pq", J, wJ)
-    b = np.einsum("ncp,nc->p", wJ, r)
+    wJ2 = wJ.reshape(-1, p)                 # sums over pixels and channels as one product
+    H = J.reshape(-1, p).T @ wJ2
+    b = wJ2.T @ r.reshape(-1)
     # a parameter no pixel depends on (a shadow whose far side is outside the band) gets
     # no step instead of a singular system
     H.flat[::p + 1] += 1e-9 * max(float(H.diagonal().max()), 1e-30)
@@ -673,15 +808,16 @@ def blur_search(rgb, lines):
     if len(sel) < MIN_BAND:
         return 0.0
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
-    e, act, k = active_edges(lines, pix_t)
-    tab = profile_table(lines.nabs, 1.0)[e]
-    ones = np.ones(len(sel))
-    sse = np.empty(len(SIGMA_GRID))
-    for j, s in enumerate(SIGMA_GRID):
-        cov, _ = coverages(act, tab, k, s * s, derivs=False)
-        A, _, _ = colour_design(cov, grad, lines)
-        C, _, _ = solve_colours(A, y, ones)
-        sse[j] = np.sum((y - A @ C) ** 2)
+    # every grid point's design at once, one batched solve (solve_colours' arithmetic with
+    # unit weights): the per-point Python calls cost more than their arithmetic here
+    A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
+                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
+    At = A.transpose(0, 2, 1)
+    AtA = At @ A
+    m = A.shape[2]
+    AtA[:, np.arange(m), np.arange(m)] += RIDGE
+    r = y[None] - A @ np.linalg.solve(AtA, At @ y)
+    sse = np.einsum("jnc,jnc->j", r, r)
     grid = np.asarray(SIGMA_GRID)
     j = int(np.argmin(sse))
     s = grid[j]
@@ -705,37 +841,58 @@ def shadow_search(win, sel, cam, lines, pose, tau):
     Returns a Shadow or None."""
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
     cov, _ = model_terms(lines, pix_t, 1.0, tau, derivs=False)
-    ones = np.ones(len(sel))
-
-    def fit(cov_sh):
-        A, _, _ = colour_design(cov, grad, lines, cov_sh)
-        C, _, _ = solve_colours(A, y, ones)
-        r = y - A @ C
-        return float(np.sum(r * r)), C
-    none, C0 = fit(None)
+    A0, _, _ = colour_design(cov, grad, lines)
+    C0, _, _ = solve_colours(A0, y, np.ones(len(sel)))
+    r0 = y - A0 @ C0
+    none = float(np.sum(r0 * r0))
     # a quick no first: too few table-side pixels darker than the shadow-free fit's table
     # to make half of SHADOW_MIN_AREA. Half the drop and half the area of the criteria
     # below, because that fit's table gradient soaks up part of a shadow (at the full
     # criteria this test lost field train p95 0.74 -> 0.84 mm)
-    A0, _, _ = colour_design(cov, grad, lines)
-    r_l = y[:, 0] - A0 @ C0[:, 0]
+    r_l = r0[:, 0]
     s_n = noise_scale(r_l[:, None])
     dark = (cov[0] < 0.5) & (r_l < -max(0.5 * SHADOW_MIN_DROP * abs(C0[0, 0]), 2.0 * s_n))
     if np.mean(dark) < 0.5 * SHADOW_MIN_AREA:
         return None
-    best = None
-    for r_len in SHADOW_LENGTHS:
-        for a in np.arange(8) * (math.pi / 4):
-            d = (r_len * math.cos(a), r_len * math.sin(a))
-            cov_sh = Shadow.outline_coverage(cam, pose, d, pix_t, tau)
-            e, C = fit(cov_sh)
-            if best is None or e < best[0]:
-                best = e, d, C, float(np.mean(cov_sh * (1.0 - cov[0]) > 0.5))
-    e, d, C, area = best
+    # all trial offsets at once: one coverage pass and one batched colour solve (the same
+    # per-trial arithmetic as fit(), without a Python loop around small NumPy calls)
+    offs = [(r_len * math.cos(a), r_len * math.sin(a))
+            for r_len in SHADOW_LENGTHS for a in np.arange(8) * (math.pi / 4)]
+    # the shadow's coverage enters only times the table's share 1 - cov_S: where the cube
+    # covers the pixel (to 1e-9) it changes no design entry by more than that, so it is
+    # computed on the other pixels only (about half the band) and left 0 there
+    outside = np.flatnonzero(cov[0] < 1.0 - 1e-9)
+    cov_sh = np.zeros((len(offs), len(sel)))
+    cov_sh[:, outside] = Shadow.outline_coverages(cam, pose, offs, pix_t[:, outside], tau)
+    sse, Cs = fit_shadows(A0, cov[0], grad, y, cov_sh)
+    j = int(np.argmin(sse))                     # the first of equal minima, as the loop did
+    e, d, C = float(sse[j]), offs[j], Cs[j]
+    area = float(np.mean(cov_sh[j] * (1.0 - cov[0]) > 0.5))
     drop = (C[0, 0] - C[-1, 0]) / max(abs(C[0, 0]), 1e-9)     # luma: table vs shadow
     if e > (1.0 - SHADOW_GAIN) * none or area < SHADOW_MIN_AREA or drop < SHADOW_MIN_DROP:
         return None
     return Shadow(cam, pose, d)
+
+
+def fit_shadows(A0, cov_s, grad, y, cov_sh):
+    """shadow_search's plain least-squares fits for T trial shadows at once: the design
+    colour_design builds with each shadow coverage (T, N) (the table columns shaded, one
+    shadow colour column), solved with unit weights as solve_colours does. Returns (the
+    residual sums of squares (T,), the colours (T, m + 1, 3))."""
+    table = 1.0 - cov_s
+    sh = table[None, :] * cov_sh                                        # (T, N)
+    T, n = cov_sh.shape
+    m = A0.shape[1] + 1
+    A = np.empty((T, n, m))
+    A[:, :, 0:3] = grad[None] * (table[None, :] - sh)[:, :, None]
+    A[:, :, 3:m - 1] = A0[None, :, 3:]
+    A[:, :, m - 1] = sh
+    At = A.transpose(0, 2, 1)
+    AtA = At @ A
+    AtA[:, np.arange(m), np.arange(m)] += RIDGE
+    C = np.linalg.solve(AtA, At @ y)
+    r = y[None] - A @ C
+    return np.einsum("tnc,tnc->t", r, r), C
 
 
 def init_pose(cam, contour, steps=2):
@@ -1018,9 +1175,12 @@ def chroma_mask(rgb):
     Relative to the table, so a white balance that tints it, or an exposure that clips a
     pale cube on a white table to S < SAT_MIN_S, does not decide; a grey table's shadows
     and texture change its luma, not its chroma."""
-    cc = rgb.reshape(-1, 3).astype(np.float32) @ YCC[1:].T.astype(np.float32)
-    d = cc - np.median(cc, axis=0)
-    return ((d * d).sum(1) >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
+    cc = np.ascontiguousarray((rgb.reshape(-1, 3).astype(np.float32)
+                               @ YCC[1:].T.astype(np.float32)).T)                 # (2, N)
+    # per channel on contiguous rows: the same medians and sums as over axis 0 of (N, 2),
+    # several times faster (the hybrid verifies every fit with this mask)
+    d0, d1 = cc[0] - np.median(cc[0]), cc[1] - np.median(cc[1])
+    return (d0 * d0 + d1 * d1 >= CHROMA_MIN ** 2).reshape(rgb.shape[:2]).astype(np.uint8) * 255
 
 
 def candidate_blobs(rgb, k=MAX_CANDIDATES, min_area=MIN_AREA_PX):

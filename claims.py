@@ -594,6 +594,9 @@ CONSTANTS = {
     "v3 cdf max error": _norm_cdf_error,
     "shadow magnification min %": lambda: _shadow_magnification_pct(_hard("light height m", 1)),
     "shadow magnification max %": lambda: _shadow_magnification_pct(_hard("light height m", 0)),
+    # issue 18: the bench set's seed and the shadow search's trial count
+    "bench seed": lambda: _code_constant("bench_v3.py", "SEED"),
+    "v3 shadow trials": lambda: 8 * len(_v3("SHADOW_LENGTHS")),
 }
 
 
@@ -1410,6 +1413,9 @@ CLAIMS = [
     C("i16-pbr-n", "{12 000} train images would take", "K:default n train"),
     C("i16-pbr-cost", "would take about {34} min of rendering here",
       "=pbr train render min at the quick rate", kind="estimate"),
+    # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
+    C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
+    C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1483,6 +1489,11 @@ UNTRACKED = [
     ("against targets of at most 0.08 / 0.30 mm and at least 99.9 %", "the issue's targets"),
     ("against at most 0.40 / 1.20 mm, at least 99.5 % and a bias within 0.10 mm",
      "the issue's targets"),
+    # issue 18
+    ("what issue 18's speed-ups bought", "an issue number"),
+    ("v3's time, phase by phase (issue 18)", "an issue number"),
+    ("what issue 18's changes bought", "an issue number"),
+    ("the way issue 18 states its targets", "an issue number"),
 ]
 
 
