@@ -78,6 +78,7 @@ EDGE_ERR = 0.5                # an edge pixel's error scale, in units of the edg
                               # 1867a0c); on easy train 1/4 gave p95 0.194 mm, 1/2 0.158
 EDGE_SIGMA0 = (4.0 * math.pi ** 1.5) ** (-1.0 / 3.0)   # 0.356 px: see edge_var
 CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c)
+CHI2_MEDIAN_1, CHI2_MEDIAN_2 = CHI2_MEDIAN[1], CHI2_MEDIAN[2]   # the compiled step's
 # JPEG's RGB -> YCbCr (JFIF, ITU-R BT.601 full range; offsets dropped, the colour model has
 # constants). The fit's residual is split into luma and chroma, each group weighted by its
 # own noise: a shadow darkens the luma of a near-grey table and hardly moves its chroma,
@@ -763,7 +764,239 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     `win`. The channel groups (luma, chroma) share the coverages and the design, so one
     solve gives all colours; each group is weighted by its inverse noise variance
     (maximum likelihood when their noise differs): a shadow darkens luma and leaves chroma
-    nearly alone, JPEG quantises chroma coarser than luma. Returns a Step."""
+    nearly alone, JPEG quantises chroma coarser than luma. Returns a Step.
+    Everything after the design is one compiled pass (_gn_core_nb): the formulas of
+    gauss_newton_step_numpy, which it replaced (~25 small NumPy calls per step, whose
+    overhead, not their arithmetic, was most of a step); the tests compare the two."""
+    grad = win.grad[sel]
+    des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow)
+    y = win.y[sel]
+    n = len(y)
+    inner = 0 if not robust else ROBUST_INNER if w0 is None else 1
+    w = np.ones(n) if w0 is None else np.array(w0, np.float64)
+    has_sh = des.csh is not None
+    csh = des.csh if has_sh else np.zeros(1)
+    dcsh = np.ascontiguousarray(des.dcsh) if has_sh else np.zeros((1, 1))
+    g = des.g if des.g is not None else np.zeros(1)
+    delta, r, C, scale, ok = _gn_core_nb(
+        np.ascontiguousarray(des.A), np.ascontiguousarray(y), np.ascontiguousarray(grad),
+        np.ascontiguousarray(des.cov), des.dcov, csh, dcsh, has_sh, des.cov_w, g, des.nw,
+        des.split_first, np.ascontiguousarray(des.edge), float(tau), w, inner)
+    if not ok:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return Step(delta, r, w, scale, C)
+
+
+@njit(cache=True)
+def _solve_nb(M, rhs):
+    """M^-1 rhs (rhs (p, k)) by Gaussian elimination with partial pivoting (LAPACK gesv's
+    method, which np.linalg.solve calls; numba's own solve needs SciPy). ok False on an
+    exactly singular M, as gesv."""
+    p, k = M.shape[0], rhs.shape[1]
+    a, b = M.copy(), rhs.copy()
+    for c in range(p):
+        piv, big = c, abs(a[c, c])
+        for i in range(c + 1, p):
+            if abs(a[i, c]) > big:
+                piv, big = i, abs(a[i, c])
+        if big == 0.0:
+            return b, False
+        if piv != c:
+            for j in range(p):
+                a[c, j], a[piv, j] = a[piv, j], a[c, j]
+            for j in range(k):
+                b[c, j], b[piv, j] = b[piv, j], b[c, j]
+        inv = 1.0 / a[c, c]
+        for i in range(c + 1, p):
+            f = a[i, c] * inv
+            for j in range(c + 1, p):
+                a[i, j] -= f * a[c, j]
+            for j in range(k):
+                b[i, j] -= f * b[c, j]
+    for c in range(p - 1, -1, -1):
+        for j in range(k):
+            t = b[c, j]
+            for i in range(c + 1, p):
+                t -= a[c, i] * b[i, j]
+            b[c, j] = t / a[c, c]
+    return b, True
+
+
+@njit(cache=True)
+def _colours_nb(A, y, w):
+    """solve_colours: C = (A^T W A + RIDGE)^-1 A^T W y, and the ridged normal matrix."""
+    n, m = A.shape
+    AtA = np.zeros((m, m))
+    Aty = np.zeros((m, 3))
+    for i in range(n):
+        for a in range(m):
+            wa = A[i, a] * w[i]
+            for b in range(a, m):
+                AtA[a, b] += wa * A[i, b]
+            for c in range(3):
+                Aty[a, c] += wa * y[i, c]
+    for a in range(m):
+        AtA[a, a] += RIDGE
+        for b in range(a):
+            AtA[a, b] = AtA[b, a]
+    C, ok = _solve_nb(AtA, Aty)
+    return C, AtA, ok
+
+
+@njit(cache=True)
+def _residual_nb(A, y, C, r):
+    n, m = A.shape
+    for i in range(n):
+        for c in range(3):
+            t = 0.0
+            for a in range(m):
+                t += A[i, a] * C[a, c]
+            r[i, c] = y[i, c] - t
+
+
+@njit(cache=True)
+def _noise_nb(r, c0, c1, chi2, e2):
+    """noise_scale of channels c0:c1 (chi2: CHI2_MEDIAN of their count); e2 scratch (N,)."""
+    for i in range(r.shape[0]):
+        t = 0.0
+        for c in range(c0, c1):
+            t += r[i, c] * r[i, c]
+        e2[i] = t
+    k = r.shape[0] // 2
+    med = np.partition(e2, k)[k]
+    return max(math.sqrt(med / chi2), SCALE_FLOOR)
+
+
+@njit(cache=True)
+def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_first, edge,
+                tau, w, inner):
+    """gauss_newton_step_numpy after the design, in one pass: `inner` Cauchy re-weightings
+    (normalised, edge_var, cauchy_weights), the final colours, residual and group noise,
+    the model Jacobian at fixed colours (Design.model_jacobian), its projection off the
+    colour columns (variable projection), the weighted normal equations and their solve.
+    w (N,) is updated in place to the step's weights. Returns (delta, r, C, scale, ok)."""
+    n, m = A.shape
+    p = dcov.shape[2]
+    r = np.empty((n, 3))
+    e2 = np.empty(n)
+    att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)
+    kvar = (EDGE_ERR * att) ** 2
+    lo = (0, 1)
+    hi = (1, 3)
+    chi = (CHI2_MEDIAN_1, CHI2_MEDIAN_2)
+    for _ in range(inner):
+        C, _AtA, ok = _colours_nb(A, y, w)
+        if not ok:
+            return np.zeros(p), r, C, 0.0, False
+        _residual_nb(A, y, C, r)
+        q = np.zeros(n)
+        for gi in range(2):
+            s = _noise_nb(r, lo[gi], hi[gi], chi[gi], e2)
+            step_s, step_t = 0.0, 0.0
+            for c in range(lo[gi], hi[gi]):
+                if nw:
+                    cw = 0.0
+                    for j in range(6, 6 + nw):
+                        cw += C[j, c]
+                    cw /= nw
+                else:
+                    cw = C[3, c]
+                step_s += (cw - C[0, c]) ** 2
+                step_t += (C[3, c] - cw) ** 2
+            for i in range(n):
+                var = kvar * (edge[0, i] * edge[0, i] * step_s + edge[1, i] * edge[1, i] * step_t)
+                t = 0.0
+                for c in range(lo[gi], hi[gi]):
+                    t += r[i, c] * r[i, c]
+                q[i] += t / (s * s + var)
+        for i in range(n):
+            w[i] = 1.0 / (1.0 + q[i] * (1.0 / ROBUST_C ** 2))
+    C, AtA, ok = _colours_nb(A, y, w)
+    if not ok:
+        return np.zeros(p), r, C, 0.0, False
+    _residual_nb(A, y, C, r)
+    s0 = _noise_nb(r, 0, 1, CHI2_MEDIAN_1, e2)
+    s1 = _noise_nb(r, 1, 3, CHI2_MEDIAN_2, e2)
+    scale = math.sqrt((s0 * s0 * 1 + s1 * s1 * 2) / 3.0)
+    # the model Jacobian at fixed colours (N, 3, p), as Design.model_jacobian
+    J = np.empty((n, 3, p))
+    sgn = 1.0 if split_first else -1.0
+    dS = np.empty(3)
+    dT = np.empty(3)
+    ct = np.empty(3)
+    for i in range(n):
+        for c in range(3):
+            c_table = grad[i, 0] * C[0, c] + grad[i, 1] * C[1, c] + grad[i, 2] * C[2, c]
+            c_top = grad[i, 0] * C[3, c] + grad[i, 1] * C[4, c] + grad[i, 2] * C[5, c]
+            ct[c] = c_table
+            table = c_table
+            if has_sh:
+                table = c_table + csh[i] * (C[m - 1, c] - c_table)
+            dS[c], dT[c] = -table, c_top
+            if nw and cov[0, i] - cov[1, i] > 0.0:
+                c_w = C[6, c] if nw == 1 else C[7, c] + g[i] * (C[6, c] - C[7, c])
+                dS[c] += c_w
+                dT[c] -= c_w
+        for c in range(3):
+            for j in range(p):
+                v = dS[c] * dcov[i, 0, j] + dT[c] * dcov[i, 1, j]
+                if nw == 2:
+                    v += (cov_w[i] * (C[6, c] - C[7, c])) * (sgn * dcov[i, 2, j])
+                if has_sh:
+                    v += ((1.0 - cov[0, i]) * (C[m - 1, c] - ct[c])) * dcsh[i, j]
+                J[i, c, j] = v
+    # variable projection: J - A (A^T W A)^-1 (W A)^T J (Kaufman)
+    AtJ = np.zeros((m, 3 * p))
+    for i in range(n):
+        for a in range(m):
+            wa = A[i, a] * w[i]
+            for c in range(3):
+                for j in range(p):
+                    AtJ[a, c * p + j] += wa * J[i, c, j]
+    X, ok = _solve_nb(AtA, AtJ)
+    if not ok:
+        return np.zeros(p), r, C, 0.0, False
+    H = np.zeros((p, p))
+    b = np.zeros((p, 1))
+    cw = (1.0 / (s0 * s0), 1.0 / (s1 * s1), 1.0 / (s1 * s1))
+    Jp = np.empty(p)
+    for i in range(n):
+        for c in range(3):
+            for j in range(p):
+                t = J[i, c, j]
+                for a in range(m):
+                    t -= A[i, a] * X[a, c * p + j]
+                Jp[j] = t
+            wc = w[i] * cw[c]
+            for j in range(p):
+                wj = Jp[j] * wc
+                for k in range(j, p):
+                    H[j, k] += wj * Jp[k]
+                b[j, 0] += wj * r[i, c]
+    dmax = H[0, 0]
+    for j in range(p):
+        dmax = max(dmax, H[j, j])
+        for k in range(j):
+            H[j, k] = H[k, j]
+    ridge = 1e-9 * max(dmax, 1e-30)
+    for j in range(p):
+        H[j, j] += ridge
+    d, ok = _solve_nb(H, b)
+    return d[:, 0], r, C, scale, ok
+
+
+def gauss_newton_step_numpy(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=True,
+                            shadow=None, w0=None):
+    """Solve the colours for the current coverages (weighted linear least squares, the
+    weights re-estimated ROBUST_INNER times when robust, once when w0 gives the previous
+    step's weights on the same pixels), then take one Gauss-Newton step on (x, y, yaw
+    [, tau] [, shadow d_x, d_y]) for the weighted residual of the band `sel` of Window
+    `win`. The channel groups (luma, chroma) share the coverages and the design, so one
+    solve gives all colours; each group is weighted by its inverse noise variance
+    (maximum likelihood when their noise differs): a shadow darkens luma and leaves chroma
+    nearly alone, JPEG quantises chroma coarser than luma. Returns a Step.
+    The NumPy formulas gauss_newton_step compiles (_gn_core_nb); kept as the reference the
+    tests compare it with."""
     grad = win.grad[sel]
     des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow)
     A, edge, nw = des.A, des.edge, des.nw
