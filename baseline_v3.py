@@ -778,13 +778,13 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     csh = des.csh if has_sh else np.zeros(1)
     dcsh = np.ascontiguousarray(des.dcsh) if has_sh else np.zeros((1, 1))
     g = des.g if des.g is not None else np.zeros(1)
-    delta, r, C, scale, ok = _gn_core_nb(
-        np.ascontiguousarray(des.A), np.ascontiguousarray(y), np.ascontiguousarray(grad),
+    delta, rt, C, scale, ok = _gn_core_nb(
+        np.ascontiguousarray(des.A.T), np.ascontiguousarray(y.T), np.ascontiguousarray(grad),
         np.ascontiguousarray(des.cov), des.dcov, csh, dcsh, has_sh, des.cov_w, g, des.nw,
         des.split_first, np.ascontiguousarray(des.edge), float(tau), w, inner)
     if not ok:
         raise np.linalg.LinAlgError("Singular matrix")
-    return Step(delta, r, w, scale, C)
+    return Step(delta, rt.T, w, scale, C)
 
 
 @njit(cache=True)
@@ -822,19 +822,37 @@ def _solve_nb(M, rhs):
     return b, True
 
 
+# The step's sums over pixels are dot products along the pixel axis, the arrays pixel-last
+# (column-major designs): with fastmath LLVM vectorises them (the sums' order, hence their
+# last bits, differ from BLAS's: the answers agree to ~1e-12, the tests check).
+@njit(cache=True, fastmath=True)
+def _wdot(x, y, w):
+    t = 0.0
+    for i in range(x.shape[0]):
+        t += x[i] * y[i] * w[i]
+    return t
+
+
+@njit(cache=True, fastmath=True)
+def _dot(x, y):
+    t = 0.0
+    for i in range(x.shape[0]):
+        t += x[i] * y[i]
+    return t
+
+
 @njit(cache=True)
-def _colours_nb(A, y, w):
-    """solve_colours: C = (A^T W A + RIDGE)^-1 A^T W y, and the ridged normal matrix."""
-    n, m = A.shape
+def _colours_nb(At, yt, w):
+    """solve_colours on the transposed design At (m, N), colours yt (3, N): C = (A^T W A +
+    RIDGE)^-1 A^T W y, and the ridged normal matrix."""
+    m = At.shape[0]
     AtA = np.zeros((m, m))
     Aty = np.zeros((m, 3))
-    for i in range(n):
-        for a in range(m):
-            wa = A[i, a] * w[i]
-            for b in range(a, m):
-                AtA[a, b] += wa * A[i, b]
-            for c in range(3):
-                Aty[a, c] += wa * y[i, c]
+    for a in range(m):
+        for b in range(a, m):
+            AtA[a, b] = _wdot(At[a], At[b], w)
+        for c in range(3):
+            Aty[a, c] = _wdot(At[a], yt[c], w)
     for a in range(m):
         AtA[a, a] += RIDGE
         for b in range(a):
@@ -843,41 +861,46 @@ def _colours_nb(A, y, w):
     return C, AtA, ok
 
 
+@njit(cache=True, fastmath=True)
+def _residual_nb(At, yt, C, rt):
+    """rt = y - A C, transposed (3, N)."""
+    m, n = At.shape
+    for c in range(3):
+        for i in range(n):
+            rt[c, i] = yt[c, i]
+        for a in range(m):
+            k = C[a, c]
+            for i in range(n):
+                rt[c, i] -= k * At[a, i]
+
+
 @njit(cache=True)
-def _residual_nb(A, y, C, r):
-    n, m = A.shape
+def _noise_nb(rt, c0, c1, chi2, e2):
+    """noise_scale of channels c0:c1 of rt (3, N) (chi2: CHI2_MEDIAN of their count); e2
+    scratch (N,)."""
+    n = rt.shape[1]
     for i in range(n):
-        for c in range(3):
-            t = 0.0
-            for a in range(m):
-                t += A[i, a] * C[a, c]
-            r[i, c] = y[i, c] - t
-
-
-@njit(cache=True)
-def _noise_nb(r, c0, c1, chi2, e2):
-    """noise_scale of channels c0:c1 (chi2: CHI2_MEDIAN of their count); e2 scratch (N,)."""
-    for i in range(r.shape[0]):
         t = 0.0
         for c in range(c0, c1):
-            t += r[i, c] * r[i, c]
+            t += rt[c, i] * rt[c, i]
         e2[i] = t
-    k = r.shape[0] // 2
+    k = n // 2
     med = np.partition(e2, k)[k]
     return max(math.sqrt(med / chi2), SCALE_FLOOR)
 
 
 @njit(cache=True)
-def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_first, edge,
+def _gn_core_nb(At, yt, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_first, edge,
                 tau, w, inner):
     """gauss_newton_step_numpy after the design, in one pass: `inner` Cauchy re-weightings
     (normalised, edge_var, cauchy_weights), the final colours, residual and group noise,
     the model Jacobian at fixed colours (Design.model_jacobian), its projection off the
     colour columns (variable projection), the weighted normal equations and their solve.
-    w (N,) is updated in place to the step's weights. Returns (delta, r, C, scale, ok)."""
-    n, m = A.shape
+    At (m, N) and yt (3, N) are the design and colours transposed; w (N,) is updated in
+    place to the step's weights. Returns (delta, residual (3, N), C, scale, ok)."""
+    m, n = At.shape
     p = dcov.shape[2]
-    r = np.empty((n, 3))
+    rt = np.empty((3, n))
     e2 = np.empty(n)
     att = min(1.0, (EDGE_SIGMA0 ** 2 / max(tau, 1e-12)) ** 0.75)
     kvar = (EDGE_ERR * att) ** 2
@@ -885,13 +908,13 @@ def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_fi
     hi = (1, 3)
     chi = (CHI2_MEDIAN_1, CHI2_MEDIAN_2)
     for _ in range(inner):
-        C, _AtA, ok = _colours_nb(A, y, w)
+        C, _AtA, ok = _colours_nb(At, yt, w)
         if not ok:
-            return np.zeros(p), r, C, 0.0, False
-        _residual_nb(A, y, C, r)
+            return np.zeros(p), rt, C, 0.0, False
+        _residual_nb(At, yt, C, rt)
         q = np.zeros(n)
         for gi in range(2):
-            s = _noise_nb(r, lo[gi], hi[gi], chi[gi], e2)
+            s = _noise_nb(rt, lo[gi], hi[gi], chi[gi], e2)
             step_s, step_t = 0.0, 0.0
             for c in range(lo[gi], hi[gi]):
                 if nw:
@@ -907,19 +930,19 @@ def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_fi
                 var = kvar * (edge[0, i] * edge[0, i] * step_s + edge[1, i] * edge[1, i] * step_t)
                 t = 0.0
                 for c in range(lo[gi], hi[gi]):
-                    t += r[i, c] * r[i, c]
+                    t += rt[c, i] * rt[c, i]
                 q[i] += t / (s * s + var)
         for i in range(n):
             w[i] = 1.0 / (1.0 + q[i] * (1.0 / ROBUST_C ** 2))
-    C, AtA, ok = _colours_nb(A, y, w)
+    C, AtA, ok = _colours_nb(At, yt, w)
     if not ok:
-        return np.zeros(p), r, C, 0.0, False
-    _residual_nb(A, y, C, r)
-    s0 = _noise_nb(r, 0, 1, CHI2_MEDIAN_1, e2)
-    s1 = _noise_nb(r, 1, 3, CHI2_MEDIAN_2, e2)
+        return np.zeros(p), rt, C, 0.0, False
+    _residual_nb(At, yt, C, rt)
+    s0 = _noise_nb(rt, 0, 1, CHI2_MEDIAN_1, e2)
+    s1 = _noise_nb(rt, 1, 3, CHI2_MEDIAN_2, e2)
     scale = math.sqrt((s0 * s0 * 1 + s1 * s1 * 2) / 3.0)
-    # the model Jacobian at fixed colours (N, 3, p), as Design.model_jacobian
-    J = np.empty((n, 3, p))
+    # the model Jacobian at fixed colours, as Design.model_jacobian, row c * p + j (3p, N)
+    Jt = np.empty((3 * p, n))
     sgn = 1.0 if split_first else -1.0
     dS = np.empty(3)
     dT = np.empty(3)
@@ -944,35 +967,24 @@ def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_fi
                     v += (cov_w[i] * (C[6, c] - C[7, c])) * (sgn * dcov[i, 2, j])
                 if has_sh:
                     v += ((1.0 - cov[0, i]) * (C[m - 1, c] - ct[c])) * dcsh[i, j]
-                J[i, c, j] = v
+                Jt[c * p + j, i] = v
     # variable projection: J - A (A^T W A)^-1 (W A)^T J (Kaufman)
     AtJ = np.zeros((m, 3 * p))
-    for i in range(n):
-        for a in range(m):
-            wa = A[i, a] * w[i]
-            for c in range(3):
-                for j in range(p):
-                    AtJ[a, c * p + j] += wa * J[i, c, j]
+    for a in range(m):
+        for k in range(3 * p):
+            AtJ[a, k] = _wdot(At[a], Jt[k], w)
     X, ok = _solve_nb(AtA, AtJ)
     if not ok:
-        return np.zeros(p), r, C, 0.0, False
+        return np.zeros(p), rt, C, 0.0, False
+    _project_nb(Jt, At, X)
     H = np.zeros((p, p))
     b = np.zeros((p, 1))
     cw = (1.0 / (s0 * s0), 1.0 / (s1 * s1), 1.0 / (s1 * s1))
-    Jp = np.empty(p)
-    for i in range(n):
-        for c in range(3):
-            for j in range(p):
-                t = J[i, c, j]
-                for a in range(m):
-                    t -= A[i, a] * X[a, c * p + j]
-                Jp[j] = t
-            wc = w[i] * cw[c]
-            for j in range(p):
-                wj = Jp[j] * wc
-                for k in range(j, p):
-                    H[j, k] += wj * Jp[k]
-                b[j, 0] += wj * r[i, c]
+    for c in range(3):
+        for j in range(p):
+            for k in range(j, p):
+                H[j, k] += cw[c] * _wdot(Jt[c * p + j], Jt[c * p + k], w)
+            b[j, 0] += cw[c] * _wdot(Jt[c * p + j], rt[c], w)
     dmax = H[0, 0]
     for j in range(p):
         dmax = max(dmax, H[j, j])
@@ -982,7 +994,18 @@ def _gn_core_nb(A, y, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_fi
     for j in range(p):
         H[j, j] += ridge
     d, ok = _solve_nb(H, b)
-    return d[:, 0], r, C, scale, ok
+    return d[:, 0], rt, C, scale, ok
+
+
+@njit(cache=True, fastmath=True)
+def _project_nb(Jt, At, X):
+    """Jt -= (A X)^T in place."""
+    m, n = At.shape
+    for k in range(Jt.shape[0]):
+        for a in range(m):
+            x = X[a, k]
+            for i in range(n):
+                Jt[k, i] -= x * At[a, i]
 
 
 def gauss_newton_step_numpy(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=True,
@@ -1111,7 +1134,68 @@ def fit_shadows(A0, cov_s, grad, y, cov_sh):
     """shadow_search's plain least-squares fits for T trial shadows at once: the design
     colour_design builds with each shadow coverage (T, N) (the table columns shaded, one
     shadow colour column), solved with unit weights as solve_colours does. Returns (the
-    residual sums of squares (T,), the colours (T, m + 1, 3))."""
+    residual sums of squares (T,), the colours (T, m + 1, 3)). Compiled (_fit_shadows_nb):
+    one pass per trial and pixel instead of (T, N, m) temporaries; fit_shadows_numpy holds
+    the formulas it replaced."""
+    T, m = cov_sh.shape[0], A0.shape[1] + 1
+    sse, C = np.empty(T), np.empty((T, m, 3))
+    if not _fit_shadows_nb(np.ascontiguousarray(A0.T), 1.0 - cov_s, np.ascontiguousarray(grad.T),
+                           np.ascontiguousarray(y.T), np.ascontiguousarray(cov_sh), sse, C):
+        raise np.linalg.LinAlgError("Singular matrix")
+    return sse, C
+
+
+@njit(cache=True)
+def _fit_shadows_nb(A0t, table, gradt, yt, cov_sh, sse, Cs):
+    """fit_shadows' trials on the transposed shadow-free design A0t (m - 1, N), gradient
+    columns gradt (3, N) and colours yt (3, N): per trial the design (m, N), the ridged
+    normal equations (the block of the unshaded columns, the same in every trial, once),
+    their solve (_solve_nb) and the residual sum of squares."""
+    T, n = cov_sh.shape
+    m = A0t.shape[0] + 1
+    V = np.empty((m, n))
+    for c in range(3, m - 1):
+        V[c] = A0t[c]
+    fixed = np.zeros((m, m))
+    for a in range(3, m - 1):
+        for b in range(a, m - 1):
+            fixed[a, b] = _dot(V[a], V[b])
+    rt = np.empty((3, n))
+    for t in range(T):
+        for i in range(n):
+            sh = table[i] * cov_sh[t, i]
+            f = table[i] - sh
+            V[0, i] = gradt[0, i] * f
+            V[1, i] = gradt[1, i] * f
+            V[2, i] = gradt[2, i] * f
+            V[m - 1, i] = sh
+        AtA = fixed.copy()
+        Aty = np.zeros((m, 3))
+        for a in range(m):
+            for b in range(a, m):
+                if a < 3 or b == m - 1:
+                    AtA[a, b] = _dot(V[a], V[b])
+            for c in range(3):
+                Aty[a, c] = _dot(V[a], yt[c])
+        for a in range(m):
+            AtA[a, a] += RIDGE
+            for b in range(a):
+                AtA[a, b] = AtA[b, a]
+        C, ok = _solve_nb(AtA, Aty)
+        if not ok:
+            return False
+        _residual_nb(V, yt, C, rt)
+        sse[t] = _dot(rt[0], rt[0]) + _dot(rt[1], rt[1]) + _dot(rt[2], rt[2])
+        Cs[t] = C
+    return True
+
+
+def fit_shadows_numpy(A0, cov_s, grad, y, cov_sh):
+    """shadow_search's plain least-squares fits for T trial shadows at once: the design
+    colour_design builds with each shadow coverage (T, N) (the table columns shaded, one
+    shadow colour column), solved with unit weights as solve_colours does. Returns (the
+    residual sums of squares (T,), the colours (T, m + 1, 3)). The NumPy formulas
+    fit_shadows compiles (_fit_shadows_nb), kept as the tests' reference."""
     table = 1.0 - cov_s
     sh = table[None, :] * cov_sh                                        # (T, N)
     T, n = cov_sh.shape
