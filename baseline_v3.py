@@ -1053,27 +1053,20 @@ def gauss_newton_step_numpy(win, sel, lines, pix_size, tau=0.0, fit_tau=False, r
     return Step(np.linalg.solve(H, b), r, w, scale, C)
 
 
-def blur_search(rgb, lines):
+def blur_search(rgb, lines, grid_sse=None):
     """The blur variance tau to start the exact steps from: the plain least-squares residual
     of the band at the current pose for each blur width on SIGMA_GRID (one camera blur for
     all channels), refined by a parabola through the best grid point and its neighbours.
     A 1-D search first, because Gauss-Newton on tau from 0 is slow: the profile bends
-    strongly in tau there (its derivative at tau = 0 lives on the box's ramps only)."""
+    strongly in tau there (its derivative at tau = 0 lives on the box's ramps only).
+    grid_sse: the function giving the grid's residuals (default blur_grid_sse, compiled;
+    blur_grid_sse_numpy is the NumPy it replaced)."""
     win = make_window(rgb, lines, SEARCH_SIGMA)
     sel = win.band(lines, SEARCH_SIGMA)
     if len(sel) < MIN_BAND:
         return 0.0
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
-    # every grid point's design at once, one batched solve (solve_colours' arithmetic with
-    # unit weights): the per-point Python calls cost more than their arithmetic here
-    A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
-                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
-    At = A.transpose(0, 2, 1)
-    AtA = At @ A
-    m = A.shape[2]
-    AtA[:, np.arange(m), np.arange(m)] += RIDGE
-    r = y[None] - A @ np.linalg.solve(AtA, At @ y)
-    sse = np.einsum("jnc,jnc->j", r, r)
+    sse = (grid_sse or blur_grid_sse)(lines, pix_t, grad, y)
     grid = np.asarray(SIGMA_GRID)
     j = int(np.argmin(sse))
     s = grid[j]
@@ -1083,6 +1076,83 @@ def blur_search(rgb, lines):
         if den > 0:
             s = grid[j] + 0.5 * (grid[j + 1] - grid[j]) * (y0 - y2) / den
     return float(np.clip(s, 0.0, SIGMA_MAX_PX)) ** 2
+
+
+def blur_grid_sse_numpy(lines, pix_t, grad, y):
+    """blur_search's residual sums of squares (J,) on the pixels pix_t for each blur width
+    of SIGMA_GRID: every grid point's design at once, one batched solve (solve_colours'
+    arithmetic with unit weights). The NumPy formulas blur_grid_sse compiles."""
+    A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
+                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
+    At = A.transpose(0, 2, 1)
+    AtA = At @ A
+    m = A.shape[2]
+    AtA[:, np.arange(m), np.arange(m)] += RIDGE
+    r = y[None] - A @ np.linalg.solve(AtA, At @ y)
+    return np.einsum("jnc,jnc->j", r, r)
+
+
+def blur_grid_sse(lines, pix_t, grad, y):
+    """blur_grid_sse_numpy in one compiled pass (_blur_sse_nb): the distances once for all
+    grid points (the pose is the same), per grid point the coverages (_edge_cov_nb), the
+    design rows of colour_design, the ridged normal equations, their solve and the residual."""
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    g = np.zeros((len(groups), max(len(x) for x in groups)), np.int64)
+    for c, x in enumerate(groups):
+        g[c, :len(x)] = x
+    n = pix_t.shape[1]
+    D = (lines.K[:, 0, :] @ pix_t).reshape(len(lines.K), 1, n)
+    nw = 2 if lines.split is not None else min(len(lines.walls), 1)
+    sse = np.empty(len(SIGMA_GRID))
+    ok = _blur_sse_nb(D, g, np.array([len(x) for x in groups], np.int64),
+                      np.ascontiguousarray(profile_table(lines.nabs, 1.0)),
+                      np.array([s * s for s in SIGMA_GRID]), np.ascontiguousarray(grad.T),
+                      np.ascontiguousarray(y.T), nw, bool(getattr(lines, "split_first", False)),
+                      sse)
+    if not ok:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return sse
+
+
+@njit(cache=True)
+def _blur_sse_nb(D, groups, glen, tab, taus, gradt, yt, nw, split_first, sse):
+    n = D.shape[2]
+    cov = np.empty((groups.shape[0], n))
+    dcov = np.zeros((1, 1, 1))
+    m = 6 + nw
+    V = np.empty((m, n))
+    rt = np.empty((3, n))
+    for j in range(taus.shape[0]):
+        _edge_cov_nb(D, groups, glen, tab, taus[j], False, -1, cov, dcov)
+        for i in range(n):
+            table = 1.0 - cov[0, i]
+            for c in range(3):
+                V[c, i] = gradt[c, i] * table
+                V[3 + c, i] = gradt[c, i] * cov[1, i]
+            cw = max(cov[0, i] - cov[1, i], 0.0)
+            if nw == 2:
+                share = cov[2, i] if split_first else 1.0 - cov[2, i]
+                V[6, i] = cw * share
+                V[7, i] = cw - V[6, i]
+            elif nw == 1:
+                V[6, i] = cw
+        AtA = np.zeros((m, m))
+        Aty = np.zeros((m, 3))
+        for a in range(m):
+            for b in range(a, m):
+                AtA[a, b] = _dot(V[a], V[b])
+            for c in range(3):
+                Aty[a, c] = _dot(V[a], yt[c])
+        for a in range(m):
+            AtA[a, a] += RIDGE
+            for b in range(a):
+                AtA[a, b] = AtA[b, a]
+        C, ok = _solve_nb(AtA, Aty)
+        if not ok:
+            return False
+        _residual_nb(V, yt, C, rt)
+        sse[j] = _dot(rt[0], rt[0]) + _dot(rt[1], rt[1]) + _dot(rt[2], rt[2])
+    return True
 
 
 def shadow_search(win, sel, cam, lines, pose, tau):
