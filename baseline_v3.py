@@ -470,6 +470,8 @@ def _edge_cov_nb(D, groups, glen, tab, tau, derivs, tau_col, cov, dcov):
     sig = math.sqrt(tau)
     P = D.shape[1] - 1
     for i in range(D.shape[2]):
+        e_prev = -1
+        G, dens, dtau = 0.0, 0.0, 0.0
         for c in range(groups.shape[0]):
             e = groups[c, 0]
             best = D[e, 0, i]
@@ -477,8 +479,12 @@ def _edge_cov_nb(D, groups, glen, tab, tau, derivs, tau_col, cov, dcov):
                 f = groups[c, j]
                 if D[f, 0, i] > best:
                     best, e = D[f, 0, i], f
-            G, dens, dtau = _profile(-best, tab[e, 0], tab[e, 1], tab[e, 3], tab[e, 4], tau,
-                                     sig)
+            # S and T often share the deciding edge (a top edge on the silhouette): the
+            # same profile, computed once
+            if e != e_prev:
+                G, dens, dtau = _profile(-best, tab[e, 0], tab[e, 1], tab[e, 3], tab[e, 4],
+                                         tau, sig)
+                e_prev = e
             cov[c, i] = G
             if derivs:
                 for j in range(P):
