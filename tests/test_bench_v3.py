@@ -131,3 +131,98 @@ def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
     for k, a in res["agreement_old_new"].items():
         assert a["max_dxy_m"] < 1e-9 and a["n_detected_differently"] == 0, k
         assert a["n_compared"] == 16
+
+
+# --- round 2 (issue 18): the compiled step, shadow trials and blur grid against the NumPy
+# formulas they replaced (kept in baseline_v3 as *_numpy), on band pixels of real renders
+def _band_states(renders):
+    """(window, band indices, lines, pose, tau) at the true pose of 4 hard and 4 field
+    renders, moved by a little so a step has something to do, at two blur widths."""
+    cam = v3.camera()
+    out = []
+    for regime in ("hard", "field"):
+        images, truth = renders[regime]
+        for im, t in zip(images[:4], truth[:4]):
+            pose = t + np.r_[0.0004, -0.0003, 0.01]
+            lines = v3.Lines(cam, pose)
+            for sigma in (0.0, 0.8):
+                win = v3.make_window(im, lines, sigma)
+                out.append((win, win.band(lines, sigma), lines, pose, sigma * sigma))
+    return cam, out
+
+
+def _steps_agree(a, b):
+    scale = max(np.abs(b.delta).max(), 1e-12)
+    assert np.abs(a.delta[:3] - b.delta[:3]).max() < 3e-12 * scale  # measured 2.3e-13
+    assert np.abs(a.delta - b.delta).max() < 3e-11 * scale          # a shadow offset: 3.6e-12
+    assert np.abs(a.r - b.r).max() < 3e-11                         # levels; measured 1.1e-12
+    assert np.abs(a.w - b.w).max() < 3e-12                         # measured 1.1e-13
+    assert np.abs(a.C - b.C).max() < 1e-10                         # measured 3.5e-12
+    assert a.scale == pytest.approx(b.scale, rel=3e-12)            # measured 1.9e-13
+
+
+def test_compiled_gauss_newton_step_matches_the_numpy_step(renders):
+    cam, states = _band_states(renders)
+    for win, sel, lines, pose, tau in states:
+        sh = v3.Shadow(cam, pose, (0.015, -0.01))
+        for kw in (dict(), dict(fit_tau=True), dict(robust=False), dict(shadow=sh),
+                   dict(fit_tau=True, shadow=sh)):
+            for pix in (1.0, v3.COARSE_PX):
+                a = v3.gauss_newton_step(win, sel, lines, pix, tau, **kw)
+                b = v3.gauss_newton_step_numpy(win, sel, lines, pix, tau, **kw)
+                _steps_agree(a, b)
+                # the re-weighting from a previous step's weights, once
+                a2 = v3.gauss_newton_step(win, sel, lines, pix, tau, w0=a.w, **kw)
+                b2 = v3.gauss_newton_step_numpy(win, sel, lines, pix, tau, w0=b.w, **kw)
+                _steps_agree(a2, b2)
+                assert a2.w is not a.w                     # the caller's weights not overwritten
+
+
+def test_compiled_shadow_trials_match_the_numpy_fits(renders):
+    cam, states = _band_states(renders)
+    for win, sel, lines, pose, tau in states:
+        y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
+        cov, _ = v3.model_terms(lines, pix_t, 1.0, tau, derivs=False)
+        A0, _, _ = v3.colour_design(cov, grad, lines)
+        offs = [(r * math.cos(a), r * math.sin(a)) for r in v3.SHADOW_LENGTHS
+                for a in np.arange(8) * (math.pi / 4)]
+        cov_sh = v3.Shadow.outline_coverages(cam, pose, offs, pix_t, tau)
+        s1, c1 = v3.fit_shadows(A0, cov[0], grad, y, cov_sh)
+        s2, c2 = v3.fit_shadows_numpy(A0, cov[0], grad, y, cov_sh)
+        assert np.abs(s1 - s2).max() < 1e-10 * s2.max()              # measured ~1e-14
+        assert np.abs(c1 - c2).max() < 1e-7                          # levels; measured ~1e-11
+        assert int(np.argmin(s1)) == int(np.argmin(s2))
+
+
+def test_compiled_blur_grid_matches_the_numpy_grid(renders):
+    cam, states = _band_states(renders)
+    for win, sel, lines, pose, tau in states:
+        y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
+        a = v3.blur_grid_sse(lines, pix_t, grad, y)
+        b = v3.blur_grid_sse_numpy(lines, pix_t, grad, y)
+        assert np.abs(a - b).max() < 1e-10 * b.max()                  # measured ~1e-14
+    images, _ = renders["field"]
+    for im in images[:4]:
+        lines = v3.Lines(cam, renders["field"][1][0])
+        assert v3.blur_search(im, lines) == pytest.approx(
+            v3.blur_search(im, lines, v3.blur_grid_sse_numpy), abs=1e-9)
+
+
+def test_edge_coverages_match_the_numpy_formula(renders):
+    """_edge_cov_nb (its shared-edge shortcut included) against argmax + blur_cdf."""
+    cam, states = _band_states(renders)
+    for win, sel, lines, pose, tau in states:
+        pix_t = win.pix_t[:, sel]
+        groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None
+                                                  else [])
+        tab = v3.profile_table(lines.nabs, 1.0)
+        cov, dcov = v3.edge_coverages(lines.K, groups, tab, pix_t, tau, True, True)
+        D = lines.distances(pix_t)
+        for c, grp in enumerate(groups):
+            grp = np.asarray(grp)
+            e = grp[np.argmax(D[grp, 0], axis=0)]
+            k = np.arange(pix_t.shape[1])
+            G, dG, dT = v3.blur_cdf(-D[e, 0, k], tab[e], tau)
+            assert np.abs(cov[c] - G).max() < 1e-12
+            assert np.abs(dcov[:, c, :3] + dG[:, None] * D[e, 1:, k]).max() < 1e-9
+            assert np.abs(dcov[:, c, 3] - dT).max() < 1e-12
