@@ -184,7 +184,45 @@ def edge_lines(a, b, da, db, inside):
     """Lines through a -> b (E, 2), with derivatives da, db (E, 2, P) w.r.t. P parameters,
     oriented so that the point `inside` (E, 2) has negative distance. The signed distance of
     a pixel and its P derivatives are all affine in the pixel position (u, v): returns their
-    coefficients K (E, 1 + P, 3) and the normals' |n_u|, |n_v| (E, 2)."""
+    coefficients K (E, 1 + P, 3) and the normals' |n_u|, |n_v| (E, 2). Compiled
+    (_edge_lines_nb, the formulas of edge_lines_numpy element by element): a model is
+    built for every step, and ~20 small NumPy calls per build cost more than the arithmetic."""
+    E, P = a.shape[0], da.shape[2]
+    K, nabs = np.empty((E, 1 + P, 3)), np.empty((E, 2))
+    _edge_lines_nb(np.ascontiguousarray(a, np.float64), np.ascontiguousarray(b, np.float64),
+                   np.ascontiguousarray(da, np.float64), np.ascontiguousarray(db, np.float64),
+                   np.ascontiguousarray(inside, np.float64), K, nabs)
+    return K, nabs
+
+
+@njit(cache=True)
+def _edge_lines_nb(a, b, da, db, inside, K, nabs):
+    P = da.shape[2]
+    for k in range(a.shape[0]):
+        e0, e1 = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1]
+        L = math.hypot(e0, e1)
+        t0, t1 = e0 / L, e1 / L
+        sgn = -1.0 if (inside[k, 0] - a[k, 0]) * t1 - (inside[k, 1] - a[k, 1]) * t0 > 0 else 1.0
+        n0, n1 = t1 * sgn, -t0 * sgn
+        K[k, 0, 0], K[k, 0, 1] = n0, n1
+        K[k, 0, 2] = -(n0 * a[k, 0] + n1 * a[k, 1])
+        nabs[k, 0], nabs[k, 1] = abs(n0), abs(n1)
+        for p in range(P):
+            de0, de1 = db[k, 0, p] - da[k, 0, p], db[k, 1, p] - da[k, 1, p]
+            dot = t0 * de0 + t1 * de1
+            dt0, dt1 = (de0 - t0 * dot) / L, (de1 - t1 * dot) / L
+            dn0, dn1 = dt1 * sgn, -dt0 * sgn
+            K[k, 1 + p, 0], K[k, 1 + p, 1] = dn0, dn1
+            K[k, 1 + p, 2] = -((dn0 * a[k, 0] + dn1 * a[k, 1])
+                               + (n0 * da[k, 0, p] + n1 * da[k, 1, p]))
+
+
+def edge_lines_numpy(a, b, da, db, inside):
+    """Lines through a -> b (E, 2), with derivatives da, db (E, 2, P) w.r.t. P parameters,
+    oriented so that the point `inside` (E, 2) has negative distance. The signed distance of
+    a pixel and its P derivatives are all affine in the pixel position (u, v): returns their
+    coefficients K (E, 1 + P, 3) and the normals' |n_u|, |n_v| (E, 2). The NumPy formulas
+    edge_lines compiles (_edge_lines_nb), kept as the tests' reference."""
     e = b - a
     L = np.hypot(e[:, 0], e[:, 1])
     t = e / L[:, None]
@@ -639,14 +677,22 @@ class Window:
         u0, v0 = max(lo[0], 0), max(lo[1], 0)
         u1, v1 = max(min(hi[0], W), u0), max(min(hi[1], H), v0)
         self.box = u0, v0, u1, v1
-        vv, uu = np.mgrid[v0:v1, u0:u1]
-        u, v = uu.ravel().astype(np.float64), vv.ravel().astype(np.float64)
-        self.pix_t = np.stack([u, v, np.ones_like(u)])
+        # the pixel grid filled in place (the values np.mgrid gave, fewer temporaries: a
+        # window is built several times per fit)
+        nu, nv = u1 - u0, v1 - v0
+        self.pix_t = pix_t = np.empty((3, nu * nv))
+        pix_t[0].reshape(nv, nu)[:] = np.arange(u0, u1, dtype=np.float64)
+        pix_t[1].reshape(nv, nu)[:] = np.arange(v0, v1, dtype=np.float64)[:, None]
+        pix_t[2] = 1.0
+        u, v = pix_t[0], pix_t[1]
         self.sq = u * u + v * v
         self.y = rgb[v0:v1, u0:u1].reshape(-1, 3).astype(np.float64) @ YCC.T
         # gradient columns centred and scaled to O(1): a well-conditioned colour solve
         uc, vc = 0.5 * (u0 + u1 - 1), 0.5 * (v0 + v1 - 1)
-        self.grad = np.stack([np.ones_like(u), (u - uc) / 16.0, (v - vc) / 16.0], axis=1)
+        self.grad = grad = np.empty((nu * nv, 3))
+        grad[:, 0] = 1.0
+        np.divide(u - uc, 16.0, out=grad[:, 1])
+        np.divide(v - vc, 16.0, out=grad[:, 2])
 
     def band(self, lines, sigma):
         """Indices of the fitting band's pixels for a pose and a blur width."""
