@@ -447,9 +447,17 @@ def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
     (the box profile at tau <= TAU_EXACT), 0 or 1 beyond `reach`."""
     sig = math.sqrt(tau)
     T, E = cc.shape
-    for t in range(T):
-        for i in range(pix.shape[1]):
-            u, v = pix[0, i], pix[1, i]
+    # per pixel, the last coverage computed for each edge line: trials whose deciding line
+    # is the same one (a side of the square the offset does not move, identical normal and
+    # constant) have the same coverage, taken from there instead of 4 more knots
+    memo_n0 = np.empty(E)
+    memo_n1 = np.empty(E)
+    memo_c = np.empty(E)
+    memo_g = np.empty(E)
+    for i in range(pix.shape[1]):
+        u, v = pix[0, i], pix[1, i]
+        memo_c[:] = np.nan                          # nothing remembered (NaN equals nothing)
+        for t in range(T):
             best, j = nn[t, 0, 0] * u + nn[t, 0, 1] * v - cc[t, 0], 0
             for e in range(1, E):
                 d = nn[t, e, 0] * u + nn[t, e, 1] * v - cc[t, e]
@@ -458,6 +466,10 @@ def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
             z = -best
             if abs(z) >= reach:
                 out[t, i] = 1.0 if z > 0 else 0.0
+                continue
+            if (memo_c[j] == cc[t, j] and memo_n0[j] == nn[t, j, 0]
+                    and memo_n1[j] == nn[t, j, 1]):
+                out[t, i] = memo_g[j]
                 continue
             nu, nv = abs(nn[t, j, 0]), abs(nn[t, j, 1])
             A = max(max(nu, nv), 1e-9)
@@ -473,6 +485,8 @@ def _shadow_cov_nb(nn, cc, pix, tau, reach, out):
                 q2 = _knot(z - (half - B), tau, sig)[0]
                 q3 = _knot(z - half, tau, sig)[0]
                 out[t, i] = invAB * ((q0 - q1) - (q2 - q3))
+            memo_n0[j], memo_n1[j] = nn[t, j, 0], nn[t, j, 1]
+            memo_c[j], memo_g[j] = cc[t, j], out[t, i]
 
 
 @njit(cache=True, inline="always")
