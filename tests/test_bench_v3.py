@@ -226,3 +226,24 @@ def test_edge_coverages_match_the_numpy_formula(renders):
             assert np.abs(cov[c] - G).max() < 1e-12
             assert np.abs(dcov[:, c, :3] + dG[:, None] * D[e, 1:, k]).max() < 1e-9
             assert np.abs(dcov[:, c, 3] - dT).max() < 1e-12
+
+
+def test_compiled_edge_lines_are_the_numpy_lines():
+    """_edge_lines_nb, element by element edge_lines_numpy's formulas: equal to the last bit,
+    for the cube's 12 edges and a shadow's hull edges (5 parameters)."""
+    cam = v3.camera()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pose = np.r_[rng.uniform(-0.07, 0.07, 2), rng.uniform(0, 2 * math.pi)]
+        pts, dpts = v3.corners_px(cam, *pose)
+        args = (pts[v3.EDGE_A], pts[v3.EDGE_B], dpts[v3.EDGE_A], dpts[v3.EDGE_B],
+                np.broadcast_to(pts[:4].mean(0), (12, 2)))
+        for got, want in zip(v3.edge_lines(*args), v3.edge_lines_numpy(*args)):
+            assert np.array_equal(got, want)
+        q = np.concatenate([pts[4:], pts[4:] + rng.normal(0, 3, 2)])
+        dq = rng.normal(size=(8, 2, 5))
+        h = v3.hull_order(q)
+        e = np.roll(h, -1)
+        args = (q[h], q[e], dq[h], dq[e], np.broadcast_to(q.mean(0), (len(h), 2)))
+        for got, want in zip(v3.edge_lines(*args), v3.edge_lines_numpy(*args)):
+            assert np.array_equal(got, want)
