@@ -834,23 +834,60 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     Everything after the design is one compiled pass (_gn_core_nb): the formulas of
     gauss_newton_step_numpy, which it replaced (~25 small NumPy calls per step, whose
     overhead, not their arithmetic, was most of a step); the tests compare the two."""
-    grad = win.grad[sel]
-    des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow)
-    y = win.y[sel]
-    n = len(y)
+    grad, pix_t = win.grad[sel], win.pix_t[:, sel]
+    # design_terms' coverages; its colour design, wall terms and edge-ness are built by
+    # _colour_design_nb straight into the transposed layout the step's kernel reads
+    groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
+    cov, dcov = edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t,
+                               tau, True, fit_tau, 2 if shadow is not None else 0)
+    has_sh = shadow is not None
+    if has_sh:
+        csh, dcsh = shadow.coverage(pix_t, pix_size, tau, fit_tau)
+        dcsh = np.ascontiguousarray(dcsh)
+    else:
+        csh, dcsh = np.zeros(1), np.zeros((1, 1))
+    nw = 2 if lines.split is not None else min(len(lines.walls), 1)
+    split_first = bool(getattr(lines, "split_first", False))
+    n = len(sel)
+    At, cov_w, g, edge = (np.empty((6 + nw + has_sh, n)), np.empty(n), np.empty(n),
+                          np.empty((2, n)))
+    _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, At, cov_w, g, edge)
     inner = 0 if not robust else ROBUST_INNER if w0 is None else 1
     w = np.ones(n) if w0 is None else np.array(w0, np.float64)
-    has_sh = des.csh is not None
-    csh = des.csh if has_sh else np.zeros(1)
-    dcsh = np.ascontiguousarray(des.dcsh) if has_sh else np.zeros((1, 1))
-    g = des.g if des.g is not None else np.zeros(1)
     delta, rt, C, scale, ok = _gn_core_nb(
-        np.ascontiguousarray(des.A.T), np.ascontiguousarray(y.T), np.ascontiguousarray(grad),
-        np.ascontiguousarray(des.cov), des.dcov, csh, dcsh, has_sh, des.cov_w, g, des.nw,
-        des.split_first, np.ascontiguousarray(des.edge), float(tau), w, inner)
+        At, np.ascontiguousarray(win.y[sel].T), grad, cov, dcov, csh, dcsh, has_sh, cov_w, g,
+        nw, split_first, edge, float(tau), w, inner)
     if not ok:
         raise np.linalg.LinAlgError("Singular matrix")
     return Step(delta, rt.T, w, scale, C)
+
+
+@njit(cache=True)
+def _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, At, cov_w, g, edge):
+    """colour_design and design_terms' edge-ness, element by element the same formulas,
+    written transposed: At (m, N) the design, cov_w the wall coverage, g the first wall's
+    share (when two walls show), edge (2, N) = 4 cov (1 - cov) of S and T."""
+    m = At.shape[0]
+    for i in range(cov.shape[1]):
+        c0, c1 = cov[0, i], cov[1, i]
+        cw = max(c0 - c1, 0.0)
+        cov_w[i] = cw
+        table = 1.0 - c0
+        if has_sh:
+            At[m - 1, i] = table * csh[i]
+            table = table - At[m - 1, i]
+        for c in range(3):
+            At[c, i] = grad[i, c] * table
+            At[3 + c, i] = grad[i, c] * c1
+        if nw == 2:
+            share = cov[2, i] if split_first else 1.0 - cov[2, i]
+            g[i] = share
+            At[6, i] = cw * share
+            At[7, i] = cw - At[6, i]
+        elif nw == 1:
+            At[6, i] = cw
+        edge[0, i] = 4.0 * c0 * (1.0 - c0)
+        edge[1, i] = 4.0 * c1 * (1.0 - c1)
 
 
 @njit(cache=True)
