@@ -1692,6 +1692,36 @@ def silhouette_iou(cam, pose, mask, box):
     return np.count_nonzero(inside & m) / union if union else 0.0
 
 
+def outline_samples_numpy(hull):
+    """Points every 0.5 px (at most) along the closed polygon `hull` (k, 2), each edge's
+    samples at the centres of its equal parts. The NumPy _outline_samples_nb compiles."""
+    ends = np.roll(hull, -1, axis=0)
+    n = np.maximum(np.ceil(np.hypot(*(ends - hull).T) / 0.5).astype(int), 1)
+    t = np.concatenate([(np.arange(k) + 0.5) / k for k in n])
+    a = np.repeat(hull, n, axis=0)
+    return a + t[:, None] * (np.repeat(ends, n, axis=0) - a)
+
+
+@njit(cache=True)
+def _outline_samples_nb(hull):
+    k = hull.shape[0]
+    n = np.empty(k, np.int64)
+    for e in range(k):
+        f = (e + 1) % k
+        n[e] = max(int(math.ceil(math.hypot(hull[f, 0] - hull[e, 0],
+                                            hull[f, 1] - hull[e, 1]) / 0.5)), 1)
+    s = np.empty((n.sum(), 2))
+    j = 0
+    for e in range(k):
+        f = (e + 1) % k
+        for i in range(n[e]):
+            t = (i + 0.5) / n[e]
+            for c in range(2):
+                s[j, c] = hull[e, c] + t * (hull[f, c] - hull[e, c])
+            j += 1
+    return s
+
+
 def outline_miss(cam, pose, contour, shape, slack=0.0):
     """The shape check: the fraction of the model silhouette's outline at pose (sampled every
     0.5 px) that lies more than OUTLINE_PX + slack from the blob's outline. The cube's
@@ -1701,12 +1731,7 @@ def outline_miss(cam, pose, contour, shape, slack=0.0):
     from). It only looks at the model's outline, so a blob that merged with a neighbour
     (more outline, not less) still passes."""
     pts, _ = corners_px(cam, *pose)
-    hull = pts[hull_order(pts)]
-    ends = np.roll(hull, -1, axis=0)
-    n = np.maximum(np.ceil(np.hypot(*(ends - hull).T) / 0.5).astype(int), 1)
-    t = np.concatenate([(np.arange(k) + 0.5) / k for k in n])
-    a = np.repeat(hull, n, axis=0)
-    s = a + t[:, None] * (np.repeat(ends, n, axis=0) - a)
+    s = _outline_samples_nb(np.ascontiguousarray(pts[hull_order(pts)]))
     # distance transform of the blob outline, on a crop holding both outlines
     x, y, w, h = cv2.boundingRect(contour)
     m = int(math.ceil(OUTLINE_PX + slack)) + 2

@@ -247,3 +247,22 @@ def test_compiled_edge_lines_are_the_numpy_lines():
         args = (q[h], q[e], dq[h], dq[e], np.broadcast_to(q.mean(0), (len(h), 2)))
         for got, want in zip(v3.edge_lines(*args), v3.edge_lines_numpy(*args)):
             assert np.array_equal(got, want)
+
+
+def test_compiled_outline_samples_are_the_numpy_samples():
+    """The shape check's outline points (_outline_samples_nb): outline_samples_numpy's to the
+    last bit, on model hulls and on random polygons with sub-sample edges."""
+    cam = v3.camera()
+    rng = np.random.default_rng(4)
+    hulls = []
+    for _ in range(50):
+        pose = np.r_[rng.uniform(-0.08, 0.08, 2), rng.uniform(0, 2 * math.pi)]
+        pts, _ = v3.corners_px(cam, *pose)
+        hulls.append(pts[v3.hull_order(pts)])
+    hulls += [rng.uniform(0, 128, (k, 2)) for k in (3, 5, 8)] + [np.array([[5.0, 5.0],
+                                                                          [5.2, 5.1],
+                                                                          [5.1, 5.3]])]
+    for h in hulls:
+        h = np.ascontiguousarray(h)
+        got, want = v3._outline_samples_nb(h), v3.outline_samples_numpy(h)
+        assert got.shape == want.shape and np.array_equal(got, want)
