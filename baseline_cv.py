@@ -34,9 +34,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from common import (MIN_AREA_PX, RED_HUE_HI, RED_HUE_LO, RED_MIN_S, RED_MIN_V, REGIMES,
+from common import (CUBE_HALF, MIN_AREA_PX, RED_HUE_HI, RED_HUE_LO, RED_MIN_S, RED_MIN_V, REGIMES,
                     SAT_MIN_S, SAT_MIN_V, environment_info, fold_yaw, labels_to_pose,
-                    load_split, pixel_to_world, run_dir, run_main, save_run, summary_line,
+                    load_split, pixel_to_world, px_per_m, run_dir, run_main, save_run, summary_line,
                     tracked_run_dir)
 
 METHODS = ("red", "sat")
@@ -156,6 +156,74 @@ def save_classical(run, method, regime, pred, secs, labels, meta, params, title,
     m = save_run(run, pred, labels_to_pose(labels), info)
     print(summary_line(title, m) + f", {m['latency_ms']:.3f} ms/img -> wrote {run}/")
     return m
+
+
+# --- score (issue 17): how cube-like v1's blob is --------------------------------------------
+# v1 knows its blob and nothing of the camera's model beyond the scale: the score asks whether
+# the blob is a square (its area fills its minimum-area rectangle, which a disc fills to
+# pi / 4, and that rectangle is square, which a mat's is not) of about the cube's size.
+CUBE_AREA_PX = (2 * CUBE_HALF * px_per_m()) ** 2 * 1.1   # the top face at mid height, + walls
+
+
+def blob_score(contour):
+    """A blob's score in [0, 1]: the minimum of its fill (area / minAreaRect area, mapped
+    from pi / 4 -> 0 to 1 -> 1), its squareness (short over long rectangle side, mapped
+    from 0.7 -> 0 to 1 -> 1) and its size (1 - |log2(area / CUBE_AREA_PX)|). No blob: 0."""
+    if contour is None:
+        return 0.0
+    area = cv2.contourArea(contour)
+    (_, _), (w, h), _ = cv2.minAreaRect(contour)
+    if area <= 0 or w * h <= 0:
+        return 0.0
+    fill = (area / (w * h) - math.pi / 4) / (1 - math.pi / 4)
+    square = (min(w, h) / max(w, h) - 0.7) / 0.3
+    size = 1.0 - abs(math.log2(area / CUBE_AREA_PX))
+    return float(np.clip(min(fill, square, size), 0.0, 1.0))
+
+
+def detect_scored(rgb, method):
+    """v1's answer and its blob's score: ((x_m, y_m, yaw_rad) or None, score)."""
+    c = largest_blob(rgb, method)
+    if c is None:
+        return None, 0.0
+    u, v, _ = contour_reading(c)
+    x, y = pixel_to_world(u, v, rgb.shape[0])
+    return (float(x), float(y), float(fold_yaw(edge_yaw(rgb, c)))), blob_score(c)
+
+
+def scored_predictor(detect_one):
+    """Wrap a per-image detector returning ((x, y, yaw) or None, score) into a batch
+    predictor -> (poses (B, 3) with NaN rows where nothing was found, scores (B,))."""
+    def predict(batch):
+        out = np.full((len(batch), 3), np.nan)
+        scores = np.zeros(len(batch))
+        for i in range(len(batch)):
+            d, sc = detect_one(np.ascontiguousarray(batch[i]))
+            if d is not None and np.all(np.isfinite(d)):
+                out[i], scores[i] = d, sc
+        return out, scores
+    return predict
+
+
+def load_cv_scored(method):
+    """The scored loader of v1 with one prior (methods.Predictor.scored)."""
+    def load(path=None, threads=1, make=None):
+        cv2.setNumThreads(1)
+        predict = scored_predictor(lambda rgb: detect_scored(rgb, method))
+        predict.description = f"cv-{method}"
+        return predict
+    return load
+
+
+load_cv_sat_scored = load_cv_scored("sat")
+load_cv_red_scored = load_cv_scored("red")
+
+
+def load_cv_red(path=None, threads=1, make=None):
+    cv2.setNumThreads(1)
+    predict = cv_predictor(lambda rgb: detect_pose(rgb, "red"))
+    predict.description = "cv-red"
+    return predict
 
 
 # --- predict.py --method cv-sat (methods.PREDICTORS) ------------------------------------------

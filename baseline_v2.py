@@ -79,6 +79,20 @@ def load_cv_v2(path, threads=1, make="python baseline_v2.py --regime R --method 
     return predict
 
 
+def load_cv_v2_scored(path, threads=1, make="python baseline_v2.py --regime R --method sat"):
+    """The scored loader (methods.Predictor.scored): v1's answer scaled by k, and v1's blob
+    score (baseline_cv.blob_score): k moves the pose, not the evidence."""
+    from baseline_cv import load_cv_sat_scored
+    k = read_k(Path(path), make)
+    sat = load_cv_sat_scored()
+
+    def predict(batch):
+        pose, scores = sat(batch)
+        return apply_radial_scale(pose, k), scores
+    predict.description = f"cv-v2 (k = {k:.4f})"
+    return predict
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--regime", required=True, choices=REGIMES)

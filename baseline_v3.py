@@ -1304,6 +1304,135 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
     return pose, Refined(f.converged, bool(diverged), f.residual, f.sigma_px, moved, iou, miss,
                          f)
 
+# --- verification / score (issue 17): how sure a finished answer is that a cube is there ----
+# Read from what an answer already has (the pose; v3's and the hybrid's Fit and shape
+# check), never by changing the fit. Three checks, each mapped to [0, 1], the score their
+# minimum: every side of the fitted top face must show an edge in the image (edge support:
+# a disc, a sphere or a capsule crosses a square's sides at a few points only, a mat's
+# short sides sit off two of them), the outline must match a blob's (the shape check,
+# outline_miss), and the fit must explain its band down to the noise (residual).
+SUPPORT_OFFSET_PX = 1.5       # a side's two samples lie this far inside and outside it
+                              # (plus the fitted blur width: a blurred edge is wider)
+SUPPORT_END = 0.2             # the first and last fifth of a side are left out (corners
+                              # round off under blur, and a wall's end joins there)
+SUPPORT_REF_Q = 90            # the reference step: this percentile of all samples' steps ...
+SUPPORT_FRAC = 0.35           # ... a sample supports its side when its step along the
+SUPPORT_NOISE = 5.0           # side's typical step is this fraction of it and this many
+                              # noise sigmas (a flat or empty image has no edge at all)
+MISS_ZERO = 0.5               # outline misses at which the shape term reaches 0 (1 at 0)
+RESIDUAL_ZERO = 0.5           # residual (noise scale / contrast) at which its term reaches 0
+POSE_SLACK_PX = 1.0           # shape check of a pose with no fit (a network's): blur slack
+
+
+def image_noise(rgb):
+    """A robust per-channel noise sigma of an image (levels): the median absolute
+    difference of horizontally adjacent pixels over 0.6745 sqrt 2 (edges and texture are a
+    minority of pixel pairs), floored at SCALE_FLOOR."""
+    d = np.diff(np.asarray(rgb, np.float32), axis=1).ravel()
+    return max(float(np.median(np.abs(d))) / (0.6745 * math.sqrt(2.0)), SCALE_FLOOR)
+
+
+def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
+    """Edge support of the 4 sides of the top face at pose: for each side, the fraction of
+    its samples (one per pixel along the side, the ends left out) whose colour step across
+    the side -- inside minus outside, SUPPORT_OFFSET_PX + sigma_px either way -- has, along
+    the side's median step direction, at least SUPPORT_FRAC of the image's reference step
+    (the SUPPORT_REF_Q percentile over all sides) and SUPPORT_NOISE noise sigmas. A cube's
+    four sides are edges all along (~1 each); a round object's are edges only where its
+    outline crosses them. Returns (4,) fractions (0 for a side outside the image)."""
+    pts, _ = corners_px(cam, *pose)
+    top, bottom = pts[:4], pts[4:]
+    centre = top.mean(0)
+    walls = visible_walls(*pose)
+    off = SUPPORT_OFFSET_PX + float(sigma_px)
+    img = np.ascontiguousarray(np.asarray(rgb, np.float32))
+    h, w = img.shape[:2]
+    steps, sides = [], []
+    for k in range(4):
+        a, b = top[k], top[(k + 1) % 4]
+        length = float(np.hypot(*(b - a)))
+        n = max(int(length * (1 - 2 * SUPPORT_END)), 2)
+        t = SUPPORT_END + (1 - 2 * SUPPORT_END) * (np.arange(n) + 0.5) / n
+        p = a + t[:, None] * (b - a)
+        nrm = np.array([(b - a)[1], -(b - a)[0]]) / max(length, 1e-9)
+        if nrm @ (0.5 * (a + b) - centre) < 0:
+            nrm = -nrm                                   # outward
+        # where wall k shows, the outside sample goes beyond the wall's foot: top and wall
+        # can be lit alike, the table beyond is what the silhouette stands out from
+        po = p
+        if k in walls:
+            po = bottom[k] + t[:, None] * (bottom[(k + 1) % 4] - bottom[k])
+        q = np.concatenate([p - off * nrm, po + off * nrm]).astype(np.float32)
+        ok = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
+        vals = cv2.remap(img, q[:, 0].reshape(-1, 1), q[:, 1].reshape(-1, 1),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+        d = vals[:n] - vals[n:]
+        steps.append(d)
+        sides.append(ok[:n] & ok[n:])
+    noise = image_noise(img) if noise is None else max(float(noise), SCALE_FLOOR)
+    mags = np.concatenate([np.linalg.norm(d, axis=1) for d in steps])
+    ref = float(np.percentile(mags, SUPPORT_REF_Q)) if len(mags) else 0.0
+    thr = max(SUPPORT_FRAC * ref, SUPPORT_NOISE * noise)
+    out = np.zeros(4)
+    for k, (d, ok) in enumerate(zip(steps, sides)):
+        m = np.median(d, axis=0)
+        u = m / max(float(np.linalg.norm(m)), 1e-9)
+        out[k] = float(np.mean((d @ u >= thr) & ok))
+    return out
+
+
+@dataclass
+class Verdict:
+    """score_pose's reading of one answer: its score in [0, 1] (the minimum of the three
+    terms), the edge support of each top-face side, the outline misses and the residual it
+    was read from (None where the answer has no fit)."""
+    score: float
+    support: np.ndarray
+    miss: float
+    residual: float = None
+
+
+def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0):
+    """The score of an answer `pose` (x, y, yaw) on one uint8 RGB image: the minimum of
+    min(side_support) (with the fit's blur width and noise scale when there is a fit), the
+    shape term 1 - miss / MISS_ZERO and, with a fit, the residual term 1 - residual /
+    RESIDUAL_ZERO, each clipped to [0, 1]. miss: the answer's shape check (outline_miss
+    against its blob); None = read here, against the blobs of the `sat` and chroma masks
+    holding the pose's centre (blobs_holding, POSE_SLACK_PX slack: a network's answer has no
+    blob of its own). A non-finite pose scores 0."""
+    rgb = np.asarray(rgb)
+    pose = np.asarray(pose, np.float64)
+    if pose is None or not np.isfinite(pose).all():
+        return Verdict(0.0, np.zeros(4), 1.0)
+    cam = camera(rgb.shape[0], edge_m)
+    sigma = 0.0 if fit is None else fit.outline_slack
+    noise = None if fit is None or not np.isfinite(fit.scale) else fit.scale
+    support = side_support(rgb, cam, pose, sigma, noise)
+    if miss is None:
+        contours = blobs_holding(cam, pose, (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
+        miss = min([outline_miss(cam, pose, c, rgb.shape, POSE_SLACK_PX) for c in contours],
+                   default=1.0)
+    terms = [float(support.min()), 1.0 - miss / MISS_ZERO]
+    residual = None
+    if fit is not None:
+        residual = float(fit.residual) if not fit.failed else float("inf")
+        terms.append(1.0 - residual / RESIDUAL_ZERO if np.isfinite(residual) else 0.0)
+    score = float(np.clip(min(terms), 0.0, 1.0))
+    return Verdict(score, support, float(miss), residual)
+
+
+def score_v3(rgb, response="linear", edge_m=0.0):
+    """v3's answer and its score on one image: ((x, y, yaw folded) or None, Verdict). No
+    candidate fitted = nothing found, score 0."""
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m)
+    if i is None:
+        return None, Verdict(0.0, np.zeros(4), 1.0)
+    c = cands[i]
+    pose = c.fit.pose
+    return ((float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))),
+            score_pose(rgb, pose, c.fit, c.miss, edge_m))
+
+
 # --- the hybrid's stages (hybrid.py; predict.py --method hybrid, methods.PREDICTORS) ----------
 class Hybrid:
     """The hybrid method (hybrid.py): an ONNX network finds the cube, refine() fits from its
@@ -1329,17 +1458,23 @@ class Hybrid:
     def from_starts(self, batch, starts):
         """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
         out = np.array(starts, np.float64)
+        # v3's verdict on each answer (score_pose), kept for the scored loader: the refined
+        # fit's, the search's winner's, 0 where only the network's answer is left
+        self.last_scores = np.zeros(len(out))
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start, response=self.response,
                                 edge_m=self.edge_m)
             if not info.diverged:
                 out[i] = pose
+                self.last_scores[i] = score_pose(rgb, info.fit.pose, info.fit, info.miss,
+                                                 self.edge_m).score
                 continue
-            found = detect_v3(np.asarray(rgb), self.response, self.edge_m)
+            found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m)
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
                 out[i] = found
+                self.last_scores[i] = verdict.score
                 self.searched += 1
         self.n += len(batch)
         return out
@@ -1353,6 +1488,45 @@ def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H",
     return Hybrid(path, threads, make, response, edge_m)
 
 
+def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --head H",
+                       response="linear", edge_m=0.0):
+    """The hybrid's scored loader (methods.Predictor.scored): its poses and v3's verdict on
+    each (Hybrid.last_scores)."""
+    h = Hybrid(path, threads, make, response, edge_m)
+
+    def predict(batch):
+        pose = h(batch)
+        return pose, h.last_scores.copy()
+    predict.description = f"hybrid from {path}"
+    return predict
+
+
+def verified(predict_poses, edge_m=0.0):
+    """A pose predictor (batch -> (B, 3)) scored by v3's verification at each answer
+    (score_pose without a fit: edge support along the top face's sides and the outline
+    against the blob there): the score of a method that has no evidence of its own to
+    offer (the networks' ONNX graphs output the pose alone)."""
+    def predict(batch):
+        pose = predict_poses(batch)
+        scores = np.array([score_pose(np.asarray(rgb), p, edge_m=edge_m).score
+                           for rgb, p in zip(batch, pose)])
+        return pose, scores
+    predict.description = getattr(predict_poses, "description", "") + " + v3 verification"
+    return predict
+
+
+def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H"):
+    """predict.py --method onnx's scored loader: the network's poses, v3's verification."""
+    from common import load_onnx
+    return verified(load_onnx(path, threads, make))
+
+
+def load_torch_scored(path, threads, make="python train.py --regime R"):
+    """predict.py --method torch's scored loader: as load_onnx_scored, through final.pt."""
+    from model import load_torch
+    return verified(load_torch(path, threads, make))
+
+
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
 def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0):
     from baseline_cv import cv_predictor
@@ -1360,6 +1534,23 @@ def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0):
     predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     return predict
+
+
+def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m=0.0):
+    """cv-v3's scored loader (methods.Predictor.scored): v3's answers and their scores
+    (score_v3)."""
+    from baseline_cv import scored_predictor
+    cv2.setNumThreads(1)
+    predict = scored_predictor(functools.partial(score_v3_pair, response=response,
+                                                 edge_m=edge_m))
+    predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
+    return predict
+
+
+def score_v3_pair(rgb, response="linear", edge_m=0.0):
+    """score_v3 as (answer or None, score)."""
+    pose, verdict = score_v3(rgb, response, edge_m)
+    return pose, verdict.score
 
 
 def main(argv=None):

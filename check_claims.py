@@ -18,7 +18,9 @@ out/half_pixel_check.json (half_pixel_check.py), out/v3_residuals.json (v3_resid
 all 400 supersampled poses), out/yaw_snap_check.json (yaw_snap_check.py),
 out/field_breakdown.json (field_breakdown.py), and the robustness and hold-out reports
 (out/robustness.json, out/holdout.json); every figure in them is compared, timings and
-versions excepted. Each step's time here: out/step_times.json.
+versions excepted. The detection table (out/detection.json, issue 17) is rebuilt from its
+tracked per-image scores (out/detection_scores.npz), and the first detection.CHECK_N images
+of each of its sets re-scored by every row against them. Each step's time here: out/step_times.json.
 Tier 3, learned: the network answers renderers.py keeps (out/renderers_preds.npz: the
 networks on hard, field and pbr val) are re-predicted on the first images of each column
 (renderers.check); every registered network run and every declared variant is re-scored on
@@ -360,6 +362,14 @@ def reports_check(data, out_dir=OUT_DIR):
     return failures
 
 
+def detection_check(data, out_dir=OUT_DIR):
+    """Issue 17's detection table (detection.check): its thresholds and figures rebuilt from
+    the tracked per-image scores, and the first detection.CHECK_N images of each set
+    (field / nocube, train / val) re-scored by every row against those scores."""
+    import detection
+    return detection.check(data, out_dir)
+
+
 # --- tier 3 ------------------------------------------------------------------------------------
 def tier3(runs, data, threads, expected):
     import torch
@@ -429,8 +439,10 @@ def predict_folder_check(runs, data, threads, name="onnx"):
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(len(images)):
             Image.fromarray(np.asarray(images[i])).save(Path(tmp) / f"{i:05d}.png")
+        # --min-score 0: the poses are what this check compares with the tracked metrics
+        # (every answer kept); the scores' thresholds are detection.py's, checked there
         cmd = [sys.executable, "predict.py", tmp, "--method", name, "--model", str(model),
-               "--threads", str(threads), "--no-progress"]
+               "--threads", str(threads), "--no-progress", "--min-score", "0"]
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if r.returncode != 0:
         return [f"predict.py failed: {_last_line(r.stderr)}"]
@@ -481,6 +493,7 @@ def main(argv=None):
         else:
             failures += analyses_check(args.data, args.out_dir)
             failures += reports_check(args.data, args.out_dir)
+            failures += detection_check(args.data, args.out_dir)
     else:
         checked, bad = tier3(args.runs, args.data, args.threads, expected)
         failures += bad

@@ -40,7 +40,7 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 # their names in registry order. regimes.py imports nothing from the repo: its own data
 # (SPLITS, the easy regime's fixed appearance, UserError) are re-exported here for every
 # importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
-from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, SPLITS,  # noqa: E402,F401
+from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, DETECTION_SETS, SPLITS,  # noqa: E402,F401
                      get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
                      Geometry, UserError)
 REGIMES = tuple(_REGIME_REGISTRY)
@@ -374,7 +374,8 @@ def analysis_parser(doc, out_name, runs=False):
 
 # --- dataset ---------------------------------------------------------------------------------
 def regime_dir(regime, data_dir=None):
-    """data/<regime>, or data/robust/<variant> for a robustness variant (regimes.VARIANTS)."""
+    """data/<regime>, or data/robust/<variant> for a robustness variant (regimes.VARIANTS);
+    a detection set (regimes.DETECTION_SETS: nocube) is data/<name>, like a regime."""
     root = Path(data_dir or DATA_DIR)
     return root / "robust" / regime if regime in VARIANTS else root / regime
 
@@ -383,16 +384,17 @@ def load_split(regime, split, data_dir=None):
     """Memory-map one split of a regime or of a robustness variant (val only). Returns
     (images (N, IMG, IMG, 3) uint8, labels (N, 5) float, meta). Raises UserError naming the
     command to run when the data is missing or inconsistent."""
-    if regime not in REGIMES and regime not in VARIANTS:
+    if regime not in REGIMES and regime not in VARIANTS and regime not in DETECTION_SETS:
         raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)}; "
-                        f"variants: {', '.join(VARIANTS)})")
+                        f"variants: {', '.join(VARIANTS)}; detection sets: "
+                        f"{', '.join(DETECTION_SETS)})")
     if split not in SPLITS:
         raise UserError(f"unknown split {split!r} (choose from {', '.join(SPLITS)})")
     if regime in VARIANTS and split != "val":
         raise UserError(f"variant {regime!r} has a val split only")
     d = regime_dir(regime, data_dir)
     make = (f"python gen_dataset.py --variant {regime}" if regime in VARIANTS
-            else f"python gen_dataset.py --regime {regime}")
+            or regime in DETECTION_SETS else f"python gen_dataset.py --regime {regime}")
     meta_path = d / "meta.json"
     if not meta_path.exists():
         raise UserError(f"no dataset at {d} (meta.json missing): run `{make}`")

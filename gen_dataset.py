@@ -17,6 +17,8 @@ Writes data/<regime>/{train,val}_images.npy  (N, 128, 128, 3) uint8, memory-mapp
        data/<regime>/meta.json               sizes, seeds and streams, the regime record,
                                             render rates, versions, GL backend
        data/robust/<variant>/val_*, meta.json  with --variant (val split only)
+       data/nocube/*                         with --variant nocube (issue 17): field's draws,
+                                            the cube not rendered; train and val
 Each dataset directory is built under a temporary name and renamed when complete, and the
 temporary one is removed on any failure, so an interrupted run never leaves a dataset that
 looks finished.
@@ -26,6 +28,7 @@ looks finished.
     python gen_dataset.py --variant all                 # every robustness column, val only
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
     python gen_dataset.py --regime pbr --quick          # the quick start's first 100 val images
+    python gen_dataset.py --variant nocube --workers 2  # 2 000 + 2 000 field scenes, no cube
 
 The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
 builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
@@ -49,7 +52,7 @@ from common import (CUBE_HALF, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML,
                     UserError, data_content_sha256, environment_info, image_sha256, load_split,
                     px_per_m, regime_dir, run_main, setup_gl, val_sha256_path, write_json_atomic,
                     yaw_to_target)
-from regimes import DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
+from regimes import DETECTION_SETS, DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
 import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
@@ -98,7 +101,7 @@ class Scene:
     effects (a regimes.RenderEffects) the model gains what they need; without, it is
     scene.xml exactly as before the registry."""
 
-    def __init__(self, size=IMG, render_fx=None):
+    def __init__(self, size=IMG, render_fx=None, cube=True):
         self.fx = render_fx
         self.model = (mujoco.MjModel.from_xml_path(str(SCENE_XML)) if render_fx is None
                       else _effects_model(render_fx))
@@ -118,6 +121,12 @@ class Scene:
                 for t in DISTRACTOR_TYPES:
                     g = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"d{k}_{t}")
                     self.slots[k, t] = g, self.model.body_mocapid[self.model.geom_bodyid[g]]
+        if not cube:
+            # a detection set (regimes.DETECTION_SETS): the cube is posed as drawn but left out
+            # of the rendered scene, with its shadow; every other pixel is the regime's
+            if self.option is None:
+                raise ValueError("a hidden cube needs render effects (the scene option)")
+            self.model.geom_group[self.cube] = HIDDEN_GROUP
 
     def set_appearance(self, cube_rgba, table_rgba, light_pos, light_diffuse):
         self.model.geom_rgba[self.cube] = cube_rgba
@@ -161,13 +170,14 @@ class Scene:
         self.renderer.close()     # explicit: a renderer freed at interpreter exit warns under EGL
 
 
-def make_scene(fx):
+def make_scene(fx, cube=True):
     """The renderer a regime's record asks for: Mitsuba for a regimes.PbrEffects (the pbr
-    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml)."""
+    regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml);
+    cube False: the cube left out of the render (a detection set)."""
     if isinstance(fx, regimes.PbrEffects):
         import render_pbr
         return render_pbr.PbrScene(fx)
-    return Scene(IMG, fx)
+    return Scene(IMG, fx, cube)
 
 
 def scene_effects(reg):
@@ -202,10 +212,10 @@ def draw_split(reg, seed, split, n):
 _SCENE = None
 
 
-def _init_worker(render_fx):
+def _init_worker(render_fx, cube=True):
     global _SCENE
     import multiprocessing.util
-    _SCENE = make_scene(render_fx)
+    _SCENE = make_scene(render_fx, cube)
     # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
     multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
 
@@ -229,11 +239,12 @@ def _render_chunk(path, start, draws, scene=None):
     return start, infos
 
 
-def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None):
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None,
+                  cube=True):
     """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
     rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
     None (scene_effects(reg)). A list passed as `infos` receives each image's render record
-    (None for MuJoCo), in image order."""
+    (None for MuJoCo), in image order. cube False: the cube left out (Regime.cube)."""
     from tqdm import tqdm
     images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
                                        shape=(len(draws), IMG, IMG, 3))
@@ -250,7 +261,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
 
     try:
         if workers == 1:
-            scene = make_scene(render_fx)
+            scene = make_scene(render_fx, cube)
             try:
                 t0 = time.perf_counter()
                 for t in tasks:
@@ -261,7 +272,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
             import multiprocessing
             ctx = multiprocessing.get_context("spawn")   # a fresh process per renderer: no GL state is forked
             ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(render_fx,))
+                                     initargs=(render_fx, cube))
             try:
                 list(ex.map(_ping, range(workers)))
                 t0 = time.perf_counter()
@@ -362,7 +373,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             draws = draw_split(reg, seed, split, n)
             infos = []
             rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
-                                         workers, progress, f"{regime}/{split}", infos)
+                                         workers, progress, f"{regime}/{split}", infos,
+                                         reg.cube)
             for d, info in zip(draws, infos):
                 if info:
                     d.update(info)
@@ -390,6 +402,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             meta["render_img_per_s_by_workers"] = {"n": bench, "img_per_s": bench_rates}
         if regime in VARIANTS:
             meta["variant_of"] = VARIANTS[regime].base
+        if regime in DETECTION_SETS:
+            meta["variant_of"] = DETECTION_SETS[regime].base
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
         # swap the finished directory in; the old one is removed only after the new one is in place
         old = final.parent / f".{final.name}.old{os.getpid()}"
@@ -411,8 +425,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--regime", choices=REGIMES)
-    what.add_argument("--variant", choices=[*VARIANTS, "all"],
-                      help="a robustness-table column (hard val + one effect), or all of them")
+    what.add_argument("--variant", choices=[*VARIANTS, *DETECTION_SETS, "all"],
+                      help="a robustness-table column (hard val + one effect), or all of them; "
+                           "or a detection set (nocube: field without the cube; train and val)")
     ap.add_argument("--n", type=int, default=None, help="train images (default: the regime's, 12000)")
     ap.add_argument("--n-val", type=int, default=None, help="val images (default: the regime's, 2000)")
     ap.add_argument("--seed", type=int, default=0)
@@ -449,7 +464,11 @@ def main(argv=None):
         raise UserError("--workers must be at least 1")
     if args.bench < 0:
         raise UserError("--bench must be 0 or more")
-    if args.variant:
+    if args.variant in DETECTION_SETS:
+        if (args.n is not None and args.n < 1) or (args.n_val is not None and args.n_val < 1):
+            raise UserError("--n and --n-val must be at least 1")
+        names = [args.variant]
+    elif args.variant:
         if args.n is not None:
             raise UserError("a variant has a val split only: give --n-val, not --n")
         if args.n_val is not None and args.n_val < 1:

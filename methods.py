@@ -75,6 +75,8 @@ import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 import common
 
 PREDICT_REGIME = "hard"      # the regime whose runs predict.py's default model files come from
@@ -160,6 +162,11 @@ class Predictor:
     """the loader takes --regime's camera response and cube edge radius (regimes.Regime
     .response, .edge_radius_m) as its keywords `response`, `edge_m`: a method that models
     pixel values (v3 and the hybrid built on it)"""
+    scored: str = None
+    """"module:function" of the scored loader (issue 17): called like `loader`, it returns
+    predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
+    knows about whether a cube is there (detected = score >= the threshold detection.py
+    chose on train, out/detection.json); None = no score of its own (load_scored)"""
 
     def source(self, regime):
         """(method id, run regime, tag) of the run holding the default model for regime. An
@@ -183,6 +190,24 @@ class Predictor:
             reg = common.get_regime(regime)
             kw.update(response=reg.response, edge_m=reg.edge_radius_m)
         return load_callable(self.loader)(path, threads, **kw)
+
+    def load_scored(self, path, threads, regime=PREDICT_REGIME):
+        """As load, through the scored loader: predict(batch) -> (poses, scores). A method
+        without one (scored None) scores 1 wherever it answers and 0 where it found
+        nothing: every answer is a detection, as before scores existed."""
+        if self.scored is None:
+            plain = self.load(path, threads, regime)
+
+            def predict(batch):
+                pose = np.asarray(plain(batch), np.float64)
+                return pose, np.isfinite(pose).all(1).astype(np.float64)
+            predict.description = getattr(plain, "description", self.name)
+            return predict
+        kw = {"make": make_command(self.name, regime)} if self.model_file else {}
+        if self.response:
+            reg = common.get_regime(regime)
+            kw.update(response=reg.response, edge_m=reg.edge_radius_m)
+        return load_callable(self.scored)(path, threads, **kw)
 
 
 def _rel(path):
@@ -349,19 +374,27 @@ _METHODS = [
 ]
 METHODS = {m.id: m for m in _METHODS}
 
+# scored: the networks' ONNX graphs output the pose alone (no objectness map), so their
+# score is v3's verification at their answer (baseline_v3.verified); v1 and v2 score their
+# blob's shape (baseline_cv.blob_score); v3 and the hybrid their fit (baseline_v3.score_pose)
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
-              "export", by_regime=NETWORK_BY_REGIME),
+              "export", by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_onnx_scored"),
     Predictor("torch", "cnn_softargmax", "model:load_torch", "final.pt", "checkpoint",
-              by_regime=NETWORK_BY_REGIME),
-    Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat"),
-    Predictor("cv-v2", "cv_v2", "baseline_v2:load_cv_v2", "metrics.json", "calibration"),
-    Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3", response=True),
+              by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_torch_scored"),
+    Predictor("cv-red", "cv_red", "baseline_cv:load_cv_red",
+              scored="baseline_cv:load_cv_red_scored"),
+    Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat",
+              scored="baseline_cv:load_cv_sat_scored"),
+    Predictor("cv-v2", "cv_v2", "baseline_v2:load_cv_v2", "metrics.json", "calibration",
+              scored="baseline_v2:load_cv_v2_scored"),
+    Predictor("cv-v3", "cv_v3", "baseline_v3:load_cv_v3", response=True,
+              scored="baseline_v3:load_cv_v3_scored"),
     # the hybrid always starts from the field-trained network: it is the one that finds the
     # cube among distractors, and on a plain table it finds it too
     Predictor("hybrid", FIELD_NET_METHOD, "baseline_v3:load_hybrid", "model.onnx",
               "starting network (ONNX model)", "export", tag=FIELD_NET_TAG, run_regime="field",
-              response=True),
+              response=True, scored="baseline_v3:load_hybrid_scored"),
 ]
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
@@ -406,6 +439,20 @@ HOLDOUT_ROWS = {
 }
 
 
+# issue 17: the detection table's rows (detection.py: false detections on nocube against
+# recall on field, each at the threshold chosen on train); a row's key in out/detection.json
+# is its label
+DETECTION_ROWS = (
+    ShownRow("OpenCV fixed red hue (v1)", "cv-red"),
+    ShownRow("OpenCV saturation (v1)", "cv-sat"),
+    ShownRow("v2 (+1 scalar)", "cv-v2"),
+    ShownRow("v3 (silhouette fit)", "cv-v3"),
+    ShownRow("CNN deployed (32² maps, 24 k), hard-trained", "onnx", DEPLOYED.key),
+    ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key),
+    ShownRow("hybrid: field CNN finds, v3 refines", "hybrid"),
+)
+
+
 def shown_rows(rows, runs_dir=None):
     """[(label, predictor name, model file or None, regime)] of a headline table's
     ShownRows; the file is None where the predictor's default (or no file) is meant, and the
@@ -435,11 +482,12 @@ def _check_registry():
     for m in _METHODS:
         assert m.kind in KINDS, m
         assert (m.export is not None) == (m.kind == "network"), m
-    for row in ROBUSTNESS_ROWS + sum(HOLDOUT_ROWS.values(), ()):
+    for row in ROBUSTNESS_ROWS + DETECTION_ROWS + sum(HOLDOUT_ROWS.values(), ()):
         assert row.predictor in PREDICTORS and (row.recipe is None or row.recipe in RECIPES), row
     for p in _PREDICTORS:
         assert p.method in METHODS and ":" in p.loader, p
         assert p.made_by in ("script", "export"), p
+        assert p.scored is None or ":" in p.scored, p
     assert len(RECIPES) == len(_RECIPES), "duplicate recipe key in methods.py"
     for r in _RECIPES:
         assert r.method in METHODS and METHODS[r.method].kind == "network", r

@@ -37,7 +37,11 @@ overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn noth
 hard's deployed network and k there (methods.Predictor.source).
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
-detected (false when a classical method finds nothing; the pose fields are then null).
+score (0..1: how sure the method is that a cube is there; methods.Predictor.scored: v1/v2
+the blob's shape, v3 and the hybrid the fit's edge support on all four sides, outline and
+residual, a network v3's verification at its answer), detected (score >= --min-score,
+default the method's threshold chosen on train, out/detection.json; false when nothing was
+found or the score is lower: the pose fields are then null, the file name and score kept).
 x_m / y_m are rounded to 1 um and yaw_deg to 0.001 deg. JSON Lines (default) or CSV with a
 header row (empty cells for null), UTF-8, to stdout or to --out. A one-line summary goes
 to stderr. --draw DIR also writes every input as a PNG, upscaled 4x, with the predicted
@@ -67,11 +71,12 @@ from pathlib import Path
 import numpy as np
 
 import methods
-from common import (CUBE_HALF, IMG, REGIMES, TEXT_ENCODING, YAW_PERIOD, UserError,
-                    atomic_open, atomic_write, cube_corners, fold_yaw, project_points, run_main)
+from common import (CUBE_HALF, IMG, OUT_DIR, REGIMES, ROOT, TEXT_ENCODING, YAW_PERIOD,
+                    UserError, atomic_open, atomic_write, cube_corners, fold_yaw, project_points, run_main)
 
 FORMATS = ("jsonl", "csv")
-FIELDS = ("input", "x_m", "y_m", "yaw_deg", "detected")
+FIELDS = ("input", "x_m", "y_m", "yaw_deg", "score", "detected")
+DETECTION_JSON = OUT_DIR / "detection.json"   # the thresholds chosen on train
 BATCH = 16     # images decoded and predicted at once; peak RSS is set by this, not by N
                # (ONNX Runtime at 256 holds ~480 MB; at 16 no slower, ~90 MB)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -319,15 +324,45 @@ def resolve_model(name, model, regime=DEFAULT_REGIME):
 
 
 # --- records and output ---------------------------------------------------------------------
-def to_record(name, pose):
-    """One (x, y, yaw_rad) row -> output record; a NaN row is a failed detection."""
-    if np.isnan(pose).any():
-        return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "detected": False}
+def to_record(name, pose, score=1.0, min_score=0.0):
+    """One (x, y, yaw_rad) row and its score -> output record. A NaN row (nothing found), or
+    a score under min_score, is no detection: the file name, the score, `detected` false
+    and a null pose."""
+    score = round(float(score), 4) if np.isfinite(score) else 0.0
+    if np.isnan(pose).any() or score < min_score:
+        return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "score": score,
+                "detected": False}
     yaw = round(math.degrees(float(fold_yaw(pose[2]))), 3)
     if yaw >= math.degrees(YAW_PERIOD):            # 89.9996 rounds to 90, which is 0
         yaw = 0.0
     return {"input": name, "x_m": round(float(pose[0]), 6), "y_m": round(float(pose[1]), 6),
-            "yaw_deg": yaw, "detected": True}
+            "yaw_deg": yaw, "score": score, "detected": True}
+
+
+def default_min_score(name, model_path, path=DETECTION_JSON):
+    """--min-score's default: the threshold detection.py chose on train for this method
+    (out/detection.json: the row with this predictor and model file, else this predictor's
+    first row -- a network's score is v3's verification at its answer, whichever network
+    gave it); 0 for a method without a score of its own or that the table has no row of."""
+    if methods.predictor(name).scored is None:
+        return 0.0
+    try:
+        rows = json.loads(Path(path).read_text())["rows"]
+    except (OSError, ValueError, KeyError) as e:
+        raise UserError(f"cannot read the detection thresholds from {short(path)} "
+                        f"({type(e).__name__}): make them with `python detection.py --readme`, "
+                        f"or give --min-score") from None
+    mine = [r for r in rows.values() if r.get("predictor") == name]
+    rel = None
+    if model_path is not None:
+        try:
+            rel = str(Path(model_path).resolve().relative_to(ROOT))
+        except ValueError:
+            rel = None
+    same = [r for r in mine if r.get("model") == rel] or mine
+    if not same:
+        return 0.0           # a method detection.py does not score: every answer is kept
+    return float(same[0]["threshold"])
 
 
 class RecordWriter:
@@ -426,9 +461,11 @@ def check_draw(d, inputs):
                         f"choose another directory")
 
 
-def predict_stream(sources, predict, sink, drawer=None, progress=True, check_finite=False):
-    """Run `predict` over every input a batch at a time, handing each batch's records to
-    sink(records) (and its drawings to drawer) before decoding the next. Returns
+def predict_stream(sources, predict, sink, drawer=None, progress=True, check_finite=False,
+                   min_score=0.0):
+    """Run `predict` (batch -> (poses, scores), a scored loader) over every input a batch at
+    a time, handing each batch's records to sink(records) (and its drawings to drawer)
+    before decoding the next; an answer scoring under min_score is no detection. Returns
     (images, detected, model seconds)."""
     from tqdm import tqdm
     n_total = sum(n for _, n, _ in sources)
@@ -438,16 +475,18 @@ def predict_stream(sources, predict, sink, drawer=None, progress=True, check_fin
               disable=not progress or n_total <= BATCH) as bar:
         for names, stems, batch in batches(sources):
             t0 = time.perf_counter()
-            poses = predict(batch)
+            poses, scores = predict(batch)
             secs += time.perf_counter() - t0
             if check_finite and not np.isfinite(poses).all():
                 bad = names[int(np.flatnonzero(~np.isfinite(poses).all(1))[0])]
                 raise UserError(f"the network returned non-finite outputs (first at "
                                 f"{short(bad)}): the model file is broken")
-            records = [to_record(nm, p) for nm, p in zip(names, poses)]
+            records = [to_record(nm, p, sc, min_score) for nm, p, sc in zip(names, poses, scores)]
             sink(records)
             if drawer is not None:
-                drawer.write(stems, batch, poses)
+                shown = np.array(poses, np.float64)
+                shown[[not r["detected"] for r in records]] = np.nan
+                drawer.write(stems, batch, shown)
             n += len(records)
             det += sum(r["detected"] for r in records)
             bar.update(len(batch))
@@ -484,12 +523,18 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=None, help="output file (default stdout)")
     ap.add_argument("--draw", type=Path, default=None, metavar="DIR",
                     help="also write each input, 4x, with the predicted square and yaw tick")
+    ap.add_argument("--min-score", type=float, default=None, metavar="S",
+                    help="answers scoring under S (0..1) are `detected: false` (default: the "
+                         "method's threshold chosen on train by detection.py, "
+                         "out/detection.json)")
     ap.add_argument("--threads", type=int, default=os.cpu_count(),
                     help="CPU threads for onnx/torch (default: all cores)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if args.threads < 1:
         raise UserError(f"--threads must be at least 1, got {args.threads}")
+    if args.min_score is not None and not 0.0 <= args.min_score <= 1.0:
+        raise UserError(f"--min-score must be in [0, 1], got {args.min_score:g}")
 
     paths = expand_inputs(args.inputs)             # cheap checks first: errors come fast
     if args.out is not None:
@@ -498,7 +543,9 @@ def main(argv=None):
         check_draw(args.draw, paths)
     model_path = resolve_model(args.method, args.model, args.regime)
     sources = check_inputs(paths)                  # every input's header checked ...
-    predict = methods.predictor(args.method).load(model_path, args.threads, args.regime)
+    min_score = (default_min_score(args.method, model_path) if args.min_score is None
+                 else args.min_score)
+    predict = methods.predictor(args.method).load_scored(model_path, args.threads, args.regime)
     desc = getattr(predict, "description", args.method)
     drawer = None
     if args.draw is not None:
@@ -510,7 +557,8 @@ def main(argv=None):
 
     def run(sink):
         return predict_stream(sources, predict, sink, drawer, not args.no_progress,
-                              check_finite=args.method in ("onnx", "torch"))
+                              check_finite=args.method in ("onnx", "torch"),
+                              min_score=min_score)
 
     if args.out is not None:
         with atomic_open(args.out) as f:           # ... then decoded and written per batch
@@ -526,7 +574,8 @@ def main(argv=None):
     if drawer is not None:
         dest += f", drew {drawer.k} to {args.draw}/"
     print(f"predict: {n} image{'s' * (n != 1)}, {desc}, {n / max(secs, 1e-9):.0f} img/s in "
-          f"the model, {time.perf_counter() - t_start:.2f} s total, {det}/{n} detected -> {dest} "
+          f"the model, {time.perf_counter() - t_start:.2f} s total, {det}/{n} detected "
+          f"(score >= {min_score:.3f}) -> {dest} "
           f"({args.format})", file=sys.stderr)
 
 

@@ -193,6 +193,8 @@ class Regime:
     fit_regime: Optional[str] = None           # an evaluation-only regime: whatever a method
                                                # fits on train (v2's k) it fits on this
                                                # regime's train split (None = its own)
+    cube: bool = True                          # False: the cube is drawn (pose, colour) but
+                                               # not rendered (a detection set, DETECTION_SETS)
 
     def describe(self):
         """JSON-ready summary for meta.json (the sampler by name, effects field by field)."""
@@ -202,6 +204,8 @@ class Regime:
                "per_image_streams": self.per_image_streams, "doc": self.doc}
         if self.pbr is not None:        # only then: the other regimes' meta.json stay as they were
             out["pbr"] = asdict(self.pbr)
+        if not self.cube:               # likewise: only a detection set says so
+            out["cube"] = False
         return out
 
 
@@ -214,14 +218,16 @@ class Variant:
     base: str = "hard"
     n_val: int = 2000
     doc: str = ""
+    n_train: int = 0                           # robustness columns: val only
+    cube: bool = True                          # False: a detection set (DETECTION_SETS)
 
     def as_regime(self):
         """The variant as a regime record that shares its base's id, so its poses and
-        appearance come from the base's val stream; n_train 0 (val only)."""
+        appearance come from the base's streams (val only for a robustness column)."""
         b = REGISTRY[self.base]
-        return Regime(self.name, b.id, b.appearance, self.render, self.camera, 0, self.n_val,
-                      b.per_image_streams, self.doc, response=b.response,
-                      edge_radius_m=b.edge_radius_m)
+        return Regime(self.name, b.id, b.appearance, self.render, self.camera, self.n_train,
+                      self.n_val, b.per_image_streams, self.doc, response=b.response,
+                      edge_radius_m=b.edge_radius_m, cube=self.cube)
 
 
 FIELD_RENDER = RenderEffects(shadows=True, textures=TEXTURE_KINDS, distractors=(0, MAX_DISTRACTORS))
@@ -267,6 +273,17 @@ VARIANTS = {v.name: v for v in (
       for e in (0.75, 1.25)],
 )}
 
+# issue 17: the detection sets (detection.py). `nocube` is field exactly -- its seed streams
+# (field's id, so every draw: pose, appearance, texture, camera, distractors), its effects --
+# with the cube taken out of the rendered scene (its geom hidden, so it casts no shadow
+# either): what each method answers where there is no cube. Not a robustness column and not
+# a registered regime (no method has a tracked run on it); it has a train split, on which
+# detection.py chooses each method's score threshold, and a val split it reports on.
+DETECTION_SETS = {v.name: v for v in (
+    Variant("nocube", FIELD_RENDER, FIELD_CAMERA, base="field", n_train=1000, n_val=2000,
+            cube=False, doc="field's draws and effects, the cube taken off the table"),
+)}
+
 # the robustness table's columns in order: the clean reference, each effect alone, all at once
 ROBUSTNESS_COLUMNS = ("hard", *VARIANTS, "field")
 # the cross-renderer table's columns (renderers.py): MuJoCo's clean and field regimes, then
@@ -280,8 +297,10 @@ def get(name):
         return REGISTRY[name]
     if name in VARIANTS:
         return VARIANTS[name].as_regime()
+    if name in DETECTION_SETS:
+        return DETECTION_SETS[name].as_regime()
     raise UserError(f"unknown regime {name!r} (regimes: {', '.join(REGISTRY)}; "
-                    f"variants: {', '.join(VARIANTS)})")
+                    f"variants: {', '.join(VARIANTS)}; detection sets: {', '.join(DETECTION_SETS)})")
 
 
 # --- drawing one image's parameters -------------------------------------------------------------

@@ -82,6 +82,9 @@ done
 for r in hard field; do
   add "generate holdout11 $r|20|data/holdout11/$r/meta.json|scene.xml -- python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2"
 done
+# issue 17: field's scenes with the cube taken off the table (1 000 train images, on which
+# detection.py chooses each method's threshold, and 2 000 val), then the detection table
+add "generate nocube|30|data/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --workers 2"
 robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns())"); do
   python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
 add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python robustness.py --readme --no-progress"
@@ -89,6 +92,7 @@ add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json d
 if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
   add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
 fi
+add "detection|600|out/detection.json|methods.py runs data/field/meta.json data/nocube/meta.json -- python detection.py --readme --no-progress"
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 

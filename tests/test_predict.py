@@ -252,9 +252,10 @@ def test_csv_output_to_file(shots, tmp_path):
     assert res.stdout == ""
     assert str(out) in res.stderr and len(res.stderr.strip().splitlines()) == 1
     rows = list(csv.DictReader(io.StringIO(out.read_text())))
-    assert list(rows[0]) == ["input", "x_m", "y_m", "yaw_deg", "detected"]
+    assert list(rows[0]) == ["input", "x_m", "y_m", "yaw_deg", "score", "detected"]
     recs = [{"input": r["input"], "x_m": float(r["x_m"]), "y_m": float(r["y_m"]),
-             "yaw_deg": float(r["yaw_deg"]), "detected": r["detected"] == "true"} for r in rows]
+             "yaw_deg": float(r["yaw_deg"]), "score": float(r["score"]),
+             "detected": r["detected"] == "true"} for r in rows]
     assert_poses(recs, shots["poses"], "cv_sat")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["preds.csv"]   # no temp file left
     js = tmp_path / "preds.jsonl"
@@ -278,10 +279,10 @@ def test_no_detection_gives_nulls(tmp_path):
     Image.fromarray(np.full((IMG, IMG, 3), 128, np.uint8)).save(p)
     rec = jsonl(run(p, "--method", "cv-sat").stdout)[0]
     assert rec == {"input": str(p), "x_m": None, "y_m": None, "yaw_deg": None,
-                   "detected": False}
+                   "score": 0.0, "detected": False}
     out = tmp_path / "g.csv"
     run(p, "--method", "cv-v2", "--format", "csv", "--out", out)
-    assert out.read_text().splitlines()[1] == f"{p},,,,false"
+    assert out.read_text().splitlines()[1] == f"{p},,,,0.0,false"
 
 
 def test_cv_v3(shots):

@@ -1,0 +1,370 @@
+"""Issue 17: does a method know when there is no cube? False detections against recall.
+
+Every method of methods.DETECTION_ROWS (v1's two priors, v2, v3, the deployed hard and field
+networks, the hybrid) answers every image with a pose and a score in [0, 1] (its
+Predictor.scored loader: v1 and v2 score their blob's shape, v3 and the hybrid their fit,
+the networks v3's verification at their answer); detected = score >= a threshold. The
+threshold of each method is chosen on TRAIN only -- field train (the cube present) against
+nocube train (regimes.DETECTION_SETS: field's very draws with the cube taken out of the
+scene) -- as the one maximising train recall minus train false-positive rate (Youden's J),
+at the middle of the gap between the two scores it falls between. It is then reported on val: the false-positive rate on nocube val (detected at all) against the
+recall on field val (detected and within 5 mm of the truth).
+
+Reads  data/field/{train,val}_*, data/nocube/{train,val}_* (python gen_dataset.py --variant
+       nocube), the rows' model files (methods.PREDICTORS)
+Writes out/detection.json   the table, the thresholds, the train figures they were chosen
+                            on, the curves' points, seeds, versions, CPU, threads
+       out/detection_scores.npz  every row's per-image score and hit on every set (tier 2
+                            re-scores the first CHECK_N images of each set against it)
+       out/detection.png    recall on field val against false detections on nocube val,
+                            one curve per method, the chosen thresholds marked
+       with --readme the block of FINDINGS.md between <!-- detection:begin --> and
+       <!-- detection:end -->
+
+    python detection.py --readme       # ~9 min here (2 worker processes; v3's search and
+                                       # the hybrid's on nocube images cost ~80-110 ms each)
+
+Expected: v3 and the hybrid <= 1 % false detections on nocube val with >= 99.8 % of field
+val within 5 mm; the field network (verified by v3) <= 5 %.
+"""
+import argparse
+import json
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common import (HIT_MM, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,
+                    load_split, pose_errors, run_main, save_figure_atomic, save_npz_atomic,
+                    write_json_atomic)
+
+DOC = ROOT / "FINDINGS.md"
+MARK_BEGIN, MARK_END = "<!-- detection:begin -->", "<!-- detection:end -->"
+POSITIVE, NEGATIVE = "field", "nocube"      # the cube present / the same scenes without it
+REGIME = "field"          # the regime whose models and camera the rows load (cv-v2's k)
+BATCH = 50                # images per worker task
+CHECK_N = 100             # tier 2: first images of each set re-scored per row
+TOL_SCORE = 1e-6
+
+
+@dataclass
+class Config:
+    n_train: int = 1000
+    """train images per set the thresholds are chosen on (the first n of each)"""
+    n_val: int = 2000
+    """val images per set the table reports"""
+    workers: int = 2
+    """scoring processes, one thread each (the answers do not depend on it)"""
+    data: Path = None
+    """data root (default data/)"""
+    out_dir: Path = OUT_DIR
+    """folder of detection.{json,png} and detection_scores.npz"""
+    readme: bool = False
+    """also rewrite the block in FINDINGS.md"""
+    progress: bool = True
+    rows: list = field(default=None)
+    """a subset of the rows (their predictor names), for smoke tests"""
+
+
+def rows(names=None):
+    """(label, predictor name, model file or None) of methods.DETECTION_ROWS."""
+    import methods
+    out = [(label, name, path) for label, name, path, _ in methods.shown_rows(methods.DETECTION_ROWS)]
+    if names:
+        unknown = sorted(set(names) - {r[1] for r in out})
+        if unknown:
+            raise UserError(f"unknown detection row(s) {', '.join(unknown)} (choose from "
+                            f"{', '.join(r[1] for r in out)})")
+        out = [r for r in out if r[1] in names]
+    return out
+
+
+def sets(cfg):
+    return [(r, s, cfg.n_train if s == "train" else cfg.n_val)
+            for s in ("train", "val") for r in (POSITIVE, NEGATIVE)]
+
+
+def key(i, regime, split):
+    return f"r{i}_{regime}_{split}"
+
+
+# --- scoring, in worker processes ------------------------------------------------------------
+_LOADED = {}
+
+
+def _scorer(name, path):
+    import methods
+    k = (name, str(path))
+    if k not in _LOADED:
+        path = path if path is not None else methods.model_path(name, REGIME)
+        _LOADED[k] = methods.PREDICTORS[name].load_scored(path, 1, REGIME)
+    return _LOADED[k]
+
+
+def _init():
+    import cv2
+    cv2.setNumThreads(1)
+
+
+def _score_chunk(name, path, regime, split, a, b, data):
+    images, labels, _ = load_split(regime, split, data)
+    pose, score = _scorer(name, path)(np.asarray(images[a:b]))
+    return a, np.asarray(pose, np.float64), np.asarray(score, np.float64)
+
+
+def score_rows(cfg, the_rows, the_sets, pool=None):
+    """{key: (scores (n,), hits (n,) bool)} for every row on every set; hits: detected at any
+    score and within HIT_MM of the label (always False on nocube: there is nothing to hit)."""
+    from tqdm import tqdm
+    tasks = []
+    for i, (label, name, path) in enumerate(the_rows):
+        for regime, split, n in the_sets:
+            for a in range(0, n, BATCH):
+                tasks.append((i, name, path, regime, split, a, min(a + BATCH, n)))
+    res = {}
+    bar = tqdm(total=len(tasks), desc="detection", unit="chunk", disable=not cfg.progress)
+    if pool is None:
+        _init()
+        outs = (_score_chunk(*t[1:], cfg.data) for t in tasks)
+    else:
+        outs = pool.map(_score_chunk, *zip(*[t[1:] + (cfg.data,) for t in tasks]))
+    for t, (a, pose, score) in zip(tasks, outs):
+        i, _, _, regime, split, _, _ = t
+        res.setdefault(key(i, regime, split), []).append((a, pose, score))
+        bar.update(1)
+    bar.close()
+    out = {}
+    for (regime, split, n) in the_sets:
+        labels = labels_to_pose(load_split(regime, split, cfg.data)[1][:n])
+        for i in range(len(the_rows)):
+            parts = sorted(res[key(i, regime, split)], key=lambda p: p[0])
+            pose = np.concatenate([p[1] for p in parts])
+            score = np.concatenate([p[2] for p in parts]).astype(np.float32)
+            if regime == POSITIVE:
+                xy, _ = pose_errors(pose, labels)
+                hit = np.nan_to_num(xy, nan=np.inf) <= HIT_MM
+            else:
+                hit = np.zeros(n, bool)
+            out[key(i, regime, split)] = (score, hit)
+    return out
+
+
+# --- thresholds and the table ----------------------------------------------------------------
+def choose_threshold(pos_score, pos_hit, neg_score):
+    """The threshold chosen on train: the one maximising recall minus the false-positive
+    rate (Youden's J; the two train sets are the same size, so a lost hit costs what a false
+    detection does). J only changes at the scores seen, so the best value holds on an
+    interval between two of them: the lowest such interval is taken, at its middle (the
+    same train figures, the most room either way for val). Returns (t, train figures)."""
+    cuts = np.unique(np.r_[pos_score, neg_score, 0.0, 1.0])
+    best, t = -np.inf, 0.5
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        mid = 0.5 * (lo + hi)              # every t in (lo, hi] gives the same figures
+        j = np.mean(pos_hit & (pos_score >= mid)) - np.mean(neg_score >= mid)
+        if j > best + 1e-12:
+            best, t = j, float(mid)
+    return t, figures(t, pos_score, pos_hit, neg_score)
+
+
+def figures(t, pos_score, pos_hit, neg_score):
+    """Recall (detected and within 5 mm), hits without the score, false-positive rate."""
+    return {"threshold": t, "n_pos": int(len(pos_score)), "n_neg": int(len(neg_score)),
+            "recall": float(np.mean(pos_hit & (pos_score >= t))) if len(pos_score) else 0.0,
+            "within_5mm_any_score": float(np.mean(pos_hit)) if len(pos_score) else 0.0,
+            "false_positive_rate": float(np.mean(neg_score >= t)) if len(neg_score) else 0.0,
+            "false_positives": int(np.sum(neg_score >= t))}
+
+
+def curve(pos_score, pos_hit, neg_score, k=60):
+    """(fp rate, recall) at k thresholds over [0, 1] and at every distinct score (capped)."""
+    ts = np.unique(np.r_[np.linspace(0, 1, k), np.quantile(np.r_[pos_score, neg_score],
+                                                           np.linspace(0, 1, k))])
+    return [[float(np.mean(neg_score >= t)), float(np.mean(pos_hit & (pos_score >= t))),
+             float(t)] for t in ts]
+
+
+def build_table(the_rows, scores):
+    table = {}
+    for i, (label, name, path) in enumerate(the_rows):
+        tr = {r: scores[key(i, r, "train")] for r in (POSITIVE, NEGATIVE)}
+        va = {r: scores[key(i, r, "val")] for r in (POSITIVE, NEGATIVE)}
+        t, train_fig = choose_threshold(tr[POSITIVE][0], tr[POSITIVE][1], tr[NEGATIVE][0])
+        val_fig = figures(t, va[POSITIVE][0], va[POSITIVE][1], va[NEGATIVE][0])
+        table[label] = {"predictor": name,
+                        "model": None if path is None else str(Path(path).relative_to(ROOT)),
+                        "threshold": round(t, 6), "train": train_fig, "val": val_fig,
+                        "curve_val": curve(va[POSITIVE][0], va[POSITIVE][1], va[NEGATIVE][0])}
+    return table
+
+
+def markdown(table):
+    lines = ["| Method | Threshold (train) | False detections, nocube val | Recall, field val "
+             "(detected, ≤ 5 mm) | Within 5 mm without the score | Train: false det. / recall |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for label, r in table.items():
+        v, t = r["val"], r["train"]
+        lines.append(f"| {label} | {r['threshold']:.3f} | {100 * v['false_positive_rate']:.2f} % "
+                     f"({v['false_positives']} / {v['n_neg']}) | {100 * v['recall']:.2f} % | "
+                     f"{100 * v['within_5mm_any_score']:.2f} % | "
+                     f"{100 * t['false_positive_rate']:.2f} % / {100 * t['recall']:.2f} % |")
+    return "\n".join(lines)
+
+
+def readme_block(rep):
+    n = rep["sizes"]
+    return "\n".join([markdown(rep["rows"]), "",
+                      f"Thresholds chosen on train only (the first {n['train']} images of field "
+                      "train and of nocube train: the one maximising recall minus false "
+                      "detections there, at the middle of its gap), reported on "
+                      f"{n['val']} field val and {n['val']} nocube val images (nocube: field's "
+                      "draws, the cube taken out of the scene). Scores: v1 and v2 from their "
+                      "blob's shape, v3 and the hybrid from their fit (edge support on all four "
+                      "sides, outline, residual), the networks from v3's verification at their "
+                      "answer. Generated by `python detection.py --readme` from "
+                      "`out/detection.json`."])
+
+
+def figure(table, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, r in table.items():
+        c = np.array(r["curve_val"])
+        line, = ax.plot(np.maximum(c[:, 0], 1e-4), 100 * c[:, 1], lw=1.2, label=label)
+        v = r["val"]
+        ax.plot(max(v["false_positive_rate"], 1e-4), 100 * v["recall"], "o", color=line.get_color())
+    ax.set_xscale("log")
+    ax.set_xlim(1e-4 * 0.8, 1.05)
+    ax.set_xlabel("false detections on nocube val (fraction; 0 drawn at 1e-4)")
+    ax.set_ylabel("field val detected and within 5 mm (%)")
+    ax.set_title("Each method's score swept; dots: the threshold chosen on train", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+    plt.close(fig)
+
+
+def run(cfg):
+    the_rows = rows(cfg.rows)
+    the_sets = sets(cfg)
+    for regime, split, n in the_sets:
+        have = len(load_split(regime, split, cfg.data)[0])
+        if have < n:
+            raise UserError(f"data/{regime} has {have} {split} images, {n} wanted")
+    t0 = time.perf_counter()
+    if cfg.workers > 1:
+        import multiprocessing
+        with ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_init) as pool:
+            scores = score_rows(cfg, the_rows, the_sets, pool)
+    else:
+        scores = score_rows(cfg, the_rows, the_sets)
+    secs = time.perf_counter() - t0
+    table = build_table(the_rows, scores)
+    rep = {"rows": table, "sizes": {"train": cfg.n_train, "val": cfg.n_val},
+           "rule": "max train recall - train false-positive rate", "hit_mm": HIT_MM, "positive": POSITIVE, "negative": NEGATIVE,
+           "regime_of_models": REGIME, "data_seed": load_split(POSITIVE, "val", cfg.data)[2]["seed"],
+           "negative_meta_seed": load_split(NEGATIVE, "val", cfg.data)[2]["seed"],
+           "runtime_s": round(secs, 1), "workers": cfg.workers,
+           "env": environment_info(1)}
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = {}
+    for k, (s, h) in scores.items():
+        arrays[k + "_score"], arrays[k + "_hit"] = s, h
+    save_npz_atomic(out / "detection_scores.npz", arrays)
+    write_json_atomic(out / "detection.json", rep)
+    figure(table, out / "detection.png")
+    if cfg.readme:
+        from common import write_readme_block
+        write_readme_block(readme_block(rep), MARK_BEGIN, MARK_END, DOC)
+    print(markdown(table))
+    print(f"wrote {out / 'detection.json'}, {out / 'detection_scores.npz'}, "
+          f"{out / 'detection.png'} in {secs:.0f} s")
+    return rep
+
+
+def check(data=None, out_dir=OUT_DIR, n=CHECK_N, workers=1):
+    """Tier 2: re-score the first n images of every set for every row against the tracked
+    per-image scores (out/detection_scores.npz), and rebuild the table from those scores
+    against out/detection.json. Returns failure lines."""
+    out_dir = Path(out_dir)
+    if not (out_dir / "detection.json").exists():
+        return ["detection.json: tracked table missing: run `python detection.py --readme`"]
+    rep = json.loads((out_dir / "detection.json").read_text())
+    kept = np.load(out_dir / "detection_scores.npz")
+    the_rows = rows()
+    bad = []
+    if [r[0] for r in the_rows] != list(rep["rows"]):
+        return [f"detection.json rows {list(rep['rows'])} are not methods.DETECTION_ROWS "
+                f"({[r[0] for r in the_rows]}): run `python detection.py --readme`"]
+    cfg = Config(n_train=rep["sizes"]["train"], n_val=rep["sizes"]["val"], data=data,
+                 progress=False, workers=workers)
+    scores = {k: (kept[k + "_score"], kept[k + "_hit"]) for k in
+              {f.rsplit("_", 1)[0] for f in kept.files}}
+    rebuilt = build_table(the_rows, scores)
+    for label in rebuilt:
+        for part in ("threshold", "train", "val"):
+            if json.dumps(rebuilt[label][part]) != json.dumps(rep["rows"][label][part]):
+                bad.append(f"detection.json {label}: {part} does not follow from "
+                           f"out/detection_scores.npz")
+    small = Config(n_train=n, n_val=n, data=data, progress=False, workers=workers)
+    fresh = score_rows(small, the_rows, sets(small))
+    for k, (s, h) in fresh.items():
+        ds = float(np.abs(s - kept[k + "_score"][:n]).max())
+        same = np.array_equal(h, kept[k + "_hit"][:n])
+        ok = ds <= TOL_SCORE and same
+        print(f"  {'ok  ' if ok else 'FAIL'} detection {k:24s} first {n}: max |d score| {ds:.1e}"
+              f"{'' if same else ', hits differ'}")
+        if not ok:
+            bad.append(f"detection {k}: the first {n} images re-scored differ from "
+                       f"out/detection_scores.npz (max |d score| {ds:.2e}, hits "
+                       f"{'same' if same else 'differ'})")
+    return bad
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n-train", type=int, default=Config.n_train)
+    ap.add_argument("--n-val", type=int, default=Config.n_val)
+    ap.add_argument("--workers", type=int, default=Config.workers)
+    ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
+    ap.add_argument("--out-dir", type=Path, default=OUT_DIR)
+    ap.add_argument("--rows", nargs="+", default=None, help="a subset of the rows (predictor names)")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the block in FINDINGS.md")
+    ap.add_argument("--from-json", action="store_true",
+                    help="only rewrite the FINDINGS.md block and the figure from out/detection.json")
+    ap.add_argument("--check", action="store_true",
+                    help="tier 2: re-score the first images against the tracked scores")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if a.n_train < 1 or a.n_val < 1 or a.workers < 1:
+        raise UserError("--n-train, --n-val and --workers must be at least 1")
+    if a.check:
+        bad = check(a.data, a.out_dir, workers=a.workers)
+        for b in bad:
+            print("FAIL", b)
+        raise SystemExit(1 if bad else 0)
+    if a.from_json:
+        path = a.out_dir / "detection.json"
+        if not path.exists():
+            raise UserError(f"{path} not found: run `python detection.py` first")
+        rep = json.loads(path.read_text())
+        figure(rep["rows"], a.out_dir / "detection.png")
+        if a.readme:
+            from common import write_readme_block
+            write_readme_block(readme_block(rep), MARK_BEGIN, MARK_END, DOC)
+        return
+    if a.rows and a.readme:
+        raise UserError("--readme writes the whole table: give no --rows")
+    run(Config(a.n_train, a.n_val, a.workers, a.data, a.out_dir, a.readme, not a.no_progress,
+               a.rows))
+
+
+if __name__ == "__main__":
+    run_main(main)

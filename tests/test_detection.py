@@ -1,0 +1,248 @@
+"""Issue 17: a score and an honest `detected` for every method, and the detection table.
+
+  * every scored loader (methods.Predictor.scored) returns one score in [0, 1] per image;
+  * a flat grey image and uniform random noise are `detected: false` for every predict.py
+    method at its default threshold (out/detection.json), and a real field image is detected
+    and within 5 mm of its label by v3, the hybrid and the field network;
+  * nocube is field without the cube: the same draws (every split, every draw field records),
+    the same seed streams in meta.json, and a render that equals field's pixel for pixel
+    outside the cube's and its shadow's footprint (worked out from the drawn pose and light);
+  * the threshold rule picks, on scores worked out on paper, the threshold the docstring says;
+  * FINDINGS.md's detection block is the one detection.py writes from out/detection.json,
+    and the table's figures follow from the tracked per-image scores;
+  * predict.py --min-score: 0 keeps every answer, 1 turns them into `detected: false`
+    records that keep the file name (null pose), out of range is one line and exit 2.
+"""
+import json
+import math
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+import common
+import detection
+import methods
+import regimes
+from common import OUT_DIR, ROOT, marked_block
+
+GREY_NOISE = None
+
+
+def grey_and_noise():
+    """(2, 128, 128, 3) uint8: a flat mid grey and uniform random noise (seeded)."""
+    rng = np.random.default_rng(17)
+    return np.stack([np.full((128, 128, 3), 128, np.uint8),
+                     rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)])
+
+
+def field_val(n):
+    try:
+        images, labels, _ = common.load_split("field", "val")
+    except common.UserError as e:
+        pytest.skip(str(e))
+    return np.asarray(images[:n]), common.labels_to_pose(labels[:n])
+
+
+def predict(*args, ok=True):
+    return subprocess.run([sys.executable, str(ROOT / "predict.py"), *map(str, args),
+                           "--no-progress"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=600, check=ok)
+
+
+def jsonl(text):
+    return [json.loads(line) for line in text.splitlines()]
+
+
+def loaded(name, regime="field"):
+    p = methods.PREDICTORS[name]
+    path = methods.model_path(name, regime)
+    if path is not None and not path.exists():
+        pytest.skip(f"{path} absent")
+    return p.load_scored(path, 1, regime)
+
+
+@pytest.mark.parametrize("name", list(methods.PREDICTORS))
+def test_scores_in_unit_range(name):
+    """Every scored loader: one finite score in [0, 1] per image, poses (B, 3), on field
+    images, grey and noise."""
+    images, _ = field_val(3)
+    batch = np.concatenate([images, grey_and_noise()])
+    pose, score = loaded(name)(batch)
+    assert np.shape(pose) == (5, 3) and np.shape(score) == (5,)
+    assert np.all(np.isfinite(score)) and np.all((score >= 0) & (score <= 1)), score
+
+
+@pytest.mark.parametrize("name", list(methods.PREDICTORS))
+def test_grey_and_noise_are_not_detected(tmp_path, name):
+    """The issue's case: the hard-trained net returned a confident pose for a flat grey image
+    and for noise. At the default threshold no method may detect a cube in either."""
+    if not (OUT_DIR / "detection.json").exists():
+        pytest.skip("out/detection.json absent")
+    model = methods.model_path(name, "field")
+    if model is not None and not model.exists():
+        pytest.skip(f"{model} absent")
+    f = tmp_path / "gn.npy"
+    np.save(f, grey_and_noise())
+    recs = jsonl(predict(f, "--method", name, "--regime", "field", "--threads", 1).stdout)
+    assert [r["detected"] for r in recs] == [False, False], recs
+    assert all(r["x_m"] is None and 0.0 <= r["score"] <= 1.0 for r in recs)
+    assert [r["input"] for r in recs] == [f"{f}#0", f"{f}#1"]
+
+
+@pytest.mark.parametrize("name", ["cv-v3", "hybrid", "onnx"])
+def test_a_real_field_image_is_detected(tmp_path, name):
+    """A field val image with its cube: detected at the default threshold and within 5 mm."""
+    images, true = field_val(1)
+    model = methods.model_path(name, "field")
+    if model is not None and not model.exists():
+        pytest.skip(f"{model} absent")
+    f = tmp_path / "one.npy"
+    np.save(f, images)
+    r = jsonl(predict(f, "--method", name, "--regime", "field", "--threads", 1).stdout)[0]
+    assert r["detected"] and r["score"] >= detection_threshold(name)
+    err = math.hypot(r["x_m"] - true[0, 0], r["y_m"] - true[0, 1]) * 1000
+    assert err <= common.HIT_MM, err
+
+
+def detection_threshold(name):
+    import predict as p
+    return p.default_min_score(name, methods.model_path(name, "field"))
+
+
+def test_nocube_draws_are_field_draws():
+    """Same regime id and streams, so every draw of every split is field's (NaN-aware: a
+    plain table's unused texture period is NaN in both)."""
+    import gen_dataset
+    nc, f = regimes.get("nocube"), regimes.get("field")
+    assert (nc.id, nc.render, nc.camera, nc.appearance, nc.per_image_streams) == \
+        (f.id, f.render, f.camera, f.appearance, f.per_image_streams)
+    assert nc.cube is False and f.cube is True and "nocube" not in common.REGIMES
+    for split in common.SPLITS:
+        a = gen_dataset.draw_split(nc, 0, split, 40)
+        b = gen_dataset.draw_split(f, 0, split, 40)
+        assert repr(a) == repr(b)
+        ca, cb = regimes.params_columns(a), regimes.params_columns(b)
+        for k in cb:
+            assert np.array_equal(ca[k], cb[k], equal_nan=ca[k].dtype.kind == "f"), k
+
+
+def test_nocube_dataset_meta_matches_field():
+    """The rendered sets (when present): the same seed streams, the same draws recorded in the
+    side files (the first 1 000 of each split), the record saying the cube is off."""
+    try:
+        _, _, mn = common.load_split("nocube", "val")
+        _, _, mf = common.load_split("field", "val")
+    except common.UserError as e:
+        pytest.skip(str(e))
+    assert mn["seed_streams"] == mf["seed_streams"] and mn["record"]["cube"] is False
+    for split in common.SPLITS:
+        pn = np.load(common.regime_dir("nocube") / f"{split}_params.npz")
+        pf = np.load(common.regime_dir("field") / f"{split}_params.npz")
+        n = min(len(pn["light_pos"]), len(pf["light_pos"]), 1000)
+        for k in pf.files:
+            a, b = pn[k], pf[k]
+            if a.ndim and a.shape[0] == len(pn["light_pos"]):
+                a, b = a[:n], b[:n]
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), k
+
+
+def cube_and_shadow_mask(d, dilate_px):
+    """Pixels the cube or its shadow can touch, from the draw alone: the convex hull of the
+    8 cube corners and of their shadows (each corner's ray from the point light to the table,
+    z = 0), projected by common.project_points, dilated by dilate_px."""
+    corners = common.cube_corners(d["x"], d["y"], d["yaw"])            # (8, 3) world
+    L = np.array(d["light_pos"])
+    s = L + (corners - L) * (L[2] / (L[2] - corners[:, 2]))[:, None]   # shadow on z = 0
+    s[:, 2] = 0.0
+    uv = common.project_points(np.vstack([corners, s]))
+    mask = np.zeros((common.IMG, common.IMG), np.uint8)
+    hull = cv2.convexHull(np.round(uv).astype(np.int32))
+    cv2.fillConvexPoly(mask, hull, 1)
+    k = 2 * dilate_px + 1
+    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+
+
+def test_nocube_render_is_field_without_the_cube():
+    """A render from the same draws: identical to field's outside the cube's and its
+    shadow's footprint (dilated by 3 blur sigmas + 3 px for the shadow map's softness),
+    different inside it (the cube is gone). Images without JPEG only (its 8 x 8 blocks
+    spread any change); two scenes one after the other, never interleaved (each renderer's
+    texture upload goes to the GL context current at the time)."""
+    import gen_dataset
+    f = regimes.get("field")
+    draws = [d for d in gen_dataset.draw_split(f, 0, "val", 12) if not d["camera"]["jpeg_quality"]][:4]
+    assert len(draws) >= 3
+    out = {}
+    for cube in (True, False):
+        scene = gen_dataset.Scene(common.IMG, f.render, cube=cube)
+        try:
+            out[cube] = [gen_dataset.render_draw(scene, d) for d in draws]
+        finally:
+            scene.close()
+    for d, a, b in zip(draws, out[True], out[False]):
+        diff = (a != b).any(-1)
+        allowed = cube_and_shadow_mask(d, int(math.ceil(3 * d["camera"]["blur_px"])) + 3)
+        assert diff.sum() > 300, "the cube was not removed"
+        assert not (diff & ~allowed).any(), f"{int((diff & ~allowed).sum())} px differ outside"
+
+
+def test_threshold_rule_on_paper():
+    """pos 0.9, 0.8, 0.7 (all hits), neg 0.1, 0.2, 0.75: J = recall - fp is 2/3 on (0.2, 0.7]
+    (3/3 - 1/3) and on (0.75, 0.8] (2/3 - 0); the lowest best interval's middle is 0.45."""
+    t, fig = detection.choose_threshold(np.array([0.9, 0.8, 0.7]), np.ones(3, bool),
+                                        np.array([0.1, 0.2, 0.75]))
+    assert t == pytest.approx(0.45)
+    assert fig["recall"] == 1.0 and fig["false_positives"] == 1
+    # a hit that scored nothing is lost rather than letting every negative in
+    t, fig = detection.choose_threshold(np.array([0.0, 0.9, 0.9]), np.ones(3, bool),
+                                        np.array([0.0, 0.1, 0.2]))
+    assert 0.2 < t <= 0.9 and fig["recall"] == pytest.approx(2 / 3) and fig["false_positives"] == 0
+
+
+def test_detection_block_matches_its_json():
+    path = OUT_DIR / "detection.json"
+    if not path.exists():
+        pytest.skip("out/detection.json absent")
+    rep = json.loads(path.read_text())
+    got = marked_block(detection.DOC.read_text(), detection.MARK_BEGIN, detection.MARK_END)
+    assert got == detection.readme_block(rep).strip("\n"), \
+        "FINDINGS.md detection block is stale: run `python detection.py --readme`"
+    assert list(rep["rows"]) == [r.label for r in methods.DETECTION_ROWS]
+
+
+def test_detection_table_follows_from_the_scores():
+    """Every threshold, train and val figure of out/detection.json, rebuilt from the tracked
+    per-image scores (out/detection_scores.npz) by the rule, is the tracked one."""
+    if not (OUT_DIR / "detection.json").exists():
+        pytest.skip("out/detection.json absent")
+    rep = json.loads((OUT_DIR / "detection.json").read_text())
+    kept = np.load(OUT_DIR / "detection_scores.npz")
+    scores = {k.rsplit("_", 1)[0]: None for k in kept.files}
+    scores = {k: (kept[k + "_score"], kept[k + "_hit"]) for k in scores}
+    rebuilt = detection.build_table(detection.rows(), scores)
+    for label, r in rep["rows"].items():
+        for part in ("threshold", "train", "val"):
+            assert json.dumps(rebuilt[label][part]) == json.dumps(r[part]), (label, part)
+        assert r["train"]["n_pos"] == rep["sizes"]["train"] and r["val"]["n_neg"] == rep["sizes"]["val"]
+
+
+def test_min_score(tmp_path):
+    """--min-score 0 keeps v1's answer on a grey-and-noise pair where it has one; 1 makes
+    every record `detected: false` with its file name kept and a null pose; 1.5 is refused."""
+    images, _ = field_val(2)
+    f = tmp_path / "two.npy"
+    np.save(f, images)
+    keep = jsonl(predict(f, "--method", "cv-v3", "--regime", "field", "--min-score", 0).stdout)
+    assert [r["detected"] for r in keep] == [True, True]
+    none = jsonl(predict(f, "--method", "cv-v3", "--regime", "field", "--min-score", 1).stdout)
+    assert all(not r["detected"] and r["x_m"] is None and r["yaw_deg"] is None for r in none)
+    assert [r["input"] for r in none] == [f"{f}#0", f"{f}#1"]
+    # the scores do not depend on the threshold: the same two numbers both times
+    assert [r["score"] for r in none] == [r["score"] for r in keep]
+    assert all(r["score"] < 1 for r in none)
+    bad = predict(f, "--method", "cv-v3", "--min-score", 1.5, ok=False)
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert len(bad.stderr.strip().splitlines()) == 1 and "--min-score" in bad.stderr
