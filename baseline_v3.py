@@ -1307,14 +1307,18 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
 # --- verification / score (issue 17): how sure a finished answer is that a cube is there ----
 # Read from what an answer already has (the pose; v3's and the hybrid's Fit and shape
 # check), never by changing the fit. Three checks, each mapped to [0, 1], the score their
-# minimum: every side of the fitted top face must show an edge in the image (edge support:
+# product: every side of the fitted top face must show an edge in the image (edge support:
 # a disc, a sphere or a capsule crosses a square's sides at a few points only, a mat's
 # short sides sit off two of them), the outline must match a blob's (the shape check,
 # outline_miss), and the fit must explain its band down to the noise (residual).
 SUPPORT_OFFSET_PX = 1.5       # a side's two samples lie this far inside and outside it
                               # (plus the fitted blur width: a blurred edge is wider)
-SUPPORT_END = 0.2             # the first and last fifth of a side are left out (corners
-                              # round off under blur, and a wall's end joins there)
+SUPPORT_END = 0.1             # the first and last tenth of a side are left out (corners
+                              # round off under blur, and a wall's end joins there); near
+                              # the corners is where a round outline leaves a square's
+                              # sides, so no more is left out: 0.2 (the first choice) let
+                              # discs pass, read on the 40 highest-scoring nocube TRAIN
+                              # images and the 40 lowest field TRAIN ones
 SUPPORT_REF_Q = 90            # the reference step: this percentile of all samples' steps ...
 SUPPORT_FRAC = 0.35           # ... a sample supports its side when its step along the
 SUPPORT_NOISE = 5.0           # side's typical step is this fraction of it and this many
@@ -1383,7 +1387,7 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
 
 @dataclass
 class Verdict:
-    """score_pose's reading of one answer: its score in [0, 1] (the minimum of the three
+    """score_pose's reading of one answer: its score in [0, 1] (the product of the three
     terms), the edge support of each top-face side, the outline misses and the residual it
     was read from (None where the answer has no fit)."""
     score: float
@@ -1393,16 +1397,18 @@ class Verdict:
 
 
 def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0):
-    """The score of an answer `pose` (x, y, yaw) on one uint8 RGB image: the minimum of
+    """The score of an answer `pose` (x, y, yaw) on one uint8 RGB image: the product of
     min(side_support) (with the fit's blur width and noise scale when there is a fit), the
     shape term 1 - miss / MISS_ZERO and, with a fit, the residual term 1 - residual /
-    RESIDUAL_ZERO, each clipped to [0, 1]. miss: the answer's shape check (outline_miss
+    RESIDUAL_ZERO, each clipped to [0, 1] (a product, not the minimum: a disc's fit is
+    close on two checks at once, a real cube's falls short on one at most; the minimum was
+    the first choice and overlapped on the same train images as SUPPORT_END's). miss: the answer's shape check (outline_miss
     against its blob); None = read here, against the blobs of the `sat` and chroma masks
     holding the pose's centre (blobs_holding, POSE_SLACK_PX slack: a network's answer has no
     blob of its own). A non-finite pose scores 0."""
     rgb = np.asarray(rgb)
     pose = np.asarray(pose, np.float64)
-    if pose is None or not np.isfinite(pose).all():
+    if not np.isfinite(pose).all():
         return Verdict(0.0, np.zeros(4), 1.0)
     cam = camera(rgb.shape[0], edge_m)
     sigma = 0.0 if fit is None else fit.outline_slack
@@ -1417,7 +1423,7 @@ def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0):
     if fit is not None:
         residual = float(fit.residual) if not fit.failed else float("inf")
         terms.append(1.0 - residual / RESIDUAL_ZERO if np.isfinite(residual) else 0.0)
-    score = float(np.clip(min(terms), 0.0, 1.0))
+    score = float(np.prod(np.clip(terms, 0.0, 1.0)))
     return Verdict(score, support, float(miss), residual)
 
 
@@ -1445,9 +1451,10 @@ class Hybrid:
     network from methods.py)."""
 
     def __init__(self, model_path, threads=1, make="python export_onnx.py --regime R --head H",
-                 response="linear", edge_m=0.0):
+                 response="linear", edge_m=0.0, score=False):
         self.response = response
         self.edge_m = edge_m
+        self.score = score                     # also keep v3's verdict (load_hybrid_scored)
         self.sess = ort_session(model_path, threads, make_cmd=make)
         self.n = self.searched = self.fallbacks = 0
 
@@ -1458,23 +1465,28 @@ class Hybrid:
     def from_starts(self, batch, starts):
         """The second stage alone, from given starts (B, 3) [x_m, y_m, yaw_rad]."""
         out = np.array(starts, np.float64)
-        # v3's verdict on each answer (score_pose), kept for the scored loader: the refined
-        # fit's, the search's winner's, 0 where only the network's answer is left
+        # with score: v3's verdict on each answer (score_pose), for the scored loader: the
+        # refined fit's, the search's winner's, 0 where only the network's answer is left
         self.last_scores = np.zeros(len(out))
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start, response=self.response,
                                 edge_m=self.edge_m)
             if not info.diverged:
                 out[i] = pose
-                self.last_scores[i] = score_pose(rgb, info.fit.pose, info.fit, info.miss,
-                                                 self.edge_m).score
+                if self.score:
+                    self.last_scores[i] = score_pose(rgb, info.fit.pose, info.fit, info.miss,
+                                                     self.edge_m).score
                 continue
-            found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m)
+            if self.score:
+                found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m)
+            else:
+                found, verdict = detect_v3(np.asarray(rgb), self.response, self.edge_m), None
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
                 out[i] = found
-                self.last_scores[i] = verdict.score
+                if self.score:
+                    self.last_scores[i] = verdict.score
                 self.searched += 1
         self.n += len(batch)
         return out
@@ -1492,7 +1504,7 @@ def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --h
                        response="linear", edge_m=0.0):
     """The hybrid's scored loader (methods.Predictor.scored): its poses and v3's verdict on
     each (Hybrid.last_scores)."""
-    h = Hybrid(path, threads, make, response, edge_m)
+    h = Hybrid(path, threads, make, response, edge_m, score=True)
 
     def predict(batch):
         pose = h(batch)

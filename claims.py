@@ -1357,6 +1357,17 @@ CLAIMS = [
       "out/v3_residuals.json:slope_angles.angles_deg.2",
       "out/v3_residuals.json:slope_angles.angles_deg.3",
       "out/v3_residuals.json:slope_angles.angles_deg.4", "K:yaw period deg"),
+    # issue 17: the detection table's headline figures (FINDINGS.md, "No cube")
+    C("det-v3", "v3 detects a cube in **{0.05} %** of the nocube val scenes",
+      "out/detection.json:rows.v3 (silhouette fit).val.false_positive_rate *100"),
+    C("det-v3-recall", "keeps **{99.80} %** of field val within 5 mm",
+      "out/detection.json:rows.v3 (silhouette fit).val.recall *100"),
+    C("det-hybrid", "the hybrid detects one in **{0.05} %** and keeps **{99.75} %**",
+      "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.false_positive_rate *100",
+      "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.recall *100"),
+    C("det-field-net", "detects one in **{0.75} %** (target at most 5 %) at **{98.65} %**",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.false_positive_rate *100",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.recall *100"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1423,6 +1434,12 @@ UNTRACKED = [
      "about 0.8", "a test's setup and its measured IoU (tests/test_baseline_v3.py)"),
     ("(to about 1.25 px in the test case)", "a test's measured figure "
      "(tests/test_baseline_v3.py)"),
+    # issue 17
+    ("before scores the issue measured 80.2 %", "the issue's measurement, quoted"),
+    ("(target at least 99.8 %)", "the issue's target, quoted"),
+    ("(target at most 1 %;", "the issue's target, quoted"),
+    ("(target at most 5 %)", "the issue's target, quoted"),
+    ("short of its target of 99.9 %", "the issue's target, quoted"),
 ]
 
 

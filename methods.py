@@ -48,7 +48,12 @@ API (stable; other scripts rely on exactly these names)
                            noun for error messages), made_by ("script" | "export": which
                            command makes model_file), tag (run tag of the default model)
   Predictor.load(path, threads, regime)  the one loading path: imports the loader, calls it
-  ROBUSTNESS_ROWS, HOLDOUT_ROWS, shown_rows(rows)   the headline tables' rows
+  Predictor.scored, .load_scored(path, threads, regime)   issue 17: the scored loader
+                           ("module:function", called like the loader) -> predict(batch) ->
+                           (poses (B, 3), scores (B,) in [0, 1]); scored None = score 1
+                           wherever the method answers
+  ROBUSTNESS_ROWS, HOLDOUT_ROWS, DETECTION_ROWS, shown_rows(rows)   the headline tables' rows
+                           (DETECTION_ROWS: detection.py's table)
   model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
   make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
 

@@ -230,7 +230,7 @@ def test_detection_table_follows_from_the_scores():
 
 
 def test_min_score(tmp_path):
-    """--min-score 0 keeps v1's answer on a grey-and-noise pair where it has one; 1 makes
+    """--min-score 0 keeps v3's answers on two field images; 1 makes
     every record `detected: false` with its file name kept and a null pose; 1.5 is refused."""
     images, _ = field_val(2)
     f = tmp_path / "two.npy"
@@ -246,3 +246,31 @@ def test_min_score(tmp_path):
     bad = predict(f, "--method", "cv-v3", "--min-score", 1.5, ok=False)
     assert bad.returncode == 2 and bad.stdout == ""
     assert len(bad.stderr.strip().splitlines()) == 1 and "--min-score" in bad.stderr
+
+
+@pytest.mark.parametrize("kind,size", [("disc", (0.034, 0.0015, 0.0)),
+                                       ("mat", (0.035, 0.02, 0.0015)),
+                                       ("sphere", (0.02, 0.0, 0.0)),
+                                       ("cylinder", (0.03, 0.01, 0.0))])
+def test_round_and_flat_objects_fail_v3s_score(kind, size):
+    """The issue's case: v3's outline check accepted discs, mats and spheres. One such
+    object alone on a field table, no cube, about the cube's size (the disc's area is the
+    top face's: r = 2 * 0.03 / sqrt(pi)), saturated so that v1's mask finds it: v3 answers
+    (a blob is there) but its score stays under its threshold."""
+    if not (OUT_DIR / "detection.json").exists():
+        pytest.skip("out/detection.json absent")
+    import baseline_v3
+    import gen_dataset
+    nc = regimes.get("nocube")
+    d = gen_dataset.draw_split(nc, 0, "val", 1)[0]
+    d["distractors"] = [{"type": kind, "x": 0.02, "y": -0.01, "yaw": 0.4, "size": size,
+                         "rgb": (0.9, 0.2, 0.1)}]
+    d["camera"] = None
+    scene = gen_dataset.Scene(common.IMG, nc.render, cube=False)
+    try:
+        img = gen_dataset.render_draw(scene, d)
+    finally:
+        scene.close()
+    pose, verdict = baseline_v3.score_v3(img)
+    assert pose is not None, "v3 found no blob: the object is not what the test is about"
+    assert verdict.score < detection_threshold("cv-v3"), (kind, verdict)
