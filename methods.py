@@ -172,6 +172,9 @@ class Predictor:
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
     knows about whether a cube is there (detected = score >= the threshold detection.py
     chose on train, out/detection.json); None = no score of its own (load_scored)"""
+    threshold_of: str = None
+    """the predictor whose detection.py rows give this one's default threshold when it has
+    none of its own (torch: onnx's, the same network through another engine, scored alike)"""
 
     def source(self, regime):
         """(method id, run regime, tag) of the run holding the default model for regime. An
@@ -386,7 +389,8 @@ _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_onnx_scored"),
     Predictor("torch", "cnn_softargmax", "model:load_torch", "final.pt", "checkpoint",
-              by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_torch_scored"),
+              by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_torch_scored",
+              threshold_of="onnx"),
     Predictor("cv-red", "cv_red", "baseline_cv:load_cv_red",
               scored="baseline_cv:load_cv_red_scored"),
     Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat",

@@ -341,9 +341,10 @@ def to_record(name, pose, score=1.0, min_score=0.0):
 
 def default_min_score(name, model_path, path=DETECTION_JSON):
     """--min-score's default: the threshold detection.py chose on train for this method
-    (out/detection.json: the row with this predictor and model file, else this predictor's
-    first row -- a network's score is v3's verification at its answer, whichever network
-    gave it); 0 for a method without a score of its own or that the table has no row of."""
+    (out/detection.json: the row of this model's run, else this predictor's first row, else
+    that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- a
+    network's score is v3's verification at its answer, whichever network gave it); 0 for
+    a method without a score of its own or that the table has no row of."""
     if methods.predictor(name).scored is None:
         return 0.0
     try:
@@ -352,14 +353,19 @@ def default_min_score(name, model_path, path=DETECTION_JSON):
         raise UserError(f"cannot read the detection thresholds from {short(path)} "
                         f"({type(e).__name__}): make them with `python detection.py --readme`, "
                         f"or give --min-score") from None
-    mine = [r for r in rows.values() if r.get("predictor") == name]
-    rel = None
+    p = methods.predictor(name)
+    mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)]
+    run = None
     if model_path is not None:
         try:
-            rel = str(Path(model_path).resolve().relative_to(ROOT))
+            run = Path(model_path).resolve().parent.relative_to(ROOT)
         except ValueError:
-            rel = None
-    same = [r for r in mine if r.get("model") == rel] or mine
+            run = None
+    # the row of this model's run (torch's final.pt and onnx's model.onnx share it), else
+    # the predictor's own first row, else the one it takes its threshold from
+    same = [r for r in mine if r.get("model") and run is not None
+            and Path(r["model"]).parent == run] \
+        or [r for r in mine if r.get("predictor") == name] or mine
     if not same:
         return 0.0           # a method detection.py does not score: every answer is kept
     return float(same[0]["threshold"])

@@ -63,9 +63,19 @@ _r = np.random.default_rng(11)
 POSES += [tuple(p) for p in np.c_[_r.uniform(-0.075, 0.075, (42, 2)), _r.uniform(0, 6.3, 42)]]
 
 
+# Issue 17: predict.py's `detected` also asks for a score at the method's threshold. These
+# tests are about the poses and the I/O, written when every answer was a detection, so they
+# keep every answer (--min-score 0) unless they say otherwise; the scores and thresholds are
+# tests/test_detection.py's
+KEEP_ALL = ("--min-score", "0")
+
+
 def run(*args, ok=True, timeout=300):
-    """predict.py as a subprocess; ok=True demands exit status 0 (check=True)."""
-    return subprocess.run([sys.executable, str(PREDICT), *map(str, args), "--no-progress"],
+    """predict.py as a subprocess (every answer kept, KEEP_ALL, unless --min-score is
+    given); ok=True demands exit status 0 (check=True)."""
+    keep = () if "--min-score" in map(str, args) else KEEP_ALL
+    return subprocess.run([sys.executable, str(PREDICT), *map(str, args), *keep,
+                           "--no-progress"],
                           capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=ok)
 
 
@@ -783,7 +793,8 @@ def test_non_utf8_file_name(shots, tmp_path, fmt):
     else:
         assert json.loads(data.decode().splitlines()[0])["input"] == os.fsdecode(raw)
     stdout = subprocess.run([sys.executable, str(PREDICT), os.fsdecode(raw), "--method",
-                             "cv-sat", "--format", fmt, "--no-progress"], capture_output=True,
+                             "cv-sat", "--format", fmt, *KEEP_ALL, "--no-progress"],
+                            capture_output=True,
                             cwd=ROOT, timeout=120, check=True).stdout
     assert stdout == data
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", f"p.{fmt}"]
@@ -825,7 +836,8 @@ print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
 def peak_rss_mb(*args):
     """Peak resident memory (MB) of one predict.py run, and its stderr."""
     res = subprocess.run([sys.executable, "-c", RSS_WRAPPER, sys.executable, str(PREDICT),
-                          *map(str, args), "--no-progress"], cwd=ROOT, capture_output=True,
+                          *map(str, args), *KEEP_ALL, "--no-progress"], cwd=ROOT,
+                         capture_output=True,
                          text=True, timeout=300, check=True)
     code, kb = map(int, res.stdout.split())
     assert code == 0, res.stderr
