@@ -274,3 +274,25 @@ def test_round_and_flat_objects_fail_v3s_score(kind, size):
     pose, verdict = baseline_v3.score_v3(img)
     assert pose is not None, "v3 found no blob: the object is not what the test is about"
     assert verdict.score < detection_threshold("cv-v3"), (kind, verdict)
+
+
+def test_detection_script_smoke(tmp_path):
+    """detection.py at smoke size as a user runs it: one row, 6 images per set, into a
+    temporary folder; a bad row name is one line and exit 2."""
+    from conftest import run_script
+    try:
+        common.load_split("nocube", "val")
+    except common.UserError as e:
+        pytest.skip(str(e))
+    r = run_script("detection.py", "--rows", "cv-sat", "--n-train", 6, "--n-val", 6,
+                   "--workers", 1, "--out-dir", tmp_path, "--no-progress")
+    rep = json.loads((tmp_path / "detection.json").read_text())
+    assert list(rep["rows"]) == ["OpenCV saturation (v1)"] and rep["sizes"] == {"train": 6, "val": 6}
+    row = rep["rows"]["OpenCV saturation (v1)"]
+    assert 0.0 <= row["threshold"] <= 1.0 and row["val"]["n_neg"] == 6
+    assert (tmp_path / "detection.png").stat().st_size > 0 and "wrote" in r.stdout
+    kept = np.load(tmp_path / "detection_scores.npz")
+    assert sorted(kept.files) == sorted(f"r0_{s}_{p}_{x}" for s in ("field", "nocube")
+                                        for p in ("train", "val") for x in ("score", "hit"))
+    bad = run_script("detection.py", "--rows", "nowhere", "--out-dir", tmp_path, check=False)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
