@@ -1340,8 +1340,11 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     """Edge support of the 4 sides of the top face at pose: for each side, the fraction of
     its samples (one per pixel along the side, the ends left out) whose colour step across
     the side -- inside minus outside, SUPPORT_OFFSET_PX + sigma_px either way -- has, along
-    the side's median step direction, at least SUPPORT_FRAC of the image's reference step
-    (the SUPPORT_REF_Q percentile over all sides) and SUPPORT_NOISE noise sigmas. A cube's
+    the side's median step direction, at least SUPPORT_FRAC of the reference step (the
+    SUPPORT_REF_Q percentile over all sides, or over this side's samples when lower: chosen
+    over the global one alone on field train images 0-2999 and nocube train, where it kept
+    two cubes whose shadowed side had failed and moved no nocube score past the cubes') and
+    SUPPORT_NOISE noise sigmas. A cube's
     four sides are edges all along (~1 each); a round object's are edges only where its
     outline crosses them. Returns (4,) fractions (0 for a side outside the image)."""
     pts, _ = corners_px(cam, *pose)
@@ -1381,7 +1384,12 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     for k, (d, ok) in enumerate(zip(steps, sides)):
         m = np.median(d, axis=0)
         u = m / max(float(np.linalg.norm(m)), 1e-9)
-        out[k] = float(np.mean((d @ u >= thr) & ok))
+        # the side's own reference when it is the weaker one: a side beside the cube's own
+        # shadow, or a wall lit like the table, steps by less all along its length (a round
+        # object's side steps only where its outline crosses, whatever the reference)
+        own = float(np.percentile(np.linalg.norm(d, axis=1), SUPPORT_REF_Q))
+        t = max(SUPPORT_FRAC * min(own, ref), SUPPORT_NOISE * noise)
+        out[k] = float(np.mean((d @ u >= t) & ok))
     return out
 
 

@@ -1360,14 +1360,16 @@ CLAIMS = [
     # issue 17: the detection table's headline figures (FINDINGS.md, "No cube")
     C("det-v3", "v3 detects a cube in **{0.05} %** of the nocube val scenes",
       "out/detection.json:rows.v3 (silhouette fit).val.false_positive_rate *100"),
-    C("det-v3-recall", "keeps **{99.80} %** of field val within 5 mm",
+    C("det-v3-recall", "keeps **{100.00} %** of field val within 5 mm",
       "out/detection.json:rows.v3 (silhouette fit).val.recall *100"),
-    C("det-hybrid", "the hybrid detects one in **{0.05} %** and keeps **{99.75} %**",
+    C("det-hybrid", "the hybrid detects one in **{0.05} %** and keeps **{100.00} %**",
       "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.false_positive_rate *100",
       "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.recall *100"),
-    C("det-field-net", "detects one in **{0.75} %** (target at most 5 %) at **{98.65} %**",
+    C("det-field-net", "detects one in **{0.10} %** (target at most 5 %) at **{98.80} %** "
+      "recall, its own within-5-mm share without the score being **{99.00} %**",
       "out/detection.json:rows.CNN centre head (24 k), field-trained.val.false_positive_rate *100",
-      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.recall *100"),
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.recall *100",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.within_5mm_any_score *100"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1439,7 +1441,7 @@ UNTRACKED = [
     ("(target at least 99.8 %)", "the issue's target, quoted"),
     ("(target at most 1 %;", "the issue's target, quoted"),
     ("(target at most 5 %)", "the issue's target, quoted"),
-    ("short of its target of 99.9 %", "the issue's target, quoted"),
+    ("(target at least 99.9 %)", "the issue's target, quoted"),
 ]
 
 
