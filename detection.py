@@ -265,6 +265,8 @@ def run(cfg):
     else:
         scores = score_rows(cfg, the_rows, the_sets)
     secs = time.perf_counter() - t0
+    import cv2  # noqa: F401  (the workers' libraries, so that environment_info names them)
+    import onnxruntime  # noqa: F401
     table = build_table(the_rows, scores)
     rep = {"rows": table, "sizes": {"train": cfg.n_train, "val": cfg.n_val},
            "rule": "max train recall - train false-positive rate", "hit_mm": HIT_MM, "positive": POSITIVE, "negative": NEGATIVE,
