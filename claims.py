@@ -1416,6 +1416,19 @@ CLAIMS = [
     # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
     C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
     C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),
+    # issue 17: the detection table's headline figures (FINDINGS.md, "No cube")
+    C("det-v3", "v3 detects a cube in **{0.05} %** of the nocube val scenes",
+      "out/detection.json:rows.v3 (silhouette fit).val.false_positive_rate *100"),
+    C("det-v3-recall", "keeps **{100.00} %** of field val within 5 mm",
+      "out/detection.json:rows.v3 (silhouette fit).val.recall *100"),
+    C("det-hybrid", "the hybrid detects one in **{0.05} %** and keeps **{100.00} %**",
+      "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.false_positive_rate *100",
+      "out/detection.json:rows.hybrid: field CNN finds, v3 refines.val.recall *100"),
+    C("det-field-net", "detects one in **{0.10} %** (target at most 5 %) at **{98.80} %** "
+      "recall, its own within-5-mm share without the score being **{99.00} %**",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.false_positive_rate *100",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.recall *100",
+      "out/detection.json:rows.CNN centre head (24 k), field-trained.val.within_5mm_any_score *100"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1494,6 +1507,12 @@ UNTRACKED = [
     ("v3's time, phase by phase (issue 18)", "an issue number"),
     ("what issue 18's changes bought", "an issue number"),
     ("the way issue 18 states its targets", "an issue number"),
+    # issue 17
+    ("before scores the issue measured 80.2 %", "the issue's measurement, quoted"),
+    ("(target at least 99.8 %)", "the issue's target, quoted"),
+    ("(target at most 1 %;", "the issue's target, quoted"),
+    ("(target at most 5 %)", "the issue's target, quoted"),
+    ("(target at least 99.9 %)", "the issue's target, quoted"),
 ]
 
 
