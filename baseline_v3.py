@@ -2027,8 +2027,35 @@ def image_noise(rgb):
     """A robust per-channel noise sigma of an image (levels): the median absolute
     difference of horizontally adjacent pixels over 0.6745 sqrt 2 (edges and texture are a
     minority of pixel pairs), floored at SCALE_FLOOR."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype == np.uint8 and rgb.shape[1] > 1:
+        # uint8 steps are integers 0..255: their median read from a histogram is np.median's
+        # value exactly (the two middle order statistics' float32 mean), ~10x faster
+        # (issue 18 round 3: v3's verification of a network's answer spent ~0.8 ms here)
+        d = np.abs(np.diff(rgb.astype(np.int16), axis=1)).ravel()
+        c = np.cumsum(np.bincount(d, minlength=256))
+        lo, hi = np.searchsorted(c, [(d.size - 1) // 2, d.size // 2], side="right")
+        med = (np.float32(lo) + np.float32(hi)) / np.float32(2)
+        return max(float(med) / (0.6745 * math.sqrt(2.0)), SCALE_FLOOR)
     d = np.diff(np.asarray(rgb, np.float32), axis=1).ravel()
     return max(float(np.median(np.abs(d))) / (0.6745 * math.sqrt(2.0)), SCALE_FLOOR)
+
+
+def percentile_f32(x, q):
+    """float(np.percentile(x, q)) of a 1-D float32 array x and an int q, without its
+    overhead (issue 18 round 3: 5 calls per score were most of side_support's time): NumPy 2's
+    linear rule, virtual index (n - 1) q / 100 between the order statistics around it, and its
+    _lerp in float32 (q a Python number: weak promotion keeps the array's dtype), so the value
+    is np.percentile's bit for bit (tests/test_bench_v3.py checks it against np.percentile)."""
+    s = np.sort(x)
+    v = (s.size - 1) * (q / 100)
+    if v >= s.size - 1:
+        return float(s[-1])
+    i = math.floor(v)
+    g = v - i
+    a, b = s[i], s[i + 1]
+    diff = b - a
+    return float(b - diff * (1 - g) if g >= 0.5 else a + diff * g)
 
 
 def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
@@ -2049,7 +2076,9 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     off = SUPPORT_OFFSET_PX + float(sigma_px)
     img = np.ascontiguousarray(np.asarray(rgb, np.float32))
     h, w = img.shape[:2]
-    steps, sides = [], []
+    # the 4 sides' inside and outside samples in one remap (issue 18 round 3: one call, not
+    # 4; each sample is interpolated on its own, so the values are the per-side calls')
+    ins, outs, ns = [], [], []
     for k in range(4):
         a, b = top[k], top[(k + 1) % 4]
         length = float(np.hypot(*(b - a)))
@@ -2064,26 +2093,33 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
         po = p
         if k in walls:
             po = bottom[k] + t[:, None] * (bottom[(k + 1) % 4] - bottom[k])
-        q = np.concatenate([p - off * nrm, po + off * nrm]).astype(np.float32)
-        ok = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
-        vals = cv2.remap(img, q[:, 0].reshape(-1, 1), q[:, 1].reshape(-1, 1),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
-        d = vals[:n] - vals[n:]
-        steps.append(d)
-        sides.append(ok[:n] & ok[n:])
-    noise = image_noise(img) if noise is None else max(float(noise), SCALE_FLOOR)
-    mags = np.concatenate([np.linalg.norm(d, axis=1) for d in steps])
-    ref = float(np.percentile(mags, SUPPORT_REF_Q)) if len(mags) else 0.0
-    thr = max(SUPPORT_FRAC * ref, SUPPORT_NOISE * noise)
+        ins.append(p - off * nrm)
+        outs.append(po + off * nrm)
+        ns.append(n)
+    N = sum(ns)
+    q = np.concatenate(ins + outs).astype(np.float32)
+    ok = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
+    vals = cv2.remap(img, q[:, 0].reshape(-1, 1), q[:, 1].reshape(-1, 1),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+    d_all = vals[:N] - vals[N:]
+    ok_all = ok[:N] & ok[N:]
+    noise = image_noise(rgb) if noise is None else max(float(noise), SCALE_FLOOR)
+    mags = np.linalg.norm(d_all, axis=1)
+    ref = percentile_f32(mags, SUPPORT_REF_Q) if len(mags) else 0.0
     out = np.zeros(4)
-    for k, (d, ok) in enumerate(zip(steps, sides)):
-        m = np.median(d, axis=0)
+    ends = np.cumsum([0] + ns)
+    for k in range(4):
+        d, ok, mk = (x[ends[k]:ends[k + 1]] for x in (d_all, ok_all, mags))
+        n = len(d)
+        # np.median(d, axis=0) exactly: the middle order statistics' float32 mean
+        srt = np.sort(d, axis=0)
+        m = (srt[(n - 1) // 2] + srt[n // 2]) / np.float32(2)
         u = m / max(float(np.linalg.norm(m)), 1e-9)
         # the side's own reference when it is the weaker one: a side beside the cube's own
         # shadow, or a wall lit like the table, steps by less all along its length (a round
         # object's side steps only where its outline crosses, whatever the reference)
-        own = float(np.percentile(np.linalg.norm(d, axis=1), SUPPORT_REF_Q))
-        t = max(SUPPORT_FRAC * min(own, ref), SUPPORT_NOISE * noise)
+        low = min(percentile_f32(mk, SUPPORT_REF_Q), ref)
+        t = max(SUPPORT_FRAC * low, SUPPORT_NOISE * noise)
         out[k] = float(np.mean((d @ u >= t) & ok))
     return out
 

@@ -3,9 +3,13 @@
 The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before issue 18's speed-ups)
 held it, imported from `git show` as a separate module (common.module_at_commit); the new
 one is the working tree's. Each method is called the way predict.py calls it (methods
-.PREDICTORS' loaders, batches of predict.BATCH images, "img/s in the model" = images over
-the seconds spent inside the predictor's call): the deployed hard ONNX net, old and new v3
-on hard; the deployed field ONNX net, old and new v3 and old and new hybrid on field. The
+.PREDICTORS' scored loaders, Predictor.load_scored: since issue 17 every answer carries a
+score, batches of predict.BATCH images, "img/s in the model" = images over the seconds spent
+inside the predictor's call): the deployed hard ONNX net (scored by v3's verification at its
+answer, as predict.py runs it, and its pose alone), old and new v3 on hard; the deployed
+field ONNX net (both ways), old and new v3 and old and new hybrid on field. The old v3 and
+hybrid had no score (they are timed as they ran); the new ones are also timed unscored
+(Predictor.load), so the score's cost per image is read from the same run. The
 methods take turns batch by batch, their order rotated every batch, so a load on the
 machine (it is shared) falls on all of them alike and the ratios stay honest even when the
 absolute rates do not. Every method is warmed up on one batch first (ONNX sessions, the
@@ -22,7 +26,7 @@ Writes out/bench_v3.json (with --readme also FINDINGS.md's block between <!-- be
 
     python gen_dataset.py --regime hard --seed 18 --n 1 --n-val 500 --data data/bench18
     python gen_dataset.py --regime field --seed 18 --n 1 --n-val 500 --data data/bench18
-    python bench_v3.py --readme            # ~1 min on an idle machine, 1.5 with it shared
+    python bench_v3.py --readme            # ~2 min on an idle machine, 3 with it shared
 """
 import argparse
 import os
@@ -45,10 +49,20 @@ SEED = 18
 OUT = OUT_DIR / "bench_v3.json"
 MARK_BEGIN, MARK_END = "<!-- bench_v3:begin -->", "<!-- bench_v3:end -->"
 FINDINGS = ROOT / "FINDINGS.md"
-ROWS = (("hard", "onnx", "deployed hard ONNX net"), ("hard", "v3_old", "v3, old"),
-        ("hard", "v3_new", "v3, new"), ("field", "onnx", "deployed field ONNX net"),
-        ("field", "v3_old", "v3, old"), ("field", "v3_new", "v3, new"),
-        ("field", "hybrid_old", "hybrid, old"), ("field", "hybrid_new", "hybrid, new"))
+# (regime, key, label): "scored" = predict.py's path since issue 17 (Predictor.load_scored)
+ROWS = (("hard", "onnx_scored", "deployed hard ONNX net, scored (v3's verification)"),
+        ("hard", "onnx", "deployed hard ONNX net, pose only"), ("hard", "v3_old", "v3, old"),
+        ("hard", "v3_new", "v3, new, scored"), ("hard", "v3_new_unscored", "v3, new, unscored"),
+        ("field", "onnx_scored", "deployed field ONNX net, scored (v3's verification)"),
+        ("field", "onnx", "deployed field ONNX net, pose only"),
+        ("field", "v3_old", "v3, old"), ("field", "v3_new", "v3, new, scored"),
+        ("field", "v3_new_unscored", "v3, new, unscored"),
+        ("field", "hybrid_old", "hybrid, old"), ("field", "hybrid_new", "hybrid, new, scored"),
+        ("field", "hybrid_new_unscored", "hybrid, new, unscored"))
+# the score's cost: (regime, scored key, the same method unscored)
+SCORE_COST = (("hard", "onnx_scored", "onnx"), ("hard", "v3_new", "v3_new_unscored"),
+              ("field", "onnx_scored", "onnx"), ("field", "v3_new", "v3_new_unscored"),
+              ("field", "hybrid_new", "hybrid_new_unscored"))
 
 
 @dataclass
@@ -60,37 +74,50 @@ class Config:
 
 
 def predictors(old):
-    """{regime: {name: batch predictor}}: predict.py's loaders (methods.PREDICTORS) for the
-    new code, the old module's own loaders for the old."""
+    """{regime: {name: batch predictor}}: predict.py's scored loaders (methods.PREDICTORS,
+    Predictor.load_scored) for the new code and, for the score's cost and the ONNX pose
+    alone, the unscored ones (Predictor.load); the old module's own loaders for the old."""
     import methods
     field_net = methods.model_path("hybrid", "field")
     load = lambda m, r: methods.predictor(m).load(methods.model_path(m, r), 1, r)  # noqa: E731
+    scored = lambda m, r: methods.predictor(m).load_scored(  # noqa: E731
+        methods.model_path(m, r), 1, r)
     return {
-        "hard": {"onnx": load("onnx", "hard"), "v3_old": old.load_cv_v3(None, 1),
-                 "v3_new": load("cv-v3", "hard")},
-        "field": {"onnx": load("onnx", "field"), "v3_old": old.load_cv_v3(None, 1),
-                  "v3_new": load("cv-v3", "field"), "hybrid_old": old.load_hybrid(field_net, 1),
-                  "hybrid_new": load("hybrid", "field")},
+        "hard": {"onnx_scored": scored("onnx", "hard"), "onnx": load("onnx", "hard"),
+                 "v3_old": old.load_cv_v3(None, 1), "v3_new": scored("cv-v3", "hard"),
+                 "v3_new_unscored": load("cv-v3", "hard")},
+        "field": {"onnx_scored": scored("onnx", "field"), "onnx": load("onnx", "field"),
+                  "v3_old": old.load_cv_v3(None, 1), "v3_new": scored("cv-v3", "field"),
+                  "v3_new_unscored": load("cv-v3", "field"),
+                  "hybrid_old": old.load_hybrid(field_net, 1),
+                  "hybrid_new": scored("hybrid", "field"),
+                  "hybrid_new_unscored": load("hybrid", "field")},
     }
 
 
 def interleaved(preds, images, batch, progress, desc):
     """Each predictor on every batch, taking turns (order rotated per batch). Returns
-    ({name: seconds inside its calls}, {name: poses (N, 3)})."""
+    ({name: seconds inside its calls}, {name: poses (N, 3)}, {name: scores (N,)} for the
+    scored ones, which return (poses, scores))."""
     from tqdm import tqdm
     names = list(preds)
     for name in names:                                   # warm-up, not timed
         preds[name](images[:batch])
     secs = dict.fromkeys(names, 0.0)
     out = {name: [] for name in names}
+    scores = {}
     for j, i in enumerate(tqdm(range(0, len(images), batch), desc=desc, disable=not progress)):
         chunk = np.ascontiguousarray(images[i:i + batch])
         for name in names[j % len(names):] + names[:j % len(names)]:
             t0 = time.perf_counter()
             p = preds[name](chunk)
             secs[name] += time.perf_counter() - t0
+            if isinstance(p, tuple):
+                p, sc = p
+                scores.setdefault(name, []).append(np.asarray(sc, np.float64))
             out[name].append(np.asarray(p, np.float64))
-    return secs, {k: np.concatenate(v) for k, v in out.items()}
+    return (secs, {k: np.concatenate(v) for k, v in out.items()},
+            {k: np.concatenate(v) for k, v in scores.items()})
 
 
 def agreement(a, b):
@@ -120,7 +147,7 @@ def run(cfg):
             raise UserError(f"{cfg.data / regime} was drawn with seed {meta.get('seed')}, not {SEED}")
         images = np.asarray(images[:cfg.n])
         t0 = time.perf_counter()
-        secs, poses = interleaved(ps, images, BATCH, cfg.progress, regime)
+        secs, poses, scores = interleaved(ps, images, BATCH, cfg.progress, regime)
         n = len(images)
         where = cfg.data / regime
         try:
@@ -132,21 +159,43 @@ def run(cfg):
         res["img_per_s"][regime] = {k: round(n / s, 2) for k, s in secs.items()}
         truth = labels_to_pose(np.asarray(labels[:n]))
         res["pose_metrics"][regime] = {k: pose_metrics(p, truth) for k, p in poses.items()}
+        res.setdefault("mean_score", {})[regime] = {k: round(float(v.mean()), 6)
+                                                    for k, v in scores.items()}
         res.setdefault("agreement_old_new", {})[f"v3 {regime}"] = agreement(poses["v3_old"],
                                                                              poses["v3_new"])
         if "hybrid_old" in poses:
             res["agreement_old_new"][f"hybrid {regime}"] = agreement(poses["hybrid_old"],
                                                                      poses["hybrid_new"])
+        # the score must not move an answer: scored and unscored poses of the same method
+        res.setdefault("agreement_scored_unscored", {}).update({
+            f"{k} {regime}": agreement(poses[k], poses[u]) for g, k, u in SCORE_COST
+            if g == regime})
     r = res["img_per_s"]
+    q = lambda g, a, b, nd=2: round(r[g][a] / r[g][b], nd)  # noqa: E731
     res["ratios"] = {
-        "v3_new_over_old_hard": round(r["hard"]["v3_new"] / r["hard"]["v3_old"], 3),
-        "v3_new_over_old_field": round(r["field"]["v3_new"] / r["field"]["v3_old"], 3),
-        "hybrid_new_over_old_field": round(r["field"]["hybrid_new"] / r["field"]["hybrid_old"], 3),
-        "onnx_over_v3_new_hard": round(r["hard"]["onnx"] / r["hard"]["v3_new"], 2),
-        "onnx_over_v3_old_hard": round(r["hard"]["onnx"] / r["hard"]["v3_old"], 2),
-        "onnx_field_over_hybrid_new_field": round(r["field"]["onnx"] / r["field"]["hybrid_new"], 2),
-        "onnx_field_over_hybrid_old_field": round(r["field"]["onnx"] / r["field"]["hybrid_old"], 2),
+        # scored: what predict.py runs since issue 17 (every method with its score)
+        "v3_new_over_old_hard": q("hard", "v3_new", "v3_old", 3),
+        "v3_new_over_old_field": q("field", "v3_new", "v3_old", 3),
+        "hybrid_new_over_old_field": q("field", "hybrid_new", "hybrid_old", 3),
+        "onnx_scored_over_v3_new_hard": q("hard", "onnx_scored", "v3_new"),
+        "onnx_scored_over_v3_old_hard": q("hard", "onnx_scored", "v3_old"),
+        "onnx_field_scored_over_hybrid_new_field": q("field", "onnx_scored", "hybrid_new"),
+        "onnx_field_scored_over_hybrid_old_field": q("field", "onnx_scored", "hybrid_old"),
+        # the ONNX pose alone against the scored v3 / hybrid
+        "onnx_over_v3_new_hard": q("hard", "onnx", "v3_new"),
+        "onnx_field_over_hybrid_new_field": q("field", "onnx", "hybrid_new"),
+        # unscored: round 2's comparison (pose only on every side)
+        "v3_new_unscored_over_old_hard": q("hard", "v3_new_unscored", "v3_old", 3),
+        "v3_new_unscored_over_old_field": q("field", "v3_new_unscored", "v3_old", 3),
+        "hybrid_new_unscored_over_old_field": q("field", "hybrid_new_unscored", "hybrid_old", 3),
+        "onnx_over_v3_new_unscored_hard": q("hard", "onnx", "v3_new_unscored"),
+        "onnx_over_v3_old_hard": q("hard", "onnx", "v3_old"),
+        "onnx_field_over_hybrid_new_unscored_field": q("field", "onnx", "hybrid_new_unscored"),
+        "onnx_field_over_hybrid_old_field": q("field", "onnx", "hybrid_old"),
     }
+    # per image, ms: the scored method's time less the same method's unscored time
+    res["score_ms_per_image"] = {f"{k} {g}": round(1000 / r[g][k] - 1000 / r[g][u], 3)
+                                 for g, k, u in SCORE_COST}
     res["targets"] = {"onnx_over_v3_hard_at_most": 4.0, "onnx_field_over_hybrid_field_at_most": 5.0}
     res["timing_note"] = (f"img/s in the model as predict.py --threads 1 counts it (batches of "
                           f"{BATCH}), methods interleaved batch by batch, 1 thread; the machine "
@@ -157,27 +206,43 @@ def run(cfg):
 
 
 def block(res):
-    """FINDINGS.md's table: img/s per method, the ratios against the targets, old vs new."""
-    r, q = res["img_per_s"], res["ratios"]
+    """FINDINGS.md's table: img/s per method, the ratios against the targets (scored, as
+    predict.py runs them, and unscored), the score's cost, old vs new."""
+    r, q, t = res["img_per_s"], res["ratios"], res["targets"]
     lines = ["| set | method | img/s (1 thread) | old vs new: max / median \\|dxy\\| (m) |",
              "|---|---|---|---|"]
     for regime, key, label in ROWS:
         agree = ""
         kind = key.split("_")[0]
-        if key.endswith("_new"):
+        if kind in ("v3", "hybrid") and "_new" in key:
             a = res["agreement_old_new"][f"{kind} {regime}"]
             agree = f"{a['max_dxy_m']:.1e} / {a['median_dxy_m']:.1e}"
         lines.append(f"| {regime} | {label} | {r[regime][key]:.0f} | {agree} |")
+    hard, field = t["onnx_over_v3_hard_at_most"], t["onnx_field_over_hybrid_field_at_most"]
     lines += ["", "| ratio | old | new | target |", "|---|---|---|---|",
-              f"| new v3 / old v3, hard (speed-up) | | {q['v3_new_over_old_hard']:.2f}x | |",
-              f"| new v3 / old v3, field (speed-up) | | {q['v3_new_over_old_field']:.2f}x | |",
-              f"| new hybrid / old hybrid, field (speed-up) | | "
-              f"{q['hybrid_new_over_old_field']:.2f}x | |",
-              f"| ONNX net / v3, hard | {q['onnx_over_v3_old_hard']:.1f}x | "
-              f"{q['onnx_over_v3_new_hard']:.1f}x | <= {res['targets']['onnx_over_v3_hard_at_most']:g}x |",
-              f"| field ONNX net / hybrid, field | {q['onnx_field_over_hybrid_old_field']:.1f}x | "
-              f"{q['onnx_field_over_hybrid_new_field']:.1f}x | "
-              f"<= {res['targets']['onnx_field_over_hybrid_field_at_most']:g}x |"]
+              f"| new v3 / old v3, hard (speed-up; new scored / unscored) | | "
+              f"{q['v3_new_over_old_hard']:.2f}x / {q['v3_new_unscored_over_old_hard']:.2f}x | |",
+              f"| new v3 / old v3, field (speed-up; new scored / unscored) | | "
+              f"{q['v3_new_over_old_field']:.2f}x / {q['v3_new_unscored_over_old_field']:.2f}x | |",
+              f"| new hybrid / old hybrid, field (speed-up; new scored / unscored) | | "
+              f"{q['hybrid_new_over_old_field']:.2f}x / "
+              f"{q['hybrid_new_unscored_over_old_field']:.2f}x | |",
+              f"| ONNX net / v3, hard, both scored (predict.py) | "
+              f"{q['onnx_scored_over_v3_old_hard']:.1f}x | "
+              f"{q['onnx_scored_over_v3_new_hard']:.1f}x | <= {hard:g}x |",
+              f"| ONNX net pose only / v3 scored, hard | | {q['onnx_over_v3_new_hard']:.1f}x | |",
+              f"| ONNX net / v3, hard, both unscored | {q['onnx_over_v3_old_hard']:.1f}x | "
+              f"{q['onnx_over_v3_new_unscored_hard']:.1f}x | <= {hard:g}x |",
+              f"| field ONNX net / hybrid, field, both scored (predict.py) | "
+              f"{q['onnx_field_scored_over_hybrid_old_field']:.1f}x | "
+              f"{q['onnx_field_scored_over_hybrid_new_field']:.1f}x | <= {field:g}x |",
+              f"| field ONNX net pose only / hybrid scored, field | | "
+              f"{q['onnx_field_over_hybrid_new_field']:.1f}x | |",
+              f"| field ONNX net / hybrid, field, both unscored | "
+              f"{q['onnx_field_over_hybrid_old_field']:.1f}x | "
+              f"{q['onnx_field_over_hybrid_new_unscored_field']:.1f}x | <= {field:g}x |",
+              "", "| the score's cost (scored less unscored time) | ms per image |", "|---|---|"]
+    lines += [f"| {k} | {v:.2f} |" for k, v in res["score_ms_per_image"].items()]
     im = res["images"]
     return ("\n".join(lines) + "\n\n"
             f"Generated by `python bench_v3.py --readme` from `out/bench_v3.json`: "
@@ -208,6 +273,7 @@ def main(argv=None):
     for regime, rates in res["img_per_s"].items():
         print(f"{regime}: " + ", ".join(f"{k} {v:.0f} img/s" for k, v in rates.items()))
     print("ratios: " + ", ".join(f"{k} {v}" for k, v in res["ratios"].items()))
+    print("score ms/image: " + ", ".join(f"{k} {v}" for k, v in res["score_ms_per_image"].items()))
     for k, v in res["agreement_old_new"].items():
         print(f"old vs new {k}: max |dxy| {v['max_dxy_m']:.1e} m, median {v['median_dxy_m']:.1e} m, "
               f"{v['n_detected_differently']} detected differently")

@@ -3,7 +3,9 @@ bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection a
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
 FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; bench_v3.py end to end at smoke
-size (its ratios are its rates' ratios). Tolerances ~10x the largest differences measured
+size (its ratios are its rates' ratios; the score moves no answer); round 3's fast score paths
+(percentile_f32, image_noise's histogram, the one-remap side_support) against np.percentile,
+the float median and main before round 3, bit for bit. Tolerances ~10x the largest differences measured
 when this was written (quoted beside each).
 
     pytest -q tests/test_bench_v3.py      # ~30 s
@@ -126,6 +128,13 @@ def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
     assert res["old_commit"] == bench_v3.OLD_COMMIT
     assert res["ratios"]["onnx_over_v3_new_hard"] == pytest.approx(
         r["hard"]["onnx"] / r["hard"]["v3_new"], rel=0.01)
+    assert res["ratios"]["onnx_scored_over_v3_new_hard"] == pytest.approx(
+        r["hard"]["onnx_scored"] / r["hard"]["v3_new"], rel=0.01)
+    assert res["score_ms_per_image"]["v3_new field"] == pytest.approx(
+        1000 / r["field"]["v3_new"] - 1000 / r["field"]["v3_new_unscored"], abs=0.01)
+    # the score moves no answer: scored and unscored poses of one method are the same
+    for k, a in res["agreement_scored_unscored"].items():
+        assert a["max_dxy_m"] == 0.0 and a["n_detected_differently"] == 0, k
     assert res["ratios"]["hybrid_new_over_old_field"] == pytest.approx(
         r["field"]["hybrid_new"] / r["field"]["hybrid_old"], rel=0.01)
     for k, a in res["agreement_old_new"].items():
@@ -266,3 +275,47 @@ def test_compiled_outline_samples_are_the_numpy_samples():
         h = np.ascontiguousarray(h)
         got, want = v3._outline_samples_nb(h), v3.outline_samples_numpy(h)
         assert got.shape == want.shape and np.array_equal(got, want)
+
+
+# --- round 3 (issue 18): the score's fast paths against the NumPy calls they replaced
+def test_percentile_f32_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for n in list(range(1, 120)) * 5:
+        x = (rng.gamma(2.0, 30.0, n) * rng.uniform(0.1, 3.0)).astype(np.float32)
+        if rng.uniform() < 0.3:
+            x = np.round(x)                               # ties, as steps of flat colour have
+        for q in (10, 50, 90, 99):
+            assert v3.percentile_f32(x, q) == float(np.percentile(x, q)), (n, q)
+
+
+def test_image_noise_histogram_is_the_median(renders):
+    """The uint8 histogram path against the float median it replaced (old module's formula)."""
+    rng = np.random.default_rng(4)
+    ims = list(renders["field"][0][:4]) + [rng.integers(0, 256, (9, 7, 3), dtype=np.uint8),
+                                            np.full((5, 6, 3), 17, np.uint8)]
+    for im in ims:
+        d = np.diff(np.asarray(im, np.float32), axis=1).ravel()
+        want = max(float(np.median(np.abs(d))) / (0.6745 * math.sqrt(2.0)), v3.SCALE_FLOOR)
+        assert v3.image_noise(im) == want
+        assert v3.image_noise(np.asarray(im, np.float32)) == want      # the float path
+
+
+def test_scores_as_before_round_3(renders):
+    """side_support / score_pose against main before round 3 (commit 1d739e7), bit for bit:
+    at v3's fits (noise from the fit) and at perturbed true poses without a fit (a network's
+    answer: the image's noise, the blobs' shape check)."""
+    before = module_at_commit("baseline_v3", "1d739e7")[0]
+    rng = np.random.default_rng(5)
+    for regime in ("hard", "field"):
+        images, truth = renders[regime]
+        for im, t in zip(images[:6], truth[:6]):
+            i, cands = v3.detect_full(im)
+            if i is not None:
+                c = cands[i]
+                a = before.score_pose(im, c.fit.pose, c.fit, c.miss)
+                b = v3.score_pose(im, c.fit.pose, c.fit, c.miss)
+                assert a.score == b.score and np.array_equal(a.support, b.support)
+            p = t + np.r_[rng.normal(0, 0.003, 2), rng.normal(0, 0.1)]
+            a, b = before.score_pose(im, p), v3.score_pose(im, p)
+            assert a.score == b.score and np.array_equal(a.support, b.support)
+            assert a.miss == b.miss
