@@ -2030,7 +2030,7 @@ def image_noise(rgb):
     rgb = np.asarray(rgb)
     if rgb.dtype == np.uint8 and rgb.shape[1] > 1:
         # uint8 steps are integers 0..255: their median read from a histogram is np.median's
-        # value exactly (the two middle order statistics' float32 mean), ~10x faster
+        # value exactly (the two middle order statistics' float32 mean), ~4x faster
         # (issue 18 round 3: v3's verification of a network's answer spent ~0.8 ms here)
         d = np.abs(np.diff(rgb.astype(np.int16), axis=1)).ravel()
         c = np.cumsum(np.bincount(d, minlength=256))
