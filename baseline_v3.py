@@ -1722,6 +1722,17 @@ def _outline_samples_nb(hull):
     return s
 
 
+def exact_distance(img):
+    """cv2's precise L2 distance transform of a uint8 image (distance of each pixel to the
+    nearest zero pixel), correctly rounded. cv2 returns some distances 1 ulp off, and which
+    ones depends on where its buffers happen to lie in memory (seen single-threaded, with
+    the same input): a fit's answer then depended on what the process ran before. The
+    precise transform is exact in the squared distance, an integer, so rounding that
+    and taking the float32 square root gives the one true value whatever cv2 did."""
+    d = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    return np.sqrt(np.rint(d * d)).astype(np.float32)
+
+
 def outline_miss(cam, pose, contour, shape, slack=0.0):
     """The shape check: the fraction of the model silhouette's outline at pose (sampled every
     0.5 px) that lies more than OUTLINE_PX + slack from the blob's outline. The cube's
@@ -1741,7 +1752,7 @@ def outline_miss(cam, pose, contour, shape, slack=0.0):
     v1 = min(max(y + h, int(s[:, 1].max()) + 1) + m, shape[0])
     img = np.full((v1 - v0, u1 - u0), 255, np.uint8)
     cv2.drawContours(img, [contour], -1, 0, 1, offset=(-u0, -v0))
-    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dt = exact_distance(img)
     ui = np.clip(np.round(s[:, 0]).astype(int) - u0, 0, u1 - u0 - 1)
     vi = np.clip(np.round(s[:, 1]).astype(int) - v0, 0, v1 - v0 - 1)
     return float(np.mean(dt[vi, ui] > OUTLINE_PX + slack))
@@ -1762,8 +1773,8 @@ def body_start(cam, rgb, contour):
     u1, v1 = min(x + w + m, rgb.shape[1]), min(y + h + m, rgb.shape[0])
     mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
     cv2.drawContours(mask, [contour], -1, 1, thickness=cv2.FILLED, offset=(-u0, -v0))
-    dt = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    vc, uc = np.unravel_index(int(np.argmax(dt)), dt.shape)
+    dt = exact_distance(mask)     # exact: a blob's ridge of equal maxima is common, and
+    vc, uc = np.unravel_index(int(np.argmax(dt)), dt.shape)   # argmax takes its first
     uc, vc = uc + u0, vc + v0
     r = int(math.ceil(cam.half * math.sqrt(2.0) * cam.s_top)) + 2
     a0, b0 = max(uc - r, 0), max(vc - r, 0)
