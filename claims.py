@@ -1416,6 +1416,12 @@ CLAIMS = [
     # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
     C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
     C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),
+    C("i18-targets", "the deployed ONNX net is still {4.9}x faster than v3 on hard",
+      "out/bench_v3.json:ratios.onnx_over_v3_new_unscored_hard", kind="timing"),
+    C("i18-targets-field", "the field ONNX net {8.9}x faster than the hybrid on field",
+      "out/bench_v3.json:ratios.onnx_field_over_hybrid_new_unscored_field", kind="timing"),
+    C("i18-speedup", "v3 itself became {2.7}x faster",
+      "out/bench_v3.json:ratios.v3_new_unscored_over_old_hard", kind="timing"),
     # issue 17: the detection table's headline figures (FINDINGS.md, "No cube")
     C("det-v3", "v3 detects a cube in **{0.05} %** of the nocube val scenes",
       "out/detection.json:rows.v3 (silhouette fit).val.false_positive_rate *100"),
@@ -1506,6 +1512,9 @@ UNTRACKED = [
     ("what issue 18's speed-ups bought", "an issue number"),
     ("v3's time, phase by phase (issue 18)", "an issue number"),
     ("what issue 18's changes bought", "an issue number"),
+    ("Issue 18's targets: both missed", "an issue number"),
+    ("(target at most 4x)", "the issue's target, quoted"),
+    ("(target at\nmost 5x)", "the issue's target, quoted"),
     ("the way issue 18 states its targets", "an issue number"),
     # issue 17
     ("before scores the issue measured 80.2 %", "the issue's measurement, quoted"),

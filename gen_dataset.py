@@ -418,6 +418,23 @@ class RayRender:
             self.ray.shutdown()
 
 
+RAY_PROBE_S = 5.0             # s: an address that accepts no connection in this long is refused
+
+
+def _probe_ray(address):
+    """Refuse a cluster address nothing listens on, in one line: ray.init itself retries an
+    unreachable head for minutes (warning every 30 s) before it gives up."""
+    import socket
+    host, _, port = address.rpartition(":")
+    if address.startswith("ray://") or not port.isdigit():
+        return                           # a Ray client URL or a bare host: Ray's own rules
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=RAY_PROBE_S).close()
+    except OSError as e:
+        raise UserError(f"--ray {address}: no Ray head answers there ({e.strerror or e}); start "
+                        f"one with `ray start --head --port={port}` or check the address")
+
+
 def ray_connect(address="local", actors=None, render_fx=None):
     """The Ray session for --ray: address "local" starts a local Ray (or uses the one this
     process already initialised: the tests' fixture), any other joins that cluster with
@@ -436,6 +453,7 @@ def ray_connect(address="local", actors=None, render_fx=None):
             if address == "local":
                 ray.init(include_dashboard=False, log_to_driver=False)
             else:
+                _probe_ray(address)
                 env = {k: os.environ[k] for k in RAY_ENV if k in os.environ}
                 ray.init(address=address, log_to_driver=False, runtime_env={
                     "working_dir": str(Path(__file__).resolve().parent),

@@ -13,6 +13,7 @@ when this was written (quoted beside each).
 import importlib.util
 import json
 import math
+import subprocess
 
 import numpy as np
 import pytest
@@ -24,9 +25,19 @@ from common import ROOT, labels_to_pose, load_split, module_at_commit
 from conftest import run_script
 
 
+def old_module(commit):
+    """baseline_v3.py as `commit` held it. A clone without that commit in its history (a
+    shallow one: `git fetch --unshallow`) cannot compare against it: skipped, saying so."""
+    have = subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=ROOT,
+                          capture_output=True).returncode == 0
+    if not have:
+        pytest.skip(f"commit {commit[:12]} is not in this clone's history (shallow clone?)")
+    return module_at_commit("baseline_v3", commit)[0]
+
+
 @pytest.fixture(scope="module")
 def old():
-    return module_at_commit("baseline_v3", bench_v3.OLD_COMMIT)[0]
+    return old_module(bench_v3.OLD_COMMIT)
 
 
 @pytest.fixture(scope="module")
@@ -304,7 +315,7 @@ def test_scores_as_before_round_3(renders):
     """side_support / score_pose against main before round 3 (commit 1d739e7), bit for bit:
     at v3's fits (noise from the fit) and at perturbed true poses without a fit (a network's
     answer: the image's noise, the blobs' shape check)."""
-    before = module_at_commit("baseline_v3", "1d739e7")[0]
+    before = old_module("1d739e78bdce4c465940620d9953efc805944d9a")
     rng = np.random.default_rng(5)
     for regime in ("hard", "field"):
         images, truth = renders[regime]

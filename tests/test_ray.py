@@ -116,3 +116,17 @@ def test_without_ray_installed_ray_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "pip install -r requirements-ray.txt" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "hard").exists()
+
+
+def test_an_address_nothing_listens_on_is_one_line_and_exit_2_at_once(tmp_path):
+    # ray.init retries an unreachable head for minutes; the probe refuses it in seconds
+    require_ray()
+    import socket
+    with socket.socket() as s:               # a port that was free a moment ago: nobody listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = run_script("gen_dataset.py", "--regime", "hard", "--n", 1, "--n-val", 1, "--data",
+                   tmp_path, "--ray", f"127.0.0.1:{port}", check=False, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert f"--ray 127.0.0.1:{port}: no Ray head answers there" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "hard").exists()
