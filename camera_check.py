@@ -17,11 +17,15 @@ Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), 
        <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
 
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
-    python camera_check.py --readme        # ~75 s here idle (6 v3 passes, the hybrid, the network)
+    python camera_check.py --readme        # ~75 s here idle, ~115 s on a loaded machine (6 v3
+                                           # passes, the hybrid, the network, v3 and the hybrid scored)
 
 Expected: with the right file v3 0.12 mm median / 0.63 mm p95, 100 % within 5 mm; with the
 scene's camera 2.69 mm median and a +2.51 mm outward bias; height or FOV off by +-1 %:
-~0.8 mm median, ~+-0.8 mm bias (the sign of the error).
+~0.8 mm median, ~+-0.8 mm bias (the sign of the error). What predict.py returns (scored
+loaders, default --min-score) for v3 and the hybrid with the right file: 99.50 % detected
+and within 5 mm (3 correct answers score under the threshold chosen on train on the scene's
+camera), short of the 99.8 % target.
 """
 import argparse
 import os
@@ -33,7 +37,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # per-image latency on one 
 
 import numpy as np  # noqa: E402
 
-from common import (DEFAULT_CAMERA, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
+from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
                     load_camera, load_split, pose_metrics, run_main, summary_line,
                     write_json_atomic, write_readme_block)
 
@@ -104,6 +108,26 @@ def run_predictor(name, images, cam, batch=64):
     return np.concatenate(out), np.array(secs)
 
 
+def run_scored(name, images, cam, batch=64):
+    """What predict.py returns: the method's scored loader (methods.Predictor.load_scored, as
+    predict loads it, one thread) and its default --min-score (the threshold detection.py
+    chose on train), each answer made a record by predict.to_record. Returns (poses, scores,
+    detected (n,) bool, threshold)."""
+    import methods
+    from predict import default_min_score, to_record
+    path = methods.model_path(name, REGIME)
+    pred = methods.predictor(name).load_scored(path, 1, REGIME, cam)
+    t = default_min_score(name, path)
+    poses, scores = [], []
+    for i in range(0, len(images), batch):
+        p, s = pred(np.asarray(images[i:i + batch]))
+        poses.append(np.asarray(p, np.float64))
+        scores.append(np.asarray(s, np.float64))
+    poses, scores = np.concatenate(poses), np.concatenate(scores)
+    detected = np.array([to_record("", p, s, t)["detected"] for p, s in zip(poses, scores)])
+    return poses, scores, detected, t
+
+
 def measure(cfg):
     cam = load_camera(cfg.camera)
     images, labels, meta = check_data(cfg, cam)
@@ -123,8 +147,22 @@ def measure(cfg):
         add(key, label, "cv-v3", given, *run_v3(images, given, cfg.progress, f"v3 {key}"))
     add("hybrid_right", "the right file", "hybrid", cam, *run_predictor("hybrid", images, cam))
     add("network", "no file (it takes none)", "onnx (field network)", None, *run_predictor("onnx", images, None))
+    # what predict.py returns with the right file: an answer under the default --min-score
+    # is `detected: false`, so it counts as a miss however close it is
+    for key, name in (("right", "cv-v3"), ("hybrid_right", "hybrid")):
+        pose, score, det, t = run_scored(name, images, cam)
+        xy, _ = pose_errors(pose, true)
+        hit = det & (np.nan_to_num(xy, nan=np.inf) <= HIT_MM)
+        rows[key]["scored"] = {"min_score": t, "detected": int(det.sum()),
+                               "detected_within_5mm": float(hit.mean()),
+                               "detected_within_5mm_count": int(hit.sum()),
+                               "undetected": [int(i) for i in np.flatnonzero(~det)],
+                               "undetected_scores": [round(float(s), 4) for s in score[~det]]}
+        print(f"{name} / the right file, scored: {int(hit.sum())} / {len(hit)} detected and "
+              f"within {HIT_MM:g} mm at min-score {t:.3f}")
     right = rows["right"]
     meets = {k: (right[k] >= v if k == "within_5mm" else right[k] <= v) for k, v in TARGETS.items()}
+    meets["detected_within_5mm"] = right["scored"]["detected_within_5mm"] >= TARGETS["within_5mm"]
     return {"regime": REGIME, "seed": SEED, "n": len(images), "data": str(cfg.data.relative_to(ROOT))
             if cfg.data.is_relative_to(ROOT) else str(cfg.data),
             "camera_file": str(cfg.camera.relative_to(ROOT)) if cfg.camera.is_relative_to(ROOT)
@@ -151,17 +189,31 @@ def block(res):
              f"`python camera_check.py --readme` from `out/camera.json`.",
              "",
              "| Method | Camera given | Within 5 mm | Median xy (mm) | p95 xy (mm) | Median yaw (°) "
-             "| Radial bias (mm) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+             "| Radial bias (mm) | Detected and within 5 mm at the default threshold |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in res["rows"].values():
+        s = r.get("scored")
+        det = "—" if s is None else (f"{_pct(s['detected_within_5mm'])} "
+                                     f"(≥ {s['min_score']:.3f})")
         lines.append(f"| {r['method']} | {r['label']} | {_pct(r['within_5mm'])} | "
                      f"{r['median_xy_mm']:.2f} | {r['p95_xy_mm']:.2f} | {r['median_yaw_deg']:.2f} | "
-                     f"{r['radial_bias_mm']:+.2f} |")
+                     f"{r['radial_bias_mm']:+.2f} | {det} |")
     t = res["targets"]
-    ok = all(res["meets_targets"].values())
+    m = res["meets_targets"]
+    pose_ok = all(m[k] for k in TARGETS)
+    s = res["rows"]["right"]["scored"]
+    miss = ", ".join(f"#{i} ({sc:.3f})" for i, sc in zip(s["undetected"], s["undetected_scores"]))
     lines += ["", f"Targets for v3 with the right file (issue 17): ≤ {t['median_xy_mm']:.2f} mm "
                   f"median, ≤ {t['p95_xy_mm']:.2f} mm p95, ≥ {_pct(t['within_5mm'])} within 5 mm: "
-                  f"{'met' if ok else 'NOT met'}. The ±1 % rows give v3 the right file with its "
+                  f"{'met' if pose_ok else 'NOT met'} by its poses. For what `predict.py` "
+                  f"returns (its scored loader and default `--min-score`, the threshold chosen "
+                  f"on train; an answer scoring under it is `detected: false`) the "
+                  f"≥ {_pct(t['within_5mm'])} target is "
+                  f"{'met' if m['detected_within_5mm'] else '**NOT met**'}: "
+                  f"{_pct(s['detected_within_5mm'])} detected and within 5 mm"
+                  + (f", the score dropping {len(s['undetected'])} answer(s) under "
+                     f"{s['min_score']:.3f} (image, score: {miss})" if s["undetected"] else "")
+                  + f". The ±1 % rows give v3 the right file with its "
                   f"height or vertical FOV scaled by {1 + res['calibration_error']:g} or "
                   f"{1 - res['calibration_error']:g}. The hybrid carries the network's answer "
                   f"to pixels through the scene's camera and back through the file's; the "

@@ -1429,6 +1429,14 @@ CLAIMS = [
       "out/detection.json:rows.CNN centre head (24 k), field-trained.val.false_positive_rate *100",
       "out/detection.json:rows.CNN centre head (24 k), field-trained.val.recall *100",
       "out/detection.json:rows.CNN centre head (24 k), field-trained.val.within_5mm_any_score *100"),
+    # issue 17 (fix17b): the detection targets on the seed-17 hold-out (FINDINGS.md, "No cube")
+    C("det-holdout-seed", "set and its nocube twin, seed {17}", "out/detection_holdout.json:seed =="),
+    C("det-holdout-v3", "within 5 mm **{998} of {1 000}** field images",
+      "out/detection_holdout.json:rows.v3 (silhouette fit).recalled ==",
+      "out/detection_holdout.json:n =="),
+    C("det-holdout-hybrid", "the hybrid **{999} of {1 000}**",
+      "out/detection_holdout.json:rows.hybrid: field CNN finds, v3 refines.recalled ==",
+      "out/detection_holdout.json:n =="),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must

@@ -109,6 +109,11 @@ if [ "$train" = 1 ]; then
   add "bench v3|90|out/bench_v3.json|methods.py data/bench18/hard/meta.json data/bench18/field/meta.json runs/cnn_softargmax_hard_deploy/model.onnx runs/cnn_centre_field_n24k/model.onnx -- python bench_v3.py --readme --no-progress"
 fi
 add "detection|600|out/detection.json|methods.py runs data/field/meta.json data/nocube/meta.json -- python detection.py --readme --no-progress"
+# issue 17: the detection targets on a seed-17 field set and its nocube twin (renders nothing
+# was chosen on: val prompted a change of v3's score), at the thresholds detection.py chose
+add "generate holdout17 field|12|data/holdout17/field/meta.json|scene.xml -- python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"
+add "generate holdout17 nocube|12|data/holdout17/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"
+add "detection holdout|180|out/detection_holdout.json|methods.py runs out/detection.json data/holdout17/field/meta.json data/holdout17/nocube/meta.json -- python detection_holdout.py --readme --no-progress"
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 

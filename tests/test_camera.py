@@ -203,6 +203,41 @@ def test_readme_camera_block_matches_json():
     assert rows["fov_minus1"]["camera"]["fovy_deg"] == pytest.approx(c["fovy_deg"] * 0.99)
     assert rows["right"]["camera"] == c == OTHER and rows["scene"]["camera"] is None
     assert res["seed"] == camera_check.SEED and res["n"] == 600
+    # the column of what predict.py returns: the default --min-score, counts that add up,
+    # never more than the unscored column (a dropped answer is a miss), and the verdict
+    import predict
+    import methods
+    for key, name in (("right", "cv-v3"), ("hybrid_right", "hybrid")):
+        s = rows[key]["scored"]
+        assert s["min_score"] == predict.default_min_score(name, methods.model_path(name, "field"))
+        assert s["detected_within_5mm"] == pytest.approx(s["detected_within_5mm_count"] / res["n"], abs=1e-12)
+        assert s["detected_within_5mm_count"] <= round(rows[key]["within_5mm"] * res["n"])
+        assert s["detected"] == res["n"] - len(s["undetected"])
+        assert all(sc < s["min_score"] for sc in s["undetected_scores"])
+    assert res["meets_targets"]["detected_within_5mm"] == (
+        rows["right"]["scored"]["detected_within_5mm"] >= camera_check.TARGETS["within_5mm"])
+
+
+def test_camera_dropped_answers_rescore_below_the_threshold():
+    """The answers the camera block says predict.py drops: v3's scored loader, given the
+    right file, re-scores those images under the default --min-score, and the first images
+    it keeps score at or above it (the column is not an artefact of the bookkeeping)."""
+    import camera_check
+    import methods
+    res = json.loads((ROOT / "out" / "camera.json").read_text())
+    s = res["rows"]["right"]["scored"]
+    try:
+        images, _, _ = common.load_split("field", "val", camera_check.DATA)
+    except UserError as e:
+        pytest.skip(str(e))
+    kept = [i for i in range(res["n"]) if i not in s["undetected"]][:4]
+    idx = s["undetected"][:4] + kept
+    pred = methods.predictor("cv-v3").load_scored(methods.model_path("cv-v3", "field"), 1, "field",
+                                                  load_camera(LOW_WIDE))
+    _, score = pred(np.asarray(images[idx]))
+    m = len(s["undetected"][:4])
+    assert np.allclose(score[:m], s["undetected_scores"][:m], atol=1e-4)
+    assert (score[:m] < s["min_score"]).all() and (score[m:] >= s["min_score"]).all()
 
 
 def test_hybrid_start_keeps_the_pixel_the_network_named():
