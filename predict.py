@@ -20,7 +20,8 @@ of images. Output goes to a temporary file that is renamed onto --out (or copied
 only when every image is done: an error at any point (an image whose data turns out
 corrupt, Ctrl-C) leaves no output at all, no partial file, no temporary file. An --out
 symlink is followed (its target is replaced, the link kept); an --out that is not a regular
-file (a FIFO, /dev/stdout) gets the finished output written into it directly.
+file (a FIFO, a terminal) gets the finished output written into it directly, and a
+descriptor name (/dev/stdout, /dev/fd/N) through the open descriptor (`>> log` appends).
 
 Methods (each one entry of methods.PREDICTORS: its loader (onnx's common.load_onnx, torch's
 model.load_torch, a classical method's in its own file, the hybrid's baseline_v3.load_hybrid),
@@ -74,6 +75,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -362,8 +364,9 @@ def to_record(name, pose, score=1.0, min_score=0.0):
     """One (x, y, yaw_rad) row and its score -> output record. A NaN row (nothing found), or
     a score under min_score, is no detection: the file name, the score, `detected` false
     and a null pose."""
-    score = round(float(score), 4) if np.isfinite(score) else 0.0
-    if np.isnan(pose).any() or score < min_score:
+    raw = float(score) if np.isfinite(score) else 0.0
+    score = round(raw, 4)         # for output only: detection.py compares the unrounded score
+    if np.isnan(pose).any() or raw < min_score:
         return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "score": score,
                 "detected": False}
     yaw = round(math.degrees(float(fold_yaw(pose[2]))), 3)
@@ -523,11 +526,20 @@ def check_out(out, inputs):
         raise UserError(f"--out {short(out)}: directory {short(out.parent)} does not exist")
     if kind is not None and any(Path(p).resolve() == out.resolve() for p in inputs):
         raise UserError(f"--out {short(out)} is also an INPUT: refusing to overwrite it")
+    fd = descriptor_of(out)
+    if fd is not None and fd[0] is None:
+        try:
+            os.fstat(fd[1])
+        except OSError:
+            raise UserError(f"--out {short(out)}: file descriptor {fd[1]} is not open") from None
 
 
 def check_draw(d, inputs):
     """Refuse a --draw DIR that cannot be used, before any work is done."""
     kind = path_kind(d, f"--draw {short(d)}")
+    if kind is None and d.is_symlink():
+        raise UserError(f"--draw {short(d)} is a symlink to {short(os.readlink(d))}, which does "
+                        f"not exist")
     if kind not in ("dir", None):
         raise UserError(f"--draw {short(d)} exists and is not a directory")
     if kind is None and path_kind(d.parent, f"--draw {short(d)}") != "dir":
@@ -569,19 +581,55 @@ def predict_stream(sources, predict, sink, drawer=None, progress=True, check_fin
     return n, det, secs
 
 
+# a name for a file descriptor, not a file of its own: writing there must go to the open
+# descriptor (`--out /dev/stdout >> log` appends), never reopen it (truncating) nor rename
+# over it (orphaning the shell's copy, or replacing the system's link)
+FD_NAME = re.compile(r"/dev/(?:(stdout)|(stderr)|fd/(\d+))|"
+                     r"/proc/(self|thread-self|\d+)(?:/task/\d+)?/fd/(\d+)")
+
+
+def descriptor_of(out):
+    """(pid, fd) when --out is, or links to, a descriptor name (/dev/stdout, /dev/stderr,
+    /dev/fd/N, /proc/*/fd/N); pid None for this process's own. None for anything else."""
+    def match(path):
+        m = FD_NAME.fullmatch(path)
+        if m is None:
+            return None
+        if m[1] or m[2]:
+            return None, 1 if m[1] else 2
+        if m[3]:
+            return None, int(m[3])
+        own = m[4] in ("self", "thread-self") or int(m[4]) == os.getpid()
+        return (None if own else int(m[4])), int(m[5])
+
+    p = os.path.abspath(out)
+    for _ in range(40):                              # the kernel's own limit on a link chain
+        if (got := match(p)) is not None:
+            return got
+        head, name = os.path.split(p)
+        head = os.path.realpath(head)                # /dev/fd/1 -> /proc/<pid>/fd/1
+        p = os.path.join(head, name)
+        if (got := match(p)) is not None:
+            return got
+        if not os.path.islink(p):
+            return None
+        p = os.path.normpath(os.path.join(head, os.readlink(p)))
+    return None
+
+
 def out_target(out):
     """Where --out is written and how: ("replace", path) for a regular file or a new name,
-    through a symlink to the file it names (the link is kept); ("direct", path) for
-    anything that is not a regular file (a FIFO, /dev/stdout, a terminal), which cannot be
-    replaced by a rename: the finished output is copied into it."""
+    through a symlink to the file it names (the link is kept); ("fd", (pid, fd)) for a
+    descriptor name (descriptor_of), written through the descriptor already open; ("direct",
+    path) for anything else that is not a regular file (a FIFO, a terminal, /dev/null),
+    which cannot be replaced by a rename: the finished output is copied into it."""
     kind = path_kind(out, f"--out {short(out)}")          # follows a symlink
-    target = Path(os.path.realpath(out))
-    # /dev/stdout, /dev/fd/N name a file descriptor, not a file of their own: even when it
-    # is a regular file, replacing the name the link leads to would orphan the shell's copy
-    if kind == "other" or target.parts[1:2] in (("dev",), ("proc",)) or \
-            Path(out).absolute().parts[1:2] == ("dev",):
+    fd = descriptor_of(out)
+    if fd is not None:
+        return "fd", fd
+    if kind == "other":
         return "direct", Path(out)
-    return "replace", target
+    return "replace", Path(os.path.realpath(out))
 
 
 def write_output(args, sources, predict, drawer, min_score=0.0):
@@ -610,15 +658,33 @@ def write_output(args, sources, predict, drawer, min_score=0.0):
         if how == "stdout":
             copy_to_stdout(f.detach())
             return n, det, secs, "wrote stdout"
-        copy_to_file(f.detach(), target, args.out)
+        copy_to_file(f.detach(), target, args.out, fd=how == "fd")
+    if how == "fd":
+        return n, det, secs, f"wrote {args.out} (file descriptor {target[1]}: written directly)"
     return n, det, secs, f"wrote {args.out} (not a regular file: written directly)"
 
 
-def copy_to_file(f, target, label):
-    """Copy a finished spool file into a non-regular --out (a FIFO, a device)."""
+def open_descriptor(target, label):
+    """A binary writer on descriptor `target` = (pid, fd): this process's own fd duplicated
+    (its offset and O_APPEND kept, as the shell opened it), another process's reopened for
+    appending -- never truncated."""
+    pid, fd = target
+    try:
+        if pid is None:
+            for stream in (sys.stdout, sys.stderr):
+                stream.flush()              # anything already buffered stays before the records
+            return os.fdopen(os.dup(fd), "wb")
+        return open(f"/proc/{pid}/fd/{fd}", "ab")
+    except OSError as e:
+        raise UserError(f"--out {short(label)}: cannot write ({e.strerror or e})") from None
+
+
+def copy_to_file(f, target, label, fd=False):
+    """Copy a finished spool file into a non-regular --out (a FIFO, a device), or with fd
+    into the descriptor target = (pid, fd) names."""
     f.seek(0)
     try:
-        with open(target, "wb") as dst:
+        with (open_descriptor(target, label) if fd else open(target, "wb")) as dst:
             shutil.copyfileobj(f, dst)
     except BrokenPipeError:
         pass                               # the reader left: as for stdout
