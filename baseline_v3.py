@@ -2083,7 +2083,7 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     pts, _ = corners_px(cam, *pose)
     top, bottom = pts[:4], pts[4:]
     centre = top.mean(0)
-    walls = visible_walls(*pose)
+    walls = visible_walls(*pose, cam.half)          # the camera's cube, not the scene's
     off = SUPPORT_OFFSET_PX + float(sigma_px)
     img = np.ascontiguousarray(np.asarray(rgb, np.float32))
     h, w = img.shape[:2]
@@ -2146,7 +2146,7 @@ class Verdict:
     residual: float = None
 
 
-def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None):
+def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None, response="linear"):
     """The score of an answer `pose` (x, y, yaw) on one uint8 RGB image: the product of
     min(side_support) (with the fit's blur width and noise scale when there is a fit), the
     shape term 1 - miss / MISS_ZERO and, with a fit, the residual term 1 - residual /
@@ -2155,15 +2155,18 @@ def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None):
     the first choice and overlapped on the same train images as SUPPORT_END's). miss: the answer's shape check (outline_miss
     against its blob); None = read here, against the blobs of the `sat` and chroma masks
     holding the pose's centre (blobs_holding, POSE_SLACK_PX slack: a network's answer has no
-    blob of its own). spec: the camera (common.CameraSpec, None = the scene's). A non-finite
-    pose scores 0."""
+    blob of its own). spec: the camera (common.CameraSpec, None = the scene's). response: the
+    one the fit decoded (common.RESPONSES): side_support reads the raw image, so the fit's
+    noise scale (of the linearised image) is its noise only under a linear response; under
+    another the raw image's own (image_noise) is used. A non-finite pose scores 0."""
     rgb = np.asarray(rgb)
     pose = np.asarray(pose, np.float64)
     if not np.isfinite(pose).all():
         return Verdict(0.0, np.zeros(4), 1.0)
     cam = camera(rgb.shape[0], edge_m, spec)
     sigma = 0.0 if fit is None else fit.outline_slack
-    noise = None if fit is None or not np.isfinite(fit.scale) else fit.scale
+    noise = (None if fit is None or not np.isfinite(fit.scale) or response != "linear"
+             else fit.scale)                  # None: side_support reads image_noise(rgb)
     support = side_support(rgb, cam, pose, sigma, noise)
     if miss is None:
         contours = blobs_holding(cam, pose, (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
@@ -2187,7 +2190,7 @@ def score_v3(rgb, response="linear", edge_m=0.0, spec=None):
     c = cands[i]
     pose = c.fit.pose
     return ((float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))),
-            score_pose(rgb, pose, c.fit, c.miss, edge_m, spec))
+            score_pose(rgb, pose, c.fit, c.miss, edge_m, spec, response))
 
 
 # --- the hybrid's stages (hybrid.py; predict.py --method hybrid, methods.PREDICTORS) ----------
@@ -2242,7 +2245,8 @@ class Hybrid:
                 out[i] = pose
                 if self.score:
                     self.last_scores[i] = score_pose(rgb, info.fit.pose, info.fit, info.miss,
-                                                     self.edge_m, self.spec).score
+                                                     self.edge_m, self.spec,
+                                                     self.response).score
                 continue
             if self.score:
                 found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m, self.spec)

@@ -85,7 +85,7 @@ def check_data(cfg, cam):
 
 def run_v3(images, cam, progress, desc):
     import baseline_v3 as v3
-    return v3.detect_poses_v3(images, progress, desc, response=cam.response if cam else "linear",
+    return v3.detect_poses_v3(images, progress, desc, response=(cam.response if cam else None) or "linear",
                               spec=cam)
 
 

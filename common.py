@@ -120,7 +120,9 @@ class CameraSpec:
                       OpenCV's convention): (W - 1) / 2, (H - 1) / 2 for a centred axis
     camera_height_m   the camera's height above the table, looking straight down
     cube_half_m       half the cube's edge; its centre rests at this height
-    response          the camera's tone response, a RESPONSES name (v3 decodes it)"""
+    response          the camera's tone response, a RESPONSES name (v3 decodes it); None
+                      = not given (a --camera file without it): the regime's response is
+                      kept, and it differs from no camera's"""
     width: int = IMG
     height: int = IMG
     fx: float = None
@@ -152,8 +154,9 @@ class CameraSpec:
             d["fovy_deg"] = self.fovy_deg
         else:
             d.update(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy)
-        d.update(camera_height_m=self.camera_height_m, cube_half_m=self.cube_half_m,
-                 response=self.response)
+        d.update(camera_height_m=self.camera_height_m, cube_half_m=self.cube_half_m)
+        if self.response is not None:
+            d["response"] = self.response
         return d
 
     @property
@@ -177,6 +180,8 @@ class CameraSpec:
         out = []
         for k in ("width", "height", "camera_height_m", "cube_half_m", "response"):
             a, b = getattr(self, k), getattr(other, k)
+            if k == "response" and None in (a, b):
+                continue                   # not given: whichever the regime's is
             if (a != b) if isinstance(a, str) else not math.isclose(a, b, rel_tol=1e-9):
                 out.append(f"{k} {a:g} ({b:g})" if not isinstance(a, str) else f"{k} {a} ({b})")
         same_f = all(math.isclose(getattr(self, k), getattr(other, k), rel_tol=1e-9)
@@ -209,7 +214,7 @@ def _number(d, key, where, lo=None, hi=None, lo_open=True):
 def camera_from_dict(d, where="camera"):
     """A CameraSpec from its JSON form, every field checked; anything wrong is one UserError
     naming the field. Required: width, height, camera_height_m, cube_half_m and either
-    fovy_deg or all of fx, fy, cx, cy; response optional (default linear)."""
+    fovy_deg or all of fx, fy, cx, cy; response optional (absent = None: the regime's)."""
     if not isinstance(d, dict):
         raise UserError(f"{where}: expected a JSON object with {', '.join(CAMERA_FIELDS)}")
     unknown = sorted(set(d) - set(CAMERA_FIELDS))
@@ -241,8 +246,8 @@ def camera_from_dict(d, where="camera"):
         kw.update(fovy_deg=None, fx=_number(d, "fx", where, 0.0), fy=_number(d, "fy", where, 0.0),
                   cx=_number(d, "cx", where, 0.0, d["width"] - 1, lo_open=False),
                   cy=_number(d, "cy", where, 0.0, d["height"] - 1, lo_open=False))
-    response = d.get("response", "linear")
-    if response not in RESPONSES:
+    response = d.get("response")
+    if response is not None and response not in RESPONSES:
         raise UserError(f"{where}: response {json.dumps(response)} unknown (choose from "
                         f"{', '.join(RESPONSES)})")
     return CameraSpec(width=d["width"], height=d["height"], camera_height_m=height,

@@ -113,7 +113,7 @@ def render_camera(camera):
     problems = []
     if camera.cube_half_m != CUBE_HALF:
         problems.append(f"cube_half_m {camera.cube_half_m:g} (the scene's cube is {CUBE_HALF:g})")
-    if camera.response != "linear":
+    if camera.response not in (None, "linear"):
         problems.append(f"response {camera.response} (MuJoCo's pixels are linear)")
     if (camera.width, camera.height) != (IMG, IMG):
         problems.append(f"{camera.width} x {camera.height} px (renders are {IMG} x {IMG})")

@@ -193,8 +193,8 @@ class Predictor:
     def _loader_kw(self, regime, camera):
         """The keywords every loader of this predictor is called with. camera: predict.py
         --camera's common.CameraSpec (None = the scene's). A method that models the camera
-        (response True: v3, the hybrid) gets it as `camera`, and the camera's response
-        replaces the regime's; every other one was made for the scene's camera (a network
+        (response True: v3, the hybrid) gets it as `camera`, and the camera's response,
+        when the file gives one, replaces the regime's; every other one was made for the scene's camera (a network
         trained on its renders, v2's k calibrated there) and refuses any other, naming what
         differs."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
@@ -208,7 +208,9 @@ class Predictor:
             reg = common.get_regime(regime)
             kw.update(response=reg.response, edge_m=reg.edge_radius_m)
             if camera is not None:
-                kw.update(response=camera.response, camera=camera)
+                kw.update(camera=camera)
+                if camera.response is not None:     # a file without one keeps the regime's
+                    kw.update(response=camera.response)
         return kw
 
     def load(self, path, threads, regime=PREDICT_REGIME, camera=None):
