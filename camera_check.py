@@ -37,7 +37,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # per-image latency on one 
 
 import numpy as np  # noqa: E402
 
-from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
+from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, repo_relative, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
                     load_camera, load_split, pose_metrics, run_main, summary_line,
                     write_json_atomic, write_readme_block)
 
@@ -163,10 +163,8 @@ def measure(cfg):
     right = rows["right"]
     meets = {k: (right[k] >= v if k == "within_5mm" else right[k] <= v) for k, v in TARGETS.items()}
     meets["detected_within_5mm"] = right["scored"]["detected_within_5mm"] >= TARGETS["within_5mm"]
-    return {"regime": REGIME, "seed": SEED, "n": len(images), "data": str(cfg.data.relative_to(ROOT))
-            if cfg.data.is_relative_to(ROOT) else str(cfg.data),
-            "camera_file": str(cfg.camera.relative_to(ROOT)) if cfg.camera.is_relative_to(ROOT)
-            else str(cfg.camera),
+    return {"regime": REGIME, "seed": SEED, "n": len(images), "data": repo_relative(cfg.data),
+            "camera_file": repo_relative(cfg.camera),
             "camera": cam.as_dict(), "scene_camera": DEFAULT_CAMERA.as_dict(),
             "calibration_error": CALIBRATION_ERROR, "targets": TARGETS, "meets_targets": meets,
             "rows": rows, "wall_s": round(time.perf_counter() - t_all, 1),
@@ -230,7 +228,7 @@ def main(argv=None):
     ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    cfg = Config(a.data.resolve(), a.camera.resolve(), a.out, a.readme, not a.no_progress)
+    cfg = Config(a.data.absolute(), a.camera.absolute(), a.out, a.readme, not a.no_progress)
     res = measure(cfg)
     write_json_atomic(cfg.out, res)
     print(f"wrote {cfg.out} ({res['wall_s']} s)")

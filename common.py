@@ -988,6 +988,13 @@ def step_cli(argv=None):
     run_main(main)
 
 
+def repo_relative(path):
+    """A path as reports record it: relative to the repo when it lies inside (taken as
+    written, not resolved: data/ may be a symlink to another checkout's), else absolute."""
+    p = Path(os.path.abspath(path))
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
+
+
 # --- an earlier commit's version of a module (issue 18: old v3 against new, side by side) ----
 def module_at_commit(name, commit, root=ROOT):
     """Import repo module `name` (e.g. "baseline_v3") as a commit held it, under the new

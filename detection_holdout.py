@@ -36,7 +36,7 @@ import numpy as np
 
 import detection
 from common import (DATA_DIR, HIT_MM, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    run_main, write_json_atomic)
+                    repo_relative, run_main, write_json_atomic)
 
 SEED = 17                  # gen_dataset --seed: no other set uses it (0 train/val, 7, 11, 18, 3852)
 HOLDOUT = DATA_DIR / f"holdout{SEED}"
@@ -130,11 +130,10 @@ def run(cfg):
     import cv2  # noqa: F401  (the workers' libraries, so that environment_info names them)
     import onnxruntime  # noqa: F401
     rep = {"rows": table(the_rows, scores, ts, cfg.n), "n": cfg.n, "hit_mm": HIT_MM,
-           "data": str(cfg.data.relative_to(ROOT)) if cfg.data.is_relative_to(ROOT) else str(cfg.data),
+           "data": repo_relative(cfg.data),
            "seed": load_split(detection.POSITIVE, "val", cfg.data)[2].get("seed"),
            "negative_seed": load_split(detection.NEGATIVE, "val", cfg.data)[2].get("seed"),
-           "thresholds_from": str(Path(cfg.thresholds).relative_to(ROOT))
-           if Path(cfg.thresholds).resolve().is_relative_to(ROOT) else str(cfg.thresholds),
+           "thresholds_from": repo_relative(cfg.thresholds),
            "runtime_s": round(secs, 1), "workers": cfg.workers, "env": environment_info(1)}
     write_json_atomic(cfg.out, rep)
     print(markdown(rep["rows"]))
@@ -205,7 +204,7 @@ def main(argv=None):
         raise UserError("--readme writes the whole table: give no --rows")
     if a.any_seed and a.readme:
         raise UserError("--readme writes the hold-out table: give no --any-seed")
-    run(Config(a.data.resolve(), a.n, a.workers, a.thresholds, a.out, a.readme,
+    run(Config(a.data.absolute(), a.n, a.workers, a.thresholds, a.out, a.readme,
                not a.no_progress, a.rows, not a.any_seed))
 
 

@@ -131,6 +131,7 @@ def test_findings_bench_block_is_the_bench_json():
 
 
 def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
+    old_module(bench_v3.OLD_COMMIT)          # the bench reads the old v3 from git history
     out = tmp_path / "bench.json"
     run_script("bench_v3.py", "--data", renders["root"], "--n", 16, "--out", out,
                "--no-progress")
