@@ -804,17 +804,19 @@ def test_ctrl_c_leaves_nothing(shots, tmp_path):
     """SIGINT while records are being streamed into the temporary --out file: exit 130,
     'interrupted', no output, no temporary file; the old --out content is kept."""
     big = tmp_path / "big.npy"
-    np.save(big, np.tile(shots["images"], (40, 1, 1, 1)))        # 1 920 images, ~4 s of v3
+    # 3 840 images: ~13 s of v3 at issue 18's speed (1 920 were once ~4 s; at ~6 s a loaded
+    # CI machine let the run finish before the signal arrived)
+    np.save(big, np.tile(shots["images"], (80, 1, 1, 1)))
     out = tmp_path / "preds.jsonl"
     out.write_text("old\n")
     p = subprocess.Popen([sys.executable, str(PREDICT), str(big), "--method", "cv-v3",
                           "--out", str(out), "--no-progress"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.time()
-    while not [q for q in tmp_path.iterdir() if ".tmp" in q.name]:
+    # signal as soon as records are landing in the temporary file: mid-stream, by construction
+    while not [q for q in tmp_path.iterdir() if ".tmp" in q.name and q.stat().st_size > 0]:
         assert p.poll() is None and time.time() - t0 < 60, "no temporary output appeared"
         time.sleep(0.02)
-    time.sleep(0.3)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "interrupted", err
