@@ -804,14 +804,16 @@ def test_ctrl_c_leaves_nothing(shots, tmp_path):
     """SIGINT while records are being streamed into the temporary --out file: exit 130,
     'interrupted', no output, no temporary file; the old --out content is kept."""
     big = tmp_path / "big.npy"
-    # 3 840 images: ~13 s of v3 at issue 18's speed (1 920 were once ~4 s; at ~6 s a loaded
-    # CI machine let the run finish before the signal arrived)
-    np.save(big, np.tile(shots["images"], (80, 1, 1, 1)))
+    np.save(big, np.tile(shots["images"], (80, 1, 1, 1)))        # 3 840 images, ~13 s of v3
     out = tmp_path / "preds.jsonl"
     out.write_text("old\n")
+    # the child gets Ctrl-C's default disposition: a test run started in the background of a
+    # non-interactive shell (nohup ... &) inherits SIGINT ignored, and Python then installs
+    # no KeyboardInterrupt handler, so the signal would be dropped and the run complete
     p = subprocess.Popen([sys.executable, str(PREDICT), str(big), "--method", "cv-v3",
                           "--out", str(out), "--no-progress"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.time()
     # signal as soon as records are landing in the temporary file: mid-stream, by construction
     while not [q for q in tmp_path.iterdir() if ".tmp" in q.name and q.stat().st_size > 0]:
