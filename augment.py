@@ -346,8 +346,8 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
     metrics.json's hard-val figures (torch, written by train.py) beside them. A val set not
     rendered or a run not there is an error: the report compares all of them."""
     import methods
-    from common import SCORING_KEYS, UserError, file_sha256, labels_to_pose, ort_outputs, \
-        ort_session, outputs_to_pose, pose_metrics
+    from common import SCORING_KEYS, UserError, file_sha256, get_regime, labels_to_pose, \
+        ort_outputs, ort_session, outputs_to_pose, pose_metrics
     runs_dir = Path(runs_dir or ROOT / "runs")
     sets = {}
     for n in VAL_SETS:
@@ -355,10 +355,15 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
             raise UserError(f"no {n} val split under the data root: "
                             f"python gen_dataset.py --regime {n}")
         sets[n] = v
-    # the failure the issue names, alone: hard val sRGB-encoded
+    # each set through its camera's response, decoded before the network as predict.py
+    # does (common.to_nchw); and the failure the issue names, alone, left undecoded: hard val
+    # sRGB-encoded, and pbr val as its camera wrote it (what decoding the tone curve buys)
+    response = {n: get_regime(n).response for n in VAL_SETS}
     img, lab = sets["hard"]
     lut = np.rint(255 * linear_to_srgb(np.arange(256) / 255)).astype(np.uint8)
     sets["hard_srgb"] = (lut[np.asarray(img)], lab)
+    sets["pbr_undecoded"] = sets["pbr"]
+    response.update(hard_srgb="linear", pbr_undecoded="linear")
     out = {}
     for group, names in runs().items():
         for run in names:
@@ -374,7 +379,7 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
                         "train_config": m["config"], "wall_time_s": m["wall_time_s"],
                         "img_per_s_median": m["img_per_s_median"], "train_env": m["env"]}
             for s, (img, lab) in sets.items():
-                pred = outputs_to_pose(ort_outputs(sess, img))
+                pred = outputs_to_pose(ort_outputs(sess, img, response=response[s]))
                 out[run]["sets"][s] = pose_metrics(pred, labels_to_pose(lab))
     digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
     info = {n: {"n": int(len(lab)), "images_sha256": digest(img), "labels_sha256": digest(lab)}

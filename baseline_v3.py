@@ -2220,7 +2220,8 @@ class Hybrid:
 
     def __call__(self, batch):
         batch = np.asarray(batch)
-        return self.from_starts(batch, self.to_camera(outputs_to_pose(ort_outputs(self.sess, batch))))
+        raw = ort_outputs(self.sess, batch, response=self.response)    # the network decodes too
+        return self.from_starts(batch, self.to_camera(outputs_to_pose(raw)))
 
     def to_camera(self, starts):
         """The network's poses (trained on the scene's camera) -> the same image positions
@@ -2286,30 +2287,33 @@ def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --h
     return predict
 
 
-def verified(predict_poses, edge_m=0.0):
+def verified(predict_poses, edge_m=0.0, response="linear"):
     """A pose predictor (batch -> (B, 3)) scored by v3's verification at each answer
     (score_pose without a fit: edge support along the top face's sides and the outline
     against the blob there): the score of a method that has no evidence of its own to
-    offer (the networks' ONNX graphs output the pose alone)."""
+    offer (the networks' ONNX graphs output the pose alone). response: the camera's, as
+    score_pose takes it."""
     def predict(batch):
         pose = predict_poses(batch)
-        scores = np.array([score_pose(np.asarray(rgb), p, edge_m=edge_m).score
+        scores = np.array([score_pose(np.asarray(rgb), p, edge_m=edge_m, response=response).score
                            for rgb, p in zip(batch, pose)])
         return pose, scores
     predict.description = getattr(predict_poses, "description", "") + " + v3 verification"
     return predict
 
 
-def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H"):
-    """predict.py --method onnx's scored loader: the network's poses, v3's verification."""
+def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H",
+                     response="linear"):
+    """predict.py --method onnx's scored loader: the network's poses, v3's verification;
+    response: the camera's, decoded for both."""
     from common import load_onnx
-    return verified(load_onnx(path, threads, make))
+    return verified(load_onnx(path, threads, make, response), response=response)
 
 
-def load_torch_scored(path, threads, make="python train.py --regime R"):
+def load_torch_scored(path, threads, make="python train.py --regime R", response="linear"):
     """predict.py --method torch's scored loader: as load_onnx_scored, through final.pt."""
     from model import load_torch
-    return verified(load_torch(path, threads, make))
+    return verified(load_torch(path, threads, make, response), response=response)
 
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------

@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 import methods as registry
-from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, image_sha256,
+from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime, image_sha256,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
                     pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
 
@@ -390,9 +390,19 @@ def tier3(runs, data, threads, expected):
         images, labels, _ = load_split(regime, "val", data)
         true = labels_to_pose(labels)
         model, _ = load_checkpoint(ck)
-        t_out = predict_outputs(model, images)
+        response = get_regime(regime).response      # decoded as train.py decoded it
+        t_out = predict_outputs(model, images, response=response)
         fresh = pose_metrics(outputs_to_pose(t_out), true)
-        bad = compare(f"{run.name} (torch)", tracked, fresh)
+        # the quick start's subset (pbr's in-domain reference): the images are the tracked
+        # set's first ones (hashed), so the network answers on each as its tracked
+        # preds_val.npy says; the full-set figures need reproduce.sh's full mode's render
+        subset = regime in quick_regimes() and len(images) < tracked.get("n", 0)
+        if subset:
+            bad = hash_failures(regime, images)
+            bad += compare_preds(f"{run.name} (torch)", np.load(run / "preds_val.npy"),
+                                 outputs_to_pose(t_out))
+        else:
+            bad = compare(f"{run.name} (torch)", tracked, fresh)
         rep_path = run / "onnx_report.json"
         export = " ".join(m.export_command(regime) + (["--tag", tag] if tag else []))
         if not rep_path.exists() or not (run / "model.onnx").exists():
@@ -400,9 +410,11 @@ def tier3(runs, data, threads, expected):
                        f"`{export}`")
         else:
             rep = load_json(rep_path)
-            o_out = ort_outputs(ort_session(run / "model.onnx", threads, export), images)
+            o_out = ort_outputs(ort_session(run / "model.onnx", threads, export), images,
+                                response=response)
             o_fresh = pose_metrics(outputs_to_pose(o_out), true)
-            bad += compare(f"{run.name} (onnx)", rep.get("onnx_metrics", {}), o_fresh)
+            if not subset:
+                bad += compare(f"{run.name} (onnx)", rep.get("onnx_metrics", {}), o_fresh)
             diff = float(np.abs(t_out - o_out).max())
             if not diff <= TOL_TORCH_ONNX:
                 bad.append(f"{run.name}: max |torch - onnx| = {diff:.2e} over val "

@@ -527,6 +527,7 @@ def _code_constant(path, name):
 
 CONSTANTS = {
     "pbr n train": lambda: _pbr("n_train"),
+    "pbr choice n": lambda: __import__("regimes").PBR_CHOICE_N,
     "pbr n val": lambda: _pbr("n_val"),
     "pbr quick val": lambda: _pbr("quick_val"),
     "pbr edge radius mm": lambda: _pbr("edge_radius_m") * 1000,
@@ -1161,10 +1162,10 @@ CLAIMS = [
     C("scene", "camera `top` at (0, 0, {0.45} m) looking straight down with a {45}° vertical "
       "field of view", "K:cam height m", "K:fovy deg"),
     C("scene-cube", "a cube of half-edge {0.03} m", "K:cube half m"),
-    C("pbr-steps", "path-traced by Mitsuba 3: {200} train + {2 000} val images", "K:pbr n train",
+    C("pbr-steps", "path-traced by Mitsuba 3: {12 000} train + {2 000} val images", "K:pbr n train",
       "K:pbr n val"),
     # docs/v3.md: the pbr regime's two model terms and its val run
-    C("v3-pbr-train", "were chosen on the {200} **pbr train**", "K:pbr n train"),
+    C("v3-pbr-train", "were chosen on the first {200} **pbr train**", "K:pbr choice n"),
     C("v3-pbr-bevel", "radius drawn per image up to {1.5} mm", "K:pbr bevel max mm"),
     C("v3-pbr-edge", "from five candidates: {0.75} mm, the", "K:pbr edge radius mm"),
     C("v3-pbr-val", "after both choices were made ({2 000} images): the tracked run "

@@ -59,13 +59,32 @@ YAW_FOLD = 4                                     # a square repeats every 2*pi /
 YAW_PERIOD = 2 * math.pi / YAW_FOLD              # pi / 2
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (`kill PID`, a job scheduler's stop) raised in the main thread: a subclass of
+    KeyboardInterrupt, so every cleanup written for Ctrl-C (temporary files removed, render
+    workers stopped) runs for it too."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def run_main(main):
-    """Run a script's main() turning UserError into a one-line message and exit status 2."""
+    """Run a script's main() turning UserError into a one-line message and exit status 2,
+    Ctrl-C into 'interrupted' (130) and SIGTERM into 'terminated' (143), each after the
+    script's cleanup has run: without the handler SIGTERM ends Python at once, leaving
+    temporary files and orphaned worker processes behind (a killed pbr render's workers went
+    on rendering for minutes)."""
+    import signal
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return main()
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        sys.exit(143)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         sys.exit(130)
@@ -120,7 +139,8 @@ class CameraSpec:
                       OpenCV's convention): (W - 1) / 2, (H - 1) / 2 for a centred axis
     camera_height_m   the camera's height above the table, looking straight down
     cube_half_m       half the cube's edge; its centre rests at this height
-    response          the camera's tone response, a RESPONSES name (v3 decodes it); None
+    response          the camera's tone response, a RESPONSES name (v3 and the networks
+                      decode it: baseline_v3.linearised, to_nchw); None
                       = not given (a --camera file without it): the regime's response is
                       kept, and it differs from no camera's"""
     width: int = IMG
@@ -453,10 +473,26 @@ def pose_metrics(pred, true):
 ONNX_INPUT, ONNX_OUTPUT = "images", "outputs"   # names export_onnx.py gives the graph
 
 
-def to_nchw(images):
+def to_nchw(images, response="linear"):
     """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 raw pixels, a fresh writable array; the
-    models scale pixels themselves, so this layout change is the whole preprocessing."""
-    return np.asarray(images, dtype=np.uint8).transpose(0, 3, 1, 2).astype(np.float32)
+    models scale pixels themselves, so this layout change is the whole preprocessing under
+    the linear response the networks were trained on (MuJoCo writes linear intensity). Any
+    other camera response (RESPONSES) is decoded first, to linear intensity in 8-bit units
+    (response_lut): a network fed sRGB values sees every edge's mixed pixels brighter than
+    the coverage mixture it learnt, i.e. the edge displaced (issue 16)."""
+    a = np.asarray(images, dtype=np.uint8).transpose(0, 3, 1, 2)
+    if response == "linear":
+        return a.astype(np.float32)        # bit for bit what the networks always got
+    return response_lut(response)[a]
+
+
+def response_lut(response):
+    """(256,) float32: an 8-bit camera value -> its linear intensity in 8-bit units (0..255,
+    unrounded), through RESPONSES[response].decode; a table because a network's input is
+    one of 256 values per channel. An unknown response name is a one-line error."""
+    if response not in RESPONSES:
+        raise UserError(f"unknown camera response {response!r} (choose from {', '.join(RESPONSES)})")
+    return (255.0 * RESPONSES[response].decode(np.arange(256, dtype=np.uint8))).astype(np.float32)
 
 
 def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head H"):
@@ -477,11 +513,13 @@ def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head
         raise UserError(f"cannot load ONNX model {path} ({msg}): re-create it with `{make_cmd}`")
 
 
-def load_onnx(path, threads, make="python export_onnx.py --regime R --head H"):
+def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", response="linear"):
     """methods.PREDICTORS loader of predict.py --method onnx: a cube-pose export -> predict(
     batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. ONNX Runtime only, no
     torch import. `make` (the command that re-creates the file; methods.Predictor.load
-    passes the registry's) only words error messages."""
+    passes the registry's) only words error messages. response: the camera's (RESPONSES;
+    --regime's or --camera's), decoded before the network (to_nchw)."""
+    response_lut(response)                 # an unknown name refused before any image
     sess = ort_session(path, threads, make)
     ins, outs = sess.get_inputs(), sess.get_outputs()
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
@@ -491,18 +529,19 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H"):
                         f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
 
     def predict(batch):
-        out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch)})[0]
+        out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch, response)})[0]
         if out.shape != (len(batch), 4):
             raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
                             f"({len(batch)}, 4): re-create it with `{make}`")
         return outputs_to_pose(out)
-    predict.description = f"onnx {path}"
+    predict.description = f"onnx {path}" + ("" if response == "linear" else f" ({response} decoded)")
     return predict
 
 
-def ort_outputs(sess, images, batch=256):
-    """Raw graph outputs (N, 4) float64 for an image array (N, H, W, 3) uint8, in order."""
-    outs = [sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(images[i:i + batch])})[0]
+def ort_outputs(sess, images, batch=256, response="linear"):
+    """Raw graph outputs (N, 4) float64 for an image array (N, H, W, 3) uint8, in order;
+    response: the camera's, decoded first (to_nchw)."""
+    outs = [sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(images[i:i + batch], response)})[0]
             for i in range(0, len(images), batch)]
     return np.concatenate(outs).astype(np.float64)
 

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from common import (IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError,
-                    environment_info, labels_to_pose, load_split, ort_outputs, ort_session,
+                    environment_info, get_regime, labels_to_pose, load_split, ort_outputs, ort_session,
                     outputs_to_pose, pose_metrics, run_dir, run_main, write_json_atomic)
 from model import HEADS, load_checkpoint, predict_outputs, to_input
 
@@ -122,8 +122,9 @@ def main(argv=None):
     sess = ort_session(onnx_path, os.cpu_count())
     # the whole val split through both engines, once: the elementwise check and the task
     # check then see the same outputs
-    t_out = predict_outputs(model, images)
-    o_out = ort_outputs(sess, images)
+    response = get_regime(args.regime).response      # decoded as train.py decoded it
+    t_out = predict_outputs(model, images, response=response)
+    o_out = ort_outputs(sess, images, response=response)
     max_abs = float(np.abs(t_out - o_out).max())
     steps.update()
     torch_m = pose_metrics(outputs_to_pose(t_out), true)

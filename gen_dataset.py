@@ -326,6 +326,10 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
             except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
                 raise UserError(f"a render worker process died ({e}); try --workers 1, "
                                 f"which reports the underlying error")
+            except BaseException:               # Ctrl-C, SIGTERM (common.run_main), an error:
+                for p in list((ex._processes or {}).values()):   # stop the workers now, not
+                    p.terminate()               # after their chunks (a pbr chunk is minutes)
+                raise
             finally:                            # on a failure, do not render the rest first
                 ex.shutdown(wait=True, cancel_futures=True)
     finally:

@@ -168,6 +168,11 @@ class Predictor:
     .response, .edge_radius_m) as its keywords `response`, `edge_m`, and predict.py
     --camera's common.CameraSpec as `camera`: a method that models pixel values and the
     camera (v3 and the hybrid built on it); any other refuses a camera that differs"""
+    decodes: bool = False
+    """the loader takes the camera's response (--regime's, or --camera's when its file gives
+    one) as its keyword `response` and decodes it before the network (common.to_nchw): a
+    network trained on MuJoCo's linear renders, shown another camera's tone curve (issue
+    16). A method with response True takes it anyway"""
     scored: str = None
     """"module:function" of the scored loader (issue 17): called like `loader`, it returns
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
@@ -193,24 +198,29 @@ class Predictor:
     def _loader_kw(self, regime, camera):
         """The keywords every loader of this predictor is called with. camera: predict.py
         --camera's common.CameraSpec (None = the scene's). A method that models the camera
-        (response True: v3, the hybrid) gets it as `camera`, and the camera's response,
-        when the file gives one, replaces the regime's; every other one was made for the scene's camera (a network
-        trained on its renders, v2's k calibrated there) and refuses any other, naming what
-        differs."""
+        (response True: v3, the hybrid) gets it as `camera`; every other one was made for
+        the scene's camera (a network trained on its renders, v2's k calibrated there) and
+        refuses any other, naming what differs. A method that models or decodes the camera's
+        response (response or decodes True) gets --regime's as `response`, replaced by the
+        camera file's when that gives one."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
         diff = camera.differences(common.DEFAULT_CAMERA) if camera is not None else []
+        if self.decodes:            # a response it decodes is no difference to it
+            diff = [d for d in diff if not d.startswith("response ")]
         if diff and not self.response:
             raise common.UserError(
                 f"--method {self.name} only knows the camera it was trained or calibrated "
                 f"for; --camera differs in {', '.join(diff)} (that camera's value in "
                 f"brackets): use --method cv-v3 or hybrid, which model the camera")
-        if self.response:
+        if self.response or self.decodes:
             reg = common.get_regime(regime)
-            kw.update(response=reg.response, edge_m=reg.edge_radius_m)
+            kw.update(response=reg.response)
+            if camera is not None and camera.response is not None:
+                kw.update(response=camera.response)     # a file without one keeps the regime's
+        if self.response:
+            kw.update(edge_m=common.get_regime(regime).edge_radius_m)
             if camera is not None:
                 kw.update(camera=camera)
-                if camera.response is not None:     # a file without one keeps the regime's
-                    kw.update(response=camera.response)
         return kw
 
     def load(self, path, threads, regime=PREDICT_REGIME, camera=None):
@@ -343,6 +353,15 @@ _RECIPES = [
     Recipe("deploy_aug", "deployed + camera augmentation", tag="deploy_aug",
            args=BF16 + ("--map-size", "32", "--n-train", "24000", "--epochs", "30",
                         "--augment", "camera"), seeds=(0, 1, 2), **_HARD),
+    # issue 16 (part 4): the in-domain reference, the deployed recipe trained on pbr's own
+    # train split (its 12 000 images: half the deployed net's, at the same 30 epochs) and
+    # scored on pbr val: what a network gets when the renderer gap is not there. It is a
+    # reference row, not pbr's default (predict.py --regime pbr keeps hard's deployed net:
+    # the issue asks what a net never shown a pbr image does); train.py decodes the
+    # regime's sRGB response as every consumer does (model.to_input)
+    Recipe("pbr_ref", "in-domain reference: deployed recipe on 12 k pbr images", tag="ref",
+           args=BF16 + ("--map-size", "32", "--n-train", "12000", "--epochs", "30"),
+           seeds=(0, 1, 2), method="cnn_softargmax", regime="pbr"),
 ]
 RECIPES = {r.key: r for r in _RECIPES}
 # what the ablation tables show, in order (ablation.py reads these)
@@ -410,9 +429,10 @@ METHODS = {m.id: m for m in _METHODS}
 # blob's shape (baseline_cv.blob_score); v3 and the hybrid their fit (baseline_v3.score_pose)
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
-              "export", by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_onnx_scored"),
+              "export", by_regime=NETWORK_BY_REGIME, decodes=True,
+              scored="baseline_v3:load_onnx_scored"),
     Predictor("torch", "cnn_softargmax", "model:load_torch", "final.pt", "checkpoint",
-              by_regime=NETWORK_BY_REGIME, scored="baseline_v3:load_torch_scored",
+              by_regime=NETWORK_BY_REGIME, decodes=True, scored="baseline_v3:load_torch_scored",
               threshold_of="onnx"),
     Predictor("cv-red", "cv_red", "baseline_cv:load_cv_red",
               scored="baseline_cv:load_cv_red_scored"),
@@ -458,9 +478,12 @@ ROBUSTNESS_ROWS = (
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
 )
 # the cross-renderer table (renderers.py: hard, field, pbr val) shows the robustness rows,
-# and (issue 16) the deployed recipe retrained with camera augmentation, seed 0
+# and (issue 16) the deployed recipe retrained with camera augmentation and trained on pbr,
+# seed 0 each
 RENDERER_ROWS = ROBUSTNESS_ROWS + (
     ShownRow("CNN deployed + camera augmentation, hard-trained", "onnx", "deploy_aug"),
+    # the in-domain reference (seed 0): the same recipe trained on pbr itself
+    ShownRow("CNN deployed recipe, pbr-trained (12 k, in-domain reference)", "onnx", "pbr_ref"),
 )
 HOLDOUT_ROWS = {
     "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
@@ -641,8 +664,11 @@ def steps(train=False):
                          f"{' '.join(m.command(r))}")
         lines.append(_export_step(m, r, None))
     # the variants' checkpoints are re-exported too (tier 3 re-scores every one); training
-    # them is the ablation's business: `python ablation.py --commands` (their recipes)
-    lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()]
+    # them is the ablation's business: `python ablation.py --commands` (their recipes). One
+    # on a quick-subset regime (pbr's in-domain reference) only in the full mode: its export
+    # proves itself on the whole val split, which the quick start does not render
+    lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()
+              if train or r not in quick]
     return lines + late
 
 

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from common import to_nchw
+from common import response_lut, to_nchw
 
 # metadata of a head-config field that train.py offers as an option (--map-size etc.): the
 # option's default is "unset" (None), which leaves the head's own default; the field's type
@@ -324,21 +324,27 @@ def n_params(model):
 
 
 # --- inference helpers: every consumer of a trained model uses these ----------------------
-def to_input(images, channels_last=False):
+def to_input(images, channels_last=False, response="linear"):
     """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of raw pixels. channels_last keeps
     the image's own HWC byte order as the tensor's memory layout (a permuted view, no copy
-    before the float conversion), which is the layout the channels_last kernels want."""
+    before the float conversion), which is the layout the channels_last kernels want.
+    response: the camera's (common.RESPONSES; a regime's is regimes.Regime.response),
+    decoded to linear intensity first (common.to_nchw): training and every consumer decode
+    alike, so a network always sees linear intensity, whatever camera drew its images."""
     if channels_last:
         t = torch.from_numpy(np.array(images, dtype=np.uint8))  # (B, H, W, 3), own copy
+        if response != "linear":
+            return torch.from_numpy(response_lut(response))[t.long()].permute(0, 3, 1, 2)
         return t.permute(0, 3, 1, 2).float()    # (B, 3, H, W), strides of channels_last
-    return torch.from_numpy(to_nchw(images))
+    return torch.from_numpy(to_nchw(images, response))
 
 
 @torch.no_grad()
-def predict_outputs(model, images, batch=256, channels_last=False):
-    """Raw network outputs (N, 4) float64 for an image array, in order, eval mode."""
+def predict_outputs(model, images, batch=256, channels_last=False, response="linear"):
+    """Raw network outputs (N, 4) float64 for an image array, in order, eval mode;
+    response as in to_input."""
     model.eval()
-    outs = [model(to_input(images[i:i + batch], channels_last)).numpy()
+    outs = [model(to_input(images[i:i + batch], channels_last, response)).numpy()
             for i in range(0, len(images), batch)]
     return np.concatenate(outs).astype(np.float64)
 
@@ -375,11 +381,13 @@ def load_checkpoint(path):
     return model, ck
 
 
-def load_torch(path, threads, make="python train.py --recipe KEY"):
+def load_torch(path, threads, make="python train.py --recipe KEY", response="linear"):
     """methods.PREDICTORS loader of predict.py --method torch: final.pt -> predict(batch
     (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
-    re-creates the file; methods.Predictor.load passes the registry's) only words errors."""
+    re-creates the file; methods.Predictor.load passes the registry's) only words errors.
+    response: the camera's (common.RESPONSES), decoded before the network (to_nchw)."""
     from common import IMG, UserError, outputs_to_pose
+    response_lut(response)                 # an unknown name refused before loading
     torch.set_num_threads(threads)
     try:
         model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
@@ -391,8 +399,8 @@ def load_torch(path, threads, make="python train.py --recipe KEY"):
 
     def predict(batch):
         with torch.inference_mode():
-            return outputs_to_pose(model(to_input(batch)).numpy())
-    predict.description = f"torch {path}"
+            return outputs_to_pose(model(torch.from_numpy(to_nchw(batch, response))).numpy())
+    predict.description = f"torch {path}" + ("" if response == "linear" else f" ({response} decoded)")
     return predict
 
 

@@ -38,15 +38,17 @@ methods.model_path(method, regime)):
           diverges, v3's own candidate search answers, and where it finds nothing, the network
 --regime R (default hard) picks the tracked run of onnx / torch / cv-v2; --model FILE
 overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn nothing.
---regime also names the camera: cv-v3 and the hybrid decode its response (regimes.Regime
-.response; pbr: sRGB) before fitting. pbr is evaluation-only: onnx / torch / cv-v2 load
-hard's deployed network and k there (methods.Predictor.source).
+--regime also names the camera: cv-v3, the hybrid and the networks (onnx, torch) decode
+its response (regimes.Regime.response; pbr: sRGB) to linear intensity before fitting or
+before the network (common.to_nchw: the networks were trained on MuJoCo's linear renders).
+pbr is evaluation-only: onnx / torch / cv-v2 load hard's deployed network and k there
+(methods.Predictor.source).
 --camera FILE describes another camera (common.load_camera: width, height, fovy_deg or fx,
 fy, cx, cy, camera_height_m, cube_half_m, response; --help prints the scene's): cv-v3 and
-the hybrid fit with it (its response, if given, replaces the regime's); the hybrid's
-network answer is carried to pixels through the scene's camera and back through the file's. Every other
-method knows only the scene's camera and refuses a file that differs (exit 2, naming the
-fields).
+the hybrid fit with it; its response, if given, replaces the regime's for them and for
+the networks. The hybrid's network answer is carried to pixels through the scene's camera
+and back through the file's. Every other method knows only the scene's camera and refuses
+a file that differs in anything but the response (exit 2, naming the fields).
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 score (0..1: how sure the method is that a cube is there; methods.Predictor.scored: v1/v2
@@ -712,15 +714,15 @@ def main(argv=None):
                f"table, and its cube: {cam}. Another camera: write it in that form (or with "
                f"fx, fy, cx, cy in px instead of fovy_deg; response linear or srgb, or left out "
                f"for the regime's) and pass "
-               f"--camera FILE; cv-v3 and hybrid use it, the networks, cv-sat and cv-v2 refuse "
-               f"one that differs.")
+               f"--camera FILE; cv-v3 and hybrid use it, the networks decode its response and "
+               f"refuse any other difference, cv-sat and cv-v2 refuse one that differs.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
                     help=f"PNG/JPEG files, .npy arrays (N, {IMG}, {IMG}, 3) uint8 in RGB order, "
                          f"or directories of them (dot-files skipped)")
     ap.add_argument("--method", default="onnx", choices=list(PREDICTORS))
     ap.add_argument("--regime", default=DEFAULT_REGIME,
                     help=f"which regime's tracked run onnx/torch/cv-v2 load, and whose camera "
-                         f"response cv-v3/hybrid decode ({', '.join(REGIMES)}; default "
+                         f"response cv-v3/hybrid/the networks decode ({', '.join(REGIMES)}; default "
                          f"{DEFAULT_REGIME})")
     ap.add_argument("--model", default=None,
                     help="model file instead of the tracked one: .onnx (onnx), .pt (torch), "

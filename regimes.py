@@ -235,6 +235,10 @@ FIELD_CAMERA = CameraEffects(exposure=(0.75, 1.25), white_balance=(0.92, 1.08), 
                              noise_gain=(4.0, 40.0), read_noise=(0.0, 4.0), jpeg_prob=0.5,
                              jpeg_quality=(60, 95))
 
+# v3's pbr choices (the edge radius, the response check) were made on the first this many pbr
+# train images, when the split held no more (the first images of a larger split are the same)
+PBR_CHOICE_N = 200
+
 REGISTRY = {r.name: r for r in (
     Regime("easy", 0, easy_appearance,
            doc="red cube, grey table, one fixed light"),
@@ -242,10 +246,12 @@ REGISTRY = {r.name: r for r in (
            doc="cube hue, table shade and the light drawn per image"),
     Regime("field", 2, hard_appearance, FIELD_RENDER, FIELD_CAMERA, per_image_streams=True,
            doc="hard + shadows, table texture, 0-4 distractors, camera exposure/blur/noise/JPEG"),
-    # evaluation only: nothing is trained or fitted on it (v2's k comes from hard's train),
-    # its 200 train images are where v3's solver settings may be chosen (docs/v3.md); the
-    # quick start renders its first 100 val images, the full 2 000 are their own step
-    Regime("pbr", 3, hard_appearance, n_train=200, per_image_streams=True, pbr=PbrEffects(),
+    # evaluation only for every headline method: nothing of theirs is trained or fitted on it
+    # (v2's k comes from hard's train); its train split is where v3's settings may be chosen
+    # (docs/v3.md: its first PBR_CHOICE_N images) and what the in-domain reference network
+    # (methods.RECIPES["pbr_ref"]) trains on; the quick start renders its first 100 val
+    # images, the full set (12 000 + 2 000) is its own step
+    Regime("pbr", 3, hard_appearance, n_train=12000, per_image_streams=True, pbr=PbrEffects(),
            response="srgb", quick_val=100, fit_regime="hard", edge_radius_m=0.00075,
            doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
                "table noise, auto exposure, sRGB"),

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import (RUNS_DIR, SCORING_KEYS, UserError, labels_to_pose, load_split,
+from common import (RUNS_DIR, SCORING_KEYS, UserError, get_regime, labels_to_pose, load_split,
                     ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main,
                     write_json_atomic)
 
@@ -85,7 +85,8 @@ def rescore(runs, data, dry_run):
         rep = json.loads(rpath.read_text())
         check_same(f"{run.name} torch_metrics", rep["torch_metrics"], new, SAME_TOL["preds"])
         o_out = ort_outputs(ort_session(run / rep.get("onnx_file", "model.onnx"),
-                                        rep.get("env", {}).get("threads", os.cpu_count())), images)
+                                        rep.get("env", {}).get("threads", os.cpu_count())), images,
+                            response=get_regime(old["regime"]).response)
         onew = pose_metrics(outputs_to_pose(o_out), true)
         check_same(f"{run.name} onnx_metrics", rep["onnx_metrics"], onew, SAME_TOL["onnx"])
         print(f"  {run.name + ' (onnx)':22s} radial bias "

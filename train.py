@@ -241,6 +241,10 @@ def train(cfg: TrainConfig):
     t_load = time.perf_counter() - t_load
     targets = to_target(tr_lab[:n])
     va_target = to_target(va_lab)
+    # the network sees linear intensity whatever camera drew the split: the regime's camera
+    # response is decoded here as every consumer decodes it (model.to_input; linear for the
+    # MuJoCo regimes, i.e. the raw pixels, bit for bit what every earlier run saw)
+    response = regimes.get(cfg.regime).response
 
     args = cfg.head_args()
     model = build_model(cfg.head, **args)
@@ -268,7 +272,7 @@ def train(cfg: TrainConfig):
             if aug_rng is not None:     # own stream: the batch order is the unaugmented run's
                 batch = augment_mod.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
                                             augment_mod.AUGMENTS[cfg.augment])
-            x, y = to_input(batch, cfg.channels_last), targets[idx]
+            x, y = to_input(batch, cfg.channels_last, response), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)
             opt.zero_grad(set_to_none=True)
@@ -281,7 +285,8 @@ def train(cfg: TrainConfig):
         row = {"epoch": epoch, "train_loss": total / n, "img_per_s": round(rate, 1)}
         msg = f"epoch {epoch:3d}/{cfg.epochs}  train loss {total / n:.5f}"
         if epoch % cfg.val_every == 0 or epoch == cfg.epochs:
-            val_out = predict_outputs(model, va_img, channels_last=cfg.channels_last)
+            val_out = predict_outputs(model, va_img, channels_last=cfg.channels_last,
+                                      response=response)
             row["val_loss"] = float(loss_fn(torch.from_numpy(val_out).float(), va_target))
             msg += f"  val loss {row['val_loss']:.5f}"
         msg += f"  {rate:6.0f} img/s"

@@ -270,7 +270,7 @@ def test_report_scores_the_recipes_runs_and_agrees_with_their_exports():
     rep = _augment_report()
     want = {g: [p.name for p in methods.RECIPES[k].runs()] for g, k in A.GROUPS.items()}
     assert A.runs() == want and set(rep["runs"]) == set(sum(want.values(), []))
-    assert set(rep["val_sets"]) == {*A.VAL_SETS, "hard_srgb"}
+    assert set(rep["val_sets"]) == {*A.VAL_SETS, "hard_srgb", "pbr_undecoded"}
     for run, r in rep["runs"].items():
         onnx = json.loads((RUNS_DIR / run / "onnx_report.json").read_text())["onnx_metrics"]
         torch_m = json.loads((RUNS_DIR / run / "metrics.json").read_text())
