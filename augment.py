@@ -38,14 +38,19 @@ keeps it there: one float32 pass per image in (H, W*3) rows (numpy's broadcast o
 axis of 3 is ~10x slower), OpenCV for blur, pow and JPEG, the blob computed in its bounding
 box only, and the noise cut from a fixed bank of normals instead of drawn afresh.
 
-The runs it scores are two recipes of methods.py, 3 seeds each: `deploy` (the deployed hard
-net) and `deploy_aug` (the same recipe + `--augment camera`, trained on MuJoCo renders only:
-`python train.py --recipe deploy_aug --seed S --data data/big`, ~75 min per seed here).
+The runs it scores are three recipes of methods.py, 3 seeds each: `deploy` (the deployed hard
+net), `deploy_aug` (the same recipe + `--augment camera`, trained on MuJoCo renders only:
+`python train.py --recipe deploy_aug --seed S --data data/big`, ~75 min per seed here) and
+`pbr_ref` (the same recipe on pbr's own 12 000 train images, the in-domain reference:
+`python train.py --recipe pbr_ref --seed S`). Every set is fed through its camera's
+response, decoded (common.to_nchw), as predict.py does; `pbr_undecoded` is pbr val fed raw,
+what decoding the tone curve buys.
 
 Reads  runs/cnn_softargmax_hard_deploy{,_aug}{,_s1,_s2}/{model.onnx,metrics.json},
        data/{hard,field,pbr}/val_* (pbr: the full 2 000-image val split)
-Writes out/augment.json: each run's pose_metrics on hard, field, pbr val and on hard val
-       sRGB-encoded (hard_srgb), the mean and sd over seeds, and the issue's default rule
+Writes out/augment.json: each run's pose_metrics on hard, field, pbr val, on hard val
+       sRGB-encoded (hard_srgb) and on pbr val undecoded (pbr_undecoded), the mean and sd
+       over seeds, and the issue's default rule
        (augmented hard-val median within 10 % of the deployed net's: it is not, 0.464 vs
        0.290 mm, so the deployed net stays the default)
 
@@ -268,8 +273,9 @@ def make_rng(seed):
 
 
 # --- measurement and scoring ------------------------------------------------------------------
-# the two groups compared: recipes of methods.py (every seed each declares)
-GROUPS = {"deployed": "deploy", "augmented": "deploy_aug"}
+# the groups compared: recipes of methods.py (every seed each declares); the pbr-trained
+# in-domain reference (issue 16) is the bound the two MuJoCo-trained groups are read against
+GROUPS = {"deployed": "deploy", "augmented": "deploy_aug", "pbr-trained": "pbr_ref"}
 
 
 def runs():
