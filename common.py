@@ -120,7 +120,8 @@ class CameraSpec:
                       OpenCV's convention): (W - 1) / 2, (H - 1) / 2 for a centred axis
     camera_height_m   the camera's height above the table, looking straight down
     cube_half_m       half the cube's edge; its centre rests at this height
-    response          the camera's tone response, a RESPONSES name (v3 decodes it); None
+    response          the camera's tone response, a RESPONSE_NAMES name (v3 decodes it;
+                      "estimate": v3 estimates a gamma per image); None
                       = not given (a --camera file without it): the regime's response is
                       kept, and it differs from no camera's"""
     width: int = IMG
@@ -247,9 +248,9 @@ def camera_from_dict(d, where="camera"):
                   cx=_number(d, "cx", where, 0.0, d["width"] - 1, lo_open=False),
                   cy=_number(d, "cy", where, 0.0, d["height"] - 1, lo_open=False))
     response = d.get("response")
-    if response is not None and response not in RESPONSES:
+    if response is not None and response not in RESPONSE_NAMES:
         raise UserError(f"{where}: response {json.dumps(response)} unknown (choose from "
-                        f"{', '.join(RESPONSES)})")
+                        f"{', '.join(RESPONSE_NAMES)})")
     return CameraSpec(width=d["width"], height=d["height"], camera_height_m=height,
                       cube_half_m=half, response=response, **kw)
 
@@ -385,6 +386,25 @@ class Response(tuple):
 # select a camera response by name: RESPONSES["srgb"].decode(img) linearises an sRGB image
 RESPONSES = {"linear": Response(_identity, _identity),
              "srgb": Response(linear_to_srgb, srgb_to_linear)}
+
+
+def gamma_to_linear(v, gamma):
+    """A pure power-law response's decode: camera values (uint8, or floats in [0, 1]) ->
+    linear floats v^gamma (gamma 1 = linear; ~2.2 is close to sRGB away from the black end)."""
+    return np.maximum(_unit(v), 0.0) ** gamma
+
+
+def linear_to_gamma(x, gamma):
+    """The power law's encode: linear floats in [0, 1] (or uint8, read as /255) -> x^(1/gamma)."""
+    return np.maximum(_unit(x), 0.0) ** (1.0 / gamma)
+
+
+# A response no fixed curve describes: the camera is unknown, and v3 estimates a power law's
+# gamma from each image itself (baseline_v3.estimate_gamma) before decoding through it. It is
+# a name a camera (CameraSpec.response, Regime.response) may give, not a RESPONSES entry: it
+# has no encode, and its decode depends on the image.
+ESTIMATED_RESPONSE = "estimate"
+RESPONSE_NAMES = (*RESPONSES, ESTIMATED_RESPONSE)
 
 
 # --- poses and scoring ----------------------------------------------------------------------

@@ -43,7 +43,8 @@ overrides it (for cv-v2 a metrics.json holding "k"). cv-sat and cv-v3 learn noth
 hard's deployed network and k there (methods.Predictor.source).
 --camera FILE describes another camera (common.load_camera: width, height, fovy_deg or fx,
 fy, cx, cy, camera_height_m, cube_half_m, response; --help prints the scene's): cv-v3 and
-the hybrid fit with it (its response, if given, replaces the regime's); the hybrid's
+the hybrid fit with it (its response, if given, replaces the regime's; "estimate": the curve
+is unknown, v3 estimates a gamma per image, baseline_v3.estimate_gamma); the hybrid's
 network answer is carried to pixels through the scene's camera and back through the file's. Every other
 method knows only the scene's camera and refuses a file that differs (exit 2, naming the
 fields).
@@ -710,8 +711,9 @@ def main(argv=None):
         epilog=f".npy input is RGB channel order (N, {IMG}, {IMG}, 3) uint8, not OpenCV's BGR. "
                f"Geometry: every method assumes the scene's camera, straight down over the "
                f"table, and its cube: {cam}. Another camera: write it in that form (or with "
-               f"fx, fy, cx, cy in px instead of fovy_deg; response linear or srgb, or left out "
-               f"for the regime's) and pass "
+               f"fx, fy, cx, cy in px instead of fovy_deg; response linear, srgb, or estimate "
+               f"(an unknown camera: v3 reads a power law's gamma from each image and fits "
+               f"through it), or left out for the regime's) and pass "
                f"--camera FILE; cv-v3 and hybrid use it, the networks, cv-sat and cv-v2 refuse "
                f"one that differs.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",

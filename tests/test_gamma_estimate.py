@@ -1,0 +1,121 @@
+"""The `estimate` camera response (issue 16, part 3): v3 reads a power law's gamma from the
+image itself (baseline_v3.estimate_gamma) and fits in linear intensity through it.
+
+The truth in each test is the curve the test itself encoded a linear image through: an image
+drawn from v3's own coverage model with flat colours (no renderer), and MuJoCo renders
+(linear by construction). Tolerances are about twice the deviations measured when the
+tests were written (the figures beside each). Runtime ~5 s (MuJoCo renders 32 images).
+"""
+import json
+
+import numpy as np
+import pytest
+
+import baseline_v3 as v3
+import common
+from common import IMG, UserError, fold_yaw, pose_errors
+from conftest import run_script
+
+POSES = [(0.052, -0.061, 0.3), (-0.07, 0.004, 1.2), (0.004, 0.01, 0.05), (0.031, 0.066, 0.9)]
+TABLE = np.array([0.40, 0.40, 0.38])
+TOPS = [np.array([0.15, 0.45, 0.80]), np.array([0.70, 0.10, 0.35])]   # three distinct channels
+
+
+def flat_model_image(pose, top, sigma=0.6, shades=(0.5, 0.3)):
+    """v3's coverage model on every pixel, in LINEAR intensity in [0, 1]: a flat table, a
+    flat top face, the walls the top's colour times a shade (a white light shades, it does
+    not tint), blurred by a Gaussian of width sigma px."""
+    cam = v3.camera(IMG)
+    vv, uu = np.mgrid[0:IMG, 0:IMG]
+    pix = np.stack([uu.ravel().astype(float), vv.ravel().astype(float), np.ones(IMG * IMG)])
+    lines = v3.Lines(cam, np.array(pose))
+    cov, _ = v3.model_terms(lines, pix, 1.0, sigma * sigma)
+    cov_s, cov_t = cov[0], cov[1]
+    wall = np.broadcast_to(shades[0] * top, (IMG * IMG, 3))
+    if lines.split is not None:
+        g = cov[2] if lines.split_first else 1.0 - cov[2]
+        wall = g[:, None] * shades[0] * top + (1.0 - g[:, None]) * shades[1] * top
+    img = ((1 - cov_s)[:, None] * TABLE + cov_t[:, None] * top
+           + np.maximum(cov_s - cov_t, 0.0)[:, None] * wall)
+    return img.reshape(IMG, IMG, 3)
+
+
+def encoded(linear, curve):
+    """Linear [0, 1] -> uint8 through the sRGB curve or the power law of gamma `curve`."""
+    e = common.linear_to_srgb(linear) if curve == "srgb" else common.linear_to_gamma(linear, curve)
+    return np.clip(np.rint(255.0 * e), 0, 255).astype(np.uint8)
+
+
+# measured: 1.000 everywhere; 1.776-1.811; 2.125-2.182; sRGB 2.250-2.339 (the power law
+# nearest the sRGB curve over an image's range lies a little above 2.2)
+@pytest.mark.parametrize("curve, lo, hi", [(1.0, 1.0, 1.02), (1.8, 1.75, 1.85),
+                                           (2.2, 2.1, 2.3), ("srgb", 2.2, 2.4)])
+@pytest.mark.parametrize("top", range(len(TOPS)))
+def test_estimate_recovers_the_gamma_of_a_model_drawn_image(curve, lo, hi, top):
+    for pose in POSES:
+        g = v3.estimate_gamma(encoded(flat_model_image(pose, TOPS[top]), curve))
+        assert lo <= g <= hi, (pose, g)
+
+
+def test_estimated_response_fits_in_linear_intensity():
+    """A gamma-2.2 image of an off-centre cube: fitted as linear the tone curve moves the
+    edges (measured 0.060-0.068 mm), decoded through the estimated gamma they come back
+    (0.0055-0.0091 mm)."""
+    for pose in POSES[:2] + POSES[3:]:
+        img = encoded(flat_model_image(pose, TOPS[0]), 2.2)
+        truth = np.array([[pose[0], pose[1], fold_yaw(pose[2])]])
+        lin, est = (pose_errors(np.array([v3.detect_v3(img, response=r)]), truth)[0][0]
+                    for r in ("linear", "estimate"))
+        assert lin > 0.04 and est < 0.02, (pose, lin, est)
+
+
+def test_no_edge_gives_the_prior():
+    assert v3.estimate_gamma(np.full((IMG, IMG, 3), 120, np.uint8)) == v3.GAMMA_PRIOR
+
+
+@pytest.fixture(scope="module")
+def mujoco_val(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hard32")
+    run_script("gen_dataset.py", "--regime", "hard", "--n", 1, "--n-val", 32, "--data", d,
+               "--no-progress")
+    return np.load(d / "hard" / "val_images.npy")
+
+
+# measured medians over 32 hard renders: 1.013, 1.797, 2.174, sRGB 2.248
+@pytest.mark.parametrize("curve, lo, hi", [(1.0, 1.0, 1.05), (1.8, 1.75, 1.85),
+                                           (2.2, 2.12, 2.28), ("srgb", 2.15, 2.35)])
+def test_estimate_recovers_the_gamma_of_mujoco_renders(mujoco_val, curve, lo, hi):
+    g = [v3.estimate_gamma(encoded(im / 255.0, curve)) for im in mujoco_val]
+    assert lo <= np.median(g) <= hi, np.round(g, 3)
+
+
+def test_bad_response_names_are_one_line_errors(tmp_path):
+    with pytest.raises(UserError) as e:
+        v3.linearised(np.zeros((4, 4, 3), np.uint8), "gamma")
+    assert "\n" not in str(e.value) and "linear, srgb, estimate" in str(e.value)
+    cam = json.loads((common.ROOT / "cameras" / "scene.json").read_text())
+    np.save(tmp_path / "x.npy", encoded(flat_model_image(POSES[0], TOPS[0])[None], "srgb"))
+    for name, ok in (("estimate", True), ("Estimate", False), ("gamma2.2", False)):
+        f = tmp_path / f"{name}.json"
+        f.write_text(json.dumps({**cam, "response": name}))
+        if ok:      # predict's cv-v3 takes it from the file: the sRGB cube comes back
+            assert common.load_camera(f).response == "estimate"
+            res = run_script("predict.py", tmp_path / "x.npy", "--method", "cv-v3", "--camera", f,
+                             "--no-progress")
+            rec = json.loads(res.stdout)
+            assert abs(rec["x_m"] - POSES[0][0]) < 2e-5 and abs(rec["y_m"] - POSES[0][1]) < 2e-5
+            continue
+        res = run_script("predict.py", tmp_path / "x.npy", "--method", "cv-v3", "--camera", f,
+                         check=False)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and res.stdout == "", res.stderr
+        assert f"response {json.dumps(name)} unknown" in lines[0] and "estimate" in lines[0]
+
+
+def test_existing_responses_untouched():
+    """linear returns the image itself, srgb the fixed curve: no estimate runs for them."""
+    img = encoded(flat_model_image(POSES[0], TOPS[0]), "srgb")
+    assert v3.linearised(img, "linear") is img
+    np.testing.assert_array_equal(v3.linearised(img, "srgb"), 255.0 * common.srgb_to_linear(img))
+    assert set(common.RESPONSES) == {"linear", "srgb"}
+    assert common.RESPONSE_NAMES == ("linear", "srgb", "estimate")
