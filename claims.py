@@ -1443,6 +1443,29 @@ CLAIMS = [
     C("det-holdout-hybrid", "the hybrid **{999} of {1 000}**",
       "out/detection_holdout.json:rows.hybrid: field CNN finds, v3 refines.recalled ==",
       "out/detection_holdout.json:n =="),
+    # issue 16: the `estimate` response (docs/v3.md "An unknown camera"; gamma_check.py)
+    C("gamma-pbr", "pbr train ({200} images, sRGB): estimated gamma median {2.16}, 5–95 % "
+      "{1.55}–{2.41}; v3 {0.128} / {0.414} mm median / p95, against {0.124} / {0.396} mm "
+      "told the sRGB curve and {0.268} / {0.682} mm fitted as linear",
+      "out/gamma_estimate.json:n.pbr_train ==", "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_0.5.median",
+      "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_0.5.q05", "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_0.5.q95",
+      "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_0.5.median_xy_mm",
+      "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_0.5.p95_xy_mm",
+      "out/gamma_estimate.json:metrics.pbr_train.srgb.median_xy_mm", "out/gamma_estimate.json:metrics.pbr_train.srgb.p95_xy_mm",
+      "out/gamma_estimate.json:metrics.pbr_train.linear.median_xy_mm", "out/gamma_estimate.json:metrics.pbr_train.linear.p95_xy_mm"),
+    C("gamma-hard", "hard train (the first {500} images, linear): gamma median {1.03}; v3 "
+      "{0.0299} / {0.118} mm, against {0.0287} / {0.115} mm told it is linear, and "
+      "{0.094} / {0.296} mm decoded as sRGB",
+      "out/gamma_estimate.json:n.hard_train ==", "out/gamma_estimate.json:gamma.hard_train.estimate_sd_0.5.median",
+      "out/gamma_estimate.json:metrics.hard_train.estimate_sd_0.5.median_xy_mm",
+      "out/gamma_estimate.json:metrics.hard_train.estimate_sd_0.5.p95_xy_mm",
+      "out/gamma_estimate.json:metrics.hard_train.linear.median_xy_mm", "out/gamma_estimate.json:metrics.hard_train.linear.p95_xy_mm",
+      "out/gamma_estimate.json:metrics.hard_train.srgb.median_xy_mm", "out/gamma_estimate.json:metrics.hard_train.srgb.p95_xy_mm"),
+    C("gamma-noprior", "pbr train's gammas spread to {1.08}–{2.60} (5–95 %) and v3 is at "
+      "{0.137} / {0.483} mm", "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_none.q05",
+      "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_none.q95",
+      "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_none.median_xy_mm",
+      "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_none.p95_xy_mm"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1530,6 +1553,8 @@ UNTRACKED = [
     ("(target at most 1 %;", "the issue's target, quoted"),
     ("(target at most 5 %)", "the issue's target, quoted"),
     ("(target at least 99.9 %)", "the issue's target, quoted"),
+    # issue 16: the `estimate` response
+    ("5–95 %", "the names of two quantiles"),
 ]
 
 

@@ -119,3 +119,25 @@ def test_existing_responses_untouched():
     np.testing.assert_array_equal(v3.linearised(img, "srgb"), 255.0 * common.srgb_to_linear(img))
     assert set(common.RESPONSES) == {"linear", "srgb"}
     assert common.RESPONSE_NAMES == ("linear", "srgb", "estimate")
+
+
+def test_tracked_choice_is_the_codes():
+    """out/gamma_estimate.json (python gamma_check.py) chose the prior width the code has,
+    by its rule, from its own table: recomputed here from the recorded metrics."""
+    import gamma_check
+    res = json.loads((common.ROOT / "out" / "gamma_estimate.json").read_text())
+    best, cost = gamma_check.choose(res["metrics"], res["true_response"])
+    assert best == res["prior"]["chosen_sd"] == v3.GAMMA_PRIOR_SD
+    assert res["prior"]["centre"] == v3.GAMMA_PRIOR
+    assert cost == pytest.approx(res["prior"]["cost"], rel=1e-12)
+
+
+def test_pbr_breakdown_helpers_on_paper():
+    import pbr_breakdown as pb
+    a = np.array([1.0, 2.0, 3.0, np.nan, 5.0])
+    assert pb.spearman(a, np.array([10.0, 20.0, 30.0, 40.0, 50.0])) == pytest.approx(1.0)
+    assert pb.spearman(a, -a) == pytest.approx(-1.0)
+    v = np.array([0.0, 0.1, 0.33, 0.34, 0.66, 0.67, 1.0])
+    masks = [m for _, m in pb.thirds(v, 0.0, 1.0)]
+    assert (np.sum(masks, axis=0) == 1).all()                 # every value in exactly one
+    assert [int(m.sum()) for m in masks] == [3, 2, 2]
