@@ -118,8 +118,13 @@ class Camera:
     floor, and the pose-independent parts of the corner Jacobian. spec: a
     common.CameraSpec (None = the scene's camera at this image size)."""
 
-    def __init__(self, size=IMG, edge_m=0.0, spec=None):
+    def __init__(self, size=IMG, edge_m=0.0, spec=None, blur_max_px=None):
         spec = spec if spec is not None else CameraSpec(width=size, height=size)
+        # the widest blur the fit may estimate (regimes.Regime.blur_max_px; None: SIGMA_MAX_PX,
+        # the old path) and the blur search's grid up to it
+        self.sigma_max = SIGMA_MAX_PX if blur_max_px is None else float(blur_max_px)
+        self.sigma_grid = SIGMA_GRID if blur_max_px is None else \
+            tuple(g for g in SIGMA_GRID if g <= self.sigma_max)
         if not math.isclose(spec.fx, spec.fy, rel_tol=1e-9):
             # one scale per face height is the model's; two would change every Jacobian
             raise UserError(f"v3 models square pixels: the camera's fx {spec.fx:g} and fy "
@@ -274,6 +279,7 @@ class Lines:
     def __init__(self, cam, pose):
         x, y, yaw = pose
         pts, dpts = corners_px(cam, x, y, yaw)
+        self.sigma_grid, self.sigma_max = cam.sigma_grid, cam.sigma_max   # the blur search's
         inside = np.broadcast_to(pts[:4].mean(0), (12, 2))        # inside T, hence inside S
         self.K, self.nabs = edge_lines(pts[EDGE_A], pts[EDGE_B], dpts[EDGE_A], dpts[EDGE_B],
                                        inside)
@@ -1171,7 +1177,7 @@ def blur_search(rgb, lines, grid_sse=None):
         return 0.0
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
     sse = (grid_sse or blur_grid_sse)(lines, pix_t, grad, y)
-    grid = np.asarray(SIGMA_GRID)
+    grid = np.asarray(lines.sigma_grid)
     j = int(np.argmin(sse))
     s = grid[j]
     if 0 < j < len(grid) - 1:                       # vertex of the parabola through 3 points
@@ -1179,7 +1185,7 @@ def blur_search(rgb, lines, grid_sse=None):
         den = y0 - 2 * y1 + y2
         if den > 0:
             s = grid[j] + 0.5 * (grid[j + 1] - grid[j]) * (y0 - y2) / den
-    return float(np.clip(s, 0.0, SIGMA_MAX_PX)) ** 2
+    return float(np.clip(s, 0.0, lines.sigma_max)) ** 2
 
 
 def blur_grid_sse_numpy(lines, pix_t, grad, y):
@@ -1187,7 +1193,7 @@ def blur_grid_sse_numpy(lines, pix_t, grad, y):
     of SIGMA_GRID: every grid point's design at once, one batched solve (solve_colours'
     arithmetic with unit weights). The NumPy formulas blur_grid_sse compiles."""
     A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
-                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
+                                lines)[0] for s in lines.sigma_grid])       # (J, N, m)
     At = A.transpose(0, 2, 1)
     AtA = At @ A
     m = A.shape[2]
@@ -1207,10 +1213,10 @@ def blur_grid_sse(lines, pix_t, grad, y):
     n = pix_t.shape[1]
     D = (lines.K[:, 0, :] @ pix_t).reshape(len(lines.K), 1, n)
     nw = 2 if lines.split is not None else min(len(lines.walls), 1)
-    sse = np.empty(len(SIGMA_GRID))
+    sse = np.empty(len(lines.sigma_grid))
     ok = _blur_sse_nb(D, g, np.array([len(x) for x in groups], np.int64),
                       np.ascontiguousarray(profile_table(lines.nabs, 1.0)),
-                      np.array([s * s for s in SIGMA_GRID]), np.ascontiguousarray(grad.T),
+                      np.array([s * s for s in lines.sigma_grid]), np.ascontiguousarray(grad.T),
                       np.ascontiguousarray(y.T), nw, bool(getattr(lines, "split_first", False)),
                       sse)
     if not ok:
@@ -1506,10 +1512,10 @@ def limit_pose_step(delta, cam, pix_size):
     return delta, move
 
 
-def limit_blur_step(tau, d_tau):
+def limit_blur_step(tau, d_tau, sigma_max=SIGMA_MAX_PX):
     """The step limiter for the blur: tau moves by at most TAU_STEP and stays in
     [0, SIGMA_MAX_PX^2]. Returns (the new tau, the change of the blur width in px)."""
-    new = min(max(tau + float(np.clip(d_tau, -TAU_STEP, TAU_STEP)), 0.0), SIGMA_MAX_PX ** 2)
+    new = min(max(tau + float(np.clip(d_tau, -TAU_STEP, TAU_STEP)), 0.0), sigma_max ** 2)
     return new, abs(math.sqrt(new) - math.sqrt(tau))
 
 
@@ -1573,7 +1579,7 @@ def fine_step(rgb, cam, s, fit_blur, robust, tol_px):
     s.pose = s.pose + step[:3]
     d_sigma = 0.0
     if fit_blur:
-        s.tau, d_sigma = limit_blur_step(s.tau, step[3])
+        s.tau, d_sigma = limit_blur_step(s.tau, step[3], cam.sigma_max)
     if move < tol_px and d_sigma < TOL_SIGMA_PX:
         s.converged = True
         return True
@@ -1631,10 +1637,11 @@ def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **k
 
 
 @functools.lru_cache(maxsize=8)
-def camera(size=IMG, edge_m=0.0, spec=None):
+def camera(size=IMG, edge_m=0.0, spec=None, blur_max_px=None):
     """The Camera for a size (and an assumed edge radius, m; a common.CameraSpec, None =
-    the scene's camera), built once."""
-    return Camera(size, edge_m, spec)
+    the scene's camera; the widest blur the fit may estimate, px, None = SIGMA_MAX_PX),
+    built once."""
+    return Camera(size, edge_m, spec, blur_max_px)
 
 
 # --- detection: candidate blobs, each fitted, the best-explained one kept ----------------------
@@ -1957,7 +1964,8 @@ def linearised(rgb, response="linear"):
     return 255.0 * RESPONSES[response].decode(rgb)
 
 
-def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None):
+def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None,
+                blur_max_px=None):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
     (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
@@ -1965,10 +1973,11 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, 
     fewest outline misses wins (ties within MISS_TIE: the lower residual). The fits read
     the image decoded through the camera's response (linearised); blobs and starts the
     image as it is. edge_m: the cube's edge radius the model assumes (regimes.Regime
-    .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera).
-    Returns (index of the winner or None, [Candidate, ...])."""
+    .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera);
+    blur_max_px: the widest blur the fit may estimate (regimes.Regime.blur_max_px; None =
+    SIGMA_MAX_PX). Returns (index of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m, spec)
+    cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     lin = linearised(rgb, response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
     fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
@@ -1978,23 +1987,25 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, 
         cands += more
     return choose_candidate(cands, fitted), cands
 
-def detect_v3(rgb, response="linear", edge_m=0.0, spec=None):
+def detect_v3(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
     when the `sat` prior finds no blob above the area floor. response: the camera's
     (common.RESPONSES; a regime's is regimes.Regime.response); edge_m: the cube's edge
     radius the model assumes (regimes.Regime.edge_radius_m); spec: the camera
     (common.CameraSpec, None = the scene's)."""
-    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec)
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec,
+                           blur_max_px=blur_max_px)
     if i is None:
         return None
     pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
-def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0, spec=None):
+def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0, spec=None,
+                    blur_max_px=None):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
     return run_timed(images, functools.partial(detect_v3, response=response, edge_m=edge_m,
-                                               spec=spec),
+                                               spec=spec, blur_max_px=blur_max_px),
                      progress, desc)
 
 
@@ -2073,7 +2084,7 @@ def verify_fit(cam, rgb, fit):
 
 
 def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_m=0.0,
-           spec=None):
+           spec=None, blur_max_px=None):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
     instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
@@ -2081,7 +2092,7 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
     the pose is the fit's answer either way. The fit reads the image linearised through the
     camera's response (linearised), the checks the image as it is."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m, spec)
+    cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
@@ -2262,10 +2273,11 @@ def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None, response="
     return Verdict(score, support, float(miss), residual)
 
 
-def score_v3(rgb, response="linear", edge_m=0.0, spec=None):
+def score_v3(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """v3's answer and its score on one image: ((x, y, yaw folded) or None, Verdict). No
     candidate fitted = nothing found, score 0."""
-    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec)
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec,
+                           blur_max_px=blur_max_px)
     if i is None:
         return None, Verdict(0.0, np.zeros(4), 1.0)
     c = cands[i]
@@ -2289,9 +2301,10 @@ class Hybrid:
     default start network from methods.py)."""
 
     def __init__(self, model_path, threads=1, make="python export_onnx.py --regime R --head H",
-                 response="linear", edge_m=0.0, spec=None, score=False):
+                 response="linear", edge_m=0.0, spec=None, score=False, blur_max_px=None):
         self.response = response
         self.edge_m = edge_m
+        self.blur_max_px = blur_max_px
         self.spec = spec
         self.score = score                     # also keep v3's verdict (load_hybrid_scored)
         if spec is not None:
@@ -2321,7 +2334,7 @@ class Hybrid:
         self.last_scores = np.zeros(len(out))
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start, response=self.response,
-                                edge_m=self.edge_m, spec=self.spec)
+                                edge_m=self.edge_m, spec=self.spec, blur_max_px=self.blur_max_px)
             if not info.diverged:
                 out[i] = pose
                 if self.score:
@@ -2330,10 +2343,11 @@ class Hybrid:
                                                      self.response).score
                 continue
             if self.score:
-                found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m, self.spec)
+                found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m, self.spec,
+                                          self.blur_max_px)
             else:
                 found, verdict = detect_v3(np.asarray(rgb), self.response, self.edge_m,
-                                           self.spec), None
+                                           self.spec, self.blur_max_px), None
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
@@ -2346,19 +2360,20 @@ class Hybrid:
 
 
 def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H",
-                response="linear", edge_m=0.0, camera=None):
+                response="linear", edge_m=0.0, camera=None, blur_max_px=None):
     """predict.py --method hybrid's loader: path = the starting network's model.onnx (make:
     the command that creates it, which methods.Predictor.load passes for its errors;
     response, edge_m: the camera's and the cube's, from --regime; camera: --camera's
     common.CameraSpec, None = the scene's)."""
-    return Hybrid(path, threads, make, response, edge_m, camera)
+    return Hybrid(path, threads, make, response, edge_m, camera, blur_max_px=blur_max_px)
 
 
 def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --head H",
-                       response="linear", edge_m=0.0, camera=None):
+                       response="linear", edge_m=0.0, camera=None, blur_max_px=None):
     """The hybrid's scored loader (methods.Predictor.scored): its poses and v3's verdict on
     each (Hybrid.last_scores)."""
-    h = Hybrid(path, threads, make, response, edge_m, camera, score=True)
+    h = Hybrid(path, threads, make, response, edge_m, camera, score=True,
+               blur_max_px=blur_max_px)
 
     def predict(batch):
         pose = h(batch)
@@ -2394,13 +2409,14 @@ def load_torch_scored(path, threads, make="python train.py --regime R"):
 
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
-def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None):
+def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None,
+               blur_max_px=None):
     from baseline_cv import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
     predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m,
-                                             spec=camera))
+                                             spec=camera, blur_max_px=blur_max_px))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     if camera is not None and camera.differences(DEFAULT_CAMERA):
         predict.description += " (camera from --camera)"
@@ -2408,7 +2424,7 @@ def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, c
 
 
 def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m=0.0,
-                      camera=None):
+                      camera=None, blur_max_px=None):
     """cv-v3's scored loader (methods.Predictor.scored): v3's answers and their scores
     (score_v3)."""
     from baseline_cv import scored_predictor
@@ -2416,16 +2432,17 @@ def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
     predict = scored_predictor(functools.partial(score_v3_pair, response=response,
-                                                 edge_m=edge_m, spec=camera))
+                                                 edge_m=edge_m, spec=camera,
+                                                 blur_max_px=blur_max_px))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     if camera is not None and camera.differences(DEFAULT_CAMERA):
         predict.description += " (camera from --camera)"
     return predict
 
 
-def score_v3_pair(rgb, response="linear", edge_m=0.0, spec=None):
+def score_v3_pair(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """score_v3 as (answer or None, score)."""
-    pose, verdict = score_v3(rgb, response, edge_m, spec)
+    pose, verdict = score_v3(rgb, response, edge_m, spec, blur_max_px)
     return pose, verdict.score
 
 
@@ -2453,10 +2470,13 @@ def main(argv=None):
         raise UserError(f"--response {response} is not the {args.regime} regime's ({own}): "
                         f"that is no tracked run, give --out DIR")
     images, labels, meta = load_split(args.regime, "val", args.data)
-    pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m)
+    pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m,
+                                 blur_max_px=reg.blur_max_px)
     extra = {} if response == "linear" else {"response": response}
     if edge_m:
         extra["edge_radius_m"] = edge_m
+    if reg.blur_max_px is not None:
+        extra["blur_max_px"] = reg.blur_max_px
     save_classical(args.out or tracked_run_dir("cv_v3", args.regime, meta), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
                    title=f"v3 {MASK_METHOD}/{args.regime} ({response} response)", **extra)

@@ -530,6 +530,7 @@ CONSTANTS = {
     "pbr n val": lambda: _pbr("n_val"),
     "pbr quick val": lambda: _pbr("quick_val"),
     "pbr edge radius mm": lambda: _pbr("edge_radius_m") * 1000,
+    "pbr blur bound px": lambda: _pbr("blur_max_px"),
     "pbr bevel max mm": lambda: _pbr("pbr").bevel_m[1] * 1000,
     "cam height m": lambda: _c("CAM_HEIGHT"),
     "fovy deg": lambda: _c("FOVY_DEG"),
@@ -1466,6 +1467,19 @@ CLAIMS = [
       "out/gamma_estimate.json:gamma.pbr_train.estimate_sd_none.q95",
       "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_none.median_xy_mm",
       "out/gamma_estimate.json:metrics.pbr_train.estimate_sd_none.p95_xy_mm"),
+    C("gamma-bound-pbr", "A bound of {1.8} px (of the candidate bounds {0.6}, {1.2} and {1.8} px, "
+      "each a point of SIGMA_GRID, the one with the least summed relative median and p95; the "
+      "sweep is in the same file) took pbr train from {0.124} / {0.396} mm to {0.122} / "
+      "{0.324} mm", "K:pbr blur bound px", "out/pbr_breakdown.json:blur_bound.candidates.0",
+      "out/pbr_breakdown.json:blur_bound.candidates.1", "out/pbr_breakdown.json:blur_bound.candidates.2",
+      "out/pbr_breakdown.json:blur_bound.metrics.None.median_xy_mm", "out/pbr_breakdown.json:blur_bound.metrics.None.p95_xy_mm",
+      "out/pbr_breakdown.json:blur_bound.metrics.1.8.median_xy_mm", "out/pbr_breakdown.json:blur_bound.metrics.1.8.p95_xy_mm"),
+    C("pbr-breakdown-bevel", "Spearman {0.36} against the error, the next being exposure at "
+      "{0.11}; median {0.105} mm on the sharpest third against {0.183} mm on the most rounded, "
+      "the radial bias turning from {+0.086} to {−0.103} mm", "out/pbr_breakdown.json:spearman_xy.bevel_m",
+      "out/pbr_breakdown.json:spearman_xy.exposure", "out/pbr_breakdown.json:slices.bevel (mm).0-0.5.median_xy_mm",
+      "out/pbr_breakdown.json:slices.bevel (mm).1-1.5.median_xy_mm", "out/pbr_breakdown.json:slices.bevel (mm).0-0.5.radial_bias_mm",
+      "out/pbr_breakdown.json:slices.bevel (mm).1-1.5.radial_bias_mm"),
 ]
 
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
@@ -1555,6 +1569,9 @@ UNTRACKED = [
     ("(target at least 99.9 %)", "the issue's target, quoted"),
     # issue 16: the `estimate` response
     ("5–95 %", "the names of two quantiles"),
+    ("widened the\n    blur to about 1.7 px, against the renderer's filter of about 0.5 px",
+     "read by hand from pbr_breakdown.py's worst hits before the bound (not tracked); the "
+     "filter is Mitsuba's gaussian reconstruction filter (regimes.PbrEffects.rfilter)"),
 ]
 
 

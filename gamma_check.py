@@ -49,7 +49,7 @@ class Config:
     progress: bool = True
 
 
-def score(images, labels, response, edge_m, prior_sd="default"):
+def score(images, labels, response, edge_m, prior_sd="default", blur_max_px=None):
     """v3 (detect_v3) over images with a response; under `estimate` the prior width is
     prior_sd for this call (None = no prior). Returns (metrics, gammas or None, ms/img)."""
     gammas = []
@@ -65,7 +65,8 @@ def score(images, labels, response, edge_m, prior_sd="default"):
         v3.estimate_gamma = recording
         t0 = time.perf_counter()
         pred = np.array([p if (p := v3.detect_v3(np.asarray(im), response=response,
-                                                 edge_m=edge_m)) is not None else (np.nan,) * 3
+                                                 edge_m=edge_m, blur_max_px=blur_max_px))
+                          is not None else (np.nan,) * 3
                          for im in images])
         ms = 1000.0 * (time.perf_counter() - t0) / len(images)
     finally:
@@ -101,17 +102,16 @@ def run(cfg):
     sets = {}
     pi, pl, _ = load_split("pbr", "train", cfg.data)
     n = cfg.n_pbr or len(pi)
-    sets["pbr_train"] = (pi[:n], pl[:n], get_regime("pbr").edge_radius_m, "srgb")
+    sets["pbr_train"] = (pi[:n], pl[:n], get_regime("pbr"), "srgb")
     hi, hl, _ = load_split("hard", "train")
-    sets["hard_train"] = (hi[:cfg.n_hard], hl[:cfg.n_hard], get_regime("hard").edge_radius_m,
-                          "linear")
+    sets["hard_train"] = (hi[:cfg.n_hard], hl[:cfg.n_hard], get_regime("hard"), "linear")
     table, gammas, ms = {}, {}, {}
-    for name, (ims, labs, edge_m, true_resp) in sets.items():
+    for name, (ims, labs, reg, true_resp) in sets.items():
         table[name], gammas[name], ms[name] = {}, {}, {}
         runs = [(r, r, "default") for r in dict.fromkeys(("linear", true_resp, "srgb"))]
         runs += [(sd_key(sd), "estimate", sd) for sd in PRIOR_SDS]
         for key, resp, sd in runs:
-            m, g, t = score(ims, labs, resp, edge_m, sd)
+            m, g, t = score(ims, labs, resp, reg.edge_radius_m, sd, reg.blur_max_px)
             table[name][key], ms[name][key] = m, t
             if g is not None:
                 gammas[name][key] = quantiles(g)

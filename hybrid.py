@@ -56,9 +56,10 @@ def export_command():
 
 
 def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear",
-        edge_m=0.0):
+        edge_m=0.0, blur_max_px=None):
     from tqdm import tqdm
-    h = Hybrid(model_path or default_model(), threads, export_command(), response, edge_m)
+    h = Hybrid(model_path or default_model(), threads, export_command(), response, edge_m,
+               blur_max_px=blur_max_px)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -80,7 +81,7 @@ def main(argv=None):
     reg = get_regime(a.regime)
     response = reg.response
     pred, h, ms = run(images, not a.no_progress, a.model, response=response,
-                      edge_m=reg.edge_radius_m)
+                      edge_m=reg.edge_radius_m, blur_max_px=reg.blur_max_px)
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
@@ -89,6 +90,7 @@ def main(argv=None):
             "n_fallback": h.fallbacks, "fallback_rate": h.fallbacks / max(h.n, 1),
             **({} if response == "linear" else {"response": response}),
             **({"edge_radius_m": reg.edge_radius_m} if reg.edge_radius_m else {}),
+            **({"blur_max_px": reg.blur_max_px} if reg.blur_max_px is not None else {}),
             "latency_ms": round(ms, 4),
             "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
                             "(+ v3 search where the fit diverged), 1 thread",

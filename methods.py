@@ -165,7 +165,8 @@ class Predictor:
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
     response: bool = False
     """the loader takes --regime's camera response and cube edge radius (regimes.Regime
-    .response, .edge_radius_m) as its keywords `response`, `edge_m`, and predict.py
+    .response, .edge_radius_m) as its keywords `response`, `edge_m` (and a regime's blur
+    bound, Regime.blur_max_px, as `blur_max_px` when it has one), and predict.py
     --camera's common.CameraSpec as `camera`: a method that models pixel values and the
     camera (v3 and the hybrid built on it); any other refuses a camera that differs"""
     scored: str = None
@@ -207,6 +208,8 @@ class Predictor:
         if self.response:
             reg = common.get_regime(regime)
             kw.update(response=reg.response, edge_m=reg.edge_radius_m)
+            if reg.blur_max_px is not None:         # only then: the MuJoCo regimes' calls as before
+                kw.update(blur_max_px=reg.blur_max_px)
             if camera is not None:
                 kw.update(camera=camera)
                 if camera.response is not None:     # a file without one keeps the regime's

@@ -7,12 +7,18 @@ regime configures it (its response, its edge radius) on pbr train, keeps whether
 modelled a shadow, and scores the answers per slice of one draw at a time (thirds of each
 range; texture and shadow: off / on) through common.pose_metrics, plus the Spearman rank
 correlation of each image's error with each draw, and lists the misses (not detected, or
-more than 5 mm off) with their draws. Train only: choices may be made on what it shows.
+more than 5 mm off) and the WORST largest errors among the hits with their draws. Then the
+one model term this showed was worth adding: a bound on the blur width the fit may
+estimate (regimes.Regime.blur_max_px): without one, on the worst train images the fit
+widened the blur (to ~1.7 px against the renderer's ~0.5 px filter) to absorb a shadow it
+did not model beside the cube. The sweep scores v3 at each candidate bound (BLUR_CAPS) and
+records the one its rule picks; the pbr record holds that value. Train only: choices may be made on what it shows.
 
 Reads  data/pbr/train_{images,labels.npy,params.npz} (or --data ROOT)
 Writes out/pbr_breakdown.json (temporary name, then renamed)
 
-    python pbr_breakdown.py        # ~10 s here on the 200 train images (1 thread)
+    python pbr_breakdown.py        # ~15 s here on the 200 train images (1 thread)
+    python pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
 """
 import argparse
 import os
@@ -28,11 +34,15 @@ from common import (HIT_MM, OUT_DIR, environment_info, get_regime, labels_to_pos
                     write_json_atomic)
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
+BLUR_CAPS = (None, 0.6, 1.2, 1.8)   # the blur bounds tried (px; None: SIGMA_MAX_PX, 3 px)
+WORST = 20                         # the largest errors among the hits, listed with their draws
 DRAWS = ("light_side_m", "sky", "alpha", "bevel_m", "exposure", "texture_contrast")
 
 
-def fit_all(images, reg, progress=True):
-    """v3 on each image: (answers (N, 3), shadow modelled (N,) bool, blur sigma px (N,))."""
+def fit_all(images, reg, progress=True, blur_max_px="regime"):
+    """v3 on each image: (answers (N, 3), shadow modelled (N,) bool, blur sigma px (N,));
+    blur_max_px: the fit's blur bound ("regime": the regime's, Regime.blur_max_px)."""
+    cap = reg.blur_max_px if blur_max_px == "regime" else blur_max_px
     pred = np.full((len(images), 3), np.nan)
     shadow = np.zeros(len(images), bool)
     sigma = np.full(len(images), np.nan)
@@ -42,7 +52,7 @@ def fit_all(images, reg, progress=True):
         it = tqdm(it, desc="v3 pbr train", mininterval=2)
     for i in it:
         w, cands = v3.detect_full(np.asarray(images[i]), response=reg.response,
-                                  edge_m=reg.edge_radius_m)
+                                  edge_m=reg.edge_radius_m, blur_max_px=cap)
         if w is None:
             continue
         f = cands[w].fit
@@ -74,12 +84,30 @@ def thirds(v, lo, hi, unit=1.0, fmt="{:.3g}"):
              (v >= a) & ((v < b) if i < 2 else (v <= b))) for i, (a, b) in enumerate(zip(e[:-1], e[1:]))]
 
 
-def run(data=None, progress=True):
+def blur_sweep(images, true, reg, progress=True):
+    """v3's pbr train figures at each candidate blur bound (BLUR_CAPS) and the one chosen:
+    the least median / median(no bound) + p95 / p95(no bound) (ties: the wider bound)."""
+    rows = {}
+    for cap in BLUR_CAPS:
+        pred = fit_all(images, reg, progress, cap)[0]
+        pm = pose_metrics(pred, true)
+        rows[str(cap)] = {k: pm[k] for k in KEYS}
+    ref = rows["None"]
+    cost = {k: r["median_xy_mm"] / ref["median_xy_mm"] + r["p95_xy_mm"] / ref["p95_xy_mm"]
+            for k, r in rows.items()}
+    best = min(BLUR_CAPS, key=lambda c: (round(cost[str(c)], 12), -(c or 99.0)))
+    return {"candidates": [c for c in BLUR_CAPS if c is not None], "metrics": rows,
+            "cost": cost, "chosen": best, "regime": reg.blur_max_px,
+            "rule": "least median/median(None) + p95/p95(None); ties: the wider bound"}
+
+
+def run(data=None, progress=True, sweep=True):
     reg = get_regime("pbr")
     images, labels, _ = load_split("pbr", "train", data)
     p = np.load(regime_dir("pbr", data) / "train_params.npz")
     pred, shadow, sigma = fit_all(images, reg, progress)
     true = labels_to_pose(labels)
+    sweep = blur_sweep(images, true, reg, progress) if sweep else None
     xy, _ = pose_errors(np.where(np.isnan(pred), 0.0, pred), true)
     xy[np.isnan(pred).any(1)] = np.nan
     fx = reg.pbr
@@ -96,29 +124,34 @@ def run(data=None, progress=True):
     corr = {d: spearman(xy, p[f"pbr_{d}"]) for d in DRAWS}
     corr["shadow fitted"] = spearman(xy, shadow.astype(float))
     corr["blur sigma px (fitted)"] = spearman(xy, sigma)
-    miss = np.flatnonzero(~(xy <= HIT_MM))
-    misses = [{"index": int(i), "detected": bool(np.isfinite(xy[i])),
-               "xy_mm": None if not np.isfinite(xy[i]) else float(xy[i]),
-               "shadow_fitted": bool(shadow[i]),
-               "cube_rgb": [float(c) for c in p["cube_rgb"][i]],
-               "table_rgb": [float(c) for c in p["table_rgb"][i]],
-               "light_pos": [float(c) for c in p["light_pos"][i]],
-               **{d: float(p[f"pbr_{d}"][i]) for d in DRAWS}} for i in miss]
+    def record(i):
+        return {"index": int(i), "detected": bool(np.isfinite(xy[i])),
+                "xy_mm": None if not np.isfinite(xy[i]) else float(xy[i]),
+                "shadow_fitted": bool(shadow[i]), "sigma_px": float(sigma[i]),
+                "cube_rgb": [float(c) for c in p["cube_rgb"][i]],
+                "table_rgb": [float(c) for c in p["table_rgb"][i]],
+                "light_pos": [float(c) for c in p["light_pos"][i]],
+                **{d: float(p[f"pbr_{d}"][i]) for d in DRAWS}}
+    misses = [record(i) for i in np.flatnonzero(~(xy <= HIT_MM))]
+    hits = np.flatnonzero(xy <= HIT_MM)
+    worst = [record(i) for i in hits[np.argsort(-xy[hits])][:WORST]]
     pm = pose_metrics(pred, true)
     return {"regime": "pbr", "split": "train", "n": int(len(images)),
             "data": repo_relative(data) if data else "data",
             "response": reg.response, "edge_radius_m": reg.edge_radius_m,
+            "blur_max_px": reg.blur_max_px,
             "all": {k: pm[k] for k in KEYS}, "slices": table, "spearman_xy": corr,
-            "misses": misses, "env": environment_info(threads=1)}
+            "misses": misses, "worst_hits": worst, "blur_bound": sweep, "env": environment_info(threads=1)}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=None, help="data root holding pbr/ (default data/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR / "pbr_breakdown.json")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the blur-bound sweep")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    res = run(a.data, not a.no_progress)
+    res = run(a.data, not a.no_progress, not a.no_sweep)
     write_json_atomic(a.out, res)
     print(f"wrote {a.out}: {res['n']} images, median {res['all']['median_xy_mm']:.4f} mm")
 

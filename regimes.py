@@ -195,6 +195,10 @@ class Regime:
                                                # regime's train split (None = its own)
     cube: bool = True                          # False: the cube is drawn (pose, colour) but
                                                # not rendered (a detection set, DETECTION_SETS)
+    blur_max_px: Optional[float] = None        # the widest camera blur (Gaussian sigma, px) v3's
+                                               # fit may estimate (None: its SIGMA_MAX_PX, the
+                                               # old path); pbr's was chosen on pbr train
+                                               # (docs/v3.md "What was chosen on what")
 
     def describe(self):
         """JSON-ready summary for meta.json (the sampler by name, effects field by field)."""
@@ -227,7 +231,7 @@ class Variant:
         b = REGISTRY[self.base]
         return Regime(self.name, b.id, b.appearance, self.render, self.camera, self.n_train,
                       self.n_val, b.per_image_streams, self.doc, response=b.response,
-                      edge_radius_m=b.edge_radius_m, cube=self.cube)
+                      edge_radius_m=b.edge_radius_m, cube=self.cube, blur_max_px=b.blur_max_px)
 
 
 FIELD_RENDER = RenderEffects(shadows=True, textures=TEXTURE_KINDS, distractors=(0, MAX_DISTRACTORS))
@@ -247,6 +251,7 @@ REGISTRY = {r.name: r for r in (
     # quick start renders its first 100 val images, the full 2 000 are their own step
     Regime("pbr", 3, hard_appearance, n_train=200, per_image_streams=True, pbr=PbrEffects(),
            response="srgb", quick_val=100, fit_regime="hard", edge_radius_m=0.00075,
+           blur_max_px=1.8,
            doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
                "table noise, auto exposure, sRGB"),
 )}
