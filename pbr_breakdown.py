@@ -101,10 +101,13 @@ def blur_sweep(images, true, reg, progress=True):
             "rule": "least median/median(None) + p95/p95(None); ties: the wider bound"}
 
 
-def run(data=None, progress=True, sweep=True):
+def run(data=None, progress=True, sweep=True, n=0):
     reg = get_regime("pbr")
     images, labels, _ = load_split("pbr", "train", data)
-    p = np.load(regime_dir("pbr", data) / "train_params.npz")
+    p = dict(np.load(regime_dir("pbr", data) / "train_params.npz"))
+    if n:                                   # the first n images (0 = all)
+        images, labels = images[:n], labels[:n]
+        p = {k: (v[:n] if v.ndim and len(v) == len(p["cube_rgb"]) else v) for k, v in p.items()}
     pred, shadow, sigma = fit_all(images, reg, progress)
     true = labels_to_pose(labels)
     sweep = blur_sweep(images, true, reg, progress) if sweep else None
@@ -149,9 +152,10 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, default=None, help="data root holding pbr/ (default data/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR / "pbr_breakdown.json")
     ap.add_argument("--no-sweep", action="store_true", help="skip the blur-bound sweep")
+    ap.add_argument("--n", type=int, default=0, help="the first N train images (default all)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    res = run(a.data, not a.no_progress, not a.no_sweep)
+    res = run(a.data, not a.no_progress, not a.no_sweep, a.n)
     write_json_atomic(a.out, res)
     print(f"wrote {a.out}: {res['n']} images, median {res['all']['median_xy_mm']:.4f} mm")
 
