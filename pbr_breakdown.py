@@ -17,7 +17,7 @@ records the one its rule picks; the pbr record holds that value. Train only: cho
 Reads  data/pbr/train_{images,labels.npy,params.npz} (or --data ROOT)
 Writes out/pbr_breakdown.json (temporary name, then renamed)
 
-    python pbr_breakdown.py        # ~15 s here on the 200 train images (1 thread)
+    python pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
     python pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
 """
 import argparse
@@ -34,6 +34,8 @@ from common import (HIT_MM, OUT_DIR, environment_info, get_regime, labels_to_pos
                     write_json_atomic)
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
+N_DEFAULT = 200                    # the first 200 pbr train images: the set pbr's choices were
+                                   # made on (a larger train split starts with the same images)
 BLUR_CAPS = (None, 0.6, 1.2, 1.8)   # the blur bounds tried (px; None: SIGMA_MAX_PX, 3 px)
 WORST = 20                         # the largest errors among the hits, listed with their draws
 DRAWS = ("light_side_m", "sky", "alpha", "bevel_m", "exposure", "texture_contrast")
@@ -101,7 +103,7 @@ def blur_sweep(images, true, reg, progress=True):
             "rule": "least median/median(None) + p95/p95(None); ties: the wider bound"}
 
 
-def run(data=None, progress=True, sweep=True, n=0):
+def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
     reg = get_regime("pbr")
     images, labels, _ = load_split("pbr", "train", data)
     p = dict(np.load(regime_dir("pbr", data) / "train_params.npz"))
@@ -152,7 +154,8 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, default=None, help="data root holding pbr/ (default data/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR / "pbr_breakdown.json")
     ap.add_argument("--no-sweep", action="store_true", help="skip the blur-bound sweep")
-    ap.add_argument("--n", type=int, default=0, help="the first N train images (default all)")
+    ap.add_argument("--n", type=int, default=N_DEFAULT,
+                    help=f"the first N train images (default {N_DEFAULT}; 0 = all)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     res = run(a.data, not a.no_progress, not a.no_sweep, a.n)
