@@ -37,7 +37,8 @@ from numba import njit  # noqa: E402
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
 from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, RESPONSES, UserError,  # noqa: F401
-                    DEFAULT_CAMERA, CameraSpec, focal_px, fold_yaw, get_regime, load_split,
+                    ESTIMATED_RESPONSE, RESPONSE_NAMES, gamma_to_linear, DEFAULT_CAMERA,
+                    CameraSpec, focal_px, fold_yaw, get_regime, load_split,
                     ort_outputs, ort_session, outputs_to_pose, pixel_to_world, principal_point,
                     px_per_m, run_dir, world_to_pixel,
                     run_main, tracked_run_dir)
@@ -117,8 +118,13 @@ class Camera:
     floor, and the pose-independent parts of the corner Jacobian. spec: a
     common.CameraSpec (None = the scene's camera at this image size)."""
 
-    def __init__(self, size=IMG, edge_m=0.0, spec=None):
+    def __init__(self, size=IMG, edge_m=0.0, spec=None, blur_max_px=None):
         spec = spec if spec is not None else CameraSpec(width=size, height=size)
+        # the widest blur the fit may estimate (regimes.Regime.blur_max_px; None: SIGMA_MAX_PX,
+        # the old path) and the blur search's grid up to it
+        self.sigma_max = SIGMA_MAX_PX if blur_max_px is None else float(blur_max_px)
+        self.sigma_grid = SIGMA_GRID if blur_max_px is None else \
+            tuple(g for g in SIGMA_GRID if g <= self.sigma_max)
         if not math.isclose(spec.fx, spec.fy, rel_tol=1e-9):
             # one scale per face height is the model's; two would change every Jacobian
             raise UserError(f"v3 models square pixels: the camera's fx {spec.fx:g} and fy "
@@ -273,6 +279,7 @@ class Lines:
     def __init__(self, cam, pose):
         x, y, yaw = pose
         pts, dpts = corners_px(cam, x, y, yaw)
+        self.sigma_grid, self.sigma_max = cam.sigma_grid, cam.sigma_max   # the blur search's
         inside = np.broadcast_to(pts[:4].mean(0), (12, 2))        # inside T, hence inside S
         self.K, self.nabs = edge_lines(pts[EDGE_A], pts[EDGE_B], dpts[EDGE_A], dpts[EDGE_B],
                                        inside)
@@ -1170,7 +1177,7 @@ def blur_search(rgb, lines, grid_sse=None):
         return 0.0
     y, pix_t, grad = win.y[sel], win.pix_t[:, sel], win.grad[sel]
     sse = (grid_sse or blur_grid_sse)(lines, pix_t, grad, y)
-    grid = np.asarray(SIGMA_GRID)
+    grid = np.asarray(lines.sigma_grid)
     j = int(np.argmin(sse))
     s = grid[j]
     if 0 < j < len(grid) - 1:                       # vertex of the parabola through 3 points
@@ -1178,7 +1185,7 @@ def blur_search(rgb, lines, grid_sse=None):
         den = y0 - 2 * y1 + y2
         if den > 0:
             s = grid[j] + 0.5 * (grid[j + 1] - grid[j]) * (y0 - y2) / den
-    return float(np.clip(s, 0.0, SIGMA_MAX_PX)) ** 2
+    return float(np.clip(s, 0.0, lines.sigma_max)) ** 2
 
 
 def blur_grid_sse_numpy(lines, pix_t, grad, y):
@@ -1186,7 +1193,7 @@ def blur_grid_sse_numpy(lines, pix_t, grad, y):
     of SIGMA_GRID: every grid point's design at once, one batched solve (solve_colours'
     arithmetic with unit weights). The NumPy formulas blur_grid_sse compiles."""
     A = np.stack([colour_design(model_terms(lines, pix_t, 1.0, s * s, derivs=False)[0], grad,
-                                lines)[0] for s in SIGMA_GRID])             # (J, N, m)
+                                lines)[0] for s in lines.sigma_grid])       # (J, N, m)
     At = A.transpose(0, 2, 1)
     AtA = At @ A
     m = A.shape[2]
@@ -1206,10 +1213,10 @@ def blur_grid_sse(lines, pix_t, grad, y):
     n = pix_t.shape[1]
     D = (lines.K[:, 0, :] @ pix_t).reshape(len(lines.K), 1, n)
     nw = 2 if lines.split is not None else min(len(lines.walls), 1)
-    sse = np.empty(len(SIGMA_GRID))
+    sse = np.empty(len(lines.sigma_grid))
     ok = _blur_sse_nb(D, g, np.array([len(x) for x in groups], np.int64),
                       np.ascontiguousarray(profile_table(lines.nabs, 1.0)),
-                      np.array([s * s for s in SIGMA_GRID]), np.ascontiguousarray(grad.T),
+                      np.array([s * s for s in lines.sigma_grid]), np.ascontiguousarray(grad.T),
                       np.ascontiguousarray(y.T), nw, bool(getattr(lines, "split_first", False)),
                       sse)
     if not ok:
@@ -1505,10 +1512,10 @@ def limit_pose_step(delta, cam, pix_size):
     return delta, move
 
 
-def limit_blur_step(tau, d_tau):
+def limit_blur_step(tau, d_tau, sigma_max=SIGMA_MAX_PX):
     """The step limiter for the blur: tau moves by at most TAU_STEP and stays in
     [0, SIGMA_MAX_PX^2]. Returns (the new tau, the change of the blur width in px)."""
-    new = min(max(tau + float(np.clip(d_tau, -TAU_STEP, TAU_STEP)), 0.0), SIGMA_MAX_PX ** 2)
+    new = min(max(tau + float(np.clip(d_tau, -TAU_STEP, TAU_STEP)), 0.0), sigma_max ** 2)
     return new, abs(math.sqrt(new) - math.sqrt(tau))
 
 
@@ -1572,7 +1579,7 @@ def fine_step(rgb, cam, s, fit_blur, robust, tol_px):
     s.pose = s.pose + step[:3]
     d_sigma = 0.0
     if fit_blur:
-        s.tau, d_sigma = limit_blur_step(s.tau, step[3])
+        s.tau, d_sigma = limit_blur_step(s.tau, step[3], cam.sigma_max)
     if move < tol_px and d_sigma < TOL_SIGMA_PX:
         s.converged = True
         return True
@@ -1630,10 +1637,11 @@ def fit_pose(rgb, contour, cam, init=None, max_fine=MAX_FINE, tol_px=TOL_PX, **k
 
 
 @functools.lru_cache(maxsize=8)
-def camera(size=IMG, edge_m=0.0, spec=None):
+def camera(size=IMG, edge_m=0.0, spec=None, blur_max_px=None):
     """The Camera for a size (and an assumed edge radius, m; a common.CameraSpec, None =
-    the scene's camera), built once."""
-    return Camera(size, edge_m, spec)
+    the scene's camera; the widest blur the fit may estimate, px, None = SIGMA_MAX_PX),
+    built once."""
+    return Camera(size, edge_m, spec, blur_max_px)
 
 
 # --- detection: candidate blobs, each fitted, the best-explained one kept ----------------------
@@ -1861,22 +1869,103 @@ def choose_candidate(cands, fitted):
     return min(tied, key=lambda i: cands[i].fit.residual)
 
 
+# --- the estimated response (common.ESTIMATED_RESPONSE): a gamma per image ------------------
+GAMMA_GRID = np.round(np.arange(1.0, 3.0 + 1e-9, 0.05), 2)   # the power laws searched
+GAMMA_STEP_LEVELS = 24.0      # a profile's two ends differ by more than this (8-bit levels)
+GAMMA_SLACK_LEVELS = 2.0      # ... and its middle lies between them, within this, per channel
+GAMMA_SCALE_LEVELS2 = 16.0    # Cauchy scale of a middle's squared offset (3 channels, levels^2)
+GAMMA_MIN_PROFILES = 10       # fewer profiles than this: the prior's gamma
+GAMMA_MAX_PROFILES = 600      # more: an even subsample (the cost is linear in the count)
+GAMMA_PRIOR = 2.2             # the prior: a Gaussian on gamma around the usual display gamma,
+GAMMA_PRIOR_SD = 0.5          # this wide (chosen on pbr train, docs/v3.md); it decides only
+                              # where the image cannot: a cube colour with two equal channels
+
+
+def edge_profiles(rgb):
+    """Three-pixel profiles across colour edges, rows and columns: (a, m, b), each (n, 3)
+    floats in [0, 1], the ends a and b differing by more than GAMMA_STEP_LEVELS in some
+    channel and the middle m between them (GAMMA_SLACK_LEVELS) in every channel: a pixel
+    on an edge, its two neighbours on either side."""
+    v = np.asarray(rgb, np.float32)
+    out = [[], [], []]
+    for a, m, b in ((v[:, :-2], v[:, 1:-1], v[:, 2:]), (v[:-2], v[1:-1], v[2:])):
+        step = np.abs(b - a).max(-1) > GAMMA_STEP_LEVELS
+        lo, hi = np.minimum(a, b) - GAMMA_SLACK_LEVELS, np.maximum(a, b) + GAMMA_SLACK_LEVELS
+        sel = step & ((m >= lo) & (m <= hi)).all(-1)
+        for o, x in zip(out, (a, m, b)):
+            o.append(x[sel].astype(np.float64))
+    a, m, b = (np.concatenate(o) / 255.0 for o in out)
+    if len(a) > GAMMA_MAX_PROFILES:
+        keep = np.linspace(0, len(a) - 1, GAMMA_MAX_PROFILES).round().astype(int)
+        a, m, b = a[keep], m[keep], b[keep]
+    return a, m, b
+
+
+def gamma_cost(a, m, b, grid=GAMMA_GRID):
+    """The negative log-likelihood of each gamma in grid (len(grid),) given edge profiles.
+    A pixel on an edge integrates the two surfaces beside it, so in linear intensity its
+    colour is a combination of theirs, alpha A + beta B: alpha + beta = 1 for two flat
+    colours, not 1 where one side is shaded (a bevel, a wall, a soft shadow), and a shade
+    is the same colour times a factor under a white light. So the decoded middle must lie in
+    the plane through 0 spanned by the decoded ends; under another gamma the channels bend
+    differently and it leaves the plane. The offset is measured where the noise is, in the
+    camera's values: the middle's projection onto the plane encoded back through the same
+    gamma, minus the middle, a Cauchy loss (two such profiles in one colour pair do not
+    pull twice as hard as one pair's noise). A grey table and a cube with two equal
+    channels span the same plane under every gamma: such an image leaves the cost flat."""
+    g = grid[:, None, None]
+    with np.errstate(divide="ignore"):                          # log 0 = -inf: decodes to 0
+        la, lm, lb = (np.log(x)[None] for x in (a, m, b))
+    A, M, B = np.exp(g * la), np.exp(g * lm), np.exp(g * lb)     # decoded: (G, n, 3)
+    aa, bb, ab = (A * A).sum(-1), (B * B).sum(-1), (A * B).sum(-1)
+    am, bm = (A * M).sum(-1), (B * M).sum(-1)
+    det = aa * bb - ab * ab + 1e-12
+    alpha, beta = (bb * am - ab * bm) / det, (aa * bm - ab * am) / det
+    proj = np.exp(np.log(np.maximum(alpha[..., None] * A + beta[..., None] * B, 1e-300)) / g)
+    q = ((proj - m[None]) ** 2).sum(-1) * 255.0 ** 2             # levels^2
+    return 2.0 * np.log1p(q / GAMMA_SCALE_LEVELS2).sum(-1)
+
+
+def estimate_gamma(rgb):
+    """The camera's gamma from one uint8 RGB image (common.ESTIMATED_RESPONSE): the
+    minimum over GAMMA_GRID of gamma_cost plus the prior's (a Gaussian, GAMMA_PRIOR,
+    GAMMA_PRIOR_SD), refined by a parabola through the best point and its neighbours.
+    Reads only the image: no pose, no fit."""
+    a, m, b = edge_profiles(rgb)
+    if len(a) < GAMMA_MIN_PROFILES:
+        return GAMMA_PRIOR
+    J = gamma_cost(a, m, b) + (GAMMA_GRID - GAMMA_PRIOR) ** 2 / (2.0 * GAMMA_PRIOR_SD ** 2)
+    k = int(np.argmin(J))
+    if not 0 < k < len(GAMMA_GRID) - 1:
+        return float(GAMMA_GRID[k])
+    y0, y1, y2 = J[k - 1:k + 2]
+    den = y0 - 2.0 * y1 + y2
+    off = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+    return float(GAMMA_GRID[k] + off * (GAMMA_GRID[1] - GAMMA_GRID[0]))
+
+
 def linearised(rgb, response="linear"):
     """The image the colour and coverage model is fitted to: the camera's values decoded to
     linear intensity (common.RESPONSES[response].decode), in 8-bit units (0..255 float), so
     that the model's linear mixing of colours at an edge holds and the scales in levels
     (SCALE_FLOOR, MIN_CONTRAST) keep their meaning at the top of the range. With the
     `linear` response the image itself is returned, untouched: the MuJoCo regimes' fits are
-    byte-identical to what they were before responses existed. The masks and the starts are
-    always read from the camera's values (v1's thresholds are defined on them)."""
+    byte-identical to what they were before responses existed. The `estimate` response
+    (common.ESTIMATED_RESPONSE, an unknown camera) decodes through the power law whose gamma
+    estimate_gamma reads from the image. The masks and the starts are always read from the
+    camera's values (v1's thresholds are defined on them)."""
     if response == "linear":
         return rgb
+    if response == ESTIMATED_RESPONSE:
+        return 255.0 * gamma_to_linear(rgb, estimate_gamma(rgb))
     if response not in RESPONSES:
-        raise UserError(f"unknown camera response {response!r} (choose from {', '.join(RESPONSES)})")
+        raise UserError(f"unknown camera response {response!r} (choose from "
+                        f"{', '.join(RESPONSE_NAMES)})")
     return 255.0 * RESPONSES[response].decode(rgb)
 
 
-def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None):
+def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None,
+                blur_max_px=None):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
     (miss < ACCEPT_MISS), at most MAX_FITS of them; when none passes, the chroma_mask's
@@ -1884,10 +1973,11 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, 
     fewest outline misses wins (ties within MISS_TIE: the lower residual). The fits read
     the image decoded through the camera's response (linearised); blobs and starts the
     image as it is. edge_m: the cube's edge radius the model assumes (regimes.Regime
-    .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera).
-    Returns (index of the winner or None, [Candidate, ...])."""
+    .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera);
+    blur_max_px: the widest blur the fit may estimate (regimes.Regime.blur_max_px; None =
+    SIGMA_MAX_PX). Returns (index of the winner or None, [Candidate, ...])."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m, spec)
+    cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     lin = linearised(rgb, response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
     fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
@@ -1897,23 +1987,25 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, 
         cands += more
     return choose_candidate(cands, fitted), cands
 
-def detect_v3(rgb, response="linear", edge_m=0.0, spec=None):
+def detect_v3(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """One uint8 RGB image (H, W, 3) -> (x_m, y_m, yaw_rad folded into [0, pi/2)), or None
     when the `sat` prior finds no blob above the area floor. response: the camera's
     (common.RESPONSES; a regime's is regimes.Regime.response); edge_m: the cube's edge
     radius the model assumes (regimes.Regime.edge_radius_m); spec: the camera
     (common.CameraSpec, None = the scene's)."""
-    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec)
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec,
+                           blur_max_px=blur_max_px)
     if i is None:
         return None
     pose = cands[i].fit.pose
     return float(pose[0]), float(pose[1]), float(fold_yaw(pose[2]))
 
 
-def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0, spec=None):
+def detect_poses_v3(images, progress=True, desc="v3", response="linear", edge_m=0.0, spec=None,
+                    blur_max_px=None):
     """detect_v3 over an image array, timed like v1: (pred (N, 3), per-image seconds (N,))."""
     return run_timed(images, functools.partial(detect_v3, response=response, edge_m=edge_m,
-                                               spec=spec),
+                                               spec=spec, blur_max_px=blur_max_px),
                      progress, desc)
 
 
@@ -1992,7 +2084,7 @@ def verify_fit(cam, rgb, fit):
 
 
 def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_m=0.0,
-           spec=None):
+           spec=None, blur_max_px=None):
     """Fit the model to one uint8 RGB image (H, W, 3) from start_pose = (x_m, y_m, yaw_rad)
     instead of from a blob (the yaw may be any of the four equivalent ones), then verify it
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
@@ -2000,7 +2092,7 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
     the pose is the fit's answer either way. The fit reads the image linearised through the
     camera's response (linearised), the checks the image as it is."""
     rgb = np.asarray(rgb)
-    cam = camera(rgb.shape[0], edge_m, spec)
+    cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
@@ -2181,10 +2273,11 @@ def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None, response="
     return Verdict(score, support, float(miss), residual)
 
 
-def score_v3(rgb, response="linear", edge_m=0.0, spec=None):
+def score_v3(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """v3's answer and its score on one image: ((x, y, yaw folded) or None, Verdict). No
     candidate fitted = nothing found, score 0."""
-    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec)
+    i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec,
+                           blur_max_px=blur_max_px)
     if i is None:
         return None, Verdict(0.0, np.zeros(4), 1.0)
     c = cands[i]
@@ -2208,9 +2301,10 @@ class Hybrid:
     default start network from methods.py)."""
 
     def __init__(self, model_path, threads=1, make="python export_onnx.py --regime R --head H",
-                 response="linear", edge_m=0.0, spec=None, score=False):
+                 response="linear", edge_m=0.0, spec=None, score=False, blur_max_px=None):
         self.response = response
         self.edge_m = edge_m
+        self.blur_max_px = blur_max_px
         self.spec = spec
         self.score = score                     # also keep v3's verdict (load_hybrid_scored)
         if spec is not None:
@@ -2220,7 +2314,10 @@ class Hybrid:
 
     def __call__(self, batch):
         batch = np.asarray(batch)
-        raw = ort_outputs(self.sess, batch, response=self.response)    # the network decodes too
+        # the network decodes a known response too (common.to_nchw); under `estimate` it
+        # starts from the camera's values as they are, and v3's fit decodes per image
+        net = self.response if self.response in RESPONSES else "linear"
+        raw = ort_outputs(self.sess, batch, response=net)
         return self.from_starts(batch, self.to_camera(outputs_to_pose(raw)))
 
     def to_camera(self, starts):
@@ -2241,7 +2338,7 @@ class Hybrid:
         self.last_scores = np.zeros(len(out))
         for i, (rgb, start) in enumerate(zip(batch, starts)):
             pose, info = refine(np.asarray(rgb), start, response=self.response,
-                                edge_m=self.edge_m, spec=self.spec)
+                                edge_m=self.edge_m, spec=self.spec, blur_max_px=self.blur_max_px)
             if not info.diverged:
                 out[i] = pose
                 if self.score:
@@ -2250,10 +2347,11 @@ class Hybrid:
                                                      self.response).score
                 continue
             if self.score:
-                found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m, self.spec)
+                found, verdict = score_v3(np.asarray(rgb), self.response, self.edge_m, self.spec,
+                                          self.blur_max_px)
             else:
                 found, verdict = detect_v3(np.asarray(rgb), self.response, self.edge_m,
-                                           self.spec), None
+                                           self.spec, self.blur_max_px), None
             if found is None:
                 self.fallbacks += 1            # out[i] stays the network's answer
             else:
@@ -2266,19 +2364,20 @@ class Hybrid:
 
 
 def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H",
-                response="linear", edge_m=0.0, camera=None):
+                response="linear", edge_m=0.0, camera=None, blur_max_px=None):
     """predict.py --method hybrid's loader: path = the starting network's model.onnx (make:
     the command that creates it, which methods.Predictor.load passes for its errors;
     response, edge_m: the camera's and the cube's, from --regime; camera: --camera's
     common.CameraSpec, None = the scene's)."""
-    return Hybrid(path, threads, make, response, edge_m, camera)
+    return Hybrid(path, threads, make, response, edge_m, camera, blur_max_px=blur_max_px)
 
 
 def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --head H",
-                       response="linear", edge_m=0.0, camera=None):
+                       response="linear", edge_m=0.0, camera=None, blur_max_px=None):
     """The hybrid's scored loader (methods.Predictor.scored): its poses and v3's verdict on
     each (Hybrid.last_scores)."""
-    h = Hybrid(path, threads, make, response, edge_m, camera, score=True)
+    h = Hybrid(path, threads, make, response, edge_m, camera, score=True,
+               blur_max_px=blur_max_px)
 
     def predict(batch):
         pose = h(batch)
@@ -2317,13 +2416,14 @@ def load_torch_scored(path, threads, make="python train.py --regime R", response
 
 
 # --- predict.py --method cv-v3 (methods.PREDICTORS) -------------------------------------------
-def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None):
+def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None,
+               blur_max_px=None):
     from baseline_cv import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
     predict = cv_predictor(functools.partial(detect_v3, response=response, edge_m=edge_m,
-                                             spec=camera))
+                                             spec=camera, blur_max_px=blur_max_px))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     if camera is not None and camera.differences(DEFAULT_CAMERA):
         predict.description += " (camera from --camera)"
@@ -2331,7 +2431,7 @@ def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, c
 
 
 def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m=0.0,
-                      camera=None):
+                      camera=None, blur_max_px=None):
     """cv-v3's scored loader (methods.Predictor.scored): v3's answers and their scores
     (score_v3)."""
     from baseline_cv import scored_predictor
@@ -2339,16 +2439,17 @@ def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
     predict = scored_predictor(functools.partial(score_v3_pair, response=response,
-                                                 edge_m=edge_m, spec=camera))
+                                                 edge_m=edge_m, spec=camera,
+                                                 blur_max_px=blur_max_px))
     predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
     if camera is not None and camera.differences(DEFAULT_CAMERA):
         predict.description += " (camera from --camera)"
     return predict
 
 
-def score_v3_pair(rgb, response="linear", edge_m=0.0, spec=None):
+def score_v3_pair(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     """score_v3 as (answer or None, score)."""
-    pose, verdict = score_v3(rgb, response, edge_m, spec)
+    pose, verdict = score_v3(rgb, response, edge_m, spec, blur_max_px)
     return pose, verdict.score
 
 
@@ -2357,7 +2458,7 @@ def main(argv=None):
     ap.add_argument("--regime", required=True, choices=REGIMES)
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/cv_v3_<regime>)")
-    ap.add_argument("--response", default=None, choices=RESPONSES,
+    ap.add_argument("--response", default=None, choices=RESPONSE_NAMES,
                     help="the camera response the fit decodes (default: the regime's, "
                          "regimes.Regime.response); another one needs --out (no tracked run)")
     ap.add_argument("--edge-mm", type=float, default=None,
@@ -2376,10 +2477,13 @@ def main(argv=None):
         raise UserError(f"--response {response} is not the {args.regime} regime's ({own}): "
                         f"that is no tracked run, give --out DIR")
     images, labels, meta = load_split(args.regime, "val", args.data)
-    pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m)
+    pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m,
+                                 blur_max_px=reg.blur_max_px)
     extra = {} if response == "linear" else {"response": response}
     if edge_m:
         extra["edge_radius_m"] = edge_m
+    if reg.blur_max_px is not None:
+        extra["blur_max_px"] = reg.blur_max_px
     save_classical(args.out or tracked_run_dir("cv_v3", args.regime, meta), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
                    title=f"v3 {MASK_METHOD}/{args.regime} ({response} response)", **extra)

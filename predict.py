@@ -46,9 +46,11 @@ pbr is evaluation-only: onnx / torch / cv-v2 load hard's deployed network and k 
 --camera FILE describes another camera (common.load_camera: width, height, fovy_deg or fx,
 fy, cx, cy, camera_height_m, cube_half_m, response; --help prints the scene's): cv-v3 and
 the hybrid fit with it; its response, if given, replaces the regime's for them and for
-the networks. The hybrid's network answer is carried to pixels through the scene's camera
-and back through the file's. Every other method knows only the scene's camera and refuses
-a file that differs in anything but the response (exit 2, naming the fields).
+the networks ("estimate": the curve is unknown, v3 estimates a gamma per image,
+baseline_v3.estimate_gamma; the networks decode a known curve only and refuse it). The
+hybrid's network answer is carried to pixels through the scene's camera and back through
+the file's. Every other method knows only the scene's camera and refuses a file that
+differs in anything but the response (exit 2, naming the fields).
 
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 score (0..1: how sure the method is that a cube is there; methods.Predictor.scored: v1/v2
@@ -712,10 +714,12 @@ def main(argv=None):
         epilog=f".npy input is RGB channel order (N, {IMG}, {IMG}, 3) uint8, not OpenCV's BGR. "
                f"Geometry: every method assumes the scene's camera, straight down over the "
                f"table, and its cube: {cam}. Another camera: write it in that form (or with "
-               f"fx, fy, cx, cy in px instead of fovy_deg; response linear or srgb, or left out "
-               f"for the regime's) and pass "
-               f"--camera FILE; cv-v3 and hybrid use it, the networks decode its response and "
-               f"refuse any other difference, cv-sat and cv-v2 refuse one that differs.")
+               f"fx, fy, cx, cy in px instead of fovy_deg; response linear, srgb, or estimate "
+               f"(an unknown camera: v3 reads a power law's gamma from each image and fits "
+               f"through it), or left out for the regime's) and pass "
+               f"--camera FILE; cv-v3 and hybrid use it, the networks decode its response "
+               f"(not estimate) and refuse any other difference, cv-sat and cv-v2 refuse one "
+               f"that differs.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
                     help=f"PNG/JPEG files, .npy arrays (N, {IMG}, {IMG}, 3) uint8 in RGB order, "
                          f"or directories of them (dot-files skipped)")
