@@ -47,6 +47,7 @@ response, decoded (common.to_nchw), as predict.py does; `pbr_undecoded` is pbr v
 what decoding the tone curve buys.
 
 Reads  runs/cnn_softargmax_hard_deploy{,_aug}{,_s1,_s2}/{model.onnx,metrics.json},
+       runs/cnn_softargmax_pbr_ref{,_s1,_s2}/{model.onnx,metrics.json},
        data/{hard,field,pbr}/val_* (pbr: the full 2 000-image val split)
 Writes out/augment.json: each run's pose_metrics on hard, field, pbr val, on hard val
        sRGB-encoded (hard_srgb) and on pbr val undecoded (pbr_undecoded), the mean and sd
@@ -381,7 +382,8 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
             sess = ort_session(path, threads)
             m = json.loads((runs_dir / run / "metrics.json").read_text())
             out[run] = {"group": group, "model_sha256": file_sha256(path), "sets": {},
-                        "metrics_json_hard": {k: m[k] for k in SCORING_KEYS},
+                        # its own val split's figures (torch, train.py): hard's, or pbr's
+                        "metrics_json": {"regime": m["regime"], **{k: m[k] for k in SCORING_KEYS}},
                         "train_config": m["config"], "wall_time_s": m["wall_time_s"],
                         "img_per_s_median": m["img_per_s_median"], "train_env": m["env"]}
             for s, (img, lab) in sets.items():

@@ -2292,7 +2292,8 @@ class Hybrid:
     answer, detect_v3 searches where that fit diverges. predict(batch) -> (B, 3) poses.
     Counts per image: n, searched (the fit from the network's start diverged, v3's candidate
     search answered), fallbacks (the search found nothing either: the network's answer was
-    kept). response: the camera's (regimes.Regime.response), which v3 decodes; edge_m: the
+    kept). response: the camera's (regimes.Regime.response), which v3 decodes, and the
+    network too when it is a known curve (not `estimate`); edge_m: the
     cube's edge radius v3 assumes (Regime.edge_radius_m); spec: the camera (common.CameraSpec,
     None = the scene's, which the network was trained on). Under another camera the
     network's answer is read as the pixel it names in the training camera and carried back

@@ -336,6 +336,9 @@ DERIVED = {
     # default-size pbr train split would cost at the quick start's pbr rate
     "augmented/deployed hard median excess %":
         (lambda T: 100 * (walk(T.file("out/augment.json"), "default_rule.ratio") - 1), False),
+    "pbr train render min measured":
+        (lambda T: walk(T.file("out/pbr_val_sha256.json"), "full_set.n_train")
+         / walk(T.file("out/pbr_val_sha256.json"), "full_set.render_img_per_s.train") / 60, True),
     "pbr train render min at the quick rate":
         (lambda T: __import__("regimes").REGISTRY["hard"].n_train
          * T.file("out/step_times.json")["steps"]["generate pbr (quick subset)"]
@@ -1169,12 +1172,15 @@ CLAIMS = [
     C("v3-pbr-train", "were chosen on the first {200} **pbr train**", "K:pbr choice n"),
     C("v3-pbr-bevel", "radius drawn per image up to {1.5} mm", "K:pbr bevel max mm"),
     C("v3-pbr-edge", "from five candidates: {0.75} mm, the", "K:pbr edge radius mm"),
-    C("v3-pbr-val", "after both choices were made ({2 000} images): the tracked run "
-      "(`runs/cv_v3_pbr`) is **{0.132} / {0.536} mm median / p95, radial bias {−0.040} mm, "
-      "{99.60} % within 5 mm** ({1 997} of {2 000} detected)", "cv_v3_pbr:n",
+    C("v3-pbr-val", "after all three choices were made ({2 000} images): the tracked run "
+      "(`runs/cv_v3_pbr`) is **{0.129} / {0.379} mm median / p95, radial bias {−0.018} mm, "
+      "{99.65} % within 5 mm** ({1 997} of {2 000} detected)", "cv_v3_pbr:n",
       "cv_v3_pbr:median_xy_mm", "cv_v3_pbr:p95_xy_mm", "cv_v3_pbr:radial_bias_mm",
       "cv_v3_pbr:within_5mm *100", "cv_v3_pbr:n_detected ==", "cv_v3_pbr:n =="),
     C("v3-pbr-gamma-edge", "both with the {0.75} mm edge", "K:pbr edge radius mm"),
+    C("v3-pbr-cap-later", "the same rule would pick {1.2} px by about ten micrometres of p95 (a "
+      "sweep not kept): {1.8} px was kept", "out/pbr_breakdown.json:blur_bound.candidates.1",
+      "K:pbr blur bound px"),
     C("v3-pbr-limit-edge", "deviation from the assumed {0.75} mm", "K:pbr edge radius mm"),
     C("pbr-quick", "renders only the first {100} val images of `pbr`", "K:pbr quick val"),
     C("scene-range", "Cube centre uniform in ±{0.075} m", "K:xy range m"),
@@ -1386,8 +1392,8 @@ CLAIMS = [
       AG.format("deployed", "hard", "median_xy_mm", "mean"),
       AG.format("deployed", "hard", "median_xy_mm", "sd"),
       "=augmented/deployed hard median excess %"),
-    C("aug-pbr", "{96.3} % within 5 mm against {93.4} % and p95 {4.32} against {6.58} mm, at a "
-      "median of {1.43} against {0.76} mm",
+    C("aug-pbr", "tail: {96.9} % within 5 mm against {96.2} % and p95 {3.40} against {3.46} mm, "
+      "at a median of {0.95} against {0.40} mm",
       AG.format("augmented", "pbr", "within_5mm", "mean") + " *100",
       AG.format("deployed", "pbr", "within_5mm", "mean") + " *100",
       AG.format("augmented", "pbr", "p95_xy_mm", "mean"),
@@ -1400,21 +1406,48 @@ CLAIMS = [
     C("aug-field", "({45.9} against {50.9} % within 5 mm)",
       AG.format("augmented", "field", "within_5mm", "mean") + " *100",
       AG.format("deployed", "field", "within_5mm", "mean") + " *100"),
-    C("i16-v3-pbr", "v3 on pbr val is at {0.132} / {0.536} mm median / p95 with {99.6} % within "
+    C("i16-v3-pbr", "v3 on pbr val is at {0.129} / {0.379} mm median / p95 with {99.65} % within "
       "5 mm", "cv_v3_pbr:median_xy_mm", "cv_v3_pbr:p95_xy_mm", "cv_v3_pbr:within_5mm *100"),
     C("i16-v3-hard", "hard is unchanged, {0.029} / {0.126} mm", f"{V3}:median_xy_mm",
       f"{V3}:p95_xy_mm"),
-    C("i16-net-pbr", "seed 0) is at {0.657} / {6.070} mm, {94.0} % within 5 mm and a radial bias "
-      "of {−0.036} mm on pbr", RR.format("pbr", "median_xy_mm"), RR.format("pbr", "p95_xy_mm"),
-      RR.format("pbr", "within_5mm") + " *100", RR.format("pbr", "radial_bias_mm")),
-    C("i16-net-hard", "(and its hard median, {0.275} mm)",
+    C("i16-net-pbr", "seed 0, decoded) is at {0.404} / {3.506} mm, {96.0} % within 5 mm and a "
+      "radial bias of {−0.036} mm on pbr", RR.format("pbr", "median_xy_mm"),
+      RR.format("pbr", "p95_xy_mm"), RR.format("pbr", "within_5mm") + " *100",
+      RR.format("pbr", "radial_bias_mm")),
+    C("i16-net-hard", "only its hard median is met ({0.275} mm)",
       "cnn_softargmax_hard_deploy:median_xy_mm & " + RR.format("hard", "median_xy_mm")),
-    C("i16-pbr-train", "(the regime's {200} train images", "K:pbr n train"),
-    C("i16-pbr-rate", "({100} images in {17.2} s on both cores", "K:pbr quick val",
-      "step:generate pbr (quick subset)"),
-    C("i16-pbr-n", "{12 000} train images would take", "K:default n train"),
-    C("i16-pbr-cost", "would take about {34} min of rendering here",
-      "=pbr train render min at the quick rate", kind="estimate"),
+    C("i16-decode", "decoding takes the deployed recipe on pbr val from **{0.758} to {0.398} mm "
+      "median**, p95 {6.58} to {3.46} mm and {93.4} to {96.2} % within 5 mm",
+      AG.format("deployed", "pbr_undecoded", "median_xy_mm", "mean"),
+      AG.format("deployed", "pbr", "median_xy_mm", "mean"),
+      AG.format("deployed", "pbr_undecoded", "p95_xy_mm", "mean"),
+      AG.format("deployed", "pbr", "p95_xy_mm", "mean"),
+      AG.format("deployed", "pbr_undecoded", "within_5mm", "mean") + " *100",
+      AG.format("deployed", "pbr", "within_5mm", "mean") + " *100"),
+    C("i16-ref", "pbr's own {12 000} train images (recipe `pbr_ref`, {3} seeds, its input decoded "
+      "like every network's) reaches **{0.50} ± {0.05} mm median, {1.28} ± {0.15} mm p95 and "
+      "{100.0} % within 5 mm on pbr val**", "K:pbr n train",
+      AG.format("pbr-trained", "pbr", "median_xy_mm", "n_seeds"),
+      AG.format("pbr-trained", "pbr", "median_xy_mm", "mean"),
+      AG.format("pbr-trained", "pbr", "median_xy_mm", "sd"),
+      AG.format("pbr-trained", "pbr", "p95_xy_mm", "mean"),
+      AG.format("pbr-trained", "pbr", "p95_xy_mm", "sd"),
+      AG.format("pbr-trained", "pbr", "within_5mm", "mean") + " *100"),
+    C("i16-ref-vs", "has the lower median ({0.398} mm;",
+      AG.format("deployed", "pbr", "median_xy_mm", "mean")),
+    C("i16-pbr-n", "The pbr train split was rendered at {12 000} images", "K:pbr n train"),
+    C("i16-pbr-render", "images ({58} min on both cores, {3.42} img/s",
+      "=pbr train render min measured",
+      "out/pbr_val_sha256.json:full_set.render_img_per_s.train", kind="timing"),
+    C("pbr-intro-ref", "the deployed recipe on pbr's {12 000} train images), a bound",
+      "K:pbr n train"),
+    # CORRECTIONS.md 16: the pbr render estimate against the render
+    C("corr16-n", "that {12 000} pbr train images would take", "K:pbr n train"),
+    C("corr16-est", "would take about {33} min here", "=pbr train render min at the quick rate",
+      kind="estimate"),
+    C("corr16-took", "Rendered, they took {58} min on both cores ({3.42} img/s",
+      "=pbr train render min measured",
+      "out/pbr_val_sha256.json:full_set.render_img_per_s.train", kind="timing"),
     # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
     C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
     C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),

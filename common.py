@@ -90,6 +90,26 @@ def run_main(main):
         sys.exit(130)
 
 
+@contextlib.contextmanager
+def process_pool(workers, initializer=None, initargs=()):
+    """A ProcessPoolExecutor of `workers` spawned processes (a fresh interpreter each: no GL
+    or thread state is forked) that stops promptly: on any exception, Ctrl-C or SIGTERM
+    (run_main's Terminated) its workers are terminated and its queued tasks cancelled,
+    instead of `with ProcessPoolExecutor` waiting for every task already submitted."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=initializer, initargs=initargs)
+    try:
+        yield ex
+    except BaseException:
+        for p in list((ex._processes or {}).values()):   # no public API stops a busy worker
+            p.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
 def setup_gl():
     """Default MUJOCO_GL to egl (call before importing mujoco): a headless machine has no
     display for glfw, and llvmpipe behind EGL renders without one."""

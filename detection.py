@@ -31,14 +31,13 @@ import argparse
 import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from common import (HIT_MM, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,
-                    load_split, pose_errors, run_main, save_figure_atomic, save_npz_atomic,
+                    load_split, pose_errors, process_pool, run_main, save_figure_atomic, save_npz_atomic,
                     write_json_atomic)
 
 DOC = ROOT / "FINDINGS.md"
@@ -258,9 +257,7 @@ def run(cfg):
             raise UserError(f"data/{regime} has {have} {split} images, {n} wanted")
     t0 = time.perf_counter()
     if cfg.workers > 1:
-        import multiprocessing
-        with ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_init) as pool:
+        with process_pool(cfg.workers, _init) as pool:
             scores = score_rows(cfg, the_rows, the_sets, pool)
     else:
         scores = score_rows(cfg, the_rows, the_sets)

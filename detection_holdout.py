@@ -26,9 +26,7 @@ and >= 99.9 % recall, the field network <= 5 %), as on val.
 """
 import argparse
 import json
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +34,7 @@ import numpy as np
 
 import detection
 from common import (DATA_DIR, HIT_MM, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    repo_relative, run_main, write_json_atomic)
+                    process_pool, repo_relative, run_main, write_json_atomic)
 
 SEED = 17                  # gen_dataset --seed: no other set uses it (0 train/val, 7, 11, 18, 3852)
 HOLDOUT = DATA_DIR / f"holdout{SEED}"
@@ -121,8 +119,7 @@ def run(cfg):
     # detection.score_rows reads cfg.data and cfg.progress only
     t0 = time.perf_counter()
     if cfg.workers > 1:
-        with ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=detection._init) as pool:
+        with process_pool(cfg.workers, detection._init) as pool:
             scores = detection.score_rows(cfg, the_rows, the_sets, pool)
     else:
         scores = detection.score_rows(cfg, the_rows, the_sets)

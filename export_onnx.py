@@ -9,8 +9,10 @@ permuted output order, a dropped normalisation or a wrong layout. So the export 
   3. batch-1 latency, ONNX Runtime and PyTorch eager, at 1 thread and at all cores: median
      of many timed calls after warm-up. Batch 1 is what a perception node sees.
 
-The graph's interface: input `images` float32 (B, 3, 128, 128) raw pixel values 0..255
-(scaling is inside the graph), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
+The graph's interface: input `images` float32 (B, 3, 128, 128) linear intensity in 8-bit
+units 0..255 (scaling is inside the graph): a linear camera's raw pixel values, another
+camera's decoded first through its response (common.to_nchw(images, response), as
+predict.py does; feeding sRGB values straight in is the undecoded failure), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
 sin 4yaw, cos 4yaw; B is dynamic.
 
 Reads  <run>/final.pt, data/<regime>/val_*.npy

@@ -33,7 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import baseline_v3 as v3  # noqa: E402
-from common import (OUT_DIR, environment_info, labels_to_pose, load_split, pose_metrics,  # noqa: E402
+from common import (OUT_DIR, UserError, environment_info, labels_to_pose, load_split, pose_metrics,  # noqa: E402
                     repo_relative, run_main, get_regime, write_json_atomic)
 
 KEYS = ("n", "detect_rate", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
@@ -42,7 +42,7 @@ PRIOR_SDS = (0.3, 0.5, 1.0, None)          # None: no prior (the image alone dec
 
 @dataclass
 class Config:
-    n_pbr: int = 200                       # first this many pbr train images (0 = all)
+    n_pbr: int = __import__("regimes").PBR_CHOICE_N   # first this many pbr train images (0 = all)
     n_hard: int = 500                      # first this many hard train images
     data: Path = None                      # data root of pbr (default data/); hard: data/
     out: Path = OUT_DIR / "gamma_estimate.json"
@@ -141,6 +141,9 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Config.out)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if a.n_pbr < 0 or a.n_hard < 1:
+        raise UserError(f"--n-pbr must be 0 (all) or more and --n-hard at least 1 "
+                        f"(got {a.n_pbr}, {a.n_hard})")
     cfg = Config(a.n_pbr, a.n_hard, a.data, a.out, not a.no_progress)
     res = run(cfg)
     write_json_atomic(cfg.out, res)

@@ -51,7 +51,7 @@ import math
 import os
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -60,7 +60,8 @@ import numpy as np
 import regimes
 from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML,
                     SPLITS, UserError, data_content_sha256, load_camera, environment_info, image_sha256, load_split,
-                    px_per_m, regime_dir, run_main, setup_gl, val_sha256_path, write_json_atomic,
+                    process_pool, px_per_m, regime_dir, run_main, setup_gl, val_sha256_path,
+                    write_json_atomic,
                     yaw_to_target)
 from regimes import DETECTION_SETS, DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
@@ -314,24 +315,18 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
             finally:
                 scene.close()
         else:
-            import multiprocessing
-            ctx = multiprocessing.get_context("spawn")   # a fresh process per renderer: no GL state is forked
-            ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(render_fx, camera, cube))
+            # a fresh process per renderer (no GL state is forked); on a failure, Ctrl-C or
+            # SIGTERM the workers are stopped at once, not after their chunks (a pbr chunk
+            # is minutes), and the rest is not rendered first (common.process_pool)
             try:
-                list(ex.map(_ping, range(workers)))
-                t0 = time.perf_counter()
-                for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
-                    done(*f.result())
+                with process_pool(workers, _init_worker, (render_fx, camera, cube)) as ex:
+                    list(ex.map(_ping, range(workers)))
+                    t0 = time.perf_counter()
+                    for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
+                        done(*f.result())
             except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
                 raise UserError(f"a render worker process died ({e}); try --workers 1, "
                                 f"which reports the underlying error")
-            except BaseException:               # Ctrl-C, SIGTERM (common.run_main), an error:
-                for p in list((ex._processes or {}).values()):   # stop the workers now, not
-                    p.terminate()               # after their chunks (a pbr chunk is minutes)
-                raise
-            finally:                            # on a failure, do not render the rest first
-                ex.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
     rate = len(draws) / max(time.perf_counter() - t0, 1e-9)
@@ -521,9 +516,14 @@ def write_val_hashes(regime, data_dir=None, out_dir=None):
                         f"({meta['n_val']} images, seed {meta.get('seed')}): the tracked hashes "
                         f"are of that one")
     path = val_sha256_path(regime, out_dir)
+    # what rendering the full set cost, from its meta.json: data/ is not tracked, and the
+    # render rate of a path-traced set is a figure the docs quote
+    cost = {k: meta[k] for k in ("n_train", "n_val", "workers", "render_img_per_s",
+                                 "load_avg_1min_at_start", "mitsuba_variant",
+                                 "threads_per_worker", "env", "content_sha256") if k in meta}
     write_json_atomic(path, {"regime": regime, "split": "val", "seed": 0, "n": len(images),
                              "what": "sha256 of each val image's bytes (H, W, 3 uint8), in order",
-                             "sha256": image_sha256(images)})
+                             "sha256": image_sha256(images), "full_set": cost})
     return path
 
 

@@ -27,7 +27,8 @@ Writes runs/hybrid_<regime>/metrics.json  pose_metrics + v3-search and fallback 
 
     python hybrid.py --regime field        # ~15 s here (2 000 images, ~6 ms each)
     python hybrid.py --regime pbr          # the same network and v3 on the second renderer;
-                                           # v3 decodes the regime's camera response (sRGB)
+                                           # v3 and the network decode the regime's
+                                           # camera response (sRGB)
 """
 import argparse
 import json

@@ -168,7 +168,8 @@ class Predictor:
     .response, .edge_radius_m) as its keywords `response`, `edge_m` (and a regime's blur
     bound, Regime.blur_max_px, as `blur_max_px` when it has one), and predict.py
     --camera's common.CameraSpec as `camera`: a method that models pixel values and the
-    camera (v3 and the hybrid built on it); any other refuses a camera that differs"""
+    camera (v3 and the hybrid built on it); any other refuses a camera that differs (a
+    network with decodes True in anything but the response)"""
     decodes: bool = False
     """the loader takes the camera's response (--regime's, or --camera's when its file gives
     one) as its keyword `response` and decodes it before the network (common.to_nchw): a

@@ -325,16 +325,18 @@ def n_params(model):
 
 # --- inference helpers: every consumer of a trained model uses these ----------------------
 def to_input(images, channels_last=False, response="linear"):
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of raw pixels. channels_last keeps
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 tensor of linear pixel values in 8-bit units
+    (the raw pixels under a linear response). channels_last keeps
     the image's own HWC byte order as the tensor's memory layout (a permuted view, no copy
     before the float conversion), which is the layout the channels_last kernels want.
     response: the camera's (common.RESPONSES; a regime's is regimes.Regime.response),
     decoded to linear intensity first (common.to_nchw): training and every consumer decode
     alike, so a network always sees linear intensity, whatever camera drew its images."""
     if channels_last:
+        if response != "linear":                # (B, H, W, 3) float32 looked up, then the view
+            t = torch.from_numpy(response_lut(response)[np.asarray(images, dtype=np.uint8)])
+            return t.permute(0, 3, 1, 2)        # (B, 3, H, W), strides of channels_last
         t = torch.from_numpy(np.array(images, dtype=np.uint8))  # (B, H, W, 3), own copy
-        if response != "linear":
-            return torch.from_numpy(response_lut(response))[t.long()].permute(0, 3, 1, 2)
         return t.permute(0, 3, 1, 2).float()    # (B, 3, H, W), strides of channels_last
     return torch.from_numpy(to_nchw(images, response))
 

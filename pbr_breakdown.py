@@ -29,12 +29,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import baseline_v3 as v3  # noqa: E402
-from common import (HIT_MM, OUT_DIR, environment_info, get_regime, labels_to_pose,  # noqa: E402
+from common import (HIT_MM, OUT_DIR, UserError, environment_info, get_regime, labels_to_pose,  # noqa: E402
                     load_split, pose_errors, pose_metrics, regime_dir, repo_relative, run_main,
                     write_json_atomic)
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
-N_DEFAULT = 200                    # the first 200 pbr train images: the set pbr's choices were
+N_DEFAULT = __import__("regimes").PBR_CHOICE_N   # the first images of pbr train: the set pbr's choices were
                                    # made on (a larger train split starts with the same images)
 BLUR_CAPS = (None, 0.6, 1.2, 1.8)   # the blur bounds tried (px; None: SIGMA_MAX_PX, 3 px)
 WORST = 20                         # the largest errors among the hits, listed with their draws
@@ -106,7 +106,10 @@ def blur_sweep(images, true, reg, progress=True):
 def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
     reg = get_regime("pbr")
     images, labels, _ = load_split("pbr", "train", data)
-    p = dict(np.load(regime_dir("pbr", data) / "train_params.npz"))
+    params = regime_dir("pbr", data) / "train_params.npz"
+    if not params.exists():
+        raise UserError(f"{params} missing: render the set with `python gen_dataset.py --regime pbr`")
+    p = dict(np.load(params))
     if n:                                   # the first n images (0 = all)
         images, labels = images[:n], labels[:n]
         p = {k: (v[:n] if v.ndim and len(v) == len(p["cube_rgb"]) else v) for k, v in p.items()}
@@ -158,6 +161,8 @@ def main(argv=None):
                     help=f"the first N train images (default {N_DEFAULT}; 0 = all)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if a.n < 0:
+        raise UserError(f"--n must be 0 (all) or more, got {a.n}")
     res = run(a.data, not a.no_progress, not a.no_sweep, a.n)
     write_json_atomic(a.out, res)
     print(f"wrote {a.out}: {res['n']} images, median {res['all']['median_xy_mm']:.4f} mm")

@@ -181,7 +181,8 @@ class Regime:
     pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
     response: str = "linear"                   # the camera's response (common.RESPONSES): how
                                                # pixel values map to linear intensity; v3
-                                               # decodes through it before its colour model
+                                               # decodes through it before its colour model,
+                                               # the networks before their first layer
     quick_val: Optional[int] = None            # the quick start renders only the first this
                                                # many val images (None = the whole split): for
                                                # a regime too slow to render in CI (see

@@ -49,7 +49,8 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
-# A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~2 img/s) is
+# A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~3.4 img/s on
+# both cores: its 12 000 + 2 000 images take about an hour, out/pbr_val_sha256.json) is
 # rendered in full (and its runs made) only in the full mode; the quick start (--no-train)
 # renders its first quick_val val images, on which verify.sh re-checks the tracked runs.
 while IFS='|' read -r r q extra secs; do
@@ -63,7 +64,7 @@ done < <(python -c "
 import common
 for r in common.REGIMES:
     g = common.get_regime(r)   # a Mitsuba regime also depends on its renderer (~2 img/s)
-    print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 1000 if g.pbr else 60, sep='|')")
+    print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 3800 if g.pbr else 60, sep='|')")
 for r in $regimes; do
   add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
 done
@@ -97,6 +98,9 @@ if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode ren
   add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python renderers.py --readme"
   # issue 16: the camera-augmented recipe's seeds against the deployed ones on all three
   add "augment|60|out/augment.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python augment.py --score"
+  # issue 16: v3's pbr choices, on pbr train (the estimate response's prior, the blur bound)
+  add "gamma check|300|out/gamma_estimate.json|data/pbr/meta.json data/hard/meta.json -- python gamma_check.py --no-progress"
+  add "pbr breakdown|300|out/pbr_breakdown.json|data/pbr/meta.json -- python pbr_breakdown.py --no-progress"
 fi
 # issue 18: v3's profile (old and new side by side) and the old-vs-new bench on its own
 # seed-18 render; timings only, so the full mode alone makes them (the quick start keeps the

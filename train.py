@@ -146,6 +146,11 @@ class _Methods:
                 raise UserError(f"--{name.replace('_', '-')} must be 0 or more, got {v}")
         if not self.lr > 0:
             raise UserError(f"--lr must be positive, got {self.lr}")
+        if self.augment and regimes.get(self.regime).response != "linear":
+            # augment.py draws a camera over a linear render; these images have a camera's
+            # curve already, and training decodes it afterwards
+            raise UserError(f"--augment {self.augment} takes a linear-response regime; "
+                            f"{self.regime}'s camera is {regimes.get(self.regime).response}")
         args = self.head_args()
         try:
             build_model(self.head, **args)

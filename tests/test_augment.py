@@ -262,8 +262,9 @@ def _augment_report():
 
 
 def test_report_scores_the_recipes_runs_and_agrees_with_their_exports():
-    # each run's hard-val cell (ONNX, augment.py) against the run's own onnx_report.json
-    # (ONNX, export_onnx.py on the same val split) and metrics.json (torch, train.py)
+    # each run's cell on its own regime's val (ONNX, augment.py: hard, or pbr for the
+    # pbr-trained reference) against the run's own onnx_report.json (ONNX, export_onnx.py on
+    # the same val split) and metrics.json (torch, train.py)
     import json
     import methods
     from common import SCORING_KEYS, RUNS_DIR
@@ -274,9 +275,11 @@ def test_report_scores_the_recipes_runs_and_agrees_with_their_exports():
     for run, r in rep["runs"].items():
         onnx = json.loads((RUNS_DIR / run / "onnx_report.json").read_text())["onnx_metrics"]
         torch_m = json.loads((RUNS_DIR / run / "metrics.json").read_text())
+        own = r["metrics_json"]["regime"]
+        assert own == torch_m["regime"] == ("pbr" if r["group"] == "pbr-trained" else "hard")
         for k in SCORING_KEYS:
-            assert r["sets"]["hard"][k] == pytest.approx(onnx[k], rel=1e-9, abs=1e-12), (run, k)
-            assert r["metrics_json_hard"][k] == torch_m[k], (run, k)
+            assert r["sets"][own][k] == pytest.approx(onnx[k], rel=1e-9, abs=1e-12), (run, k)
+            assert r["metrics_json"][k] == torch_m[k], (run, k)
         assert r["train_config"] == torch_m["config"]
         assert r["train_config"].get("augment", "") == ("camera" if r["group"] == "augmented"
                                                         else "")

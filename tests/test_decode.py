@@ -74,3 +74,14 @@ def test_onnx_and_torch_agree_on_decoded_pbr_images():
     # and decoding is not a no-op: the undecoded answers differ
     raw = methods.predictor("onnx").load(methods.model_path("onnx", "hard"), 1, "hard")(images)
     assert np.abs(raw[:, :2] - pa[:, :2]).max() > 1e-5
+
+
+def test_networks_refuse_an_estimated_response_and_v3_takes_it():
+    """A network decodes a known curve only: an `estimate` camera is one line naming the
+    methods that can take it; v3 and the hybrid are passed it on."""
+    cam = C.CameraSpec(response=C.ESTIMATED_RESPONSE)
+    for name in ("onnx", "torch"):
+        with pytest.raises(C.UserError, match="decodes a known camera response only"):
+            methods.predictor(name)._loader_kw("hard", cam)
+    for name in ("cv-v3", "hybrid"):
+        assert methods.predictor(name)._loader_kw("hard", cam)["response"] == "estimate"

@@ -13,10 +13,21 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _children(pid):
+    """The render workers among pid's children (multiprocessing's resource tracker, also a
+    spawned child, is not one)."""
     try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        kids = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
     except OSError:
         return []
+    out = []
+    for k in kids:
+        try:
+            cmd = Path(f"/proc/{k}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"resource_tracker" not in cmd:
+            out.append(k)
+    return out
 
 
 def _alive(pid):
@@ -48,3 +59,26 @@ def test_sigterm_stops_the_render_workers_and_leaves_nothing(tmp_path):
     while any(_alive(w) for w in workers) and time.time() < deadline:
         time.sleep(0.1)
     assert not [w for w in workers if _alive(w)], "render workers outlived their parent"
+
+
+def _nap(s):
+    time.sleep(s)
+    return os.getpid()
+
+
+def test_process_pool_stops_busy_workers_on_an_exception():
+    """common.process_pool: an exception inside the block (SIGTERM arrives as one) stops
+    workers busy on 30 s tasks at once; a plain `with ProcessPoolExecutor` would wait for
+    every submitted task (2 x 30 s here)."""
+    import pytest
+    from common import process_pool
+    t0 = time.time()
+    with pytest.raises(RuntimeError):
+        with process_pool(2) as ex:
+            pids = list(ex.map(_nap, [0, 0]))
+            futs = [ex.submit(_nap, 30) for _ in range(4)]
+            time.sleep(0.5)
+            raise RuntimeError("stop")
+    assert time.time() - t0 < 10
+    assert not [p for p in set(pids) if _alive(p)]
+    assert all(f.cancelled() or f.done() for f in futs)
