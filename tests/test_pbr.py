@@ -72,7 +72,7 @@ def test_rounded_box_on_paper():
 def test_pbr_draws_ranges_and_side_file():
     from gen_dataset import draw_split
     fx = REG.pbr
-    assert REG.id == 3 and REG.per_image_streams and (REG.n_train, REG.n_val) == (200, 2000)
+    assert REG.id == 3 and REG.per_image_streams and (REG.n_train, REG.n_val) == (12000, 2000)
     assert (REG.response, REG.quick_val, REG.fit_regime) == ("srgb", 100, "hard")
     draws = draw_split(REG, 0, "val", 200)
     q = {k: np.array([d["pbr"][k] for d in draws], float) for k in R.PBR_COLUMNS}
