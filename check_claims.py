@@ -420,9 +420,14 @@ def tier3(runs, data, threads, expected):
                 bad.append(f"{run.name}: max |torch - onnx| = {diff:.2e} over val "
                            f"(> {TOL_TORCH_ONNX:g})")
         checked += 1
-        print(f"  {'FAIL' if bad else 'ok  '} {run.name:28s} median xy "
-              f"{fresh['median_xy_mm']:.2f} mm (tracked {tracked['median_xy_mm']:.2f}), p95 "
-              f"{fresh['p95_xy_mm']:.2f} (tracked {tracked['p95_xy_mm']:.2f}), torch and onnx")
+        if subset:      # the subset's figures are not the tracked full split's: say what was compared
+            said = (f"first {len(images)} of {tracked['n']} val images (quick subset), per image "
+                    f"and by bytes; median xy on them {fresh['median_xy_mm']:.3f} mm")
+        else:
+            said = (f"median xy {fresh['median_xy_mm']:.2f} mm (tracked "
+                    f"{tracked['median_xy_mm']:.2f}), p95 {fresh['p95_xy_mm']:.2f} (tracked "
+                    f"{tracked['p95_xy_mm']:.2f})")
+        print(f"  {'FAIL' if bad else 'ok  '} {run.name:28s} {said}, torch and onnx")
         failures += bad
     return checked, failures
 
