@@ -56,28 +56,9 @@ from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_r
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
                     pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
 
-# Rendering, the detector and the nets are deterministic on one machine kind, so a fresh run
-# normally reproduces the tracked figures exactly; the slack only covers another llvmpipe or
-# BLAS build rounding a few boundary pixels differently. It is the smaller of an absolute
-# and a relative bound (with a small floor), so that v3's 0.03 mm median is held to a few
-# percent, not to a 0.02 mm bound that would let it get 70 % worse unnoticed.
-TOL_ABS = {"median_xy_mm": 0.02, "p95_xy_mm": 0.05, "mean_xy_mm": 0.02, "median_yaw_deg": 0.02,
-           "p95_yaw_deg": 0.05, "radial_bias_mm": 0.02}
-TOL_REL = 0.05
-TOL_FLOOR = 0.002
-TOL_DETECTED = 0          # the detection count must be identical
-TOL_K = 1e-3              # v2's fitted radial scale
-TOL_TORCH_ONNX = 1e-4     # max abs difference of the raw outputs over val
-# a quick-start subset (pbr's first Regime.quick_val val images) is compared per image with
-# the first rows of the tracked preds_val.npy: the same code on the same bytes gives the same
-# answer (a re-run of v3 has moved single images by ~1e-6 m), so the bounds are tight
-TOL_PRED_XY_M = 1e-5      # per image, |x|, |y| (10 um: a third of v3's median error on hard)
-TOL_PRED_YAW = 1e-4       # per image, folded yaw (rad)
-# shares of a dict's "n" images: compared as counts, exactly (a 5 % relative tolerance on
-# 98.9 % would let ~100 images change side)
-COUNT_SHARES = ("within_5mm", "detect_rate")
-# counts a run's metrics.json may carry beside the scoring (the hybrid's hand-overs)
-EXACT_COUNTS = ("n_searched", "n_fallback")
+from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
+                        TOL_PRED_XY_M, TOL_PRED_YAW, TOL_REL, TOL_TORCH_ONNX)
+
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is

@@ -614,6 +614,44 @@ def quick_regimes():
     return [r for r in REGIMES if get_regime(r).quick_val]
 
 
+QUICK_SEED_ENV = "QUICK_SAMPLE_SEED"     # set it to re-draw a failed check's sample exactly
+
+
+def quick_sample_seed():
+    """The seed of this checkout's quick samples: the checked-out commit's hash (git), so
+    that each commit re-checks other images of a large tracked set and a doctored row cannot
+    count on never being drawn. QUICK_SAMPLE_SEED overrides it (an integer or a hex string);
+    without git and without it, a one-line UserError (the sample must be a stated one)."""
+    import subprocess
+    given = os.environ.get(QUICK_SEED_ENV, "").strip()
+    if given:
+        try:
+            return int(given, 16) if not given.isdigit() else int(given)
+        except ValueError:
+            raise UserError(f"{QUICK_SEED_ENV}={given!r}: give an integer or a hex string")
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        raise UserError(f"the quick sample is drawn from the checked-out commit, and git cannot "
+                        f"name it here: set {QUICK_SEED_ENV}=<integer> to choose the sample")
+    return int(head[:16], 16)
+
+
+def quick_sample(n_total, k, salt, seed=None):
+    """k distinct indices of range(n_total), sorted, drawn from `seed` (default
+    quick_sample_seed()) and `salt` (which set is sampled: two sets drawn from one commit get
+    unrelated samples). k >= n_total gives every index."""
+    if n_total < 1 or k < 1:
+        raise UserError(f"quick_sample: need n_total >= 1 and k >= 1 (got {n_total}, {k})")
+    if k >= n_total:
+        return np.arange(n_total)
+    seed = quick_sample_seed() if seed is None else int(seed)
+    import zlib
+    rng = np.random.default_rng([seed & (2**63 - 1), zlib.crc32(str(salt).encode())])
+    return np.sort(rng.choice(n_total, size=k, replace=False))
+
+
 def image_sha256(images):
     """sha256 (hex) of each image's bytes, in order: what a re-render is compared with."""
     import hashlib

@@ -1,0 +1,37 @@
+"""Every tolerance the test command applies, stated once, with the reason it has that size.
+
+Byte equality is asserted only where it holds across x86-64 CPUs: MuJoCo's llvmpipe renders
+(measured identical on an Intel Xeon and an AMD EPYC). Everything computed by code compiled
+for the host CPU -- numba's kernels (v3's profile and fit), Dr.Jit's LLVM kernels (the pbr
+renderer), BLAS, oneDNN and ONNX Runtime -- is compared to a tolerance below, because each
+may round differently on another CPU (another vector width, fused multiply-adds or not).
+
+Each tolerance sits near the figure it guards: loose enough for rounding, tight enough that
+a real change of a method fails. check_claims.py and the tests import them from here.
+"""
+
+# --- aggregate figures of a run re-made on the same images (verify.sh tier 2 and 3) ----------
+# The smaller of an absolute and a relative bound (with a small floor), so that v3's
+# 0.03 mm median is held to a few percent, not to a 0.02 mm bound that would let it get 70 %
+# worse unnoticed. Re-made on identical bytes the figures agree far tighter than this; the
+# slack covers a network's BLAS summation order on another CPU moving a boundary image.
+TOL_ABS = {"median_xy_mm": 0.02, "p95_xy_mm": 0.05, "mean_xy_mm": 0.02, "median_yaw_deg": 0.02,
+           "p95_yaw_deg": 0.05, "radial_bias_mm": 0.02}
+TOL_REL = 0.05
+TOL_FLOOR = 0.002
+TOL_DETECTED = 0          # the detection count must be identical
+TOL_K = 1e-3              # v2's fitted radial scale
+TOL_TORCH_ONNX = 1e-4     # max abs difference of a network's raw outputs, PyTorch vs ONNX Runtime
+# shares of a dict's "n" images: compared as counts, exactly (a 5 % relative tolerance on
+# 98.9 % would let ~100 images change side)
+COUNT_SHARES = ("within_5mm", "detect_rate")
+# counts a run's metrics.json may carry beside the scoring (the hybrid's hand-overs)
+EXACT_COUNTS = ("n_searched", "n_fallback")
+
+# --- per image, a classical answer re-made on the same image bytes ---------------------------
+# numba's compiled kernels round differently per CPU: on an AMD EPYC v3's answers moved by at
+# most 2.1e-17 m and 3.3e-16 rad from the Xeon's. 1e-9 m (a millionth of v3's 0.03 mm median
+# error) leaves eight orders of magnitude for rounding and still fails any change of the
+# method, which moves answers by 1e-7 m or more.
+TOL_PRED_XY_M = 1e-9      # per image, |x|, |y| (m)
+TOL_PRED_YAW = 1e-9       # per image, folded yaw (rad)
