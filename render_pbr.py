@@ -86,8 +86,57 @@ def set_variant(name=None):
         raise C.UserError(f"the pbr regime needs Mitsuba 3 ({e}): pip install -r requirements.txt")
     if mi.variant() != name:
         mi.set_variant(name)
+    if name.startswith("llvm"):
+        _apply_llvm_target()
     _mi = mi
     return mi
+
+
+LLVM_TARGET_ENV = "PBR_LLVM_TARGET"
+
+
+def _drjit_core():
+    import ctypes
+    import drjit
+    return ctypes.CDLL(os.path.join(os.path.dirname(drjit.__file__), "libdrjit-core.so"))
+
+
+def llvm_target():
+    """(target CPU, vector width) Dr.Jit compiles its LLVM kernels for: the host CPU unless
+    PBR_LLVM_TARGET says otherwise."""
+    import ctypes
+    lib = _drjit_core()
+    cpu, width = lib._Z19jit_llvm_target_cpuv, lib._Z21jit_llvm_vector_widthv
+    cpu.restype, width.restype = ctypes.c_char_p, ctypes.c_uint32
+    return cpu().decode(), int(width())
+
+
+def _apply_llvm_target():
+    """Another CPU, simulated: Dr.Jit JIT-compiles every kernel for the host CPU, so the pbr
+    renders' last bits differ between CPUs (another vector width sums the samples of a pixel
+    in another order). PBR_LLVM_TARGET="cpu[:features[:vector width]]" (LLVM's names, e.g.
+    "haswell::8" for an AVX2 machine) makes this one compile as that CPU would, so the test
+    command's tolerant path is exercised without a second machine. Dr.Jit 1.5 exposes the
+    switch only in its C++ core (jit_llvm_set_target), hence ctypes."""
+    spec = os.environ.get(LLVM_TARGET_ENV, "").strip()
+    if not spec:
+        return
+    import ctypes
+    cpu, _, rest = spec.partition(":")
+    features, _, width = rest.partition(":")
+    try:
+        width = int(width or 8)
+        if width not in (1, 2, 4, 8, 16) or not cpu:
+            raise ValueError
+    except ValueError:
+        raise C.UserError(f"{LLVM_TARGET_ENV}={spec!r}: give cpu[:features[:vector width]] with "
+                          f"a width of 1, 2, 4, 8 or 16 (e.g. haswell::8)")
+    try:
+        fn = _drjit_core()._Z19jit_llvm_set_targetPKcS0_j
+    except (OSError, AttributeError) as e:
+        raise C.UserError(f"{LLVM_TARGET_ENV}: this Dr.Jit build has no jit_llvm_set_target ({e})")
+    fn.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint32]
+    fn(cpu.encode(), features.encode(), width)
 
 
 # --- geometry -----------------------------------------------------------------------------------
