@@ -8,12 +8,14 @@ failure line, never a skip.
 
 Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made
 again by its registry command (methods.py `script`) on the current data/ into a temporary
-folder, and each accuracy figure must match the tracked one within the tolerance below (the
-detection count exactly). On a regime whose data/ holds only its quick-start subset
-(Regime.quick_val: pbr's first val images, gen_dataset.py --quick) the run is compared image
-by image with the first rows of the tracked preds_val.npy (TOL_PRED_XY_M, TOL_PRED_YAW, the
-same detections), and the images with the tracked per-image sha256
-(out/<regime>_val_sha256.json). The analyses are recomputed the same way, in full:
+folder, and each accuracy figure must match the tracked one within the tolerances of
+tolerances.py (the detection count exactly). On a regime whose data/ holds only its
+quick-start sample (Regime.quick_val images of pbr val, drawn per commit: gen_dataset.py
+--quick) the run is compared image by image with those rows of the tracked preds_val.npy,
+and the images with the tracked per-image sha256 or, where this CPU renders other bytes,
+block sums (sample_check.py). Every tracked metrics.json is re-scored from its tracked
+preds_val.npy (preds_check), so the per-image answers and the figures cannot move apart.
+The analyses are recomputed the same way, in full:
 out/half_pixel_check.json (half_pixel_check.py), out/v3_residuals.json (v3_residuals.py,
 all 400 supersampled poses), out/yaw_snap_check.json (yaw_snap_check.py),
 out/field_breakdown.json (field_breakdown.py), and the robustness and hold-out reports
@@ -52,12 +54,13 @@ from pathlib import Path
 import numpy as np
 
 import methods as registry
+import sample_check
 from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime, image_sha256,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
                     pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
 
 from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
-                        TOL_PRED_XY_M, TOL_PRED_YAW, TOL_REL, TOL_TORCH_ONNX)
+                        TOL_PREDS_METRICS_REL, TOL_REL, TOL_TORCH_ONNX)
 
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
@@ -192,50 +195,80 @@ def claim_failures(runs, expected):
     return bad
 
 
-# --- a quick-start subset: per image against the tracked run's first rows ---------------------
-def hash_failures(regime, images, out_dir=OUT_DIR):
-    """The re-rendered subset must be the tracked full set's first images, byte for byte
-    (out/<regime>_val_sha256.json, written by gen_dataset.py with the full set)."""
-    path = val_sha256_path(regime, out_dir)
-    if not path.exists():
-        return [f"{path.name}: tracked per-image hashes missing: render the full set "
-                f"(`python gen_dataset.py --regime {regime} --workers 2`) or run "
-                f"`python gen_dataset.py --regime {regime} --hashes`"]
-    want = load_json(path)["sha256"]
-    got = image_sha256(images)
-    if len(got) > len(want):
-        return [f"data/{regime}: {len(got)} val images, the tracked hashes cover {len(want)}"]
-    bad = [i for i, (a, b) in enumerate(zip(got, want)) if a != b]
-    return [f"data/{regime}: {len(bad)} of its {len(got)} re-rendered val images differ from the "
-            f"tracked set's (first: image {bad[0]}): the renderer does not reproduce the bytes"] \
-        if bad else []
+# --- a quick-start subset: per image against the tracked run's rows (sample_check.py) --------
+_SAMPLES = {}
 
 
-def compare_preds(name, tracked, fresh):
-    """Per-image comparison of a run on the first n images with the tracked run's first n
-    rows: the same rows detected, x and y within TOL_PRED_XY_M, yaw within TOL_PRED_YAW."""
-    tracked = np.asarray(tracked, np.float64)[:len(fresh)]
-    nan_t, nan_f = np.isnan(tracked).any(1), np.isnan(fresh).any(1)
-    if not np.array_equal(nan_t, nan_f):
-        i = int(np.flatnonzero(nan_t != nan_f)[0])
-        return [f"{name}: detections differ from the tracked run's first {len(fresh)} rows "
-                f"(first: image {i})"]
-    ok = ~nan_t
-    dxy = np.abs(fresh[ok, :2] - tracked[ok, :2]).max(initial=0.0)
-    dyaw = np.abs(yaw_distance(fresh[ok, 2], tracked[ok, 2])).max(initial=0.0)
-    bad = []
-    if not dxy <= TOL_PRED_XY_M:
-        bad.append(f"{name}: max |xy - tracked| {dxy:.2e} m over the first {len(fresh)} images "
-                   f"(> {TOL_PRED_XY_M:g})")
-    if not dyaw <= TOL_PRED_YAW:
-        bad.append(f"{name}: max |yaw - tracked| {dyaw:.2e} rad over the first {len(fresh)} "
-                   f"images (> {TOL_PRED_YAW:g})")
-    return bad
+def sample_for(regime, images, meta, n_tracked):
+    """The Sample of a quick regime's data on disk (sample_check.sample_of), made and said
+    once per regime; its failures are returned once, with the first run that asks."""
+    key = (regime, len(images), n_tracked)
+    if key in _SAMPLES:
+        return _SAMPLES[key], []
+    smp = sample_check.sample_of(regime, images, meta, n_tracked)
+    _SAMPLES[key] = smp
+    print(f"  {'FAIL' if smp.failures else 'ok  '} {smp.line}")
+    return smp, list(smp.failures)
+
+
+# --- the tracked per-image answers give the tracked figures --------------------------------------
+def val_labels(regime, n, seed, data=None):
+    """The true poses of a regime's n-image val split: from data/ when it holds that full
+    split, else from the draws alone (a per-image-stream regime: image i's pose depends on
+    its key only, so no rendering is needed -- how pbr's 2 000 labels are known when the
+    quick start renders a sample)."""
+    try:
+        _, labels, meta = load_split(regime, "val", data)
+        if not meta.get("quick") and len(labels) == n and meta.get("seed") == seed:
+            return labels_to_pose(np.asarray(labels))
+    except UserError:
+        pass
+    reg = get_regime(regime)
+    if not reg.per_image_streams:
+        raise UserError(f"data/{regime}: its {n}-image val split (seed {seed}) is needed to score "
+                        f"the tracked answers: `python gen_dataset.py --regime {regime}`")
+    from gen_dataset import draw_split, labels_of
+    return labels_to_pose(labels_of(draw_split(reg, seed, "val", n)))
+
+
+PREDS_KEYS = ("n", "n_detected") + tuple(k for k in TOL_ABS) + COUNT_SHARES
+
+
+def preds_check(runs, data, expected):
+    """Every tracked run's metrics.json must be what its tracked preds_val.npy scores to
+    (common.pose_metrics against the val labels): the docs' tables are made from the
+    metrics, the quick start re-checks the answers on a sample, and this ties the two, so
+    neither can be changed alone. numpy's reductions are exact up to summation order:
+    TOL_PREDS_METRICS_REL."""
+    failures, checked, labels = [], 0, {}
+    for m, regime, tag in expected:
+        d = m.run_dir(regime, tag, runs)
+        if not (d / "metrics.json").exists() or not (d / "preds_val.npy").exists():
+            continue
+        tracked = load_json(d / "metrics.json")
+        key = (regime, tracked["n"], tracked.get("data_seed", 0))
+        if key not in labels:
+            labels[key] = val_labels(regime, *key[1:], data=data)
+        pred = np.load(d / "preds_val.npy")
+        if pred.shape != (tracked["n"], 3):
+            failures.append(f"{d.name}: preds_val.npy holds {pred.shape}, metrics.json says "
+                            f"{tracked['n']} images")
+            continue
+        fresh = pose_metrics(pred, labels[key])
+        bad = [f"{d.name}: metrics.json {k} {tracked[k]!r}, its preds_val.npy scores {fresh[k]!r}"
+               for k in PREDS_KEYS if k in tracked and not (
+                   tracked[k] == fresh[k] or (isinstance(fresh[k], float) and
+                   abs(tracked[k] - fresh[k]) <= TOL_PREDS_METRICS_REL * max(abs(fresh[k]), 1e-12)))]
+        failures += bad
+        checked += 1
+    print(f"  {'FAIL' if failures else 'ok  '} {checked} runs' metrics.json re-scored from their "
+          f"tracked preds_val.npy, {len(failures)} figure(s) off")
+    return failures
 
 
 # --- tier 2 ------------------------------------------------------------------------------------
 def tier2(runs, data, expected):
-    failures, checked, hashed = [], 0, set()
+    failures, checked = [], 0
     for m, regime, tag in expected:
         if not m.rerun:
             continue
@@ -248,7 +281,7 @@ def tier2(runs, data, expected):
             failures.append(f"{name}: data/{regime} was generated with seed "
                             f"{meta.get('seed')}, the tracked run with {tracked.get('data_seed')}")
             continue
-        subset = regime in quick_regimes() and len(images) < tracked.get("n", 0)
+        subset = regime in quick_regimes() and (meta.get("quick") or len(images) < tracked.get("n", 0))
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, *m.command(regime)[1:], "--out", tmp, "--no-progress"] + \
                   (["--data", str(data)] if data else [])
@@ -259,14 +292,15 @@ def tier2(runs, data, expected):
             fresh = load_json(Path(tmp) / "metrics.json")
             fresh_pred = np.load(Path(tmp) / "preds_val.npy")
         if subset:
-            # the quick start's subset: its bytes are the tracked set's first images, and the
-            # method answers on each as the tracked run did (the full-set figures are not
-            # recomputed: reproduce.sh's full mode renders the rest)
-            bad = [] if regime in hashed else hash_failures(regime, images)
-            hashed.add(regime)
-            bad += compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred)
-            said = (f"first {len(images)} of {tracked['n']} val images (quick subset), per image "
-                    f"and by bytes; median xy on them {fresh['median_xy_mm']:.3f} mm")
+            # the quick start's sample of the set: its images are the tracked set's rows (by
+            # bytes, or within the pixel budget), and the method answers on each as the
+            # tracked run did there (the full-set figures come from the tracked per-image
+            # answers, which preds_check re-scores)
+            smp, bad = sample_for(regime, images, meta, tracked["n"])
+            bad += sample_check.compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred, smp)
+            said = (f"{smp.n} sampled of {tracked['n']} val images (quick subset, "
+                    f"{int(smp.same.sum())} byte-identical), per image; median xy on them "
+                    f"{fresh['median_xy_mm']:.3f} mm")
         else:
             bad = compare(name, tracked, fresh)
             said = (f"median xy {fresh['median_xy_mm']:.2f} mm (tracked "
@@ -351,6 +385,13 @@ def detection_check(data, out_dir=OUT_DIR):
     return detection.check(data, out_dir)
 
 
+def pbr_holdout_check(data, out_dir=OUT_DIR):
+    """The pbr hold-out (pbr_holdout.check): its figures re-scored from the tracked answers,
+    and the per-commit sample verify.sh renders re-predicted by every row."""
+    import pbr_holdout
+    return pbr_holdout.check(data, out_dir)
+
+
 # --- tier 3 ------------------------------------------------------------------------------------
 def tier3(runs, data, threads, expected):
     import torch
@@ -368,7 +409,7 @@ def tier3(runs, data, threads, expected):
             failures.append(f"{run.name}: final.pt missing: {_make(m, regime, tag)}")
             continue
         tracked = load_json(run / "metrics.json")
-        images, labels, _ = load_split(regime, "val", data)
+        images, labels, meta = load_split(regime, "val", data)
         true = labels_to_pose(labels)
         model, _ = load_checkpoint(ck)
         response = get_regime(regime).response      # decoded as train.py decoded it
@@ -377,11 +418,11 @@ def tier3(runs, data, threads, expected):
         # the quick start's subset (pbr's in-domain reference): the images are the tracked
         # set's first ones (hashed), so the network answers on each as its tracked
         # preds_val.npy says; the full-set figures need reproduce.sh's full mode's render
-        subset = regime in quick_regimes() and len(images) < tracked.get("n", 0)
+        subset = regime in quick_regimes() and (meta.get("quick") or len(images) < tracked.get("n", 0))
         if subset:
-            bad = hash_failures(regime, images)
-            bad += compare_preds(f"{run.name} (torch)", np.load(run / "preds_val.npy"),
-                                 outputs_to_pose(t_out))
+            smp, bad = sample_for(regime, images, meta, tracked["n"])
+            bad += sample_check.compare_preds(f"{run.name} (torch)", np.load(run / "preds_val.npy"),
+                                              outputs_to_pose(t_out), smp, network=True)
         else:
             bad = compare(f"{run.name} (torch)", tracked, fresh)
         rep_path = run / "onnx_report.json"
@@ -402,8 +443,8 @@ def tier3(runs, data, threads, expected):
                            f"(> {TOL_TORCH_ONNX:g})")
         checked += 1
         if subset:      # the subset's figures are not the tracked full split's: say what was compared
-            said = (f"first {len(images)} of {tracked['n']} val images (quick subset), per image "
-                    f"and by bytes; median xy on them {fresh['median_xy_mm']:.3f} mm")
+            said = (f"{smp.n} sampled of {tracked['n']} val images (quick subset), per image; "
+                    f"median xy on them {fresh['median_xy_mm']:.3f} mm")
         else:
             said = (f"median xy {fresh['median_xy_mm']:.2f} mm (tracked "
                     f"{tracked['median_xy_mm']:.2f}), p95 {fresh['p95_xy_mm']:.2f} (tracked "
@@ -486,12 +527,14 @@ def main(argv=None):
     if args.tier == 2:
         checked, bad = tier2(args.runs, args.data, expected)
         failures += bad
+        failures += preds_check(args.runs, args.data, expected)
         if args.skip_analyses:
             print("  SKIPPED analyses (--skip-analyses): out/*.json not recomputed")
         else:
             failures += analyses_check(args.data, args.out_dir)
             failures += reports_check(args.data, args.out_dir)
             failures += detection_check(args.data, args.out_dir)
+            failures += pbr_holdout_check(args.data, args.out_dir)
     else:
         checked, bad = tier3(args.runs, args.data, args.threads, expected)
         failures += bad

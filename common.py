@@ -652,15 +652,58 @@ def quick_sample(n_total, k, salt, seed=None):
     return np.sort(rng.choice(n_total, size=k, replace=False))
 
 
+def quick_salt(regime, seed=0):
+    """The salt of a quick subset's sample: the set it is drawn from (regime, data seed)."""
+    return f"{regime}/seed{int(seed)}/val"
+
+
+def quick_rows(meta, n_tracked=None):
+    """The rows of the full val set a dataset's val images are (meta.json of gen_dataset.py
+    --quick: "quick_indices"), or None for a full set. n_tracked: the full set's size a
+    tracked run was scored on; a subset drawn from another size is refused in one line."""
+    idx = meta.get("quick_indices")
+    if idx is None:
+        return None
+    if n_tracked is not None and meta.get("quick_of") != n_tracked:
+        raise UserError(f"the quick subset was drawn from {meta.get('quick_of')} val images, the "
+                        f"tracked run has {n_tracked}: re-render it (gen_dataset.py --quick)")
+    return np.asarray(idx, dtype=np.int64)
+
+
 def image_sha256(images):
     """sha256 (hex) of each image's bytes, in order: what a re-render is compared with."""
     import hashlib
     return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest() for im in images]
 
 
-def val_sha256_path(regime, out_dir=None):
-    """The tracked per-image sha256 of a quick regime's full val split (gen_dataset.py)."""
-    return Path(out_dir or OUT_DIR) / f"{regime}_val_sha256.json"
+def val_sha256_path(regime, out_dir=None, seed=0):
+    """The tracked per-image sha256 of a quick regime's full val split of data seed `seed`
+    (gen_dataset.py); its 16x16 block sums lie beside it (val_blocks_path)."""
+    tag = "" if int(seed) == 0 else f"_seed{int(seed)}"
+    return Path(out_dir or OUT_DIR) / f"{regime}{tag}_val_sha256.json"
+
+
+def val_blocks_path(regime, out_dir=None, seed=0):
+    """The tracked per-image block sums of the same set (image_block_sums), .npz."""
+    p = val_sha256_path(regime, out_dir, seed)
+    return p.with_name(p.name.replace("_sha256.json", "_blocks.npz"))
+
+
+BLOCK_PX = 16      # image_block_sums: side of a block
+
+
+def image_block_sums(images, block=BLOCK_PX):
+    """(N, H/block, W/block, 3) uint16: each block's sum of 8-bit levels per channel (at most
+    255 * 256 = 65 280 for 16x16). What a re-render on another CPU is compared with when its
+    bytes differ: a few pixels one level off move a block's sum by a few units, a cube drawn
+    a quarter pixel elsewhere moves its edge blocks by hundreds."""
+    a = np.asarray(images)
+    if a.ndim != 4 or a.dtype != np.uint8 or a.shape[1] % block or a.shape[2] % block:
+        raise UserError(f"image_block_sums: need (N, H, W, C) uint8 with H, W multiples of "
+                        f"{block}, got {a.shape} {a.dtype}")
+    n, h, w, c = a.shape
+    return a.reshape(n, h // block, block, w // block, block, c).sum(axis=(2, 4), dtype=np.uint32) \
+        .astype(np.uint16)
 
 
 def analysis_parser(doc, out_name, runs=False):
@@ -1031,6 +1074,17 @@ def _stamps(path):
         return {}
 
 
+DATA_STAMPS = DATA_DIR / "step_stamps.json"
+
+
+def stamps_for(output):
+    """Where a step's stamp is kept: beside the data for a step that writes under data/ (a
+    render's stamp depends on this machine -- a path-traced set differs per CPU, a quick
+    sample per commit -- and data/ is not tracked), else out/step_stamps.json (tracked: a
+    fresh clone finds its outputs up to date)."""
+    return DATA_STAMPS if str(output).startswith("data/") else STEP_STAMPS
+
+
 def step_up_to_date(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
     """True when `output` is what step `name` last wrote and its command and inputs have not
     changed since (out/step_stamps.json, written by record_step)."""
@@ -1094,9 +1148,15 @@ def step_cli(argv=None):
             raise UserError("step_cli: give check, record, time or expected")
         verb, rest = argv[0], argv[1:]
         if verb == "check" and len(rest) >= 3:
-            sys.exit(0 if step_up_to_date(rest[0], rest[1], rest[2], rest[3:]) else 1)
+            sys.exit(0 if step_up_to_date(rest[0], rest[1], rest[2], rest[3:],
+                                          stamps_for(rest[2])) else 1)
         if verb == "record" and len(rest) >= 3:
-            return record_step(rest[0], rest[1], rest[2], rest[3:])
+            where = stamps_for(rest[2])
+            if where != STEP_STAMPS and rest[0] in _stamps(STEP_STAMPS):
+                # a data/ step's stamp kept in out/ before it moved beside the data
+                write_json_atomic(STEP_STAMPS, {k: v for k, v in _stamps(STEP_STAMPS).items()
+                                                if k != rest[0]})
+            return record_step(rest[0], rest[1], rest[2], rest[3:], where)
         if verb == "time" and len(rest) in (3, 4):
             return record_time(rest[0], rest[1], float(rest[2]), len(rest) == 4)
         if verb == "expected" and len(rest) == 2:

@@ -60,7 +60,9 @@ import numpy as np
 import regimes
 from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML,
                     SPLITS, UserError, data_content_sha256, load_camera, environment_info, image_sha256, load_split,
-                    process_pool, px_per_m, regime_dir, run_main, setup_gl, val_sha256_path,
+                    process_pool, px_per_m, QUICK_SEED_ENV, quick_salt, quick_sample, quick_sample_seed, regime_dir,
+                    run_main, setup_gl, save_npz_atomic, val_blocks_path, val_sha256_path,
+                    image_block_sums,
                     write_json_atomic,
                     yaw_to_target)
 from regimes import DETECTION_SETS, DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
@@ -505,30 +507,35 @@ def stream_description(reg, seed):
     return out
 
 
-def write_val_hashes(regime, data_dir=None, out_dir=None):
-    """The tracked per-image sha256 of a quick regime's full val split (seed 0), from the
-    dataset on disk: check_claims compares a quick start's re-render of the first
-    Regime.quick_val images with its first entries. Returns the path written."""
+def write_val_hashes(regime, data_dir=None, out_dir=None, seed=0):
+    """The tracked per-image record of a quick regime's full val split (seed 0, or a
+    hold-out's seed) from the dataset on disk: each image's sha256
+    (out/<regime>[_seed<S>]_val_sha256.json) and its 16x16 block sums (..._val_blocks.npz).
+    check_claims compares a quick start's re-render of a sample of the set with them: the
+    hashes where this CPU renders the same bytes, the block sums within a stated budget
+    where it does not. Returns the JSON's path."""
     images, _, meta = load_split(regime, "val", data_dir)
     reg = regimes.get(regime)
-    if meta.get("quick") or meta["n_val"] != reg.n_val or meta.get("seed") != 0:
-        raise UserError(f"{regime_dir(regime, data_dir)} is not the full seed-0 val split "
+    if meta.get("quick") or meta.get("seed") != seed or (seed == 0 and meta["n_val"] != reg.n_val):
+        raise UserError(f"{regime_dir(regime, data_dir)} is not the full seed-{seed} val split "
                         f"({meta['n_val']} images, seed {meta.get('seed')}): the tracked hashes "
                         f"are of that one")
-    path = val_sha256_path(regime, out_dir)
+    path = val_sha256_path(regime, out_dir, seed)
     # what rendering the full set cost, from its meta.json: data/ is not tracked, and the
     # render rate of a path-traced set is a figure the docs quote
     cost = {k: meta[k] for k in ("n_train", "n_val", "workers", "render_img_per_s",
                                  "load_avg_1min_at_start", "mitsuba_variant",
                                  "threads_per_worker", "env", "content_sha256") if k in meta}
-    write_json_atomic(path, {"regime": regime, "split": "val", "seed": 0, "n": len(images),
+    save_npz_atomic(val_blocks_path(regime, out_dir, seed),
+                    {"block_sums": image_block_sums(np.asarray(images))})
+    write_json_atomic(path, {"regime": regime, "split": "val", "seed": seed, "n": len(images),
                              "what": "sha256 of each val image's bytes (H, W, 3 uint8), in order",
                              "sha256": image_sha256(images), "full_set": cost})
     return path
 
 
 def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
-             workers=1, bench=0, quick=False, ray=None, camera=None):
+             workers=1, bench=0, quick=False, ray=None, camera=None, quick_n=None):
     """Render one regime (or robustness variant) into its data directory; returns
     (directory, {split: img/s}). quick: the quick-start subset of a regime with a
     Regime.quick_val (its first quick_val val images, no train split; meta "quick").
@@ -545,12 +552,23 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
         if data_dir is None:
             raise UserError("--camera renders another camera's images: give --data DIR "
                             "(data/<regime> holds the scene camera's)")
+    quick_idx = None
+    n_train = reg.n_train if n_train is None else n_train
+    n_val = reg.n_val if n_val is None else n_val
     if quick:
         if not reg.quick_val:
             raise UserError(f"regime {regime!r} has no quick subset (regimes.Regime.quick_val)")
-        n_train, n_val = 0, reg.quick_val
-    n_train = reg.n_train if n_train is None else n_train
-    n_val = reg.n_val if n_val is None else n_val
+        if not reg.per_image_streams:
+            raise UserError(f"regime {regime!r} draws its images from one sequential stream: "
+                            f"a sample of them cannot be drawn alone")
+        # which of the set's val images: drawn per commit (common.quick_sample), so that a
+        # check on the subset re-examines other images each time and a doctored row of the
+        # tracked per-image answers cannot count on never being drawn
+        quick_seed = quick_sample_seed()
+        quick_idx = quick_sample(n_val, quick_n or reg.quick_val, quick_salt(regime, seed),
+                                 quick_seed)
+        quick_of = n_val
+        n_train, n_val = 0, len(quick_idx)
     final = regime_dir(regime, data_dir)
     tmp = final.parent / f".{final.name}.tmp{os.getpid()}"
     try:
@@ -572,7 +590,12 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
         for split, n in (("train", n_train), ("val", n_val)):
             if n == 0:
                 continue
-            draws = draw_split(reg, seed, split, n)
+            if split == "val" and quick_idx is not None:
+                # per-image streams: image i's draws depend on its key alone
+                draws = [regimes.draw_image(reg, seed, split, int(i), None, geo=GEOMETRY)
+                         for i in quick_idx]
+            else:
+                draws = draw_split(reg, seed, split, n)
             infos = []
             rates[split] = render_images(scene_effects(reg), draws, tmp / f"{split}_images.npy",
                                          workers, progress, f"{regime}/{split}", infos,
@@ -594,6 +617,9 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
                 "content_sha256": content}
         if quick:
             meta["quick"] = True        # a subset: tracked runs are not written from it
+            # the subset's val images are these rows of the full set (of quick_of images)
+            meta.update(quick_of=quick_of, quick_indices=[int(i) for i in quick_idx],
+                        quick_seed=quick_seed)
         if camera is not None:          # only then: every other meta.json stays as it was
             meta.update(camera=camera.as_dict(), px_per_m=camera.px_per_m)
         if reg.pbr is not None:
@@ -651,9 +677,15 @@ def main(argv=None):
     ap.add_argument("--bench", type=int, default=0, metavar="N",
                     help="first time N images at 1 and 2 workers, recorded in meta.json")
     ap.add_argument("--quick", action="store_true",
-                    help="a regime with a quick subset (pbr): render only its first "
-                         "Regime.quick_val val images, no train split (the quick start); "
+                    help="a regime with a quick subset (pbr): render only a sample of "
+                         "Regime.quick_val of its val images, drawn per commit "
+                         "(common.quick_sample), no train split (the quick start); "
                          "nothing is done when the full set is already there")
+    ap.add_argument("--quick-seed", type=int, default=None, metavar="N",
+                    help="with --quick: the sample's seed (default: the checked-out commit's "
+                         "hash, or $QUICK_SAMPLE_SEED)")
+    ap.add_argument("--quick-n", type=int, default=None, metavar="K",
+                    help="with --quick: sample K images (default the regime's quick_val)")
     ap.add_argument("--hashes", action="store_true",
                     help="render nothing: write the tracked per-image sha256 of the regime's "
                          "full val split on disk (out/<regime>_val_sha256.json)")
@@ -663,22 +695,40 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     camera = load_camera(args.camera) if args.camera is not None else None
-    if args.quick or args.hashes:
-        if not args.regime or args.n is not None or args.n_val is not None or args.seed != 0:
-            raise UserError("--quick / --hashes take --regime and no --n, --n-val or --seed")
-        if args.hashes:
-            print(f"wrote {write_val_hashes(args.regime, args.data)}")
-            return
+    if args.hashes:
+        if not args.regime or args.n is not None or args.n_val is not None:
+            raise UserError("--hashes takes --regime (and --seed, --data) and no --n or --n-val")
+        print(f"wrote {write_val_hashes(args.regime, args.data, seed=args.seed)}")
+        return
+    if (args.quick_seed is not None or args.quick_n is not None) and not args.quick:
+        raise UserError("--quick-seed and --quick-n go with --quick")
+    if args.quick:
+        if not args.regime or args.n is not None:
+            raise UserError("--quick takes --regime (and --seed, --n-val, --data: the set it "
+                            "samples) and no --n")
+        if args.quick_seed is not None:
+            os.environ[QUICK_SEED_ENV] = str(args.quick_seed)
+        reg = regimes.get(args.regime)
+        n_full = reg.n_val if args.n_val is None else args.n_val
+        if not reg.quick_val:
+            raise UserError(f"regime {args.regime!r} has no quick subset (regimes.Regime.quick_val)")
+        if args.quick_n is not None and args.quick_n < 1:
+            raise UserError("--quick-n must be at least 1")
+        want = quick_sample(n_full, args.quick_n or reg.quick_val,
+                            quick_salt(args.regime, args.seed)).tolist()
         try:
             _, _, meta = load_split(args.regime, "val", args.data)
-            full = (not meta.get("quick") and meta.get("seed") == 0
-                    and meta["n_val"] >= (regimes.get(args.regime).quick_val or 0))
         except UserError:
-            full = False
-        if full:
-            print(f"{regime_dir(args.regime, args.data)} holds the full set "
-                  f"({meta['n_val']} val images), which starts with the quick subset: nothing to do")
-            return
+            meta = None
+        if meta is not None and meta.get("seed") == args.seed:
+            if not meta.get("quick") and meta["n_val"] == n_full:
+                print(f"{regime_dir(args.regime, args.data)} holds the full set ({meta['n_val']} "
+                      f"val images), of which the quick subset is a sample: nothing to do")
+                return
+            if meta.get("quick_indices") == want and meta.get("quick_of") == n_full:
+                print(f"{regime_dir(args.regime, args.data)} holds this commit's quick subset "
+                      f"already: nothing to do")
+                return
     if args.workers is not None and args.workers < 1:
         raise UserError("--workers must be at least 1")
     if args.bench < 0:
@@ -704,7 +754,7 @@ def main(argv=None):
     for name in names:
         out, rates = generate(name, args.n, args.n_val, args.seed, args.data,
                               not args.no_progress, args.workers, args.bench, args.quick,
-                              ray=args.ray, camera=camera)
+                              ray=args.ray, camera=camera, quick_n=args.quick_n)
         meta = json.loads((out / "meta.json").read_text())
         where = (f"{meta['workers']} Ray actor(s) on {meta['ray']['nodes']} node(s)"
                  if "ray" in meta else f"{meta['workers']} worker(s)")

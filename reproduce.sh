@@ -49,6 +49,7 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
+quick_seed=$(python -c "import common; common.run_main(lambda: print(common.quick_sample_seed()))")
 # A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~3.4 img/s on
 # both cores: its 12 000 + 2 000 images take about an hour, out/pbr_val_sha256.json) is
 # rendered in full (and its runs made) only in the full mode; the quick start (--no-train)
@@ -56,7 +57,10 @@ regimes=$(python -c "import common; print(*common.REGIMES)")
 while IFS='|' read -r r q extra secs; do
   ins="gen_dataset.py regimes.py scene.xml common.py$extra"
   if [ "$train" = 0 ] && [ "$q" = 1 ]; then
-    add "generate $r (quick subset)|60|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --quick --workers 2"
+    # a sample of the val set drawn from this commit (common.quick_sample): the seed is in
+    # the command, so a new commit re-renders it; its stamp and its label picture stay in
+    # data/ (they change with the commit and the CPU; git status stays clean)
+    add "generate $r (quick subset)|60|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --quick --quick-seed $quick_seed --workers 2"
   else
     add "generate $r|$secs|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --workers 2"
   fi
@@ -65,8 +69,13 @@ import common
 for r in common.REGIMES:
     g = common.get_regime(r)   # a Mitsuba regime also depends on its renderer (~2 img/s)
     print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 3800 if g.pbr else 60, sep='|')")
+quick=" $(python -c "import common; print(*common.quick_regimes())") "
 for r in $regimes; do
-  add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
+  if [ "$train" = 0 ] && [[ "$quick" == *" $r "* ]]; then
+    add "label check $r (quick subset)|3|data/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r --out data/labels_$r.png"
+  else
+    add "label check $r|3|out/labels_$r.png|view_dataset.py data/$r/meta.json -- python view_dataset.py --regime $r"
+  fi
 done
 method_steps=$(python methods.py steps $([ "$train" = 1 ] && echo --train))
 while IFS= read -r line; do add "$line"; done <<<"$method_steps"
@@ -101,6 +110,10 @@ if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode ren
   # issue 16: v3's pbr choices, on pbr train (the estimate response's prior, the blur bound)
   add "gamma check|300|out/gamma_estimate.json|data/pbr/meta.json data/hard/meta.json -- python gamma_check.py --no-progress"
   add "pbr breakdown|300|out/pbr_breakdown.json|data/pbr/meta.json -- python pbr_breakdown.py --no-progress"
+  # the pbr hold-out: a fresh data seed, scored once with the code frozen (pbr_holdout.py)
+  add "generate holdout pbr|180|data/holdout_pbr/pbr/meta.json|gen_dataset.py regimes.py render_pbr.py scene.xml -- python gen_dataset.py --regime pbr --seed 29 --n 1 --n-val 500 --data data/holdout_pbr --workers 2"
+  add "holdout pbr hashes|5|out/pbr_seed29_val_sha256.json|data/holdout_pbr/pbr/meta.json -- python gen_dataset.py --regime pbr --seed 29 --data data/holdout_pbr --hashes"
+  add "pbr holdout|60|out/pbr_holdout.json|methods.py runs data/holdout_pbr/pbr/meta.json -- python pbr_holdout.py --readme --no-progress"
 fi
 # issue 18: v3's profile (old and new side by side) and the old-vs-new bench on its own
 # seed-18 render; timings only, so the full mode alone makes them (the quick start keeps the

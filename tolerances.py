@@ -35,3 +35,31 @@ EXACT_COUNTS = ("n_searched", "n_fallback")
 # method, which moves answers by 1e-7 m or more.
 TOL_PRED_XY_M = 1e-9      # per image, |x|, |y| (m)
 TOL_PRED_YAW = 1e-9       # per image, folded yaw (rad)
+
+# --- per image, a network's answer re-made on the same image bytes ---------------------------
+# float32 convolutions summed in another order (oneDNN / ONNX Runtime pick kernels by the
+# CPU's vector width) move a soft-argmax answer by ~1e-8 m; 1e-6 m (1/300 of the deployed
+# network's 0.3 mm median error) absorbs that and fails any change of the weights or the
+# decoding.
+TOL_NET_PRED_XY_M = 1e-6
+TOL_NET_PRED_YAW = 1e-5
+
+# --- a path-traced image re-rendered on another CPU --------------------------------------------
+# Dr.Jit compiles its kernels for the host CPU, so a few pixels of a pbr image come out one
+# level off (sample sums in another order). Such an image is compared with the tracked one
+# by its 16x16 block sums (common.image_block_sums): at most this change of a block's summed
+# 8-bit levels in any channel. Measured under PBR_LLVM_TARGET=haswell::8 (see
+# FINDINGS.md): the largest change is a few units; a cube drawn a quarter pixel elsewhere
+# moves its edge blocks by hundreds.
+TOL_RERENDER_BLOCK_SUM = 64
+# and a method's answer on such an image, against the tracked answer on the tracked one:
+# the few changed pixels move v3's fit, and the networks, by far less than this; a change
+# of the method moves answers on every image by more.
+TOL_RERENDER_XY_M = 1e-5
+TOL_RERENDER_YAW = 1e-4
+
+# --- a tracked metrics.json against its own tracked preds_val.npy -------------------------------
+# the same numpy code on the same numbers: only the summation order of a mean can differ
+# between CPUs (numpy's SIMD width), a relative 1e-12 of the figure; a doctored figure or row
+# moves it by far more.
+TOL_PREDS_METRICS_REL = 1e-9

@@ -43,12 +43,10 @@ if [ "$no_data" = 0 ]; then
   quick=" $(python -c "import common; print(*common.quick_regimes())") "
   for r in $(python -c "import common; print(*common.REGIMES)"); do
     if [[ "$quick" == *" $r "* ]]; then
-      # pbr (path-traced, ~2 img/s): the quick subset (its first Regime.quick_val val
-      # images) unless a full set is there; tier 2 checks the tracked runs on what it finds
-      if ! python -c "import sys, common; common.load_split('$r', 'val')" 2>/dev/null; then
-        echo "== data/$r missing: python gen_dataset.py --regime $r --quick"
-        python gen_dataset.py --regime "$r" --quick --workers 2
-      fi
+      # pbr (path-traced, ~3 img/s): this commit's sample of its val set (Regime.quick_val
+      # images, common.quick_sample) unless the full set is there; gen_dataset.py does
+      # nothing when data/ already holds either. Tiers 2 and 3 check the tracked runs on it
+      python gen_dataset.py --regime "$r" --quick --workers 2 --no-progress
     elif ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
       echo "== data/$r missing or incomplete: python gen_dataset.py --regime $r"
       python gen_dataset.py --regime "$r" --workers 2
@@ -60,6 +58,11 @@ if [ "$no_data" = 0 ]; then
     echo "== data/robust missing or incomplete: python gen_dataset.py --variant all --n-val 200"
     python gen_dataset.py --variant all --n-val 200 --workers 2
   fi
+  # the pbr hold-out (pbr_holdout.py): this commit's sample of its images, re-scored in tier 2
+  python -c "import pbr_holdout as h; print(h.HOLDOUT_SEED, h.N_HOLDOUT, h.SAMPLE_N)" | {
+    read -r hs hn hk
+    python gen_dataset.py --regime pbr --quick --quick-n "$hk" --seed "$hs" --n-val "$hn" \
+        --data data/holdout_pbr --workers 2 --no-progress; }
   for r in hard field; do
     if ! python -c "import sys, common; common.load_split('$r', 'val', 'data/holdout11')" 2>/dev/null; then
       echo "== data/holdout11/$r missing: python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11"

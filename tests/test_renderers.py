@@ -4,9 +4,8 @@
     every cell of that JSON is re-scored from its named per-image source (a tracked run's
     preds_val.npy, or out/renderers_preds.npz) against the truth kept there: no data needed;
   * the quick start: reproduce's steps leave pbr's runs out without --train and list them
-    with it, a script refuses to write a tracked run from the quick subset, gen_dataset
-    --quick renders the first quick_val val images and no train split (a 2-image subset
-    here), and check_claims' per-image comparison and hash check fail when they should;
+    with it, and a script refuses to write a tracked run from the quick subset (the
+    sample itself: tests/test_quick_sample.py);
   * the camera response: predict's cv-v3 / hybrid get the regime's, and --regime pbr takes
     hard's deployed network; v3 with the linear response still gives the tracked answers on
     hard and easy (first images, exactly).
@@ -75,44 +74,6 @@ def test_a_tracked_run_is_not_written_from_the_quick_subset():
         C.tracked_run_dir("cv_v3", "pbr", {"n_val": 100, "quick": True})
     assert C.tracked_run_dir("cv_v3", "pbr", {"n_val": 2000}).name == "cv_v3_pbr"
     assert C.tracked_run_dir("cv_v3", "hard", {"n_val": 2000}).name == "cv_v3_hard"
-
-
-def test_per_image_comparison_and_hashes_on_paper(tmp_path):
-    t = np.array([[0.01, 0.02, 0.3], [np.nan] * 3, [0.03, -0.01, 1.2]])
-    assert check_claims.compare_preds("x", np.vstack([t, t]), t.copy()) == []
-    off = t.copy()
-    off[2, 0] += 2 * check_claims.TOL_PRED_XY_M
-    assert "max |xy" in check_claims.compare_preds("x", t, off)[0]
-    lost = t.copy()
-    lost[0] = np.nan
-    assert "detections differ" in check_claims.compare_preds("x", t, lost)[0]
-    yaw = t.copy()
-    yaw[0, 2] += np.pi / 2                      # the same square: no yaw error
-    assert check_claims.compare_preds("x", t, yaw) == []
-    imgs = np.random.default_rng(0).integers(0, 255, (3, 4, 4, 3), dtype=np.uint8)
-    C.write_json_atomic(C.val_sha256_path("pbr", tmp_path), {"sha256": C.image_sha256(imgs)})
-    assert check_claims.hash_failures("pbr", imgs[:2], tmp_path) == []
-    bad = imgs[:2].copy()
-    bad[1, 0, 0, 0] ^= 1
-    assert "1 of its 2" in check_claims.hash_failures("pbr", bad, tmp_path)[0]
-
-
-def test_quick_subset_renders_first_val_images_only(tmp_path, monkeypatch):
-    pytest.importorskip("mitsuba")
-    import gen_dataset
-    small = dataclasses.replace(R.REGISTRY["pbr"], quick_val=2,
-                                pbr=dataclasses.replace(R.REGISTRY["pbr"].pbr, spp=4))
-    monkeypatch.setitem(R.REGISTRY, "pbr", small)
-    d, _ = gen_dataset.generate("pbr", data_dir=tmp_path, progress=False, quick=True)
-    meta = json.loads((d / "meta.json").read_text())
-    assert meta["quick"] is True and (meta["n_train"], meta["n_val"]) == (0, 2)
-    assert not (d / "train_images.npy").exists()
-    with pytest.raises(C.UserError, match="quick-start subset"):
-        C.tracked_run_dir("cv_v3", "pbr", meta)
-    full, _ = gen_dataset.generate("pbr", 0, 3, data_dir=tmp_path / "f", progress=False)
-    a = C.load_split("pbr", "val", tmp_path)[0]
-    b = C.load_split("pbr", "val", tmp_path / "f")[0]
-    assert C.image_sha256(a) == C.image_sha256(b)[:2]     # the subset is the set's beginning
 
 
 def test_predict_regime_selects_response_and_network():
