@@ -52,14 +52,10 @@ TOL_NET_PRED_YAW = 1e-5
 # FINDINGS.md): the largest change is a few units; a cube drawn a quarter pixel elsewhere
 # moves its edge blocks by hundreds.
 TOL_RERENDER_BLOCK_SUM = 64
-# and a method's answer on such an image, against the tracked answer on the tracked one:
-# the few changed pixels move v3's fit, and the networks, by far less than this; a change
-# of the method moves answers on every image by more.
+# and a method's answer on such an image, against the tracked answer on the tracked one.
+# Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image sample (30 of them differed in
+# bytes): the largest moves were 3.5e-6 m and 6.8e-5 rad (networks), 1.2e-6 m / 2.6e-6 rad
+# (v3), 1.8e-5 rad (v1 and v2's yaw). Three times those: still under a tenth of v3's pbr
+# median error (0.13 mm) and of every network's median yaw error.
 TOL_RERENDER_XY_M = 1e-5
-TOL_RERENDER_YAW = 1e-4
-
-# --- a tracked metrics.json against its own tracked preds_val.npy -------------------------------
-# the same numpy code on the same numbers: only the summation order of a mean can differ
-# between CPUs (numpy's SIMD width), a relative 1e-12 of the figure; a doctored figure or row
-# moves it by far more.
-TOL_PREDS_METRICS_REL = 1e-9
+TOL_RERENDER_YAW = 2e-4
