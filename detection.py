@@ -39,6 +39,7 @@ import numpy as np
 from common import (HIT_MM, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,
                     load_split, pose_errors, process_pool, run_main, save_figure_atomic, save_npz_atomic,
                     write_json_atomic)
+from tolerances import TOL_DETECTION_SCORE
 
 DOC = ROOT / "FINDINGS.md"
 MARK_BEGIN, MARK_END = "<!-- detection:begin -->", "<!-- detection:end -->"
@@ -46,7 +47,6 @@ POSITIVE, NEGATIVE = "field", "nocube"      # the cube present / the same scenes
 REGIME = "field"          # the regime whose models and camera the rows load (cv-v2's k)
 BATCH = 50                # images per worker task
 CHECK_N = 100             # tier 2: first images of each set re-scored per row
-TOL_SCORE = 1e-6
 
 
 @dataclass
@@ -317,7 +317,7 @@ def check(data=None, out_dir=OUT_DIR, n=CHECK_N, workers=1):
     for k, (s, h) in fresh.items():
         ds = float(np.abs(s - kept[k + "_score"][:n]).max())
         same = np.array_equal(h, kept[k + "_hit"][:n])
-        ok = ds <= TOL_SCORE and same
+        ok = ds <= TOL_DETECTION_SCORE and same
         print(f"  {'ok  ' if ok else 'FAIL'} detection {k:24s} first {n}: max |d score| {ds:.1e}"
               f"{'' if same else ', hits differ'}")
         if not ok:

@@ -25,10 +25,11 @@ import numpy as np
 from common import (RUNS_DIR, SCORING_KEYS, UserError, get_regime, labels_to_pose, load_split,
                     ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main,
                     write_json_atomic)
+from tolerances import TOL_RESCORE_ONNX_REL, TOL_RESCORE_PREDS_REL
 
 # an unchanged figure recomputed from the same predictions must agree to rounding; ONNX
-# outputs are recomputed, and a different thread split may move them in the 7th digit
-SAME_TOL = {"preds": 1e-9, "onnx": 1e-5}
+# outputs are recomputed (on this CPU, with its thread split): tolerances.py says how far apart
+SAME_TOL = {"preds": TOL_RESCORE_PREDS_REL, "onnx": TOL_RESCORE_ONNX_REL}
 
 
 def merged(old, new):

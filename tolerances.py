@@ -7,7 +7,29 @@ renderer), BLAS, oneDNN and ONNX Runtime -- is compared to a tolerance below, be
 may round differently on another CPU (another vector width, fused multiply-adds or not).
 
 Each tolerance sits near the figure it guards: loose enough for rounding, tight enough that
-a real change of a method fails. check_claims.py and the tests import them from here.
+a real change of a method fails. check_claims.py, detection.py, renderers.py, rescore_runs.py
+and the tests import them from here.
+
+Another CPU, simulated on this one (other_cpu.py sets these and re-runs the checks that
+compare against tracked files; tests/test_other_cpu.py runs one of them from the test command):
+  numba (v3's kernels)   NUMBA_CPU_NAME=generic: the kernels compiled for baseline x86-64
+                         (SSE2, no AVX, no FMA) instead of the host's. numba keys its on-disk
+                         cache (__pycache__/*.nbi) by (target triple, CPU name, CPU features),
+                         so the host's build is not reused: both sit side by side in the index.
+                         Measured on an Intel Xeon (icelake-server, AVX-512), first 50 val images
+                         against the tracked runs/cv_v3_*/preds_val.npy: hard 21 images differ,
+                         max |dxy| 2.1e-17 m, |dyaw| 4.4e-16 rad; easy 22 images, 2.8e-17 m,
+                         4.4e-16 rad (NUMBA_CPU_NAME=haswell: 21 images, 1.4e-17 m, 4.4e-16 rad;
+                         the AMD EPYC the drift was seen on: 2.1e-17 m, 3.3e-16 rad).
+  OpenCV (v1, v2; v3's   OPENCV_CPU_DISABLE=AVX512-SKX,AVX512-CLX,AVX2,FP16,AVX: its dispatched
+  pre-processing)        kernels take the SSE path. Without AVX, v1's yaw moved by up to
+                         1.6e-8 rad (every image; x, y and v3 unchanged); with AVX-512 alone
+                         disabled (an AVX2 CPU) nothing changed.
+  not simulated here     ONNX Runtime (MLAS picks its kernels by cpuid; no override known),
+                         Dr.Jit's LLVM kernels (pbr renders: compared by sha256, see
+                         check_claims.hash_failures). PyTorch could be (ATEN_CPU_CAPABILITY=default,
+                         ONEDNN_MAX_CPU_ISA=SSE41) but no tier-1 test compares a network's raw
+                         output with a tracked file; tier 3 does, to TOL_TORCH_ONNX and TOL_ABS.
 """
 
 # --- aggregate figures of a run re-made on the same images (verify.sh tier 2 and 3) ----------
@@ -35,3 +57,33 @@ EXACT_COUNTS = ("n_searched", "n_fallback")
 # method, which moves answers by 1e-7 m or more.
 TOL_PRED_XY_M = 1e-9      # per image, |x|, |y| (m)
 TOL_PRED_YAW = 1e-9       # per image, folded yaw (rad)
+# v1 and v2 (OpenCV): x and y as above (unchanged without AVX); the yaw comes from image
+# gradients through OpenCV's dispatched kernels, which without AVX moved it by up to 1.6e-8 rad
+# on every image. 1e-6 rad (6e-5 deg, a thousandth of v1's ~0.1 deg yaw error) leaves ~60x that.
+TOL_PRED_YAW_OPENCV = 1e-6  # per image, folded yaw (rad), v1 / v2
+
+# --- per image, read back from predict.py's output, which rounds ------------------------------
+# x_m, y_m are printed to 1 um and yaw_deg to 0.001 deg: rounding alone is half a unit, and an
+# answer 1e-17 from a rounding boundary may round the other way on another CPU -- one unit.
+TOL_PRINTED_XY_M = 1e-6
+TOL_PRINTED_YAW_DEG = 1e-3
+
+# --- scores and network answers re-made against tracked per-image files -----------------------
+# detection.check: a row's score (in [0, 1]) on the first images against out/detection_scores.npz,
+# which stores float32 (6e-8 relative); the network rows run ONNX Runtime's float32 kernels,
+# whose summation order is the CPU's. 1e-6 is ~16 float32 steps at 1; a changed method or model
+# moves scores by 1e-3 or more.
+TOL_DETECTION_SCORE = 1e-6
+# renderers.check: networks re-predicted through ONNX Runtime against out/renderers_preds.npz.
+# TOL_TORCH_ONNX (1e-4 on raw outputs, which map +-1 to +-XY_RANGE = 0.075 m) bounds what two
+# kernel sets do to one network: 7.5e-6 m, about 1e-4 rad on the yaw's unit vector.
+TOL_RENDERERS_XY_M = 1e-5
+TOL_RENDERERS_YAW = 1e-4
+
+# --- rescore_runs.py: a tracked run's figures recomputed from its predictions -----------------
+# From the tracked preds_val.npy the figures are NumPy arithmetic on the same floats: only
+# the summation order of a mean can differ, far below 1e-9 relative. The ONNX figures come from
+# outputs recomputed on this CPU: outputs moved by ~1e-6 (7.5e-8 m) move a ~1 mm median by
+# <1e-4 relative, where a different model file moves it by percent.
+TOL_RESCORE_PREDS_REL = 1e-9
+TOL_RESCORE_ONNX_REL = 1e-4

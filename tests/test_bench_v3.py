@@ -173,13 +173,16 @@ def _band_states(renders):
 
 
 def _steps_agree(a, b):
+    # measured worst over these states: host build (Xeon, AVX-512) / NUMBA_CPU_NAME=generic
+    # (SSE2, no FMA: the kernels' sums round in another order); a wrong term moves them by 1e-6+
     scale = max(np.abs(b.delta).max(), 1e-12)
-    assert np.abs(a.delta[:3] - b.delta[:3]).max() < 3e-12 * scale  # measured 2.3e-13
-    assert np.abs(a.delta - b.delta).max() < 3e-11 * scale          # a shadow offset: 3.6e-12
-    assert np.abs(a.r - b.r).max() < 3e-11                         # levels; measured 1.1e-12
-    assert np.abs(a.w - b.w).max() < 3e-12                         # measured 1.1e-13
-    assert np.abs(a.C - b.C).max() < 1e-10                         # measured 3.5e-12
-    assert a.scale == pytest.approx(b.scale, rel=3e-12)            # measured 1.9e-13
+    assert np.abs(a.delta[:3] - b.delta[:3]).max() < 3e-12 * scale  # 4.2e-13 / 4.5e-13
+    assert np.abs(a.delta - b.delta).max() < 3e-11 * scale          # a shadow offset: 7.3e-12 / 6.2e-12
+    assert np.abs(a.r - b.r).max() < 1e-10                         # levels; 1.5e-11 / 2.2e-11
+    assert np.abs(a.w - b.w).max() < 1e-11                         # 9.9e-13 / 1.4e-12
+    # the colour levels reach ~440: relative to them; 1.4e-13 / 3.7e-13
+    assert np.abs(a.C - b.C).max() < 1e-12 * np.abs(b.C).max()
+    assert a.scale == pytest.approx(b.scale, rel=3e-12)            # 3.3e-13 / 3.0e-13
 
 
 def test_compiled_gauss_newton_step_matches_the_numpy_step(renders):

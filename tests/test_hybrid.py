@@ -14,6 +14,7 @@ import pytest
 from common import labels_to_pose, load_split, ort_outputs, outputs_to_pose, pose_errors
 from conftest import run_script
 from hybrid import Hybrid, default_model
+from tolerances import TOL_PRINTED_XY_M
 
 
 def field_val():
@@ -90,7 +91,8 @@ def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
     start = outputs_to_pose(ort_outputs(h.sess, imgs))
     fits = [refine(im, s) for im, s in zip(imgs, start)]
     assert not any(info.diverged for _, info in fits)          # every start was refined
-    np.testing.assert_allclose(pred[:, :2], [p[:2] for p, _ in fits], atol=1e-6)
+    # predict.py prints to 1 um: one unit of its last digit
+    np.testing.assert_allclose(pred[:, :2], [p[:2] for p, _ in fits], rtol=0, atol=TOL_PRINTED_XY_M)
     xy, _ = pose_errors(pred, true)
     net, _ = pose_errors(start, true)
     v1, _ = pose_errors(np.array([detect_pose(im, "sat") for im in imgs], float), true)

@@ -37,17 +37,19 @@ def tracked(method):
 
 # The smoke split is drawn from the same seed streams as data/hard (seed 0), so its 64 val
 # images are the first 64 of the tracked val split, byte for byte: each classical method's
-# smoke answers must be the tracked run's answers for those images. The slack is
-# check_claims' (0.02 mm, 0.02 deg): another llvmpipe build may round a boundary pixel.
-XY_SLACK_M, YAW_SLACK_DEG = 0.02e-3, 0.02
+# smoke answers must be the tracked run's answers for those images, to the per-image
+# tolerances (the tracked runs were made on another CPU; OpenCV's dispatched kernels move
+# v1's yaw there, tolerances.TOL_PRED_YAW_OPENCV). A 0.02 mm slack would let v1 change.
 
 
 def assert_same_answers(pred, ref):
     from common import yaw_distance
+    from tolerances import TOL_PRED_XY_M, TOL_PRED_YAW_OPENCV
     assert np.array_equal(np.isnan(pred).any(axis=1), np.isnan(ref).any(axis=1))
     ok = ~np.isnan(ref).any(axis=1)
-    assert np.abs(pred[ok, :2] - ref[ok, :2]).max() <= XY_SLACK_M
-    assert np.degrees(yaw_distance(pred[ok, 2], ref[ok, 2])).max() <= YAW_SLACK_DEG
+    assert ok.any()
+    assert np.abs(pred[ok, :2] - ref[ok, :2]).max() <= TOL_PRED_XY_M
+    assert np.abs(yaw_distance(pred[ok, 2], ref[ok, 2])).max() <= TOL_PRED_YAW_OPENCV
 
 
 @pytest.mark.parametrize("method", ["sat", "red"])

@@ -40,6 +40,7 @@ from PIL import Image
 import common
 import methods
 from common import IMG, UserError, run_dir, yaw_distance
+from tolerances import TOL_PRINTED_XY_M, TOL_PRINTED_YAW_DEG
 
 from conftest import ROOT  # noqa: E402  (the repo root, wherever this file lives)
 
@@ -212,8 +213,11 @@ def test_cv_v2_reproduces_tracked_run():
     got = np.array([[r["x_m"], r["y_m"], math.radians(r["yaw_deg"])] for r in jsonl(out)])
     ref = np.load(run_dir("cv_v2", "hard") / "preds_val.npy")
     assert got.shape == ref.shape
-    assert np.abs(got[:, :2] - ref[:, :2]).max() < 1e-6               # rounding to 1 um
-    assert np.degrees(yaw_distance(got[:, 2], ref[:, 2])).max() < 1e-3
+    # predict.py prints x, y to 1 um and yaw to 0.001 deg: one unit of the last digit
+    assert np.array_equal(np.isnan(got).any(1), np.isnan(ref).any(1))
+    ok = ~np.isnan(ref).any(1)
+    assert np.abs(got[ok, :2] - ref[ok, :2]).max() <= TOL_PRINTED_XY_M
+    assert np.degrees(yaw_distance(got[ok, 2], ref[ok, 2])).max() <= TOL_PRINTED_YAW_DEG
 
 
 def test_npy_input_matches_png(shots):

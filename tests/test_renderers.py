@@ -9,7 +9,7 @@
     here), and check_claims' per-image comparison and hash check fail when they should;
   * the camera response: predict's cv-v3 / hybrid get the regime's, and --regime pbr takes
     hard's deployed network; v3 with the linear response still gives the tracked answers on
-    hard and easy (first images, exactly).
+    hard and easy (first images, to the per-image tolerance: numba's kernels round per CPU).
 """
 import dataclasses
 import json
@@ -140,4 +140,8 @@ def test_v3_linear_response_keeps_the_tracked_answers(regime):
         pytest.skip(f"needs data/{regime} ({e})")
     want = np.load(run)[:12]
     got = np.array([baseline_v3.detect_v3(np.asarray(im)) for im in images[:12]])
-    assert got.tobytes() == want.tobytes()
+    # the tracked file was made on another CPU: not byte for byte (2e-17 m apart on an AMD
+    # EPYC), but within tolerances.TOL_PRED_XY_M / TOL_PRED_YAW, which any change of the
+    # method exceeds; the same detections
+    assert not np.isnan(want).all()
+    assert check_claims.compare_preds(f"cv_v3_{regime}", want, got) == []
