@@ -60,7 +60,7 @@ from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_r
                     pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
 
 from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
-                        TOL_PREDS_METRICS_REL, TOL_REL, TOL_TORCH_ONNX)
+                        TOL_PREDS_METRICS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)
 
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
@@ -297,7 +297,8 @@ def tier2(runs, data, expected):
             # tracked run did there (the full-set figures come from the tracked per-image
             # answers, which preds_check re-scores)
             smp, bad = sample_for(regime, images, meta, tracked["n"])
-            bad += sample_check.compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred, smp)
+            bad += sample_check.compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred, smp,
+                                              same_tol=same_bytes_tolerance(m.id, m.kind))
             said = (f"{smp.n} sampled of {tracked['n']} val images (quick subset, "
                     f"{int(smp.same.sum())} byte-identical), per image; median xy on them "
                     f"{fresh['median_xy_mm']:.3f} mm")

@@ -45,11 +45,6 @@ def rows(runs_dir=None):
     return renderers.rows(runs_dir)
 
 
-def is_network(name):
-    import methods
-    return methods.METHODS[methods.predictor(name).method].kind == "network"
-
-
 def predict_rows(images, threads=1, progress=False):
     """{row key: (N, 3) answers} of every row on images, and {row key: label}."""
     import renderers
@@ -92,7 +87,7 @@ def check(data=None, out_dir=OUT_DIR, threads=1):
     renders SAMPLE_N images, per commit) re-predicted by every row and compared per image
     with the tracked answers (sample_check). Returns failure lines."""
     import sample_check
-    from tolerances import TOL_PREDS_METRICS_REL
+    from tolerances import TOL_PREDS_METRICS_REL, same_bytes_tolerance
     jpath, npath = Path(out_dir) / "pbr_holdout.json", Path(out_dir) / "pbr_holdout_preds.npz"
     if not jpath.exists() or not npath.exists():
         return [f"{jpath.name}: tracked hold-out missing: run the commands in pbr_holdout.py"]
@@ -129,8 +124,10 @@ def check(data=None, out_dir=OUT_DIR, threads=1):
             bad.append(f"pbr_holdout_preds.npz: no answers for row {label!r}")
             continue
         fresh = renderers.predict_all(renderers.load_row(name, path, REGIME, threads), images)
+        import methods
+        m = methods.METHODS[methods.predictor(name).method]
         lines = sample_check.compare_preds(f"pbr hold-out {label}", kept[k], fresh, smp,
-                                           network=is_network(name))
+                                           same_tol=same_bytes_tolerance(m.id, m.kind))
         print(f"  {'FAIL' if lines else 'ok  '} pbr hold-out {label[:44]:44s} {smp.n} sampled images")
         bad += lines
     return bad

@@ -24,6 +24,7 @@ from common import (OUT_DIR, UserError, image_block_sums, image_sha256, quick_ro
                     val_blocks_path, val_sha256_path, yaw_distance)
 from tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
                         TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
+from tolerances import same_bytes_tolerance  # noqa: F401  (the callers' per-method choice)
 
 
 @dataclass(frozen=True)
@@ -102,10 +103,11 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
     return Sample(regime, rows, same, fails, line)
 
 
-def compare_preds(name, tracked_full, fresh, sample, network=False):
+def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=None):
     """Failure lines for answers on the sample against the tracked full set's rows: the
     same images detected; |x|, |y| and folded yaw within the same-bytes tolerance on
-    byte-identical images (classical or network), within the re-render one elsewhere."""
+    byte-identical images (same_tol, else v3's or, network, a network's:
+    tolerances.same_bytes_tolerance), within the re-render one elsewhere."""
     tracked_full = np.asarray(tracked_full, np.float64)
     fresh = np.asarray(fresh, np.float64)
     if len(fresh) != sample.n:
@@ -120,7 +122,8 @@ def compare_preds(name, tracked_full, fresh, sample, network=False):
         return [f"{name}: detections differ from the tracked run's (first: image {int(sample.rows[i])}, "
                 f"tracked {'none' if nan_t[i] else 'detected'})"]
     bad = []
-    same_xy, same_yaw = (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW) if network else (TOL_PRED_XY_M, TOL_PRED_YAW)
+    same_xy, same_yaw = same_tol or ((TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW) if network
+                                     else (TOL_PRED_XY_M, TOL_PRED_YAW))
     for mask, tol_xy, tol_yaw, what in ((sample.same, same_xy, same_yaw, "byte-identical"),
                                         (~sample.same, TOL_RERENDER_XY_M, TOL_RERENDER_YAW,
                                          "re-rendered")):
