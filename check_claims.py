@@ -55,9 +55,9 @@ import numpy as np
 
 import methods as registry
 import sample_check
-from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime, image_sha256,
+from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
-                    pose_metrics, quick_regimes, run_main, val_sha256_path, yaw_distance)
+                    pose_metrics, quick_regimes, run_main)
 
 from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
                         TOL_PREDS_METRICS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)

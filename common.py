@@ -938,7 +938,7 @@ def summary_line(name, m):
 # nothing on a fresh checkout; reproduce.sh decides whether a step is up to date from the
 # contents of its inputs instead, recorded when the step last ran (out/step_stamps.json).
 _VOLATILE_META = ("render_img_per_s", "render_img_per_s_by_workers", "load_avg_1min_at_start",
-                  "env", "workers", "mujoco_gl", "content_sha256")
+                  "env", "workers", "mujoco_gl", "content_sha256", "pbr_llvm_target")
 
 
 def data_content_sha256(folder):

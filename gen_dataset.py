@@ -627,7 +627,9 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
             import mitsuba
             meta.update(mitsuba=mitsuba.__version__, drjit=drjit.__version__,
                         mitsuba_variant=reg.pbr.variant,
-                        threads_per_worker=reg.pbr.threads)
+                        threads_per_worker=reg.pbr.threads,
+                        # the CPU Dr.Jit compiled for: the host's, or a simulated one
+                        pbr_llvm_target=os.environ.get("PBR_LLVM_TARGET") or "host")
         if session is not None:
             meta["ray"] = session.describe()
         if bench_rates:

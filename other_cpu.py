@@ -15,13 +15,19 @@ another CPU's rounding, fails here and not first on a user's machine:
      (TESTS), under pytest
   3. tier 2 for v3 and v2 on hard and easy: the runs re-made on the full val split and their
      figures compared with the tracked metrics (check_claims.py, analyses skipped)
+  4. pbr as another CPU renders it: this commit's quick sample rendered under the simulated
+     Dr.Jit target into data/other_cpu/ (some images must differ in bytes from the tracked
+     set, else nothing was simulated), then tier 2 (the classical and hybrid pbr runs) and
+     tier 3 (the pbr-trained networks and the cross-renderer table) on it: the tolerant path
+     of sample_check.py, image within the pixel budget and answers per image
 
     python other_cpu.py                      # all three (CI, after ./verify.sh)
     python other_cpu.py --only measure --n 12 --regimes hard    # step 1 alone (tests/test_other_cpu.py)
 
 numba keeps the other CPU's build next to the host's in its cache (__pycache__/*.nbi is keyed
 by CPU name and features), so the first run compiles (~20 s) and later runs load it.
-Reads data/{hard,easy}, runs/cv_v3_*, runs/cv_v2_*; writes nothing but numba's cache.
+Reads data/{hard,easy}, runs/cv_v3_*, runs/cv_v2_*, the pbr runs; writes numba's cache and
+data/other_cpu/ (the pbr sample as the other CPU renders it, and links to the MuJoCo sets).
 Exit 0 when every step passed, 1 when one failed, 2 on missing input.
 """
 import argparse
@@ -30,12 +36,19 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from common import ROOT, UserError, run_main
 
-# numba: kernels for baseline x86-64 (SSE2, no AVX, no FMA); OpenCV: its SSE code paths
+# numba: kernels for baseline x86-64 (SSE2, no AVX, no FMA); OpenCV: its SSE code paths;
+# Dr.Jit (the pbr renderer): an AVX2 machine's kernels, 8 lanes (render_pbr.LLVM_TARGET_ENV)
 OTHER_CPU = {"NUMBA_CPU_NAME": "generic",
-             "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX2,FP16,AVX"}
+             "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX2,FP16,AVX",
+             "PBR_LLVM_TARGET": "haswell::8"}
+# step 4: the quick start's pbr sample rendered as that CPU renders it, beside data/ (the
+# MuJoCo sets linked in: renderers.check reads every column of its table)
+PBR_ROOT = ROOT / "data" / "other_cpu"
+PBR_RUNS = ["cv_sat", "cv_v2", "cv_v3", "hybrid"]
 
 TESTS = ["tests/test_renderers.py::test_v3_linear_response_keeps_the_tracked_answers",
          "tests/test_pipeline.py::test_baseline_cv_smoke",
@@ -102,11 +115,47 @@ def measure_failures(res):
     return bad
 
 
+def pbr_step():
+    """Step 4: failure lines (empty when it passed)."""
+    from common import REGIMES, get_regime, load_split, quick_regimes
+    PBR_ROOT.mkdir(parents=True, exist_ok=True)
+    for r in REGIMES:          # the full MuJoCo sets, shared (read only)
+        link = PBR_ROOT / r
+        if not get_regime(r).quick_val and not link.exists():
+            link.symlink_to(Path("..") / r)
+    bad = []
+    for r in quick_regimes():
+        cmd = [sys.executable, "gen_dataset.py", "--regime", r, "--quick", "--workers", "2",
+               "--no-progress", "--data", str(PBR_ROOT)]
+        if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+            return [f"rendering data/other_cpu/{r} under the simulated CPU failed"]
+        _, _, meta = load_split(r, "val", PBR_ROOT)
+        if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
+            # rendered before, for another target (or the host): render it again
+            subprocess.run(["rm", "-rf", str(PBR_ROOT / r)], check=True)
+            if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+                return [f"rendering data/other_cpu/{r} under the simulated CPU failed"]
+            _, _, meta = load_split(r, "val", PBR_ROOT)
+        import sample_check
+        images = load_split(r, "val", PBR_ROOT)[0]
+        smp = sample_check.sample_of(r, images, meta, get_regime(r).n_val)
+        print(f"  {smp.line}")
+        if smp.same.all():
+            bad.append(f"data/other_cpu/{r}: every image byte-identical to the tracked set's: "
+                       f"the simulated Dr.Jit target changed nothing here")
+    for tier, extra in ((2, ["--methods", *PBR_RUNS, "--skip-analyses"]), (3, ["--skip-predict"])):
+        cmd = [sys.executable, "check_claims.py", "--tier", str(tier), "--regimes",
+               *quick_regimes(), "--data", str(PBR_ROOT), *extra]
+        if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+            bad.append(f"tier {tier} on data/other_cpu failed (its MISMATCH lines above)")
+    return bad
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=50, help="step 1: first val images per regime")
     ap.add_argument("--regimes", nargs="+", default=["hard", "easy"], help="step 1's regimes")
-    ap.add_argument("--only", choices=("measure", "tests", "tier2"), default=None)
+    ap.add_argument("--only", choices=("measure", "tests", "tier2", "pbr"), default=None)
     a = ap.parse_args(argv)
     print(f"== other_cpu: {' '.join(f'{k}={v}' for k, v in OTHER_CPU.items())}")
     failed, t0 = [], time.time()
@@ -130,6 +179,14 @@ def main(argv=None):
         rc = subprocess.run(cmd, cwd=ROOT, env=env()).returncode
         print(f"== {step}: {'ok' if rc == 0 else f'FAIL (exit {rc})'}, {time.time() - t:.0f} s")
         failed += [step] if rc else []
+    if a.only in (None, "pbr"):
+        t = time.time()
+        bad = pbr_step()
+        for b in bad:
+            print(f"  FAIL {b}")
+        print(f"== pbr (re-rendered as another CPU would): {'FAIL' if bad else 'ok'}, "
+              f"{time.time() - t:.0f} s")
+        failed += ["pbr"] if bad else []
     print(f"== other_cpu: {'FAILED: ' + ', '.join(failed) if failed else 'all passed'} in "
           f"{time.time() - t0:.0f} s")
     return 1 if failed else 0

@@ -24,7 +24,6 @@ from common import (OUT_DIR, UserError, image_block_sums, image_sha256, quick_ro
                     val_blocks_path, val_sha256_path, yaw_distance)
 from tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
                         TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
-from tolerances import same_bytes_tolerance  # noqa: F401  (the callers' per-method choice)
 
 
 @dataclass(frozen=True)
