@@ -60,7 +60,7 @@ from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_r
                     pose_metrics, quick_regimes, run_main)
 
 from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
-                        TOL_PREDS_METRICS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)
+                        TOL_RESCORE_PREDS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)
 
 # analysis JSON leaves that are measurements of the machine, not claims about the method
 ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
@@ -239,7 +239,7 @@ def preds_check(runs, data, expected):
     (common.pose_metrics against the val labels): the docs' tables are made from the
     metrics, the quick start re-checks the answers on a sample, and this ties the two, so
     neither can be changed alone. numpy's reductions are exact up to summation order:
-    TOL_PREDS_METRICS_REL."""
+    TOL_RESCORE_PREDS_REL."""
     failures, checked, labels = [], 0, {}
     for m, regime, tag in expected:
         d = m.run_dir(regime, tag, runs)
@@ -258,7 +258,7 @@ def preds_check(runs, data, expected):
         bad = [f"{d.name}: metrics.json {k} {tracked[k]!r}, its preds_val.npy scores {fresh[k]!r}"
                for k in PREDS_KEYS if k in tracked and not (
                    tracked[k] == fresh[k] or (isinstance(fresh[k], float) and
-                   abs(tracked[k] - fresh[k]) <= TOL_PREDS_METRICS_REL * max(abs(fresh[k]), 1e-12)))]
+                   abs(tracked[k] - fresh[k]) <= TOL_RESCORE_PREDS_REL * max(abs(fresh[k]), 1e-12)))]
         failures += bad
         checked += 1
     print(f"  {'FAIL' if failures else 'ok  '} {checked} runs' metrics.json re-scored from their "

@@ -1156,7 +1156,7 @@ def step_cli(argv=None):
                 # a data/ step's stamp kept in out/ before it moved beside the data
                 write_json_atomic(STEP_STAMPS, {k: v for k, v in _stamps(STEP_STAMPS).items()
                                                 if k != rest[0]})
-            return record_step(rest[0], rest[1], rest[2], rest[3:], where)
+            return record_step(rest[0], rest[1], rest[2], rest[3:], where, root=ROOT)
         if verb == "time" and len(rest) in (3, 4):
             return record_time(rest[0], rest[1], float(rest[2]), len(rest) == 4)
         if verb == "expected" and len(rest) == 2:

@@ -87,7 +87,7 @@ def check(data=None, out_dir=OUT_DIR, threads=1):
     renders SAMPLE_N images, per commit) re-predicted by every row and compared per image
     with the tracked answers (sample_check). Returns failure lines."""
     import sample_check
-    from tolerances import TOL_PREDS_METRICS_REL, same_bytes_tolerance
+    from tolerances import TOL_RESCORE_PREDS_REL, same_bytes_tolerance
     jpath, npath = Path(out_dir) / "pbr_holdout.json", Path(out_dir) / "pbr_holdout_preds.npz"
     if not jpath.exists() or not npath.exists():
         return [f"{jpath.name}: tracked hold-out missing: run the commands in pbr_holdout.py"]
@@ -105,7 +105,7 @@ def check(data=None, out_dir=OUT_DIR, threads=1):
         for key, v in want.items():
             f = fresh.get(key)
             if isinstance(v, (int, float)) and not (v == f or (isinstance(f, float) and abs(v - f) <=
-                                                                 TOL_PREDS_METRICS_REL * max(abs(f), 1e-12))):
+                                                                 TOL_RESCORE_PREDS_REL * max(abs(f), 1e-12))):
                 bad.append(f"pbr_holdout.json {label}: {key} {v!r}, its tracked answers score {f!r}")
     print(f"  {'FAIL' if bad else 'ok  '} pbr_holdout.json: {len(rep['rows'])} rows re-scored from "
           f"out/pbr_holdout_preds.npz, {len(bad)} figure(s) off")

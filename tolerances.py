@@ -74,7 +74,10 @@ TOL_PRINTED_YAW_DEG = 1e-3
 # whose summation order is the CPU's. 1e-6 is ~16 float32 steps at 1; a changed method or model
 # moves scores by 1e-3 or more.
 TOL_DETECTION_SCORE = 1e-6
-# --- rescore_runs.py: a tracked run's figures recomputed from its predictions -----------------
+
+# --- a tracked run's figures recomputed from its tracked predictions ---------------------------
+# (rescore_runs.py; check_claims.preds_check and the pbr hold-out: every metrics.json against its
+# preds_val.npy, so that neither can be changed alone)
 # From the tracked preds_val.npy the figures are NumPy arithmetic on the same floats: only
 # the summation order of a mean can differ, far below 1e-9 relative. The ONNX figures come from
 # outputs recomputed on this CPU: outputs moved by ~1e-6 (7.5e-8 m) move a ~1 mm median by

@@ -123,8 +123,10 @@ def test_every_tracked_step_is_up_to_date_on_this_checkout():
     for line in listed.splitlines():
         name, _secs, out, rest = line.split("|", 3)
         inputs, cmd = rest.split(" -- ", 1)
-        if not (ROOT / out).exists() and out.startswith("data/"):
-            continue                      # a dataset this checkout has not rendered
+        if out.startswith("data/"):
+            # a render (or its label picture): a fresh clone makes it, and its stamp lives
+            # beside it in data/ (common.stamps_for), since it depends on the CPU and commit
+            continue
         if not common.step_up_to_date(name, cmd, out, inputs.split()):
             stale.append(name)
     assert not stale, f"steps not up to date with out/step_stamps.json: {stale}"
@@ -140,3 +142,23 @@ def test_loader_strings_are_followed_and_the_registry_only_when_listed(repo):
     assert common.step_inputs("python table.py", [], repo) == ["table.py"]
     assert common.step_inputs("python table.py", ["methods.py"], repo) == \
         ["deep.py", "helper.py", "loader.py", "methods.py", "table.py"]
+
+
+def test_a_render_keeps_its_stamp_beside_the_data(tmp_path, monkeypatch):
+    """A step writing under data/ records its stamp in data/step_stamps.json (untracked: it
+    moves with the CPU and the commit), and drops an old copy from out/step_stamps.json;
+    any other step's stamp stays in the tracked out/step_stamps.json."""
+    assert common.stamps_for("data/pbr/meta.json") == common.DATA_STAMPS
+    assert common.stamps_for("data/labels_pbr.png") == common.DATA_STAMPS
+    assert common.stamps_for("out/labels_pbr.png") == common.STEP_STAMPS
+    out_stamps, data_stamps = tmp_path / "out.json", tmp_path / "data.json"
+    monkeypatch.setattr(common, "STEP_STAMPS", out_stamps)
+    monkeypatch.setattr(common, "DATA_STAMPS", data_stamps)
+    monkeypatch.setattr(common, "ROOT", tmp_path)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "x.png").write_bytes(b"png")
+    common.write_json_atomic(out_stamps, {"render x": {"inputs": "old", "output": "old"},
+                                          "other": {"inputs": "a", "output": "b"}})
+    common.step_cli(["record", "render x", "echo", "data/x.png"])
+    assert "render x" in json.loads(data_stamps.read_text())
+    assert json.loads(out_stamps.read_text()) == {"other": {"inputs": "a", "output": "b"}}
