@@ -39,6 +39,7 @@ from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_t
 from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, RESPONSES, UserError,  # noqa: F401
                     ESTIMATED_RESPONSE, RESPONSE_NAMES, gamma_to_linear, DEFAULT_CAMERA,
                     CameraSpec, focal_px, fold_yaw, get_regime, load_split,
+                    DATASET_CAMERA, load_camera, recorded_camera,
                     ort_outputs, ort_session, outputs_to_pose, pixel_to_world, principal_point,
                     px_per_m, run_dir, world_to_pixel,
                     run_main, tracked_run_dir)
@@ -1964,6 +1965,19 @@ def linearised(rgb, response="linear"):
     return 255.0 * RESPONSES[response].decode(rgb)
 
 
+def checked_image(rgb, spec=None):
+    """rgb as an (H, W, 3) uint8 array of the camera's size (spec's width and height; None =
+    the scene's, IMG x IMG), else one UserError. Without it a smaller image is fitted as if
+    the same camera had rendered it smaller (a 64 px image: a pose 74 mm off) and a float
+    one is thresholded on the wrong scale; the check costs a microsecond per image."""
+    a = np.asarray(rgb)
+    h, w = (IMG, IMG) if spec is None else (spec.height, spec.width)
+    if a.dtype != np.uint8 or a.shape != (h, w, 3):
+        raise UserError(f"v3 takes one ({h}, {w}, 3) uint8 RGB image (the camera's size), got "
+                        f"{a.shape} {a.dtype}")
+    return a
+
+
 def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, spec=None,
                 blur_max_px=None):
     """The cube among one image's blobs: every candidate gets the shape check at its start
@@ -1975,8 +1989,9 @@ def detect_full(rgb, robust=True, fit_blur=True, response="linear", edge_m=0.0, 
     image as it is. edge_m: the cube's edge radius the model assumes (regimes.Regime
     .edge_radius_m; 0 = sharp); spec: the common.CameraSpec (None = the scene's camera);
     blur_max_px: the widest blur the fit may estimate (regimes.Regime.blur_max_px; None =
-    SIGMA_MAX_PX). Returns (index of the winner or None, [Candidate, ...])."""
-    rgb = np.asarray(rgb)
+    SIGMA_MAX_PX). Returns (index of the winner or None, [Candidate, ...]). An image that is
+    not the camera's size in uint8 RGB is one UserError (checked_image)."""
+    rgb = checked_image(rgb, spec)
     cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     lin = linearised(rgb, response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
@@ -1992,7 +2007,8 @@ def detect_v3(rgb, response="linear", edge_m=0.0, spec=None, blur_max_px=None):
     when the `sat` prior finds no blob above the area floor. response: the camera's
     (common.RESPONSES; a regime's is regimes.Regime.response); edge_m: the cube's edge
     radius the model assumes (regimes.Regime.edge_radius_m); spec: the camera
-    (common.CameraSpec, None = the scene's)."""
+    (common.CameraSpec, None = the scene's). An image of another size or dtype is one
+    UserError (checked_image), not a pose fitted through the wrong camera."""
     i, cands = detect_full(rgb, response=response, edge_m=edge_m, spec=spec,
                            blur_max_px=blur_max_px)
     if i is None:
@@ -2090,8 +2106,9 @@ def refine(rgb, start_pose, robust=True, fit_blur=True, response="linear", edge_
     (verify_fit) and check that it found an edge near the start. Returns ((x_m, y_m, yaw
     folded into [0, pi/2)), Refined). The caller decides what to do with a diverged fit;
     the pose is the fit's answer either way. The fit reads the image linearised through the
-    camera's response (linearised), the checks the image as it is."""
-    rgb = np.asarray(rgb)
+    camera's response (linearised), the checks the image as it is. An image that is not the
+    camera's size in uint8 RGB is one UserError (checked_image)."""
+    rgb = checked_image(rgb, spec)
     cam = camera(rgb.shape[0], edge_m, spec, blur_max_px)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, response), cam, start, fit_blur=fit_blur, robust=robust)
@@ -2250,8 +2267,9 @@ def score_pose(rgb, pose, fit=None, miss=None, edge_m=0.0, spec=None, response="
     blob of its own). spec: the camera (common.CameraSpec, None = the scene's). response: the
     one the fit decoded (common.RESPONSES): side_support reads the raw image, so the fit's
     noise scale (of the linearised image) is its noise only under a linear response; under
-    another the raw image's own (image_noise) is used. A non-finite pose scores 0."""
-    rgb = np.asarray(rgb)
+    another the raw image's own (image_noise) is used. A non-finite pose scores 0. An image
+    that is not the camera's size in uint8 RGB is one UserError (checked_image)."""
+    rgb = checked_image(rgb, spec)
     pose = np.asarray(pose, np.float64)
     if not np.isfinite(pose).all():
         return Verdict(0.0, np.zeros(4), 1.0)
@@ -2465,6 +2483,10 @@ def main(argv=None):
     ap.add_argument("--edge-mm", type=float, default=None,
                     help="the cube's edge radius the model assumes, mm (default: the regime's, "
                          "regimes.Regime.edge_radius_m); another one needs --out")
+    ap.add_argument("--camera", type=Path, default=None, metavar="FILE",
+                    help="the camera the set was rendered from (common.load_camera); default: "
+                         "the one its meta.json records (gen_dataset.py --camera), else the "
+                         "scene's. A file that differs from the recorded one is refused")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     reg = get_regime(args.regime)
@@ -2477,14 +2499,22 @@ def main(argv=None):
     if response != own and args.out is None:
         raise UserError(f"--response {response} is not the {args.regime} regime's ({own}): "
                         f"that is no tracked run, give --out DIR")
-    images, labels, meta = load_split(args.regime, "val", args.data)
+    # the set's own camera unless one is given, and a given one must be the set's: scoring
+    # through another camera gives a confident wrong answer (common.load_split)
+    given = load_camera(args.camera) if args.camera is not None else DATASET_CAMERA
+    images, labels, meta = load_split(args.regime, "val", args.data, camera=given)
+    spec = recorded_camera(meta)            # None (the scene's) for every tracked set
+    if spec is not None:
+        Camera(spec.height, edge_m, spec)   # refuses what v3 cannot model, before any image
     pred, secs = detect_poses_v3(images, not args.no_progress, response=response, edge_m=edge_m,
-                                 blur_max_px=reg.blur_max_px)
+                                 spec=spec, blur_max_px=reg.blur_max_px)
     extra = {} if response == "linear" else {"response": response}
     if edge_m:
         extra["edge_radius_m"] = edge_m
     if reg.blur_max_px is not None:
         extra["blur_max_px"] = reg.blur_max_px
+    if spec is not None:
+        extra["camera"] = spec.as_dict()
     save_classical(args.out or tracked_run_dir("cv_v3", args.regime, meta), "cv_v3",
                    args.regime, pred, secs, labels, meta, params=0,
                    title=f"v3 {MASK_METHOD}/{args.regime} ({response} response)", **extra)

@@ -79,7 +79,9 @@ def _fov(cam, fovy):
 
 
 def check_data(cfg, cam):
-    images, labels, meta = load_split(REGIME, "val", cfg.data)
+    # read as the file's camera's set (load_split refuses a set of another camera); the
+    # rows through other cameras are the study, made by calling v3 directly
+    images, labels, meta = load_split(REGIME, "val", cfg.data, camera=cam)
     if meta.get("seed") != SEED or meta.get("camera") != cam.as_dict():
         raise UserError(f"{cfg.data}/{REGIME} was drawn with seed {meta.get('seed')} from camera "
                         f"{meta.get('camera')}, not seed {SEED} from {cfg.camera}: render it with "

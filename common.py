@@ -489,7 +489,13 @@ def pose_metrics(pred, true):
     has no direction. Rows whose truth sits on the axis have no t_hat and are left out of it."""
     pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
     if pred.shape != true.shape or pred.ndim != 2 or pred.shape[1] != 3:
-        raise ValueError(f"pose_metrics wants two (N, 3) arrays, got {pred.shape} and {true.shape}")
+        raise UserError(f"pose_metrics wants two (N, 3) arrays, got {pred.shape} and {true.shape}")
+    # a NaN pred row means "not detected"; a NaN truth has no such meaning, and it would
+    # pass silently into every figure as a NaN median (or drop out of within_5mm)
+    bad = ~np.isfinite(true).all(axis=1)
+    if bad.any():
+        raise UserError(f"pose_metrics: {int(bad.sum())} truth row(s) hold NaN or inf (first: "
+                        f"row {int(np.flatnonzero(bad)[0])}); the labels are corrupt")
     n = len(true)
     ok = ~np.isnan(pred).any(axis=1)
     m = {"n": int(n), "n_detected": int(ok.sum()), "detect_rate": float(ok.mean()) if n else 0.0}
@@ -519,11 +525,28 @@ def to_nchw(images, response="linear"):
     the linear response the networks were trained on (MuJoCo writes linear intensity). Any
     other camera response (RESPONSES) is decoded first, to linear intensity in 8-bit units
     (response_lut): a network fed sRGB values sees every edge's mixed pixels brighter than
-    the coverage mixture it learnt, i.e. the edge displaced (issue 16)."""
-    a = np.asarray(images, dtype=np.uint8).transpose(0, 3, 1, 2)
+    the coverage mixture it learnt, i.e. the edge displaced (issue 16). Anything but a
+    (B, H, W, 3) uint8 array is one UserError (check_images): a cast would turn float [0, 1]
+    images into near-black ones and the networks would answer on them regardless."""
+    a = check_images(images, "network input").transpose(0, 3, 1, 2)
     if response == "linear":
         return a.astype(np.float32)        # bit for bit what the networks always got
     return response_lut(response)[a]
+
+
+def check_images(images, what="images", size=None):
+    """images as an ndarray, refused (one UserError) unless it is (B, H, W, 3) uint8 RGB --
+    and (B, size, size, 3) when size is given. Never cast: np.asarray(x, np.uint8) wraps
+    or truncates any other dtype into valid-looking pixels (float [0, 1] becomes 0 and 1)
+    and every method then answers on a black image. A memory map or a view passes as is."""
+    a = np.asarray(images)
+    if a.dtype != np.uint8:
+        raise UserError(f"{what}: dtype {a.dtype}, expected uint8 RGB (0..255); convert "
+                        f"float images with (255 * x).round().astype(np.uint8)")
+    if a.ndim != 4 or a.shape[3] != 3 or (size is not None and a.shape[1:3] != (size, size)):
+        want = f"(B, {size}, {size}, 3)" if size is not None else "(B, H, W, 3)"
+        raise UserError(f"{what}: shape {a.shape}, expected {want} uint8 RGB")
+    return a
 
 
 def response_lut(response):
@@ -569,6 +592,8 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
                         f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
 
     def predict(batch):
+        # the graph's own size error is a multi-line ONNX Runtime traceback
+        batch = check_images(batch, f"onnx {path} input", IMG)
         out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch, response)})[0]
         if out.shape != (len(batch), 4):
             raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
@@ -601,6 +626,12 @@ def tracked_run_dir(method, regime, meta):
     "quick", fewer val images than the regime's n_val): the tracked run is on the full set,
     and a run on its first images must go to --out (check_claims compares those per image)."""
     reg = get_regime(regime)
+    if meta.get("camera") is not None:
+        # a set rendered from another camera (gen_dataset.py --camera) is no tracked set:
+        # its run would overwrite the scene camera's under the same name
+        raise UserError(f"this {regime} set was rendered from another camera (its meta.json "
+                        f"records one: gen_dataset.py --camera); the tracked run is on the "
+                        f"scene camera's set: write this run elsewhere with --out DIR")
     if meta.get("quick") or int(meta.get("n_val", reg.n_val)) < reg.n_val:
         raise UserError(f"data/{regime} holds the quick-start subset ({meta.get('n_val')} of "
                         f"{reg.n_val} val images); the tracked run is on the full set: render it "
@@ -684,10 +715,59 @@ def regime_dir(regime, data_dir=None):
     return root / "robust" / regime if regime in VARIANTS else root / regime
 
 
-def load_split(regime, split, data_dir=None):
+DATASET_CAMERA = "dataset"     # load_split(camera=...): whichever camera the set records
+
+
+def recorded_camera(meta, where="meta.json"):
+    """The camera a dataset was rendered from, as its meta.json records it (gen_dataset.py
+    --camera writes `camera`), a CameraSpec; None when it records none: the scene's camera
+    (DEFAULT_CAMERA), which every tracked set was rendered from. None rather than
+    DEFAULT_CAMERA so that a caller passing it on as `spec` keeps the scene camera's exact
+    code path (bit-identical tracked runs)."""
+    d = meta.get("camera")
+    return None if d is None else camera_from_dict(d, f"{where} camera")
+
+
+def split_camera_check(meta, camera, where, given_as="--camera"):
+    """The check behind load_split(camera=...): the camera the caller will read the images
+    through against the one the set was rendered from; one UserError when they differ.
+    camera: None (the scene's), a CameraSpec, or DATASET_CAMERA (no check)."""
+    if isinstance(camera, str):
+        if camera != DATASET_CAMERA:
+            raise ValueError(f"load_split camera={camera!r}: a CameraSpec, None or DATASET_CAMERA")
+        return
+    rec = recorded_camera(meta, where)
+    diff = (camera or DEFAULT_CAMERA).differences(rec or DEFAULT_CAMERA)
+    if not diff:
+        return
+    if camera is None:
+        raise UserError(f"{where} records camera {json.dumps(meta['camera'])} (gen_dataset.py "
+                        f"--camera), and this step reads images through the scene's camera "
+                        f"only: score it with a method that takes the set's camera (baseline_v3.py, "
+                        f"hybrid.py) or render the set without --camera")
+    src = "records none: the scene's" if rec is None else "records it: gen_dataset.py --camera"
+    raise UserError(f"{given_as} is not the camera this set was rendered from ({where} {src}): "
+                    f"{'; '.join(diff)} (given (set's)); drop {given_as} to use the set's")
+
+
+def load_split(regime, split, data_dir=None, camera=None):
     """Memory-map one split of a regime or of a robustness variant (val only). Returns
     (images (N, IMG, IMG, 3) uint8, labels (N, 5) float, meta). Raises UserError naming the
-    command to run when the data is missing or inconsistent."""
+    command to run when the data is missing or inconsistent.
+
+    camera: the camera the caller will read the images through, checked against the one the
+    set was rendered from (recorded_camera(meta): gen_dataset.py --camera records it, the
+    scene's when none is recorded); a difference is one UserError, because a fit through the
+    wrong camera answers confidently and wrongly (v3 on a low wide camera's set through the
+    scene's: 2.69 mm median instead of 0.12 mm).
+      None            the scene's camera (every method that takes no camera: v1, v2, the
+                      analyses): a set from another camera is refused
+      a CameraSpec    an explicit --camera: refused when it differs from the set's (a
+                      calibration-error study calls the fit directly, it never scores a set
+                      under a camera it was not rendered from by accident)
+      DATASET_CAMERA  whatever the set records, unchecked: the caller takes it from
+                      recorded_camera(meta) (v3 and the hybrid when no --camera is given;
+                      training, whose network learns whatever camera drew its set)"""
     if regime not in REGIMES and regime not in VARIANTS and regime not in DETECTION_SETS:
         raise UserError(f"unknown regime {regime!r} (choose from {', '.join(REGIMES)}; "
                         f"variants: {', '.join(VARIANTS)}; detection sets: "
@@ -726,6 +806,7 @@ def load_split(regime, split, data_dir=None):
     if size != IMG or meta.get("label_columns") != LABEL_COLUMNS:
         raise UserError(f"{meta_path}: image size {size} / columns {meta.get('label_columns')} "
                         f"differ from common.py ({IMG}, {LABEL_COLUMNS}): rerun `{make}`")
+    split_camera_check(meta, camera, str(meta_path))
     return images, labels, meta
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError,
+from common import (DATASET_CAMERA, IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError,
                     environment_info, get_regime, labels_to_pose, load_split, ort_outputs, ort_session,
                     outputs_to_pose, pose_metrics, run_dir, run_main, write_json_atomic)
 from model import HEADS, load_checkpoint, predict_outputs, to_input
@@ -113,7 +113,9 @@ def main(argv=None):
     model, ck = load_checkpoint(run / "final.pt")
     if ck["head"] != args.head:
         raise UserError(f"{run}/final.pt holds a {ck['head']!r} head, not {args.head!r}")
-    images, labels, _ = load_split(args.regime, "val", args.data)
+    # any camera: the network was trained on a set of whichever camera (train.py) and takes
+    # no camera to get wrong; its error on this val split is its own
+    images, labels, _ = load_split(args.regime, "val", args.data, camera=DATASET_CAMERA)
     true = labels_to_pose(labels)
     steps = tqdm(total=4, desc="export + checks", unit="step")
 

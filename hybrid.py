@@ -41,8 +41,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 import numpy as np
 
 from baseline_v3 import Hybrid    # the method's stages and predict's loader live there
-from common import (REGIMES, ROOT, environment_info, get_regime, labels_to_pose, load_split,
-                    run_dir, run_main, save_run, summary_line, tracked_run_dir)
+from common import (DATASET_CAMERA, REGIMES, ROOT, environment_info, get_regime, labels_to_pose,
+                    load_camera, load_split, recorded_camera, run_dir, run_main, save_run,
+                    summary_line, tracked_run_dir)
 
 
 def default_model():
@@ -57,10 +58,10 @@ def export_command():
 
 
 def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear",
-        edge_m=0.0, blur_max_px=None):
+        edge_m=0.0, blur_max_px=None, camera=None):
     from tqdm import tqdm
     h = Hybrid(model_path or default_model(), threads, export_command(), response, edge_m,
-               blur_max_px=blur_max_px)
+               camera, blur_max_px=blur_max_px)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -76,13 +77,21 @@ def main(argv=None):
     ap.add_argument("--model", type=Path, default=None, help="starting network (model.onnx)")
     ap.add_argument("--data", type=Path, default=None, help="data root (default data/)")
     ap.add_argument("--out", type=Path, default=None, help="run dir (default runs/hybrid_<R>)")
+    ap.add_argument("--camera", type=Path, default=None, metavar="FILE",
+                    help="the camera the set was rendered from (common.load_camera); default: "
+                         "the one its meta.json records (gen_dataset.py --camera), else the "
+                         "scene's. A file that differs from the recorded one is refused")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    images, labels, meta = load_split(a.regime, "val", a.data)
+    # the set's own camera unless one is given, and a given one must be the set's
+    # (common.load_split): v3's refinement through another camera answers confidently wrong
+    given = load_camera(a.camera) if a.camera is not None else DATASET_CAMERA
+    images, labels, meta = load_split(a.regime, "val", a.data, camera=given)
+    camera = recorded_camera(meta)          # None (the scene's) for every tracked set
     reg = get_regime(a.regime)
     response = reg.response
     pred, h, ms = run(images, not a.no_progress, a.model, response=response,
-                      edge_m=reg.edge_radius_m, blur_max_px=reg.blur_max_px)
+                      edge_m=reg.edge_radius_m, blur_max_px=reg.blur_max_px, camera=camera)
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,
@@ -92,6 +101,7 @@ def main(argv=None):
             **({} if response == "linear" else {"response": response}),
             **({"edge_radius_m": reg.edge_radius_m} if reg.edge_radius_m else {}),
             **({"blur_max_px": reg.blur_max_px} if reg.blur_max_px is not None else {}),
+            **({"camera": camera.as_dict()} if camera is not None else {}),
             "latency_ms": round(ms, 4),
             "latency_note": "median per image over batches of 64, ONNX start + v3 refine "
                             "(+ v3 search where the fit diverged), 1 thread",

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from common import response_lut, to_nchw
+from common import check_images, response_lut, to_nchw
 
 # metadata of a head-config field that train.py offers as an option (--map-size etc.): the
 # option's default is "unset" (None), which leaves the head's own default; the field's type
@@ -333,6 +333,7 @@ def to_input(images, channels_last=False, response="linear"):
     decoded to linear intensity first (common.to_nchw): training and every consumer decode
     alike, so a network always sees linear intensity, whatever camera drew its images."""
     if channels_last:
+        images = check_images(images, "network input")   # as to_nchw: refused, never cast
         if response != "linear":                # (B, H, W, 3) float32 looked up, then the view
             t = torch.from_numpy(response_lut(response)[np.asarray(images, dtype=np.uint8)])
             return t.permute(0, 3, 1, 2)        # (B, 3, H, W), strides of channels_last

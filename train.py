@@ -47,7 +47,7 @@ import torch.nn as nn
 import augment as augment_mod
 import regimes
 
-from common import (REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
+from common import (DATASET_CAMERA, REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
                     labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_dir,
                     run_main, save_npy_atomic, write_json_atomic)
 from methods import RECIPES
@@ -233,8 +233,10 @@ def train(cfg: TrainConfig):
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     data_dir = cfg.data or None
-    tr_img, tr_lab, meta = load_split(cfg.regime, "train", data_dir)
-    va_img, va_lab, _ = load_split(cfg.regime, "val", data_dir)
+    # any camera: the network learns whichever camera drew its set (it takes no camera to
+    # get wrong), and train and val come from the same set
+    tr_img, tr_lab, meta = load_split(cfg.regime, "train", data_dir, camera=DATASET_CAMERA)
+    va_img, va_lab, _ = load_split(cfg.regime, "val", data_dir, camera=DATASET_CAMERA)
     # never "all": data/<regime> may hold a bigger set rendered for another run, and a
     # default that followed it would silently change what the seed recipe trains on
     n = cfg.n_train or min(regimes.get(cfg.regime).n_train, len(tr_img))

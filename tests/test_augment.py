@@ -317,3 +317,58 @@ def test_report_pbr_and_field_cells_equal_the_cross_renderer_table():
                 for k in ("within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm"):
                     assert table[row.label]["cells"][c][k] == pytest.approx(
                         rep["runs"][run]["sets"][c][k], rel=1e-9, abs=1e-12), (row.label, c, k)
+
+
+def _batches_train_feeds(monkeypatch, data, out, *extra):
+    """Every train batch train.train hands its network, as uint8 arrays in order (train.py's
+    to_input, recorded on the way through), for a 2-epoch run on `data`."""
+    import model
+    import train
+    seen = []
+    real = model.to_input          # train.py's import of it (not a patched one of an earlier call)
+
+    def recording(batch, *a, **k):
+        seen.append(np.array(batch, copy=True))
+        return real(batch, *a, **k)
+    monkeypatch.setattr(train, "to_input", recording)
+    cfg = train.parse_config(["--regime", "hard", "--epochs", "2", "--batch", "8", "--data",
+                              str(data), "--out", str(out), "--no-progress", "--threads", "1",
+                              *extra])
+    train.train(cfg)
+    return seen
+
+
+def test_train_feeds_augmented_batches_only_with_the_flag(monkeypatch, tmp_path):
+    # random-pixel images, all distinct: each raw row is identified by its bytes
+    from conftest import fake_split
+    from common import load_split
+    labels = fake_split(tmp_path, "hard", "train", n=24, seed=1)
+    fake_split(tmp_path, "hard", "val", n=4, seed=2)
+    raw = np.asarray(load_split("hard", "train", tmp_path)[0])
+    row_of = {im.tobytes(): i for i, im in enumerate(raw)}
+    assert len(row_of) == len(raw)
+
+    plain = _batches_train_feeds(monkeypatch, tmp_path, tmp_path / "plain")
+    # without the flag: raw rows, every image once per epoch
+    idx = [np.array([row_of.get(im.tobytes(), -1) for im in b]) for b in plain]
+    assert all((i >= 0).all() for i in idx), "a batch without --augment is not raw images"
+    assert sorted(np.concatenate(idx).tolist()) == sorted(list(range(len(raw))) * 2)
+
+    aug = _batches_train_feeds(monkeypatch, tmp_path, tmp_path / "aug", "--augment", "camera")
+    # with it: the same batches (augment draws on its own stream, so the order is the plain
+    # run's), each exactly what augment.augment makes of those raw rows, drawn in order from
+    # make_rng(seed) with the rows' label positions; no batch is left raw
+    assert [len(b) for b in aug] == [len(b) for b in plain]
+    rng = A.make_rng(train_seed())
+    from common import XY_RANGE
+    for k, (b, i) in enumerate(zip(aug, idx)):
+        # the labels' xy as train holds them: normalised float32 targets, scaled back
+        xy = (labels[i, :2].astype(np.float32) / np.float32(XY_RANGE)) * XY_RANGE
+        want = A.augment(raw[i], rng, xy, A.AUGMENTS["camera"])
+        assert np.array_equal(b, want), f"batch {k} is not augment.augment of its rows"
+        assert not np.array_equal(b, raw[i]), f"batch {k} is raw under --augment"
+
+
+def train_seed():
+    import train
+    return train.TrainConfig().seed

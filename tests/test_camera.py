@@ -227,7 +227,8 @@ def test_camera_dropped_answers_rescore_below_the_threshold():
     res = json.loads((ROOT / "out" / "camera.json").read_text())
     s = res["rows"]["right"]["scored"]
     try:
-        images, _, _ = common.load_split("field", "val", camera_check.DATA)
+        images, _, _ = common.load_split("field", "val", camera_check.DATA,
+                                         camera=load_camera(LOW_WIDE))
     except UserError as e:
         pytest.skip(str(e))
     kept = [i for i in range(res["n"]) if i not in s["undetected"]][:4]

@@ -1,6 +1,11 @@
 """The README's Extending section keeps its word: a new classical method and a new regime,
 each added by touching only the files that section names, reach every consumer.
 
+The page is read, not restated: each addition's changed files must be the files its
+"### A classical method" / "### A regime" table names (`<name>` standing for the dummy's
+file name), and each "one `Ctor(...)` in `CONTAINER`" a cell states must be one more entry of
+that type in that container of the copy than of the repo; a doctored page fails naming it.
+
 The repo's tracked files (`git ls-files`) are copied to a temporary folder (data/ and .venv
 are symlinked: nothing is written there), then:
   * a dummy classical method: a new file dummy_cv.py (script + predict loader) and one
@@ -15,6 +20,7 @@ regime at 2 + 2 images. ~30 s (one tiny render).
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -24,6 +30,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, run_script
+
+README = ROOT / "README.md"
 
 DUMMY_SCRIPT = '''"""A dummy classical method (tests/test_extending.py): the table centre, yaw 0."""
 import argparse
@@ -106,16 +114,20 @@ def made(tmp_path_factory):
         if (ROOT / link).exists() and not (dst / link).exists():
             (dst / link).symlink_to((ROOT / link).resolve())
     before = file_hashes(dst)
-    # the additions: exactly the files the README's Extending section names
+    # the classical method: a new script and its methods.py entries
     (dst / "dummy_cv.py").write_text(DUMMY_SCRIPT)
     m = (dst / "methods.py").read_text()
     m = insert_before(m, "]\nMETHODS = {m.id: m for m in _METHODS}", METHOD_ENTRY)
     m = insert_before(m, "]\nPREDICTORS = {p.name: p for p in _PREDICTORS}", PREDICTOR_ENTRY)
     (dst / "methods.py").write_text(m)
+    mid = file_hashes(dst)
+    # the regime: its regimes.py record
     (dst / "regimes.py").write_text((dst / "regimes.py").read_text() + REGIME_ENTRY)
     after = file_hashes(dst)
-    changed = {f for f in before.keys() | after.keys() if before.get(f) != after.get(f)}
-    return dst, changed
+
+    def diff(a, b):
+        return {f for f in a.keys() | b.keys() if a.get(f) != b.get(f)}
+    return dst, {"A classical method": diff(before, mid), "A regime": diff(mid, after)}
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +146,71 @@ def py(copy, *args):
     return r
 
 
-def test_only_the_named_files_changed(made):
+def extending_tables(readme=README):
+    """{subsection title: {file as the table spells it: its "what goes in it" cell}} of the
+    README's "## Extending" section, read from the page itself."""
+    text = readme.read_text(encoding="utf-8")
+    assert "\n## Extending\n" in text, f"{readme}: no '## Extending' section"
+    section = text.split("\n## Extending\n", 1)[1].split("\n## ", 1)[0]
+    tables = {}
+    for part in section.split("\n### ")[1:]:
+        title, body = part.split("\n", 1)
+        rows = {}
+        for line in body.splitlines():
+            m = re.match(r"\| `([^`]+)`( \(new\))? \| (.*) \|$", line)
+            if m:
+                rows[m.group(1) + (m.group(2) or "")] = m.group(3)
+        tables[title.strip()] = rows
+    return tables
+
+
+def stated_entries(cell):
+    """The entries a table cell says go in a file: [(constructor, container)] for each
+    "one `Ctor(...)` in `CONTAINER`" of it."""
+    return re.findall(r"one `(\w+)\([^`]*\)` in `(\w+)`", cell)
+
+
+# what this test adds stands for the README's placeholders: <name> is the dummy's file name
+NAME = "dummy_cv"
+
+
+def test_readme_names_the_files_each_addition_changed(made):
     copy, changed = made
     assert len(file_hashes(copy)) > 50          # the whole tracked tree was hashed
-    assert changed == {"dummy_cv.py", "methods.py", "regimes.py"}
+    tables = extending_tables()
+    for title, files in changed.items():
+        assert title in tables, f"README.md's Extending section has no '### {title}' table"
+        named = {f.replace("<name>", NAME).replace(" (new)", "") for f in tables[title]}
+        assert files == named, (f"README.md, Extending, '{title}': the table names {sorted(named)}, "
+                                f"the addition changed {sorted(files)}")
+        new = {f.replace("<name>", NAME).replace(" (new)", "") for f in tables[title]
+               if f.endswith(" (new)")}
+        assert all(not (ROOT / f).exists() and (copy / f).exists() for f in new), new
+
+
+def _count_entries(root, module, ctor, container):
+    code = ("import importlib, json; c = getattr(importlib.import_module(%r), %r); "
+            "vals = c.values() if isinstance(c, dict) else c; "
+            "print(sum(type(v).__name__ == %r for v in vals))" % (module, container, ctor))
+    return int(py(root, "-c", code).stdout.strip())
+
+
+def test_each_addition_is_the_entries_the_readme_states(made):
+    # the page: "one `Method(...)` in `_METHODS`" etc.; the copy holds exactly one more of
+    # each than the repo does, in the container the page names
+    copy, changed = made
+    tables = extending_tables()
+    for title in changed:
+        stated = {f: stated_entries(cell) for f, cell in tables[title].items()
+                  if f.endswith(".py") and "<name>" not in f}
+        assert any(stated.values()), f"README.md, Extending, '{title}': no entry stated"
+        for f, entries in stated.items():
+            for ctor, container in entries:
+                before = _count_entries(ROOT, f[:-3], ctor, container)
+                after = _count_entries(copy, f[:-3], ctor, container)
+                assert after == before + 1, (f"README.md, Extending, '{title}': one `{ctor}` "
+                                             f"in `{container}` of {f}; the copy has "
+                                             f"{after - before} more")
 
 
 def test_methods_lists_it_on_every_regime(copy):
