@@ -189,10 +189,14 @@ def test_readme_names_the_files_each_addition_changed(made):
 
 
 def _count_entries(root, module, ctor, container):
-    code = ("import importlib, json; c = getattr(importlib.import_module(%r), %r); "
-            "vals = c.values() if isinstance(c, dict) else c; "
-            "print(sum(type(v).__name__ == %r for v in vals))" % (module, container, ctor))
-    return int(py(root, "-c", code).stdout.strip())
+    """How many entries of type ctor `module.container` holds in the tree at root; None when
+    the module has no such container."""
+    code = ("import importlib; m = importlib.import_module(%r); c = getattr(m, %r, None); "
+            "vals = [] if c is None else c.values() if isinstance(c, dict) else c; "
+            "print(-1 if c is None else sum(type(v).__name__ == %r for v in vals))"
+            % (module, container, ctor))
+    n = int(py(root, "-c", code).stdout.strip())
+    return None if n < 0 else n
 
 
 def test_each_addition_is_the_entries_the_readme_states(made):
@@ -207,6 +211,8 @@ def test_each_addition_is_the_entries_the_readme_states(made):
         for f, entries in stated.items():
             for ctor, container in entries:
                 before = _count_entries(ROOT, f[:-3], ctor, container)
+                assert before is not None, (f"README.md, Extending, '{title}': {f} has no "
+                                            f"`{container}`")
                 after = _count_entries(copy, f[:-3], ctor, container)
                 assert after == before + 1, (f"README.md, Extending, '{title}': one `{ctor}` "
                                              f"in `{container}` of {f}; the copy has "
