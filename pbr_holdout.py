@@ -13,7 +13,7 @@ Writes out/pbr_holdout.json       per row: pose_metrics on the hold-out (seed, n
        out/pbr_holdout_preds.npz  per row, every image's answer (x, y, yaw; NaN = none): what
                                   the figures are made from, and what verify.sh's tier 2
                                   re-checks on a per-commit sample of the images (check())
-       with --readme the block of FINDINGS.md between <!-- pbr-holdout:begin/end -->
+       with --readme the block of FINDINGS.md between <!-- pbr_holdout:begin/end -->
 
     python gen_dataset.py --regime pbr --seed 29 --n 1 --n-val 500 --data data/holdout_pbr --workers 2
     python gen_dataset.py --regime pbr --seed 29 --data data/holdout_pbr --hashes
@@ -36,7 +36,7 @@ SAMPLE_N = 50              # verify.sh re-renders this many of its images (per c
 DATA = DATA_DIR / "holdout_pbr"
 REGIME = "pbr"
 DOC = ROOT / "FINDINGS.md"
-MARK_BEGIN, MARK_END = "<!-- pbr-holdout:begin -->", "<!-- pbr-holdout:end -->"
+MARK_BEGIN, MARK_END = "<!-- pbr_holdout:begin -->", "<!-- pbr_holdout:end -->"
 
 
 def rows(runs_dir=None):
