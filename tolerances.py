@@ -99,9 +99,11 @@ TOL_NET_PRED_YAW = 1e-4
 # Dr.Jit compiles its kernels for the host CPU, so a few pixels of a pbr image come out one
 # level off (sample sums in another order). Such an image is compared with the tracked one
 # by its 16x16 block sums (common.image_block_sums): at most this change of a block's summed
-# 8-bit levels in any channel. Measured under PBR_LLVM_TARGET=haswell::8 (see
-# FINDINGS.md): the largest change is a few units; a cube drawn a quarter pixel elsewhere
-# moves its edge blocks by hundreds.
+# 8-bit levels in any channel. Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image
+# sample of pbr val: 30 images differed, in at most 4 pixels each, by at most 2 levels, and
+# the largest block-sum change was 4. The same images shifted by one pixel change their
+# largest block sum by 666 at least (median 1732). 64 is 16x the first and a tenth of the
+# second.
 TOL_RERENDER_BLOCK_SUM = 64
 # and a method's answer on such an image, against the tracked answer on the tracked one.
 # Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image sample (30 of them differed in
