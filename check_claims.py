@@ -276,7 +276,7 @@ def tier2(runs, data, expected):
         if not (d / "metrics.json").exists():
             continue                    # already a claim failure; nothing to compare with
         name, tracked = d.name, load_json(d / "metrics.json")
-        images, _, meta = load_split(regime, "val", data)   # one line if data/ is missing
+        images, labels, meta = load_split(regime, "val", data)   # one line if data/ is missing
         if meta.get("seed") != tracked.get("data_seed"):
             failures.append(f"{name}: data/{regime} was generated with seed "
                             f"{meta.get('seed')}, the tracked run with {tracked.get('data_seed')}")
@@ -298,7 +298,8 @@ def tier2(runs, data, expected):
             # answers, which preds_check re-scores)
             smp, bad = sample_for(regime, images, meta, tracked["n"])
             bad += sample_check.compare_preds(name, np.load(d / "preds_val.npy"), fresh_pred, smp,
-                                              same_tol=same_bytes_tolerance(m.id, m.kind))
+                                              same_tol=same_bytes_tolerance(m.id, m.kind),
+                                              true=labels_to_pose(np.asarray(labels)))
             said = (f"{smp.n} sampled of {tracked['n']} val images (quick subset, "
                     f"{int(smp.same.sum())} byte-identical), per image; median xy on them "
                     f"{fresh['median_xy_mm']:.3f} mm")
@@ -423,7 +424,7 @@ def tier3(runs, data, threads, expected):
         if subset:
             smp, bad = sample_for(regime, images, meta, tracked["n"])
             bad += sample_check.compare_preds(f"{run.name} (torch)", np.load(run / "preds_val.npy"),
-                                              outputs_to_pose(t_out), smp, network=True)
+                                              outputs_to_pose(t_out), smp, network=True, true=true)
         else:
             bad = compare(f"{run.name} (torch)", tracked, fresh)
         rep_path = run / "onnx_report.json"

@@ -33,6 +33,7 @@ Exit 0 when every step passed, 1 when one failed, 2 on missing input.
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -132,7 +133,7 @@ def pbr_step():
         _, _, meta = load_split(r, "val", PBR_ROOT)
         if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
             # rendered before, for another target (or the host): render it again
-            subprocess.run(["rm", "-rf", str(PBR_ROOT / r)], check=True)
+            shutil.rmtree(PBR_ROOT / r)
             if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
                 return [f"rendering data/other_cpu/{r} under the simulated CPU failed"]
             _, _, meta = load_split(r, "val", PBR_ROOT)
@@ -143,6 +144,21 @@ def pbr_step():
         if smp.same.all():
             bad.append(f"data/other_cpu/{r}: every image byte-identical to the tracked set's: "
                        f"the simulated Dr.Jit target changed nothing here")
+    # the pbr hold-out's sample, rendered the same way, its rows re-predicted (pbr_holdout.py)
+    import pbr_holdout as H
+    cmd = [sys.executable, "gen_dataset.py", "--regime", "pbr", "--quick", "--quick-n",
+           str(H.SAMPLE_N), "--seed", str(H.HOLDOUT_SEED), "--n-val", str(H.N_HOLDOUT),
+           "--workers", "2", "--no-progress", "--data", str(PBR_ROOT / "holdout_pbr")]
+    _, _, meta = (load_split("pbr", "val", PBR_ROOT / "holdout_pbr")
+                  if (PBR_ROOT / "holdout_pbr" / "pbr" / "meta.json").exists() else (0, 0, {}))
+    if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
+        shutil.rmtree(PBR_ROOT / "holdout_pbr", ignore_errors=True)
+    if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+        return bad + ["rendering data/other_cpu/holdout_pbr under the simulated CPU failed"]
+    code = ("import sys, pbr_holdout as H; b = H.check(sys.argv[1]); "
+            "[print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
+    if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
+        bad.append("the pbr hold-out check on data/other_cpu failed (its MISMATCH lines above)")
     for tier, extra in ((2, ["--methods", *PBR_RUNS, "--skip-analyses"]), (3, ["--skip-predict"])):
         cmd = [sys.executable, "check_claims.py", "--tier", str(tier), "--regimes",
                *quick_regimes(), "--data", str(PBR_ROOT), *extra]

@@ -163,7 +163,7 @@ def sample_answers_check(data=None, out_dir=OUT_DIR, threads=1):
     from tolerances import same_bytes_tolerance
     rep, kept = _tracked(out_dir)
     root = Path(data) / "holdout_pbr" if data else DATA
-    images, _, meta = load_split(REGIME, "val", root)
+    images, labels, meta = load_split(REGIME, "val", root)
     if meta.get("seed") != rep["seed"]:
         return [f"{repo_relative(root)}/{REGIME}: drawn with seed {meta.get('seed')}, the "
                 f"hold-out with {rep['seed']}"]
@@ -178,7 +178,8 @@ def sample_answers_check(data=None, out_dir=OUT_DIR, threads=1):
         m = methods.METHODS[methods.predictor(name).method]
         fresh = renderers.predict_all(renderers.load_row(name, path, REGIME, threads), images)
         lines = sample_check.compare_preds(f"pbr hold-out {label}", kept[k], fresh, smp,
-                                           same_tol=same_bytes_tolerance(m.id, m.kind))
+                                           same_tol=same_bytes_tolerance(m.id, m.kind),
+                                           true=labels_to_pose(np.asarray(labels)))
         print(f"  {'FAIL' if lines else 'ok  '} pbr hold-out {label[:44]:44s} {smp.n} sampled images")
         bad += lines
     return bad

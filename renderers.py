@@ -163,18 +163,18 @@ def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None):
                 continue
             want = kept[k]
             if c not in samples:
-                images, _, meta = load_split(c, "val", data_dir)
+                images, labels, meta = load_split(c, "val", data_dir)
                 if meta.get("quick"):
                     smp = sample_check.sample_of(c, images, meta, len(want), out_dir)
                     print(f"  {'FAIL' if smp.failures else 'ok  '} renderers: {smp.line}")
                     bad += list(smp.failures)
                 else:
                     smp = sample_check.full_set(c, min(n or CHECK_N, len(images)))
-                samples[c] = (np.asarray(images[:smp.n]), smp)
-            images, smp = samples[c]
+                samples[c] = (np.asarray(images[:smp.n]), labels_to_pose(np.asarray(labels[:smp.n])), smp)
+            images, true, smp = samples[c]
             fresh = predict_all(load_row(name, path, c, threads), images)
             lines = sample_check.compare_preds(f"renderers.json {label} on {c}", want, fresh, smp,
-                                               network=True)
+                                               network=True, true=true)
             print(f"  {'FAIL' if lines else 'ok  '} renderers {label[:40]:40s} {c:5s} {smp.n} images"
                   f"{' (' + str(int(smp.same.sum())) + ' byte-identical)' if not smp.same.all() else ''}")
             bad += lines

@@ -65,7 +65,7 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
         if len(images) > n_tracked:
             raise UserError(f"data/{regime}: {len(images)} val images, the tracked set has {n_tracked}")
         rows = np.arange(len(images))
-    where = f"data/{regime}" + (f" (seed {seed})" if seed else "")
+    where = f"{regime} val" if not seed else f"{regime}'s seed-{seed} set"
     hpath = val_sha256_path(regime, out_dir, seed)
     if not hpath.exists():
         return Sample(regime, rows, np.zeros(len(rows), bool),
@@ -102,11 +102,19 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
     return Sample(regime, rows, same, fails, line)
 
 
-def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=None):
+def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=None, true=None):
     """Failure lines for answers on the sample against the tracked full set's rows: the
     same images detected; |x|, |y| and folded yaw within the same-bytes tolerance on
     byte-identical images (same_tol, else v3's or, network, a network's:
-    tolerances.same_bytes_tolerance), within the re-render one elsewhere."""
+    tolerances.same_bytes_tolerance), within the re-render one elsewhere.
+
+    true: the sample's true poses (aligned with fresh). Given, a re-rendered image whose
+    tracked answer is a miss (more than HIT_MM from the truth) must only stay a miss: such
+    a fit sits in a wrong basin, and a pixel one level off can move it to another wrong one
+    (pbr val image 1919, 21 mm off, moved 1.5 mm when 2 of its pixels changed by one
+    level). What the docs claim of it is that it is a miss; every figure that reads its
+    position is re-scored from the tracked answers (preds_check)."""
+    from common import HIT_MM
     tracked_full = np.asarray(tracked_full, np.float64)
     fresh = np.asarray(fresh, np.float64)
     if len(fresh) != sample.n:
@@ -121,10 +129,22 @@ def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=Non
         return [f"{name}: detections differ from the tracked run's (first: image {int(sample.rows[i])}, "
                 f"tracked {'none' if nan_t[i] else 'detected'})"]
     bad = []
+    miss = np.zeros(sample.n, bool)
+    if true is not None:
+        true = np.asarray(true, np.float64)
+        hit = HIT_MM / 1000
+
+        def far(p):
+            return ~np.isnan(p).any(1) & (np.hypot(*(p[:, :2] - true[:, :2]).T) > hit)
+        miss = ~sample.same & far(tracked)
+        flipped = miss & ~far(fresh)
+        if flipped.any():
+            bad.append(f"{name}: re-rendered image {int(sample.rows[flipped][0])} was a miss in the "
+                       f"tracked run and is within {HIT_MM:g} mm now")
     same_xy, same_yaw = same_tol or ((TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW) if network
                                      else (TOL_PRED_XY_M, TOL_PRED_YAW))
     for mask, tol_xy, tol_yaw, what in ((sample.same, same_xy, same_yaw, "byte-identical"),
-                                        (~sample.same, TOL_RERENDER_XY_M, TOL_RERENDER_YAW,
+                                        (~sample.same & ~miss, TOL_RERENDER_XY_M, TOL_RERENDER_YAW,
                                          "re-rendered")):
         ok = mask & ~nan_t
         if not ok.any():

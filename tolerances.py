@@ -110,6 +110,9 @@ TOL_RERENDER_BLOCK_SUM = 64
 # bytes): the largest moves were 3.5e-6 m and 6.8e-5 rad (networks), 1.2e-6 m / 2.6e-6 rad
 # (v3), 1.8e-5 rad (v1 and v2's yaw). Three times those: still under a tenth of v3's pbr
 # median error (0.13 mm) and of every network's median yaw error.
+# A tracked answer that is a miss (over 5 mm from the truth) on a re-rendered image is held
+# only to staying a miss: it sits in a wrong basin, and pbr val image 1919 (21 mm off) moved
+# 1.5 mm when 2 of its pixels changed by one level (sample_check.compare_preds).
 TOL_RERENDER_XY_M = 1e-5
 TOL_RERENDER_YAW = 2e-4
 

@@ -92,7 +92,7 @@ def test_sample_check_on_paper(tmp_path):
     near[1, :3, 0, 0] = np.where(near[1, :3, 0, 0] < 255, near[1, :3, 0, 0] + 1, 254)
     smp = sample_check.sample_of("pbr", near, meta, len(full), tmp_path)
     assert smp.failures == () and smp.same.tolist() == [True, False, True]
-    assert "1 of 3 sampled images differ in bytes" in smp.line
+    assert "1 of 3 sampled images differ in bytes" in smp.line and smp.line.startswith("pbr val")
     # a block changed past the budget: not the same picture
     far = full[rows].copy()
     far[2, :16, :16, 1] = 0
@@ -165,3 +165,23 @@ def test_preds_check_ties_figures_to_answers(tmp_path):
     p[7, 0] += 0.01                                 # one answer 10 mm off: the mean moves
     np.save(run / "preds_val.npy", p)
     assert any("mean_xy_mm" in b for b in check_claims.preds_check(tmp_path, None, exp))
+
+
+def test_a_miss_need_only_stay_a_miss_where_the_bytes_moved(tmp_path):
+    """A tracked answer far from the truth (a wrong basin) may move on a re-rendered image,
+    but must stay a miss; on byte-identical images, and for hits, the tolerances hold."""
+    full, meta = _sample(tmp_path)
+    rows = np.array(meta["quick_indices"])
+    smp = sample_check.Sample("pbr", rows, np.array([True, False, False]), (), "")
+    true = np.zeros((3, 3))
+    tracked = np.zeros((6, 3))
+    tracked[rows[1], 0] = 0.020                     # a miss, 20 mm off, on a re-rendered image
+    fresh = tracked[rows].copy()
+    fresh[1, 0] = 0.0215                            # moved 1.5 mm, still a miss: fine
+    assert sample_check.compare_preds("x", tracked, fresh, smp, true=true) == []
+    assert sample_check.compare_preds("x", tracked, fresh, smp)      # without the truth: held
+    fresh[1, 0] = 0.001                             # became a hit: fails
+    assert "was a miss" in sample_check.compare_preds("x", tracked, fresh, smp, true=true)[0]
+    fresh = tracked[rows].copy()
+    fresh[2, 0] += 2 * T.TOL_RERENDER_XY_M          # a hit on a re-rendered image: held
+    assert sample_check.compare_preds("x", tracked, fresh, smp, true=true)
