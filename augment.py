@@ -334,31 +334,28 @@ def step_time(n=64, repeats=10, data_dir=None):
     return float(np.median(t))
 
 
-def load_val(name, data_dir=None):
+def load_val(name, data_dir=None, quick_ok=False):
     """(images, labels) of a regime's val split, or None when it is not rendered; a quick
-    subset (pbr's first images) is refused: the report is over the whole split."""
+    subset (pbr's first images) is refused unless quick_ok (tier 2's per-image check, which
+    compares only those images): the report is over the whole split."""
     from common import UserError, load_split
     try:
         img, lab, meta = load_split(name, "val", data_dir)
     except UserError:
         return None
-    if meta.get("quick"):
+    if meta.get("quick") and not quick_ok:
         raise UserError(f"data/{name} holds the quick-start subset ({len(img)} val images): "
                         f"render the full set first (python gen_dataset.py --regime {name})")
     return img, lab
 
 
-def score_runs(runs_dir=None, data_dir=None, threads=1):
-    """Each run's ONNX model on every val set: {run: {set: pose_metrics}}, and its own
-    metrics.json's hard-val figures (torch, written by train.py) beside them. A val set not
-    rendered or a run not there is an error: the report compares all of them."""
-    import methods
-    from common import SCORING_KEYS, UserError, file_sha256, get_regime, labels_to_pose, \
-        ort_outputs, ort_session, outputs_to_pose, pose_metrics
-    runs_dir = Path(runs_dir or ROOT / "runs")
+def load_sets(data_dir=None, quick_ok=False):
+    """({set: (images, labels)}, {set: the response it is fed through}): the val sets and
+    the two derived from them. A val set not rendered is an error."""
+    from common import UserError, get_regime
     sets = {}
     for n in VAL_SETS:
-        if (v := load_val(n, data_dir)) is None:
+        if (v := load_val(n, data_dir, quick_ok)) is None:
             raise UserError(f"no {n} val split under the data root: "
                             f"python gen_dataset.py --regime {n}")
         sets[n] = v
@@ -371,6 +368,28 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
     sets["hard_srgb"] = (lut[np.asarray(img)], lab)
     sets["pbr_undecoded"] = sets["pbr"]
     response.update(hard_srgb="linear", pbr_undecoded="linear")
+    return sets, response
+
+
+def predict_sets(sess, sets, response):
+    """{set: a run's answers (N, 3) through its ONNX session}."""
+    from common import ort_outputs, outputs_to_pose
+    return {s: outputs_to_pose(ort_outputs(sess, img, response=response[s]))
+            for s, (img, _) in sets.items()}
+
+
+def score_runs(runs_dir=None, data_dir=None, threads=1):
+    """Each run's ONNX model on every val set: {run: {set: pose_metrics}}, and its own
+    metrics.json's hard-val figures (torch, written by train.py) beside them. A val set not
+    rendered or a run not there is an error: the report compares all of them. Also returns
+    the per-image values the figures are made from (out/augment.npz): "<run>/<set>" the
+    answers, "true/<set>" the truth."""
+    import methods
+    from common import SCORING_KEYS, UserError, file_sha256, labels_to_pose, ort_session, \
+        pose_metrics
+    runs_dir = Path(runs_dir or ROOT / "runs")
+    sets, response = load_sets(data_dir)
+    per = {f"true/{s}": labels_to_pose(lab) for s, (_, lab) in sets.items()}
     out = {}
     for group, names in runs().items():
         for run in names:
@@ -386,13 +405,32 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
                         "metrics_json": {"regime": m["regime"], **{k: m[k] for k in SCORING_KEYS}},
                         "train_config": m["config"], "wall_time_s": m["wall_time_s"],
                         "img_per_s_median": m["img_per_s_median"], "train_env": m["env"]}
-            for s, (img, lab) in sets.items():
-                pred = outputs_to_pose(ort_outputs(sess, img, response=response[s]))
-                out[run]["sets"][s] = pose_metrics(pred, labels_to_pose(lab))
+            for s, pred in predict_sets(sess, sets, response).items():
+                per[f"{run}/{s}"] = pred
+                out[run]["sets"][s] = pose_metrics(pred, per[f"true/{s}"])
     digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
     info = {n: {"n": int(len(lab)), "images_sha256": digest(img), "labels_sha256": digest(lab)}
             for n, (img, lab) in sets.items()}
-    return out, list(sets), info
+    return out, list(sets), info, per
+
+
+def scores_from(per, runs_of):
+    """{run: {set: pose_metrics}} re-made from the per-image values alone (runs_of: {run:
+    group}, in the report's order): tier 2 re-makes the report's figures from the .npz."""
+    from common import pose_metrics
+    sets = [k.split("/", 1)[1] for k in per if k.startswith("true/")]
+    return {r: {"group": g, "sets": {s: pose_metrics(per[f"{r}/{s}"], per[f"true/{s}"])
+                                     for s in sets}} for r, g in runs_of.items()}, sets
+
+
+def default_rule(summ):
+    dep = summ["deployed"]["sets"]["hard"]["median_xy_mm"]["mean"]
+    aug = summ["augmented"]["sets"].get("hard", {}).get("median_xy_mm", {}).get("mean")
+    if aug is None or math.isnan(aug):
+        return None
+    return {"rule": "augmented hard-val median xy (mean over seeds) within 10 % of the "
+                    "deployed net's", "deployed_mm": dep, "augmented_mm": aug,
+            "ratio": aug / dep, "qualifies": bool(aug <= 1.10 * dep)}
 
 
 def summarise(scores, sets):
@@ -441,15 +479,11 @@ def main(argv=None):
               f"({100 * t_aug / t_step:.1f} %)")
     if args.score:
         t0 = time.perf_counter()
-        scores, sets, set_info = score_runs(args.runs, args.data)
+        scores, sets, set_info, per = score_runs(args.runs, args.data)
         summ = summarise(scores, sets)
+        rule = default_rule(summ)
         dep = summ["deployed"]["sets"]["hard"]["median_xy_mm"]["mean"]
-        aug = summ["augmented"]["sets"].get("hard", {}).get("median_xy_mm", {}).get("mean")
-        rule = None
-        if aug is not None and not math.isnan(aug):
-            rule = {"rule": "augmented hard-val median xy (mean over seeds) within 10 % of the "
-                            "deployed net's", "deployed_mm": dep, "augmented_mm": aug,
-                    "ratio": aug / dep, "qualifies": bool(aug <= 1.10 * dep)}
+        aug = rule and rule["augmented_mm"]
         report = {"command": "python augment.py --score" + (" --bench" if args.bench else ""),
                   "val_sets": set_info, "runs": scores, "summary": summ, "default_rule": rule,
                   "ops": {"probabilities": CAMERA, "exposure": EXPOSURE, "wb_gain": WB_GAIN,
@@ -458,6 +492,9 @@ def main(argv=None):
                           "shade_vignette": SHADE_VIGNETTE, "blob_dark": BLOB_DARK,
                           "blob_radius_px": BLOB_RADIUS, "blob_soft_px": BLOB_SOFT,
                           "blob_dist_px": BLOB_DIST, "rng": "numpy default_rng([seed, 7])"},
+                  "per_image": {"file": Path(args.out).with_suffix(".npz").name,
+                                "what": "<run>/<set>: the run's answers (x, y, folded yaw; "
+                                        "NaN: none), true/<set>: the truth"},
                   "env": environment_info(1), "score_threads": 1,
                   "score_seconds": round(time.perf_counter() - t0, 1)}
         if t_aug is not None:
@@ -469,6 +506,8 @@ def main(argv=None):
             if old:
                 report["bench"] = old
         args.out.parent.mkdir(parents=True, exist_ok=True)
+        from common import save_npz_atomic
+        save_npz_atomic(Path(args.out).with_suffix(".npz"), per)
         write_json_atomic(args.out, report)
         print(table(summ, sets))
         if rule:

@@ -13,7 +13,10 @@ own, chosen on the scene camera's train splits before this set existed.
 Reads  data/camera3852/field/val_*.npy, meta.json; cameras/low_wide.json; runs/ (the hybrid's
        and the field network's model.onnx)
 Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), the cameras,
-       seeds, versions, CPU, threads and load; with --readme the README block between
+       seeds, versions, CPU, threads and load; out/camera.npz every row's per-image answer
+       (and the scored rows' scores), from which the figures are made (summarise(); tier 2
+       re-makes them from it and re-fits a subset: analysis_checks.camera_check); with
+       --readme the README block between
        <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
 
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
@@ -38,8 +41,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # per-image latency on one 
 import numpy as np  # noqa: E402
 
 from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, repo_relative, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
-                    load_camera, load_split, pose_metrics, run_main, summary_line,
-                    write_json_atomic, write_readme_block)
+                    load_camera, load_split, pose_metrics, run_main, save_npz_atomic,
+                    summary_line, write_json_atomic, write_readme_block)
 
 BEGIN, END = "<!-- camera:begin -->", "<!-- camera:end -->"
 REGIME = "field"
@@ -128,29 +131,45 @@ def run_scored(name, images, cam, batch=64):
     return poses, scores, detected, t
 
 
-def measure(cfg):
-    cam = load_camera(cfg.camera)
-    images, labels, meta = check_data(cfg, cam)
-    true = labels_to_pose(labels)
-    rows = {}
-    t_all = time.perf_counter()
-    load = os.getloadavg()[0]
+ROWS_SCORED = (("right", "cv-v3"), ("hybrid_right", "hybrid"))
 
-    def add(key, label, method, given, pred, secs):
-        m = pose_metrics(pred, true)
-        rows[key] = {"label": label, "method": method,
-                     "camera": given.as_dict() if given is not None else None,
-                     **m, "median_ms_per_image": float(np.median(secs) * 1000.0)}
-        print(summary_line(f"{method} / {label}", m))
 
+def predict_rows(images, cam, progress=True):
+    """Every row's per-image values on images: "<row>/pred" (N, 3), "<row>/secs" (N,) and,
+    for the rows predict.py is scored as (ROWS_SCORED), "<row>/scored_pose", "<row>/score";
+    and {row: (label, method, camera given)}. The .npz's arrays (the times excepted)."""
+    per, meta = {}, {}
     for key, label, given in v3_rows(cam):
-        add(key, label, "cv-v3", given, *run_v3(images, given, cfg.progress, f"v3 {key}"))
-    add("hybrid_right", "the right file", "hybrid", cam, *run_predictor("hybrid", images, cam))
-    add("network", "no file (it takes none)", "onnx (field network)", None, *run_predictor("onnx", images, None))
+        per[f"{key}/pred"], per[f"{key}/secs"] = run_v3(images, given, progress, f"v3 {key}")
+        meta[key] = (label, "cv-v3", given)
+    per["hybrid_right/pred"], per["hybrid_right/secs"] = run_predictor("hybrid", images, cam)
+    meta["hybrid_right"] = ("the right file", "hybrid", cam)
+    per["network/pred"], per["network/secs"] = run_predictor("onnx", images, None)
+    meta["network"] = ("no file (it takes none)", "onnx (field network)", None)
     # what predict.py returns with the right file: an answer under the default --min-score
     # is `detected: false`, so it counts as a miss however close it is
-    for key, name in (("right", "cv-v3"), ("hybrid_right", "hybrid")):
-        pose, score, det, t = run_scored(name, images, cam)
+    for key, name in ROWS_SCORED:
+        pose, score, _, _ = run_scored(name, images, cam)
+        per[f"{key}/scored_pose"], per[f"{key}/score"] = pose, score
+    return per, meta
+
+
+def summarise(per, true, meta, min_score, progress=False):
+    """The rows and the targets' verdicts from the per-image values alone (min_score: {row:
+    the threshold its scored loader is cut at}); tier 2 re-makes them from the .npz."""
+    from predict import to_record
+    rows = {}
+    for key, (label, method, given) in meta.items():
+        m = pose_metrics(per[f"{key}/pred"], true)
+        rows[key] = {"label": label, "method": method,
+                     "camera": given.as_dict() if given is not None else None, **m}
+        if f"{key}/secs" in per:
+            rows[key]["median_ms_per_image"] = float(np.median(per[f"{key}/secs"]) * 1000.0)
+        if progress:
+            print(summary_line(f"{method} / {label}", m))
+    for key, _ in ROWS_SCORED:
+        pose, score, t = per[f"{key}/scored_pose"], per[f"{key}/score"], min_score[key]
+        det = np.array([to_record("", p, sc, t)["detected"] for p, sc in zip(pose, score)], bool)
         xy, _ = pose_errors(pose, true)
         hit = det & (np.nan_to_num(xy, nan=np.inf) <= HIT_MM)
         rows[key]["scored"] = {"min_score": t, "detected": int(det.sum()),
@@ -158,11 +177,40 @@ def measure(cfg):
                                "detected_within_5mm_count": int(hit.sum()),
                                "undetected": [int(i) for i in np.flatnonzero(~det)],
                                "undetected_scores": [round(float(s), 4) for s in score[~det]]}
-        print(f"{name} / the right file, scored: {int(hit.sum())} / {len(hit)} detected and "
-              f"within {HIT_MM:g} mm at min-score {t:.3f}")
     right = rows["right"]
     meets = {k: (right[k] >= v if k == "within_5mm" else right[k] <= v) for k, v in TARGETS.items()}
     meets["detected_within_5mm"] = right["scored"]["detected_within_5mm"] >= TARGETS["within_5mm"]
+    return rows, meets
+
+
+def row_meta(cam):
+    """{row: (label, method, camera given)} in the report's order (predict_rows' own)."""
+    meta = {key: (label, "cv-v3", given) for key, label, given in v3_rows(cam)}
+    meta["hybrid_right"] = ("the right file", "hybrid", cam)
+    meta["network"] = ("no file (it takes none)", "onnx (field network)", None)
+    return meta
+
+
+def min_scores():
+    import methods
+    from predict import default_min_score
+    return {key: default_min_score(name, methods.model_path(name, REGIME))
+            for key, name in ROWS_SCORED}
+
+
+def measure(cfg):
+    cam = load_camera(cfg.camera)
+    images, labels, meta = check_data(cfg, cam)
+    true = labels_to_pose(labels)
+    t_all = time.perf_counter()
+    load = os.getloadavg()[0]
+    per, rmeta = predict_rows(images, cam, cfg.progress)
+    rows, meets = summarise(per, true, rmeta, min_scores(), progress=True)
+    for key, _ in ROWS_SCORED:
+        s = rows[key]["scored"]
+        print(f"{key} / the right file, scored: {s['detected_within_5mm_count']} / {len(true)} "
+              f"detected and within {HIT_MM:g} mm at min-score {s['min_score']:.3f}")
+    per["true"] = true
     return {"regime": REGIME, "seed": SEED, "n": len(images), "data": repo_relative(cfg.data),
             "camera_file": repo_relative(cfg.camera),
             "camera": cam.as_dict(), "scene_camera": DEFAULT_CAMERA.as_dict(),
@@ -170,7 +218,10 @@ def measure(cfg):
             "rows": rows, "wall_s": round(time.perf_counter() - t_all, 1),
             "load_avg_1min_at_start": round(load, 2),
             "render": {k: meta.get(k) for k in ("mujoco", "mujoco_gl", "render_img_per_s", "seed_streams")},
-            "env": environment_info(threads=1)}
+            "per_image": {"file": Path(cfg.out).with_suffix(".npz").name,
+                          "what": "true; <row>/pred (x, y, folded yaw; NaN: none); "
+                                  "<row>/scored_pose, <row>/score (the scored loader's)"},
+            "env": environment_info(threads=1)}, per
 
 
 def _pct(v):
@@ -229,7 +280,10 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     cfg = Config(a.data.absolute(), a.camera.absolute(), a.out, a.readme, not a.no_progress)
-    res = measure(cfg)
+    res, per = measure(cfg)
+    # the per-image times are a measurement (the JSON's medians): not kept per image
+    save_npz_atomic(Path(cfg.out).with_suffix(".npz"),
+                    {k: v for k, v in per.items() if not k.endswith("/secs")})
     write_json_atomic(cfg.out, res)
     print(f"wrote {cfg.out} ({res['wall_s']} s)")
     if cfg.readme:

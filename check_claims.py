@@ -18,7 +18,13 @@ out/half_pixel_check.json (half_pixel_check.py), out/v3_residuals.json (v3_resid
 all 400 supersampled poses), out/yaw_snap_check.json (yaw_snap_check.py),
 out/field_breakdown.json (field_breakdown.py), and the robustness and hold-out reports
 (out/robustness.json, out/holdout.json); every figure in them is compared, timings and
-versions excepted. The detection table (out/detection.json, issue 17) is rebuilt from its
+versions excepted. The analyses too long to repeat (out/gamma_estimate.json,
+out/pbr_breakdown.json, out/augment.json, out/detection_holdout.json, out/camera.json) are
+checked by analysis_checks.py: their figures re-made from their tracked per-image values
+(out/<name>.npz), and a subset of their images re-made and compared image by image (pbr
+train's first 40 from data/pbrtrain40, which verify.sh renders; the others drawn per commit
+or the first images). NOT_RECHECKED lists the two that are timings (v3_profile, bench_v3),
+with the reason. The detection table (out/detection.json, issue 17) is rebuilt from its
 tracked per-image scores (out/detection_scores.npz), and the first detection.CHECK_N images
 of each of its sets re-scored by every row against them. Each step's time here: out/step_times.json.
 Tier 3, learned: the network answers renderers.py keeps (out/renderers_preds.npz: the
@@ -59,8 +65,23 @@ from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_r
 from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
                         TOL_PRED_XY_M, TOL_PRED_YAW, TOL_REL, TOL_TORCH_ONNX)
 
-# analysis JSON leaves that are measurements of the machine, not claims about the method
-ANALYSIS_SKIP = {"runtime_s", "env", "seconds"}
+# analysis JSON leaves that are measurements of the machine, not claims about the method:
+# times and throughputs on a shared 2-core machine (never re-checked, only printed), the
+# versions and CPU, and the load the machine had
+ANALYSIS_SKIP = {"runtime_s", "env", "seconds", "wall_s", "ms_per_image", "median_ms_per_image",
+                 "score_seconds", "img_per_s", "load_avg_1min_at_start", "date"}
+# tracked analyses tier 2 does not re-make, each with its reason (printed by tier 2, and
+# said in the docs beside their tables)
+NOT_RECHECKED = (
+    ("v3_profile.json", "v3's time per phase, old and new: a measurement of a shared machine; "
+     "its per-image counts need the old commit's code, and tests/test_bench_v3.py re-checks "
+     "that old and new answer alike on a few renders"),
+    ("bench_v3.json", "img/s and their ratios: measurements; its old-vs-new agreement needs "
+     "the old commit's code (re-checked on a few renders by tests/test_bench_v3.py)"),
+    ("augment.json", "its per-image answers (out/augment.npz) are not recorded yet: they need "
+     "pbr's full val split (`python augment.py --score` on it writes them; "
+     "analysis_checks.augment_check then re-checks it)"),
+)
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
 # given its figure and writes the JSON beside it)
 ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
@@ -490,6 +511,10 @@ def main(argv=None):
             print("  SKIPPED analyses (--skip-analyses): out/*.json not recomputed")
         else:
             failures += analyses_check(args.data, args.out_dir)
+            import analysis_checks      # the long analyses: summary from per-image, a subset
+            failures += analysis_checks.check(args.data, args.out_dir)
+            for fname, why in NOT_RECHECKED:
+                print(f"  NOT RE-CHECKED {fname}: {why}")
             failures += reports_check(args.data, args.out_dir)
             failures += detection_check(args.data, args.out_dir)
     else:

@@ -560,6 +560,7 @@ CONSTANTS = {
     "tol p95 mm": lambda: __import__("tolerances").TOL_ABS["p95_xy_mm"],
     "tol rel %": lambda: __import__("tolerances").TOL_REL * 100,
     "tol k": lambda: __import__("tolerances").TOL_K,
+    "tol summary rel": lambda: __import__("tolerances").TOL_SUMMARY_REL,
     "tol torch onnx": lambda: __import__("tolerances").TOL_TORCH_ONNX,
     "noise rice offset mm": lambda: _rice_offset(NOISE_EXAMPLE["radius_mm"],
                                                  NOISE_EXAMPLE["sigma_mm"]),
@@ -1264,6 +1265,8 @@ CLAIMS = [
       "capped at {5} % of the figure; k within {1e-3}", "K:tol median mm", "K:tol median yaw deg",
       "K:tol p95 mm", "K:tol rel %", "K:tol k"),
     C("verify-tol-onnx", "output difference ≤ {1e-4}", "K:tol torch onnx"),
+    C("verify-tol-summary", "a summary re-made from its per-image values to {1e-9} relative",
+      "K:tol summary rel"),
     C("env-versions", "Python {3.11.7}; MuJoCo {3.12.0} with", "V:python", "V:mujoco"),
     C("env-torch", "torch {2.13.0}+cpu (the seed's runs", "V:torch"),
     C("env-ort", "ONNX Runtime {1.32.0}; OpenCV {5.1}.", "V:onnxruntime", "V:cv2"),
@@ -1451,6 +1454,8 @@ CLAIMS = [
     # issue 18: v3's speed (FINDINGS.md, "v3's time, phase by phase")
     C("bench-seed", "on an independent render (seed {18})", "K:bench seed"),
     C("shadow-trials", "the shadow search's {16} trial offsets", "K:v3 shadow trials"),
+    # timings: out/bench_v3.json is a measurement tier 2 does not re-make
+    # (check_claims.NOT_RECHECKED); kind="timing" lets `--write` follow a new measurement
     C("i18-targets", "the deployed ONNX net is still {4.9}x faster than v3 on hard",
       "out/bench_v3.json:ratios.onnx_over_v3_new_unscored_hard", kind="timing"),
     C("i18-targets-field", "the field ONNX net {8.9}x faster than the hybrid on field",

@@ -13,7 +13,10 @@ Reads  data/holdout17/field/val_*, data/holdout17/nocube/val_* (the commands bel
        out/detection.json (the thresholds), the rows' model files (methods.PREDICTORS)
 Writes out/detection_holdout.json  per row: the threshold, false detections on nocube
        (rate and count), recall on field (detected and within 5 mm; rate and count), the
-       targets and whether they hold, seeds, sizes, versions, CPU, threads; with --readme the
+       targets and whether they hold, seeds, sizes, versions, CPU, threads;
+       out/detection_holdout.npz  every row's per-image score and hit on both sets, from which
+       the table is made (tier 2 re-makes the table from it and re-scores the first images
+       against it: analysis_checks.detection_holdout_check); with --readme the
        block of FINDINGS.md between <!-- detection_holdout:begin --> and
        <!-- detection_holdout:end -->
 
@@ -34,7 +37,7 @@ import numpy as np
 
 import detection
 from common import (DATA_DIR, HIT_MM, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    process_pool, repo_relative, run_main, write_json_atomic)
+                    process_pool, repo_relative, run_main, save_npz_atomic, write_json_atomic)
 
 SEED = 17                  # gen_dataset --seed: no other set uses it (0 train/val, 7, 11, 18, 3852)
 HOLDOUT = DATA_DIR / f"holdout{SEED}"
@@ -131,7 +134,14 @@ def run(cfg):
            "seed": load_split(detection.POSITIVE, "val", cfg.data)[2].get("seed"),
            "negative_seed": load_split(detection.NEGATIVE, "val", cfg.data)[2].get("seed"),
            "thresholds_from": repo_relative(cfg.thresholds),
-           "runtime_s": round(secs, 1), "workers": cfg.workers, "env": environment_info(1)}
+           "runtime_s": round(secs, 1), "workers": cfg.workers,
+           "per_image": {"file": Path(cfg.out).with_suffix(".npz").name,
+                         "what": "r<row>_<set>_val_score, r<row>_<set>_val_hit: each image's "
+                                 "score and whether it was answered within hit_mm"},
+           "env": environment_info(1)}
+    save_npz_atomic(Path(cfg.out).with_suffix(".npz"),
+                    {f"{k}_{part}": v[j] for k, v in scores.items()
+                     for j, part in enumerate(("score", "hit"))})
     write_json_atomic(cfg.out, rep)
     print(markdown(rep["rows"]))
     print(f"wrote {cfg.out} in {secs:.0f} s")

@@ -15,7 +15,11 @@ did not model beside the cube. The sweep scores v3 at each candidate bound (BLUR
 records the one its rule picks; the pbr record holds that value. Train only: choices may be made on what it shows.
 
 Reads  data/pbr/train_{images,labels.npy,params.npz} (or --data ROOT)
-Writes out/pbr_breakdown.json (temporary name, then renamed)
+Writes out/pbr_breakdown.json (temporary name, then renamed) and beside it
+       out/pbr_breakdown.npz: every image's answer, shadow flag and fitted blur, its answer
+       at each candidate blur bound, the truth and the draws, from which every figure of the
+       JSON is made (summarise()); tier 2 re-makes the figures from it and re-fits the first
+       images one by one (analysis_checks.pbr_breakdown_check)
 
     python pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
     python pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
@@ -31,7 +35,7 @@ import numpy as np  # noqa: E402
 import baseline_v3 as v3  # noqa: E402
 from common import (HIT_MM, OUT_DIR, UserError, environment_info, get_regime, labels_to_pose,  # noqa: E402
                     load_split, pose_errors, pose_metrics, regime_dir, repo_relative, run_main,
-                    write_json_atomic)
+                    save_npz_atomic, write_json_atomic)
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
 N_DEFAULT = __import__("regimes").PBR_CHOICE_N   # the first images of pbr train: the set pbr's choices were
@@ -86,13 +90,18 @@ def thirds(v, lo, hi, unit=1.0, fmt="{:.3g}"):
              (v >= a) & ((v < b) if i < 2 else (v <= b))) for i, (a, b) in enumerate(zip(e[:-1], e[1:]))]
 
 
-def blur_sweep(images, true, reg, progress=True):
-    """v3's pbr train figures at each candidate blur bound (BLUR_CAPS) and the one chosen:
-    the least median / median(no bound) + p95 / p95(no bound) (ties: the wider bound)."""
+def sweep_preds(images, reg, progress=True):
+    """{str(cap): v3's answers (N, 3) at that blur bound} for each of BLUR_CAPS."""
+    return {str(cap): fit_all(images, reg, progress, cap)[0] for cap in BLUR_CAPS}
+
+
+def blur_sweep(preds, true, reg):
+    """v3's pbr train figures at each candidate blur bound (BLUR_CAPS; preds: sweep_preds)
+    and the one chosen: the least median / median(no bound) + p95 / p95(no bound) (ties: the
+    wider bound)."""
     rows = {}
     for cap in BLUR_CAPS:
-        pred = fit_all(images, reg, progress, cap)[0]
-        pm = pose_metrics(pred, true)
+        pm = pose_metrics(preds[str(cap)], true)
         rows[str(cap)] = {k: pm[k] for k in KEYS}
     ref = rows["None"]
     cost = {k: r["median_xy_mm"] / ref["median_xy_mm"] + r["p95_xy_mm"] / ref["p95_xy_mm"]
@@ -103,7 +112,9 @@ def blur_sweep(images, true, reg, progress=True):
             "rule": "least median/median(None) + p95/p95(None); ties: the wider bound"}
 
 
-def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
+def fit(data=None, progress=True, sweep=True, n=N_DEFAULT):
+    """The per-image values of the first n pbr train images (0 = all): {"true", "pred",
+    "shadow", "sigma", "sweep/<cap>" (with sweep), "param/<draw>"}: the .npz's arrays."""
     reg = get_regime("pbr")
     images, labels, _ = load_split("pbr", "train", data)
     params = regime_dir("pbr", data) / "train_params.npz"
@@ -114,8 +125,21 @@ def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
         images, labels = images[:n], labels[:n]
         p = {k: (v[:n] if v.ndim and len(v) == len(p["cube_rgb"]) else v) for k, v in p.items()}
     pred, shadow, sigma = fit_all(images, reg, progress)
-    true = labels_to_pose(labels)
-    sweep = blur_sweep(images, true, reg, progress) if sweep else None
+    per = {"true": labels_to_pose(labels), "pred": pred, "shadow": shadow, "sigma": sigma,
+           **{f"param/{k}": v for k, v in p.items()}}
+    if sweep:
+        per.update({f"sweep/{c}": v for c, v in sweep_preds(images, reg, progress).items()})
+    return per
+
+
+def summarise(per, data=None):
+    """Every figure of the JSON from the per-image values alone (fit()'s, or the tracked
+    .npz's: tier 2 re-makes the summary from it)."""
+    reg = get_regime("pbr")
+    pred, shadow, sigma, true = per["pred"], per["shadow"].astype(bool), per["sigma"], per["true"]
+    p = {k.split("/", 1)[1]: v for k, v in per.items() if k.startswith("param/")}
+    caps = {k.split("/", 1)[1]: v for k, v in per.items() if k.startswith("sweep/")}
+    sweep = blur_sweep(caps, true, reg) if caps else None
     xy, _ = pose_errors(np.where(np.isnan(pred), 0.0, pred), true)
     xy[np.isnan(pred).any(1)] = np.nan
     fx = reg.pbr
@@ -144,12 +168,23 @@ def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
     hits = np.flatnonzero(xy <= HIT_MM)
     worst = [record(i) for i in hits[np.argsort(-xy[hits])][:WORST]]
     pm = pose_metrics(pred, true)
-    return {"regime": "pbr", "split": "train", "n": int(len(images)),
+    return {"regime": "pbr", "split": "train", "n": int(len(pred)),
             "data": repo_relative(data) if data else "data",
             "response": reg.response, "edge_radius_m": reg.edge_radius_m,
             "blur_max_px": reg.blur_max_px,
             "all": {k: pm[k] for k in KEYS}, "slices": table, "spearman_xy": corr,
-            "misses": misses, "worst_hits": worst, "blur_bound": sweep, "env": environment_info(threads=1)}
+            "misses": misses, "worst_hits": worst, "blur_bound": sweep}
+
+
+def run(data=None, progress=True, sweep=True, n=N_DEFAULT):
+    """(the JSON, the per-image arrays of the .npz)."""
+    per = fit(data, progress, sweep, n)
+    res = summarise(per, data)
+    res["per_image"] = {"what": "true and pred (x, y, folded yaw; NaN: not detected), shadow "
+                                "(modelled), sigma (fitted blur, px), sweep/<bound> (pred at "
+                                "each candidate blur bound), param/<draw> (train_params.npz's)"}
+    res["env"] = environment_info(threads=1)
+    return res, per
 
 
 def main(argv=None):
@@ -163,7 +198,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.n < 0:
         raise UserError(f"--n must be 0 (all) or more, got {a.n}")
-    res = run(a.data, not a.no_progress, not a.no_sweep, a.n)
+    res, per = run(a.data, not a.no_progress, not a.no_sweep, a.n)
+    save_npz_atomic(Path(a.out).with_suffix(".npz"), per)
     write_json_atomic(a.out, res)
     print(f"wrote {a.out}: {res['n']} images, median {res['all']['median_xy_mm']:.4f} mm")
 

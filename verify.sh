@@ -60,6 +60,23 @@ if [ "$no_data" = 0 ]; then
     echo "== data/robust missing or incomplete: python gen_dataset.py --variant all --n-val 200"
     python gen_dataset.py --variant all --n-val 200 --workers 2
   fi
+  # tier 2 re-fits the pbr-train analyses (gamma_estimate, pbr_breakdown) on pbr train's
+  # first 40 images (analysis_checks.py): the quick start renders no pbr train at all
+  if ! python -c "import sys, common; common.load_split('pbr', 'train', 'data/pbrtrain40')" 2>/dev/null; then
+    echo "== data/pbrtrain40 missing: python gen_dataset.py --regime pbr --n 40 --n-val 1 --data data/pbrtrain40"
+    python gen_dataset.py --regime pbr --n 40 --n-val 1 --data data/pbrtrain40 --workers 2
+  fi
+  # ... and the detection hold-out's first images (seed 17, field and its nocube twin) and the
+  # other camera's render (seed 3852), which analysis_checks.py re-scores a subset of
+  if ! python -c "import sys, common; [common.load_split(r, 'val', 'data/holdout17') for r in ('field', 'nocube')]" 2>/dev/null; then
+    echo "== data/holdout17 missing: python gen_dataset.py --regime field / --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17"
+    python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
+    python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
+  fi
+  if ! python -c "import sys, common; common.load_split('field', 'val', 'data/camera3852')" 2>/dev/null; then
+    echo "== data/camera3852 missing: python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json"
+    python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
+  fi
   for r in hard field; do
     if ! python -c "import sys, common; common.load_split('$r', 'val', 'data/holdout11')" 2>/dev/null; then
       echo "== data/holdout11/$r missing: python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11"
