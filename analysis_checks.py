@@ -27,12 +27,12 @@ tracked set's, check_claims.hash_failures), every seed of every recipe. The dete
 hold-out: the first DET_K of each set (detection.score_rows scores contiguous batches, as
 detection.check re-scores its sets). The other camera: CAM_K of its 600 per commit.
 
-    gamma_estimate.json  gamma_check.py   pbr's first 40 + 60 of hard's 500, all 6 fits
+    gamma_estimate.json  gamma_check.py   pbr's first 40 + 100 of hard's 500, all 6 fits
     pbr_breakdown.json   pbr_breakdown.py pbr's first 40, the regime's fit + the 4 bounds
     augment.json         augment.py       9 ONNX runs x 5 sets, 200 / 200 / 100 images
-    detection_holdout.json  detection_holdout.py  every row, the first 100 of each set (the
+    detection_holdout.json  detection_holdout.py  every row, the first 200 of each set (the
                          scoring's own batches, as detection.check does)
-    camera.json          camera_check.py  every row, 100 of its 600 drawn per commit
+    camera.json          camera_check.py  every row, 200 of its 600 drawn per commit
 """
 import json
 import os
@@ -50,9 +50,9 @@ from tolerances import (TOL_GAMMA, TOL_NET_XY_M, TOL_NET_YAW, TOL_PBR_AUTO_GAIN,
 
 PBR_SUBSET = "pbrtrain40"     # data/<this>: pbr train's first PBR_K images
 PBR_K = 40
-HARD_K = 60
-CAM_K = 100                   # camera.json: images of its 600 re-fitted, drawn per commit
-DET_K = 100                   # detection_holdout.json: first images of each set re-scored
+HARD_K = 100
+CAM_K = 200                   # camera.json: images of its 600 re-fitted, drawn per commit
+DET_K = 200                   # detection_holdout.json: first images of each set re-scored
 AUG_K = 200                   # augment.json: hard and field val images re-scored per run
 # the leaves of the JSON that are not figures made from the per-image values: machine
 # measurements (times, versions) and the description of the .npz itself

@@ -22,8 +22,8 @@ Writes out/gamma_estimate.json (temporary name, then renamed) and beside it
     python gamma_check.py                  # ~2 min here (200 pbr + 500 hard train images,
                                            # 6 fits each, 1 thread)
     python gamma_check.py --n-pbr 2000 --data /tmp/pbr12k --out /tmp/g.json   # a larger set
-    python gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 60 --out /tmp/g.json
-                                           # tier 2's subset: pbr's first 40, 60 of hard's 500
+    python gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 100 --out /tmp/g.json
+                                           # tier 2's subset: pbr's first 40, 100 of hard's 500
 
 Expected: the chosen width equals baseline_v3.GAMMA_PRIOR_SD (0.5); pbr train's estimated
 gamma has median ~2.16.
