@@ -490,10 +490,8 @@ def pbr_train_check(data=None, out_dir=OUT_DIR):
 
 
 # (name, check(data, out_dir) -> failure lines), in tier 2's order
-CHECKS = (("pbr train analyses", pbr_train_check),
+CHECKS = (("pbr train analyses", pbr_train_check), ("augment", augment_check),
           ("detection hold-out", detection_holdout_check), ("camera", camera_check))
-# augment_check is ready but not run: out/augment.npz is not recorded yet (it needs pbr's full
-# val split rendered; check_claims.NOT_RECHECKED says so)
 
 
 def check(data=None, out_dir=OUT_DIR, only=None):

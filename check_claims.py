@@ -40,7 +40,8 @@ reproducible claim.
 Reads  methods.py, runs/*/{metrics.json,onnx_report.json,
        final.pt,model.onnx}, data/,
        out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown,robustness,
-       holdout}.json
+       holdout}.json; through analysis_checks.py out/{gamma_estimate,pbr_breakdown,augment,
+       detection_holdout,camera}.{json,npz}, data/pbrtrain40, data/holdout17, data/camera3852
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
     python check_claims.py --tier 2      # its steps' times: out/step_times.json
@@ -78,9 +79,6 @@ NOT_RECHECKED = (
      "that old and new answer alike on a few renders"),
     ("bench_v3.json", "img/s and their ratios: measurements; its old-vs-new agreement needs "
      "the old commit's code (re-checked on a few renders by tests/test_bench_v3.py)"),
-    ("augment.json", "its per-image answers (out/augment.npz) are not recorded yet: they need "
-     "pbr's full val split (`python augment.py --score` on it writes them; "
-     "analysis_checks.augment_check then re-checks it)"),
 )
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
 # given its figure and writes the JSON beside it)

@@ -139,12 +139,6 @@ def _doctor(res, where, value):
 
 
 # --- augment.json ----------------------------------------------------------------------------
-# not recorded until augment.py --score is re-run on pbr's full val split (NOT_RECHECKED)
-needs_augment_npz = pytest.mark.skipif(not (OUT_DIR / "augment.npz").exists(),
-                                       reason="out/augment.npz not recorded yet")
-
-
-@needs_augment_npz
 @pytest.mark.parametrize("where, value", [
     (("summary", "augmented", "sets", "hard", "median_xy_mm", "mean"), 0.300),
     (("runs", "cnn_softargmax_hard_deploy_s2", "sets", "pbr", "within_5mm"), 0.99),
@@ -160,7 +154,6 @@ def test_augment_summary_fails_on_a_doctored_figure(tmp_path, where, value):
     assert any(".".join(where) in b for b in bad), bad
 
 
-@needs_augment_npz
 @pytest.mark.parametrize("key, row", [("cnn_softargmax_hard_deploy_aug_s1/hard", 30),
                                       ("cnn_softargmax_pbr_ref_s2/pbr_undecoded", 4)])
 def test_augment_subset_fails_on_a_doctored_row(tmp_path, key, row):
