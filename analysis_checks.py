@@ -45,8 +45,8 @@ import numpy as np
 
 from common import (DATA_DIR, OUT_DIR, ROOT, RUNS_DIR, UserError, get_regime, labels_to_pose,
                     load_split, quick_sample, yaw_distance)
-from tolerances import (TOL_GAMMA, TOL_NET_XY_M, TOL_NET_YAW, TOL_PBR_AUTO_GAIN, TOL_PBR_GAMMA, TOL_PBR_SIGMA_PX, TOL_PBR_XY_M,
-                        TOL_PBR_YAW, TOL_PRED_XY_M, TOL_PRED_YAW, TOL_SUMMARY_REL)
+from tolerances import (TOL_DETECTION_SCORE, TOL_GAMMA, TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW,
+                        TOL_PBR_AUTO_GAIN, TOL_PBR_GAMMA, TOL_PBR_SIGMA_PX, TOL_PBR_XY_M, TOL_PBR_YAW, TOL_PRED_XY_M, TOL_PRED_YAW, TOL_SUMMARY_REL)
 
 PBR_SUBSET = "pbrtrain40"     # data/<this>: pbr train's first PBR_K images
 PBR_K = 40
@@ -300,8 +300,8 @@ def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.j
             bad.append(f"{fname}: {key} not in the tracked per-image values")
             continue
         s = key.split("/", 1)[1]
-        bad += pose_rows_failures(f"{fname} {key}", per[key][idx[s]], pred, TOL_NET_XY_M,
-                                  TOL_NET_YAW)
+        bad += pose_rows_failures(f"{fname} {key}", per[key][idx[s]], pred, TOL_NET_PRED_XY_M,
+                                  TOL_NET_PRED_YAW)
     return bad
 
 
@@ -370,9 +370,9 @@ def detection_holdout_subset_failures(fresh, out_dir=OUT_DIR, fname="detection_h
             continue
         ts, th = tracked[k][0][:len(s)], tracked[k][1][:len(s)]
         ds = float(np.abs(s - ts).max(initial=0.0))
-        if not ds <= detection.TOL_SCORE:
+        if not ds <= TOL_DETECTION_SCORE:
             bad.append(f"{fname} {k}: max |score - tracked| {ds:.2e} over the first {len(s)} "
-                       f"(> {detection.TOL_SCORE:g})")
+                       f"(> {TOL_DETECTION_SCORE:g})")
         if not np.array_equal(h, th):
             bad.append(f"{fname} {k}: hits differ on {int((h != th).sum())} of the first {len(s)}")
     return bad
@@ -416,8 +416,8 @@ def camera_summary_failures(out_dir=OUT_DIR, fname="camera.json"):
 
 def camera_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="camera.json"):
     """(b): fresh per-image values on images idx against the tracked rows: v3's answers on
-    MuJoCo renders to TOL_PRED_*, anything a network answered first to TOL_NET_*, scores to
-    detection.TOL_SCORE."""
+    MuJoCo renders to TOL_PRED_*, anything a network answered first to TOL_NET_PRED_*, scores to
+    TOL_DETECTION_SCORE."""
     import detection
     _, per, err = _load(out_dir, fname)
     if err:
@@ -431,11 +431,11 @@ def camera_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="camera.jso
             continue
         net = k.startswith(("hybrid", "network"))
         if k.endswith("/score"):
-            bad += values_failures(f"{fname} {k}", per[k][idx], v, detection.TOL_SCORE)
+            bad += values_failures(f"{fname} {k}", per[k][idx], v, TOL_DETECTION_SCORE)
         else:
             bad += pose_rows_failures(f"{fname} {k}", per[k][idx], v,
-                                      TOL_NET_XY_M if net else TOL_PRED_XY_M,
-                                      TOL_NET_YAW if net else TOL_PRED_YAW)
+                                      TOL_NET_PRED_XY_M if net else TOL_PRED_XY_M,
+                                      TOL_NET_PRED_YAW if net else TOL_PRED_YAW)
     return bad
 
 

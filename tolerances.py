@@ -7,7 +7,29 @@ renderer), BLAS, oneDNN and ONNX Runtime -- is compared to a tolerance below, be
 may round differently on another CPU (another vector width, fused multiply-adds or not).
 
 Each tolerance sits near the figure it guards: loose enough for rounding, tight enough that
-a real change of a method fails. check_claims.py and the tests import them from here.
+a real change of a method fails. check_claims.py, detection.py, renderers.py, rescore_runs.py
+and the tests import them from here.
+
+Another CPU, simulated on this one (other_cpu.py sets these and re-runs the checks that
+compare against tracked files; tests/test_other_cpu.py runs one of them from the test command):
+  numba (v3's kernels)   NUMBA_CPU_NAME=generic: the kernels compiled for baseline x86-64
+                         (SSE2, no AVX, no FMA) instead of the host's. numba keys its on-disk
+                         cache (__pycache__/*.nbi) by (target triple, CPU name, CPU features),
+                         so the host's build is not reused: both sit side by side in the index.
+                         Measured on an Intel Xeon (icelake-server, AVX-512), first 50 val images
+                         against the tracked runs/cv_v3_*/preds_val.npy: hard 21 images differ,
+                         max |dxy| 2.1e-17 m, |dyaw| 4.4e-16 rad; easy 22 images, 2.8e-17 m,
+                         4.4e-16 rad (NUMBA_CPU_NAME=haswell: 21 images, 1.4e-17 m, 4.4e-16 rad;
+                         the AMD EPYC the drift was seen on: 2.1e-17 m, 3.3e-16 rad).
+  OpenCV (v1, v2; v3's   OPENCV_CPU_DISABLE=AVX512-SKX,AVX512-CLX,AVX2,FP16,AVX: its dispatched
+  pre-processing)        kernels take the SSE path. Without AVX, v1's yaw moved by up to
+                         1.6e-8 rad (every image; x, y and v3 unchanged); with AVX-512 alone
+                         disabled (an AVX2 CPU) nothing changed.
+  not simulated here     ONNX Runtime (MLAS picks its kernels by cpuid; no override known),
+                         Dr.Jit's LLVM kernels (pbr renders: compared by sha256, see
+                         check_claims.hash_failures). PyTorch could be (ATEN_CPU_CAPABILITY=default,
+                         ONEDNN_MAX_CPU_ISA=SSE41) but no tier-1 test compares a network's raw
+                         output with a tracked file; tier 3 does, to TOL_TORCH_ONNX and TOL_ABS.
 """
 
 # --- aggregate figures of a run re-made on the same images (verify.sh tier 2 and 3) ----------
@@ -35,6 +57,73 @@ EXACT_COUNTS = ("n_searched", "n_fallback")
 # method, which moves answers by 1e-7 m or more.
 TOL_PRED_XY_M = 1e-9      # per image, |x|, |y| (m)
 TOL_PRED_YAW = 1e-9       # per image, folded yaw (rad)
+# v1 and v2 (OpenCV): x and y as above (unchanged without AVX); the yaw comes from image
+# gradients through OpenCV's dispatched kernels, which without AVX moved it by up to 1.6e-8 rad
+# on every image. 1e-6 rad (6e-5 deg, a thousandth of v1's ~0.1 deg yaw error) leaves ~60x that.
+TOL_PRED_YAW_OPENCV = 1e-6  # per image, folded yaw (rad), v1 / v2
+
+# --- per image, read back from predict.py's output, which rounds ------------------------------
+# x_m, y_m are printed to 1 um and yaw_deg to 0.001 deg: rounding alone is half a unit, and an
+# answer 1e-17 from a rounding boundary may round the other way on another CPU -- one unit.
+TOL_PRINTED_XY_M = 1e-6
+TOL_PRINTED_YAW_DEG = 1e-3
+
+# --- scores and network answers re-made against tracked per-image files -----------------------
+# detection.check: a row's score (in [0, 1]) on the first images against out/detection_scores.npz,
+# which stores float32 (6e-8 relative); the network rows run ONNX Runtime's float32 kernels,
+# whose summation order is the CPU's. 1e-6 is ~16 float32 steps at 1; a changed method or model
+# moves scores by 1e-3 or more.
+TOL_DETECTION_SCORE = 1e-6
+
+# --- a tracked run's figures recomputed from its tracked predictions ---------------------------
+# (rescore_runs.py; check_claims.preds_check and the pbr hold-out: every metrics.json against its
+# preds_val.npy, so that neither can be changed alone)
+# From the tracked preds_val.npy the figures are NumPy arithmetic on the same floats: only
+# the summation order of a mean can differ, far below 1e-9 relative. The ONNX figures come from
+# outputs recomputed on this CPU: outputs moved by ~1e-6 (7.5e-8 m) move a ~1 mm median by
+# <1e-4 relative, where a different model file moves it by percent.
+TOL_RESCORE_PREDS_REL = 1e-9
+TOL_RESCORE_ONNX_REL = 1e-4
+
+# --- per image, a network's answer re-made on the same image bytes ---------------------------
+# networks re-predicted through ONNX Runtime against tracked per-image answers
+# (out/renderers_preds.npz, a pbr_ref run's preds_val.npy on the quick sample, the pbr
+# hold-out). TOL_TORCH_ONNX (1e-4 on raw outputs, which map +-1 to +-XY_RANGE = 0.075 m)
+# bounds what two kernel sets (two CPUs' vector widths) do to one network: 7.5e-6 m, about
+# 1e-4 rad on the yaw's unit vector. A changed model or decoding moves answers by 1e-4 m or
+# more. The hybrid counts here too: its start is a network's answer.
+TOL_NET_PRED_XY_M = 1e-5
+TOL_NET_PRED_YAW = 1e-4
+
+# --- a path-traced image re-rendered on another CPU --------------------------------------------
+# Dr.Jit compiles its kernels for the host CPU, so a few pixels of a pbr image come out one
+# level off (sample sums in another order). Such an image is compared with the tracked one
+# by its 16x16 block sums (common.image_block_sums): at most this change of a block's summed
+# 8-bit levels in any channel. Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image
+# sample of pbr val: 30 images differed, in at most 4 pixels each, by at most 2 levels, and
+# the largest block-sum change was 4. The same images shifted by one pixel change their
+# largest block sum by 666 at least (median 1732). 64 is 16x the first and a tenth of the
+# second.
+TOL_RERENDER_BLOCK_SUM = 64
+# and a method's answer on such an image, against the tracked answer on the tracked one.
+# Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image sample (30 of them differed in
+# bytes): the largest moves were 3.5e-6 m and 6.8e-5 rad (networks), 1.2e-6 m / 2.6e-6 rad
+# (v3), 1.8e-5 rad (v1 and v2's yaw). Three times those: still under a tenth of v3's pbr
+# median error (0.13 mm) and of every network's median yaw error.
+TOL_RERENDER_XY_M = 1e-5
+TOL_RERENDER_YAW = 2e-4
+
+
+def same_bytes_tolerance(method_id, kind):
+    """(|x|, |y| in m, folded yaw in rad) per image for a method re-run on byte-identical
+    images, by what computes its answer: v3's numba kernels, OpenCV's dispatched kernels
+    (v1, v2: their yaw), or a network through ONNX Runtime (the networks and the hybrid,
+    whose start is one). A classical method not named here gets OpenCV's, the looser."""
+    if kind in ("network", "hybrid") or method_id == "hybrid":
+        return TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW
+    if method_id == "cv_v3":
+        return TOL_PRED_XY_M, TOL_PRED_YAW
+    return TOL_PRED_XY_M, TOL_PRED_YAW_OPENCV
 
 # --- an analysis's summary re-made from its own tracked per-image values (analysis_checks) ---
 # The same floats through the same numpy arithmetic (pose_metrics, quantiles, Spearman): only
@@ -60,10 +149,3 @@ TOL_PBR_SIGMA_PX = 1e-3   # per image, the fitted blur width (px; pbr_breakdown)
 TOL_PBR_AUTO_GAIN = 1e-5  # the exposure gain the renderer measures from its own first pass
                           # (train_params' pbr_auto_gain, relative to 1); measured 1.9e-6
 
-# --- per image, a network's answer re-made through ONNX Runtime (analysis_checks: augment) ---
-# The bounds renderers.check applies to the same networks: ONNX Runtime's kernels are
-# compiled per CPU (another vector width sums in another order), which moves an answer by
-# ~1e-7 m; a pbr image 1 level off in a few pixels moves it a little more. 1e-5 m is a
-# thirtieth of the deployed net's 0.29 mm median, far below a change of the model.
-TOL_NET_XY_M = 1e-5       # per image, |x|, |y| (m)
-TOL_NET_YAW = 1e-4        # per image, folded yaw (rad)
