@@ -273,22 +273,31 @@ def augment_summary_failures(out_dir=OUT_DIR, fname="augment.json", runs_dir=RUN
 
 
 def augment_subset(data=None, k=AUG_K):
-    """({set: the image indices re-scored}, sets, responses): hard and field drawn per commit
-    (hard_srgb: hard's), pbr (and pbr_undecoded) its quick subset's first images."""
+    """({set: the image indices re-scored, in the loaded set}, {set: the tracked rows they
+    are}, sets, responses): hard and field drawn per commit (hard_srgb: hard's), pbr (and
+    pbr_undecoded) the quick start's sample on disk, whose images are the rows its meta.json
+    names (gen_dataset.py --quick draws them per commit), or a full set's first images."""
     import augment
+    from common import load_split, quick_rows
     sets, response = augment.load_sets(data, quick_ok=True)
     idx = {}
     for s in ("hard", "field"):
         idx[s] = quick_sample(len(sets[s][1]), k, f"augment.json {s} val")
     idx["hard_srgb"] = idx["hard"]
-    idx["pbr"] = idx["pbr_undecoded"] = np.arange(min(len(sets["pbr"][1]),
-                                                      get_regime("pbr").quick_val or k))
-    return idx, sets, response
+    rows = dict(idx)
+    n_pbr = len(sets["pbr"][1])
+    pbr_rows = quick_rows(load_split("pbr", "val", data)[2])
+    if pbr_rows is None:                  # the full set: its first images
+        idx["pbr"] = rows["pbr"] = np.arange(min(n_pbr, get_regime("pbr").quick_val or k))
+    else:                                 # the sample: every image on disk, at its row
+        idx["pbr"], rows["pbr"] = np.arange(n_pbr), pbr_rows
+    idx["pbr_undecoded"], rows["pbr_undecoded"] = idx["pbr"], rows["pbr"]
+    return idx, rows, sets, response
 
 
 def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.json"):
-    """(b): fresh {"<run>/<set>": answers on idx[set]} and truth {set: labels of idx[set]}
-    against the tracked rows."""
+    """(b): fresh {"<run>/<set>": answers on the re-scored images} and truth {set: their
+    labels} against the tracked rows idx[set] (augment_subset's rows)."""
     _, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -313,7 +322,7 @@ def augment_check(data=None, out_dir=OUT_DIR, runs_dir=RUNS_DIR, threads=1):
     if not (Path(out_dir) / "augment.json").exists():
         return bad
     tracked = json.loads((Path(out_dir) / "augment.json").read_text())
-    idx, sets, response = augment_subset(data)
+    idx, rows, sets, response = augment_subset(data)
     sub = {s: (img[idx[s]], lab[idx[s]]) for s, (img, lab) in sets.items()}
     fresh = {}
     for run in tracked["runs"]:
@@ -323,7 +332,7 @@ def augment_check(data=None, out_dir=OUT_DIR, runs_dir=RUNS_DIR, threads=1):
             continue
         for s, pred in augment.predict_sets(ort_session(path, threads), sub, response).items():
             fresh[f"{run}/{s}"] = pred
-    bad += augment_subset_failures(fresh, idx, {s: labels_to_pose(lab) for s, (_, lab) in sub.items()},
+    bad += augment_subset_failures(fresh, rows, {s: labels_to_pose(lab) for s, (_, lab) in sub.items()},
                                    out_dir)
     sizes = "/".join(str(len(idx[s])) for s in ("hard", "field", "pbr"))
     print(f"  {'FAIL' if bad else 'ok  '} {'augment.json':24s} summary re-made from the "
