@@ -22,8 +22,8 @@ scattered sample. hard train: HARD_K of gamma_check's 500 drawn per commit
 draw means a doctored row cannot count on never being re-fitted.
 
 The val sets of the networks (augment.json): hard and field AUG_K of 2 000 per commit, pbr
-its quick-start subset's first images (all the quick start renders; their bytes are the
-tracked set's, check_claims.hash_failures), every seed of every recipe. The detection
+every image of the quick start's sample, at the rows its meta.json names (their bytes
+checked by sample_check.py in tiers 2 and 3), every seed of every recipe. The detection
 hold-out: the first DET_K of each set (detection.score_rows scores contiguous batches, as
 detection.check re-scores its sets). The other camera: CAM_K of its 600 per commit.
 

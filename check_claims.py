@@ -246,7 +246,7 @@ def val_labels(regime, n, seed, data=None):
     if not reg.per_image_streams:
         raise UserError(f"data/{regime}: its {n}-image val split (seed {seed}) is needed to score "
                         f"the tracked answers: `python gen_dataset.py --regime {regime}`")
-    from gen_dataset import draw_split, labels_of
+    from common import draw_split, labels_of
     return labels_to_pose(labels_of(draw_split(reg, seed, "val", n)))
 
 
@@ -262,7 +262,11 @@ def preds_check(runs, data, expected):
     failures, checked, labels = [], 0, {}
     for m, regime, tag in expected:
         d = m.run_dir(regime, tag, runs)
-        if not (d / "metrics.json").exists() or not (d / "preds_val.npy").exists():
+        if not (d / "metrics.json").exists():
+            continue                    # already a claim failure
+        if not (d / "preds_val.npy").exists():
+            failures.append(f"{d.name}: metrics.json without its preds_val.npy: its figures "
+                            f"cannot be re-scored (re-make the run)")
             continue
         tracked = load_json(d / "metrics.json")
         key = (regime, tracked["n"], tracked.get("data_seed", 0))
@@ -436,9 +440,9 @@ def tier3(runs, data, threads, expected):
         response = get_regime(regime).response      # decoded as train.py decoded it
         t_out = predict_outputs(model, images, response=response)
         fresh = pose_metrics(outputs_to_pose(t_out), true)
-        # the quick start's subset (pbr's in-domain reference): the images are the tracked
-        # set's first ones (hashed), so the network answers on each as its tracked
-        # preds_val.npy says; the full-set figures need reproduce.sh's full mode's render
+        # the quick start's sample (pbr's in-domain reference): the images are the tracked
+        # set's rows it names (hashed, or block sums where this CPU renders other bytes), so
+        # the network answers on each as its tracked preds_val.npy says there
         subset = regime in quick_regimes() and (meta.get("quick") or len(images) < tracked.get("n", 0))
         if subset:
             smp, bad = sample_for(regime, images, meta, tracked["n"])

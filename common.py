@@ -43,7 +43,7 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 # importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, DETECTION_SETS, SPLITS,  # noqa: E402,F401
                      get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
-                     Geometry, UserError)
+                     Geometry, UserError, draw_image as _draw_image)
 REGIMES = tuple(_REGIME_REGISTRY)
 GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
@@ -641,7 +641,7 @@ def tracked_run_dir(method, regime, meta):
 
 
 def quick_regimes():
-    """The regimes whose quick start renders only their first Regime.quick_val val images."""
+    """The regimes whose quick start renders only a sample of Regime.quick_val val images."""
     return [r for r in REGIMES if get_regime(r).quick_val]
 
 
@@ -657,9 +657,11 @@ def quick_sample_seed():
     given = os.environ.get(QUICK_SEED_ENV, "").strip()
     if given:
         try:
-            return int(given, 16) if not given.isdigit() else int(given)
+            # a commit hash (hex, as git prints it) gives that commit's sample: its first 16
+            # digits, as below; a decimal integer is taken as the seed itself
+            return int(given) if given.isdigit() else int(given[:16], 16)
         except ValueError:
-            raise UserError(f"{QUICK_SEED_ENV}={given!r}: give an integer or a hex string")
+            raise UserError(f"{QUICK_SEED_ENV}={given!r}: give an integer or a commit hash")
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                               text=True, check=True).stdout.strip()
@@ -681,6 +683,20 @@ def quick_sample(n_total, k, salt, seed=None):
     import zlib
     rng = np.random.default_rng([seed & (2**63 - 1), zlib.crc32(str(salt).encode())])
     return np.sort(rng.choice(n_total, size=k, replace=False))
+
+
+def draw_split(reg, seed, split, n):
+    """All n draw dicts of one split of Regime reg, in image order (the sequential streams
+    need the order; a per-image-stream regime's image i depends on its key alone)."""
+    seq = np.random.default_rng([seed, reg.id, SPLITS.index(split)])
+    return [_draw_image(reg, seed, split, i, seq, geo=GEOMETRY) for i in range(n)]
+
+
+def labels_of(draws):
+    """The (N, 5) label rows of draw dicts (LABEL_COLUMNS: x, y, sin4yaw, cos4yaw, yaw)."""
+    yaw = np.array([d["yaw"] for d in draws])
+    xy = np.array([[d["x"], d["y"]] for d in draws]).reshape(len(draws), 2)
+    return np.column_stack([xy, yaw_to_target(yaw).reshape(len(draws), 2), yaw])
 
 
 def quick_salt(regime, seed=0):

@@ -27,7 +27,7 @@ looks finished.
     python gen_dataset.py --regime field --workers 2    # ~139 s here (out/step_times.json)
     python gen_dataset.py --variant all                 # every robustness column, val only
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
-    python gen_dataset.py --regime pbr --quick          # the quick start's first 100 val images
+    python gen_dataset.py --regime pbr --quick          # the quick start's per-commit sample of 100
     python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (README)
     python gen_dataset.py --variant nocube --workers 2  # 2 000 + 2 000 field scenes, no cube
 
@@ -58,13 +58,12 @@ from pathlib import Path
 import numpy as np
 
 import regimes
-from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES, SCENE_XML,
-                    SPLITS, UserError, data_content_sha256, load_camera, environment_info, image_sha256, load_split,
-                    process_pool, px_per_m, QUICK_SEED_ENV, quick_salt, quick_sample, quick_sample_seed, regime_dir,
-                    run_main, setup_gl, save_npz_atomic, val_blocks_path, val_sha256_path,
-                    image_block_sums,
-                    write_json_atomic,
-                    yaw_to_target)
+from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, QUICK_SEED_ENV,  # noqa: F401
+                    REGIMES, SCENE_XML, SPLITS, UserError, data_content_sha256, draw_split,
+                    environment_info, image_block_sums, image_sha256, labels_of, load_camera,
+                    load_split, process_pool, px_per_m, quick_salt, quick_sample,
+                    quick_sample_seed, regime_dir, run_main, save_npz_atomic, setup_gl,
+                    val_blocks_path, val_sha256_path, write_json_atomic)
 from regimes import DETECTION_SETS, DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -242,12 +241,6 @@ def render_draw(scene, d):
         scene.set_effects(d)
     img = scene.render(d["x"], d["y"], d["yaw"])
     return regimes.apply_camera(img, d["camera"], d["key"]) if d["camera"] else img
-
-
-def draw_split(reg, seed, split, n):
-    """All n draw dicts of one split, in image order (the sequential streams need the order)."""
-    seq = np.random.default_rng([seed, reg.id, SPLITS.index(split)])
-    return [regimes.draw_image(reg, seed, split, i, seq, geo=GEOMETRY) for i in range(n)]
 
 
 # --- worker processes ----------------------------------------------------------------------
@@ -484,12 +477,6 @@ def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
     return rates
 
 
-def labels_of(draws):
-    yaw = np.array([d["yaw"] for d in draws])
-    xy = np.array([[d["x"], d["y"]] for d in draws]).reshape(len(draws), 2)
-    return np.column_stack([xy, yaw_to_target(yaw).reshape(len(draws), 2), yaw])
-
-
 def stream_description(reg, seed):
     out = {}
     for s, split in enumerate(SPLITS):
@@ -538,7 +525,8 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
              workers=1, bench=0, quick=False, ray=None, camera=None, quick_n=None):
     """Render one regime (or robustness variant) into its data directory; returns
     (directory, {split: img/s}). quick: the quick-start subset of a regime with a
-    Regime.quick_val (its first quick_val val images, no train split; meta "quick").
+    Regime.quick_val (quick_n or quick_val of its val images drawn per commit by
+    common.quick_sample, no train split; meta "quick", "quick_indices", "quick_of").
     ray: None (local processes), "local" (a local Ray) or a Ray cluster address; workers
     then counts Ray actors (None = as many as the cluster's CPUs hold). camera: a
     common.CameraSpec for `top` (None = scene.xml's), recorded in meta.json."""

@@ -21,7 +21,7 @@ another CPU's rounding, fails here and not first on a user's machine:
      tier 3 (the pbr-trained networks and the cross-renderer table) on it: the tolerant path
      of sample_check.py, image within the pixel budget and answers per image
 
-    python other_cpu.py                      # all three (CI, after ./verify.sh)
+    python other_cpu.py                      # all four (CI, after ./verify.sh)
     python other_cpu.py --only measure --n 12 --regimes hard    # step 1 alone (tests/test_other_cpu.py)
 
 numba keeps the other CPU's build next to the host's in its cache (__pycache__/*.nbi is keyed

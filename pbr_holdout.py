@@ -65,7 +65,7 @@ def table_from(preds, labels, true):
 def true_poses(n=N_HOLDOUT, seed=HOLDOUT_SEED):
     """The hold-out's true poses from its draws alone (pbr draws each image from its own key)."""
     import regimes
-    from gen_dataset import draw_split, labels_of
+    from common import draw_split, labels_of
     return labels_to_pose(labels_of(draw_split(regimes.get(REGIME), seed, "val", n)))
 
 
@@ -170,9 +170,10 @@ def sample_answers_check(data=None, out_dir=OUT_DIR, threads=1):
     smp = sample_check.sample_of(REGIME, images, meta, rep["n"], out_dir)
     print(f"  {'FAIL' if smp.failures else 'ok  '} pbr hold-out: {smp.line}")
     bad = list(smp.failures)
-    for i, (label, name, path) in enumerate(rows()):
-        k = f"row{i}"
-        if k not in kept.files:
+    by_label = {str(kept[f]): f[:-len("_label")] for f in kept.files if f.endswith("_label")}
+    for label, name, path in rows():
+        k = by_label.get(label)          # by label: the table's rows may be reordered
+        if k is None:
             bad.append(f"pbr_holdout_preds.npz: no answers for row {label!r}")
             continue
         m = methods.METHODS[methods.predictor(name).method]
@@ -202,7 +203,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     jpath = args.out_dir / "pbr_holdout.json"
     if args.from_json:
-        rep = json.loads(jpath.read_text())
+        rep, _ = _tracked(args.out_dir)
         write_readme_block(readme_block(rep["rows"], val_figures(args.out_dir)), MARK_BEGIN,
                            MARK_END, DOC)
         return

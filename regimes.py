@@ -183,8 +183,9 @@ class Regime:
                                                # pixel values map to linear intensity; v3
                                                # decodes through it before its colour model,
                                                # the networks before their first layer
-    quick_val: Optional[int] = None            # the quick start renders only the first this
-                                               # many val images (None = the whole split): for
+    quick_val: Optional[int] = None            # the quick start renders only a per-commit
+                                               # sample of this many val images (common.
+                                               # quick_sample; None = the whole split): for
                                                # a regime too slow to render in CI (see
                                                # common.QUICK_NOTE and README "Steps")
     edge_radius_m: float = 0.0                 # the cube's edge radius v3's model assumes
@@ -254,7 +255,7 @@ REGISTRY = {r.name: r for r in (
     # evaluation only for every headline method: nothing of theirs is trained or fitted on it
     # (v2's k comes from hard's train); its train split is where v3's settings may be chosen
     # (docs/v3.md: its first PBR_CHOICE_N images) and what the in-domain reference network
-    # (methods.RECIPES["pbr_ref"]) trains on; the quick start renders its first 100 val
+    # (methods.RECIPES["pbr_ref"]) trains on; the quick start renders a per-commit sample of 100 val
     # images, the full set (12 000 + 2 000) is its own step
     Regime("pbr", 3, hard_appearance, n_train=12000, per_image_streams=True, pbr=PbrEffects(),
            response="srgb", quick_val=100, fit_regime="hard", edge_radius_m=0.00075,

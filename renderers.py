@@ -152,7 +152,9 @@ def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None):
     on the images the data root holds -- a quick regime's sampled subset (pbr: the quick
     start's per-commit sample, checked by sample_check), else the first n (default CHECK_N)
     -- and compare per image with the kept rows. Returns failure lines."""
+    import regimes
     import sample_check
+    from common import quick_regimes
     rep = json.loads((Path(out_dir) / "renderers.json").read_text())
     kept = np.load(Path(out_dir) / "renderers_preds.npz")
     bad, samples = [], {}
@@ -164,7 +166,10 @@ def check(threads=1, data_dir=None, out_dir=OUT_DIR, n=None):
             want = kept[k]
             if c not in samples:
                 images, labels, meta = load_split(c, "val", data_dir)
-                if meta.get("quick"):
+                if c in quick_regimes():     # a sample, or a full set: hashed either way
+                    if not meta.get("quick"):    # a full set: its first quick_val images
+                        m = min(n or regimes.get(c).quick_val or CHECK_N, len(images))
+                        images, labels = images[:m], labels[:m]
                     smp = sample_check.sample_of(c, images, meta, len(want), out_dir)
                     print(f"  {'FAIL' if smp.failures else 'ok  '} renderers: {smp.line}")
                     bad += list(smp.failures)

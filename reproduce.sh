@@ -3,7 +3,8 @@
 #   ./reproduce.sh             everything, training included (each network's wall_time_s in
 #                              its runs/*/metrics.json: 12-60 min per run on one core)
 #   ./reproduce.sh --no-train  re-use the tracked checkpoints in runs/ (the quick start); pbr:
-#                              only its first 100 val images are rendered, its runs not made
+#                              a per-commit sample of 100 val images is rendered (its runs are
+#                              not made; verify.sh checks the tracked ones on it)
 #   ./reproduce.sh --force     redo every step even when its output is up to date
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 #   ./reproduce.sh --record-times   also write the measured step times into the tracked
@@ -49,11 +50,17 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
-quick_seed=$(python -c "import common; common.run_main(lambda: print(common.quick_sample_seed()))")
+# the quick start's pbr sample is drawn from this commit (common.quick_sample_seed); the
+# full mode renders the whole set and needs no seed
+quick_seed=none
+if [ "$train" = 0 ]; then
+  quick_seed=$(python -c "import common; common.run_main(lambda: print(common.quick_sample_seed()))")
+fi
 # A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~3.4 img/s on
 # both cores: its 12 000 + 2 000 images take about an hour, out/pbr_val_sha256.json) is
 # rendered in full (and its runs made) only in the full mode; the quick start (--no-train)
-# renders its first quick_val val images, on which verify.sh re-checks the tracked runs.
+# renders a per-commit sample of quick_val of its val images, on which verify.sh re-checks
+# the tracked runs.
 while IFS='|' read -r r q extra secs; do
   ins="gen_dataset.py regimes.py scene.xml common.py$extra"
   if [ "$train" = 0 ] && [ "$q" = 1 ]; then

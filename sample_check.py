@@ -78,6 +78,8 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
                       "hashes of another set")
     got = image_sha256(images)
     same = np.array([g == want[r] for g, r in zip(got, rows)], bool)
+    if meta.get("quick_seed") is not None:       # to re-draw it: QUICK_SAMPLE_SEED=<this>
+        where += f" (sample seed {meta['quick_seed']})"
     if same.all():
         return Sample(regime, rows, same, (),
                       f"{where}: all {len(rows)} sampled images byte-identical to the tracked set's")
@@ -86,7 +88,11 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
         return Sample(regime, rows, same, (f"{bpath.name}: tracked block sums missing, and {(~same).sum()} "
                                            f"of {len(rows)} images differ in bytes: cannot compare them",),
                       "no block sums")
-    tracked = np.load(bpath)["block_sums"][rows[~same]].astype(np.int64)
+    blocks = np.load(bpath)["block_sums"]
+    if len(blocks) != n_tracked:
+        return Sample(regime, rows, same, (f"{bpath.name}: {len(blocks)} images' block sums, the "
+                                           f"tracked set has {n_tracked}",), "block sums of another set")
+    tracked = blocks[rows[~same]].astype(np.int64)
     fresh = image_block_sums(np.asarray(images)[~same]).astype(np.int64)
     worst = np.abs(fresh - tracked).max(axis=(1, 2, 3))
     over = np.flatnonzero(worst > TOL_RERENDER_BLOCK_SUM)

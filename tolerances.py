@@ -25,9 +25,11 @@ compare against tracked files; tests/test_other_cpu.py runs one of them from the
   pre-processing)        kernels take the SSE path. Without AVX, v1's yaw moved by up to
                          1.6e-8 rad (every image; x, y and v3 unchanged); with AVX-512 alone
                          disabled (an AVX2 CPU) nothing changed.
-  not simulated here     ONNX Runtime (MLAS picks its kernels by cpuid; no override known),
-                         Dr.Jit's LLVM kernels (pbr renders: compared by sha256, see
-                         check_claims.hash_failures). PyTorch could be (ATEN_CPU_CAPABILITY=default,
+  Dr.Jit (the pbr        PBR_LLVM_TARGET=haswell::8 (render_pbr.py): the kernels compiled for an
+  renderer)              AVX2 machine with 8 lanes instead of the host's 16. On a 100-image
+                         sample of pbr val 30 images differed in bytes (TOL_RERENDER_* below).
+  not simulated here     ONNX Runtime (MLAS picks its kernels by cpuid; no override known).
+                         PyTorch could be (ATEN_CPU_CAPABILITY=default,
                          ONEDNN_MAX_CPU_ISA=SSE41) but no tier-1 test compares a network's raw
                          output with a tracked file; tier 3 does, to TOL_TORCH_ONNX and TOL_ABS.
 """

@@ -71,7 +71,7 @@ if [ "$no_data" = 0 ]; then
     python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
     python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
   fi
-  if ! python -c "import sys, common; common.load_split('field', 'val', 'data/camera3852')" 2>/dev/null; then
+  if ! python -c "import sys, common; common.load_split('field', 'val', 'data/camera3852', camera=common.DATASET_CAMERA)" 2>/dev/null; then
     echo "== data/camera3852 missing: python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json"
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
   fi

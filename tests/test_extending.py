@@ -136,7 +136,9 @@ def copy(made):
 
 
 # the copy's scripts run with this interpreter first on PATH (reproduce.sh calls `python`)
-ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+# the copy is no git checkout: the quick start's pbr sample is given a seed instead of the
+# commit's (common.quick_sample_seed)
+ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "QUICK_SAMPLE_SEED": "1",
        "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")}
 
 

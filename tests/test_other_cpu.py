@@ -5,7 +5,8 @@ SSE paths) instead of this CPU. Here its first step, in a child process: on the 
 val images the answers must differ from the tracked runs/cv_v3_hard/preds_val.npy in some
 bytes -- else the simulated CPU simulates nothing and the pass below proves nothing -- and
 agree within tolerances.TOL_PRED_XY_M / TOL_PRED_YAW with the same detections. The rest of
-other_cpu.py (tier-1 tests and tier 2 under the other CPU) is a CI step after ./verify.sh.
+other_cpu.py (tier-1 tests, tier 2, and pbr rendered as an AVX2 machine's Dr.Jit renders it,
+under the other CPU) is a CI step after ./verify.sh.
 Runtime ~3 s with numba's cache warm, ~25 s when it compiles the generic build first.
 """
 import json

@@ -47,6 +47,8 @@ def test_quick_sample_seed_follows_the_commit(monkeypatch):
     if not head:
         pytest.skip("not a git checkout")
     assert C.quick_sample_seed() == int(head[:16], 16)
+    monkeypatch.setenv(C.QUICK_SEED_ENV, head)            # a commit's hash: its sample
+    assert C.quick_sample_seed() == int(head[:16], 16)
     monkeypatch.setenv(C.QUICK_SEED_ENV, "1234")
     assert C.quick_sample_seed() == 1234
     monkeypatch.setenv(C.QUICK_SEED_ENV, "not-a-seed")

@@ -162,3 +162,18 @@ def test_a_render_keeps_its_stamp_beside_the_data(tmp_path, monkeypatch):
     common.step_cli(["record", "render x", "echo", "data/x.png"])
     assert "render x" in json.loads(data_stamps.read_text())
     assert json.loads(out_stamps.read_text()) == {"other": {"inputs": "a", "output": "b"}}
+
+
+def test_no_tracked_stamp_is_a_renders():
+    """out/step_stamps.json holds no stamp of a step writing under data/: such a stamp moves
+    with the CPU and the commit, and a fresh clone's first render would rewrite the tracked
+    file (common.stamps_for keeps them in data/step_stamps.json)."""
+    steps = set()
+    for mode in (["--no-train"], []):
+        listed = subprocess.run(["bash", str(ROOT / "reproduce.sh"), "--list", *mode], cwd=ROOT,
+                                capture_output=True, text=True, check=True).stdout
+        steps |= {line.split("|")[0] for line in listed.splitlines()
+                  if line.split("|")[2].startswith("data/")}
+    assert steps, "reproduce.sh lists no render step"
+    tracked = json.loads(common.STEP_STAMPS.read_text())
+    assert sorted(steps & set(tracked)) == []
