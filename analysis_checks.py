@@ -255,6 +255,12 @@ def augment_summary_failures(out_dir=OUT_DIR, fname="augment.json", runs_dir=RUN
     if err:
         return [err]
     runs_of = {r: v["group"] for r, v in tracked["runs"].items()}
+    # the runs are the recipes' (every seed each declares), not whatever the file lists: a
+    # seed dropped from the file with its summary re-made would otherwise pass
+    want = {r: g for g, rs in augment.runs().items() for r in rs}
+    if runs_of != want:
+        return [f"{fname}: runs {sorted(runs_of)} are not the recipes' {sorted(want)} "
+                f"(augment.GROUPS): re-make it with `python augment.py --score`"]
     scores, sets = augment.scores_from(per, runs_of)
     summ = augment.summarise(scores, sets)
     bad = tree_failures(fname, {"runs": {r: {"sets": v["sets"]} for r, v in tracked["runs"].items()},
@@ -295,9 +301,14 @@ def augment_subset(data=None, k=AUG_K):
     return idx, rows, sets, response
 
 
-def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.json"):
+def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.json",
+                            samples=None):
     """(b): fresh {"<run>/<set>": answers on the re-scored images} and truth {set: their
-    labels} against the tracked rows idx[set] (augment_subset's rows)."""
+    labels} against the tracked rows idx[set] (augment_subset's rows). samples {set:
+    sample_check.Sample}: a path-traced set's images, which another CPU renders in other
+    bytes, compared by sample_check (the re-render tolerances where the bytes differ)."""
+    import sample_check
+    samples = samples or {}
     _, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -309,8 +320,12 @@ def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.j
             bad.append(f"{fname}: {key} not in the tracked per-image values")
             continue
         s = key.split("/", 1)[1]
-        bad += pose_rows_failures(f"{fname} {key}", per[key][idx[s]], pred, TOL_NET_PRED_XY_M,
-                                  TOL_NET_PRED_YAW)
+        if s in samples:
+            bad += sample_check.compare_preds(f"{fname} {key}", per[key], pred, samples[s],
+                                              network=True, true=truth[s])
+        else:
+            bad += pose_rows_failures(f"{fname} {key}", per[key][idx[s]], pred, TOL_NET_PRED_XY_M,
+                                      TOL_NET_PRED_YAW)
     return bad
 
 
@@ -332,8 +347,15 @@ def augment_check(data=None, out_dir=OUT_DIR, runs_dir=RUNS_DIR, threads=1):
             continue
         for s, pred in augment.predict_sets(ort_session(path, threads), sub, response).items():
             fresh[f"{run}/{s}"] = pred
+    # the pbr sets: their images against the tracked set's (hashes, else block sums)
+    import sample_check
+    from common import load_split
+    pbr_img, _, pbr_meta = load_split("pbr", "val", data)
+    smp = sample_check.sample_of("pbr", np.asarray(pbr_img)[idx["pbr"]], pbr_meta,
+                                 tracked["val_sets"]["pbr"]["n"], out_dir)
+    bad += list(smp.failures)
     bad += augment_subset_failures(fresh, rows, {s: labels_to_pose(lab) for s, (_, lab) in sub.items()},
-                                   out_dir)
+                                   out_dir, samples={"pbr": smp, "pbr_undecoded": smp})
     sizes = "/".join(str(len(idx[s])) for s in ("hard", "field", "pbr"))
     print(f"  {'FAIL' if bad else 'ok  '} {'augment.json':24s} summary re-made from the "
           f"per-image values ({n_sum} off); {len(tracked['runs'])} runs re-scored on "
@@ -511,6 +533,9 @@ def check(data=None, out_dir=OUT_DIR, only=None):
         if only and name not in only:
             continue
         t0 = time.perf_counter()
-        failures += fn(data, out_dir)
+        try:
+            failures += fn(data, out_dir)
+        except UserError as e:         # missing input: one line, and tier 2 goes on
+            failures.append(f"{name}: {e} (verify.sh renders what these checks read)")
         print(f"       ({name}: {time.perf_counter() - t0:.0f} s)")
     return failures

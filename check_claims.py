@@ -25,7 +25,7 @@ out/pbr_breakdown.json, out/augment.json, out/detection_holdout.json, out/camera
 checked by analysis_checks.py: their figures re-made from their tracked per-image values
 (out/<name>.npz), and a subset of their images re-made and compared image by image (pbr
 train's first 40 from data/pbrtrain40, which verify.sh renders; the others drawn per commit
-or the first images). NOT_RECHECKED lists the two that are timings (v3_profile, bench_v3),
+or the first images). NOT_RECHECKED lists the ones that are timings (v3_profile, bench_v3, the latency, training-speed and step-time files),
 with the reason. The detection table (out/detection.json, issue 17) is rebuilt from its
 tracked per-image scores (out/detection_scores.npz), and the first detection.CHECK_N images
 of each of its sets re-scored by every row against them. Each step's time here: out/step_times.json.
@@ -82,6 +82,9 @@ NOT_RECHECKED = (
      "that old and new answer alike on a few renders"),
     ("bench_v3.json", "img/s and their ratios: measurements; its old-vs-new agreement needs "
      "the old commit's code (re-checked on a few renders by tests/test_bench_v3.py)"),
+    ("onnx_latency.json", "milliseconds per call: a measurement of a shared machine"),
+    ("train_speed.json", "training throughput: a measurement of a shared machine"),
+    ("step_times.json", "each step's wall time: a measurement of a shared machine"),
 )
 # (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
 # given its figure and writes the JSON beside it)

@@ -17,7 +17,7 @@ Writes out/gamma_estimate.json (temporary name, then renamed) and beside it
        out/gamma_estimate.npz: every image's answer and estimated gamma per fit, the truth
        and the image indices, from which every figure of the JSON is made (summarise());
        tier 2 re-makes the figures from it and re-fits a subset image by image
-       (analysis_checks.gamma_check)
+       (analysis_checks.pbr_train_check)
 
     python gamma_check.py                  # ~2 min here (200 pbr + 500 hard train images,
                                            # 6 fits each, 1 thread)

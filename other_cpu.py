@@ -159,6 +159,22 @@ def pbr_step():
             "[print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
     if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
         bad.append("the pbr hold-out check on data/other_cpu failed (its MISMATCH lines above)")
+    # the analyses on pbr images (v3's fits on pbr train's first images, the networks on the
+    # pbr sample): pbr train's subset rendered the same way, then their tier-2 checks
+    import analysis_checks as A
+    sub = PBR_ROOT / A.PBR_SUBSET
+    _, _, meta = (load_split("pbr", "train", sub) if (sub / "pbr" / "meta.json").exists()
+                  else (0, 0, {}))
+    if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
+        shutil.rmtree(sub, ignore_errors=True)
+        cmd = [sys.executable, "gen_dataset.py", "--regime", "pbr", "--n", str(A.PBR_K),
+               "--n-val", "1", "--workers", "2", "--no-progress", "--data", str(sub)]
+        if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+            return bad + [f"rendering data/other_cpu/{A.PBR_SUBSET} under the simulated CPU failed"]
+    code = ("import sys, analysis_checks as A; b = A.check(sys.argv[1], only=['pbr train analyses', "
+            "'augment']); [print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
+    if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
+        bad.append("the pbr analyses' checks on data/other_cpu failed (their MISMATCH lines above)")
     for tier, extra in ((2, ["--methods", *PBR_RUNS, "--skip-analyses"]), (3, ["--skip-predict"])):
         cmd = [sys.executable, "check_claims.py", "--tier", str(tier), "--regimes",
                *quick_regimes(), "--data", str(PBR_ROOT), *extra]

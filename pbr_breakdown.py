@@ -19,7 +19,7 @@ Writes out/pbr_breakdown.json (temporary name, then renamed) and beside it
        out/pbr_breakdown.npz: every image's answer, shadow flag and fitted blur, its answer
        at each candidate blur bound, the truth and the draws, from which every figure of the
        JSON is made (summarise()); tier 2 re-makes the figures from it and re-fits the first
-       images one by one (analysis_checks.pbr_breakdown_check)
+       images one by one (analysis_checks.pbr_train_check)
 
     python pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
     python pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
