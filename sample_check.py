@@ -23,7 +23,11 @@ import numpy as np
 from common import (OUT_DIR, UserError, image_block_sums, image_sha256, quick_rows,
                     val_blocks_path, val_sha256_path, yaw_distance)
 from tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
-                        TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
+                        TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_MEDIAN_XY_M,
+                        TOL_RERENDER_MEDIAN_YAW, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
+
+
+MEDIAN_MIN_N = 10        # re-rendered images needed before their median is held (compare_preds)
 
 
 @dataclass(frozen=True)
@@ -164,4 +168,15 @@ def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=Non
         if not dyaw.max() <= tol_yaw:
             bad.append(f"{name}: |yaw - tracked| {dyaw.max():.2e} rad on {what} image "
                        f"{int(rows[dyaw.argmax()])} (> {tol_yaw:g})")
+        if what == "re-rendered" and ok.sum() >= MEDIAN_MIN_N:
+            # the tail is loose (a poorly determined fit moves more); the median over the
+            # re-rendered images is not, so a change of the method on every image fails
+            # (over too few images a median is one image's value: the tail bound holds then)
+            mxy, myaw = float(np.median(dxy)), float(np.median(dyaw))
+            if not mxy <= TOL_RERENDER_MEDIAN_XY_M:
+                bad.append(f"{name}: median |xy - tracked| {mxy:.2e} m over {ok.sum()} re-rendered "
+                           f"images (> {TOL_RERENDER_MEDIAN_XY_M:g})")
+            if not myaw <= TOL_RERENDER_MEDIAN_YAW:
+                bad.append(f"{name}: median |yaw - tracked| {myaw:.2e} rad over {ok.sum()} "
+                           f"re-rendered images (> {TOL_RERENDER_MEDIAN_YAW:g})")
     return bad

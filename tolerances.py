@@ -108,15 +108,21 @@ TOL_NET_PRED_YAW = 1e-4
 # second.
 TOL_RERENDER_BLOCK_SUM = 64
 # and a method's answer on such an image, against the tracked answer on the tracked one.
-# Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image sample (30 of them differed in
-# bytes): the largest moves were 3.5e-6 m and 6.8e-5 rad (networks), 1.2e-6 m / 2.6e-6 rad
-# (v3), 1.8e-5 rad (v1 and v2's yaw). Three times those: still under a tenth of v3's pbr
-# median error (0.13 mm) and of every network's median yaw error.
-# A tracked answer that is a miss (over 5 mm from the truth) on a re-rendered image is held
-# only to staying a miss: it sits in a wrong basin, and pbr val image 1919 (21 mm off) moved
-# 1.5 mm when 2 of its pixels changed by one level (sample_check.compare_preds).
-TOL_RERENDER_XY_M = 1e-5
-TOL_RERENDER_YAW = 2e-4
+# Measured on all of pbr val rendered under PBR_LLVM_TARGET=haswell::8 (589 of 2 000 images
+# differed in bytes) for every tracked pbr answer (the cross-renderer table's rows, the
+# tracked runs, augment.json's runs, decoded and not): no detection changed; the answers
+# moved by a median of at most 2e-8 m and 4e-8 rad, but with a long tail, where a fit or a
+# network's yaw is poorly determined: at most 2.8e-5 m (a network) and 7.0e-4 rad (the
+# hybrid, pbr val image 622). So each image is held to about three times the tail, and the
+# median over the re-rendered images to fifty times the measured medians: a change of a
+# method moves that median by far more (halving v3's errors moves it by 6.5e-5 m).
+# A tracked answer that is a miss (over 5 mm from the truth) is held only to staying a miss:
+# it sits in a wrong basin, and pbr val image 1919 (21 mm off) moved 1.5 mm when 2 of its
+# pixels changed by one level (sample_check.compare_preds).
+TOL_RERENDER_XY_M = 1e-4             # per image, |x|, |y| (m)
+TOL_RERENDER_YAW = 2e-3              # per image, folded yaw (rad)
+TOL_RERENDER_MEDIAN_XY_M = 1e-6      # median over the re-rendered images of a sample
+TOL_RERENDER_MEDIAN_YAW = 2e-6
 
 
 def same_bytes_tolerance(method_id, kind):

@@ -187,3 +187,22 @@ def test_a_miss_need_only_stay_a_miss_where_the_bytes_moved(tmp_path):
     fresh = tracked[rows].copy()
     fresh[2, 0] += 2 * T.TOL_RERENDER_XY_M          # a hit on a re-rendered image: held
     assert sample_check.compare_preds("x", tracked, fresh, smp, true=true)
+
+
+def test_re_rendered_answers_are_held_by_their_median_too():
+    """On re-rendered images each answer may move up to the tail bound, but their median
+    must stay near zero: a method changed on every image (v3's errors halved, 6.5e-5 m)
+    fails even when no image is byte-identical."""
+    n = 40
+    rows = np.arange(n)
+    smp = sample_check.Sample("pbr", rows, np.zeros(n, bool), (), "")
+    tracked = np.column_stack([np.linspace(-0.05, 0.05, n), np.zeros(n), np.full(n, 0.3)])
+    fresh = tracked.copy()
+    fresh[:3, 0] += 0.5 * T.TOL_RERENDER_XY_M       # a few tail images: fine
+    fresh[3:, 0] += 0.1 * T.TOL_RERENDER_MEDIAN_XY_M
+    assert sample_check.compare_preds("x", tracked, fresh, smp) == []
+    fresh[:, 0] = tracked[:, 0] + 6.5e-5            # every image moved: the median fails
+    bad = sample_check.compare_preds("x", tracked, fresh, smp)
+    assert len(bad) == 1 and "median |xy - tracked|" in bad[0]
+    few = sample_check.Sample("pbr", rows[:3], np.zeros(3, bool), (), "")
+    assert sample_check.compare_preds("x", tracked, fresh[:3], few) == []   # under MEDIAN_MIN_N
