@@ -12,7 +12,7 @@ named source per marked number:
   * `git:COMMIT:path:key.path` - a tracked file as an earlier commit held it (the "before"
     side of a Corrections entry; a commit git cannot read is a problem, never a pass);
   * `K:name`       - a definition computed from code (scene and projection constants from
-    common.py, check_claims.py's tolerances, the methods' settings);
+    common.py, tools/check_claims.py's tolerances, the methods' settings);
   * `step:name`    - a measured step time from out/step_times.json (the `steps` entry of
     that name, or a top-level field such as `reproduce_no_train_s`).
 A trailing ` *100` or ` /60` scales the value (percent, minutes). A trailing ` ==` makes the
@@ -399,7 +399,7 @@ DERIVED = {
         (lambda T: _render_projection_min(T, "field", T.metric("cnn_centre_field_n24k",
                                                                "n_train")), True),
     # reproduce.sh's `robustness` / `holdout` steps once recorded; until then the scripts'
-    # own measurements: robustness.py's per-row seconds, holdout.py's runtime_s
+    # own measurements: analyses/robustness.py's per-row seconds, analyses/holdout.py's runtime_s
     "robustness run min":
         (lambda T: _step_or(T, "robustness", lambda T: sum(
             r["seconds"] for r in T.file("out/robustness.json")["rows"].values())) / 60, True),
@@ -602,7 +602,7 @@ CONSTANTS = {
     "shadow magnification min %": lambda: _shadow_magnification_pct(_hard("light height m", 1)),
     "shadow magnification max %": lambda: _shadow_magnification_pct(_hard("light height m", 0)),
     # issue 18: the bench set's seed and the shadow search's trial count
-    "bench seed": lambda: _code_constant("bench_v3.py", "SEED"),
+    "bench seed": lambda: _code_constant("analyses/bench_v3.py", "SEED"),
     "v3 shadow trials": lambda: 8 * len(_v3("SHADOW_LENGTHS")),
 }
 
@@ -1488,7 +1488,7 @@ CLAIMS = [
     C("det-holdout-hybrid", "the hybrid **{999} of {1 000}**",
       "out/detection_holdout.json:rows.hybrid: field CNN finds, v3 refines.recalled ==",
       "out/detection_holdout.json:n =="),
-    # issue 16: the `estimate` response (docs/v3.md "An unknown camera"; gamma_check.py)
+    # issue 16: the `estimate` response (docs/v3.md "An unknown camera"; analyses/gamma_check.py)
     C("gamma-pbr", "pbr train ({200} images, sRGB): estimated gamma median {2.16}, 5–95 % "
       "{1.55}–{2.41}; v3 {0.128} / {0.414} mm median / p95, against {0.124} / {0.396} mm "
       "told the sRGB curve and {0.268} / {0.682} mm fitted as linear",
@@ -1614,7 +1614,7 @@ UNTRACKED = [
     # issue 16: the `estimate` response
     ("5–95 %", "the names of two quantiles"),
     ("widened the\n    blur to about 1.7 px, against the renderer's filter of about 0.5 px",
-     "read by hand from pbr_breakdown.py's worst hits before the bound (not tracked); the "
+     "read by hand from analyses/pbr_breakdown.py's worst hits before the bound (not tracked); the "
      "filter is Mitsuba's gaussian reconstruction filter (regimes.PbrEffects.rfilter)"),
 ]
 

@@ -754,7 +754,7 @@ def image_block_sums(images, block=BLOCK_PX):
 
 
 def analysis_parser(doc, out_name, runs=False):
-    """The argument parser of an analysis script (out/<out_name>): check_claims.py's tier 2
+    """The argument parser of an analysis script (out/<out_name>): tools/check_claims.py's tier 2
     recomputes each one as `script --out TMP --no-progress [--data D]` and compares."""
     import argparse
     ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
@@ -1082,9 +1082,10 @@ _NOT_FOLLOWED = {"methods.py"}
 
 
 def _local_imports(path, root):
-    """Repo modules a Python file uses: imported anywhere in it (top level or inside a
-    function), or named by a "module:function" loader string (methods.Predictor.loader,
-    imported by name at run time)."""
+    """Repo modules a Python file uses, as paths relative to the repo: imported anywhere in it
+    (top level or inside a function; `import pkg.mod`, `from pkg import mod` and `from
+    pkg.mod import x` resolve to pkg/mod.py), or named by a "module:function" loader string
+    (methods.Predictor.loader, imported by name at run time)."""
     import ast
     import re
     try:
@@ -1097,14 +1098,16 @@ def _local_imports(path, root):
             names += [a.name for a in n.names]
         elif isinstance(n, ast.ImportFrom) and n.module and not n.level:
             names.append(n.module)
+            names += [f"{n.module}.{a.name}" for a in n.names]    # a module of a package
         elif isinstance(n, ast.Constant) and isinstance(n.value, str) and \
-                re.fullmatch(r"[A-Za-z_]\w*:[A-Za-z_]\w*", n.value):
+                re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*", n.value):
             names.append(n.value.split(":")[0])
     out = set()
     for name in names:
-        f = Path(root) / (name.split(".")[0] + ".py")
-        if f.exists():
-            out.add(f.name)
+        base = Path(root) / name.replace(".", "/")
+        for f in (base.with_name(base.name + ".py"), base / "__init__.py"):
+            if f.is_file():
+                out.add(f.relative_to(root).as_posix())
     return out
 
 

@@ -1,12 +1,12 @@
 """The method registry: every pose method is named once, here, and everything that iterates
-over methods reads this file (report.py, plot_results.py, check_claims.py, reproduce.sh,
+over methods reads this file (report.py, plot_results.py, tools/check_claims.py, reproduce.sh,
 predict.py).
 
 A method id (cv_sat, cnn_softargmax, ...) is at once the run-directory prefix
 (common.run_dir(id, regime, tag) = runs/<id>_<regime>[_<tag>]), the "method" field its
 script writes into metrics.json, and the key of its row in the results table. A run
 directory under runs/ that no record here (or a recipe, tracked_runs()) claims, and a
-registered (method, regime) pair that has no run, are both errors in check_claims.py; the
+registered (method, regime) pair that has no run, are both errors in tools/check_claims.py; the
 report warns about them. Nothing is skipped without a word.
 
 API (stable; other scripts rely on exactly these names)
@@ -53,7 +53,7 @@ API (stable; other scripts rely on exactly these names)
                            (poses (B, 3), scores (B,) in [0, 1]); scored None = score 1
                            wherever the method answers
   ROBUSTNESS_ROWS, HOLDOUT_ROWS, DETECTION_ROWS, shown_rows(rows)   the headline tables' rows
-                           (DETECTION_ROWS: detection.py's table)
+                           (DETECTION_ROWS: analyses/detection.py's table)
   model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
   make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
 
@@ -178,10 +178,10 @@ class Predictor:
     scored: str = None
     """"module:function" of the scored loader (issue 17): called like `loader`, it returns
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
-    knows about whether a cube is there (detected = score >= the threshold detection.py
+    knows about whether a cube is there (detected = score >= the threshold analyses/detection.py
     chose on train, out/detection.json); None = no score of its own (load_scored)"""
     threshold_of: str = None
-    """the predictor whose detection.py rows give this one's default threshold when it has
+    """the predictor whose analyses/detection.py rows give this one's default threshold when it has
     none of its own (torch: onnx's, the same network through another engine, scored alike)"""
 
     def source(self, regime):
@@ -234,7 +234,7 @@ class Predictor:
         return kw
 
     def load(self, path, threads, regime=PREDICT_REGIME, camera=None):
-        """The one loading path (predict.py, robustness.py, holdout.py): imports the loader
+        """The one loading path (predict.py, analyses/robustness.py, analyses/holdout.py): imports the loader
         and calls it; a loader that reads a model file is told the command that re-makes
         it for regime (it only words its error messages); camera as in _loader_kw."""
         return load_callable(self.loader)(path, threads, **self._loader_kw(regime, camera))
@@ -318,7 +318,7 @@ class Recipe:
 
 
 # RECIPES live here, not in train.py: the registry (this file) must list the runs they
-# declare without importing torch, and ablation.py, reproduce.sh (through `steps`),
+# declare without importing torch, and analyses/ablation.py, reproduce.sh (through `steps`),
 # check_claims and predict's hints all read them from here; train.py only expands them.
 # bf16 autocast is used by every ablation row but the seed recipe (fp32). The bf16 row is the
 # check that it keeps fp32's accuracy; it was trained after the rows that use it (the order
@@ -374,7 +374,7 @@ _RECIPES = [
            seeds=(0, 1, 2), method="cnn_softargmax", regime="pbr"),
 ]
 RECIPES = {r.key: r for r in _RECIPES}
-# what the ablation tables show, in order (ablation.py reads these)
+# what the ablation tables show, in order (analyses/ablation.py reads these)
 ROWS = [RECIPES[k] for k in ("seed", "bf16", "n24k", "e80", "n48k", "map32", "coord", "deploy")]
 FIELD_ROWS = [RECIPES["field"], RECIPES["field_n24k"]]
 # the network each regime deploys: on hard the ablation's chosen net (seed 0), on field the
@@ -405,7 +405,7 @@ def tracked_runs():
 # check_claims insists on it). A network names the regimes it is trained on: training costs
 # minutes to hours, so a new regime reaches a network only when its tuple (and a recipe in
 # RECIPES) name it. The hybrid starts from the field network: it runs on field, and on pbr
-# (nothing is trained there; the field network and v3 both transfer, renderers.py).
+# (nothing is trained there; the field network and v3 both transfer, analyses/renderers.py).
 CLASSICAL_REGIMES = None
 _METHODS = [
     Method("cv_red", "OpenCV fixed red hue", "OpenCV red hue", "classical",
@@ -487,7 +487,7 @@ ROBUSTNESS_ROWS = (
     ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key, optional=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
 )
-# the cross-renderer table (renderers.py: hard, field, pbr val) shows the robustness rows,
+# the cross-renderer table (analyses/renderers.py: hard, field, pbr val) shows the robustness rows,
 # and (issue 16) the deployed recipe retrained with camera augmentation and trained on pbr,
 # seed 0 each
 RENDERER_ROWS = ROBUSTNESS_ROWS + (
@@ -507,7 +507,7 @@ HOLDOUT_ROWS = {
 }
 
 
-# issue 17: the detection table's rows (detection.py: false detections on nocube against
+# issue 17: the detection table's rows (analyses/detection.py: false detections on nocube against
 # recall on field, each at the threshold chosen on train); a row's key in out/detection.json
 # is its label
 DETECTION_ROWS = (
@@ -674,7 +674,7 @@ def steps(train=False):
                          f"{' '.join(m.command(r))}")
         lines.append(_export_step(m, r, None))
     # the variants' checkpoints are re-exported too (tier 3 re-scores every one); training
-    # them is the ablation's business: `python ablation.py --commands` (their recipes). One
+    # them is the ablation's business: `python analyses/ablation.py --commands` (their recipes). One
     # on a quick-subset regime (pbr's in-domain reference) only in the full mode: its export
     # proves itself on the whole val split, which the quick start does not render
     lines += [_export_step(METHODS[mid], r, tag) for mid, r, tag in variant_runs()

@@ -369,7 +369,7 @@ def to_record(name, pose, score=1.0, min_score=0.0):
     a score under min_score, is no detection: the file name, the score, `detected` false
     and a null pose."""
     raw = float(score) if np.isfinite(score) else 0.0
-    score = round(raw, 4)         # for output only: detection.py compares the unrounded score
+    score = round(raw, 4)         # for output only: analyses/detection.py compares the unrounded score
     if np.isnan(pose).any() or raw < min_score:
         return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "score": score,
                 "detected": False}
@@ -381,7 +381,7 @@ def to_record(name, pose, score=1.0, min_score=0.0):
 
 
 def default_min_score(name, model_path, path=DETECTION_JSON):
-    """--min-score's default: the threshold detection.py chose on train for this method
+    """--min-score's default: the threshold analyses/detection.py chose on train for this method
     (out/detection.json: the row of this model's run, else this predictor's first row, else
     that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- a
     network's score is v3's verification at its answer, whichever network gave it); 0 for
@@ -392,7 +392,7 @@ def default_min_score(name, model_path, path=DETECTION_JSON):
         rows = json.loads(Path(path).read_text())["rows"]
     except (OSError, ValueError, KeyError) as e:
         raise UserError(f"cannot read the detection thresholds from {short(path)} "
-                        f"({type(e).__name__}): make them with `python detection.py --readme`, "
+                        f"({type(e).__name__}): make them with `python analyses/detection.py --readme`, "
                         f"or give --min-score") from None
     p = methods.predictor(name)
     mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)]
@@ -408,7 +408,7 @@ def default_min_score(name, model_path, path=DETECTION_JSON):
             and Path(r["model"]).parent == run] \
         or [r for r in mine if r.get("predictor") == name] or mine
     if not same:
-        return 0.0           # a method detection.py does not score: every answer is kept
+        return 0.0           # a method analyses/detection.py does not score: every answer is kept
     return float(same[0]["threshold"])
 
 
@@ -742,7 +742,7 @@ def main(argv=None):
                     help="also write each input, 4x, with the predicted square and yaw tick")
     ap.add_argument("--min-score", type=float, default=None, metavar="S",
                     help="answers scoring under S (0..1) are `detected: false` (default: the "
-                         "method's threshold chosen on train by detection.py, "
+                         "method's threshold chosen on train by analyses/detection.py, "
                          "out/detection.json)")
     ap.add_argument("--threads", type=int, default=os.cpu_count(),
                     help="CPU threads for onnx/torch (default: all cores)")

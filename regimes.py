@@ -286,12 +286,12 @@ VARIANTS = {v.name: v for v in (
       for e in (0.75, 1.25)],
 )}
 
-# issue 17: the detection sets (detection.py). `nocube` is field exactly -- its seed streams
+# issue 17: the detection sets (analyses/detection.py). `nocube` is field exactly -- its seed streams
 # (field's id, so every draw: pose, appearance, texture, camera, distractors), its effects --
 # with the cube taken out of the rendered scene (its geom hidden, so it casts no shadow
 # either): what each method answers where there is no cube. Not a robustness column and not
 # a registered regime (no method has a tracked run on it); it has a train split, on which
-# detection.py chooses each method's score threshold, and a val split it reports on.
+# analyses/detection.py chooses each method's score threshold, and a val split it reports on.
 DETECTION_SETS = {v.name: v for v in (
     Variant("nocube", FIELD_RENDER, FIELD_CAMERA, base="field", n_train=1000, n_val=2000,
             cube=False, doc="field's draws and effects, the cube taken off the table"),
@@ -299,7 +299,7 @@ DETECTION_SETS = {v.name: v for v in (
 
 # the robustness table's columns in order: the clean reference, each effect alone, all at once
 ROBUSTNESS_COLUMNS = ("hard", *VARIANTS, "field")
-# the cross-renderer table's columns (renderers.py): MuJoCo's clean and field regimes, then
+# the cross-renderer table's columns (analyses/renderers.py): MuJoCo's clean and field regimes, then
 # every regime drawn by another renderer
 RENDERER_COLUMNS = ("hard", "field", *(n for n, r in REGISTRY.items() if r.pbr is not None))
 

@@ -16,7 +16,7 @@ plot_results.py; this file never imports matplotlib, so the README drift test st
     `<!-- results:end -->` markers of README.md (the same without the regimes with a
     quick-start subset, pbr: FINDINGS.md's "A second renderer" holds those);
     tests/test_report.py checks that the README copy still equals the one generated from
-    runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: ablation.py
+    runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: analyses/ablation.py
     tabulates them (its block lives in FINDINGS.md).
   * the docs' prose numbers are claims.py's job (each tied to its named source);
     `--readme` calls its writer after the tables, so timing figures follow re-measured runs,
@@ -80,7 +80,7 @@ def load_runs(runs_dir, warn=True):
     """The registered runs under runs_dir that exist -> list of dicts (name, dir, m = its
     metrics, onnx = its onnx_report or None, method = its methods.Method), in table order.
     A registered run that is missing, and a directory nobody claims, are named on stderr
-    (check_claims.py fails on both); no registered run at all is a UserError."""
+    (tools/check_claims.py fails on both); no registered run at all is a UserError."""
     runs_dir = Path(runs_dir)
     runs = []
     for m, regime in registry.registered_runs():
@@ -277,7 +277,7 @@ def results_table(runs_dir, warn=True):
 def readme_runs(runs):
     """The runs README.md's tables show: every regime's but those with a quick-start subset
     (regimes.Regime.quick_val: pbr), whose rows stay in out/results.md and whose figures
-    FINDINGS.md's "A second renderer" gives (renderers.py)."""
+    FINDINGS.md's "A second renderer" gives (analyses/renderers.py)."""
     from common import quick_regimes
     quick = set(quick_regimes())
     return [r for r in runs if r["m"]["regime"] not in quick]

@@ -12,7 +12,7 @@ Speed (the only change to the seed's loop, and it changes no arithmetic that mat
 first n_train images are decoded once into RAM as uint8 (12 000 images are 0.6 GB) instead
 of being read from the memory-mapped file batch by batch, and model and input use the
 channels_last memory format, which the CPU convolution kernels run faster. bf16 autocast is
-an option, off by default. `bench_train.py` measures each against the seed's loop.
+an option, off by default. `analyses/bench_train.py` measures each against the seed's loop.
 
 Every option is one field of TrainConfig below (its doc line is the --help text): the shared
 ones in _Options, the head options derived from model.HEADS (each head config's fields marked

@@ -59,13 +59,13 @@ if [ "$no_data" = 0 ]; then
     python gen_dataset.py --variant all --n-val 200 --workers 2
   fi
   # tier 2 re-fits the pbr-train analyses (gamma_estimate, pbr_breakdown) on pbr train's
-  # first 40 images (analysis_checks.py): the quick start renders no pbr train at all
+  # first 40 images (tools/analysis_checks.py): the quick start renders no pbr train at all
   if ! python -c "import sys, common; common.load_split('pbr', 'train', 'data/pbrtrain40')" 2>/dev/null; then
     echo "== data/pbrtrain40 missing: python gen_dataset.py --regime pbr --n 40 --n-val 1 --data data/pbrtrain40"
     python gen_dataset.py --regime pbr --n 40 --n-val 1 --data data/pbrtrain40 --workers 2
   fi
   # ... and the detection hold-out's first images (seed 17, field and its nocube twin) and the
-  # other camera's render (seed 3852), which analysis_checks.py re-scores a subset of
+  # other camera's render (seed 3852), which tools/analysis_checks.py re-scores a subset of
   if ! python -c "import sys, common; [common.load_split(r, 'val', 'data/holdout17') for r in ('field', 'nocube')]" 2>/dev/null; then
     echo "== data/holdout17 missing: python gen_dataset.py --regime field / --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17"
     python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
@@ -75,7 +75,7 @@ if [ "$no_data" = 0 ]; then
     echo "== data/camera3852 missing: python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json"
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
   fi
-  # the pbr hold-out (pbr_holdout.py): this commit's sample of its images, re-scored in tier 2
+  # the pbr hold-out (analyses/pbr_holdout.py): this commit's sample of its images, re-scored in tier 2
   python -c "import pbr_holdout as h; print(h.HOLDOUT_SEED, h.N_HOLDOUT, h.SAMPLE_N)" | {
     read -r hs hn hk
     python gen_dataset.py --regime pbr --quick --quick-n "$hk" --seed "$hs" --n-val "$hn" \
@@ -117,11 +117,11 @@ python -m pytest -q -p no:cacheprovider
 record_time "verify tier 1" "$((SECONDS - t))"
 echo "== tier 2: claims, classical baselines re-run on data/, analyses and tables recomputed"
 t=$SECONDS
-python check_claims.py --tier 2
+python tools/check_claims.py --tier 2
 record_time "verify tier 2" "$((SECONDS - t))"
 echo "== tier 3: claims, tracked checkpoints re-scored through PyTorch and ONNX Runtime"
 t=$SECONDS
-python check_claims.py --tier 3 --threads "$VERIFY_THREADS"
+python tools/check_claims.py --tier 3 --threads "$VERIFY_THREADS"
 record_time "verify tier 3" "$((SECONDS - t))"
 # the whole command, setup.sh and any rendering included: the figure the quick start states
 record_time verify_s "$SECONDS" top

@@ -1,16 +1,16 @@
 """Tier 1: the generated blocks of FINDINGS.md (ablation, robustness, hold-out) match their
 tracked sources.
 
-The ablation block is rebuilt from the runs' metrics.json through ablation.py, the
+The ablation block is rebuilt from the runs' metrics.json through analyses/ablation.py, the
 robustness block from out/robustness.json, the hold-out block from out/holdout.json; each is
 read from the doc its writer writes (ablation.DOC, robustness.DOC, holdout.DOC). A figure
 edited by hand in the doc, or a run re-made without regenerating the block, fails here; so
 does a missing doc or a missing marker pair. No check imports matplotlib.
 """
 import json
-import ablation
-import holdout
-import robustness
+from analyses import ablation
+from analyses import holdout
+from analyses import robustness
 import pytest
 
 from common import OUT_DIR, UserError, marked_block, write_readme_block
@@ -46,7 +46,7 @@ def test_ablation_block_matches_the_runs():
     rows, field_rows, speed = ablation.build()   # every declared run must exist: no partial table
     want = ablation.readme_block(rows, speed, field_rows).strip("\n")
     got = block_in(ablation)
-    assert got == want, "FINDINGS.md ablation block is stale: run `python ablation.py --readme`"
+    assert got == want, "FINDINGS.md ablation block is stale: run `python analyses/ablation.py --readme`"
 
 
 def test_ablation_json_matches_the_runs():
@@ -71,11 +71,11 @@ def test_robustness_block_matches_its_json():
     rep = json.loads((OUT_DIR / "robustness.json").read_text())
     want = robustness.readme_block(rep["columns"], rep["rows"], rep["n_per_column"]).strip("\n")
     got = block_in(robustness)
-    assert got == want, "FINDINGS.md robustness block is stale: run `python robustness.py --readme`"
+    assert got == want, "FINDINGS.md robustness block is stale: run `python analyses/robustness.py --readme`"
 
 
 def test_holdout_block_matches_its_json():
     rep = json.loads((OUT_DIR / "holdout.json").read_text())
     want = holdout.readme_block(rep["results"]).strip("\n")
     got = block_in(holdout)
-    assert got == want, "FINDINGS.md hold-out block is stale: run `python holdout.py --from-json`"
+    assert got == want, "FINDINGS.md hold-out block is stale: run `python analyses/holdout.py --from-json`"

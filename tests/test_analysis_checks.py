@@ -1,4 +1,4 @@
-"""Tier 2's checks of the long analyses (analysis_checks.py) fail on a doctored tracked file.
+"""Tier 2's checks of the long analyses (tools/analysis_checks.py) fail on a doctored tracked file.
 
 Each test copies the tracked JSON and its per-image .npz into tmp_path, first asserts the
 real check passes on the untouched copy (so a failure below is the doctoring's), then
@@ -12,7 +12,7 @@ import shutil
 import numpy as np
 import pytest
 
-import analysis_checks as ac
+from tools import analysis_checks as ac
 from common import OUT_DIR
 
 
@@ -80,7 +80,7 @@ def test_summary_fails_when_the_per_image_values_are_gone(tmp_path):
 def _gamma_fresh(tmp_path):
     """The tracked rows of a subset (pbr's first PBR_K, every 10th of hard), as the
     re-run's .npz would hold them."""
-    import gamma_check
+    from analyses import gamma_check
     per = gamma_check.from_npz(_npz(tmp_path / "gamma_estimate.npz"))
     take = {"pbr_train": np.arange(ac.PBR_K), "hard_train": np.arange(0, 500, 10)}
     sub = {s: {k: v[take[s]] for k, v in a.items()} for s, a in per.items()}

@@ -300,7 +300,7 @@ def test_report_summary_and_rule_follow_from_its_cells():
 
 
 def test_report_pbr_and_field_cells_equal_the_cross_renderer_table():
-    # the augmented net's seed 0 and the deployed net's seed 0 are rows of renderers.py's
+    # the augmented net's seed 0 and the deployed net's seed 0 are rows of analyses/renderers.py's
     # table, predicted there through predict's loading path: the same cells, two programs
     import json
     import methods

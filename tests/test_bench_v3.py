@@ -2,7 +2,7 @@
 bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection and refine;
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
-FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; bench_v3.py end to end at smoke
+FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; analyses/bench_v3.py end to end at smoke
 size (its ratios are its rates' ratios; the score moves no answer); round 3's fast score paths
 (percentile_f32, image_noise's histogram, the one-remap side_support) against np.percentile,
 the float median and main before round 3, bit for bit. Tolerances ~10x the largest differences measured
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import baseline_v3 as v3
-import bench_v3
-import v3_profile
+from analyses import bench_v3
+from analyses import v3_profile
 from common import ROOT, labels_to_pose, load_split, module_at_commit
 from conftest import run_script
 
@@ -133,7 +133,7 @@ def test_findings_bench_block_is_the_bench_json():
 def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
     old_module(bench_v3.OLD_COMMIT)          # the bench reads the old v3 from git history
     out = tmp_path / "bench.json"
-    run_script("bench_v3.py", "--data", renders["root"], "--n", 16, "--out", out,
+    run_script("analyses/bench_v3.py", "--data", renders["root"], "--n", 16, "--out", out,
                "--no-progress")
     res = json.loads(out.read_text())
     r = res["img_per_s"]

@@ -1,7 +1,7 @@
 """The blur bound (regimes.Regime.blur_max_px, issue 16 part 3's "what remains"): the widest
 camera blur v3's fit may estimate. Off (None) for every MuJoCo regime, where the fit runs
 the old path with SIGMA_MAX_PX and SIGMA_GRID; pbr's bound was chosen on pbr train by
-pbr_breakdown.py's sweep (out/pbr_breakdown.json). Runtime ~3 s.
+analyses/pbr_breakdown.py's sweep (out/pbr_breakdown.json). Runtime ~3 s.
 """
 import json
 
@@ -51,7 +51,7 @@ def test_a_bounded_fit_never_widens_past_the_bound():
 
 
 def test_tracked_sweep_chose_the_regimes_bound():
-    import pbr_breakdown
+    from analyses import pbr_breakdown
     res = json.loads((common.ROOT / "out" / "pbr_breakdown.json").read_text())
     sweep = res["blur_bound"]
     assert sweep["chosen"] == sweep["regime"] == R.get("pbr").blur_max_px

@@ -1,7 +1,7 @@
 """Tests of the camera description (issue 17 part 3): common.CameraSpec and load_camera,
 the projections that take it, v3's use of it on MuJoCo renders from another camera,
 gen_dataset's --camera, predict.py --camera (networks refuse), and the README block
-camera_check.py writes (drift against out/camera.json).
+analyses/camera_check.py writes (drift against out/camera.json).
 
     pytest -q tests/test_camera.py          # ~25 s
 """
@@ -192,11 +192,11 @@ def test_predict_cv_v3_uses_the_file(tmp_path, other_renders):
 
 # --- the generated block --------------------------------------------------------------------
 def test_readme_camera_block_matches_json():
-    import camera_check
+    from analyses import camera_check
     res = json.loads((ROOT / "out" / "camera.json").read_text())
     text = (ROOT / "README.md").read_text()
     assert common.marked_block(text, camera_check.BEGIN, camera_check.END) == \
-        camera_check.block(res).strip("\n"), "README camera block drifted: python camera_check.py --readme"
+        camera_check.block(res).strip("\n"), "README camera block drifted: python analyses/camera_check.py --readme"
     # the +-1 % rows are the right file with one field scaled, worked out here
     rows, c = res["rows"], res["camera"]
     assert rows["height_plus1"]["camera"]["camera_height_m"] == pytest.approx(c["camera_height_m"] * 1.01)
@@ -222,7 +222,7 @@ def test_camera_dropped_answers_rescore_below_the_threshold():
     """The answers the camera block says predict.py drops: v3's scored loader, given the
     right file, re-scores those images under the default --min-score, and the first images
     it keeps score at or above it (the column is not an artefact of the bookkeeping)."""
-    import camera_check
+    from analyses import camera_check
     import methods
     res = json.loads((ROOT / "out" / "camera.json").read_text())
     s = res["rows"]["right"]["scored"]

@@ -14,7 +14,7 @@ import subprocess
 
 import pytest
 
-import check_claims as cc
+from tools import check_claims as cc
 import methods
 from conftest import run_script
 
@@ -153,7 +153,7 @@ def test_declared_variants_are_claimed_and_required(tmp_path, monkeypatch):
     bad = cc.claim_failures(tmp_path, exp)
     assert bad[0].startswith("runs/cnn_softargmax_hard_s8: no methods.py entry")
     assert any(b.startswith("cnn_softargmax_hard_s9: declared by methods.tracked_runs()")
-               and "ablation.py --commands" in b for b in bad)
+               and "analyses/ablation.py --commands" in b for b in bad)
 
 
 # --- tier 2 end to end ----------------------------------------------------------------------
@@ -166,7 +166,7 @@ def tiny(tiny_hard_data, tmp_path_factory):
 
 
 def tier2(data, runs):
-    return run_script("check_claims.py", "--tier", "2", "--runs", runs, "--data", data,
+    return run_script("tools/check_claims.py", "--tier", "2", "--runs", runs, "--data", data,
                       "--methods", "cv_sat", "--regimes", "hard", "--skip-analyses", check=False)
 
 

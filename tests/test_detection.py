@@ -8,7 +8,7 @@
     the same seed streams in meta.json, and a render that equals field's pixel for pixel
     outside the cube's and its shadow's footprint (worked out from the drawn pose and light);
   * the threshold rule picks, on scores worked out on paper, the threshold the docstring says;
-  * FINDINGS.md's detection block is the one detection.py writes from out/detection.json,
+  * FINDINGS.md's detection block is the one analyses/detection.py writes from out/detection.json,
     and the table's figures follow from the tracked per-image scores;
   * predict.py --min-score: 0 keeps every answer, 1 turns them into `detected: false`
     records that keep the file name (null pose), out of range is one line and exit 2.
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import common
-import detection
+from analyses import detection
 import methods
 import regimes
 from common import OUT_DIR, ROOT, marked_block
@@ -209,7 +209,7 @@ def test_detection_block_matches_its_json():
     rep = json.loads(path.read_text())
     got = marked_block(detection.DOC.read_text(), detection.MARK_BEGIN, detection.MARK_END)
     assert got == detection.readme_block(rep).strip("\n"), \
-        "FINDINGS.md detection block is stale: run `python detection.py --readme`"
+        "FINDINGS.md detection block is stale: run `python analyses/detection.py --readme`"
     assert list(rep["rows"]) == [r.label for r in methods.DETECTION_ROWS]
 
 
@@ -277,14 +277,14 @@ def test_round_and_flat_objects_fail_v3s_score(kind, size):
 
 
 def test_detection_script_smoke(tmp_path):
-    """detection.py at smoke size as a user runs it: one row, 6 images per set, into a
+    """analyses/detection.py at smoke size as a user runs it: one row, 6 images per set, into a
     temporary folder; a bad row name is one line and exit 2."""
     from conftest import run_script
     try:
         common.load_split("nocube", "val")
     except common.UserError as e:
         pytest.skip(str(e))
-    r = run_script("detection.py", "--rows", "cv-sat", "--n-train", 6, "--n-val", 6,
+    r = run_script("analyses/detection.py", "--rows", "cv-sat", "--n-train", 6, "--n-val", 6,
                    "--workers", 1, "--out-dir", tmp_path, "--no-progress")
     rep = json.loads((tmp_path / "detection.json").read_text())
     assert list(rep["rows"]) == ["OpenCV saturation (v1)"] and rep["sizes"] == {"train": 6, "val": 6}
@@ -294,5 +294,5 @@ def test_detection_script_smoke(tmp_path):
     kept = np.load(tmp_path / "detection_scores.npz")
     assert sorted(kept.files) == sorted(f"r0_{s}_{p}_{x}" for s in ("field", "nocube")
                                         for p in ("train", "val") for x in ("score", "hit"))
-    bad = run_script("detection.py", "--rows", "nowhere", "--out-dir", tmp_path, check=False)
+    bad = run_script("analyses/detection.py", "--rows", "nowhere", "--out-dir", tmp_path, check=False)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

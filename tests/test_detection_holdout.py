@@ -1,8 +1,8 @@
-"""Issue 17: the detection targets on the seed-17 hold-out (detection_holdout.py).
+"""Issue 17: the detection targets on the seed-17 hold-out (analyses/detection_holdout.py).
 
-  * FINDINGS.md's detection_holdout block is the one detection_holdout.py writes from
+  * FINDINGS.md's detection_holdout block is the one analyses/detection_holdout.py writes from
     out/detection_holdout.json, its rates follow from its counts, its thresholds are the ones
-    detection.py chose on train (out/detection.json: none re-chosen), its set is seed 17
+    analyses/detection.py chose on train (out/detection.json: none re-chosen), its set is seed 17
     and its "met" column follows from the issue's targets;
   * a smoke run on a tiny seed-17 render in a temporary data dir: the script's counts equal
     those worked out here from v3's scored loader directly, and a set of another seed is
@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import common
-import detection_holdout as dh
+from analyses import detection_holdout as dh
 from common import HIT_MM, OUT_DIR, ROOT, marked_block
 
 REP = OUT_DIR / "detection_holdout.json"
@@ -29,7 +29,7 @@ def test_block_matches_json_and_figures_follow():
     rep = json.loads(REP.read_text())
     text = (ROOT / "FINDINGS.md").read_text()
     assert marked_block(text, dh.MARK_BEGIN, dh.MARK_END) == dh.block(rep).strip("\n"), \
-        "FINDINGS detection_holdout block drifted: python detection_holdout.py --from-json"
+        "FINDINGS detection_holdout block drifted: python analyses/detection_holdout.py --from-json"
     # the block sits right after the val detection block
     assert text.index(dh.MARK_BEGIN) > text.index("<!-- detection:end -->")
     assert rep["seed"] == rep["negative_seed"] == dh.SEED == 17 and rep["n"] == 1000
@@ -61,7 +61,7 @@ def test_smoke_counts_match_v3_scored_directly(tmp_path):
     _render(data, ["--regime", "field"], n)
     _render(data, ["--variant", "nocube"], n)
     out = tmp_path / "dh.json"
-    r = subprocess.run([sys.executable, str(ROOT / "detection_holdout.py"), "--data", str(data),
+    r = subprocess.run([sys.executable, str(ROOT / "analyses/detection_holdout.py"), "--data", str(data),
                         "--n", str(n), "--rows", "cv-v3", "--workers", "1", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -82,7 +82,7 @@ def test_smoke_counts_match_v3_scored_directly(tmp_path):
     m = json.loads(meta.read_text())
     m["seed"] = 0
     meta.write_text(json.dumps(m))
-    r = subprocess.run([sys.executable, str(ROOT / "detection_holdout.py"), "--data", str(data),
+    r = subprocess.run([sys.executable, str(ROOT / "analyses/detection_holdout.py"), "--data", str(data),
                         "--n", str(n), "--rows", "cv-v3", "--workers", "1", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 2 and "seed 0, not 17" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -1,4 +1,4 @@
-"""Tier 1: field_breakdown.py slices the answers by the recorded draws, and nothing else.
+"""Tier 1: analyses/field_breakdown.py slices the answers by the recorded draws, and nothing else.
 
 Synthetic draws and answers with errors planted per slice: an answer 1 mm off on every JPEG
 image and 0.1 mm off elsewhere must give exactly those medians per slice, and each draw's
@@ -11,7 +11,7 @@ import pytest
 
 import regimes
 from common import OUT_DIR, UserError
-from field_breakdown import breakdown, slices
+from analyses.field_breakdown import breakdown, slices
 
 FIELD = regimes.get("field")
 
@@ -83,6 +83,6 @@ def test_a_wrong_object_is_a_miss_in_its_slice_only():
 
 
 def test_tracked_breakdown_names_every_field_run():
-    from field_breakdown import runs
+    from analyses.field_breakdown import runs
     tracked = json.loads((OUT_DIR / "field_breakdown.json").read_text())
     assert sorted(tracked["runs"]) == sorted(label for label, _ in runs())

@@ -122,9 +122,9 @@ def test_existing_responses_untouched():
 
 
 def test_tracked_choice_is_the_codes():
-    """out/gamma_estimate.json (python gamma_check.py) chose the prior width the code has,
+    """out/gamma_estimate.json (python analyses/gamma_check.py) chose the prior width the code has,
     by its rule, from its own table: recomputed here from the recorded metrics."""
-    import gamma_check
+    from analyses import gamma_check
     res = json.loads((common.ROOT / "out" / "gamma_estimate.json").read_text())
     best, cost = gamma_check.choose(res["metrics"], res["true_response"])
     assert best == res["prior"]["chosen_sd"] == v3.GAMMA_PRIOR_SD
@@ -133,7 +133,7 @@ def test_tracked_choice_is_the_codes():
 
 
 def test_pbr_breakdown_helpers_on_paper():
-    import pbr_breakdown as pb
+    from analyses import pbr_breakdown as pb
     a = np.array([1.0, 2.0, 3.0, np.nan, 5.0])
     assert pb.spearman(a, np.array([10.0, 20.0, 30.0, 40.0, 50.0])) == pytest.approx(1.0)
     assert pb.spearman(a, -a) == pytest.approx(-1.0)

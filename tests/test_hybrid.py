@@ -14,7 +14,7 @@ import pytest
 from common import labels_to_pose, load_split, ort_outputs, outputs_to_pose, pose_errors
 from conftest import run_script
 from hybrid import Hybrid, default_model
-from tolerances import TOL_PRINTED_XY_M
+from infra.tolerances import TOL_PRINTED_XY_M
 
 
 def field_val():

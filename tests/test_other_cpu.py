@@ -1,11 +1,11 @@
 """Tier 1: v3's answers on another CPU still pass the comparison with the tracked answers.
 
-other_cpu.py re-runs v3 with its numba kernels compiled for baseline x86-64 (and OpenCV on its
+tools/other_cpu.py re-runs v3 with its numba kernels compiled for baseline x86-64 (and OpenCV on its
 SSE paths) instead of this CPU. Here its first step, in a child process: on the first 12 hard
 val images the answers must differ from the tracked runs/cv_v3_hard/preds_val.npy in some
 bytes -- else the simulated CPU simulates nothing and the pass below proves nothing -- and
 agree within tolerances.TOL_PRED_XY_M / TOL_PRED_YAW with the same detections. The rest of
-other_cpu.py (tier-1 tests, tier 2, and pbr rendered as an AVX2 machine's Dr.Jit renders it,
+tools/other_cpu.py (tier-1 tests, tier 2, and pbr rendered as an AVX2 machine's Dr.Jit renders it,
 under the other CPU) is a CI step after ./verify.sh.
 Runtime ~3 s with numba's cache warm, ~25 s when it compiles the generic build first.
 """
@@ -14,9 +14,9 @@ import json
 import pytest
 
 import common
-import other_cpu
+from tools import other_cpu
 from conftest import run_script
-from tolerances import TOL_PRED_XY_M, TOL_PRED_YAW
+from infra.tolerances import TOL_PRED_XY_M, TOL_PRED_YAW
 
 
 def test_v3_on_a_simulated_other_cpu_keeps_the_tracked_answers():

@@ -1,6 +1,6 @@
-"""Tier 1: the pbr hold-out (pbr_holdout.py).
+"""Tier 1: the pbr hold-out (analyses/pbr_holdout.py).
 
-  * the FINDINGS.md block is what pbr_holdout.py makes of out/pbr_holdout.json and the
+  * the FINDINGS.md block is what analyses/pbr_holdout.py makes of out/pbr_holdout.json and the
     val figures of out/renderers.json;
   * the figures are what the tracked per-image answers score to against the hold-out's true
     poses, drawn from its seed without rendering: a doctored figure, or a doctored answer,
@@ -13,7 +13,7 @@ import shutil
 
 import numpy as np
 
-import pbr_holdout as H
+from analyses import pbr_holdout as H
 from common import OUT_DIR, marked_block
 
 

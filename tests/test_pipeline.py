@@ -44,7 +44,7 @@ def tracked(method):
 
 def assert_same_answers(pred, ref):
     from common import yaw_distance
-    from tolerances import TOL_PRED_XY_M, TOL_PRED_YAW_OPENCV
+    from infra.tolerances import TOL_PRED_XY_M, TOL_PRED_YAW_OPENCV
     assert np.array_equal(np.isnan(pred).any(axis=1), np.isnan(ref).any(axis=1))
     ok = ~np.isnan(ref).any(axis=1)
     assert ok.any()
@@ -110,12 +110,12 @@ def test_rescore_runs_updates_scoring_fields_only(data, tmp_path):
     old = {k: v for k, v in fresh.items() if k != "within_5mm"}
     old.update(radial_bias_mm=99.0, latency_ms=123.0)
     (run_d / "metrics.json").write_text(json.dumps(old))
-    run("rescore_runs.py", "--runs", tmp_path / "runs", "--data", data)
+    run("tools/rescore_runs.py", "--runs", tmp_path / "runs", "--data", data)
     new = json.loads((run_d / "metrics.json").read_text())
     assert list(new) == list(fresh)                     # within_5mm back after detect_rate
     assert new == {**fresh, "latency_ms": 123.0}
     (run_d / "metrics.json").write_text(json.dumps({**old, "median_xy_mm": 1.0}))
-    r = run("rescore_runs.py", "--runs", tmp_path / "runs", "--data", data, check=False)
+    r = run("tools/rescore_runs.py", "--runs", tmp_path / "runs", "--data", data, check=False)
     assert r.returncode == 2 and "median_xy_mm re-scores to" in r.stderr
 
 

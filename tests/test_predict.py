@@ -6,7 +6,7 @@ p95 of its errors over the rendered poses must stay within 1.5x the figures of i
 run's metrics.json (read from the file, not typed here). The deployed networks are checked
 on the tracked hard val split itself (skipped, by name, without data/hard or the run): the
 figures predict.py gives there, worked out here from the labels, must equal the tracked
-figures of the very run predict.py loads (methods.model_path) within check_claims.py's
+figures of the very run predict.py loads (methods.model_path) within tools/check_claims.py's
 tier tolerances. A network always answers, so instead of "every image detected" a network
 whose output is not finite must be an error (exit 2), never a quiet `detected: false`. The
 network path is also checked on a tiny random-weight softargmax model built and exported
@@ -40,7 +40,7 @@ from PIL import Image
 import common
 import methods
 from common import IMG, UserError, run_dir, yaw_distance
-from tolerances import TOL_PRINTED_XY_M, TOL_PRINTED_YAW_DEG
+from infra.tolerances import TOL_PRINTED_XY_M, TOL_PRINTED_YAW_DEG
 
 from conftest import ROOT  # noqa: E402  (the repo root, wherever this file lives)
 
@@ -354,10 +354,10 @@ def needed(*files):
 def test_deployed_network_reproduces_its_run_on_hard_val(method, model):
     """predict.py --method onnx / torch on the tracked hard val split (the 2 000 images its
     run was scored on): median and p95 of the xy and yaw errors, worked out here from the
-    labels, equal the run's tracked figures within the tier tolerances of check_claims.py
+    labels, equal the run's tracked figures within the tier tolerances of tools/check_claims.py
     (0.02 mm / deg abs or 5 % rel on medians, 0.05 on p95s; deploy run: 0.28 / 0.58 mm).
     A half-pixel offset, a swapped channel or another run's model fails this (~5 s each)."""
-    from check_claims import tolerance
+    from tools.check_claims import tolerance
     report = model.parent / ("onnx_report.json" if method == "onnx" else "metrics.json")
     why = needed(model, report, *HARD_VAL)
     if why:

@@ -4,7 +4,7 @@
     the records go through the descriptor already open, appended after what log held;
   * every path under /dev was written "directly": --out /dev/shm/x.jsonl, a regular file,
     skipped temp+rename; now only descriptor names and non-regular files are;
-  * to_record compared the rounded score with --min-score (detection.py the unrounded one);
+  * to_record compared the rounded score with --min-score (analyses/detection.py the unrounded one);
   * a --draw that is a dangling symlink was refused only after all the predicting.
 
     pytest -q tests/test_predict_review17.py          # ~10 s

@@ -20,8 +20,8 @@ import pytest
 
 import common as C
 import regimes as R
-import sample_check
-import tolerances as T
+from infra import sample_check
+from infra import tolerances as T
 from conftest import ROOT
 
 
@@ -129,7 +129,7 @@ def test_doctored_pbr_rows_are_caught(tmp_path):
     """The demo: v3's pbr errors halved on rows 100-1999, metrics.json re-derived from the
     doctored answers. The figures agree with the answers (preds_check passes), and a sample
     drawn per commit reaches the doctored rows, where the re-made answers disagree."""
-    import check_claims
+    from tools import check_claims
     run = ROOT / "runs" / "cv_v3_pbr"
     tracked = np.load(run / "preds_val.npy")
     true = check_claims.val_labels("pbr", len(tracked), 0)
@@ -151,7 +151,7 @@ def test_preds_check_ties_figures_to_answers(tmp_path):
     alone, or a row doctored alone, fails naming the run."""
     import shutil
 
-    import check_claims
+    from tools import check_claims
     import methods
     exp = [(methods.METHODS["cv_v3"], "pbr", None)]
     run = tmp_path / "cv_v3_pbr"

@@ -23,7 +23,7 @@ train = pytest.importorskip("train")
 MACHINE = {"threads", "progress", "data", "out"}      # how a run was made, not what it is
 OLD_UNSET = {int: 0, bool: False, float: 0.0, str: ""}   # "unset" head options, as recorded
                                                          # before train.py used None
-# `python ablation.py --commands` before the recipes existed (commit 9359746): every
+# `python analyses/ablation.py --commands` before the recipes existed (commit 9359746): every
 # ablation and field row's command, exactly
 ABLATION_COMMANDS_BEFORE = """\
 python train.py --regime hard --head softargmax --seed 0

@@ -1,6 +1,6 @@
 """Tier 1: the cross-renderer table and the pbr regime's place in the pipeline (issue 16).
 
-  * the doc block "A second renderer" is what renderers.py makes of out/renderers.json, and
+  * the doc block "A second renderer" is what analyses/renderers.py makes of out/renderers.json, and
     every cell of that JSON is re-scored from its named per-image source (a tracked run's
     preds_val.npy, or out/renderers_preds.npz) against the truth kept there: no data needed;
   * the quick start: reproduce's steps leave pbr's runs out without --train and list them
@@ -16,12 +16,12 @@ import json
 import numpy as np
 import pytest
 
-import check_claims
+from tools import check_claims
 import common as C
 import methods
 import regimes as R
-import renderers
-import sample_check
+from analyses import renderers
+from infra import sample_check
 from conftest import ROOT
 
 OUT = ROOT / "out"
@@ -30,7 +30,7 @@ OUT = ROOT / "out"
 def _report():
     path = OUT / "renderers.json"
     if not path.exists():
-        pytest.skip("out/renderers.json not made yet (python renderers.py --readme)")
+        pytest.skip("out/renderers.json not made yet (python analyses/renderers.py --readme)")
     return json.loads(path.read_text())
 
 
@@ -38,7 +38,7 @@ def test_renderers_block_matches_its_json():
     rep = _report()
     want = renderers.readme_block(rep["columns"], rep["rows"], rep["n"]).strip("\n")
     got = C.marked_block(renderers.doc_path().read_text(), renderers.MARK_BEGIN, renderers.MARK_END)
-    assert got == want, "the renderers block is stale: run `python renderers.py --readme`"
+    assert got == want, "the renderers block is stale: run `python analyses/renderers.py --readme`"
 
 
 def test_renderers_cells_rescore_from_their_sources():

@@ -1,6 +1,6 @@
 """Smoke tests of the analysis scripts test_pipeline.py does not run: hybrid.py,
-robustness.py, holdout.py, onnx_latency.py, bench_train.py, half_pixel_check.py and
-ablation.py, each as a subprocess (conftest.run_script) at a tiny budget, on the
+analyses/robustness.py, analyses/holdout.py, analyses/onnx_latency.py, analyses/bench_train.py, analyses/half_pixel_check.py and
+analyses/ablation.py, each as a subprocess (conftest.run_script) at a tiny budget, on the
 tiny_hard_data fixture or a few images rendered here, writing only into tmp_path (never
 out/ or runs/). Each asserts what its output must hold -- keys, row counts and figures a
 broken step would get wrong -- not just that a file appeared.
@@ -15,11 +15,11 @@ import json
 import numpy as np
 import pytest
 
-import ablation
-import bench_train
-import holdout
+from analyses import ablation
+from analyses import bench_train
+from analyses import holdout
 import methods
-import robustness
+from analyses import robustness
 from conftest import ROOT, run_script
 
 
@@ -62,7 +62,7 @@ def test_robustness_script_one_column(tiny_hard_data, tmp_path):
     row."""
     rows = robustness.rows()
     needs(*[p for _, _, p, _ in rows])
-    r = run_script("robustness.py", "--columns", "hard", "--n", 4, "--data", tiny_hard_data,
+    r = run_script("analyses/robustness.py", "--columns", "hard", "--n", 4, "--data", tiny_hard_data,
                    "--out-dir", tmp_path, "--no-progress")
     rep = json.loads((tmp_path / "robustness.json").read_text())
     assert rep["columns"] == ["hard"] and rep["n_per_column"] == 4
@@ -74,7 +74,7 @@ def test_robustness_script_one_column(tiny_hard_data, tmp_path):
     md = (tmp_path / "robustness.md").read_text().splitlines()
     assert len(md) == 2 + len(rows)
     assert (tmp_path / "robustness.png").stat().st_size > 0 and "wrote" in r.stdout
-    bad = run_script("robustness.py", "--columns", "nowhere", "--out-dir", tmp_path,
+    bad = run_script("analyses/robustness.py", "--columns", "nowhere", "--out-dir", tmp_path,
                      check=False)
     assert bad.returncode == 2 and "nowhere" in bad.stderr
 
@@ -85,7 +85,7 @@ def test_holdout_script_on_four_holdout_seed_images(tiny_seeded, tiny_hard_data,
     rows = holdout.rows()
     needs(*[p for rs in rows.values() for _, _, p, _ in rs])
     out = tmp_path / "holdout.json"
-    run_script("holdout.py", "--data", tiny_seeded / "holdout", "--out", out)
+    run_script("analyses/holdout.py", "--data", tiny_seeded / "holdout", "--out", out)
     rep = json.loads(out.read_text())
     assert rep["seed"] == holdout.SEED
     for regime, rs in rows.items():
@@ -94,7 +94,7 @@ def test_holdout_script_on_four_holdout_seed_images(tiny_seeded, tiny_hard_data,
     hard = rep["results"]["hard"]
     assert hard["v3"]["within_5mm"] == 1.0 and hard["CNN deployed (seed 0)"]["within_5mm"] == 1.0
     # a data root drawn with another seed is refused, not scored
-    bad = run_script("holdout.py", "--data", tiny_hard_data, "--out", tmp_path / "x.json",
+    bad = run_script("analyses/holdout.py", "--data", tiny_hard_data, "--out", tmp_path / "x.json",
                      check=False)
     assert bad.returncode == 2 and f"drawn with seed 0, not {holdout.SEED}" in bad.stderr, bad.stderr
 
@@ -102,11 +102,11 @@ def test_holdout_script_on_four_holdout_seed_images(tiny_seeded, tiny_hard_data,
 def test_onnx_latency_script(tiny_hard_data, tmp_path):
     """20 calls in 2 rounds per default model: one entry per model, two round medians,
     and a median between 0 and 100 ms (a 27 k-parameter net runs in ~0.5 ms here)."""
-    import onnx_latency
+    from analyses import onnx_latency
     runs = onnx_latency.default_runs()
     needs(*[p / "model.onnx" for p in runs])
     out = tmp_path / "lat.json"
-    run_script("onnx_latency.py", "--calls", 20, "--rounds", 2, "--data", tiny_hard_data,
+    run_script("analyses/onnx_latency.py", "--calls", 20, "--rounds", 2, "--data", tiny_hard_data,
                "--out", out)
     rep = json.loads(out.read_text())
     assert (rep["calls"], rep["rounds"], rep["batch"]) == (20, 2, 1)
@@ -119,7 +119,7 @@ def test_bench_train_script(tiny_hard_data, tmp_path):
     """2 steps, 1 round, batch 8, the 16 x 16 map: every setting timed, the seed setting is
     the ratio's reference (1.0 exactly), and every throughput is positive."""
     out = tmp_path / "speed.json"
-    run_script("bench_train.py", "--steps", 2, "--rounds", 1, "--batch", 8, "--maps", 16,
+    run_script("analyses/bench_train.py", "--steps", 2, "--rounds", 1, "--batch", 8, "--maps", 16,
                "--threads", 1, "--data", tiny_hard_data, "--out", out)
     rep = json.loads(out.read_text())
     assert (rep["steps_per_round"], rep["rounds"], rep["batch"]) == (2, 1, 8)
@@ -138,7 +138,7 @@ def test_half_pixel_check_script(tiny_hard_data, tiny_seeded, tmp_path):
     (data / "hard").symlink_to(tiny_hard_data / "hard")
     (data / "easy").symlink_to(tiny_seeded / "plain" / "easy")
     out = tmp_path / "hp.json"
-    run_script("half_pixel_check.py", "--data", data, "--out", out, "--no-progress")
+    run_script("analyses/half_pixel_check.py", "--data", data, "--out", out, "--no-progress")
     rep = json.loads(out.read_text())
     for regime in ("easy", "hard"):
         ok, seed = rep[f"{regime}, correct (W-1)/2 = 63.5"], rep[f"{regime}, seed-style W/2 = 64"]
@@ -151,7 +151,7 @@ def test_ablation_script_writes_its_tables_elsewhere(tmp_path):
     """From the tracked runs, into a temporary folder: one JSON row per ablation row whose
     runs all exist, the seed recipe first, and a markdown table with a line per row."""
     needs(*[p / "metrics.json" for r in ablation.ROWS for p in r.runs()])
-    run_script("ablation.py", "--out-dir", tmp_path)
+    run_script("analyses/ablation.py", "--out-dir", tmp_path)
     rep = json.loads((tmp_path / "ablation.json").read_text())
     assert len(rep["rows"]) == len(ablation.ROWS) and rep["reading"]
     assert rep["rows"][0]["name"] == ablation.ROWS[0].name

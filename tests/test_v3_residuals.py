@@ -1,4 +1,4 @@
-"""Smoke test for v3_residuals.py: it runs end to end at a tiny size, as a subprocess, on a
+"""Smoke test for analyses/v3_residuals.py: it runs end to end at a tiny size, as a subprocess, on a
 16 + 16 image hard dataset in a temporary folder, and writes the figure and a JSON with
 native and supersampled scores of the same seeded poses.
 
@@ -13,7 +13,7 @@ from conftest import ROOT, run_script
 def test_v3_residuals_smoke(tmp_path):
     data, out = tmp_path / "data", tmp_path / "fig" / "v3.png"
     run_script("gen_dataset.py", "--regime", "hard", "--n", 16, "--n-val", 16, "--data", data)
-    r = run_script("v3_residuals.py", "--data", data, "--out", out, "--n-super", 12, "--seed", 3,
+    r = run_script("analyses/v3_residuals.py", "--data", data, "--out", out, "--n-super", 12, "--seed", 3,
             "--no-progress")
     assert out.stat().st_size > 0 and "wrote" in r.stdout
     m = json.loads(out.with_suffix(".json").read_text())

@@ -1,4 +1,4 @@
-"""Tests for yaw_snap_check.py: its figures on a hand-made case worked out on paper, and the
+"""Tests for analyses/yaw_snap_check.py: its figures on a hand-made case worked out on paper, and the
 script end to end on a tiny rendered split.
 
     pytest -q test_yaw_snap_check.py     # ~5 s
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-import yaw_snap_check as ysc
+from analyses import yaw_snap_check as ysc
 from common import DATA_DIR, labels_to_pose, yaw_distance
 from conftest import ROOT, run_script
 
@@ -46,13 +46,13 @@ def test_end_to_end_on_a_tiny_split(tiny_hard_data, tmp_path):
     run_script("baseline_cv.py", "--regime", "hard", "--method", "sat", "--data",
                tiny_hard_data, "--out", runs / "cv_sat_hard", "--no-progress")
     out = tmp_path / "snap.json"
-    r = run_script("yaw_snap_check.py", "--data", tiny_hard_data, "--runs", runs, "--out", out)
+    r = run_script("analyses/yaw_snap_check.py", "--data", tiny_hard_data, "--runs", runs, "--out", out)
     f = json.loads(out.read_text())
     assert f["n"] == 32 and f["n_detected"] == 32 and "wrote" in r.stdout
     assert f["new_n_exactly_0deg"] == 0
     assert 0 <= f["snapped_among_worst"] <= f["n_exactly_0deg"] <= 32
     assert math.isfinite(f["old_p95_yaw_deg"])
-    bad = run_script("yaw_snap_check.py", "--data", tiny_hard_data, "--runs", tmp_path / "no",
+    bad = run_script("analyses/yaw_snap_check.py", "--data", tiny_hard_data, "--runs", tmp_path / "no",
                      "--out", out, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "baseline_cv.py" in bad.stderr
 

@@ -21,8 +21,8 @@ Writes out/pbr_breakdown.json (temporary name, then renamed) and beside it
        JSON is made (summarise()); tier 2 re-makes the figures from it and re-fits the first
        images one by one (analysis_checks.pbr_train_check)
 
-    python pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
-    python pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
+    python analyses/pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
+    python analyses/pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
 """
 import argparse
 import os
@@ -31,6 +31,11 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+
+import sys
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import baseline_v3 as v3  # noqa: E402
 from common import (HIT_MM, OUT_DIR, UserError, environment_info, get_regime, labels_to_pose,  # noqa: E402

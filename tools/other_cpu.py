@@ -3,7 +3,7 @@
 The tracked answers (runs/*/preds_val.npy, out/*) were made on one machine; a clone runs on
 another, whose CPU may round v3's numba kernels and OpenCV's dispatched kernels differently
 (an AMD EPYC moved v3's answers by 2e-17 m). This runs those checks again on this machine with
-the compiled code built for another CPU (OTHER_CPU below; tolerances.py says what each setting
+the compiled code built for another CPU (OTHER_CPU below; infra/tolerances.py says what each setting
 simulates and what it moved), so a byte-exact comparison, or a tolerance too tight for
 another CPU's rounding, fails here and not first on a user's machine:
 
@@ -14,15 +14,15 @@ another CPU's rounding, fails here and not first on a user's machine:
   2. the tier-1 tests that compare against tracked answers or compiled against NumPy code
      (TESTS), under pytest
   3. tier 2 for v3 and v2 on hard and easy: the runs re-made on the full val split and their
-     figures compared with the tracked metrics (check_claims.py, analyses skipped)
+     figures compared with the tracked metrics (tools/check_claims.py, analyses skipped)
   4. pbr as another CPU renders it: this commit's quick sample rendered under the simulated
      Dr.Jit target into data/other_cpu/ (some images must differ in bytes from the tracked
      set, else nothing was simulated), then tier 2 (the classical and hybrid pbr runs) and
      tier 3 (the pbr-trained networks and the cross-renderer table) on it: the tolerant path
-     of sample_check.py, image within the pixel budget and answers per image
+     of infra/sample_check.py, image within the pixel budget and answers per image
 
-    python other_cpu.py                      # all four (CI, after ./verify.sh)
-    python other_cpu.py --only measure --n 12 --regimes hard    # step 1 alone (tests/test_other_cpu.py)
+    python tools/other_cpu.py                      # all four (CI, after ./verify.sh)
+    python tools/other_cpu.py --only measure --n 12 --regimes hard    # step 1 alone (tests/test_other_cpu.py)
 
 numba keeps the other CPU's build next to the host's in its cache (__pycache__/*.nbi is keyed
 by CPU name and features), so the first run compiles (~20 s) and later runs load it.
@@ -38,6 +38,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+if not __package__:   # run as a file (python tools/x.py): import from the repo root, not tools/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import ROOT, UserError, run_main
 
@@ -137,15 +140,15 @@ def pbr_step():
             if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
                 return [f"rendering data/other_cpu/{r} under the simulated CPU failed"]
             _, _, meta = load_split(r, "val", PBR_ROOT)
-        import sample_check
+        from infra import sample_check
         images = load_split(r, "val", PBR_ROOT)[0]
         smp = sample_check.sample_of(r, images, meta, get_regime(r).n_val)
         print(f"  {smp.line}")
         if smp.same.all():
             bad.append(f"data/other_cpu/{r}: every image byte-identical to the tracked set's: "
                        f"the simulated Dr.Jit target changed nothing here")
-    # the pbr hold-out's sample, rendered the same way, its rows re-predicted (pbr_holdout.py)
-    import pbr_holdout as H
+    # the pbr hold-out's sample, rendered the same way, its rows re-predicted (analyses/pbr_holdout.py)
+    from analyses import pbr_holdout as H
     cmd = [sys.executable, "gen_dataset.py", "--regime", "pbr", "--quick", "--quick-n",
            str(H.SAMPLE_N), "--seed", str(H.HOLDOUT_SEED), "--n-val", str(H.N_HOLDOUT),
            "--workers", "2", "--no-progress", "--data", str(PBR_ROOT / "holdout_pbr")]
@@ -161,7 +164,7 @@ def pbr_step():
         bad.append("the pbr hold-out check on data/other_cpu failed (its MISMATCH lines above)")
     # the analyses on pbr images (v3's fits on pbr train's first images, the networks on the
     # pbr sample): pbr train's subset rendered the same way, then their tier-2 checks
-    import analysis_checks as A
+    from tools import analysis_checks as A
     sub = PBR_ROOT / A.PBR_SUBSET
     _, _, meta = (load_split("pbr", "train", sub) if (sub / "pbr" / "meta.json").exists()
                   else (0, 0, {}))
@@ -176,7 +179,7 @@ def pbr_step():
     if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
         bad.append("the pbr analyses' checks on data/other_cpu failed (their MISMATCH lines above)")
     for tier, extra in ((2, ["--methods", *PBR_RUNS, "--skip-analyses"]), (3, ["--skip-predict"])):
-        cmd = [sys.executable, "check_claims.py", "--tier", str(tier), "--regimes",
+        cmd = [sys.executable, "tools/check_claims.py", "--tier", str(tier), "--regimes",
                *quick_regimes(), "--data", str(PBR_ROOT), *extra]
         if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
             bad.append(f"tier {tier} on data/other_cpu failed (its MISMATCH lines above)")
@@ -196,7 +199,7 @@ def main(argv=None):
         try:
             bad = measure_failures(measure(a.n, a.regimes))
         except UserError as e:
-            raise UserError(f"{e} (other_cpu.py needs the val renders)")
+            raise UserError(f"{e} (tools/other_cpu.py needs the val renders)")
         for b in bad:
             print(f"  FAIL {b}")
         print(f"== step 1 (v3 against the tracked answers): {'FAIL' if bad else 'ok'}, "
@@ -204,7 +207,7 @@ def main(argv=None):
         failed += ["measure"] if bad else []
     for step, cmd in (("tests", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                                  *TESTS]),
-                      ("tier2", [sys.executable, "check_claims.py", *TIER2])):
+                      ("tier2", [sys.executable, "tools/check_claims.py", *TIER2])):
         if a.only not in (None, step):
             continue
         t = time.time()

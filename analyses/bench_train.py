@@ -14,7 +14,7 @@ for the seed's 16 x 16 soft-argmax head and the 32 x 32 one.
 Reads  data/<regime>/train_*.npy
 Writes out/train_speed.json   per setting: median img/s over rounds, ratio to `seed`
 
-    python bench_train.py            # ~2 min here
+    python analyses/bench_train.py            # ~2 min here
 """
 import argparse
 import os
@@ -23,6 +23,12 @@ import time
 import numpy as np
 import torch
 import torch.nn as nn
+
+import sys
+from pathlib import Path
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import OUT_DIR, REGIMES, UserError, environment_info, load_split, run_main, \
     to_nchw, write_json_atomic

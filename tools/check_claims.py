@@ -9,27 +9,27 @@ failure line, never a skip.
 Tier 2, classical: every registered classical and hybrid run (methods.RERUN_KINDS) is made
 again by its registry command (methods.py `script`) on the current data/ into a temporary
 folder, and each accuracy figure must match the tracked one within the tolerances of
-tolerances.py (the detection count exactly). On a regime whose data/ holds only its
+infra/tolerances.py (the detection count exactly). On a regime whose data/ holds only its
 quick-start sample (Regime.quick_val images of pbr val, drawn per commit: gen_dataset.py
 --quick) the run is compared image by image with those rows of the tracked preds_val.npy,
 and the images with the tracked per-image sha256 or, where this CPU renders other bytes,
-block sums (sample_check.py). Every tracked metrics.json is re-scored from its tracked
+block sums (infra/sample_check.py). Every tracked metrics.json is re-scored from its tracked
 preds_val.npy (preds_check), so the per-image answers and the figures cannot move apart.
 The analyses are recomputed the same way, in full:
-out/half_pixel_check.json (half_pixel_check.py), out/v3_residuals.json (v3_residuals.py,
-all 400 supersampled poses), out/yaw_snap_check.json (yaw_snap_check.py),
-out/field_breakdown.json (field_breakdown.py), and the robustness and hold-out reports
+out/half_pixel_check.json (analyses/half_pixel_check.py), out/v3_residuals.json (analyses/v3_residuals.py,
+all 400 supersampled poses), out/yaw_snap_check.json (analyses/yaw_snap_check.py),
+out/field_breakdown.json (analyses/field_breakdown.py), and the robustness and hold-out reports
 (out/robustness.json, out/holdout.json); every figure in them is compared, timings and
 versions excepted. The analyses too long to repeat (out/gamma_estimate.json,
 out/pbr_breakdown.json, out/augment.json, out/detection_holdout.json, out/camera.json) are
-checked by analysis_checks.py: their figures re-made from their tracked per-image values
+checked by tools/analysis_checks.py: their figures re-made from their tracked per-image values
 (out/<name>.npz), and a subset of their images re-made and compared image by image (pbr
 train's first 40 from data/pbrtrain40, which verify.sh renders; the others drawn per commit
 or the first images). NOT_RECHECKED lists the ones that are timings (v3_profile, bench_v3, the latency, training-speed and step-time files),
 with the reason. The detection table (out/detection.json, issue 17) is rebuilt from its
 tracked per-image scores (out/detection_scores.npz), and the first detection.CHECK_N images
 of each of its sets re-scored by every row against them. Each step's time here: out/step_times.json.
-Tier 3, learned: the network answers renderers.py keeps (out/renderers_preds.npz: the
+Tier 3, learned: the network answers analyses/renderers.py keeps (out/renderers_preds.npz: the
 networks on hard, field and pbr val) are re-predicted on the first images of each column
 (renderers.check); every registered network run and every declared variant is re-scored on
 val through PyTorch (final.pt, against metrics.json) and through ONNX Runtime (model.onnx,
@@ -42,13 +42,13 @@ reproducible claim.
 Reads  methods.py, runs/*/{metrics.json,onnx_report.json,
        final.pt,model.onnx}, data/,
        out/{half_pixel_check,v3_residuals,yaw_snap_check,field_breakdown,robustness,
-       holdout}.json; through analysis_checks.py out/{gamma_estimate,pbr_breakdown,augment,
+       holdout}.json; through tools/analysis_checks.py out/{gamma_estimate,pbr_breakdown,augment,
        detection_holdout,camera}.{json,npz}, data/pbrtrain40, data/holdout17, data/camera3852
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
-    python check_claims.py --tier 2      # its steps' times: out/step_times.json
-    python check_claims.py --tier 3      # ~1 min per 10 checkpoints
-    python check_claims.py --tier 2 --methods cv_sat --regimes hard --skip-analyses
+    python tools/check_claims.py --tier 2      # its steps' times: out/step_times.json
+    python tools/check_claims.py --tier 3      # ~1 min per 10 checkpoints
+    python tools/check_claims.py --tier 2 --methods cv_sat --regimes hard --skip-analyses
 """
 import argparse
 import json
@@ -60,13 +60,16 @@ from pathlib import Path
 
 import numpy as np
 
+if not __package__:   # run as a file (python tools/x.py): import from the repo root, not tools/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 import methods as registry
-import sample_check
+from infra import sample_check
 from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
                     pose_metrics, quick_regimes, run_main)
 
-from tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
+from infra.tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
                         TOL_RESCORE_PREDS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)
 
 # analysis JSON leaves that are measurements of the machine, not claims about the method:
@@ -86,12 +89,12 @@ NOT_RECHECKED = (
     ("train_speed.json", "training throughput: a measurement of a shared machine"),
     ("step_times.json", "each step's wall time: a measurement of a shared machine"),
 )
-# (script, the tracked JSON under out/, the --out file name it takes: v3_residuals.py is
+# (script, the tracked JSON under out/, the --out file name it takes: analyses/v3_residuals.py is
 # given its figure and writes the JSON beside it)
-ANALYSES = (("half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
-            ("v3_residuals.py", "v3_residuals.json", "v3_residuals.png"),
-            ("yaw_snap_check.py", "yaw_snap_check.json", "yaw_snap_check.json"),
-            ("field_breakdown.py", "field_breakdown.json", "field_breakdown.json"))
+ANALYSES = (("analyses/half_pixel_check.py", "half_pixel_check.json", "half_pixel_check.json"),
+            ("analyses/v3_residuals.py", "v3_residuals.json", "v3_residuals.png"),
+            ("analyses/yaw_snap_check.py", "yaw_snap_check.json", "yaw_snap_check.json"),
+            ("analyses/field_breakdown.py", "field_breakdown.json", "field_breakdown.json"))
 
 
 def tolerance(key, tracked_value):
@@ -177,7 +180,7 @@ def _last_line(text):
 def _make(m, regime, tag):
     """How to make a missing run: its registry command (a variant: its recipe's)."""
     if tag:
-        return (f"train it with `{' '.join(m.command(regime, tag))}` (`python ablation.py "
+        return (f"train it with `{' '.join(m.command(regime, tag))}` (`python analyses/ablation.py "
                 f"--commands` lists every recipe's) or stop declaring it")
     return f"make it with `{' '.join(m.command(regime))}`"
 
@@ -217,7 +220,7 @@ def claim_failures(runs, expected):
     return bad
 
 
-# --- a quick-start subset: per image against the tracked run's rows (sample_check.py) --------
+# --- a quick-start subset: per image against the tracked run's rows (infra/sample_check.py) --------
 _SAMPLES = {}
 
 
@@ -370,8 +373,8 @@ def analyses_check(data, out_dir=OUT_DIR):
 # for the root itself): the README's robustness and hold-out tables, recomputed in full
 # (robustness: the first 200 val images of each column, as the table states; hold-out: the
 # 2 000 seed-11 images per regime) two at a time, one thread each
-REPORTS = (("robustness.py", "robustness.json", None, "--out-dir"),
-           ("holdout.py", "holdout.json", "holdout11", "--out"))
+REPORTS = (("analyses/robustness.py", "robustness.json", None, "--out-dir"),
+           ("analyses/holdout.py", "holdout.json", "holdout11", "--out"))
 
 
 def reports_check(data, out_dir=OUT_DIR):
@@ -409,14 +412,14 @@ def detection_check(data, out_dir=OUT_DIR):
     """Issue 17's detection table (detection.check): its thresholds and figures rebuilt from
     the tracked per-image scores, and the first detection.CHECK_N images of each set
     (field / nocube, train / val) re-scored by every row against those scores."""
-    import detection
+    from analyses import detection
     return detection.check(data, out_dir)
 
 
 def pbr_holdout_check(data, out_dir=OUT_DIR):
     """The pbr hold-out (pbr_holdout.check): its figures re-scored from the tracked answers,
     and the per-commit sample verify.sh renders re-predicted by every row."""
-    import pbr_holdout
+    from analyses import pbr_holdout
     return pbr_holdout.check(data, out_dir)
 
 
@@ -485,9 +488,9 @@ def tier3(runs, data, threads, expected):
 def renderers_check(data, threads, out_dir=OUT_DIR):
     """The cross-renderer table's kept network answers, re-predicted on each column's first
     images (renderers.check); a missing table is a failure line."""
-    import renderers
+    from analyses import renderers
     if not (Path(out_dir) / "renderers.json").exists():
-        return ["renderers.json: tracked table missing: run `python renderers.py --readme`"]
+        return ["renderers.json: tracked table missing: run `python analyses/renderers.py --readme`"]
     return renderers.check(threads, data, out_dir)
 
 
@@ -507,7 +510,7 @@ def predict_folder_check(runs, data, threads, name="onnx"):
         for i in range(len(images)):
             Image.fromarray(np.asarray(images[i])).save(Path(tmp) / f"{i:05d}.png")
         # --min-score 0: the poses are what this check compares with the tracked metrics
-        # (every answer kept); the scores' thresholds are detection.py's, checked there
+        # (every answer kept); the scores' thresholds are analyses/detection.py's, checked there
         cmd = [sys.executable, "predict.py", tmp, "--method", name, "--model", str(model),
                "--threads", str(threads), "--no-progress", "--min-score", "0"]
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
@@ -560,7 +563,7 @@ def main(argv=None):
             print("  SKIPPED analyses (--skip-analyses): out/*.json not recomputed")
         else:
             failures += analyses_check(args.data, args.out_dir)
-            import analysis_checks      # the long analyses: summary from per-image, a subset
+            from tools import analysis_checks      # the long analyses: summary from per-image, a subset
             failures += analysis_checks.check(args.data, args.out_dir)
             for fname, why in NOT_RECHECKED:
                 print(f"  NOT RE-CHECKED {fname}: {why}")

@@ -7,10 +7,10 @@ renderer), BLAS, oneDNN and ONNX Runtime -- is compared to a tolerance below, be
 may round differently on another CPU (another vector width, fused multiply-adds or not).
 
 Each tolerance sits near the figure it guards: loose enough for rounding, tight enough that
-a real change of a method fails. check_claims.py, detection.py, renderers.py, rescore_runs.py
+a real change of a method fails. tools/check_claims.py, analyses/detection.py, analyses/renderers.py, tools/rescore_runs.py
 and the tests import them from here.
 
-Another CPU, simulated on this one (other_cpu.py sets these and re-runs the checks that
+Another CPU, simulated on this one (tools/other_cpu.py sets these and re-runs the checks that
 compare against tracked files; tests/test_other_cpu.py runs one of them from the test command):
   numba (v3's kernels)   NUMBA_CPU_NAME=generic: the kernels compiled for baseline x86-64
                          (SSE2, no AVX, no FMA) instead of the host's. numba keys its on-disk
@@ -78,7 +78,7 @@ TOL_PRINTED_YAW_DEG = 1e-3
 TOL_DETECTION_SCORE = 1e-6
 
 # --- a tracked run's figures recomputed from its tracked predictions ---------------------------
-# (rescore_runs.py; check_claims.preds_check and the pbr hold-out: every metrics.json against its
+# (tools/rescore_runs.py; check_claims.preds_check and the pbr hold-out: every metrics.json against its
 # preds_val.npy, so that neither can be changed alone)
 # From the tracked preds_val.npy the figures are NumPy arithmetic on the same floats: only
 # the summation order of a mean can differ, far below 1e-9 relative. The ONNX figures come from

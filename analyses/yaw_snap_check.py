@@ -14,11 +14,17 @@ recomputes the file and compares it.
 Reads  data/hard/val_*.npy, runs/cv_sat_hard/preds_val.npy
 Writes out/yaw_snap_check.json (temporary name, then renamed)
 
-    python yaw_snap_check.py        # ~3 s
+    python analyses/yaw_snap_check.py        # ~3 s
 """
 import math
 
 import numpy as np
+
+import sys
+from pathlib import Path
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from baseline_cv import contour_reading, largest_blob
 from common import (UserError, analysis_parser, fold_yaw, labels_to_pose, load_split,

@@ -12,10 +12,16 @@ Reads  data/field/val_{labels.npy,params.npz}, runs/*_field*/preds_val.npy (the 
        field runs and the deployed field network's seeds)
 Writes out/field_breakdown.json (temporary name, then renamed)
 
-    python field_breakdown.py       # its time: "field breakdown" in out/step_times.json
+    python analyses/field_breakdown.py       # its time: "field breakdown" in out/step_times.json
 """
 
 import numpy as np
+
+import sys
+from pathlib import Path
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import (UserError, analysis_parser, labels_to_pose, load_split, pose_metrics,
                     regime_dir, run_dir, run_main, write_json_atomic)

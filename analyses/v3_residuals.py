@@ -30,7 +30,7 @@ Writes out/v3_residuals.png   the six panels
 Both are written to a temporary name and renamed. scene.xml's offscreen buffer must hold
 SS_FACTOR x IMG px (its <global offwidth/offheight>); the script says so if it does not.
 
-    python v3_residuals.py          # ~37 s on 2 cores (400 supersampled poses + 2 000 val;
+    python analyses/v3_residuals.py          # ~37 s on 2 cores (400 supersampled poses + 2 000 val;
                                     # out/v3_residuals.json runtime_s)
 """
 import argparse
@@ -40,6 +40,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+import sys
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from baseline_cv import largest_blob
 from baseline_v3 import EDGE_A, EDGE_B, MASK_METHOD, camera, detect_poses_v3, detect_v3, fit_pose

@@ -8,15 +8,21 @@ script runs the v1 `sat` detector once and scores it, and v2 (radial scale refit
 train), under both conventions, so the size of that error is measured, not argued. k is
 fitted on the first baseline_v2.K_FIT_IMAGES train images, as baseline_v2.py fits it, so
 the correct-convention v2 rows equal the tracked runs/cv_v2_<regime> figures. verify.sh
-(tier 2, check_claims.py) recomputes this file and compares every figure in it.
+(tier 2, tools/check_claims.py) recomputes this file and compares every figure in it.
 
 Reads  data/{easy,hard}/{train,val}_*.npy
 Writes out/half_pixel_check.json
 
-    python half_pixel_check.py          # easy and hard, ~15 s
+    python analyses/half_pixel_check.py          # easy and hard, ~15 s
 """
 
 import numpy as np
+
+import sys
+from pathlib import Path
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from baseline_cv import detect_poses
 from baseline_v2 import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale

@@ -19,10 +19,10 @@ Writes out/gamma_estimate.json (temporary name, then renamed) and beside it
        tier 2 re-makes the figures from it and re-fits a subset image by image
        (analysis_checks.pbr_train_check)
 
-    python gamma_check.py                  # ~2 min here (200 pbr + 500 hard train images,
+    python analyses/gamma_check.py                  # ~2 min here (200 pbr + 500 hard train images,
                                            # 6 fits each, 1 thread)
-    python gamma_check.py --n-pbr 2000 --data /tmp/pbr12k --out /tmp/g.json   # a larger set
-    python gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 100 --out /tmp/g.json
+    python analyses/gamma_check.py --n-pbr 2000 --data /tmp/pbr12k --out /tmp/g.json   # a larger set
+    python analyses/gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 100 --out /tmp/g.json
                                            # tier 2's subset: pbr's first 40, 100 of hard's 500
 
 Expected: the chosen width equals baseline_v3.GAMMA_PRIOR_SD (0.5); pbr train's estimated
@@ -37,6 +37,11 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+
+import sys
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import baseline_v3 as v3  # noqa: E402
 from common import (OUT_DIR, UserError, environment_info, labels_to_pose, load_split, pose_metrics,  # noqa: E402

@@ -12,8 +12,8 @@ predictions are not the ones the run was scored on and the script refuses).
 Reads  runs/*/metrics.json, runs/*/preds_val.npy, runs/*/model.onnx, data/<regime>/val_*
 Writes runs/*/metrics.json, runs/*/onnx_report.json (scoring fields only)
 
-    python rescore_runs.py             # prints old -> new for the changed figures
-    python rescore_runs.py --dry-run   # the same, writes nothing
+    python tools/rescore_runs.py             # prints old -> new for the changed figures
+    python tools/rescore_runs.py --dry-run   # the same, writes nothing
 """
 import argparse
 import json
@@ -22,13 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
+import sys
+
+if not __package__:   # run as a file (python tools/x.py): import from the repo root, not tools/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 from common import (RUNS_DIR, SCORING_KEYS, UserError, get_regime, labels_to_pose, load_split,
                     ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main,
                     write_json_atomic)
-from tolerances import TOL_RESCORE_ONNX_REL, TOL_RESCORE_PREDS_REL
+from infra.tolerances import TOL_RESCORE_ONNX_REL, TOL_RESCORE_PREDS_REL
 
 # an unchanged figure recomputed from the same predictions must agree to rounding; ONNX
-# outputs are recomputed (on this CPU, with its thread split): tolerances.py says how far apart
+# outputs are recomputed (on this CPU, with its thread split): infra/tolerances.py says how far apart
 SAME_TOL = {"preds": TOL_RESCORE_PREDS_REL, "onnx": TOL_RESCORE_ONNX_REL}
 
 

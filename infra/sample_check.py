@@ -7,7 +7,7 @@ the test command checks the tracked runs on that sample, image by image:
   1. the images: each one's sha256 against the tracked set's (out/<regime>_val_sha256.json).
      Dr.Jit compiles its kernels for the host CPU, so on another CPU some images differ in
      their last bits; those are compared by their 16x16 block sums with the tracked ones
-     (out/<regime>_val_blocks.npz) within the pixel budget of tolerances.py, and the
+     (out/<regime>_val_blocks.npz) within the pixel budget of infra/tolerances.py, and the
      difference is said in one line;
   2. the answers: a method re-run on the sample must give, on each image, the tracked
      run's answer at that image's row of preds_val.npy -- within the same-bytes tolerance
@@ -22,7 +22,7 @@ import numpy as np
 
 from common import (OUT_DIR, UserError, image_block_sums, image_sha256, quick_rows,
                     val_blocks_path, val_sha256_path, yaw_distance)
-from tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
+from infra.tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
                         TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_MEDIAN_XY_M,
                         TOL_RERENDER_MEDIAN_YAW, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
 

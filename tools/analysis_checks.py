@@ -6,8 +6,8 @@ from (out/<name>.npz), and is checked twice:
   (a) the summary: every figure of the JSON is re-made from the tracked per-image values by
       the script's own summarise() and must equal the tracked one (TOL_SUMMARY_REL: the same
       floats through the same arithmetic): a doctored summary fails here;
-  (b) the per-image values: the script is run on a subset of the images (gamma_check.py and
-      pbr_breakdown.py as subprocesses into a temporary folder; augment, detection_holdout
+  (b) the per-image values: the script is run on a subset of the images (analyses/gamma_check.py and
+      analyses/pbr_breakdown.py as subprocesses into a temporary folder; augment, detection_holdout
       and camera_check through their own per-image functions, in this process) and its
       answers must equal the tracked rows of those images, one by one, within
       the tolerance of the image source (MuJoCo renders: byte-identical on every x86-64 CPU,
@@ -23,16 +23,16 @@ draw means a doctored row cannot count on never being re-fitted.
 
 The val sets of the networks (augment.json): hard and field AUG_K of 2 000 per commit, pbr
 every image of the quick start's sample, at the rows its meta.json names (their bytes
-checked by sample_check.py in tiers 2 and 3), every seed of every recipe. The detection
+checked by infra/sample_check.py in tiers 2 and 3), every seed of every recipe. The detection
 hold-out: the first DET_K of each set (detection.score_rows scores contiguous batches, as
 detection.check re-scores its sets). The other camera: CAM_K of its 600 per commit.
 
-    gamma_estimate.json  gamma_check.py   pbr's first 40 + 100 of hard's 500, all 6 fits
-    pbr_breakdown.json   pbr_breakdown.py pbr's first 40, the regime's fit + the 4 bounds
+    gamma_estimate.json  analyses/gamma_check.py   pbr's first 40 + 100 of hard's 500, all 6 fits
+    pbr_breakdown.json   analyses/pbr_breakdown.py pbr's first 40, the regime's fit + the 4 bounds
     augment.json         augment.py       9 ONNX runs x 5 sets, 200 / 200 / 100 images
-    detection_holdout.json  detection_holdout.py  every row, the first 200 of each set (the
+    detection_holdout.json  analyses/detection_holdout.py  every row, the first 200 of each set (the
                          scoring's own batches, as detection.check does)
-    camera.json          camera_check.py  every row, 200 of its 600 drawn per commit
+    camera.json          analyses/camera_check.py  every row, 200 of its 600 drawn per commit
 """
 import json
 import os
@@ -45,7 +45,7 @@ import numpy as np
 
 from common import (DATA_DIR, OUT_DIR, ROOT, RUNS_DIR, UserError, get_regime, labels_to_pose,
                     load_split, quick_sample, yaw_distance)
-from tolerances import (TOL_DETECTION_SCORE, TOL_GAMMA, TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW,
+from infra.tolerances import (TOL_DETECTION_SCORE, TOL_GAMMA, TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW,
                         TOL_PBR_AUTO_GAIN, TOL_PBR_GAMMA, TOL_PBR_SIGMA_PX, TOL_PBR_XY_M, TOL_PBR_YAW, TOL_PRED_XY_M, TOL_PRED_YAW, TOL_SUMMARY_REL)
 
 PBR_SUBSET = "pbrtrain40"     # data/<this>: pbr train's first PBR_K images
@@ -159,7 +159,7 @@ def _finish(fname, proc):
 # --- gamma_estimate.json ---------------------------------------------------------------------
 def gamma_summary_failures(out_dir=OUT_DIR, fname="gamma_estimate.json"):
     """(a): the metrics, gamma quantiles and chosen prior re-made from the tracked .npz."""
-    import gamma_check
+    from analyses import gamma_check
     tracked, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -171,7 +171,7 @@ def gamma_summary_failures(out_dir=OUT_DIR, fname="gamma_estimate.json"):
 
 def gamma_subset_failures(fresh_npz, out_dir=OUT_DIR, fname="gamma_estimate.json"):
     """(b): the subset's answers and gammas against the tracked rows of the same images."""
-    import gamma_check
+    from analyses import gamma_check
     _, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -207,7 +207,7 @@ def gamma_subset_failures(fresh_npz, out_dir=OUT_DIR, fname="gamma_estimate.json
 def pbr_breakdown_summary_failures(out_dir=OUT_DIR, fname="pbr_breakdown.json"):
     """(a): slices, Spearman correlations, misses, worst hits and the blur-bound sweep
     re-made from the tracked .npz."""
-    import pbr_breakdown
+    from analyses import pbr_breakdown
     tracked, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -307,7 +307,7 @@ def augment_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="augment.j
     labels} against the tracked rows idx[set] (augment_subset's rows). samples {set:
     sample_check.Sample}: a path-traced set's images, which another CPU renders in other
     bytes, compared by sample_check (the re-render tolerances where the bytes differ)."""
-    import sample_check
+    from infra import sample_check
     samples = samples or {}
     _, per, err = _load(out_dir, fname)
     if err:
@@ -348,7 +348,7 @@ def augment_check(data=None, out_dir=OUT_DIR, runs_dir=RUNS_DIR, threads=1):
         for s, pred in augment.predict_sets(ort_session(path, threads), sub, response).items():
             fresh[f"{run}/{s}"] = pred
     # the pbr sets: their images against the tracked set's (hashes, else block sums)
-    import sample_check
+    from infra import sample_check
     from common import load_split
     pbr_img, _, pbr_meta = load_split("pbr", "val", data)
     smp = sample_check.sample_of("pbr", np.asarray(pbr_img)[idx["pbr"]], pbr_meta,
@@ -372,15 +372,15 @@ def _det_scores(per):
 def detection_holdout_summary_failures(out_dir=OUT_DIR, fname="detection_holdout.json"):
     """(a): every row's figures re-made from the tracked per-image scores at the thresholds
     of out/detection.json."""
-    import detection
-    import detection_holdout as dh
+    from analyses import detection
+    from analyses import detection_holdout as dh
     tracked, per, err = _load(out_dir, fname)
     if err:
         return [err]
     the_rows = detection.rows()
     if [r[0] for r in the_rows] != list(tracked["rows"]):
         return [f"{fname}: rows {list(tracked['rows'])} are not methods.DETECTION_ROWS: run "
-                f"`python detection_holdout.py --readme`"]
+                f"`python analyses/detection_holdout.py --readme`"]
     ts = dh.thresholds(Path(out_dir) / "detection.json", the_rows)
     remade = dh.table(the_rows, _det_scores(per), ts, tracked["n"])
     n = {int(len(v)) for k, v in per.items() if k.endswith("_score")}
@@ -390,7 +390,7 @@ def detection_holdout_summary_failures(out_dir=OUT_DIR, fname="detection_holdout
 
 def detection_holdout_subset_failures(fresh, out_dir=OUT_DIR, fname="detection_holdout.json"):
     """(b): fresh {key: (scores, hits)} of the first images against the tracked rows."""
-    import detection
+    from analyses import detection
     _, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -410,8 +410,8 @@ def detection_holdout_subset_failures(fresh, out_dir=OUT_DIR, fname="detection_h
 
 
 def detection_holdout_check(data=None, out_dir=OUT_DIR, k=DET_K, workers=2):
-    import detection
-    import detection_holdout as dh
+    from analyses import detection
+    from analyses import detection_holdout as dh
     from common import process_pool
     bad = detection_holdout_summary_failures(out_dir)
     n_sum = len(bad)
@@ -433,7 +433,7 @@ def detection_holdout_check(data=None, out_dir=OUT_DIR, k=DET_K, workers=2):
 def camera_summary_failures(out_dir=OUT_DIR, fname="camera.json"):
     """(a): every row's figures, the scored rows' counts and the targets' verdicts re-made
     from the tracked answers and scores (the thresholds: predict.py's defaults)."""
-    import camera_check as cc
+    from analyses import camera_check as cc
     from common import load_camera
     tracked, per, err = _load(out_dir, fname)
     if err:
@@ -449,7 +449,7 @@ def camera_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="camera.jso
     """(b): fresh per-image values on images idx against the tracked rows: v3's answers on
     MuJoCo renders to TOL_PRED_*, anything a network answered first to TOL_NET_PRED_*, scores to
     TOL_DETECTION_SCORE."""
-    import detection
+    from analyses import detection
     _, per, err = _load(out_dir, fname)
     if err:
         return [err]
@@ -471,7 +471,7 @@ def camera_subset_failures(fresh, idx, truth, out_dir=OUT_DIR, fname="camera.jso
 
 
 def camera_check(data=None, out_dir=OUT_DIR, k=CAM_K):
-    import camera_check as cc
+    from analyses import camera_check as cc
     from common import load_camera
     bad = camera_summary_failures(out_dir)
     n_sum = len(bad)
@@ -502,12 +502,12 @@ def pbr_train_check(data=None, out_dir=OUT_DIR):
     with tempfile.TemporaryDirectory() as tmp:
         g_out, b_out = Path(tmp) / "g.json", Path(tmp) / "b.json"
         jobs = [("gamma_estimate.json", gamma_summary_failures, gamma_subset_failures, g_out,
-                 _run(["gamma_check.py", "--n-pbr", str(PBR_K), "--data", str(sub),
+                 _run(["analyses/gamma_check.py", "--n-pbr", str(PBR_K), "--data", str(sub),
                        "--hard-sample", str(HARD_K), "--out", str(g_out)], tmp),
                  f"pbr train's first {PBR_K} and {HARD_K} of hard train's 500 (per commit)"),
                 ("pbr_breakdown.json", pbr_breakdown_summary_failures,
                  pbr_breakdown_subset_failures, b_out,
-                 _run(["pbr_breakdown.py", "--n", str(PBR_K), "--data", str(sub),
+                 _run(["analyses/pbr_breakdown.py", "--n", str(PBR_K), "--data", str(sub),
                        "--out", str(b_out)], tmp),
                  f"pbr train's first {PBR_K}")]
         for fname, summary, subset, out, proc, which in jobs:

@@ -10,13 +10,18 @@ Reads  <run>/model.onnx for each run given (default: the seed architecture, the 
        network and the field network), data/<regime>/val_images.npy (one image)
 Writes out/onnx_latency.json
 
-    python onnx_latency.py                 # ~20 s
+    python analyses/onnx_latency.py                 # ~20 s
 """
 import argparse
 import time
 from pathlib import Path
 
 import numpy as np
+
+import sys
+
+if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import (OUT_DIR, ONNX_INPUT, ROOT, UserError, environment_info, load_split,
                     ort_session, run_dir, run_main, to_nchw, write_json_atomic)

@@ -1,0 +1,3 @@
+"""Tools that check the repository: the claims check, the tier re-checks of verify.sh, the
+re-checks as another CPU computes them, and rescoring. They import the pipeline and the
+analyses; nothing imports them but the tests."""
