@@ -1,7 +1,10 @@
 """The repo's static import graph has no cycle.
 
-Every top-level *.py and tests/*.py is parsed with ast; an edge a -> b is any `import b` or
-`from b import ...` of a repo module b anywhere in a's file (at module level or inside a
+Every top-level *.py, every *.py of a folder of modules (analyses/, tools/, infra/, v3/...)
+and tests/*.py is parsed with ast. A top-level file is one node, a folder of modules one node
+(its files together: a cycle between two folders, or between a folder and a top-level file,
+is a cycle of the house even when no two files import each other). An edge a -> b is any
+`import b`, `import b.x` or `from b import ...` of a repo module or folder b anywhere in a's file (at module level or inside a
 function: a lazy import hides a cycle from the interpreter, not from the reader), and any
 string constant "b:function" naming a repo module b (methods.PREDICTORS' loaders, imported
 by name at run time: a loader's module must not import the registry). The layering this
@@ -15,16 +18,29 @@ import re
 
 from conftest import ROOT
 
-LOADER = re.compile(r"([A-Za-z_]\w*):[A-Za-z_]\w*")     # "module:function"
+LOADER = re.compile(r"([A-Za-z_]\w*)(?:\.\w+)*:[A-Za-z_]\w*")     # "module:function"
 
 
-def files():
-    return sorted(ROOT.glob("*.py")) + sorted((ROOT / "tests").glob("*.py"))
+def folders(root=ROOT):
+    """The folders of modules: every folder of the repo holding an __init__.py."""
+    return sorted(p.parent for p in root.glob("*/__init__.py"))
+
+
+def files(root=ROOT):
+    return (sorted(root.glob("*.py")) + [f for d in folders(root) for f in sorted(d.glob("*.py"))]
+            + sorted((root / "tests").glob("*.py")))
+
+
+def node_of(path):
+    """A file's node: its stem at the top level or in tests/, its folder's name in a folder
+    of modules."""
+    return path.stem if path.parent.name == "tests" or not (path.parent / "__init__.py").exists() \
+        else path.parent.name
 
 
 def import_graph(paths):
-    """{module: sorted repo modules it imports} for the given files."""
-    mods = {p.stem for p in paths}
+    """{node: sorted repo nodes it imports} for the given files (node_of)."""
+    nodes = {node_of(p) for p in paths}
     graph = {}
     for p in paths:
         deps = set()
@@ -37,7 +53,8 @@ def import_graph(paths):
                 m = LOADER.fullmatch(node.value)
                 if m:
                     deps.add(m.group(1))
-        graph[p.stem] = sorted((deps & mods) - {p.stem})
+        me = node_of(p)
+        graph[me] = sorted(set(graph.get(me, ())) | ((deps & nodes) - {me}))
     return graph
 
 
@@ -76,16 +93,29 @@ def test_loader_strings_are_edges(tmp_path):
     assert find_cycle(graph) == ["reg", "impl", "reg"]
 
 
+def test_a_folder_is_one_node(tmp_path):
+    # top imports pkg.a, pkg.b imports top: no two files import each other, yet the house
+    # has a cycle (the folder stands both above and below top.py)
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "__init__.py").write_text("")
+    (tmp_path / "pkg" / "a.py").write_text("X = 1\n")
+    (tmp_path / "pkg" / "b.py").write_text("import top\n")
+    (tmp_path / "top.py").write_text("from pkg import a\n")
+    graph = import_graph(files(tmp_path))
+    assert graph == {"top": ["pkg"], "pkg": ["top"]}
+    assert find_cycle(graph) in (["top", "pkg", "top"], ["pkg", "top", "pkg"])
+
+
 def test_every_predictor_loader_is_an_edge():
     import methods
     graph = import_graph(files())
     for p in methods.PREDICTORS.values():
-        assert p.loader.split(":")[0] in graph["methods"], p
+        assert p.loader.split(":")[0].split(".")[0] in graph["methods"], p
 
 
 def test_no_import_cycle():
     graph = import_graph(files())
-    assert {"common", "regimes", "methods", "report", "ablation"} <= set(graph)
+    assert {"common", "regimes", "methods", "report", "analyses", "tools", "infra"} <= set(graph)
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
@@ -94,6 +124,8 @@ def test_the_bottom_layers():
     graph = import_graph(files())
     assert graph["regimes"] == [], graph["regimes"]
     assert graph["common"] == ["regimes"], graph["common"]
+    # infra/ is machinery below every step: it may use the science core, nothing above it
+    assert set(graph["infra"]) <= {"common", "regimes"}, graph["infra"]
     # common.py, and the modules its PREDICTORS' loader strings name (none imports methods)
     assert graph["methods"] == ["baseline_cv", "baseline_v2", "baseline_v3", "common",
                                 "model"], graph["methods"]
