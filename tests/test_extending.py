@@ -241,7 +241,7 @@ def test_reproduce_lists_their_steps(copy):
 
 
 def test_check_claims_requires_their_runs(copy):
-    code = ("import json, check_claims as cc; "
+    code = ("import json; from tools import check_claims as cc; "
             "print(json.dumps([(m.id, r, t) for m, r, t in cc.expected_runs()]))")
     exp = json.loads(py(copy, "-c", code).stdout)
     for r in ("easy", "hard", "field", "dummy"):
