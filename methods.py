@@ -237,7 +237,7 @@ class Predictor:
         """The one loading path (predict.py, analyses/robustness.py, analyses/holdout.py): imports the loader
         and calls it; a loader that reads a model file is told the command that re-makes
         it for regime (it only words its error messages); camera as in _loader_kw."""
-        return load_callable(self.loader)(path, threads, **self._loader_kw(regime, camera))
+        return self._call(self.loader, path, threads, regime, camera)
 
     def load_scored(self, path, threads, regime=PREDICT_REGIME, camera=None):
         """As load, through the scored loader: predict(batch) -> (poses, scores). A method
@@ -251,7 +251,23 @@ class Predictor:
                 return pose, np.isfinite(pose).all(1).astype(np.float64)
             predict.description = getattr(plain, "description", self.name)
             return predict
-        return load_callable(self.scored)(path, threads, **self._loader_kw(regime, camera))
+        return self._call(self.scored, path, threads, regime, camera)
+
+    def _call(self, spec, path, threads, regime, camera):
+        """Import loader `spec` and call it. A package it needs that is not installed is a
+        one-line error naming the package: the predict-only install (requirements-predict
+        .txt) leaves out torch, which --method torch loads final.pt through."""
+        kw = self._loader_kw(regime, camera)
+        try:
+            return load_callable(spec)(path, threads, **kw)
+        except ModuleNotFoundError as e:
+            top = (e.name or "").partition(".")[0]
+            if not top or (common.ROOT / f"{top}.py").exists() or (common.ROOT / top).is_dir():
+                raise                        # one of the repo's own modules: a bug, not an install
+            raise common.UserError(f"--method {self.name} needs the package "
+                                   f"{PIP_NAMES.get(top, top)}, which is not installed in this "
+                                   f"Python: pip install -r requirements.txt (the full "
+                                   f"install)") from None
 
 
 def _rel(path):
@@ -611,6 +627,10 @@ def unclaimed_dirs(runs_dir=None):
 
 
 # --- predict.py ------------------------------------------------------------------------------
+# import name -> pip package, where they differ (Predictor._call's message for a missing one)
+PIP_NAMES = {"cv2": "opencv-python-headless", "PIL": "pillow"}
+
+
 def load_callable(spec):
     """"module:function" -> the function (imported on first use, so that choosing one method
     never imports another's dependencies)."""
