@@ -69,6 +69,7 @@ TOL_PRED_YAW_OPENCV = 1e-6  # per image, folded yaw (rad), v1 / v2
 # answer 1e-17 from a rounding boundary may round the other way on another CPU -- one unit.
 TOL_PRINTED_XY_M = 1e-6
 TOL_PRINTED_YAW_DEG = 1e-3
+TOL_PRINTED_SCORE = 1e-4   # score is printed to 4 decimals: one unit, for the same reason
 
 # --- scores and network answers re-made against tracked per-image files -----------------------
 # detection.check: a row's score (in [0, 1]) on the first images against out/detection_scores.npz,
