@@ -20,7 +20,7 @@ What we follow:
     exposure gain, white-balance gains, a Gaussian blur, Poisson-Gaussian sensor noise
     (Foi et al. 2008, "Practical Poissonian-Gaussian noise modeling and fitting for
     single-image raw-data", IEEE TIP: variance a*I + b^2 on the linear signal), JPEG.
-  * The sRGB encoding is IEC 61966-2-1's piecewise curve (common.linear_to_srgb; inlined
+  * The sRGB encoding is IEC 61966-2-1's piecewise curve (responses.linear_to_srgb; inlined
     through cv2.pow below for speed, and tested equal to it).
 
 Only geometry-preserving ops: no flip, crop, scale or rotation, because the label is the
@@ -67,7 +67,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common import OUT_DIR, ROOT, linear_to_srgb, world_to_pixel
+from common import OUT_DIR, ROOT, world_to_pixel
+from responses import linear_to_srgb
 
 # name -> probability of the op on one image. The tone curve has three outcomes: linear (the
 # MuJoCo look, kept for 1 - PROB so the net does not forget the training renderer), sRGB or
@@ -385,8 +386,8 @@ def score_runs(runs_dir=None, data_dir=None, threads=1):
     the per-image values the figures are made from (out/augment.npz): "<run>/<set>" the
     answers, "true/<set>" the truth."""
     import methods
-    from common import SCORING_KEYS, UserError, file_sha256, labels_to_pose, ort_session, \
-        pose_metrics
+    from common import SCORING_KEYS, UserError, labels_to_pose, ort_session, pose_metrics
+    from infra.stamps import file_sha256
     runs_dir = Path(runs_dir or ROOT / "runs")
     sets, response = load_sets(data_dir)
     per = {f"true/{s}": labels_to_pose(lab) for s, (_, lab) in sets.items()}
@@ -462,7 +463,9 @@ def table(summ, sets):
 
 
 def main(argv=None):
-    from common import environment_info, run_main, write_json_atomic  # noqa: F401
+    from infra.files import write_json_atomic  # noqa: F401
+    from infra.machine import environment_info
+    from infra.processes import run_main
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bench", action="store_true", help="time augment on a 64-image batch")
     ap.add_argument("--score", action="store_true", help="score the runs -> out/augment.json")
@@ -506,7 +509,7 @@ def main(argv=None):
             if old:
                 report["bench"] = old
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        from common import save_npz_atomic
+        from infra.files import save_npz_atomic
         save_npz_atomic(Path(args.out).with_suffix(".npz"), per)
         write_json_atomic(args.out, report)
         print(table(summ, sets))
@@ -518,5 +521,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from common import run_main
+    from infra.processes import run_main
     run_main(main)

@@ -35,9 +35,11 @@ import cv2
 import numpy as np
 
 from common import (CUBE_HALF, MIN_AREA_PX, RED_HUE_HI, RED_HUE_LO, RED_MIN_S, RED_MIN_V, REGIMES,
-                    SAT_MIN_S, SAT_MIN_V, environment_info, fold_yaw, labels_to_pose,
-                    load_split, pixel_to_world, px_per_m, run_dir, run_main, save_run, summary_line,
-                    tracked_run_dir)
+                    SAT_MIN_S, SAT_MIN_V, fold_yaw, labels_to_pose, load_split, pixel_to_world,
+                    px_per_m, run_dir, summary_line, tracked_run_dir)
+from infra.files import save_run
+from infra.machine import environment_info
+from infra.processes import run_main
 
 METHODS = ("red", "sat")
 KERNEL = np.ones((3, 3), np.uint8)

@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from baseline_cv import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
-from common import (REGIMES, UserError, get_regime, labels_to_pose, load_split, run_dir, run_main,
+from common import (REGIMES, UserError, get_regime, labels_to_pose, load_split, run_dir,
                     tracked_run_dir)
+from infra.processes import run_main
 
 # the tracked runs fitted k on 12 000 train images, the size every regime's train split had
 K_FIT_IMAGES = 12000

@@ -36,13 +36,15 @@ from numba import njit  # noqa: E402
 
 from baseline_cv import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
                          save_classical)
-from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, RESPONSES, UserError,  # noqa: F401
-                    ESTIMATED_RESPONSE, RESPONSE_NAMES, gamma_to_linear, DEFAULT_CAMERA,
+from common import (CAM_HEIGHT, CUBE_HALF, IMG, MIN_AREA_PX, REGIMES, UserError,  # noqa: F401
+                    DEFAULT_CAMERA,
                     CameraSpec, focal_px, fold_yaw, get_regime, load_split,
                     DATASET_CAMERA, load_camera, recorded_camera,
                     ort_outputs, ort_session, outputs_to_pose, pixel_to_world, principal_point,
                     px_per_m, run_dir, world_to_pixel,
-                    run_main, tracked_run_dir)
+                    tracked_run_dir)
+from infra.processes import run_main
+from responses import RESPONSES, ESTIMATED_RESPONSE, RESPONSE_NAMES, gamma_to_linear
 
 MASK_METHOD = "sat"
 # cube-frame corners of a face, counter-clockwise seen from above; wall k joins corner k to

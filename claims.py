@@ -57,7 +57,9 @@ from pathlib import Path
 
 import numpy as np
 
-from common import OUT_DIR, ROOT, RUNS_DIR, UserError, run_main, write_text_atomic  # noqa: F401
+from common import OUT_DIR, ROOT, RUNS_DIR, UserError  # noqa: F401
+from infra.files import write_text_atomic
+from infra.processes import run_main
 
 DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md", "docs/v3.md")
 ESTIMATE_FACTOR = 1.5          # an estimate passes within this factor of its source

@@ -3,7 +3,10 @@
 Nothing in this file reads or writes anything on import. Every other script imports its
 constants from here instead of retyping them, so that the classical baselines, the networks
 and the export checks all agree on one convention and are scored by one function,
-`pose_metrics()`.
+`pose_metrics()`. It holds the science only: the machinery every step also uses (atomic
+files, step stamps, the generated doc blocks, run_main and process pools, the quick sample)
+is in infra/, which imports this file and is never imported by it; the camera's tone
+responses are responses.py's.
 
 Conventions (checked by test_common.py, on paper and by rendering):
   * world frame: table plane z = 0, camera `top` at (0, 0, CAM_HEIGHT) looking down -z;
@@ -13,11 +16,9 @@ Conventions (checked by test_common.py, on paper and by rendering):
   * pose: (x, y) of the cube centre in metres, yaw in radians; yaw is only defined modulo
     90 degrees because the cube looks the same after a quarter turn.
 """
-import contextlib
 import json
 import math
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,9 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, DETECTION_SETS, SPLITS,  # noqa: E402,F401
                      get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
                      Geometry, UserError, draw_image as _draw_image)
+# The camera's tone responses are responses.py's (it imports nothing from the repo): the
+# camera description and the networks' input decoding below check and decode their names.
+from responses import RESPONSE_NAMES, RESPONSES  # noqa: E402
 REGIMES = tuple(_REGIME_REGISTRY)
 GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
@@ -57,57 +61,6 @@ MIN_AREA_PX = 30.0                               # contour area floor; the cube 
 # --- yaw fold -------------------------------------------------------------------------------
 YAW_FOLD = 4                                     # a square repeats every 2*pi / 4
 YAW_PERIOD = 2 * math.pi / YAW_FOLD              # pi / 2
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (`kill PID`, a job scheduler's stop) raised in the main thread: a subclass of
-    KeyboardInterrupt, so every cleanup written for Ctrl-C (temporary files removed, render
-    workers stopped) runs for it too."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
-
-
-def run_main(main):
-    """Run a script's main() turning UserError into a one-line message and exit status 2,
-    Ctrl-C into 'interrupted' (130) and SIGTERM into 'terminated' (143), each after the
-    script's cleanup has run: without the handler SIGTERM ends Python at once, leaving
-    temporary files and orphaned worker processes behind (a killed pbr render's workers went
-    on rendering for minutes)."""
-    import signal
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        return main()
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except Terminated:
-        print("terminated", file=sys.stderr)
-        sys.exit(143)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        sys.exit(130)
-
-
-@contextlib.contextmanager
-def process_pool(workers, initializer=None, initargs=()):
-    """A ProcessPoolExecutor of `workers` spawned processes (a fresh interpreter each: no GL
-    or thread state is forked) that stops promptly: on any exception, Ctrl-C or SIGTERM
-    (run_main's Terminated) its workers are terminated and its queued tasks cancelled,
-    instead of `with ProcessPoolExecutor` waiting for every task already submitted."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=initializer, initargs=initargs)
-    try:
-        yield ex
-    except BaseException:
-        for p in list((ex._processes or {}).values()):   # no public API stops a busy worker
-            p.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
 
 
 def setup_gl():
@@ -376,77 +329,6 @@ def cube_corners(x, y, yaw, half=CUBE_HALF):
     return np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, 2 * h)]], axis=0)
 
 
-# --- the camera's tone response ------------------------------------------------------------
-# sRGB (IEC 61966-2-1): linear x -> 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055; its
-# inverse switches at 0.04045 = 12.92 * 0.0031308. The pbr regime's camera ends in this curve
-# (render_pbr.expose); the MuJoCo regimes' pixels are the rasteriser's linear output.
-SRGB_SLOPE, SRGB_EXPONENT, SRGB_OFFSET = 12.92, 2.4, 0.055
-SRGB_THRESHOLD = 0.04045                       # encoded value where the two pieces meet
-SRGB_LINEAR_THRESHOLD = SRGB_THRESHOLD / SRGB_SLOPE   # the same point in linear units
-
-
-def _unit(v):
-    """uint8 pixels -> floats in [0, 1]; floats are taken as they are (already in [0, 1])."""
-    a = np.asarray(v)
-    return a / 255.0 if a.dtype == np.uint8 else a.astype(np.float64)
-
-
-def srgb_to_linear(v):
-    """sRGB-encoded values (uint8 0..255, or floats in [0, 1]) -> linear floats in [0, 1]."""
-    e = _unit(v)
-    return np.where(e <= SRGB_THRESHOLD, e / SRGB_SLOPE,
-                    ((np.maximum(e, SRGB_THRESHOLD) + SRGB_OFFSET) / (1 + SRGB_OFFSET)) ** SRGB_EXPONENT)
-
-
-def linear_to_srgb(x):
-    """Linear floats in [0, 1] (or uint8, read as /255) -> sRGB-encoded floats in [0, 1],
-    not quantised (multiply by 255 and round for 8-bit pixels)."""
-    x = _unit(x)
-    return np.where(x <= SRGB_LINEAR_THRESHOLD, x * SRGB_SLOPE,
-                    (1 + SRGB_OFFSET) * np.maximum(x, SRGB_LINEAR_THRESHOLD) ** (1 / SRGB_EXPONENT)
-                    - SRGB_OFFSET)
-
-
-def _identity(v):
-    return _unit(v)
-
-
-class Response(tuple):
-    """A camera response by name: .encode (linear -> camera values) and .decode (camera
-    values -> linear), both on floats in [0, 1] (uint8 input is read as /255)."""
-    __slots__ = ()
-
-    def __new__(cls, encode, decode):
-        return super().__new__(cls, (encode, decode))
-
-    encode = property(lambda self: self[0])
-    decode = property(lambda self: self[1])
-
-
-# select a camera response by name: RESPONSES["srgb"].decode(img) linearises an sRGB image
-RESPONSES = {"linear": Response(_identity, _identity),
-             "srgb": Response(linear_to_srgb, srgb_to_linear)}
-
-
-def gamma_to_linear(v, gamma):
-    """A pure power-law response's decode: camera values (uint8, or floats in [0, 1]) ->
-    linear floats v^gamma (gamma 1 = linear; ~2.2 is close to sRGB away from the black end)."""
-    return np.maximum(_unit(v), 0.0) ** gamma
-
-
-def linear_to_gamma(x, gamma):
-    """The power law's encode: linear floats in [0, 1] (or uint8, read as /255) -> x^(1/gamma)."""
-    return np.maximum(_unit(x), 0.0) ** (1.0 / gamma)
-
-
-# A response no fixed curve describes: the camera is unknown, and v3 estimates a power law's
-# gamma from each image itself (baseline_v3.estimate_gamma) before decoding through it. It is
-# a name a camera (CameraSpec.response, Regime.response) may give, not a RESPONSES entry: it
-# has no encode, and its decode depends on the image.
-ESTIMATED_RESPONSE = "estimate"
-RESPONSE_NAMES = (*RESPONSES, ESTIMATED_RESPONSE)
-
-
 # --- poses and scoring ----------------------------------------------------------------------
 def labels_to_pose(labels):
     """Label rows [x, y, sin4yaw, cos4yaw, yaw] -> pose rows [x, y, yaw]."""
@@ -645,46 +527,6 @@ def quick_regimes():
     return [r for r in REGIMES if get_regime(r).quick_val]
 
 
-QUICK_SEED_ENV = "QUICK_SAMPLE_SEED"     # set it to re-draw a failed check's sample exactly
-
-
-def quick_sample_seed():
-    """The seed of this checkout's quick samples: the checked-out commit's hash (git), so
-    that each commit re-checks other images of a large tracked set and a doctored row cannot
-    count on never being drawn. QUICK_SAMPLE_SEED overrides it (an integer or a hex string);
-    without git and without it, a one-line UserError (the sample must be a stated one)."""
-    import subprocess
-    given = os.environ.get(QUICK_SEED_ENV, "").strip()
-    if given:
-        try:
-            # a commit hash (hex, as git prints it) gives that commit's sample: its first 16
-            # digits, as below; a decimal integer is taken as the seed itself
-            return int(given) if given.isdigit() else int(given[:16], 16)
-        except ValueError:
-            raise UserError(f"{QUICK_SEED_ENV}={given!r}: give an integer or a commit hash")
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        raise UserError(f"the quick sample is drawn from the checked-out commit, and git cannot "
-                        f"name it here: set {QUICK_SEED_ENV}=<integer> to choose the sample")
-    return int(head[:16], 16)
-
-
-def quick_sample(n_total, k, salt, seed=None):
-    """k distinct indices of range(n_total), sorted, drawn from `seed` (default
-    quick_sample_seed()) and `salt` (which set is sampled: two sets drawn from one commit get
-    unrelated samples). k >= n_total gives every index."""
-    if n_total < 1 or k < 1:
-        raise UserError(f"quick_sample: need n_total >= 1 and k >= 1 (got {n_total}, {k})")
-    if k >= n_total:
-        return np.arange(n_total)
-    seed = quick_sample_seed() if seed is None else int(seed)
-    import zlib
-    rng = np.random.default_rng([seed & (2**63 - 1), zlib.crc32(str(salt).encode())])
-    return np.sort(rng.choice(n_total, size=k, replace=False))
-
-
 def draw_split(reg, seed, split, n):
     """All n draw dicts of one split of Regime reg, in image order (the sequential streams
     need the order; a per-image-stream regime's image i depends on its key alone)."""
@@ -699,58 +541,9 @@ def labels_of(draws):
     return np.column_stack([xy, yaw_to_target(yaw).reshape(len(draws), 2), yaw])
 
 
-def quick_salt(regime, seed=0):
-    """The salt of a quick subset's sample: the set it is drawn from (regime, data seed)."""
-    return f"{regime}/seed{int(seed)}/val"
-
-
-def quick_rows(meta, n_tracked=None):
-    """The rows of the full val set a dataset's val images are (meta.json of gen_dataset.py
-    --quick: "quick_indices"), or None for a full set. n_tracked: the full set's size a
-    tracked run was scored on; a subset drawn from another size is refused in one line."""
-    idx = meta.get("quick_indices")
-    if idx is None:
-        return None
-    if n_tracked is not None and meta.get("quick_of") != n_tracked:
-        raise UserError(f"the quick subset was drawn from {meta.get('quick_of')} val images, the "
-                        f"tracked run has {n_tracked}: re-render it (gen_dataset.py --quick)")
-    return np.asarray(idx, dtype=np.int64)
-
-
-def image_sha256(images):
-    """sha256 (hex) of each image's bytes, in order: what a re-render is compared with."""
-    import hashlib
-    return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest() for im in images]
-
-
-def val_sha256_path(regime, out_dir=None, seed=0):
-    """The tracked per-image sha256 of a quick regime's full val split of data seed `seed`
-    (gen_dataset.py); its 16x16 block sums lie beside it (val_blocks_path)."""
-    tag = "" if int(seed) == 0 else f"_seed{int(seed)}"
-    return Path(out_dir or OUT_DIR) / f"{regime}{tag}_val_sha256.json"
-
-
-def val_blocks_path(regime, out_dir=None, seed=0):
-    """The tracked per-image block sums of the same set (image_block_sums), .npz."""
-    p = val_sha256_path(regime, out_dir, seed)
-    return p.with_name(p.name.replace("_sha256.json", "_blocks.npz"))
-
-
-BLOCK_PX = 16      # image_block_sums: side of a block
-
-
-def image_block_sums(images, block=BLOCK_PX):
-    """(N, H/block, W/block, 3) uint16: each block's sum of 8-bit levels per channel (at most
-    255 * 256 = 65 280 for 16x16). What a re-render on another CPU is compared with when its
-    bytes differ: a few pixels one level off move a block's sum by a few units, a cube drawn
-    a quarter pixel elsewhere moves its edge blocks by hundreds."""
-    a = np.asarray(images)
-    if a.ndim != 4 or a.dtype != np.uint8 or a.shape[1] % block or a.shape[2] % block:
-        raise UserError(f"image_block_sums: need (N, H, W, C) uint8 with H, W multiples of "
-                        f"{block}, got {a.shape} {a.dtype}")
-    n, h, w, c = a.shape
-    return a.reshape(n, h // block, block, w // block, block, c).sum(axis=(2, 4), dtype=np.uint32) \
-        .astype(np.uint16)
+# the side of a block of the tracked per-image block sums (infra/quick_sample.py's
+# image_block_sums): a definition the docs quote, kept with the others here
+BLOCK_PX = 16
 
 
 def analysis_parser(doc, out_name, runs=False):
@@ -869,158 +662,6 @@ def load_split(regime, split, data_dir=None, camera=None):
     return images, labels, meta
 
 
-# --- small file helpers ----------------------------------------------------------------------
-def atomic_path(path):
-    """A temporary sibling of path (same folder, same suffix): write there, then os.replace.
-    The suffix is kept so writers that pick a format from it (savefig, np.save) still work."""
-    path = Path(path)
-    return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-
-
-def _discard(tmp):
-    """Remove a temporary file if it is there; a failure to remove it must not mask the
-    error that is being raised."""
-    try:
-        Path(tmp).unlink(missing_ok=True)
-    except OSError:
-        pass
-
-
-@contextlib.contextmanager
-def _replacing(path):
-    """Yield a temporary sibling of path; rename it onto path when the block ends normally,
-    remove it on any exception (Ctrl-C included) and re-raise, an OSError as one UserError
-    line. The one mechanism behind atomic_write and atomic_open."""
-    path = Path(path)
-    tmp = atomic_path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException as e:
-        _discard(tmp)
-        if isinstance(e, OSError):
-            raise UserError(f"cannot write {path} ({e.strerror or e})") from None
-        raise
-
-
-def atomic_write(path, write):
-    """Call write(tmp_path), then rename tmp_path onto path: a killed run never leaves half
-    a file. On ANY exception (a full disk, a UnicodeEncodeError, Ctrl-C) the temporary file
-    is removed and the exception re-raised; an OSError (an unwritable destination) becomes
-    one UserError line instead of a traceback."""
-    with _replacing(path) as tmp:
-        write(tmp)
-
-
-# Text is written as UTF-8; surrogateescape writes a file name that is not valid UTF-8
-# (Python holds its undecodable bytes as lone surrogates) back as the bytes it came from.
-TEXT_ENCODING = {"encoding": "utf-8", "errors": "surrogateescape"}
-
-
-@contextlib.contextmanager
-def atomic_open(path, mode="w"):
-    """`with atomic_open(path) as f:` writes f under a temporary sibling name and renames it
-    onto path when the block ends normally; on any exception in the block (or in opening,
-    closing, renaming) the temporary file is removed and the exception re-raised, an OSError
-    as one UserError line. For writers that stream: memory stays flat, and the destination
-    either keeps its old content or holds the complete new one. Text mode is UTF-8 with
-    surrogateescape and no newline translation (csv writes its own line ends)."""
-    if mode not in ("w", "wb"):
-        raise ValueError(f"atomic_open writes ('w' or 'wb'), got mode {mode!r}")
-    with _replacing(path) as tmp:
-        with open(tmp, mode, **({} if mode == "wb" else {**TEXT_ENCODING, "newline": ""})) as f:
-            yield f
-
-
-def write_text_atomic(path, text):
-    atomic_write(path, lambda tmp: tmp.write_text(text, **TEXT_ENCODING))
-
-
-def write_json_atomic(path, obj):
-    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
-
-
-# --- generated README blocks: the text between a pair of marker lines ---------------------------
-def replace_block(text, block, where, begin, end):
-    """Replace what lies between a pair of markers (the results, ablation, robustness and
-    hold-out blocks each have their own); everything else is kept byte for byte."""
-    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
-        raise UserError(f"{where} needs exactly one `{begin}` followed by one `{end}` line "
-                        f"(found {text.count(begin)} / {text.count(end)}): add them where the "
-                        f"block belongs")
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return head + begin + "\n" + block.strip("\n") + "\n" + end + tail
-
-
-def write_readme_block(block, begin, end, path=None):
-    """Rewrite one generated block of a doc (default ROOT/README.md; FINDINGS.md holds the
-    ablation, robustness and hold-out blocks) in place (temporary name, then renamed); a
-    missing doc or missing markers are a UserError."""
-    path = Path(path or ROOT / "README.md")
-    if not path.exists():
-        raise UserError(f"{path} not found: it holds the `{begin}` / `{end}` block")
-    write_text_atomic(path, replace_block(path.read_text(), block, path.name, begin, end))
-
-
-def marked_block(text, begin, end):
-    """The text strictly between a pair of markers, stripped of surrounding newlines, or None."""
-    if text.count(begin) != 1 or text.count(end) != 1:
-        return None
-    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
-
-
-def save_figure_atomic(fig, path, dpi=110):
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight"))
-
-
-def save_npy_atomic(path, arr):
-    atomic_write(path, lambda tmp: np.save(tmp, arr))
-
-
-def save_npz_atomic(path, arrays):
-    atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
-
-
-def environment_info(threads=None):
-    """Versions, thread count and machine, recorded in every metrics JSON."""
-    import platform
-    info = {"python": platform.python_version(), "numpy": np.__version__,
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
-            "cpu": _cpu_model()}
-    for mod in ("mujoco", "cv2", "torch", "onnxruntime"):
-        if mod in sys.modules:
-            info[mod] = getattr(sys.modules[mod], "__version__", "?")
-    if threads is not None:
-        info["threads"] = int(threads)
-    return info
-
-
-def _cpu_model():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
-
-
-def save_run(run_dir, pred, true, info):
-    """Score val predictions with pose_metrics and write the run's preds_val.npy (per-image
-    [x, y, yaw], NaN = no detection) and metrics.json. Returns the metrics dict written."""
-    run_dir = Path(run_dir)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise UserError(f"--out {run_dir} is a file; a run is written into a directory")
-    metrics = {**info, **pose_metrics(pred, true)}
-    # metrics.json is the run's "complete" marker: drop the old one before touching the rest
-    (run_dir / "metrics.json").unlink(missing_ok=True)
-    save_npy_atomic(run_dir / "preds_val.npy", np.asarray(pred, dtype=np.float64))
-    write_json_atomic(run_dir / "metrics.json", metrics)
-    return metrics
-
-
 def summary_line(name, m):
     """One printed results row, the same for every method."""
     return (f"{name}: detect {100 * m['detect_rate']:.1f} % ({m['n_detected']}/{m['n']}), "
@@ -1030,277 +671,8 @@ def summary_line(name, m):
             f"radial bias {m['radial_bias_mm']:+.2f} mm")
 
 
-# --- step stamps (reproduce.sh) ---------------------------------------------------------------
-# A git clone gives every tracked file the clone's time, so "output newer than input" says
-# nothing on a fresh checkout; reproduce.sh decides whether a step is up to date from the
-# contents of its inputs instead, recorded when the step last ran (out/step_stamps.json).
-_VOLATILE_META = ("render_img_per_s", "render_img_per_s_by_workers", "load_avg_1min_at_start",
-                  "env", "workers", "mujoco_gl", "content_sha256", "pbr_llvm_target")
-
-
-def data_content_sha256(folder):
-    """sha256 over the arrays of a dataset folder (every *.npy and *.npz, by name then bytes):
-    what the runs were measured on. meta.json's render rates and load average are left out:
-    they are measurements of the render, not part of the data."""
-    import hashlib
-    h = hashlib.sha256()
-    for p in sorted([*Path(folder).glob("*.npy"), *Path(folder).glob("*.npz")]):
-        h.update(p.name.encode() + b"\0")
-        with open(p, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 24), b""):
-                h.update(chunk)
-    return h.hexdigest()
-
-
-def _is_dataset_meta(p):
-    return p.name == "meta.json" and (p.parent / "val_images.npy").exists()
-
-
-def _meta_digest(meta_path):
-    """A dataset's meta.json stands for its arrays: the content hash gen_dataset.py recorded
-    (computed once and recorded now for data made before it did), the size of every array
-    file (so a truncated or deleted file is a change, without re-hashing gigabytes), plus the
-    meta fields that are definitions (sizes, seeds, the regime record)."""
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError):
-        return "<unreadable meta.json>"          # never equal to a recorded digest
-    if "content_sha256" not in meta:
-        meta["content_sha256"] = data_content_sha256(meta_path.parent)
-        write_json_atomic(meta_path, meta)
-    sizes = {p.name: p.stat().st_size for p in sorted(meta_path.parent.iterdir())
-             if p.suffix in (".npy", ".npz")}
-    fixed = {k: v for k, v in meta.items() if k not in _VOLATILE_META}
-    return meta["content_sha256"] + json.dumps([sizes, fixed], sort_keys=True)
-
-
-# The registry is not followed as an input: it names every method, so any entry added there
-# would make every step stale (and, with training, retrain every network). A step's command
-# carries what the registry decided for it (script, options, regime, tag); what the registry
-# changes beyond that is the step's own listed inputs (robustness and holdout list it).
-_NOT_FOLLOWED = {"methods.py"}
-
-
-def _local_imports(path, root):
-    """Repo modules a Python file uses, as paths relative to the repo: imported anywhere in it
-    (top level or inside a function; `import pkg.mod`, `from pkg import mod` and `from
-    pkg.mod import x` resolve to pkg/mod.py), or named by a "module:function" loader string
-    (methods.Predictor.loader, imported by name at run time)."""
-    import ast
-    import re
-    try:
-        tree = ast.parse(Path(path).read_text())
-    except (OSError, SyntaxError):
-        return set()
-    names = []
-    for n in ast.walk(tree):
-        if isinstance(n, ast.Import):
-            names += [a.name for a in n.names]
-        elif isinstance(n, ast.ImportFrom) and n.module and not n.level:
-            names.append(n.module)
-            names += [f"{n.module}.{a.name}" for a in n.names]    # a module of a package
-        elif isinstance(n, ast.Constant) and isinstance(n.value, str) and \
-                re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*", n.value):
-            names.append(n.value.split(":")[0])
-    out = set()
-    for name in names:
-        base = Path(root) / name.replace(".", "/")
-        for f in (base.with_name(base.name + ".py"), base / "__init__.py"):
-            if f.is_file():
-                out.add(f.relative_to(root).as_posix())
-    return out
-
-
-def step_inputs(command, inputs, root=ROOT):
-    """A step's inputs, completed: the script its command runs and every repo module that
-    script (or a listed .py input) uses, transitively -- a hand-written list would miss the
-    modules a change actually reaches (common.py, regimes.py, model.py...). methods.py is
-    followed only when listed (_NOT_FOLLOWED)."""
-    listed = list(inputs)
-    py = [w for w in command.split() if w.endswith(".py")][:1] + \
-        [i for i in listed if i.endswith(".py")]
-    seen, todo = set(), list(py)
-    while todo:
-        f = todo.pop()
-        if f in seen or not (Path(root) / f).exists():
-            continue
-        seen.add(f)
-        todo += sorted(_local_imports(Path(root) / f, root) - seen - _NOT_FOLLOWED)
-    return sorted(set(listed) | seen)
-
-
-def step_digest(command, inputs, root=ROOT):
-    """sha256 of a reproduce.sh step: its command and the contents of its inputs
-    (step_inputs: the listed ones plus the import closure of its script; a
-    data/<regime>/meta.json by its arrays; a folder by every *.json under it). A missing
-    input hashes as missing, so it differs from any present one."""
-    import hashlib
-    h = hashlib.sha256(command.encode() + b"\0")
-    for name in step_inputs(command, inputs, root):
-        p = Path(root) / name
-        h.update(name.encode() + b"\0")
-        if p.is_dir():            # a runs/ folder: its reports and the exported models
-            for f in sorted([*p.rglob("*.json"), *p.rglob("*.onnx")]):
-                h.update(str(f.relative_to(p)).encode() + b"\0" + f.read_bytes())
-        elif _is_dataset_meta(p):
-            h.update(_meta_digest(p).encode())
-        elif p.exists():
-            h.update(p.read_bytes())
-        else:
-            h.update(b"<missing>")
-    return h.hexdigest()
-
-
-def file_sha256(path):
-    import hashlib
-    p = Path(path)
-    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
-
-
-STEP_STAMPS = OUT_DIR / "step_stamps.json"
-
-
-def output_digest(path):
-    """What a step made: a dataset by its arrays (so a re-render that draws the same images
-    is the same output, whatever its meta.json says about render speed), else the bytes."""
-    p = Path(path)
-    return _meta_digest(p) if _is_dataset_meta(p) else file_sha256(p)
-
-
-def _stamps(path):
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return {}
-
-
-DATA_STAMPS = DATA_DIR / "step_stamps.json"
-
-
-def stamps_for(output):
-    """Where a step's stamp is kept: beside the data for a step that writes under data/ (a
-    render's stamp depends on this machine -- a path-traced set differs per CPU, a quick
-    sample per commit -- and data/ is not tracked), else out/step_stamps.json (tracked: a
-    fresh clone finds its outputs up to date)."""
-    return DATA_STAMPS if str(output).startswith("data/") else STEP_STAMPS
-
-
-def step_up_to_date(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
-    """True when `output` is what step `name` last wrote and its command and inputs have not
-    changed since (out/step_stamps.json, written by record_step)."""
-    rec = _stamps(stamps).get(name)
-    return (rec is not None and (Path(root) / output).exists()
-            and rec.get("output") == output_digest(Path(root) / output)
-            and rec.get("inputs") == step_digest(command, inputs, root))
-
-
-def record_step(name, command, output, inputs, stamps=STEP_STAMPS, root=ROOT):
-    """Record step `name` as up to date; the file is rewritten only when a stamp moved."""
-    all_ = _stamps(stamps)
-    if not (Path(root) / output).exists():
-        raise UserError(f"step {name!r} finished without writing {output}")
-    rec = {"inputs": step_digest(command, inputs, root),
-           "output": output_digest(Path(root) / output)}
-    if all_.get(name) != rec:
-        all_[name] = rec
-        write_json_atomic(stamps, dict(sorted(all_.items())))
-
-
-STEP_TIMES = OUT_DIR / "step_times.json"
-
-
-def record_time(path, name, seconds, top_level=False):
-    """Add one measured wall time to a step-times file ({"machine", "recorded", "steps":
-    {name: s}, and top-level totals such as reproduce_no_train_s}); the machine is recorded
-    with it, since times compare only within one machine."""
-    import datetime
-    path = Path(path)
-    t = _stamps(path)
-    t.pop("provisional", None)          # a measured value replaces every placeholder note
-    t["machine"] = f"{_cpu_model()} ({os.cpu_count()} cores)"
-    t["recorded"] = datetime.date.today().isoformat()
-    if top_level:
-        t[name] = round(float(seconds), 1)
-    else:
-        t.setdefault("steps", {})[name] = round(float(seconds), 1)
-    write_json_atomic(path, t)
-
-
-def expected_seconds(name, default, path=STEP_TIMES):
-    """A step's measured wall time from the tracked step-times file, else the registry's guess."""
-    try:
-        return float(_stamps(path)["steps"][name])
-    except (KeyError, TypeError, ValueError):
-        return float(default)
-
-
-def step_cli(argv=None):
-    """reproduce.sh's and verify.sh's one entry into the functions above (a traceback there
-    would be a shell script's error message):
-      check NAME CMD OUT INPUT...   exit 0 when the step is up to date, 1 when not
-      record NAME CMD OUT INPUT...  record the step as up to date
-      time FILE NAME SECONDS [top]  add a measured time to FILE
-      expected NAME DEFAULT         print the step's expected seconds"""
-    argv = sys.argv[1:] if argv is None else argv
-
-    def main(_=None):
-        if not argv:
-            raise UserError("step_cli: give check, record, time or expected")
-        verb, rest = argv[0], argv[1:]
-        if verb == "check" and len(rest) >= 3:
-            sys.exit(0 if step_up_to_date(rest[0], rest[1], rest[2], rest[3:],
-                                          stamps_for(rest[2])) else 1)
-        if verb == "record" and len(rest) >= 3:
-            where = stamps_for(rest[2])
-            if where != STEP_STAMPS and rest[0] in _stamps(STEP_STAMPS):
-                # a data/ step's stamp kept in out/ before it moved beside the data
-                write_json_atomic(STEP_STAMPS, {k: v for k, v in _stamps(STEP_STAMPS).items()
-                                                if k != rest[0]})
-            return record_step(rest[0], rest[1], rest[2], rest[3:], where, root=ROOT)
-        if verb == "time" and len(rest) in (3, 4):
-            return record_time(rest[0], rest[1], float(rest[2]), len(rest) == 4)
-        if verb == "expected" and len(rest) == 2:
-            return print(round(expected_seconds(rest[0], rest[1])))
-        raise UserError(f"step_cli: bad arguments {argv!r}")
-    run_main(main)
-
-
 def repo_relative(path):
     """A path as reports record it: relative to the repo when it lies inside (taken as
     written, not resolved: data/ may be a symlink to another checkout's), else absolute."""
     p = Path(os.path.abspath(path))
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
-
-
-# --- an earlier commit's version of a module (issue 18: old v3 against new, side by side) ----
-def module_at_commit(name, commit, root=ROOT):
-    """Import repo module `name` (e.g. "baseline_v3") as a commit held it, under the new
-    module name `<name>_<commit[:8]>`, from `git show` written once to
-    __pycache__/at_<commit>/ (git-ignored; kept, so that numba's on-disk cache of that copy's
-    kernels is reused by the next process instead of compiled cold again; its own imports
-    resolve to the current tree). Returns (module, the full commit hash). A commit git
-    cannot read (no git, a shallow clone without it) is a one-line UserError."""
-    import importlib.util
-    import subprocess
-    try:
-        full = subprocess.run(["git", "rev-parse", "--verify", f"{commit}^{{commit}}"], cwd=root,
-                              capture_output=True, text=True, check=True).stdout.strip()
-        src = subprocess.run(["git", "show", f"{full}:{name}.py"], cwd=root,
-                             capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as e:
-        why = " ".join(str(getattr(e, "stderr", "") or e).split())
-        raise UserError(f"cannot read {name}.py at commit {commit!r} from git ({why}; a shallow "
-                        f"clone needs `git fetch --unshallow`)") from None
-    alias = f"{name}_{full[:8]}"
-    if alias in sys.modules:
-        return sys.modules[alias], full
-    folder = Path(root) / "__pycache__" / f"at_{full}"
-    path = folder / f"{alias}.py"
-    if not path.exists() or path.read_text(**TEXT_ENCODING) != src:
-        folder.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, src)
-    spec = importlib.util.spec_from_file_location(alias, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[alias] = mod
-    spec.loader.exec_module(mod)
-    return mod, full

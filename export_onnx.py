@@ -31,9 +31,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (DATASET_CAMERA, IMG, atomic_path, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError,
-                    environment_info, get_regime, labels_to_pose, load_split, ort_outputs, ort_session,
-                    outputs_to_pose, pose_metrics, run_dir, run_main, write_json_atomic)
+from common import (DATASET_CAMERA, IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError, get_regime,
+                    labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
+                    pose_metrics, run_dir)
+from infra.files import atomic_path, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 from model import HEADS, load_checkpoint, predict_outputs, to_input
 
 OPSET = 17

@@ -51,19 +51,20 @@ import math
 import os
 import shutil
 import time
-from concurrent.futures import as_completed
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
 
 import regimes
-from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, QUICK_SEED_ENV,  # noqa: F401
-                    REGIMES, SCENE_XML, SPLITS, UserError, data_content_sha256, draw_split,
-                    environment_info, image_block_sums, image_sha256, labels_of, load_camera,
-                    load_split, process_pool, px_per_m, quick_salt, quick_sample,
-                    quick_sample_seed, regime_dir, run_main, save_npz_atomic, setup_gl,
-                    val_blocks_path, val_sha256_path, write_json_atomic)
+from common import (CUBE_HALF, DEFAULT_CAMERA, GEOMETRY, IMG, LABEL_COLUMNS, REGIMES,  # noqa: F401
+                    SCENE_XML, SPLITS, UserError, draw_split, labels_of, load_camera, load_split,
+                    px_per_m, regime_dir, setup_gl)
+from infra.machine import environment_info
+from infra.processes import run_main
+from infra.quick_sample import (QUICK_SEED_ENV, quick_salt, quick_sample, quick_sample_seed,
+                                write_val_hashes)
+from infra.shards import fill_rows, ray_session
+from infra.stamps import data_content_sha256
 from regimes import DETECTION_SETS, DISTRACTOR_TYPES, VARIANTS, hsv_to_rgb  # noqa: F401  (hsv_to_rgb: old import path)
 
 setup_gl()
@@ -243,111 +244,13 @@ def render_draw(scene, d):
     return regimes.apply_camera(img, d["camera"], d["key"]) if d["camera"] else img
 
 
-# --- worker processes ----------------------------------------------------------------------
-_SCENE = None
-
-
-def _init_worker(render_fx, camera=None, cube=True):
-    global _SCENE
-    import multiprocessing.util
-    _SCENE = make_scene(render_fx, camera, cube)
-    # a worker leaves through multiprocessing's exit path, not atexit: close the renderer there
-    multiprocessing.util.Finalize(_SCENE, _SCENE.close, exitpriority=10)
-
-
-def _ping(_):
-    time.sleep(0.3)               # long enough that every worker gets one and is initialised
-    return os.getpid()
-
-
-def _render_chunk(path, start, draws, scene=None):
-    """Render draws into rows start.. of the .npy at path (opened r+: workers share the file);
-    returns (start, [per-image render record or None, ...])."""
-    scene = scene or _SCENE
-    images = np.load(path, mmap_mode="r+")
-    infos = []
-    for j, d in enumerate(draws):
-        images[start + j], info = render_one(scene, d)
-        infos.append(info)
-    images.flush()
-    del images
-    return start, infos
-
-
-def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None,
-                  ray=None, camera=None, cube=True):
-    """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
-    rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
-    None (scene_effects(reg)). A list passed as `infos` receives each image's render record
-    (None for MuJoCo), in image order. ray: a RayRender (ray_connect) to render on its
-    actors instead of `workers` local processes. camera: a common.CameraSpec for `top`
-    (None = scene.xml's). cube False: the cube left out (Regime.cube)."""
-    from tqdm import tqdm
-    images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
-                                       shape=(len(draws), IMG, IMG, 3))
-    del images                    # header and size on disk before any worker opens the file
-    if ray is not None:
-        workers = ray.actors
-    # at least 4 tasks per worker, so that a small run is still spread over every worker
-    step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
-    tasks = [(str(path), a, draws[a:a + step]) for a in range(0, len(draws), step)]
-    bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
-    got = [None] * len(draws)
-
-    def done(start, chunk_infos):
-        got[start:start + len(chunk_infos)] = chunk_infos
-        bar.update(len(chunk_infos))
-
-    try:
-        if ray is not None:
-            t0 = ray.render(render_fx, path, [t[1:] for t in tasks], done, camera, cube)
-        elif workers == 1:
-            scene = make_scene(render_fx, camera, cube)
-            try:
-                t0 = time.perf_counter()
-                for t in tasks:
-                    done(*_render_chunk(*t, scene=scene))
-            finally:
-                scene.close()
-        else:
-            # a fresh process per renderer (no GL state is forked); on a failure, Ctrl-C or
-            # SIGTERM the workers are stopped at once, not after their chunks (a pbr chunk
-            # is minutes), and the rest is not rendered first (common.process_pool)
-            try:
-                with process_pool(workers, _init_worker, (render_fx, camera, cube)) as ex:
-                    list(ex.map(_ping, range(workers)))
-                    t0 = time.perf_counter()
-                    for f in as_completed([ex.submit(_render_chunk, *t) for t in tasks]):
-                        done(*f.result())
-            except BrokenProcessPool as e:      # a worker died (no GL, out of memory): say so
-                raise UserError(f"a render worker process died ({e}); try --workers 1, "
-                                f"which reports the underlying error")
-    finally:
-        bar.close()
-    rate = len(draws) / max(time.perf_counter() - t0, 1e-9)
-    if infos is not None:
-        infos[:] = got
-    return rate
-
-
-# --- Ray (the optional extra, requirements-ray.txt) ------------------------------------------
-# what a cluster job need not upload as its working_dir: renders, the venv, runs, history
-RAY_EXCLUDES = ["data/", ".venv/", "runs/", "out/", ".git/", "**/__pycache__/"]
-# the worker environment a remote node must share for identical bytes: the GL backend picks
-# the rasteriser, and one BLAS/OpenMP thread per renderer
-RAY_ENV = ("MUJOCO_GL", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-class _RayRenderer:
-    """One renderer in a Ray actor (ray.remote(...) of this class, in RayRender): a chunk of
-    draws in, its pixels and render records out. The pixels travel back to the driver, which
-    alone writes the file, so no worker needs the driver's disk."""
+# --- rendering a split: one renderer per worker (infra/shards.py runs the workers) ---------
+class ChunkRenderer:
+    """One renderer, built once per worker (this process, a spawned process or a Ray actor:
+    infra.shards.fill_rows): a chunk of draws in, its pixels and render records out."""
 
     def __init__(self, render_fx, camera=None, cube=True):
         self.scene = make_scene(render_fx, camera, cube)
-
-    def ready(self):
-        return os.getpid()
 
     def render(self, start, draws):
         out = np.empty((len(draws), IMG, IMG, 3), np.uint8)
@@ -361,109 +264,55 @@ class _RayRenderer:
         self.scene.close()
 
 
+def render_images(render_fx, draws, path, workers=1, progress=True, desc="", infos=None,
+                  ray=None, camera=None, cube=True):
+    """Render every draw into a new (N, IMG, IMG, 3) uint8 .npy at path; returns img/s of the
+    rendering itself (worker start-up excluded). render_fx: a RenderEffects, a PbrEffects or
+    None (scene_effects(reg)). A list passed as `infos` receives each image's render record
+    (None for MuJoCo), in image order. ray: a RaySession (ray_connect) to render on its
+    actors instead of `workers` local processes. camera: a common.CameraSpec for `top`
+    (None = scene.xml's). cube False: the cube left out (Regime.cube)."""
+    from tqdm import tqdm
+    images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8,
+                                       shape=(len(draws), IMG, IMG, 3))
+    del images                    # header and size on disk before any worker opens the file
+    if ray is not None:
+        workers = ray.actors
+    # at least 4 tasks per worker, so that a small run is still spread over every worker
+    step = max(1, min(CHUNK, math.ceil(len(draws) / (4 * workers))))
+    tasks = [(a, draws[a:a + step]) for a in range(0, len(draws), step)]
+    bar = tqdm(total=len(draws), desc=desc, unit="img", disable=not progress)
+    got = [None] * len(draws)
+
+    def done(start, chunk_infos):
+        got[start:start + len(chunk_infos)] = chunk_infos
+        bar.update(len(chunk_infos))
+
+    try:
+        t0 = fill_rows(path, ChunkRenderer, (render_fx, camera, cube), tasks, done, workers, ray)
+    finally:
+        bar.close()
+    rate = len(draws) / max(time.perf_counter() - t0, 1e-9)
+    if infos is not None:
+        infos[:] = got
+    return rate
+
+
 def _cpus_per_renderer(render_fx):
     """CPUs one renderer occupies: Mitsuba's thread count for pbr, else one."""
     return render_fx.threads if isinstance(render_fx, regimes.PbrEffects) else 1
 
 
-class RayRender:
-    """A Ray session to render on (ray_connect): actors = renderers to start per split."""
-
-    def __init__(self, ray, address, actors, started):
-        self.ray, self.address, self.actors, self.started = ray, address, actors, started
-
-    def render(self, render_fx, path, tasks, done, camera=None, cube=True):
-        """Render tasks [(start, draws)] on self.actors actors, write each chunk into the .npy
-        at path as it arrives, call done(start, infos); returns the perf_counter time at
-        which every actor was up (the rate excludes start-up, as for local workers)."""
-        ray = self.ray
-        from ray.util import ActorPool
-        actor = ray.remote(num_cpus=_cpus_per_renderer(render_fx))(_RayRenderer)
-        actors = [actor.remote(render_fx, camera, cube) for _ in range(self.actors)]
-        try:
-            ray.get([a.ready.remote() for a in actors])
-            t0 = time.perf_counter()
-            images = np.load(path, mmap_mode="r+")
-            pool = ActorPool(actors)
-            for start, chunk, infos in pool.map_unordered(
-                    lambda a, t: a.render.remote(*t), tasks):
-                images[start:start + len(chunk)] = chunk
-                done(start, infos)
-            images.flush()
-            del images
-            ray.get([a.close.remote() for a in actors])
-        except ray.exceptions.RayError as e:   # a renderer died (no GL, out of memory)
-            last = (str(e).strip().splitlines() or [""])[-1][:300]
-            raise UserError(f"a Ray render actor failed ({type(e).__name__}: {last}); try "
-                            f"without --ray, which reports the underlying error")
-        finally:
-            for a in actors:
-                ray.kill(a)
-        return t0
-
-    def describe(self):
-        ray = self.ray
-        return {"address": self.address, "ray": ray.__version__, "actors": self.actors,
-                "nodes": sum(1 for n in ray.nodes() if n.get("Alive")),
-                "cluster_cpus": ray.cluster_resources().get("CPU", 0)}
-
-    def close(self):
-        if self.started:
-            self.ray.shutdown()
-
-
-RAY_PROBE_S = 5.0             # s: an address that accepts no connection in this long is refused
-
-
-def _probe_ray(address):
-    """Refuse a cluster address nothing listens on, in one line: ray.init itself retries an
-    unreachable head for minutes (warning every 30 s) before it gives up."""
-    import socket
-    host, _, port = address.rpartition(":")
-    if address.startswith("ray://") or not port.isdigit():
-        return                           # a Ray client URL or a bare host: Ray's own rules
-    try:
-        socket.create_connection((host or "127.0.0.1", int(port)), timeout=RAY_PROBE_S).close()
-    except OSError as e:
-        raise UserError(f"--ray {address}: no Ray head answers there ({e.strerror or e}); start "
-                        f"one with `ray start --head --port={port}` or check the address")
-
-
 def ray_connect(address="local", actors=None, render_fx=None):
-    """The Ray session for --ray: address "local" starts a local Ray (or uses the one this
-    process already initialised: the tests' fixture), any other joins that cluster with
-    this repo's code as the job's working_dir. actors: renderers per split (default: as many
-    as the cluster's CPUs hold)."""
+    """The Ray session for --ray (the optional extra, requirements-ray.txt;
+    infra.shards.ray_session): address "local" starts a local Ray, any other joins that
+    cluster. actors: renderers per split (default: as many as the cluster's CPUs hold)."""
     try:
         import ray
     except ImportError:
         raise UserError("--ray needs the optional Ray extra: pip install -r requirements-ray.txt "
                         "(setup.sh installs it into .venv)")
-    # Ray 2.52 warns on every init that it will stop overriding accelerator variables
-    os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")
-    started = not ray.is_initialized()
-    if started:
-        try:
-            if address == "local":
-                ray.init(include_dashboard=False, log_to_driver=False)
-            else:
-                _probe_ray(address)
-                env = {k: os.environ[k] for k in RAY_ENV if k in os.environ}
-                ray.init(address=address, log_to_driver=False, runtime_env={
-                    "working_dir": str(Path(__file__).resolve().parent),
-                    "excludes": RAY_EXCLUDES, "env_vars": env})
-        except (ConnectionError, ValueError, RuntimeError) as e:
-            raise UserError(f"cannot start or join Ray at {address!r} "
-                            f"({(str(e).strip().splitlines() or [''])[0][:300]})")
-    per = _cpus_per_renderer(render_fx)
-    cpus = int(ray.cluster_resources().get("CPU", 0))
-    n = actors or max(1, cpus // per)
-    if n * per > cpus:
-        if started:
-            ray.shutdown()
-        raise UserError(f"--workers {n} renderers need {n * per} CPUs; the Ray cluster at "
-                        f"{address!r} has {cpus}")
-    return RayRender(ray, address, n, started)
+    return ray_session(ray, address, actors, _cpus_per_renderer(render_fx))
 
 
 def measure_rates(reg, seed, n, out_dir, worker_counts=(1, 2)):
@@ -494,39 +343,12 @@ def stream_description(reg, seed):
     return out
 
 
-def write_val_hashes(regime, data_dir=None, out_dir=None, seed=0):
-    """The tracked per-image record of a quick regime's full val split (seed 0, or a
-    hold-out's seed) from the dataset on disk: each image's sha256
-    (out/<regime>[_seed<S>]_val_sha256.json) and its 16x16 block sums (..._val_blocks.npz).
-    check_claims compares a quick start's re-render of a sample of the set with them: the
-    hashes where this CPU renders the same bytes, the block sums within a stated budget
-    where it does not. Returns the JSON's path."""
-    images, _, meta = load_split(regime, "val", data_dir)
-    reg = regimes.get(regime)
-    if meta.get("quick") or meta.get("seed") != seed or (seed == 0 and meta["n_val"] != reg.n_val):
-        raise UserError(f"{regime_dir(regime, data_dir)} is not the full seed-{seed} val split "
-                        f"({meta['n_val']} images, seed {meta.get('seed')}): the tracked hashes "
-                        f"are of that one")
-    path = val_sha256_path(regime, out_dir, seed)
-    # what rendering the full set cost, from its meta.json: data/ is not tracked, and the
-    # render rate of a path-traced set is a figure the docs quote
-    cost = {k: meta[k] for k in ("n_train", "n_val", "workers", "render_img_per_s",
-                                 "load_avg_1min_at_start", "mitsuba_variant",
-                                 "threads_per_worker", "env", "content_sha256") if k in meta}
-    save_npz_atomic(val_blocks_path(regime, out_dir, seed),
-                    {"block_sums": image_block_sums(np.asarray(images))})
-    write_json_atomic(path, {"regime": regime, "split": "val", "seed": seed, "n": len(images),
-                             "what": "sha256 of each val image's bytes (H, W, 3 uint8), in order",
-                             "sha256": image_sha256(images), "full_set": cost})
-    return path
-
-
 def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=True,
              workers=1, bench=0, quick=False, ray=None, camera=None, quick_n=None):
     """Render one regime (or robustness variant) into its data directory; returns
     (directory, {split: img/s}). quick: the quick-start subset of a regime with a
     Regime.quick_val (quick_n or quick_val of its val images drawn per commit by
-    common.quick_sample, no train split; meta "quick", "quick_indices", "quick_of").
+    infra.quick_sample, no train split; meta "quick", "quick_indices", "quick_of").
     ray: None (local processes), "local" (a local Ray) or a Ray cluster address; workers
     then counts Ray actors (None = as many as the cluster's CPUs hold). camera: a
     common.CameraSpec for `top` (None = scene.xml's), recorded in meta.json."""
@@ -549,7 +371,7 @@ def generate(regime, n_train=None, n_val=None, seed=0, data_dir=None, progress=T
         if not reg.per_image_streams:
             raise UserError(f"regime {regime!r} draws its images from one sequential stream: "
                             f"a sample of them cannot be drawn alone")
-        # which of the set's val images: drawn per commit (common.quick_sample), so that a
+        # which of the set's val images: drawn per commit (infra.quick_sample), so that a
         # check on the subset re-examines other images each time and a doctored row of the
         # tracked per-image answers cannot count on never being drawn
         quick_seed = quick_sample_seed()
@@ -669,7 +491,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true",
                     help="a regime with a quick subset (pbr): render only a sample of "
                          "Regime.quick_val of its val images, drawn per commit "
-                         "(common.quick_sample), no train split (the quick start); "
+                         "(infra.quick_sample), no train split (the quick start); "
                          "nothing is done when the full set is already there")
     ap.add_argument("--quick-seed", type=int, default=None, metavar="N",
                     help="with --quick: the sample's seed (default: the checked-out commit's "

@@ -41,9 +41,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 import numpy as np
 
 from baseline_v3 import Hybrid    # the method's stages and predict's loader live there
-from common import (DATASET_CAMERA, REGIMES, ROOT, environment_info, get_regime, labels_to_pose,
-                    load_camera, load_split, recorded_camera, run_dir, run_main, save_run,
+from common import (DATASET_CAMERA, REGIMES, ROOT, get_regime, labels_to_pose,
+                    load_camera, load_split, recorded_camera, run_dir,
                     summary_line, tracked_run_dir)
+from infra.files import save_run
+from infra.machine import environment_info
+from infra.processes import run_main
 
 
 def default_model():

@@ -53,7 +53,7 @@ API (stable; other scripts rely on exactly these names)
                            (poses (B, 3), scores (B,) in [0, 1]); scored None = score 1
                            wherever the method answers
   ROBUSTNESS_ROWS, HOLDOUT_ROWS, DETECTION_ROWS, shown_rows(rows)   the headline tables' rows
-                           (DETECTION_ROWS: analyses/detection.py's table)
+                           are analyses/rows.py's (they read this registry, it never reads them)
   model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
   make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
 
@@ -69,7 +69,7 @@ holds it to its word)
     once its _net regimes tuple names it and a recipe trains it (by design: training costs
     minutes to hours).
   * a headline-table row: a Recipe (+ its key in ROWS / FIELD_ROWS) or a ShownRow in
-    ROBUSTNESS_ROWS / HOLDOUT_ROWS.
+    analyses/rows.py's ROBUSTNESS_ROWS / HOLDOUT_ROWS.
 
     python methods.py                # one line per registered method and its runs
     python methods.py steps [--train]   reproduce.sh's step lines (name|secs|out|inputs -- cmd)
@@ -83,6 +83,8 @@ from pathlib import Path
 import numpy as np
 
 import common
+import responses
+from infra.processes import run_main
 
 PREDICT_REGIME = "hard"      # the regime whose runs predict.py's default model files come from
 KINDS = ("classical", "hybrid", "network")
@@ -219,10 +221,10 @@ class Predictor:
             kw.update(response=reg.response)
             if camera is not None and camera.response is not None:
                 kw.update(response=camera.response)     # a file without one keeps the regime's
-            if kw["response"] == common.ESTIMATED_RESPONSE and not self.response:
+            if kw["response"] == responses.ESTIMATED_RESPONSE and not self.response:
                 raise common.UserError(
                     f"--method {self.name} decodes a known camera response only "
-                    f"({', '.join(common.RESPONSES)}); for an unknown one ({kw['response']!r}) "
+                    f"({', '.join(responses.RESPONSES)}); for an unknown one ({kw['response']!r}) "
                     f"use --method cv-v3 or hybrid, which estimate it per image")
         if self.response:
             reg = common.get_regime(regime)
@@ -461,88 +463,6 @@ _PREDICTORS = [
 PREDICTORS = {p.name: p for p in _PREDICTORS}
 
 
-# --- the headline tables' rows: which predictors (and which trained runs) they show ---------
-@dataclass(frozen=True)
-class ShownRow:
-    """A row of the robustness or hold-out table: a predictor as predict.py runs it."""
-    label: str
-    """the row's label (its key in out/*.json); "{seed}" is replaced by the seed"""
-    predictor: str
-    """PREDICTORS name (predict.py --method)"""
-    recipe: str = None
-    """a network row: the RECIPES key whose run's model file it loads (None = the
-    predictor's default model, methods.model_path)"""
-    seeds: tuple = (0,)
-    """the recipe's seeds shown, one row each; None = every seed the recipe has"""
-    optional: bool = False
-    """skip the row while its model file does not exist (not trained / exported yet)"""
-
-
-ROBUSTNESS_ROWS = (
-    ShownRow("OpenCV saturation (v1)", "cv-sat"),
-    ShownRow("v2 (+1 scalar)", "cv-v2"),
-    ShownRow("v3 (robust silhouette fit)", "cv-v3"),
-    ShownRow("CNN soft-argmax, seed recipe, hard-trained", "onnx", "seed"),
-    ShownRow("CNN deployed (32² maps, 24 k), hard-trained", "onnx", DEPLOYED.key),
-    ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key, optional=True),
-    ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
-)
-# the cross-renderer table (analyses/renderers.py: hard, field, pbr val) shows the robustness rows,
-# and (issue 16) the deployed recipe retrained with camera augmentation and trained on pbr,
-# seed 0 each
-RENDERER_ROWS = ROBUSTNESS_ROWS + (
-    ShownRow("CNN deployed + camera augmentation, hard-trained", "onnx", "deploy_aug"),
-    # the in-domain reference (seed 0): the same recipe trained on pbr itself
-    ShownRow("CNN deployed recipe, pbr-trained (12 k, in-domain reference)", "onnx", "pbr_ref"),
-)
-HOLDOUT_ROWS = {
-    "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
-             ShownRow("CNN deployed (seed {seed})", "onnx", DEPLOYED.key, seeds=None),
-             ShownRow("v3", "cv-v3")),
-    "field": (ShownRow("OpenCV saturation (v1)", "cv-sat"),
-              ShownRow("v3", "cv-v3"),
-              ShownRow("CNN centre head, 24 k field images (seed {seed})", "onnx", FIELD_NET.key,
-                       seeds=None, optional=True),
-              ShownRow("hybrid (seed-0 24 k field net + v3)", "hybrid", FIELD_NET.key)),
-}
-
-
-# issue 17: the detection table's rows (analyses/detection.py: false detections on nocube against
-# recall on field, each at the threshold chosen on train); a row's key in out/detection.json
-# is its label
-DETECTION_ROWS = (
-    ShownRow("OpenCV fixed red hue (v1)", "cv-red"),
-    ShownRow("OpenCV saturation (v1)", "cv-sat"),
-    ShownRow("v2 (+1 scalar)", "cv-v2"),
-    ShownRow("v3 (silhouette fit)", "cv-v3"),
-    ShownRow("CNN deployed (32² maps, 24 k), hard-trained", "onnx", DEPLOYED.key),
-    ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key),
-    ShownRow("hybrid: field CNN finds, v3 refines", "hybrid"),
-)
-
-
-def shown_rows(rows, runs_dir=None):
-    """[(label, predictor name, model file or None, regime)] of a headline table's
-    ShownRows; the file is None where the predictor's default (or no file) is meant, and the
-    regime (the row's recipe's, else PREDICT_REGIME) is the one to pass Predictor.load, so a
-    missing or broken file's hint names the command of the right regime's model."""
-    out = []
-    for row in rows:
-        recipe = RECIPES[row.recipe] if row.recipe else None
-        seeds = (recipe.seeds if row.seeds is None else row.seeds) if recipe else (0,)
-        for seed in seeds:
-            path = None
-            if recipe is not None:
-                path = common.run_dir(recipe.method, recipe.regime, recipe.tag_for(seed) or None,
-                                      runs_dir) / PREDICTORS[row.predictor].model_file
-            needed = path if path is not None else model_path(row.predictor, runs_dir=runs_dir)
-            if row.optional and needed is not None and not needed.exists():
-                continue
-            out.append((row.label.format(seed=seed), row.predictor, path,
-                        recipe.regime if recipe is not None else PREDICT_REGIME))
-    return out
-
-
 def _check_registry():
     """Import-time consistency: a typo here would otherwise surface as a missing run."""
     assert len(METHODS) == len(_METHODS), "duplicate method id in methods.py"
@@ -550,8 +470,6 @@ def _check_registry():
     for m in _METHODS:
         assert m.kind in KINDS, m
         assert (m.export is not None) == (m.kind == "network"), m
-    for row in ROBUSTNESS_ROWS + DETECTION_ROWS + sum(HOLDOUT_ROWS.values(), ()):
-        assert row.predictor in PREDICTORS and (row.recipe is None or row.recipe in RECIPES), row
     for p in _PREDICTORS:
         assert p.method in METHODS and ":" in p.loader, p
         assert p.made_by in ("script", "export"), p
@@ -706,4 +624,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    common.run_main(main)
+    run_main(main)

@@ -329,7 +329,7 @@ def to_input(images, channels_last=False, response="linear"):
     (the raw pixels under a linear response). channels_last keeps
     the image's own HWC byte order as the tensor's memory layout (a permuted view, no copy
     before the float conversion), which is the layout the channels_last kernels want.
-    response: the camera's (common.RESPONSES; a regime's is regimes.Regime.response),
+    response: the camera's (responses.RESPONSES; a regime's is regimes.Regime.response),
     decoded to linear intensity first (common.to_nchw): training and every consumer decode
     alike, so a network always sees linear intensity, whatever camera drew its images."""
     if channels_last:
@@ -388,7 +388,7 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     """methods.PREDICTORS loader of predict.py --method torch: final.pt -> predict(batch
     (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
     re-creates the file; methods.Predictor.load passes the registry's) only words errors.
-    response: the camera's (common.RESPONSES), decoded before the network (to_nchw)."""
+    response: the camera's (responses.RESPONSES), decoded before the network (to_nchw)."""
     from common import IMG, UserError, outputs_to_pose
     response_lut(response)                 # an unknown name refused before loading
     torch.set_num_threads(threads)

@@ -23,8 +23,9 @@ import numpy as np
 
 import report
 from common import (DATA_DIR, IMG, OUT_DIR, RUNS_DIR, YAW_PERIOD, UserError, fold_yaw,
-                    labels_to_pose, load_split, pose_errors, pose_metrics, px_per_m, run_main,
-                    save_figure_atomic, world_to_pixel)
+                    labels_to_pose, load_split, pose_errors, pose_metrics, px_per_m, world_to_pixel)
+from infra.files import save_figure_atomic
+from infra.processes import run_main
 
 FIG_REGIME = "hard"
 N_WORST = 8

@@ -179,7 +179,7 @@ class Regime:
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
     pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
-    response: str = "linear"                   # the camera's response (common.RESPONSES): how
+    response: str = "linear"                   # the camera's response (responses.RESPONSES): how
                                                # pixel values map to linear intensity; v3
                                                # decodes through it before its colour model,
                                                # the networks before their first layer

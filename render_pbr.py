@@ -16,9 +16,9 @@ with what a rasteriser does not have:
   * path tracing at PbrEffects.spp samples per pixel through a Gaussian reconstruction
     filter, i.e. real integration noise and real soft shadows and interreflection;
   * a camera: automatic exposure (a percentile of the linear image to a fixed level) times
-    the drawn exposure, the sRGB tone curve (common.linear_to_srgb), rounding to uint8.
+    the drawn exposure, the sRGB tone curve (responses.linear_to_srgb), rounding to uint8.
 Colours: the drawn cube/table colours (hard's sampler, recorded as drawn) are display
-values; the albedos rendered are common.srgb_to_linear of them, so after the sRGB curve an
+values; the albedos rendered are responses.srgb_to_linear of them, so after the sRGB curve an
 evenly lit surface shows roughly the drawn colour.
 
 API
@@ -47,6 +47,7 @@ import numpy as np
 
 import common as C
 import regimes as R
+from responses import linear_to_srgb, srgb_to_linear
 
 DEFAULT_VARIANT = "llvm_ad_rgb"    # what regimes.PbrEffects names; chosen by measurement
 BEVEL_STEPS = 4                    # arc segments of one 45-degree half of a rounded edge
@@ -218,7 +219,7 @@ def expose(linear, exposure, fx):
     exposure, then the sRGB curve and one rounding (values above 1 clip, like a sensor)."""
     ref = float(np.percentile(np.max(linear, axis=2), fx.auto_percentile))
     gain = fx.auto_level / max(ref, 1e-12)
-    v = C.linear_to_srgb(np.clip(linear * (gain * exposure), 0.0, 1.0))
+    v = linear_to_srgb(np.clip(linear * (gain * exposure), 0.0, 1.0))
     return np.clip(np.rint(255.0 * v), 0, 255).astype(np.uint8), gain
 
 
@@ -321,10 +322,10 @@ class PbrScene:
         V, N, _ = cube_mesh(d["x"], d["y"], d["yaw"], q["bevel_m"])
         p["cube.vertex_positions"] = self.FloatBuf(V.ravel().astype(np.float32))
         p["cube.vertex_normals"] = self.FloatBuf(N.ravel().astype(np.float32))
-        p[self.colour_key] = mi.Color3f(*map(float, C.srgb_to_linear(np.asarray(d["cube_rgba"][:3]))))
+        p[self.colour_key] = mi.Color3f(*map(float, srgb_to_linear(np.asarray(d["cube_rgba"][:3]))))
         if not self.fx.matte:
             p["cube.bsdf.alpha"] = float(q["alpha"])
-        table = C.srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
+        table = srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
         mult = (table_noise(d["key"], q["texture_contrast"], q["texture_scale_m"])
                 if q["textured"] else np.ones((R.TEX_SIZE, R.TEX_SIZE)))
         p["table.bsdf.reflectance.data"] = mi.TensorXf((mult[:, :, None] * table).astype(np.float32))

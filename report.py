@@ -39,9 +39,11 @@ import sys
 from pathlib import Path
 
 import methods as registry
-from common import (OUT_DIR, ROOT, RUNS_DIR, UserError, marked_block, run_main,
-                    write_readme_block, write_text_atomic)
-from common import replace_block as common_replace_block
+from common import OUT_DIR, ROOT, RUNS_DIR, UserError
+from infra import doc_blocks
+from infra.doc_blocks import marked_block, write_readme_block
+from infra.files import write_text_atomic
+from infra.processes import run_main
 
 README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -306,17 +308,17 @@ def table_block(runs):
 
 # --- README ----------------------------------------------------------------------------------
 def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
-    """common.replace_block with the results markers as the default pair."""
-    return common_replace_block(text, block, where, begin, end)
+    """doc_blocks.replace_block with the results markers as the default pair."""
+    return doc_blocks.replace_block(text, block, where, begin, end)
 
 
 def readme_block(text):
-    """The text between the results markers (common.marked_block), or None."""
+    """The text between the results markers (doc_blocks.marked_block), or None."""
     return marked_block(text, BEGIN, END)
 
 
 def update_readme(path, block):
-    """Rewrite the README's results block (common.write_readme_block) unless it already
+    """Rewrite the README's results block (doc_blocks.write_readme_block) unless it already
     holds `block`; True when it changed."""
     path = Path(path)
     text = path.read_text() if path.exists() else None

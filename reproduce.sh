@@ -12,7 +12,7 @@
 #                              (python claims.py --write): the README's estimates come from it
 # A step is up to date when its output is what the step last wrote and its command and the
 # contents of its inputs are unchanged (out/step_stamps.json; a dataset counts by its arrays;
-# a step's inputs include every repo module its script imports, common.step_inputs).
+# a step's inputs include every repo module its script imports, infra/stamps.py's step_inputs).
 # On a fresh clone that means: the datasets are rendered (nothing else exists), and every
 # later step is skipped when the renders are byte-identical to the ones the tracked runs were
 # measured on. Where they differ (another CPU can rasterise differently), or after a code
@@ -50,11 +50,11 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 steps=()
 add() { steps+=("$*"); }
 regimes=$(python -c "import common; print(*common.REGIMES)")
-# the quick start's pbr sample is drawn from this commit (common.quick_sample_seed); the
+# the quick start's pbr sample is drawn from this commit (infra/quick_sample.py); the
 # full mode renders the whole set and needs no seed
 quick_seed=none
 if [ "$train" = 0 ]; then
-  quick_seed=$(python -c "import common; common.run_main(lambda: print(common.quick_sample_seed()))")
+  quick_seed=$(python -c "from infra.processes import run_main; from infra.quick_sample import quick_sample_seed; run_main(lambda: print(quick_sample_seed()))")
 fi
 # A regime with a quick subset (regimes.Regime.quick_val: pbr, path-traced at ~3.4 img/s on
 # both cores: its 12 000 + 2 000 images take about an hour, out/pbr_val_sha256.json) is
@@ -64,7 +64,7 @@ fi
 while IFS='|' read -r r q extra secs; do
   ins="gen_dataset.py regimes.py scene.xml common.py$extra"
   if [ "$train" = 0 ] && [ "$q" = 1 ]; then
-    # a sample of the val set drawn from this commit (common.quick_sample): the seed is in
+    # a sample of the val set drawn from this commit (infra.quick_sample): the seed is in
     # the command, so a new commit re-renders it; its stamp and its label picture stay in
     # data/ (they change with the commit and the CPU; git status stays clean)
     add "generate $r (quick subset)|60|data/$r/meta.json|$ins -- python gen_dataset.py --regime $r --quick --quick-seed $quick_seed --workers 2"
@@ -141,7 +141,7 @@ add "detection holdout|180|out/detection_holdout.json|methods.py runs out/detect
 add "report|3|out/results.md|methods.py runs -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 
-stamp() { python -c "import common; common.step_cli()" "$@"; }
+stamp() { python -c "from infra.stamps import step_cli; step_cli()" "$@"; }
 expected() { stamp expected "$1" "$2"; }
 if [ "$list" = 1 ]; then
   for s in "${steps[@]}"; do

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import common as C
+import responses
 
 
 # --- scene.xml and common.py agree ------------------------------------------------------------
@@ -335,10 +336,10 @@ def test_generation_is_deterministic(tmp_path):
     np.testing.assert_allclose(tr[:, 2:4], C.yaw_to_target(tr[:, 4]), atol=1e-12)
 
 
-# --- the camera's tone response (common.srgb_to_linear, linear_to_srgb, RESPONSES) ----------
+# --- the camera's tone response (responses.py: srgb_to_linear, linear_to_srgb, RESPONSES) ---
 def test_srgb_curve_on_paper():
     # IEC 61966-2-1: decode e <= 0.04045 -> e / 12.92, else ((e + 0.055) / 1.055) ** 2.4
-    dec = C.srgb_to_linear
+    dec = responses.srgb_to_linear
     assert dec(0.0) == 0.0 and dec(1.0) == pytest.approx(1.0, abs=1e-15)
     assert dec(0.04045) == pytest.approx(0.04045 / 12.92, rel=1e-12)       # 0.0031308..., linear piece
     assert dec(0.02) == pytest.approx(0.02 / 12.92, rel=1e-12)
@@ -346,7 +347,7 @@ def test_srgb_curve_on_paper():
     assert dec(np.uint8(128)) == pytest.approx(0.21586050, abs=1e-8)       # 128 / 255 = 0.50196
     assert dec(np.uint8(255)) == pytest.approx(1.0, abs=1e-15) and dec(np.uint8(0)) == 0.0
     # encode x <= 0.0031308 -> 12.92 x, else 1.055 x ** (1 / 2.4) - 0.055
-    enc = C.linear_to_srgb
+    enc = responses.linear_to_srgb
     assert enc(0.001) == pytest.approx(0.01292, rel=1e-12)
     assert enc(0.18) == pytest.approx(0.46135612, abs=1e-8)                # 18 % grey -> 117.6 / 255
     assert enc(1.0) == pytest.approx(1.0, abs=1e-15)
@@ -360,9 +361,9 @@ def test_srgb_curve_on_paper():
 
 
 def test_responses_by_name():
-    assert set(C.RESPONSES) == {"linear", "srgb"}
+    assert set(responses.RESPONSES) == {"linear", "srgb"}
     u8 = np.array([0, 10, 128, 255], np.uint8)
-    assert np.allclose(C.RESPONSES["linear"].decode(u8), u8 / 255.0)
-    assert np.allclose(C.RESPONSES["linear"].encode(0.25), 0.25)
-    assert np.allclose(C.RESPONSES["srgb"].decode(u8), C.srgb_to_linear(u8))
-    assert np.allclose(C.RESPONSES["srgb"].encode(0.18), C.linear_to_srgb(0.18))
+    assert np.allclose(responses.RESPONSES["linear"].decode(u8), u8 / 255.0)
+    assert np.allclose(responses.RESPONSES["linear"].encode(0.25), 0.25)
+    assert np.allclose(responses.RESPONSES["srgb"].decode(u8), responses.srgb_to_linear(u8))
+    assert np.allclose(responses.RESPONSES["srgb"].encode(0.18), responses.linear_to_srgb(0.18))

@@ -47,9 +47,11 @@ import torch.nn as nn
 import augment as augment_mod
 import regimes
 
-from common import (DATASET_CAMERA, REGIMES, XY_RANGE, UserError, atomic_write, environment_info,
-                    labels_to_pose, load_split, outputs_to_pose, pose_metrics, run_dir,
-                    run_main, save_npy_atomic, write_json_atomic)
+from common import (DATASET_CAMERA, REGIMES, XY_RANGE, UserError, labels_to_pose, load_split,
+                    outputs_to_pose, pose_metrics, run_dir)
+from infra.files import atomic_write, save_npy_atomic, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 from methods import RECIPES
 from model import (HEADS, build_model, field_docs, model_args, n_params, predict_outputs,
                    to_input, train_options)

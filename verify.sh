@@ -44,7 +44,7 @@ if [ "$no_data" = 0 ]; then
   for r in $(python -c "import common; print(*common.REGIMES)"); do
     if [[ "$quick" == *" $r "* ]]; then
       # pbr (path-traced, ~3 img/s): this commit's sample of its val set (Regime.quick_val
-      # images, common.quick_sample) unless the full set is there; gen_dataset.py does
+      # images, infra.quick_sample) unless the full set is there; gen_dataset.py does
       # nothing when data/ already holds either. Tiers 2 and 3 check the tracked runs on it
       python gen_dataset.py --regime "$r" --quick --workers 2 --no-progress
     elif ! python -c "import sys, common; common.load_split('$r', 'train'); common.load_split('$r', 'val')" 2>/dev/null; then
@@ -109,8 +109,8 @@ if [ "$no_data" = 1 ]; then
   exit 3
 fi
 record_time() {  # name seconds [top]: data/step_times.json always, out/ with --record-time
-  python -c "import common; common.step_cli()" time data/step_times.json "$@"
-  if [ "$record" = 1 ]; then python -c "import common; common.step_cli()" time out/step_times.json "$@"; fi
+  python -c "from infra.stamps import step_cli; step_cli()" time data/step_times.json "$@"
+  if [ "$record" = 1 ]; then python -c "from infra.stamps import step_cli; step_cli()" time out/step_times.json "$@"; fi
 }
 t=$SECONDS
 python -m pytest -q -p no:cacheprovider

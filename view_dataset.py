@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from common import (CUBE_HALF, OUT_DIR, REGIMES, SPLITS, VARIANTS, UserError, cube_corners,
-                    load_split, project_points, px_per_m, regime_dir, run_main,
-                    save_figure_atomic, world_to_pixel)
+                    load_split, project_points, px_per_m, regime_dir, world_to_pixel)
+from infra.files import save_figure_atomic
+from infra.processes import run_main
 
 
 def effect_captions(params, n):

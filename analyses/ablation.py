@@ -30,8 +30,9 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import OUT_DIR, ROOT, UserError, run_dir, run_main, write_json_atomic, \
-    write_text_atomic
+from common import OUT_DIR, ROOT, UserError, run_dir
+from infra.files import write_json_atomic, write_text_atomic
+from infra.processes import run_main
 from methods import DEPLOYED, FIELD_NET, FIELD_ROWS, ROWS      # the rows: methods.py's recipes
 
 DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
@@ -133,7 +134,7 @@ def plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from common import save_figure_atomic
+    from infra.files import save_figure_atomic
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, key, title in ((axes[0], "median_xy_mm", "median xy"), (axes[1], "p95_xy_mm", "p95 xy")):
         for r in rows:
@@ -216,7 +217,7 @@ def readme_block(rows, speed, field_rows=()):
 
 
 def update_readme(block):
-    from common import write_readme_block
+    from infra.doc_blocks import write_readme_block
     write_readme_block(block, MARK_BEGIN, MARK_END, DOC)
 
 

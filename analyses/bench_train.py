@@ -30,8 +30,10 @@ from pathlib import Path
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import OUT_DIR, REGIMES, UserError, environment_info, load_split, run_main, \
-    to_nchw, write_json_atomic
+from common import OUT_DIR, REGIMES, UserError, load_split, to_nchw
+from infra.files import write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 from model import build_model, to_input
 from train import to_target
 

@@ -1,8 +1,8 @@
 """Old v3 against new, side by side (issue 18): one run, the same images, 1 thread, interleaved.
 
 The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before issue 18's speed-ups)
-held it, imported from `git show` as a separate module (common.module_at_commit); the new
-one is the working tree's. Each method is called the way predict.py calls it (methods
+held it, imported from `git show` as a separate module (infra.git_versions.module_at_commit);
+the new one is the working tree's. Each method is called the way predict.py calls it (methods
 .PREDICTORS' scored loaders, Predictor.load_scored: since issue 17 every answer carries a
 score, batches of predict.BATCH images, "img/s in the model" = images over the seconds spent
 inside the predictor's call): the deployed hard ONNX net (scored by v3's verification at its
@@ -44,9 +44,12 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
-                    load_split, marked_block, module_at_commit, pose_metrics, run_main,
-                    write_json_atomic, write_readme_block)
+from common import OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics  # noqa: E402
+from infra.doc_blocks import marked_block, write_readme_block  # noqa: E402
+from infra.files import write_json_atomic  # noqa: E402
+from infra.git_versions import module_at_commit  # noqa: E402
+from infra.machine import environment_info  # noqa: E402
+from infra.processes import run_main  # noqa: E402
 
 OLD_COMMIT = "d6e0c7ce62abc7014639187068a7f11ffb905871"   # main before issue 18's changes
 DATA = ROOT / "data" / "bench18"

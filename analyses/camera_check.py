@@ -45,9 +45,12 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, repo_relative, ROOT, UserError, environment_info, labels_to_pose,  # noqa: E402
-                    load_camera, load_split, pose_metrics, run_main, save_npz_atomic,
-                    summary_line, write_json_atomic, write_readme_block)
+from common import (DEFAULT_CAMERA, HIT_MM, OUT_DIR, pose_errors, repo_relative, ROOT,  # noqa: E402
+                    UserError, labels_to_pose, load_camera, load_split, pose_metrics, summary_line)
+from infra.doc_blocks import write_readme_block  # noqa: E402
+from infra.files import save_npz_atomic, write_json_atomic  # noqa: E402
+from infra.machine import environment_info  # noqa: E402
+from infra.processes import run_main  # noqa: E402
 
 BEGIN, END = "<!-- camera:begin -->", "<!-- camera:end -->"
 REGIME = "field"

@@ -1,6 +1,6 @@
 """Issue 17: does a method know when there is no cube? False detections against recall.
 
-Every method of methods.DETECTION_ROWS (v1's two priors, v2, v3, the deployed hard and field
+Every method of analyses.rows.DETECTION_ROWS (v1's two priors, v2, v3, the deployed hard and field
 networks, the hybrid) answers every image with a pose and a score in [0, 1] (its
 Predictor.scored loader: v1 and v2 score their blob's shape, v3 and the hybrid their fit,
 the networks v3's verification at their answer); detected = score >= a threshold. The
@@ -41,9 +41,10 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (HIT_MM, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,
-                    load_split, pose_errors, process_pool, run_main, save_figure_atomic, save_npz_atomic,
-                    write_json_atomic)
+from common import HIT_MM, OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_errors
+from infra.files import save_figure_atomic, save_npz_atomic, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import process_pool, run_main
 from infra.tolerances import TOL_DETECTION_SCORE
 
 DOC = ROOT / "FINDINGS.md"
@@ -74,9 +75,9 @@ class Config:
 
 
 def rows(names=None):
-    """(label, predictor name, model file or None) of methods.DETECTION_ROWS."""
-    import methods
-    out = [(label, name, path) for label, name, path, _ in methods.shown_rows(methods.DETECTION_ROWS)]
+    """(label, predictor name, model file or None) of analyses.rows.DETECTION_ROWS."""
+    from analyses.rows import DETECTION_ROWS, shown_rows
+    out = [(label, name, path) for label, name, path, _ in shown_rows(DETECTION_ROWS)]
     if names:
         unknown = sorted(set(names) - {r[1] for r in out})
         if unknown:
@@ -285,7 +286,7 @@ def run(cfg):
     write_json_atomic(out / "detection.json", rep)
     figure(table, out / "detection.png")
     if cfg.readme:
-        from common import write_readme_block
+        from infra.doc_blocks import write_readme_block
         write_readme_block(readme_block(rep), MARK_BEGIN, MARK_END, DOC)
     print(markdown(table))
     print(f"wrote {out / 'detection.json'}, {out / 'detection_scores.npz'}, "
@@ -305,7 +306,7 @@ def check(data=None, out_dir=OUT_DIR, n=CHECK_N, workers=1):
     the_rows = rows()
     bad = []
     if [r[0] for r in the_rows] != list(rep["rows"]):
-        return [f"detection.json rows {list(rep['rows'])} are not methods.DETECTION_ROWS "
+        return [f"detection.json rows {list(rep['rows'])} are not analyses.rows.DETECTION_ROWS "
                 f"({[r[0] for r in the_rows]}): run `python analyses/detection.py --readme`"]
     cfg = Config(n_train=rep["sizes"]["train"], n_val=rep["sizes"]["val"], data=data,
                  progress=False, workers=workers)
@@ -361,7 +362,7 @@ def main(argv=None):
         rep = json.loads(path.read_text())
         figure(rep["rows"], a.out_dir / "detection.png")
         if a.readme:
-            from common import write_readme_block
+            from infra.doc_blocks import write_readme_block
             write_readme_block(readme_block(rep), MARK_BEGIN, MARK_END, DOC)
         return
     if a.rows and a.readme:

@@ -5,9 +5,10 @@ was looked at while the score was being made: it showed the hybrid at 99.75 % re
 prompted commit ffbd120's change of v3's edge support (side_support). So val figures cannot
 confirm the issue's targets. Here a fresh field set and its nocube twin (seed 17, used by no
 other set: the same draws, the cube taken out of the scene as regimes.DETECTION_SETS makes
-nocube) are scored once by every row of methods.DETECTION_ROWS at the threshold analyses/detection.py
-already chose on train (out/detection.json; never re-chosen here), through the same scored
-loaders (methods.Predictor.load_scored, 1 thread, analyses/detection.py's worker processes).
+nocube) are scored once by every row of analyses/rows.py's DETECTION_ROWS at the threshold
+analyses/detection.py already chose on train (out/detection.json; never re-chosen here),
+through the same scored loaders (methods.Predictor.load_scored, 1 thread, analyses/detection.py's
+worker processes).
 
 Reads  data/holdout17/field/val_*, data/holdout17/nocube/val_* (the commands below),
        out/detection.json (the thresholds), the rows' model files (methods.PREDICTORS)
@@ -41,8 +42,10 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from analyses import detection
-from common import (DATA_DIR, HIT_MM, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    process_pool, repo_relative, run_main, save_npz_atomic, write_json_atomic)
+from common import DATA_DIR, HIT_MM, OUT_DIR, ROOT, UserError, load_split, repo_relative
+from infra.files import save_npz_atomic, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import process_pool, run_main
 
 SEED = 17                  # gen_dataset --seed: no other set uses it (0 train/val, 7, 11, 18, 3852)
 HOLDOUT = DATA_DIR / f"holdout{SEED}"
@@ -151,7 +154,7 @@ def run(cfg):
     print(markdown(rep["rows"]))
     print(f"wrote {cfg.out} in {secs:.0f} s")
     if cfg.readme:
-        from common import write_readme_block
+        from infra.doc_blocks import write_readme_block
         write_readme_block(block(rep), MARK_BEGIN, MARK_END, DOC)
     return rep
 
@@ -207,7 +210,7 @@ def main(argv=None):
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise UserError(f"cannot read {a.out} ({type(e).__name__}): run "
                             f"`python analyses/detection_holdout.py` first") from None
-        from common import write_readme_block
+        from infra.doc_blocks import write_readme_block
         write_readme_block(block(rep), MARK_BEGIN, MARK_END, DOC)
         return
     if a.n < 1 or a.workers < 1:

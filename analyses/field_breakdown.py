@@ -24,7 +24,9 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import (UserError, analysis_parser, labels_to_pose, load_split, pose_metrics,
-                    regime_dir, run_dir, run_main, write_json_atomic)
+                    regime_dir, run_dir)
+from infra.files import write_json_atomic
+from infra.processes import run_main
 
 REGIME = "field"
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "median_yaw_deg", "p95_yaw_deg")

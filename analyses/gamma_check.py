@@ -1,6 +1,6 @@
 """What the `estimate` camera response does, and the one setting it has, on train images only.
 
-v3's `estimate` response (common.ESTIMATED_RESPONSE; baseline_v3.estimate_gamma, issue 16
+v3's `estimate` response (responses.ESTIMATED_RESPONSE; baseline_v3.estimate_gamma, issue 16
 part 3) reads a power law's gamma from each image and fits in linear intensity through it:
 the response of a camera nobody told v3 about. Its one free setting is the width of the
 Gaussian prior on gamma (baseline_v3.GAMMA_PRIOR_SD, around GAMMA_PRIOR = 2.2), which
@@ -44,9 +44,12 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import baseline_v3 as v3  # noqa: E402
-from common import (OUT_DIR, UserError, environment_info, labels_to_pose, load_split, pose_metrics,  # noqa: E402
-                    quick_sample, repo_relative, run_main, get_regime, save_npz_atomic,
-                    write_json_atomic)
+from common import (OUT_DIR, UserError, labels_to_pose, load_split, pose_metrics,  # noqa: E402
+                    repo_relative, get_regime)
+from infra.files import save_npz_atomic, write_json_atomic  # noqa: E402
+from infra.machine import environment_info  # noqa: E402
+from infra.processes import run_main  # noqa: E402
+from infra.quick_sample import quick_sample  # noqa: E402
 
 KEYS = ("n", "detect_rate", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
 PRIOR_SDS = (0.3, 0.5, 1.0, None)          # None: no prior (the image alone decides)
@@ -60,7 +63,7 @@ class Config:
     out: Path = OUT_DIR / "gamma_estimate.json"
     progress: bool = True
     hard_sample: int = 0                   # >0: only this many of the n_hard, drawn per commit
-                                           # (common.quick_sample): tier 2's subset
+                                           # (infra.quick_sample): tier 2's subset
 
 
 def score(images, labels, response, edge_m, prior_sd="default", blur_max_px=None):
@@ -206,7 +209,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Config.out)
     ap.add_argument("--hard-sample", type=int, default=0, metavar="K",
                     help="fit only K of the --n-hard hard images, drawn per commit "
-                         "(common.quick_sample; tier 2's subset; default 0: all)")
+                         "(infra.quick_sample; tier 2's subset; default 0: all)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.n_pbr < 0 or a.n_hard < 1 or a.hard_sample < 0:

@@ -31,8 +31,10 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, load_split,
-                    run_main, write_json_atomic)
+from common import DATA_DIR, OUT_DIR, ROOT, UserError, load_split
+from infra.files import write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 from analyses.robustness import score
 
 HOLDOUT = DATA_DIR / "holdout11"
@@ -43,9 +45,9 @@ MARK_BEGIN, MARK_END = "<!-- holdout:begin -->", "<!-- holdout:end -->"
 
 def rows():
     """regime -> [(label, predict.py method, model file or None, the row's regime)], as
-    methods.HOLDOUT_ROWS lists them."""
-    import methods
-    return {regime: methods.shown_rows(rs) for regime, rs in methods.HOLDOUT_ROWS.items()}
+    analyses.rows.HOLDOUT_ROWS lists them."""
+    from analyses.rows import HOLDOUT_ROWS, shown_rows
+    return {regime: shown_rows(rs) for regime, rs in HOLDOUT_ROWS.items()}
 
 
 def readme_block(results):
@@ -110,7 +112,7 @@ def main(argv=None):
         write_json_atomic(a.out, out)
         print(f"wrote {a.out}")
     if a.readme or a.from_json:
-        from common import write_readme_block
+        from infra.doc_blocks import write_readme_block
         write_readme_block(readme_block(out["results"]), MARK_BEGIN, MARK_END, DOC)
 
 

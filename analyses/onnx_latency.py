@@ -23,8 +23,10 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (OUT_DIR, ONNX_INPUT, ROOT, UserError, environment_info, load_split,
-                    ort_session, run_dir, run_main, to_nchw, write_json_atomic)
+from common import OUT_DIR, ONNX_INPUT, ROOT, UserError, load_split, ort_session, run_dir, to_nchw
+from infra.files import write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 
 
 def default_runs():

@@ -38,9 +38,11 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import baseline_v3 as v3  # noqa: E402
-from common import (HIT_MM, OUT_DIR, UserError, environment_info, get_regime, labels_to_pose,  # noqa: E402
-                    load_split, pose_errors, pose_metrics, regime_dir, repo_relative, run_main,
-                    save_npz_atomic, write_json_atomic)
+from common import (HIT_MM, OUT_DIR, UserError, get_regime, labels_to_pose,  # noqa: E402
+                    load_split, pose_errors, pose_metrics, regime_dir, repo_relative)
+from infra.files import save_npz_atomic, write_json_atomic  # noqa: E402
+from infra.machine import environment_info  # noqa: E402
+from infra.processes import run_main  # noqa: E402
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
 N_DEFAULT = __import__("regimes").PBR_CHOICE_N   # the first images of pbr train: the set pbr's choices were

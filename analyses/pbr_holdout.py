@@ -5,7 +5,7 @@ v3's three pbr settings -- the sRGB response, the 0.75 mm edge radius and the bl
 pbr val figures had been seen (docs/v3.md, "What was chosen on what"), so pbr val is no longer
 a clean test of them. This set is: pbr's regime record with a fresh data seed (HOLDOUT_SEED,
 never rendered before this script was written), 500 val images, scored once with the code
-frozen by every row of the cross-renderer table (methods.RENDERER_ROWS). Nothing has been
+frozen by every row of the cross-renderer table (analyses.rows.RENDERER_ROWS). Nothing has been
 chosen on it since.
 
 Reads  data/holdout_pbr/pbr/val_* (the commands below), the tracked model files
@@ -31,9 +31,12 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (DATA_DIR, OUT_DIR, ROOT, UserError, environment_info, labels_to_pose,
-                    load_split, pose_metrics, repo_relative, run_main, save_npz_atomic,
-                    write_json_atomic, write_readme_block)
+from common import (DATA_DIR, OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
+                    repo_relative)
+from infra.doc_blocks import write_readme_block
+from infra.files import save_npz_atomic, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 
 HOLDOUT_SEED = 29          # drawn once for this set; no other pbr set uses it
 N_HOLDOUT = 500

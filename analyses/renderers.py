@@ -8,7 +8,7 @@ ones, v2's k is hard's (regimes.Regime.fit_regime); v3 and the networks know the
 response (sRGB, decoded before v3's colour model and the networks' first layer:
 regimes.Regime.response), v3 also the edge radius and blur bound chosen on pbr train. The
 last row is the one network trained on pbr (the in-domain reference). A row is a method as predict.py runs it
-with --regime <column> (methods.RENDERER_ROWS, the robustness table's rows); a cell is its
+with --regime <column> (analyses.rows.RENDERER_ROWS, the robustness table's rows); a cell is its
 pose_metrics over the column's whole val split (2 000 images).
 
 Where a row's predictor reads no model of another run and its method has a tracked run on
@@ -38,8 +38,9 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
-                    run_main, write_json_atomic)
+from common import OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics
+from infra.files import write_json_atomic
+from infra.processes import run_main
 
 MARK_BEGIN, MARK_END = "<!-- renderers:begin -->", "<!-- renderers:end -->"
 BATCH = 256
@@ -59,10 +60,10 @@ def columns():
 
 
 def rows(runs_dir=None):
-    """(label, predictor name, model path or None) of methods.RENDERER_ROWS (shown_rows also
-    names the row's regime; a column of this table picks its own response and camera)."""
-    import methods
-    return [r[:3] for r in methods.shown_rows(methods.RENDERER_ROWS, runs_dir)]
+    """(label, predictor name, model path or None) of analyses.rows.RENDERER_ROWS (shown_rows
+    also names the row's regime; a column of this table picks its own response and camera)."""
+    from analyses.rows import RENDERER_ROWS, shown_rows
+    return [r[:3] for r in shown_rows(RENDERER_ROWS, runs_dir)]
 
 
 def tracked_run(name, path, column, runs_dir=None):
@@ -205,7 +206,8 @@ def main(argv=None):
     if a.from_json:
         rep = json.loads(path.read_text())
     else:
-        from common import environment_info, save_npz_atomic
+        from infra.files import save_npz_atomic
+        from infra.machine import environment_info
         cols, table, preds = measure(a.threads, a.data, progress=not a.no_progress)
         rep = {"columns": cols, "rows": table,
                "n": {c: table[next(iter(table))]["cells"][c]["n"] for c in cols},
@@ -213,7 +215,7 @@ def main(argv=None):
         save_npz_atomic(a.out_dir / "renderers_preds.npz", preds)
         write_json_atomic(path, rep)
     if a.readme:
-        from common import write_readme_block
+        from infra.doc_blocks import write_readme_block
         write_readme_block(readme_block(rep["columns"], rep["rows"], rep["n"]), MARK_BEGIN,
                            MARK_END, doc_path())
     print(markdown(rep["columns"], rep["rows"]))

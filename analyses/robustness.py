@@ -29,8 +29,9 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
-                    run_main, write_json_atomic, write_text_atomic)
+from common import OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics
+from infra.files import write_json_atomic, write_text_atomic
+from infra.processes import run_main
 
 DOC = ROOT / "FINDINGS.md"      # the doc that holds the block (--readme)
 MARK_BEGIN, MARK_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
@@ -40,10 +41,10 @@ N_PER_COLUMN = 200        # first N val images of every column: the v3 fits cost
 
 def rows():
     """(row label, predict.py method, model path or None, regime): the methods the table
-    compares, as methods.ROBUSTNESS_ROWS lists them (the networks: the seed recipe, the
+    compares, as analyses.rows.ROBUSTNESS_ROWS lists them (the networks: the seed recipe, the
     deployed hard network and the deployed field network, which the hybrid starts from)."""
-    import methods
-    return methods.shown_rows(methods.ROBUSTNESS_ROWS)
+    from analyses.rows import ROBUSTNESS_ROWS, shown_rows
+    return shown_rows(ROBUSTNESS_ROWS)
 
 
 def columns():
@@ -94,7 +95,7 @@ def heatmap(cols, table, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from common import save_figure_atomic
+    from infra.files import save_figure_atomic
     labels = list(table)
     within = np.array([[100 * table[r]["cells"][c]["within_5mm"] for c in cols] for r in labels])
     fig, ax = plt.subplots(figsize=(1.0 * len(cols) + 3, 0.6 * len(labels) + 2))
@@ -116,7 +117,7 @@ def heatmap(cols, table, path):
 
 
 def update_readme(block):
-    from common import write_readme_block
+    from infra.doc_blocks import write_readme_block
     write_readme_block(block, MARK_BEGIN, MARK_END, DOC)
 
 
@@ -156,7 +157,7 @@ def main(argv=None):
         rep = json.loads(path.read_text())
         cols, table, n = rep["columns"], rep["rows"], rep["n_per_column"]
     else:
-        from common import environment_info
+        from infra.machine import environment_info
         cols, table, n = *measure(a.threads, not a.no_progress, a.n, a.data, a.columns), a.n
         write_json_atomic(path, {"columns": cols, "rows": table, "n_per_column": a.n,
                                  "env": environment_info(a.threads)})

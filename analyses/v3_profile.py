@@ -13,8 +13,8 @@ time is not in the hybrid's figures (its starts are computed before timing).
 
 Both versions are profiled in one run, image by image in turn (the machine is shared:
 a load then falls on both alike): "before" is baseline_v3.py as --commit held it (default:
-main before issue 18, bench_v3.OLD_COMMIT; common.module_at_commit), "after" the working
-tree's. Each section records the commit it measured. The very first profile, made alone
+main before issue 18, bench_v3.OLD_COMMIT; infra.git_versions.module_at_commit), "after" the
+working tree's. Each section records the commit it measured. The very first profile, made alone
 before any change (the same 300 + 300 + 300 images), is kept as "first_before".
 
 Reads  data/hard/val_*.npy, data/field/val_*.npy, runs/cnn_centre_field_n24k/model.onnx
@@ -41,9 +41,12 @@ from pathlib import Path
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (OUT_DIR, ROOT, UserError, environment_info, load_split,  # noqa: E402
-                    marked_block, module_at_commit, ort_outputs, outputs_to_pose, run_main,
-                    write_json_atomic, write_readme_block)
+from common import OUT_DIR, ROOT, UserError, load_split, ort_outputs, outputs_to_pose  # noqa: E402
+from infra.doc_blocks import marked_block, write_readme_block  # noqa: E402
+from infra.files import write_json_atomic  # noqa: E402
+from infra.git_versions import module_at_commit  # noqa: E402
+from infra.machine import environment_info  # noqa: E402
+from infra.processes import run_main  # noqa: E402
 
 OUT = OUT_DIR / "v3_profile.json"
 MARK_BEGIN, MARK_END = "<!-- v3profile:begin -->", "<!-- v3profile:end -->"

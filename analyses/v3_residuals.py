@@ -48,10 +48,11 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
 
 from baseline_cv import largest_blob
 from baseline_v3 import EDGE_A, EDGE_B, MASK_METHOD, camera, detect_poses_v3, detect_v3, fit_pose
-from common import (IMG, OUT_DIR, SCENE_XML, XY_RANGE, YAW_PERIOD, UserError,
-                    environment_info, fold_yaw, labels_to_pose, load_split, pose_errors,
-                    pose_metrics, px_per_m, run_main, save_figure_atomic,
-                    write_json_atomic)
+from common import (IMG, OUT_DIR, SCENE_XML, XY_RANGE, YAW_PERIOD, UserError, fold_yaw,
+                    labels_to_pose, load_split, pose_errors, pose_metrics, px_per_m)
+from infra.files import save_figure_atomic, write_json_atomic
+from infra.machine import environment_info
+from infra.processes import run_main
 from gen_dataset import Scene, sample_appearance
 
 REGIME = "hard"

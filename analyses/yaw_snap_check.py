@@ -27,8 +27,10 @@ if not __package__:   # run as a file (python analyses/x.py): import from the re
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from baseline_cv import contour_reading, largest_blob
-from common import (UserError, analysis_parser, fold_yaw, labels_to_pose, load_split,
-                    pose_errors, run_dir, run_main, write_json_atomic)
+from common import (UserError, analysis_parser, fold_yaw, labels_to_pose, load_split, pose_errors,
+                    run_dir)
+from infra.files import write_json_atomic
+from infra.processes import run_main
 
 REGIME, MASK = "hard", "sat"
 WORST_N = 100          # the "worst yaw errors" the snapped images are counted among

@@ -1,7 +1,7 @@
 """A re-rendered sample of a large tracked set, checked against the set's tracked records.
 
 A path-traced set (pbr: ~3.4 img/s) is too slow to re-render in the quick start, so
-gen_dataset.py --quick renders a sample of it, drawn per commit (common.quick_sample), and
+gen_dataset.py --quick renders a sample of it, drawn per commit (infra.quick_sample), and
 the test command checks the tracked runs on that sample, image by image:
 
   1. the images: each one's sha256 against the tracked set's (out/<regime>_val_sha256.json).
@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import (OUT_DIR, UserError, image_block_sums, image_sha256, quick_rows,
-                    val_blocks_path, val_sha256_path, yaw_distance)
+from common import OUT_DIR, UserError, yaw_distance
+from infra.quick_sample import (image_block_sums, image_sha256, quick_rows, val_blocks_path,
+                                val_sha256_path)
 from infra.tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
                         TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_MEDIAN_XY_M,
                         TOL_RERENDER_MEDIAN_YAW, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)

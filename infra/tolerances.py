@@ -100,7 +100,7 @@ TOL_NET_PRED_YAW = 1e-4
 # --- a path-traced image re-rendered on another CPU --------------------------------------------
 # Dr.Jit compiles its kernels for the host CPU, so a few pixels of a pbr image come out one
 # level off (sample sums in another order). Such an image is compared with the tracked one
-# by its 16x16 block sums (common.image_block_sums): at most this change of a block's summed
+# by its 16x16 block sums (infra/quick_sample.py): at most this change of a block's summed
 # 8-bit levels in any channel. Measured under PBR_LLVM_TARGET=haswell::8 on a 100-image
 # sample of pbr val: 30 images differed, in at most 4 pixels each, by at most 2 levels, and
 # the largest block-sum change was 4. The same images shifted by one pixel change their

@@ -13,7 +13,8 @@ from analyses import holdout
 from analyses import robustness
 import pytest
 
-from common import OUT_DIR, UserError, marked_block, write_readme_block
+from common import OUT_DIR, UserError
+from infra.doc_blocks import marked_block, write_readme_block
 from conftest import ROOT
 
 

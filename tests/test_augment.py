@@ -78,7 +78,7 @@ def test_tone_op_is_srgb_or_a_gamma_in_range():
     # a ramp holding every 8-bit value: each image's tone curve is either common's sRGB
     # encoding (IEC 61966-2-1, whose values at 0.0031308, 0.18, 0.5 are checked on paper)
     # or x^(1/gamma) with gamma in GAMMA, each rounded to 8 bits
-    from common import linear_to_srgb
+    from responses import linear_to_srgb
     np.testing.assert_allclose(linear_to_srgb(np.array([0.0, 0.0031308, 0.18, 0.5, 1.0])),
                                [0.0, 0.04045, 0.4614, 0.7354, 1.0], atol=2e-4)
     ramp = np.resize(np.arange(256, dtype=np.uint8), (32, 128, 128, 3))
@@ -304,13 +304,14 @@ def test_report_pbr_and_field_cells_equal_the_cross_renderer_table():
     # table, predicted there through predict's loading path: the same cells, two programs
     import json
     import methods
+    from analyses.rows import RENDERER_ROWS
     from conftest import ROOT
     rep = _augment_report()
     p = ROOT / "out" / "renderers.json"
     if not p.exists():
         pytest.skip("out/renderers.json not made yet")
     table = json.loads(p.read_text())["rows"]
-    for row in methods.RENDERER_ROWS:
+    for row in RENDERER_ROWS:
         if row.recipe in A.GROUPS.values():
             run = methods.RECIPES[row.recipe].runs()[0].name
             for c in ("hard", "field", "pbr"):

@@ -21,7 +21,8 @@ import pytest
 import baseline_v3 as v3
 from analyses import bench_v3
 from analyses import v3_profile
-from common import ROOT, labels_to_pose, load_split, module_at_commit
+from common import ROOT, labels_to_pose, load_split
+from infra.git_versions import module_at_commit
 from conftest import run_script
 
 

@@ -15,6 +15,7 @@ import common
 from common import (CUBE_HALF, DEFAULT_CAMERA, IMG, MIN_AREA_PX, CameraSpec, UserError,
                     camera_from_dict, load_camera)
 from conftest import ROOT, run_script
+from infra.doc_blocks import marked_block
 
 OTHER = {"width": 128, "height": 128, "fovy_deg": 52.0, "camera_height_m": 0.38,
          "cube_half_m": 0.03, "response": "linear"}
@@ -195,7 +196,7 @@ def test_readme_camera_block_matches_json():
     from analyses import camera_check
     res = json.loads((ROOT / "out" / "camera.json").read_text())
     text = (ROOT / "README.md").read_text()
-    assert common.marked_block(text, camera_check.BEGIN, camera_check.END) == \
+    assert marked_block(text, camera_check.BEGIN, camera_check.END) == \
         camera_check.block(res).strip("\n"), "README camera block drifted: python analyses/camera_check.py --readme"
     # the +-1 % rows are the right file with one field scaled, worked out here
     rows, c = res["rows"], res["camera"]

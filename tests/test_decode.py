@@ -8,6 +8,7 @@ import pytest
 
 import common as C
 import methods
+import responses
 
 
 def _srgb_decode_on_paper(v):
@@ -79,7 +80,7 @@ def test_onnx_and_torch_agree_on_decoded_pbr_images():
 def test_networks_refuse_an_estimated_response_and_v3_takes_it():
     """A network decodes a known curve only: an `estimate` camera is one line naming the
     methods that can take it; v3 and the hybrid are passed it on."""
-    cam = C.CameraSpec(response=C.ESTIMATED_RESPONSE)
+    cam = C.CameraSpec(response=responses.ESTIMATED_RESPONSE)
     for name in ("onnx", "torch"):
         with pytest.raises(C.UserError, match="decodes a known camera response only"):
             methods.predictor(name)._loader_kw("hard", cam)

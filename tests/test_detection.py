@@ -24,9 +24,11 @@ import pytest
 
 import common
 from analyses import detection
+from analyses.rows import DETECTION_ROWS
 import methods
 import regimes
-from common import OUT_DIR, ROOT, marked_block
+from common import OUT_DIR, ROOT
+from infra.doc_blocks import marked_block
 
 GREY_NOISE = None
 
@@ -210,7 +212,7 @@ def test_detection_block_matches_its_json():
     got = marked_block(detection.DOC.read_text(), detection.MARK_BEGIN, detection.MARK_END)
     assert got == detection.readme_block(rep).strip("\n"), \
         "FINDINGS.md detection block is stale: run `python analyses/detection.py --readme`"
-    assert list(rep["rows"]) == [r.label for r in methods.DETECTION_ROWS]
+    assert list(rep["rows"]) == [r.label for r in DETECTION_ROWS]
 
 
 def test_detection_table_follows_from_the_scores():

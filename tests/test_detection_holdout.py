@@ -20,7 +20,8 @@ import pytest
 
 import common
 from analyses import detection_holdout as dh
-from common import HIT_MM, OUT_DIR, ROOT, marked_block
+from common import HIT_MM, OUT_DIR, ROOT
+from infra.doc_blocks import marked_block
 
 REP = OUT_DIR / "detection_holdout.json"
 

@@ -40,7 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from baseline_cv import save_classical
-from common import REGIMES, load_split, run_dir, run_main
+from common import REGIMES, load_split, run_dir
+from infra.processes import run_main
 
 
 def answer(batch):
@@ -137,7 +138,7 @@ def copy(made):
 
 # the copy's scripts run with this interpreter first on PATH (reproduce.sh calls `python`)
 # the copy is no git checkout: the quick start's pbr sample is given a seed instead of the
-# commit's (common.quick_sample_seed)
+# commit's (infra.quick_sample.quick_sample_seed)
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "QUICK_SAMPLE_SEED": "1",
        "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")}
 

@@ -13,6 +13,7 @@ import pytest
 
 import baseline_v3 as v3
 import common
+import responses
 from common import IMG, UserError, fold_yaw, pose_errors
 from conftest import run_script
 
@@ -42,7 +43,8 @@ def flat_model_image(pose, top, sigma=0.6, shades=(0.5, 0.3)):
 
 def encoded(linear, curve):
     """Linear [0, 1] -> uint8 through the sRGB curve or the power law of gamma `curve`."""
-    e = common.linear_to_srgb(linear) if curve == "srgb" else common.linear_to_gamma(linear, curve)
+    e = (responses.linear_to_srgb(linear) if curve == "srgb"
+         else responses.linear_to_gamma(linear, curve))
     return np.clip(np.rint(255.0 * e), 0, 255).astype(np.uint8)
 
 
@@ -116,9 +118,9 @@ def test_existing_responses_untouched():
     """linear returns the image itself, srgb the fixed curve: no estimate runs for them."""
     img = encoded(flat_model_image(POSES[0], TOPS[0]), "srgb")
     assert v3.linearised(img, "linear") is img
-    np.testing.assert_array_equal(v3.linearised(img, "srgb"), 255.0 * common.srgb_to_linear(img))
-    assert set(common.RESPONSES) == {"linear", "srgb"}
-    assert common.RESPONSE_NAMES == ("linear", "srgb", "estimate")
+    np.testing.assert_array_equal(v3.linearised(img, "srgb"), 255.0 * responses.srgb_to_linear(img))
+    assert set(responses.RESPONSES) == {"linear", "srgb"}
+    assert responses.RESPONSE_NAMES == ("linear", "srgb", "estimate")
 
 
 def test_tracked_choice_is_the_codes():

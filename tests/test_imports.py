@@ -5,10 +5,12 @@ Every top-level *.py and tests/*.py is parsed with ast; an edge a -> b is any `i
 function: a lazy import hides a cycle from the interpreter, not from the reader), and any
 string constant "b:function" naming a repo module b (methods.PREDICTORS' loaders, imported
 by name at run time: a loader's module must not import the registry). The layering this
-keeps: regimes.py imports nothing from the repo, common.py only regimes.py, methods.py only
-common.py and, through its loader strings, the modules holding the loaders (none of which
-imports methods); the README-block helpers are common's, the run declarations and recipes
-methods'. ~1 s; only methods is imported (to list its loaders).
+keeps: regimes.py and responses.py import nothing from the repo, common.py only those two,
+methods.py only common.py, responses.py and, through its loader strings, the modules holding
+the loaders (none of which imports methods); the README-block helpers are infra's
+(infra/doc_blocks.py), the run declarations and recipes methods'. The folders (infra/,
+analyses/, tools/) and their layering are tests/test_layout.py's. ~1 s; only methods is
+imported (to list its loaders).
 """
 import ast
 import re
@@ -85,7 +87,7 @@ def test_every_predictor_loader_is_an_edge():
 
 def test_no_import_cycle():
     graph = import_graph(files())
-    assert {"common", "regimes", "methods", "report", "ablation"} <= set(graph)
+    assert {"common", "regimes", "methods", "report", "predict"} <= set(graph)
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
@@ -93,7 +95,9 @@ def test_no_import_cycle():
 def test_the_bottom_layers():
     graph = import_graph(files())
     assert graph["regimes"] == [], graph["regimes"]
-    assert graph["common"] == ["regimes"], graph["common"]
-    # common.py, and the modules its PREDICTORS' loader strings name (none imports methods)
+    assert graph["responses"] == [], graph["responses"]
+    assert graph["common"] == ["regimes", "responses"], graph["common"]
+    # common.py, responses.py, and the modules its PREDICTORS' loader strings name (none
+    # imports methods)
     assert graph["methods"] == ["baseline_cv", "baseline_v2", "baseline_v3", "common",
-                                "model"], graph["methods"]
+                                "model", "responses"], graph["methods"]

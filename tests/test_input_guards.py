@@ -10,7 +10,7 @@
   * common.pose_metrics: finite truths of the predictions' shape (NaN predictions stay
     legitimate: "not detected").
 
-Every refusal is a common.UserError: one line and exit status 2 through common.run_main.
+Every refusal is a common.UserError: one line and exit status 2 through infra.processes.run_main.
 The camera set is 6 hard-regime val images rendered once from cameras/low_wide.json (~2 s).
 """
 import json
@@ -227,6 +227,7 @@ def test_pose_metrics_keeps_nan_predictions_as_misses():
 
 
 def test_a_refusal_is_one_line_and_exit_2():
-    code = ("import numpy as np, common as C; C.run_main(lambda: C.pose_metrics("
+    code = ("import numpy as np, common as C; from infra.processes import run_main; "
+            "run_main(lambda: C.pose_metrics("
             "np.zeros((1, 3)), np.full((1, 3), np.nan)))")
     assert "truth row" in one_line_exit_2(run_script("-c", code, check=False))

@@ -14,7 +14,8 @@ import shutil
 import numpy as np
 
 from analyses import pbr_holdout as H
-from common import OUT_DIR, marked_block
+from common import OUT_DIR
+from infra.doc_blocks import marked_block
 
 
 def test_block_is_generated_from_the_tracked_files():

@@ -43,7 +43,8 @@ def test_drawn_yaws_pick_the_representative_next_to_the_truth():
 
 
 def test_main_end_to_end(tmp_path, capsys):
-    from common import labels_to_pose, save_run
+    from common import labels_to_pose
+    from infra.files import save_run
     true = labels_to_pose(fake_split(tmp_path / "data"))
     rng = np.random.default_rng(1)
     pred = true + rng.normal(0, [0.001, 0.001, 0.01], true.shape)
@@ -107,7 +108,8 @@ def check_worst_png(path, n_rows):
 
 
 def test_missing_data_names_the_generator(tmp_path):
-    from common import UserError, labels_to_pose, save_run
+    from common import UserError, labels_to_pose
+    from infra.files import save_run
     true = labels_to_pose(fake_split(tmp_path / "other"))
     save_run(tmp_path / "runs/cv_sat_hard", true, true, {"method": "cv_sat", "regime": "hard",
              "params": 0, "env": ENV})

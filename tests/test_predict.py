@@ -38,8 +38,11 @@ import pytest
 from PIL import Image
 
 import common
+import image_inputs
 import methods
 from common import IMG, UserError, run_dir, yaw_distance
+from infra import files
+from infra.processes import run_main
 from infra.tolerances import TOL_PRINTED_XY_M, TOL_PRINTED_YAW_DEG
 
 from conftest import ROOT  # noqa: E402  (the repo root, wherever this file lives)
@@ -419,7 +422,8 @@ def test_channel_order_red_prior(easy_shots):
     for s, want in ((easy_shots, len(POSES)), (easy_shots["swapped"], 0)):
         paths = [str(p) for p in s["pngs"]] + [str(s["npy"])]
         found = 0
-        for names, _, batch in predict.batches(predict.check_inputs(paths)):
+        sources = image_inputs.check_inputs(paths)
+        for names, _, batch in image_inputs.batches(sources, predict.BATCH):
             found += int((~np.isnan(red(batch)).any(axis=1)).sum())
         assert found == 2 * want
 
@@ -454,7 +458,7 @@ def test_regime_unknown_or_untracked(tmp_path, monkeypatch, capsys):
     import predict
     monkeypatch.setattr(predict, "REGIMES", (*common.REGIMES, "untrained"))
     with pytest.raises(SystemExit) as e:
-        common.run_main(lambda: predict.main([str(p), "--regime", "untrained"]))
+        run_main(lambda: predict.main([str(p), "--regime", "untrained"]))
     assert e.value.code == 2
     line = capsys.readouterr().err.strip()
     have = methods.METHODS[NET].run_regimes()
@@ -698,7 +702,7 @@ def test_unreadable_folder_simulated(tmp_path, monkeypatch, capsys):
         return real(self)
     monkeypatch.setattr(Path, "iterdir", iterdir)
     with pytest.raises(SystemExit) as e:
-        common.run_main(lambda: predict.main([str(d), "--method", "cv-sat"]))
+        run_main(lambda: predict.main([str(d), "--method", "cv-sat"]))
     err = capsys.readouterr()
     assert e.value.code == 2 and err.out == ""
     assert err.err.strip() == f"error: {d}: cannot list directory (Permission denied)"
@@ -750,11 +754,11 @@ def test_atomic_write_cleans_up_on_any_exception(tmp_path, exc):
             "\udcff".encode("utf-8")              # what a non-UTF-8 file name used to raise
         raise exc("boom")
     with pytest.raises(exc):
-        common.atomic_write(dest, fail)
+        files.atomic_write(dest, fail)
     with pytest.raises(exc):
-        with common.atomic_open(dest) as f:
+        with files.atomic_open(dest) as f:
             f.write("half")
-            fail(common.atomic_path(dest))
+            fail(files.atomic_path(dest))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
     assert dest.read_text() == "old\n"
 
@@ -762,8 +766,8 @@ def test_atomic_write_cleans_up_on_any_exception(tmp_path, exc):
 def test_atomic_write_oserror_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    for write in (lambda: common.write_text_atomic(blocker / "sub" / "a.txt", "x"),
-                  lambda: common.atomic_open(blocker / "a.txt").__enter__()):
+    for write in (lambda: files.write_text_atomic(blocker / "sub" / "a.txt", "x"),
+                  lambda: files.atomic_open(blocker / "a.txt").__enter__()):
         with pytest.raises(UserError, match="cannot write"):
             write()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
@@ -773,8 +777,8 @@ def test_text_is_utf8_surrogateescape(tmp_path):
     """A str holding undecodable file-name bytes (as os.listdir returns them) is written
     back as those bytes, by both writers."""
     name = os.fsdecode(b"caf\xe9.png")                  # Latin-1 bytes, not UTF-8
-    common.write_text_atomic(tmp_path / "a.txt", f"{name} ok \u00e9\n")
-    with common.atomic_open(tmp_path / "b.txt") as f:
+    files.write_text_atomic(tmp_path / "a.txt", f"{name} ok \u00e9\n")
+    with files.atomic_open(tmp_path / "b.txt") as f:
         f.write(f"{name} ok \u00e9\n")
     for p in ("a.txt", "b.txt"):
         assert (tmp_path / p).read_bytes() == b"caf\xe9.png ok \xc3\xa9\n"

@@ -1,7 +1,7 @@
 """Tier 1: the quick start's per-commit sample of a large tracked set, and its check.
 
-  * common.quick_sample: distinct sorted indices, the same for one seed, other ones for
-    another seed or another set (so each commit re-checks other images);
+  * quick_sample (infra/quick_sample.py): distinct sorted indices, the same for one seed,
+    other ones for another seed or another set (so each commit re-checks other images);
   * gen_dataset --quick renders exactly the sampled rows of the full set (a tiny pbr set:
     the subset's images are the full render's rows, byte for byte);
   * sample_check: byte-identical images compared at the same-bytes tolerance, images that
@@ -20,40 +20,42 @@ import pytest
 
 import common as C
 import regimes as R
+from infra import files
+from infra import quick_sample as Q
 from infra import sample_check
 from infra import tolerances as T
 from conftest import ROOT
 
 
 def test_quick_sample_is_a_stated_draw():
-    a = C.quick_sample(2000, 100, "pbr/seed0/val", seed=1)
+    a = Q.quick_sample(2000, 100, "pbr/seed0/val", seed=1)
     assert len(a) == len(set(a.tolist())) == 100 and np.all(np.diff(a) > 0)
     assert a.min() >= 0 and a.max() < 2000
-    assert np.array_equal(a, C.quick_sample(2000, 100, "pbr/seed0/val", seed=1))
-    assert not np.array_equal(a, C.quick_sample(2000, 100, "pbr/seed0/val", seed=2))
-    assert not np.array_equal(a, C.quick_sample(2000, 100, "pbr/seed29/val", seed=1))
+    assert np.array_equal(a, Q.quick_sample(2000, 100, "pbr/seed0/val", seed=1))
+    assert not np.array_equal(a, Q.quick_sample(2000, 100, "pbr/seed0/val", seed=2))
+    assert not np.array_equal(a, Q.quick_sample(2000, 100, "pbr/seed29/val", seed=1))
     # the first 100 rows, the old fixed subset, is not what a commit draws
     assert a.max() > 100
-    assert np.array_equal(C.quick_sample(5, 9, "x", seed=1), np.arange(5))
+    assert np.array_equal(Q.quick_sample(5, 9, "x", seed=1), np.arange(5))
     with pytest.raises(C.UserError):
-        C.quick_sample(0, 3, "x", seed=1)
+        Q.quick_sample(0, 3, "x", seed=1)
 
 
 def test_quick_sample_seed_follows_the_commit(monkeypatch):
     import subprocess
-    monkeypatch.delenv(C.QUICK_SEED_ENV, raising=False)
+    monkeypatch.delenv(Q.QUICK_SEED_ENV, raising=False)
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
     if not head:
         pytest.skip("not a git checkout")
-    assert C.quick_sample_seed() == int(head[:16], 16)
-    monkeypatch.setenv(C.QUICK_SEED_ENV, head)            # a commit's hash: its sample
-    assert C.quick_sample_seed() == int(head[:16], 16)
-    monkeypatch.setenv(C.QUICK_SEED_ENV, "1234")
-    assert C.quick_sample_seed() == 1234
-    monkeypatch.setenv(C.QUICK_SEED_ENV, "not-a-seed")
-    with pytest.raises(C.UserError, match=C.QUICK_SEED_ENV):
-        C.quick_sample_seed()
+    assert Q.quick_sample_seed() == int(head[:16], 16)
+    monkeypatch.setenv(Q.QUICK_SEED_ENV, head)            # a commit's hash: its sample
+    assert Q.quick_sample_seed() == int(head[:16], 16)
+    monkeypatch.setenv(Q.QUICK_SEED_ENV, "1234")
+    assert Q.quick_sample_seed() == 1234
+    monkeypatch.setenv(Q.QUICK_SEED_ENV, "not-a-seed")
+    with pytest.raises(C.UserError, match=Q.QUICK_SEED_ENV):
+        Q.quick_sample_seed()
 
 
 def test_quick_renders_the_sampled_rows(tmp_path, monkeypatch):
@@ -62,24 +64,25 @@ def test_quick_renders_the_sampled_rows(tmp_path, monkeypatch):
     small = dataclasses.replace(R.REGISTRY["pbr"], quick_val=2, n_val=5,
                                 pbr=dataclasses.replace(R.REGISTRY["pbr"].pbr, spp=4))
     monkeypatch.setitem(R.REGISTRY, "pbr", small)
-    monkeypatch.setenv(C.QUICK_SEED_ENV, "7")
+    monkeypatch.setenv(Q.QUICK_SEED_ENV, "7")
     d, _ = gen_dataset.generate("pbr", data_dir=tmp_path / "q", progress=False, quick=True)
     meta = json.loads((d / "meta.json").read_text())
-    want = C.quick_sample(5, 2, C.quick_salt("pbr", 0), seed=7)
+    want = Q.quick_sample(5, 2, Q.quick_salt("pbr", 0), seed=7)
     assert meta["quick"] and meta["quick_indices"] == want.tolist() and meta["quick_of"] == 5
     assert not (d / "train_images.npy").exists()
     full, _ = gen_dataset.generate("pbr", 0, 5, data_dir=tmp_path / "f", progress=False)
     a, la, _ = C.load_split("pbr", "val", tmp_path / "q")
     b, lb, _ = C.load_split("pbr", "val", tmp_path / "f")
-    assert C.image_sha256(a) == [C.image_sha256(b)[i] for i in want]
+    assert Q.image_sha256(a) == [Q.image_sha256(b)[i] for i in want]
     assert np.array_equal(la, lb[want])
 
 
 def _sample(tmp_path, n=6, rows=(1, 3, 4)):
     rng = np.random.default_rng(0)
     full = rng.integers(0, 255, (n, 32, 32, 3), dtype=np.uint8)
-    C.write_json_atomic(C.val_sha256_path("pbr", tmp_path), {"sha256": C.image_sha256(full)})
-    C.save_npz_atomic(C.val_blocks_path("pbr", tmp_path), {"block_sums": C.image_block_sums(full)})
+    files.write_json_atomic(Q.val_sha256_path("pbr", tmp_path), {"sha256": Q.image_sha256(full)})
+    files.save_npz_atomic(Q.val_blocks_path("pbr", tmp_path),
+                          {"block_sums": Q.image_block_sums(full)})
     meta = {"quick": True, "quick_indices": list(rows), "quick_of": n, "seed": 0}
     return full, meta
 
@@ -138,7 +141,7 @@ def test_doctored_pbr_rows_are_caught(tmp_path):
     m = C.pose_metrics(doctored, true)
     assert m["median_xy_mm"] < 0.75 * json.loads((run / "metrics.json").read_text())["median_xy_mm"]
     # the per-commit sample: any commit's draws nearly all doctored rows
-    rows = C.quick_sample(len(tracked), R.get("pbr").quick_val, C.quick_salt("pbr", 0), seed=12345)
+    rows = Q.quick_sample(len(tracked), R.get("pbr").quick_val, Q.quick_salt("pbr", 0), seed=12345)
     smp = sample_check.Sample("pbr", rows, np.ones(len(rows), bool), (), "")
     # v3 re-made on the real images gives the tracked answers: stand in for it with them
     bad = sample_check.compare_preds("cv_v3_pbr", doctored, tracked[rows], smp)

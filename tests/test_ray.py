@@ -109,8 +109,9 @@ def test_more_actors_than_the_cluster_has_cpus_is_a_user_error(ray_session, tmp_
 
 def test_without_ray_installed_ray_is_one_line_and_exit_2(tmp_path):
     # sys.modules["ray"] = None makes `import ray` fail: the extra missing, as a user has it
-    code = ("import sys\nsys.modules['ray'] = None\nimport common, gen_dataset\n"
-            "common.run_main(lambda: gen_dataset.main(['--regime', 'hard', '--n', '1', "
+    code = ("import sys\nsys.modules['ray'] = None\nimport gen_dataset\n"
+            "from infra.processes import run_main\n"
+            "run_main(lambda: gen_dataset.main(['--regime', 'hard', '--n', '1', "
             f"'--n-val', '1', '--ray', '--data', {str(tmp_path)!r}]))")
     r = run_script("-c", code, check=False)
     assert r.returncode == 2, r.stderr

@@ -22,6 +22,7 @@ import methods
 import regimes as R
 from analyses import renderers
 from infra import sample_check
+from infra.doc_blocks import marked_block
 from conftest import ROOT
 
 OUT = ROOT / "out"
@@ -37,7 +38,7 @@ def _report():
 def test_renderers_block_matches_its_json():
     rep = _report()
     want = renderers.readme_block(rep["columns"], rep["rows"], rep["n"]).strip("\n")
-    got = C.marked_block(renderers.doc_path().read_text(), renderers.MARK_BEGIN, renderers.MARK_END)
+    got = marked_block(renderers.doc_path().read_text(), renderers.MARK_BEGIN, renderers.MARK_END)
     assert got == want, "the renderers block is stale: run `python analyses/renderers.py --readme`"
 
 

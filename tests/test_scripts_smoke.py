@@ -165,8 +165,9 @@ def test_ablation_script_writes_its_tables_elsewhere(tmp_path):
 def test_headline_rows_load_with_their_own_regime():
     """A field-network row's model-file hint names the field export, not the hard one."""
     import methods
-    rows = methods.shown_rows(methods.ROBUSTNESS_ROWS) + [
-        r for rs in methods.HOLDOUT_ROWS.values() for r in methods.shown_rows(rs)]
+    from analyses.rows import HOLDOUT_ROWS, ROBUSTNESS_ROWS, shown_rows
+    rows = shown_rows(ROBUSTNESS_ROWS) + [
+        r for rs in HOLDOUT_ROWS.values() for r in shown_rows(rs)]
     for label, name, path, regime in rows:
         if path is not None and methods.PREDICTORS[name].model_file:
             assert f"--regime {regime} " in methods.make_command(name, regime) + " "

@@ -1,7 +1,7 @@
-"""reproduce.sh's up-to-date rule (common.step_* functions): a step is up to date exactly when
-its output is what it last wrote and its command and the contents of its inputs, the import
-closure of its script included, are unchanged; a dataset counts by its arrays, not by the
-render speed its meta.json records. Each test builds a tiny repo in a temporary folder.
+"""reproduce.sh's up-to-date rule (infra/stamps.py's step_* functions): a step is up to date
+exactly when its output is what it last wrote and its command and the contents of its inputs,
+the import closure of its script included, are unchanged; a dataset counts by its arrays, not
+by the render speed its meta.json records. Each test builds a tiny repo in a temporary folder.
 
     pytest -q tests/test_stamps.py      # ~2 s
 """
@@ -14,6 +14,7 @@ import pytest
 
 import common
 from conftest import ROOT
+from infra import files, machine, stamps
 
 
 @pytest.fixture
@@ -33,17 +34,17 @@ def repo(tmp_path):
 
 
 def _up(repo, name="s", cmd="python step.py", out="out/o.json", inputs=("data/r/meta.json",)):
-    return common.step_up_to_date(name, cmd, out, list(inputs), repo / "stamps.json", repo)
+    return stamps.step_up_to_date(name, cmd, out, list(inputs), repo / "stamps.json", repo)
 
 
 def _record(repo, name="s", cmd="python step.py", out="out/o.json",
             inputs=("data/r/meta.json",)):
-    common.record_step(name, cmd, out, list(inputs), repo / "stamps.json", repo)
+    stamps.record_step(name, cmd, out, list(inputs), repo / "stamps.json", repo)
 
 
 def test_inputs_are_completed_by_the_scripts_import_closure(repo):
     # a function-level import counts too: it runs when the step does
-    got = common.step_inputs("python step.py --x 1", ["data/r/meta.json"], repo)
+    got = stamps.step_inputs("python step.py --x 1", ["data/r/meta.json"], repo)
     assert got == ["data/r/meta.json", "deep.py", "helper.py", "step.py"]
 
 
@@ -90,25 +91,25 @@ def test_unrelated_files_and_render_speed_do_not_make_it_stale(repo):
 
 
 def test_the_content_hash_covers_arrays_and_side_files(repo):
-    a = common.data_content_sha256(repo / "data" / "r")
+    a = stamps.data_content_sha256(repo / "data" / "r")
     np.savez(repo / "data" / "r" / "val_params.npz", a=np.arange(5))
-    assert common.data_content_sha256(repo / "data" / "r") != a
+    assert stamps.data_content_sha256(repo / "data" / "r") != a
 
 
 def test_record_time_replaces_a_provisional_note_and_keeps_the_machine(tmp_path):
     p = tmp_path / "t.json"
     p.write_text(json.dumps({"provisional": "placeholder", "steps": {"a": 9.0}}))
-    common.record_time(p, "b", 1.26)
-    common.record_time(p, "total_s", 12.34, top_level=True)
+    stamps.record_time(p, "b", 1.26)
+    stamps.record_time(p, "total_s", 12.34, top_level=True)
     t = json.loads(p.read_text())
     assert "provisional" not in t and t["steps"] == {"a": 9.0, "b": 1.3} and t["total_s"] == 12.3
-    assert t["machine"].startswith(common._cpu_model())
-    assert common.expected_seconds("b", 99, p) == 1.3 and common.expected_seconds("z", 7, p) == 7
+    assert t["machine"].startswith(machine._cpu_model())
+    assert stamps.expected_seconds("b", 99, p) == 1.3 and stamps.expected_seconds("z", 7, p) == 7
 
 
 def test_step_cli_bad_input_is_one_line_exit_2():
-    r = subprocess.run([sys.executable, "-c", "import common; common.step_cli()", "bogus"],
-                       cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", "from infra.stamps import step_cli; step_cli()",
+                        "bogus"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "step_cli" in r.stderr
 
 
@@ -125,9 +126,9 @@ def test_every_tracked_step_is_up_to_date_on_this_checkout():
         inputs, cmd = rest.split(" -- ", 1)
         if out.startswith("data/"):
             # a render (or its label picture): a fresh clone makes it, and its stamp lives
-            # beside it in data/ (common.stamps_for), since it depends on the CPU and commit
+            # beside it in data/ (stamps.stamps_for), since it depends on the CPU and commit
             continue
-        if not common.step_up_to_date(name, cmd, out, inputs.split()):
+        if not stamps.step_up_to_date(name, cmd, out, inputs.split()):
             stale.append(name)
     assert not stale, f"steps not up to date with out/step_stamps.json: {stale}"
 
@@ -139,8 +140,8 @@ def test_loader_strings_are_followed_and_the_registry_only_when_listed(repo):
     (repo / "methods.py").write_text('P = "loader:load"\nimport helper\n')
     (repo / "loader.py").write_text("def load():\n    pass\n")
     (repo / "table.py").write_text("import methods\n")
-    assert common.step_inputs("python table.py", [], repo) == ["table.py"]
-    assert common.step_inputs("python table.py", ["methods.py"], repo) == \
+    assert stamps.step_inputs("python table.py", [], repo) == ["table.py"]
+    assert stamps.step_inputs("python table.py", ["methods.py"], repo) == \
         ["deep.py", "helper.py", "loader.py", "methods.py", "table.py"]
 
 
@@ -148,18 +149,18 @@ def test_a_render_keeps_its_stamp_beside_the_data(tmp_path, monkeypatch):
     """A step writing under data/ records its stamp in data/step_stamps.json (untracked: it
     moves with the CPU and the commit), and drops an old copy from out/step_stamps.json;
     any other step's stamp stays in the tracked out/step_stamps.json."""
-    assert common.stamps_for("data/pbr/meta.json") == common.DATA_STAMPS
-    assert common.stamps_for("data/labels_pbr.png") == common.DATA_STAMPS
-    assert common.stamps_for("out/labels_pbr.png") == common.STEP_STAMPS
+    assert stamps.stamps_for("data/pbr/meta.json") == stamps.DATA_STAMPS
+    assert stamps.stamps_for("data/labels_pbr.png") == stamps.DATA_STAMPS
+    assert stamps.stamps_for("out/labels_pbr.png") == stamps.STEP_STAMPS
     out_stamps, data_stamps = tmp_path / "out.json", tmp_path / "data.json"
-    monkeypatch.setattr(common, "STEP_STAMPS", out_stamps)
-    monkeypatch.setattr(common, "DATA_STAMPS", data_stamps)
-    monkeypatch.setattr(common, "ROOT", tmp_path)
+    monkeypatch.setattr(stamps, "STEP_STAMPS", out_stamps)
+    monkeypatch.setattr(stamps, "DATA_STAMPS", data_stamps)
+    monkeypatch.setattr(stamps, "ROOT", tmp_path)
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "x.png").write_bytes(b"png")
-    common.write_json_atomic(out_stamps, {"render x": {"inputs": "old", "output": "old"},
+    files.write_json_atomic(out_stamps, {"render x": {"inputs": "old", "output": "old"},
                                           "other": {"inputs": "a", "output": "b"}})
-    common.step_cli(["record", "render x", "echo", "data/x.png"])
+    stamps.step_cli(["record", "render x", "echo", "data/x.png"])
     assert "render x" in json.loads(data_stamps.read_text())
     assert json.loads(out_stamps.read_text()) == {"other": {"inputs": "a", "output": "b"}}
 
@@ -167,7 +168,7 @@ def test_a_render_keeps_its_stamp_beside_the_data(tmp_path, monkeypatch):
 def test_no_tracked_stamp_is_a_renders():
     """out/step_stamps.json holds no stamp of a step writing under data/: such a stamp moves
     with the CPU and the commit, and a fresh clone's first render would rewrite the tracked
-    file (common.stamps_for keeps them in data/step_stamps.json)."""
+    file (stamps.stamps_for keeps them in data/step_stamps.json)."""
     steps = set()
     for mode in (["--no-train"], []):
         listed = subprocess.run(["bash", str(ROOT / "reproduce.sh"), "--list", *mode], cwd=ROOT,
@@ -175,5 +176,5 @@ def test_no_tracked_stamp_is_a_renders():
         steps |= {line.split("|")[0] for line in listed.splitlines()
                   if line.split("|")[2].startswith("data/")}
     assert steps, "reproduce.sh lists no render step"
-    tracked = json.loads(common.STEP_STAMPS.read_text())
+    tracked = json.loads(stamps.STEP_STAMPS.read_text())
     assert sorted(steps & set(tracked)) == []

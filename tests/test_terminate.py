@@ -1,5 +1,5 @@
-"""SIGTERM is a clean stop (common.run_main): a render killed with `kill PID` leaves no
-temporary dataset folder and no worker process rendering on, and says 'terminated' (143).
+"""SIGTERM is a clean stop (infra.processes.run_main): a render killed with `kill PID` leaves
+no temporary dataset folder and no worker process rendering on, and says 'terminated' (143).
 Before, the signal ended the parent at once and its ProcessPool workers, re-parented to
 init, rendered their queued chunks for minutes."""
 import os
@@ -67,11 +67,11 @@ def _nap(s):
 
 
 def test_process_pool_stops_busy_workers_on_an_exception():
-    """common.process_pool: an exception inside the block (SIGTERM arrives as one) stops
+    """infra.processes.process_pool: an exception inside the block (SIGTERM arrives as one) stops
     workers busy on 30 s tasks at once; a plain `with ProcessPoolExecutor` would wait for
     every submitted task (2 x 30 s here)."""
     import pytest
-    from common import process_pool
+    from infra.processes import process_pool
     t0 = time.time()
     with pytest.raises(RuntimeError):
         with process_pool(2) as ex:

@@ -18,7 +18,7 @@ The subsets. pbr train: its first PBR_K images (data/pbrtrain40, `gen_dataset.py
 --n 40 --n-val 1`, the same draws as any pbr train split's first 40; verify.sh renders it):
 the first ones because the renderer can make only a prefix of the split cheaply, not a
 scattered sample. hard train: HARD_K of gamma_check's 500 drawn per commit
-(common.quick_sample, seeded by the commit hash): every image is on disk, and a per-commit
+(infra.quick_sample, seeded by the commit hash): every image is on disk, and a per-commit
 draw means a doctored row cannot count on never being re-fitted.
 
 The val sets of the networks (augment.json): hard and field AUG_K of 2 000 per commit, pbr
@@ -44,7 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from common import (DATA_DIR, OUT_DIR, ROOT, RUNS_DIR, UserError, get_regime, labels_to_pose,
-                    load_split, quick_sample, yaw_distance)
+                    load_split, yaw_distance)
+from infra.quick_sample import quick_sample
 from infra.tolerances import (TOL_DETECTION_SCORE, TOL_GAMMA, TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW,
                         TOL_PBR_AUTO_GAIN, TOL_PBR_GAMMA, TOL_PBR_SIGMA_PX, TOL_PBR_XY_M, TOL_PBR_YAW, TOL_PRED_XY_M, TOL_PRED_YAW, TOL_SUMMARY_REL)
 
@@ -284,7 +285,8 @@ def augment_subset(data=None, k=AUG_K):
     pbr_undecoded) the quick start's sample on disk, whose images are the rows its meta.json
     names (gen_dataset.py --quick draws them per commit), or a full set's first images."""
     import augment
-    from common import load_split, quick_rows
+    from common import load_split
+    from infra.quick_sample import quick_rows
     sets, response = augment.load_sets(data, quick_ok=True)
     idx = {}
     for s in ("hard", "field"):
@@ -379,7 +381,7 @@ def detection_holdout_summary_failures(out_dir=OUT_DIR, fname="detection_holdout
         return [err]
     the_rows = detection.rows()
     if [r[0] for r in the_rows] != list(tracked["rows"]):
-        return [f"{fname}: rows {list(tracked['rows'])} are not methods.DETECTION_ROWS: run "
+        return [f"{fname}: rows {list(tracked['rows'])} are not analyses.rows.DETECTION_ROWS: run "
                 f"`python analyses/detection_holdout.py --readme`"]
     ts = dh.thresholds(Path(out_dir) / "detection.json", the_rows)
     remade = dh.table(the_rows, _det_scores(per), ts, tracked["n"])
@@ -412,7 +414,7 @@ def detection_holdout_subset_failures(fresh, out_dir=OUT_DIR, fname="detection_h
 def detection_holdout_check(data=None, out_dir=OUT_DIR, k=DET_K, workers=2):
     from analyses import detection
     from analyses import detection_holdout as dh
-    from common import process_pool
+    from infra.processes import process_pool
     bad = detection_holdout_summary_failures(out_dir)
     n_sum = len(bad)
     root = (Path(data) if data else DATA_DIR) / f"holdout{dh.SEED}"

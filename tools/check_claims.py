@@ -67,7 +67,8 @@ import methods as registry
 from infra import sample_check
 from common import (DATA_DIR, OUT_DIR, REGIMES, ROOT, RUNS_DIR, UserError, get_regime,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
-                    pose_metrics, quick_regimes, run_main)
+                    pose_metrics, quick_regimes)
+from infra.processes import run_main
 
 from infra.tolerances import (COUNT_SHARES, EXACT_COUNTS, TOL_ABS, TOL_DETECTED, TOL_FLOOR, TOL_K,
                         TOL_RESCORE_PREDS_REL, TOL_REL, TOL_TORCH_ONNX, same_bytes_tolerance)

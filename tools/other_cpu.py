@@ -42,7 +42,8 @@ from pathlib import Path
 if not __package__:   # run as a file (python tools/x.py): import from the repo root, not tools/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import ROOT, UserError, run_main
+from common import ROOT, UserError
+from infra.processes import run_main
 
 # numba: kernels for baseline x86-64 (SSE2, no AVX, no FMA); OpenCV: its SSE code paths;
 # Dr.Jit (the pbr renderer): an AVX2 machine's kernels, 8 lanes (render_pbr.LLVM_TARGET_ENV)

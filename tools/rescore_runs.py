@@ -28,8 +28,9 @@ if not __package__:   # run as a file (python tools/x.py): import from the repo 
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from common import (RUNS_DIR, SCORING_KEYS, UserError, get_regime, labels_to_pose, load_split,
-                    ort_outputs, ort_session, outputs_to_pose, pose_metrics, run_main,
-                    write_json_atomic)
+                    ort_outputs, ort_session, outputs_to_pose, pose_metrics)
+from infra.files import write_json_atomic
+from infra.processes import run_main
 from infra.tolerances import TOL_RESCORE_ONNX_REL, TOL_RESCORE_PREDS_REL
 
 # an unchanged figure recomputed from the same predictions must agree to rounding; ONNX
