@@ -1084,7 +1084,9 @@ _NOT_FOLLOWED = {"methods.py"}
 def _local_imports(path, root):
     """Repo modules a Python file uses: imported anywhere in it (top level or inside a
     function), or named by a "module:function" loader string (methods.Predictor.loader,
-    imported by name at run time)."""
+    imported by name at run time). A top-level module is its file (name.py); a package's
+    module (`import v3.fit`, `from v3.fit import f`, `from v3 import fit`, "v3.fit:f") is
+    its file, v3/fit.py, with the package's __init__.py, which Python runs first."""
     import ast
     import re
     try:
@@ -1097,14 +1099,30 @@ def _local_imports(path, root):
             names += [a.name for a in n.names]
         elif isinstance(n, ast.ImportFrom) and n.module and not n.level:
             names.append(n.module)
+            # `from package import module`: the names may be modules of the package
+            names += [f"{n.module}.{a.name}" for a in n.names if a.name != "*"]
         elif isinstance(n, ast.Constant) and isinstance(n.value, str) and \
-                re.fullmatch(r"[A-Za-z_]\w*:[A-Za-z_]\w*", n.value):
+                re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*", n.value):
             names.append(n.value.split(":")[0])
     out = set()
     for name in names:
-        f = Path(root) / (name.split(".")[0] + ".py")
+        first, *rest = name.split(".")
+        f = Path(root) / (first + ".py")
         if f.exists():
             out.add(f.name)
+            continue
+        # a package: its __init__.py, then each submodule along the dotted name (a name
+        # that is no file is an attribute: the walk stops there)
+        folder = Path(root) / first
+        while (folder / "__init__.py").exists():
+            out.add((folder / "__init__.py").relative_to(root).as_posix())
+            if not rest:
+                break
+            part, rest = rest[0], rest[1:]
+            if (folder / f"{part}.py").exists():
+                out.add((folder / f"{part}.py").relative_to(root).as_posix())
+                break
+            folder = folder / part
     return out
 
 

@@ -144,6 +144,26 @@ def test_loader_strings_are_followed_and_the_registry_only_when_listed(repo):
         ["deep.py", "helper.py", "loader.py", "methods.py", "table.py"]
 
 
+def test_a_packages_modules_are_followed_to_their_files(repo):
+    # `import pkg.mod`, `from pkg.mod import f`, `from pkg import mod` and a "pkg.mod:f"
+    # loader string each reach pkg/mod.py and pkg/__init__.py (Python runs it first);
+    # a name imported from the package that is no file is an attribute, not a module
+    pkg = repo / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import deep\n")
+    (pkg / "b.py").write_text("from pkg.a import x\n")
+    (pkg / "c.py").write_text("Z = 1\n")
+    (pkg / "d.py").write_text("Z = 1\n")
+    (repo / "s1.py").write_text("import pkg.b\n")
+    (repo / "s2.py").write_text("from pkg import c, NAME\n")
+    (repo / "s3.py").write_text('L = "pkg.d:load"\n')
+    assert common.step_inputs("python s1.py", [], repo) == \
+        ["deep.py", "pkg/__init__.py", "pkg/a.py", "pkg/b.py", "s1.py"]
+    assert common.step_inputs("python s2.py", [], repo) == ["pkg/__init__.py", "pkg/c.py", "s2.py"]
+    assert common.step_inputs("python s3.py", [], repo) == ["pkg/__init__.py", "pkg/d.py", "s3.py"]
+
+
 def test_a_render_keeps_its_stamp_beside_the_data(tmp_path, monkeypatch):
     """A step writing under data/ records its stamp in data/step_stamps.json (untracked: it
     moves with the CPU and the commit), and drops an old copy from out/step_stamps.json;
