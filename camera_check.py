@@ -93,9 +93,10 @@ def check_data(cfg, cam):
 
 
 def run_v3(images, cam, progress, desc):
-    import baseline_v3 as v3
-    return v3.detect_poses_v3(images, progress, desc, response=(cam.response if cam else None) or "linear",
-                              spec=cam)
+    import v3.detect
+    from v3.settings import V3Settings
+    settings = V3Settings(response=(cam.response if cam else None) or "linear", spec=cam)
+    return v3.detect.detect_poses_v3(images, progress, desc, settings)
 
 
 def run_predictor(name, images, cam, batch=64):

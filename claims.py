@@ -493,7 +493,7 @@ def _data_default_gb():
 
 
 def _v3(name):
-    return getattr(__import__("baseline_v3"), name)
+    return next(getattr(m, name) for m in (__import__(f"v3.{k}", fromlist=[k]) for k in ("gauss_newton", "profile", "search")) if hasattr(m, name))
 
 
 def _cauchy_efficiency(c, n=200001):

@@ -1,9 +1,9 @@
 """What the `estimate` camera response does, and the one setting it has, on train images only.
 
-v3's `estimate` response (common.ESTIMATED_RESPONSE; baseline_v3.estimate_gamma, issue 16
+v3's `estimate` response (common.ESTIMATED_RESPONSE; v3.response.estimate_gamma, issue 16
 part 3) reads a power law's gamma from each image and fits in linear intensity through it:
 the response of a camera nobody told v3 about. Its one free setting is the width of the
-Gaussian prior on gamma (baseline_v3.GAMMA_PRIOR_SD, around GAMMA_PRIOR = 2.2), which
+Gaussian prior on gamma (v3.response.GAMMA_PRIOR_SD, around GAMMA_PRIOR = 2.2), which
 decides only where the image cannot (a cube colour with two equal channels beside a grey
 table spans the same colour plane under every gamma). This script scores v3 on two train
 sets whose true responses differ -- pbr train (the sRGB curve) and hard train (linear) --
@@ -25,7 +25,7 @@ Writes out/gamma_estimate.json (temporary name, then renamed) and beside it
     python gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 100 --out /tmp/g.json
                                            # tier 2's subset: pbr's first 40, 100 of hard's 500
 
-Expected: the chosen width equals baseline_v3.GAMMA_PRIOR_SD (0.5); pbr train's estimated
+Expected: the chosen width equals v3.response.GAMMA_PRIOR_SD (0.5); pbr train's estimated
 gamma has median ~2.16.
 """
 import argparse
@@ -38,10 +38,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-import baseline_v3 as v3  # noqa: E402
 from common import (OUT_DIR, UserError, environment_info, labels_to_pose, load_split, pose_metrics,  # noqa: E402
                     quick_sample, repo_relative, run_main, get_regime, save_npz_atomic,
                     write_json_atomic)
+import v3.detect  # noqa: E402
+import v3.response  # noqa: E402
+from v3.settings import V3Settings  # noqa: E402
 
 KEYS = ("n", "detect_rate", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
 PRIOR_SDS = (0.3, 0.5, 1.0, None)          # None: no prior (the image alone decides)
@@ -62,7 +64,8 @@ def score(images, labels, response, edge_m, prior_sd="default", blur_max_px=None
     """v3 (detect_v3) over images with a response; under `estimate` the prior width is
     prior_sd for this call (None = no prior). Returns (metrics, gammas or None, ms/img)."""
     gammas = []
-    est, sd0 = v3.estimate_gamma, v3.GAMMA_PRIOR_SD
+    est, sd0 = v3.response.estimate_gamma, v3.response.GAMMA_PRIOR_SD
+    settings = V3Settings(response=response, edge_m=edge_m, blur_max_px=blur_max_px)
 
     def recording(rgb):
         g = est(rgb)
@@ -70,16 +73,15 @@ def score(images, labels, response, edge_m, prior_sd="default", blur_max_px=None
         return g
     try:
         if prior_sd != "default":
-            v3.GAMMA_PRIOR_SD = np.inf if prior_sd is None else prior_sd
-        v3.estimate_gamma = recording
+            v3.response.GAMMA_PRIOR_SD = np.inf if prior_sd is None else prior_sd
+        v3.response.estimate_gamma = recording
         t0 = time.perf_counter()
-        pred = np.array([p if (p := v3.detect_v3(np.asarray(im), response=response,
-                                                 edge_m=edge_m, blur_max_px=blur_max_px))
+        pred = np.array([p if (p := v3.detect.detect_v3(np.asarray(im), settings))
                           is not None else (np.nan,) * 3
                          for im in images])
         ms = 1000.0 * (time.perf_counter() - t0) / len(images)
     finally:
-        v3.estimate_gamma, v3.GAMMA_PRIOR_SD = est, sd0
+        v3.response.estimate_gamma, v3.response.GAMMA_PRIOR_SD = est, sd0
     m = pose_metrics(pred, labels_to_pose(labels))
     return {k: m[k] for k in KEYS}, (np.array(gammas) if gammas else None), ms, pred
 
@@ -131,8 +133,9 @@ def summarise(per, truth):
                 gammas[name][key] = quantiles(arrs[f"{key}/gamma"])
     chosen, cost = choose(table, truth)
     return {"metrics": table, "gamma": gammas,
-            "prior": {"centre": v3.GAMMA_PRIOR, "candidates": [sd_key(s) for s in PRIOR_SDS],
-                      "cost": cost, "chosen_sd": chosen, "code_sd": v3.GAMMA_PRIOR_SD,
+            "prior": {"centre": v3.response.GAMMA_PRIOR,
+                      "candidates": [sd_key(s) for s in PRIOR_SDS],
+                      "cost": cost, "chosen_sd": chosen, "code_sd": v3.response.GAMMA_PRIOR_SD,
                       "rule": "least summed relative rise of median and p95 over the true "
                               "response's fit, over both train sets"}}
 
@@ -184,7 +187,7 @@ def run(cfg):
            "data": repo_relative(cfg.data) if cfg.data else "data",
            "metrics": summ["metrics"], "gamma": summ["gamma"], "ms_per_image": ms,
            "prior": summ["prior"],
-           "grid": [float(v3.GAMMA_GRID[0]), float(v3.GAMMA_GRID[-1])],
+           "grid": [float(v3.response.GAMMA_GRID[0]), float(v3.response.GAMMA_GRID[-1])],
            "per_image": {"file": Path(cfg.out).with_suffix(".npz").name,
                          "what": "per set: index (train image), true (x, y, folded yaw), "
                                  "<fit>/pred (x, y, folded yaw; NaN: not detected), "
@@ -212,7 +215,7 @@ def main(argv=None):
     save_npz_atomic(Path(cfg.out).with_suffix(".npz"), npz_arrays(per))
     write_json_atomic(cfg.out, res)
     print(f"wrote {cfg.out}: chosen prior sd {res['prior']['chosen_sd']} (code: "
-          f"{v3.GAMMA_PRIOR_SD})")
+          f"{v3.response.GAMMA_PRIOR_SD})")
 
 
 if __name__ == "__main__":

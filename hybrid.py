@@ -4,12 +4,12 @@ Render-and-compare in miniature (DeepIM, Li et al. ECCV 2018; FoundationPose, We
 CVPR 2024, do it at scale with learned refiners): a network trained on the field regime
 answers for every image, which solves the part a hand-written detector is worst at on a
 cluttered table -- which blob is the cube -- and its answer (within a few mm, a degree or
-two) starts v3's exact-silhouette fit (baseline_v3.refine), which needs no learning and
+two) starts v3's exact-silhouette fit (v3.refine.refine), which needs no learning and
 reaches sub-0.1 mm where its model holds. The fit diverges when the network answered about
-something else (it fails, travels more than baseline_v3.MAX_MOVE_MM from the start, finds
+something else (it fails, travels more than v3.refine.MAX_MOVE_MM from the start, finds
 no edge, its silhouette does not match the image there, or the blob there fails
 detection's shape check). Then the answer comes from
-v3's own candidate search (baseline_v3.detect_v3: every blob fitted, the one the cube model
+v3's own candidate search (v3.detect.detect_v3: every blob fitted, the one the cube model
 explains best wins), and only when that finds no blob at all is the network's answer kept
 (the fallback). The run counts both. A hand-over to the search means the model could not
 confirm the network's answer there: mostly a peak on a distractor, sometimes the cube
@@ -40,10 +40,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")     # latency is quoted on one thr
 
 import numpy as np
 
-from baseline_v3 import Hybrid    # the method's stages and predict's loader live there
 from common import (DATASET_CAMERA, REGIMES, ROOT, environment_info, get_regime, labels_to_pose,
                     load_camera, load_split, recorded_camera, run_dir, run_main, save_run,
                     summary_line, tracked_run_dir)
+from v3.hybrid import Hybrid    # the method's stages (baseline_v3's loader makes them too)
+from v3.settings import V3Settings
 
 
 def default_model():
@@ -57,11 +58,9 @@ def export_command():
     return methods.make_command("hybrid", "field")
 
 
-def run(images, progress=True, model_path=None, threads=1, batch=64, response="linear",
-        edge_m=0.0, blur_max_px=None, camera=None):
+def run(images, progress=True, model_path=None, threads=1, batch=64, settings=V3Settings()):
     from tqdm import tqdm
-    h = Hybrid(model_path or default_model(), threads, export_command(), response, edge_m,
-               camera, blur_max_px=blur_max_px)
+    h = Hybrid(model_path or default_model(), threads, export_command(), settings)
     preds, secs = [], []
     for i in tqdm(range(0, len(images), batch), desc="hybrid", disable=not progress):
         chunk = np.asarray(images[i:i + batch])
@@ -90,8 +89,8 @@ def main(argv=None):
     camera = recorded_camera(meta)          # None (the scene's) for every tracked set
     reg = get_regime(a.regime)
     response = reg.response
-    pred, h, ms = run(images, not a.no_progress, a.model, response=response,
-                      edge_m=reg.edge_radius_m, blur_max_px=reg.blur_max_px, camera=camera)
+    pred, h, ms = run(images, not a.no_progress, a.model,
+                      settings=V3Settings.for_regime(reg, camera=camera))
     net_metrics = (a.model or default_model()).parent / "metrics.json"
     params = json.loads(net_metrics.read_text())["params"] if net_metrics.exists() else None
     info = {"method": "hybrid", "regime": a.regime, "split": "val", "params": params,

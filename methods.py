@@ -435,8 +435,8 @@ _METHODS = [
 METHODS = {m.id: m for m in _METHODS}
 
 # scored: the networks' ONNX graphs output the pose alone (no objectness map), so their
-# score is v3's verification at their answer (baseline_v3.verified); v1 and v2 score their
-# blob's shape (baseline_cv.blob_score); v3 and the hybrid their fit (baseline_v3.score_pose)
+# score is v3's verification at their answer (v3.score.verified); v1 and v2 score their
+# blob's shape (baseline_cv.blob_score); v3 and the hybrid their fit (v3.score.score_pose)
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME, decodes=True,

@@ -64,13 +64,13 @@ TIER2 = ["--tier", "2", "--methods", "cv_v3", "cv_v2", "--regimes", "hard", "eas
 MEASURE = r"""
 import json, sys
 import numpy as np
-import baseline_v3, common, sample_check
+import common, sample_check, v3.detect
 from numba.core.registry import cpu_target
 n, out = int(sys.argv[1]), {"codegen": list(map(str, cpu_target.target_context.codegen().magic_tuple()[:2]))}
 for r in sys.argv[2:]:
     images = common.load_split(r, "val")[0]
     want = np.load(common.run_dir("cv_v3", r) / "preds_val.npy")[:n]
-    got = np.array([baseline_v3.detect_v3(np.asarray(im)) for im in images[:n]])
+    got = np.array([v3.detect.detect_v3(np.asarray(im)) for im in images[:n]])
     ok = ~np.isnan(want).any(1)
     out[r] = {"n": len(got), "n_detected": int(ok.sum()),
               "n_bytes_differ": int((got.view(np.uint64) != want.view(np.uint64)).any(1).sum()),

@@ -32,10 +32,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-import baseline_v3 as v3  # noqa: E402
-from common import (HIT_MM, OUT_DIR, UserError, environment_info, get_regime, labels_to_pose,  # noqa: E402
-                    load_split, pose_errors, pose_metrics, regime_dir, repo_relative, run_main,
-                    save_npz_atomic, write_json_atomic)
+from common import (HIT_MM, OUT_DIR, UserError, environment_info, fold_yaw, get_regime,  # noqa: E402
+                    labels_to_pose, load_split, pose_errors, pose_metrics, regime_dir,
+                    repo_relative, run_main, save_npz_atomic, write_json_atomic)
+import v3.detect  # noqa: E402
+from v3.settings import V3Settings  # noqa: E402
 
 KEYS = ("n", "within_5mm", "median_xy_mm", "p95_xy_mm", "radial_bias_mm")
 N_DEFAULT = __import__("regimes").PBR_CHOICE_N   # the first images of pbr train: the set pbr's choices were
@@ -49,6 +50,7 @@ def fit_all(images, reg, progress=True, blur_max_px="regime"):
     """v3 on each image: (answers (N, 3), shadow modelled (N,) bool, blur sigma px (N,));
     blur_max_px: the fit's blur bound ("regime": the regime's, Regime.blur_max_px)."""
     cap = reg.blur_max_px if blur_max_px == "regime" else blur_max_px
+    settings = V3Settings(response=reg.response, edge_m=reg.edge_radius_m, blur_max_px=cap)
     pred = np.full((len(images), 3), np.nan)
     shadow = np.zeros(len(images), bool)
     sigma = np.full(len(images), np.nan)
@@ -57,12 +59,11 @@ def fit_all(images, reg, progress=True, blur_max_px="regime"):
         from tqdm import tqdm
         it = tqdm(it, desc="v3 pbr train", mininterval=2)
     for i in it:
-        w, cands = v3.detect_full(np.asarray(images[i]), response=reg.response,
-                                  edge_m=reg.edge_radius_m, blur_max_px=cap)
+        w, cands = v3.detect.detect_full(np.asarray(images[i]), settings)
         if w is None:
             continue
         f = cands[w].fit
-        pred[i] = f.pose[0], f.pose[1], float(v3.fold_yaw(f.pose[2]))
+        pred[i] = f.pose[0], f.pose[1], float(fold_yaw(f.pose[2]))
         shadow[i] = f.shadow is not None
         sigma[i] = f.sigma_px
     return pred, shadow, sigma

@@ -33,7 +33,7 @@ methods.model_path(method, regime)):
   torch   the same network's final.pt, loaded with torch.load(weights_only=True)
   cv-sat  the saturation-mask baseline (baseline_cv.detect(rgb, 'sat'))
   cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_<R>/metrics.json
-  cv-v3   the geometric baseline, baseline_v3.detect_v3 (imported only when chosen)
+  cv-v3   the geometric baseline, v3.detect.detect_v3 (imported only when chosen)
   hybrid  the field network's answer refined by v3's fit (hybrid.py); where that fit
           diverges, v3's own candidate search answers, and where it finds nothing, the network
 --regime R (default hard) picks the tracked run of onnx / torch / cv-v2; --model FILE
@@ -47,7 +47,7 @@ pbr is evaluation-only: onnx / torch / cv-v2 load hard's deployed network and k 
 fy, cx, cy, camera_height_m, cube_half_m, response; --help prints the scene's): cv-v3 and
 the hybrid fit with it; its response, if given, replaces the regime's for them and for
 the networks ("estimate": the curve is unknown, v3 estimates a gamma per image,
-baseline_v3.estimate_gamma; the networks decode a known curve only and refuse it). The
+v3.response.estimate_gamma; the networks decode a known curve only and refuse it). The
 hybrid's network answer is carried to pixels through the scene's camera and back through
 the file's. Every other method knows only the scene's camera and refuses a file that
 differs in anything but the response (exit 2, naming the fields).

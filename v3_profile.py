@@ -2,7 +2,7 @@
 
 Runs v3 (detect_v3) on the first --n hard and field val images, and the hybrid's second
 stage (refine from the deployed field network's start, v3's search where it diverges) on
-the same field images, with every phase function of baseline_v3 wrapped by a timer: the
+the same field images, with every phase function of v3 wrapped by a timer: the
 candidates (candidate_blobs, propose_candidates, chroma_mask, blobs_of), coarse_steps, the
 blur search (search_blur_and_shadow, its pixel choice included), shadow_search, fine_steps,
 the verification (shape_check, verify_fit), the rest of fit_model (setup and result) and
@@ -14,8 +14,8 @@ time is not in the hybrid's figures (its starts are computed before timing).
 Both versions are profiled in one run, image by image in turn (the machine is shared:
 a load then falls on both alike): "before" is baseline_v3.py as --commit held it (default:
 main before issue 18, bench_v3.OLD_COMMIT; common.module_at_commit), "after" the working
-tree's. Each section records the commit it measured. The very first profile, made alone
-before any change (the same 300 + 300 + 300 images), is kept as "first_before".
+tree's package v3/. Each section records the commit it measured. The very first profile,
+made alone before any change (the same 300 + 300 + 300 images), is kept as "first_before".
 
 Reads  data/hard/val_*.npy, data/field/val_*.npy, runs/cnn_centre_field_n24k/model.onnx
 Writes out/v3_profile.json, with --readme the block of FINDINGS.md between
@@ -42,7 +42,7 @@ from common import (OUT_DIR, ROOT, UserError, environment_info, load_split,  # n
 OUT = OUT_DIR / "v3_profile.json"
 MARK_BEGIN, MARK_END = "<!-- v3profile:begin -->", "<!-- v3profile:end -->"
 FINDINGS = ROOT / "FINDINGS.md"
-# phase -> the baseline_v3 functions whose (exclusive) time it is
+# phase -> the v3 functions whose (exclusive) time it is
 PHASES = {
     "candidates": ("candidate_blobs", "propose_candidates", "chroma_mask", "blobs_of"),
     "coarse": ("coarse_steps",),
@@ -66,20 +66,42 @@ class Config:
 
 class Profiler:
     """Exclusive wall time per phase and call counts, for one image at a time: wraps the
-    module's phase functions in place (they call each other through module globals)."""
+    phase functions in place, in every one of `mods` that holds them (they call each other
+    through module globals: one module for the old single-file v3, each of the package's
+    for the new, where a function is also a global of the modules that import it), until
+    restore()."""
 
-    def __init__(self, mod):
-        self.mod = mod
+    def __init__(self, mods):
+        self.mods = list(mods)
         self.stack = []
         self.t = dict.fromkeys(PHASES, 0.0)
         self.calls = dict.fromkeys(COUNTED, 0)
         self.proposed = 0
         self.shadows = 0
+        self.saved = []
         for phase, names in PHASES.items():
             for name in names:
-                setattr(mod, name, self._timed(getattr(mod, name), phase, name))
+                self._wrap(name, lambda f, phase=phase, name=name: self._timed(f, phase, name))
         for name in ("gauss_newton_step",):
-            setattr(mod, name, self._counted(getattr(mod, name), name))
+            self._wrap(name, lambda f, name=name: self._counted(f, name))
+
+    def _wrap(self, name, make):
+        """Replace function `name` by make(function) wherever the modules hold it."""
+        wrapped = {}
+        for mod in self.mods:
+            f = getattr(mod, name, None)
+            if f is None:
+                continue
+            if id(f) not in wrapped:
+                wrapped[id(f)] = make(f)
+            self.saved.append((mod, name, f))
+            setattr(mod, name, wrapped[id(f)])
+
+    def restore(self):
+        """Put the modules' own functions back."""
+        for mod, name, f in reversed(self.saved):
+            setattr(mod, name, f)
+        self.saved = []
 
     def _timed(self, f, phase, name):
         @functools.wraps(f)
@@ -124,10 +146,10 @@ def profile_sets(runs, items, call, desc, progress):
     labels = list(runs)
     for j, item in enumerate(tqdm(items, desc=desc, disable=not progress)):
         for label in labels[j % 2:] + labels[:j % 2]:
-            prof, h = runs[label]
+            prof, h, mod = runs[label]
             prof.reset()
             t0 = time.perf_counter()
-            call(prof.mod, h, *item)
+            call(mod, h, *item)
             total = (time.perf_counter() - t0) * 1e3
             ph = {p: v * 1e3 for p, v in prof.t.items()}
             ph["other"] = total - sum(ph.values())
@@ -150,29 +172,40 @@ def summarise(rows):
     return {"n": len(rows), "ms": ms, "counts": counts}
 
 
+def package_modules():
+    """The package v3's modules, each imported."""
+    import importlib
+    import pkgutil
+    import v3
+    return [importlib.import_module(f"v3.{m.name}") for m in pkgutil.iter_modules(v3.__path__)]
+
+
 def run(cfg):
     """Both versions, interleaved: {"before": section, "after": section}."""
     import subprocess
+    from types import SimpleNamespace
     import cv2
     import methods
-    import baseline_v3 as new
+    from v3.detect import detect_v3
+    from v3.hybrid import Hybrid
+    new = SimpleNamespace(Hybrid=Hybrid, detect_v3=detect_v3)   # as the old module has them
     cv2.setNumThreads(1)
     if cfg.n < 1:
         raise UserError(f"--n must be at least 1, got {cfg.n}")
     old, old_commit = module_at_commit("baseline_v3", cfg.commit)
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "baseline_v3.py"], cwd=ROOT,
+    dirty = subprocess.run(["git", "status", "--porcelain", "baseline_v3.py", "v3"], cwd=ROOT,
                            capture_output=True, text=True).stdout.strip()
     hard = np.asarray(load_split("hard", "val")[0][:cfg.n])
     field = np.asarray(load_split("field", "val")[0][:cfg.n])
     runs = {}
-    for label, mod in (("before", old), ("after", new)):
+    for label, mod, mods in (("before", old, [old]), ("after", new, package_modules())):
         h = mod.Hybrid(methods.model_path("hybrid", "field"), 1)
         for im in field[:2]:            # warm-up: compiled kernels load on their first call
             mod.detect_v3(hard[0])
             h.from_starts(im[None], outputs_to_pose(ort_outputs(h.sess, im[None])))
-        runs[label] = (Profiler(mod), h)
+        runs[label] = (Profiler(mods), h, mod)
     starts = outputs_to_pose(ort_outputs(runs["after"][1].sess, field))
     v3 = lambda mod, h, im: mod.detect_v3(im)                                # noqa: E731
     hyb = lambda mod, h, im, s: h.from_starts(im[None], s[None])             # noqa: E731
@@ -180,6 +213,8 @@ def run(cfg):
             "field v3": profile_sets(runs, [(im,) for im in field], v3, "field v3", cfg.progress),
             "field hybrid": profile_sets(runs, list(zip(field, starts)), hyb, "field hybrid",
                                          cfg.progress)}
+    for prof, _, _ in runs.values():
+        prof.restore()
     common = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "images": f"first {cfg.n} val images of hard and field",
               "env": environment_info(1)}

@@ -42,12 +42,14 @@ import cv2
 import numpy as np
 
 from baseline_cv import largest_blob
-from baseline_v3 import EDGE_A, EDGE_B, MASK_METHOD, camera, detect_poses_v3, detect_v3, fit_pose
 from common import (IMG, OUT_DIR, SCENE_XML, XY_RANGE, YAW_PERIOD, UserError,
                     environment_info, fold_yaw, labels_to_pose, load_split, pose_errors,
                     pose_metrics, px_per_m, run_main, save_figure_atomic,
                     write_json_atomic)
 from gen_dataset import Scene, sample_appearance
+from v3.detect import MASK_METHOD, detect_poses_v3, detect_v3
+from v3.fit import fit_pose
+from v3.geometry import EDGE_A, EDGE_B, camera
 
 REGIME = "hard"
 SS_FACTOR = 4                  # supersampled render: SS_FACTOR x IMG px, box-filtered to IMG

@@ -8,22 +8,24 @@ import json
 import numpy as np
 import pytest
 
-import baseline_v3 as v3
 import common
 import methods
 import regimes as R
+import v3.detect
+import v3.geometry
 from test_gamma_estimate import POSES, TOPS, flat_model_image
+from v3.settings import V3Settings
 
 
 def test_off_for_the_mujoco_regimes_and_the_old_path():
     for name in ("easy", "hard", "field", *R.VARIANTS, *R.DETECTION_SETS):
         assert R.get(name).blur_max_px is None, name
-    cam = v3.Camera()
-    assert cam.sigma_grid is v3.SIGMA_GRID and cam.sigma_max == v3.SIGMA_MAX_PX
-    a, b = v3.camera(128, 0.0, None, None), v3.camera(128, 0.0, None)
+    cam = v3.geometry.Camera()
+    assert cam.sigma_grid is v3.geometry.SIGMA_GRID and cam.sigma_max == v3.geometry.SIGMA_MAX_PX
+    a, b = v3.geometry.camera(128, 0.0, None, None), v3.geometry.camera(128, 0.0, None)
     assert (a.s_top, a.s_bot, a.sigma_grid, a.sigma_max) == (b.s_top, b.s_bot, b.sigma_grid,
                                                              b.sigma_max)
-    capped = v3.Camera(blur_max_px=1.2)
+    capped = v3.geometry.Camera(blur_max_px=1.2)
     assert capped.sigma_grid == (0.0, 0.6, 1.2) and capped.sigma_max == 1.2
     # the loaders of the MuJoCo regimes get exactly the keywords they always got
     for name in ("hard", "field"):
@@ -40,10 +42,10 @@ def test_a_bounded_fit_never_widens_past_the_bound():
     pose = np.array(POSES[0])
     img = np.clip(np.rint(255 * flat_model_image(pose, TOPS[0], sigma=2.0)), 0, 255).astype(np.uint8)
     truth = np.array([[pose[0], pose[1], common.fold_yaw(pose[2])]])
-    free = v3.detect_full(img)
+    free = v3.detect.detect_full(img)
     f = free[1][free[0]].fit
     assert abs(f.sigma_px - 2.0) < 0.05
-    bound = v3.detect_full(img, blur_max_px=1.2)
+    bound = v3.detect.detect_full(img, V3Settings(blur_max_px=1.2))
     b = bound[1][bound[0]].fit
     assert b.sigma_px <= 1.2 + 1e-9
     xy = common.pose_errors(np.array([[*b.pose[:2], common.fold_yaw(b.pose[2])]]), truth)[0][0]

@@ -120,13 +120,14 @@ def test_v3_fits_another_camera_with_its_file_and_is_biased_without(other_render
     more than ten times larger, points away from the axis, and exceeds what the bottom
     face's scale ratio alone gives on paper (f_other / 0.38 m against f_scene / 0.45 m:
     +0.57 % of the radius)."""
-    import baseline_v3 as v3
+    import v3.detect
+    from v3.settings import V3Settings
     cam = camera_from_dict(OTHER)
     true = np.array(POSES)
     r = np.hypot(*true[:, :2].T)
     got = {}
     for spec, name in ((cam, "right"), (None, "scene")):
-        pred = np.array([v3.detect_v3(im, spec=spec) for im in other_renders])
+        pred = np.array([v3.detect.detect_v3(im, V3Settings(spec=spec)) for im in other_renders])
         err = np.hypot(*(pred[:, :2] - true[:, :2]).T) * 1000
         radial = ((pred[:, :2] - true[:, :2]) * (true[:, :2] / r[:, None])).sum(1) * 1000
         got[name] = err, radial
@@ -138,15 +139,17 @@ def test_v3_fits_another_camera_with_its_file_and_is_biased_without(other_render
 
 
 def test_area_floor_scales_with_the_silhouette():
-    import baseline_v3 as v3
+    import v3.geometry
     cam = camera_from_dict({**OTHER, "cube_half_m": 0.02, "camera_height_m": 0.5})
     # cube-centre-plane scale squared times the cube's area, against the scene's
     ratio = ((cam.fy / 0.48) / (DEFAULT_CAMERA.fy / 0.42)) ** 2 * (0.02 / CUBE_HALF) ** 2
-    assert v3.camera(IMG, 0.0, cam).min_area == pytest.approx(MIN_AREA_PX * ratio)
-    assert v3.camera(IMG).min_area == MIN_AREA_PX
+    assert v3.geometry.camera(IMG, 0.0, cam).min_area == pytest.approx(MIN_AREA_PX * ratio)
+    assert v3.geometry.camera(IMG).min_area == MIN_AREA_PX
     with pytest.raises(UserError, match="square pixels"):
-        v3.Camera(IMG, 0.0, camera_from_dict({k: v for k, v in OTHER.items() if k != "fovy_deg"}
-                                             | {"fx": 130.0, "fy": 131.0, "cx": 63.5, "cy": 63.5}))
+        v3.geometry.Camera(IMG, 0.0, camera_from_dict({k: v for k, v in OTHER.items()
+                                                       if k != "fovy_deg"}
+                                                      | {"fx": 130.0, "fy": 131.0, "cx": 63.5,
+                                                         "cy": 63.5}))
 
 
 # --- gen_dataset --camera -----------------------------------------------------------------------
@@ -246,11 +249,13 @@ def test_hybrid_start_keeps_the_pixel_the_network_named():
     camera) is the pixel it names there, carried back to the table through the file's camera;
     the scene's camera leaves it untouched. On paper: x' = x * s_scene / s_other."""
     from types import SimpleNamespace
-    import baseline_v3 as v3
+    import v3.hybrid
+    from v3.settings import V3Settings
     cam = camera_from_dict(OTHER)
     starts = np.array([[0.05, -0.03, 0.7], [-0.06, 0.04, 1.3]])
-    out = v3.Hybrid.to_camera(SimpleNamespace(spec=cam), starts)
+    out = v3.hybrid.Hybrid.to_camera(SimpleNamespace(settings=V3Settings(spec=cam)), starts)
     ratio = DEFAULT_CAMERA.px_per_m / cam.px_per_m
     assert np.allclose(out[:, :2], starts[:, :2] * ratio) and np.array_equal(out[:, 2], starts[:, 2])
     for spec in (None, DEFAULT_CAMERA):
-        assert v3.Hybrid.to_camera(SimpleNamespace(spec=spec), starts) is starts
+        assert v3.hybrid.Hybrid.to_camera(SimpleNamespace(settings=V3Settings(spec=spec)),
+                                          starts) is starts

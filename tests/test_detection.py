@@ -259,7 +259,7 @@ def test_round_and_flat_objects_fail_v3s_score(kind, size):
     (a blob is there) but its score stays under its threshold."""
     if not (OUT_DIR / "detection.json").exists():
         pytest.skip("out/detection.json absent")
-    import baseline_v3
+    import v3.score
     import gen_dataset
     nc = regimes.get("nocube")
     d = gen_dataset.draw_split(nc, 0, "val", 1)[0]
@@ -271,7 +271,7 @@ def test_round_and_flat_objects_fail_v3s_score(kind, size):
         img = gen_dataset.render_draw(scene, d)
     finally:
         scene.close()
-    pose, verdict = baseline_v3.score_v3(img)
+    pose, verdict = v3.score.score_v3(img)
     assert pose is not None, "v3 found no blob: the object is not what the test is about"
     assert verdict.score < detection_threshold("cv-v3"), (kind, verdict)
 

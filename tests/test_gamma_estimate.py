@@ -1,5 +1,5 @@
 """The `estimate` camera response (issue 16, part 3): v3 reads a power law's gamma from the
-image itself (baseline_v3.estimate_gamma) and fits in linear intensity through it.
+image itself (v3.response.estimate_gamma) and fits in linear intensity through it.
 
 The truth in each test is the curve the test itself encoded a linear image through: an image
 drawn from v3's own coverage model with flat colours (no renderer), and MuJoCo renders
@@ -11,10 +11,14 @@ import json
 import numpy as np
 import pytest
 
-import baseline_v3 as v3
 import common
+import v3.detect
+import v3.geometry
+import v3.profile
+import v3.response
 from common import IMG, UserError, fold_yaw, pose_errors
 from conftest import run_script
+from v3.settings import V3Settings
 
 POSES = [(0.052, -0.061, 0.3), (-0.07, 0.004, 1.2), (0.004, 0.01, 0.05), (0.031, 0.066, 0.9)]
 TABLE = np.array([0.40, 0.40, 0.38])
@@ -25,11 +29,11 @@ def flat_model_image(pose, top, sigma=0.6, shades=(0.5, 0.3)):
     """v3's coverage model on every pixel, in LINEAR intensity in [0, 1]: a flat table, a
     flat top face, the walls the top's colour times a shade (a white light shades, it does
     not tint), blurred by a Gaussian of width sigma px."""
-    cam = v3.camera(IMG)
+    cam = v3.geometry.camera(IMG)
     vv, uu = np.mgrid[0:IMG, 0:IMG]
     pix = np.stack([uu.ravel().astype(float), vv.ravel().astype(float), np.ones(IMG * IMG)])
-    lines = v3.Lines(cam, np.array(pose))
-    cov, _ = v3.model_terms(lines, pix, 1.0, sigma * sigma)
+    lines = v3.geometry.Lines(cam, np.array(pose))
+    cov, _ = v3.profile.model_terms(lines, pix, 1.0, sigma * sigma)
     cov_s, cov_t = cov[0], cov[1]
     wall = np.broadcast_to(shades[0] * top, (IMG * IMG, 3))
     if lines.split is not None:
@@ -53,7 +57,7 @@ def encoded(linear, curve):
 @pytest.mark.parametrize("top", range(len(TOPS)))
 def test_estimate_recovers_the_gamma_of_a_model_drawn_image(curve, lo, hi, top):
     for pose in POSES:
-        g = v3.estimate_gamma(encoded(flat_model_image(pose, TOPS[top]), curve))
+        g = v3.response.estimate_gamma(encoded(flat_model_image(pose, TOPS[top]), curve))
         assert lo <= g <= hi, (pose, g)
 
 
@@ -64,13 +68,15 @@ def test_estimated_response_fits_in_linear_intensity():
     for pose in POSES[:2] + POSES[3:]:
         img = encoded(flat_model_image(pose, TOPS[0]), 2.2)
         truth = np.array([[pose[0], pose[1], fold_yaw(pose[2])]])
-        lin, est = (pose_errors(np.array([v3.detect_v3(img, response=r)]), truth)[0][0]
+        lin, est = (pose_errors(np.array([v3.detect.detect_v3(img, V3Settings(response=r))]),
+                                truth)[0][0]
                     for r in ("linear", "estimate"))
         assert lin > 0.04 and est < 0.02, (pose, lin, est)
 
 
 def test_no_edge_gives_the_prior():
-    assert v3.estimate_gamma(np.full((IMG, IMG, 3), 120, np.uint8)) == v3.GAMMA_PRIOR
+    flat = np.full((IMG, IMG, 3), 120, np.uint8)
+    assert v3.response.estimate_gamma(flat) == v3.response.GAMMA_PRIOR
 
 
 @pytest.fixture(scope="module")
@@ -85,13 +91,13 @@ def mujoco_val(tmp_path_factory):
 @pytest.mark.parametrize("curve, lo, hi", [(1.0, 1.0, 1.05), (1.8, 1.75, 1.85),
                                            (2.2, 2.12, 2.28), ("srgb", 2.15, 2.35)])
 def test_estimate_recovers_the_gamma_of_mujoco_renders(mujoco_val, curve, lo, hi):
-    g = [v3.estimate_gamma(encoded(im / 255.0, curve)) for im in mujoco_val]
+    g = [v3.response.estimate_gamma(encoded(im / 255.0, curve)) for im in mujoco_val]
     assert lo <= np.median(g) <= hi, np.round(g, 3)
 
 
 def test_bad_response_names_are_one_line_errors(tmp_path):
     with pytest.raises(UserError) as e:
-        v3.linearised(np.zeros((4, 4, 3), np.uint8), "gamma")
+        v3.response.linearised(np.zeros((4, 4, 3), np.uint8), "gamma")
     assert "\n" not in str(e.value) and "linear, srgb, estimate" in str(e.value)
     cam = json.loads((common.ROOT / "cameras" / "scene.json").read_text())
     np.save(tmp_path / "x.npy", encoded(flat_model_image(POSES[0], TOPS[0])[None], "srgb"))
@@ -115,8 +121,9 @@ def test_bad_response_names_are_one_line_errors(tmp_path):
 def test_existing_responses_untouched():
     """linear returns the image itself, srgb the fixed curve: no estimate runs for them."""
     img = encoded(flat_model_image(POSES[0], TOPS[0]), "srgb")
-    assert v3.linearised(img, "linear") is img
-    np.testing.assert_array_equal(v3.linearised(img, "srgb"), 255.0 * common.srgb_to_linear(img))
+    assert v3.response.linearised(img, "linear") is img
+    np.testing.assert_array_equal(v3.response.linearised(img, "srgb"),
+                                  255.0 * common.srgb_to_linear(img))
     assert set(common.RESPONSES) == {"linear", "srgb"}
     assert common.RESPONSE_NAMES == ("linear", "srgb", "estimate")
 
@@ -127,8 +134,8 @@ def test_tracked_choice_is_the_codes():
     import gamma_check
     res = json.loads((common.ROOT / "out" / "gamma_estimate.json").read_text())
     best, cost = gamma_check.choose(res["metrics"], res["true_response"])
-    assert best == res["prior"]["chosen_sd"] == v3.GAMMA_PRIOR_SD
-    assert res["prior"]["centre"] == v3.GAMMA_PRIOR
+    assert best == res["prior"]["chosen_sd"] == v3.response.GAMMA_PRIOR_SD
+    assert res["prior"]["centre"] == v3.response.GAMMA_PRIOR
     assert cost == pytest.approx(res["prior"]["cost"], rel=1e-12)
 
 

@@ -13,8 +13,9 @@ import pytest
 
 from common import labels_to_pose, load_split, ort_outputs, outputs_to_pose, pose_errors
 from conftest import run_script
-from hybrid import Hybrid, default_model
+from hybrid import default_model
 from tolerances import TOL_PRINTED_XY_M
+from v3.hybrid import Hybrid
 
 
 def field_val():
@@ -36,7 +37,7 @@ def test_fallback_returns_the_network_answer_when_the_fit_finds_nothing():
 def test_a_start_on_nothing_hands_over_to_v3s_candidate_search():
     # a network answer 60 mm from the cube (on bare table or a distractor): the fit from
     # there must be judged diverged, and the answer must be v3's own search's, not the start
-    from baseline_v3 import detect_v3
+    from v3.detect import detect_v3
     images, labels, _ = field_val()
     true = labels_to_pose(labels[:8])
     imgs = np.asarray(images[:8])
@@ -75,7 +76,7 @@ def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
     under 0.25 mm (measured 0.16; runs/hybrid_field: 0.14 mm over val) and under 0.6x the
     network's own (0.36 mm on these 8), where v1 is ~3.7 mm -- so neither fallback passes."""
     from baseline_cv import detect_pose
-    from baseline_v3 import refine
+    from v3.refine import refine
     images, labels, _ = field_val()
     imgs, true = np.asarray(images[:8]), labels_to_pose(labels[:8])
     npy = tmp_path / "eight.npy"
@@ -86,7 +87,7 @@ def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
     recs = [json.loads(line) for line in r.stdout.splitlines()]
     assert len(recs) == 8 and all(x["detected"] for x in recs)
     pred = np.array([[x["x_m"], x["y_m"], np.radians(x["yaw_deg"])] for x in recs])
-    # the same pipeline by hand: network start, then baseline_v3.refine from it
+    # the same pipeline by hand: network start, then v3.refine.refine from it
     h = Hybrid(default_model(), threads=1)
     start = outputs_to_pose(ort_outputs(h.sess, imgs))
     fits = [refine(im, s) for im, s in zip(imgs, start)]

@@ -6,7 +6,7 @@
     method that knows only the scene's camera (v1) refuses the set; no tracked run is written
     from it;
   * common.to_nchw / model.to_input / the ONNX loader: uint8 (B, H, W, 3) only, never cast;
-  * baseline_v3's entry points: one uint8 image of the camera's size;
+  * v3's entry points (v3.detect, v3.refine, v3.score): one uint8 image of the camera's size;
   * common.pose_metrics: finite truths of the predictions' shape (NaN predictions stay
     legitimate: "not detected").
 
@@ -77,10 +77,12 @@ def test_no_tracked_run_from_another_cameras_set(camera_set):
 def v3_through(camera_set):
     """v3's answers on the camera set through the file's camera and through the scene's,
     in this process (the reference the CLI's run is compared with)."""
-    import baseline_v3 as v3
+    import v3.detect
+    from v3.settings import V3Settings
     images, labels, _ = C.load_split("hard", "val", camera_set, camera=C.DATASET_CAMERA)
-    low = v3.detect_poses_v3(images, False, spec=C.load_camera(LOW_WIDE))[0]
-    scene = v3.detect_poses_v3(images, False)[0]
+    low = v3.detect.detect_poses_v3(images, False,
+                                    settings=V3Settings(spec=C.load_camera(LOW_WIDE)))[0]
+    scene = v3.detect.detect_poses_v3(images, False)[0]
     return C.labels_to_pose(labels), low, scene
 
 
@@ -113,10 +115,11 @@ def test_baseline_v3_takes_the_same_camera_given_and_refuses_another(camera_set,
 
 def test_hybrid_scores_the_set_through_its_own_camera(camera_set, tmp_path):
     import methods
-    from baseline_v3 import Hybrid
+    from v3.hybrid import Hybrid
+    from v3.settings import V3Settings
     images, _, _ = C.load_split("hard", "val", camera_set, camera=C.DATASET_CAMERA)
     model = methods.model_path("hybrid", "field")
-    want = Hybrid(model, 1, "", spec=C.load_camera(LOW_WIDE))(np.asarray(images))
+    want = Hybrid(model, 1, "", V3Settings(spec=C.load_camera(LOW_WIDE)))(np.asarray(images))
     scene = Hybrid(model, 1, "")(np.asarray(images))
     assert not np.allclose(want, scene, atol=1e-4)          # the camera matters on this set
     r = run_script("hybrid.py", "--regime", "hard", "--data", camera_set, "--out",
@@ -177,26 +180,29 @@ def test_onnx_predictor_refuses_floats_and_other_sizes():
 
 # --- v3's entry points -----------------------------------------------------------------------
 def test_v3_refuses_another_size_dtype_or_shape():
-    import baseline_v3 as v3
+    import v3.detect
+    import v3.refine
+    import v3.score
+    from v3.settings import V3Settings
     img = U8[0]
     for bad in (img[:64, :64], img / 255.0, img[..., :2], U8):
-        for call in (lambda b: v3.detect_v3(b), lambda b: v3.score_v3(b),
-                     lambda b: v3.refine(b, (0.0, 0.0, 0.0)),
-                     lambda b: v3.score_pose(b, (0.0, 0.0, 0.0))):
+        for call in (lambda b: v3.detect.detect_v3(b), lambda b: v3.score.score_v3(b),
+                     lambda b: v3.refine.refine(b, (0.0, 0.0, 0.0)),
+                     lambda b: v3.score.score_pose(b, (0.0, 0.0, 0.0))):
             with pytest.raises(UserError, match="v3 takes one \\(128, 128, 3\\) uint8"):
                 call(bad)
     # the size is the camera's: a camera of another size wants that size
     small = C.CameraSpec(width=64, height=64)
     with pytest.raises(UserError, match="\\(64, 64, 3\\)"):
-        v3.detect_v3(img, spec=small)
+        v3.detect.detect_v3(img, V3Settings(spec=small))
 
 
 def test_v3_takes_a_uint8_image_of_the_cameras_size():
-    import baseline_v3 as v3
+    import v3.detect
     # grey: nothing to find, but accepted (a memory-map row and a view pass as they are)
     grey = np.full((128, 128, 3), 128, np.uint8)
-    assert v3.detect_v3(grey) is None
-    assert v3.detect_v3(np.broadcast_to(grey, (128, 128, 3))) is None
+    assert v3.detect.detect_v3(grey) is None
+    assert v3.detect.detect_v3(np.broadcast_to(grey, (128, 128, 3))) is None
 
 
 # --- scoring ---------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ What is checked, and against what:
   * the camera, on renders: an emitting square's coverage centroid and area against
     common.project_points and the focal length, and an axis-aligned square's edges (so
     its corner) against the projected corner, to ~0.01 px;
-  * v3 (baseline_v3.detect_v3 with the regime's response, sRGB: it decodes the image to
+  * v3 (v3.detect.detect_v3 with the regime's response, sRGB: it decodes the image to
     linear intensity before its colour model) on a sharp-edged matte cube rendered at 256
     samples per pixel: <= 0.05 mm (the raw sRGB values fitted as linear too, for
     comparison: the tone curve moves v3's edges);
@@ -140,7 +140,8 @@ def _sharp_matte_draws(n=4):
 
 @needs_mitsuba
 def test_v3_fits_a_linearised_sharp_matte_render():
-    import baseline_v3
+    import v3.detect
+    from v3.settings import V3Settings
     sc = P.PbrScene(dataclasses.replace(REG.pbr, matte=True, spp=256))
     errs = {"linear": [], "srgb": []}
     for d in _sharp_matte_draws():
@@ -149,7 +150,7 @@ def test_v3_fits_a_linearised_sharp_matte_render():
         # "linear": v3 told the camera's response (the regime's, sRGB) decodes it before its
         # colour model; "srgb": the raw camera values fitted as if they were linear
         for name, response in (("linear", REG.response), ("srgb", "linear")):
-            p = baseline_v3.detect_v3(img, response)
+            p = v3.detect.detect_v3(img, V3Settings(response=response))
             assert p is not None, name
             xy, yaw = C.pose_errors(np.array([p]), true)
             errs[name].append((float(xy[0]), float(yaw[0])))

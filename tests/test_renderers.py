@@ -94,14 +94,14 @@ def test_predict_regime_selects_response_and_network():
 
 @pytest.mark.parametrize("regime", ["hard", "easy"])
 def test_v3_linear_response_keeps_the_tracked_answers(regime):
-    import baseline_v3
+    import v3.detect
     run = ROOT / "runs" / f"cv_v3_{regime}" / "preds_val.npy"
     try:
         images = C.load_split(regime, "val")[0]
     except C.UserError as e:
         pytest.skip(f"needs data/{regime} ({e})")
     want = np.load(run)[:12]
-    got = np.array([baseline_v3.detect_v3(np.asarray(im)) for im in images[:12]])
+    got = np.array([v3.detect.detect_v3(np.asarray(im)) for im in images[:12]])
     # the tracked file was made on another CPU: not byte for byte (2e-17 m apart on an AMD
     # EPYC), but within tolerances.TOL_PRED_XY_M / TOL_PRED_YAW, which any change of the
     # method exceeds; the same detections

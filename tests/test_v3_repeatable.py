@@ -4,7 +4,7 @@ The cause these guard: cv2.distanceTransform(DIST_MASK_PRECISE) returns some dis
 1 ulp off, and which ones depends on where its buffers lie in memory (seen single-threaded,
 same input). body_start takes the argmax of that map along a ridge of equal maxima, so
 its start (and the fit from it) jumped ~10 px between processes; outline_miss thresholds
-the same map. baseline_v3.exact_distance gives the correctly rounded values instead.
+the same map. v3.detect.exact_distance gives the correctly rounded values instead.
 
 Reads data/nocube and data/field when present (the images the drift was reported on);
 the order test is skipped without them. Runtime ~5 s (4.3 s on the 2-core Xeon dev box).
@@ -16,9 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-import baseline_v3 as v3
+import v3.detect
+import v3.score
 from common import ROOT, get_regime, load_split
 from conftest import run_script
+from v3.settings import V3Settings
 
 
 def brute_edt(mask):
@@ -45,7 +47,7 @@ def test_exact_distance_is_the_true_distance_wherever_buffers_lie(angle):
     junk = []
     for k in range(60):
         junk.append(np.empty(13 * k + 1, np.uint8))    # moves where the next buffers land
-        got = v3.exact_distance(m.copy())
+        got = v3.detect.exact_distance(m.copy())
         assert got.dtype == np.float32
         assert np.array_equal(got, want), f"call {k}: {np.abs(got - want).max():.3g} off"
 
@@ -72,7 +74,8 @@ def answers(order):
     for r, s, i in (jobs if order == "fwd" else jobs[::-1]):
         reg = get_regime("field")           # nocube is a field variant: the same camera model
         rgb = np.asarray(load_split(r, s)[0][i])
-        pose, verdict = v3.score_v3(rgb, response=reg.response, edge_m=reg.edge_radius_m)
+        pose, verdict = v3.score.score_v3(rgb, V3Settings(response=reg.response,
+                                                          edge_m=reg.edge_radius_m))
         out[f"{r}/{s}/{i}"] = [*(pose or ()), float(verdict.score)]
     return out
 

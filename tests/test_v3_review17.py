@@ -16,17 +16,20 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-import baseline_v3 as v3
 import common
 import methods
+import v3.detect
+import v3.geometry
+import v3.score
+from v3.settings import V3Settings
 
 
 def hull_image(cam, pose, top=200, walls=200, table=40, sigma=0.0, colours=None):
     """A synthetic image of the cube at pose as cam sees it: the 8 corners' hull (the walls
     that show) painted `walls`, the top face `top`, the table `table`, plus Gaussian noise."""
-    pts, _ = v3.corners_px(cam, *pose)
+    pts, _ = v3.geometry.corners_px(cam, *pose)
     img = np.full((cam.size, cam.size, 3), table, np.float64)
-    cv2.fillConvexPoly(img, np.round(pts[v3.hull_order(pts)]).astype(np.int32), walls)
+    cv2.fillConvexPoly(img, np.round(pts[v3.geometry.hull_order(pts)]).astype(np.int32), walls)
     cv2.fillConvexPoly(img, np.round(pts[:4]).astype(np.int32), top)
     img += np.random.default_rng(0).normal(0, sigma, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
@@ -38,15 +41,16 @@ def test_side_support_uses_the_cameras_cube():
     render of that geometry -- every edge a sharp 200 -> 40 step -- all four sides are
     fully supported; with the wrong walls side 1 was 0.55."""
     spec = replace(common.DEFAULT_CAMERA, cube_half_m=0.06)
-    cam = v3.camera(spec=spec)
+    cam = v3.geometry.camera(spec=spec)
     pose = (0.05, 0.0, 0.1)
-    assert v3.visible_walls(*pose, cam.half) == [] and v3.visible_walls(*pose) == [1]
-    sup = v3.side_support(hull_image(cam, pose), cam, pose)
+    assert v3.geometry.visible_walls(*pose, cam.half) == []
+    assert v3.geometry.visible_walls(*pose) == [1]
+    sup = v3.score.side_support(hull_image(cam, pose), cam, pose)
     assert (sup == 1.0).all(), sup
 
 
 def noisy_green_cube():
-    cam = v3.camera()
+    cam = v3.geometry.camera()
     return hull_image(cam, (0.03, -0.02, 0.4), top=(60, 230, 90), walls=(40, 170, 60),
                       table=110, sigma=20.0)
 
@@ -57,25 +61,25 @@ def test_score_under_srgb_reads_the_raw_images_noise():
     image is noisy enough (sigma 20) that the noise floor decides two sides: the two
     readings differ there, so the assertion tells them apart."""
     img = noisy_green_cube()
-    cam = v3.camera()
-    i, cands = v3.detect_full(img, response="srgb")
+    cam = v3.geometry.camera()
+    i, cands = v3.detect.detect_full(img, V3Settings(response="srgb"))
     fit = cands[i].fit
-    raw = v3.side_support(img, cam, fit.pose, fit.outline_slack, v3.image_noise(img))
-    lin = v3.side_support(img, cam, fit.pose, fit.outline_slack, fit.scale)
+    raw = v3.score.side_support(img, cam, fit.pose, fit.outline_slack, v3.score.image_noise(img))
+    lin = v3.score.side_support(img, cam, fit.pose, fit.outline_slack, fit.scale)
     assert not np.array_equal(raw, lin)
-    _, verdict = v3.score_v3(img, "srgb")
+    _, verdict = v3.score.score_v3(img, V3Settings(response="srgb"))
     assert np.array_equal(verdict.support, raw), (verdict.support, raw, lin)
 
 
 def test_score_under_linear_keeps_the_fits_noise():
     """Under the linear response the fit's noise scale is the raw image's: kept."""
     img = noisy_green_cube()
-    cam = v3.camera()
-    i, cands = v3.detect_full(img, response="linear")
+    cam = v3.geometry.camera()
+    i, cands = v3.detect.detect_full(img, V3Settings(response="linear"))
     fit = cands[i].fit
-    _, verdict = v3.score_v3(img, "linear")
+    _, verdict = v3.score.score_v3(img, V3Settings(response="linear"))
     assert np.array_equal(verdict.support,
-                          v3.side_support(img, cam, fit.pose, fit.outline_slack, fit.scale))
+                          v3.score.side_support(img, cam, fit.pose, fit.outline_slack, fit.scale))
 
 
 def _scene_camera(**extra):
