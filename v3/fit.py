@@ -26,8 +26,8 @@ MAX_FINE = 6                  # steps, until a step moves no corner more than ..
 TOL_PX = 0.05                 # ... this (px) and the blur width by less than ...
 TOL_SIGMA_PX = 0.05           # ... this (px)
 TAU_STEP = 0.5                # px^2, the largest change of tau in one step
-SHADOW_STEP = 0.003                     # m, the largest change of the offset in one step
-SHADOW_MAX = 0.08                       # m, the longest offset (a light 0.9 m up, 0.5 m off)
+SHADOW_STEP = 0.003           # m, the largest change of the shadow's offset in one step
+SHADOW_MAX = 0.08             # m, the longest offset (a light 0.9 m up, 0.5 m off)
 
 
 def init_pose(cam, contour, steps=2):
