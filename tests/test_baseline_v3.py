@@ -457,3 +457,21 @@ def test_step_limiters():
     np.testing.assert_allclose(d, [0.02, v3.fit.SHADOW_STEP])
     d = v3.fit.limit_shadow_step(np.array([0.079, 0.0]), np.array([0.003, 0.0]))
     np.testing.assert_allclose(d, [v3.fit.SHADOW_MAX, 0.0])
+
+
+def test_settings_are_built_once_from_the_regime_and_the_camera():
+    """V3Settings.for_regime: a regime's response, edge radius and blur bound, the camera
+    given; the MuJoCo regimes' are the defaults (what detect_v3(img) runs with). Frozen."""
+    import dataclasses
+    import regimes
+    from common import DEFAULT_CAMERA
+    from v3.settings import V3Settings
+    for name in ("easy", "hard", "field"):
+        assert V3Settings.for_regime(name) == V3Settings()
+    pbr = regimes.get("pbr")
+    s = V3Settings.for_regime(pbr, camera=DEFAULT_CAMERA)
+    assert s == V3Settings.for_regime("pbr", DEFAULT_CAMERA)
+    assert (s.response, s.edge_m, s.spec, s.blur_max_px, s.robust, s.fit_blur) == \
+        (pbr.response, pbr.edge_radius_m, DEFAULT_CAMERA, pbr.blur_max_px, True, True)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.response = "linear"
