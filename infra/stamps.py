@@ -90,10 +90,23 @@ def _local_imports(path, root):
             names.append(n.value.split(":")[0])
     out = set()
     for name in names:
-        base = Path(root) / name.replace(".", "/")
-        for f in (base.with_name(base.name + ".py"), base / "__init__.py"):
-            if f.is_file():
-                out.add(f.relative_to(root).as_posix())
+        first, *rest = name.split(".")
+        f = Path(root) / (first + ".py")
+        if f.is_file():
+            out.add(f.name)
+            continue
+        # a package: its __init__.py (Python runs it first), then each submodule along the
+        # dotted name; a name that is no file is an attribute, and the walk stops there
+        folder = Path(root) / first
+        while (folder / "__init__.py").is_file():
+            out.add((folder / "__init__.py").relative_to(root).as_posix())
+            if not rest:
+                break
+            part, rest = rest[0], rest[1:]
+            if (folder / f"{part}.py").is_file():
+                out.add((folder / f"{part}.py").relative_to(root).as_posix())
+                break
+            folder = folder / part
     return out
 
 

@@ -134,3 +134,16 @@ def test_the_bottom_layers():
     # imports methods)
     assert graph["methods"] == ["baseline_cv", "baseline_v2", "baseline_v3", "common", "infra",
                                 "model", "responses"], graph["methods"]
+
+
+def test_the_v3_package_imports_no_step_and_no_registry():
+    # the loaders' module (baseline_v3.py) and the hybrid's step import the package, never
+    # the other way round; v3/hybrid.py holds the hybrid's stages so that neither the loader
+    # nor the package reaches methods.py (hybrid.py reads its default network from there)
+    graph = import_graph(files())
+    assert not {"baseline_v3", "hybrid", "methods", "predict"} & set(graph["v3"]), graph["v3"]
+    # v3 starts from v1's mask and blob (baseline_cv.make_mask, largest_blob): the one step
+    # the package reads, and it imports no package in turn
+    assert set(graph["v3"]) <= {"baseline_cv", "common", "regimes", "responses"}, graph["v3"]
+    assert "v3" not in graph["baseline_cv"], graph["baseline_cv"]
+    assert "v3" in graph["baseline_v3"] and "v3" in graph["hybrid"]

@@ -26,7 +26,7 @@ import pytest
 from conftest import ROOT
 
 SKIP = {".venv", "data", "runs", "out", ".git", "__pycache__"}
-FOLDERS = ("analyses", "infra", "tools", "tests")
+FOLDERS = ("analyses", "infra", "tools", "v3", "tests")
 LOADER = re.compile(r"([A-Za-z_]\w*)(?:\.\w+)*:[A-Za-z_]\w*")     # "module:function"
 MAX_TOP_LEVEL = 20     # .py files at the top level, test_common.py and conftest.py aside
 MAX_LINES = 700
