@@ -44,7 +44,6 @@ Writes only with --write: the docs, in place (temporary name, then renamed), cha
 
     python claims.py            # or --check: print every problem, exit 1 if any (~2 s)
     python claims.py --write    # rewrite timing and estimate numbers from the current JSON
-    python report.py --check-numbers   # the same check (kept as an alias)
 """
 import argparse
 import json

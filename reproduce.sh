@@ -206,6 +206,11 @@ total=$SECONDS
 record_time "reproduce$([ "$train" = 0 ] && echo _no_train)$([ "$force" = 1 ] && echo _force)_s" "$total" top
 if [ "$record" = 1 ]; then
   python claims.py --write     # the docs' time figures follow the times just recorded
+elif [ "$ran" -gt 0 ]; then
+  # steps that re-ran may have re-measured timings the docs quote (latency, img/s, wall
+  # minutes): those numbers follow their files; any other number that moved is the check's
+  # to report (./verify.sh), so here it is a warning
+  python claims.py --write || echo "reproduce.sh: the docs' numbers above no longer match their sources; ./verify.sh fails until they do" >&2
 fi
 echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
      "the rest up to date); results in out/results.md and README.md, pictures in out/"
