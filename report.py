@@ -18,9 +18,10 @@ plot_results.py; this file never imports matplotlib, so the README drift test st
     tests/test_report.py checks that the README copy still equals the one generated from
     runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: ablation.py
     tabulates them (its block lives in FINDINGS.md).
-  * the docs' prose numbers are claims.py's job (each tied to its named source): this
-    pipeline step does not import the checker; reproduce.sh runs `python claims.py --write`
-    after the steps it re-ran, so timing figures follow re-measured runs.
+  * the docs' prose numbers are tools/claims.py's job (each tied to its named source): this
+    pipeline step does not import the checker; reproduce.sh runs
+    `python -m tools.claims --write` after the steps it re-ran, so timing figures follow
+    re-measured runs.
 
 Reads  methods.py, runs/*/metrics.json, runs/*/onnx_report.json (when exported)
 Writes out/results.md, and README.md between the results markers (only with --readme).

@@ -9,7 +9,8 @@
 #   ./reproduce.sh --list      print the steps (name|seconds|output|inputs -- command), run none
 #   ./reproduce.sh --record-times   also write the measured step times into the tracked
 #                              out/step_times.json and rewrite the docs' time figures from it
-#                              (python claims.py --write): the README's estimates come from it
+#                              (python -m tools.claims --write): the README's estimates come
+#                              from it
 # A step is up to date when its output is what the step last wrote and its command and the
 # contents of its inputs are unchanged (out/step_stamps.json; a dataset counts by its arrays;
 # a step's inputs include every repo module its script imports, common.step_inputs).
@@ -205,12 +206,12 @@ done
 total=$SECONDS
 record_time "reproduce$([ "$train" = 0 ] && echo _no_train)$([ "$force" = 1 ] && echo _force)_s" "$total" top
 if [ "$record" = 1 ]; then
-  python claims.py --write     # the docs' time figures follow the times just recorded
+  python -m tools.claims --write     # the docs' time figures follow the times just recorded
 elif [ "$ran" -gt 0 ]; then
   # steps that re-ran may have re-measured timings the docs quote (latency, img/s, wall
   # minutes): those numbers follow their files; any other number that moved is the check's
   # to report (./verify.sh), so here it is a warning
-  python claims.py --write || echo "reproduce.sh: the docs' numbers above no longer match their sources; ./verify.sh fails until they do" >&2
+  python -m tools.claims --write || echo "reproduce.sh: the docs' numbers above no longer match their sources; ./verify.sh fails until they do" >&2
 fi
 echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
      "the rest up to date); results in out/results.md and README.md, pictures in out/"

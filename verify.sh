@@ -2,7 +2,7 @@
 # Re-check every claim of the docs from this checkout, cheapest tier first.
 #   tier 1  pytest: conventions on paper, renders, every script at smoke size, the README's
 #           generated tables against the tracked JSON, every prose number against its named
-#           source (claims.py)
+#           source (tools/claims.py)
 #   tier 2  the runs/ <-> methods.py claims; re-run the classical baselines on data/ and
 #           compare with runs/*/metrics.json; recompute the out/*.json analyses, the
 #           robustness table (first 200 val images per column) and the seed-11 hold-out
@@ -126,6 +126,6 @@ record_time "verify tier 3" "$((SECONDS - t))"
 # the whole command, setup.sh and any rendering included: the figure the quick start states
 record_time verify_s "$SECONDS" top
 if [ "$record" = 1 ]; then
-  python claims.py --write     # the docs' time figures follow the times just recorded
+  python -m tools.claims --write     # the docs' time figures follow the times just recorded
 fi
 echo "== verify.sh: all tiers passed in $SECONDS s"

@@ -1,4 +1,4 @@
-"""Tests for claims.py: the tracked docs pass; doctored headlines, a one-digit change of any
+"""Tests for tools/claims.py: the tracked docs pass; doctored headlines, a one-digit change of any
 claimed number, an unsourced number and a vanished UNTRACKED snippet each fail with a line
 naming what is wrong; --write rewrites exactly the timing numbers whose source moved; an
 estimate passes within 1.5x of its step time and fails at 2x. Every check runs on temporary
@@ -12,7 +12,7 @@ import shutil
 
 import pytest
 
-import claims
+from tools import claims
 from common import OUT_DIR, RUNS_DIR
 from conftest import ROOT
 
@@ -51,7 +51,7 @@ def test_tracked_docs_pass():
     assert claims.check(ROOT, RUNS_DIR, OUT_DIR) == []
 
 
-# v3's hard latency as the docs write it (a timing: `claims.py --write` follows the tracked
+# v3's hard latency as the docs write it (a timing: `tools.claims --write` follows the tracked
 # run, so the doctored context is built from it) and a wrong value for it
 V3_HARD_MS = f"{json.loads((RUNS_DIR / 'cv_v3_hard' / 'metrics.json').read_text())['latency_ms']:.1f}"
 V3_DOCTORED = f"{float(V3_HARD_MS) + 2.0:.1f}"

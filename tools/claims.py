@@ -42,8 +42,8 @@ Reads  README.md, FINDINGS.md, CORRECTIONS.md, docs/v3.md (when present), runs/*
 Writes only with --write: the docs, in place (temporary name, then renamed), changing only
        the numbers of timing and estimate claims.
 
-    python claims.py            # or --check: print every problem, exit 1 if any (~2 s)
-    python claims.py --write    # rewrite timing and estimate numbers from the current JSON
+    python -m tools.claims            # or --check: print every problem, exit 1 if any (~2 s)
+    python -m tools.claims --write    # rewrite timing and estimate numbers from the current JSON
 """
 import argparse
 import json
