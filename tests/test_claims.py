@@ -1,8 +1,10 @@
 """Tests for tools/claims.py: the tracked docs pass; doctored headlines, a one-digit change of any
 claimed number, an unsourced number and a vanished UNTRACKED snippet each fail with a line
 naming what is wrong; --write rewrites exactly the timing numbers whose source moved; an
-estimate passes within 1.5x of its step time and fails at 2x. Every check runs on temporary
-copies of the docs (and, where a source changes, of runs/ or out/).
+estimate passes within 1.5x of its step time and fails at 2x; a malformed claims table
+(tools/claims.toml) is a one-line error naming the entry, exit status 2 from the command.
+Every check runs on temporary copies of the docs (and, where a source changes, of runs/ or
+out/).
 
     pytest -q tests/test_claims.py     # ~1.5 min here (82 s on 2 shared cores)
 """
@@ -14,7 +16,7 @@ import pytest
 
 from tools import claims
 from common import OUT_DIR, RUNS_DIR
-from conftest import ROOT
+from conftest import ROOT, run_script
 
 
 def docs_copy(tmp_path, edit=None, name="README.md"):
@@ -271,3 +273,76 @@ def test_history_is_pinned_to_git():
             assert s.kind == "git" or s.body.endswith(("c7fd0f5", "before")) \
                 or s.body == "=edge_err quarter excess %", (cid, s.spec)
             assert not s.timing, (cid, s.spec)
+
+
+# --- the table's loader ------------------------------------------------------------------------
+GOOD_ENTRY = """
+[[claim]]
+id = "v3-ms"
+phrase = "against {} ms for v3"
+sources = ["cv_v3_hard:latency_ms"]
+"""
+GOOD_UNTRACKED = """
+[[untracked]]
+snippet = "the seed's remaining 1.9 mm"
+reason = "the seed project's published figure"
+"""
+# (what the table holds, the error's text after "claims.toml: ")
+BAD_TABLES = [
+    (GOOD_ENTRY + 'colour = "red"\n', "claim 'v3-ms': unknown key 'colour'"),
+    (GOOD_ENTRY.replace("sources", "source"), "claim 'v3-ms': unknown key 'source'"),
+    (GOOD_ENTRY + GOOD_ENTRY, "claim 'v3-ms': duplicate id"),
+    (GOOD_ENTRY.replace("against {} ms", "against {} / {} ms"),
+     "claim 'v3-ms': marks 2 numbers but names 1 sources"),
+    (GOOD_ENTRY.replace("against {} ms", "against 2.7 ms"),
+     "claim 'v3-ms': marks 0 numbers but names 1 sources"),
+    (GOOD_ENTRY + 'kind = "rough"\n', "claim 'v3-ms': unknown kind 'rough'"),
+    (GOOD_ENTRY.replace("cv_v3_hard:latency_ms", "=no such figure"),
+     "claim 'v3-ms': unknown derived figure 'no such figure'"),
+    (GOOD_ENTRY.replace("cv_v3_hard:latency_ms", "git:0000000:runs/x/metrics.json:n"),
+     "claim 'v3-ms': 0000000:runs/x/metrics.json is not in SUPERSEDED"),
+    (GOOD_ENTRY.replace("cv_v3_hard:latency_ms", "data/x.json:n"),
+     "claim 'v3-ms': source 'data/x.json:n': a file source is under runs/ or out/"),
+    (GOOD_ENTRY.replace('sources = ["cv_v3_hard:latency_ms"]', 'sources = "cv_v3_hard:n"'),
+     "claim 'v3-ms': 'sources' must be a list"),
+    (GOOD_ENTRY.replace('id = "v3-ms"\n', ""), "claim #1: no 'id'"),
+    (GOOD_ENTRY.replace("against {} ms", "against {}} ms"), "claim 'v3-ms': a stray brace"),
+    ("[shorthands]\nRB = 'x'\n" + GOOD_ENTRY, "unknown key 'shorthands'"),
+    (GOOD_ENTRY + GOOD_UNTRACKED + GOOD_UNTRACKED, "untracked #2: duplicate snippet"),
+    (GOOD_ENTRY + GOOD_UNTRACKED.replace("reason", "why"), "untracked #1: unknown key 'why'"),
+    (GOOD_ENTRY + "[[claim]\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, error", BAD_TABLES, ids=[e for _, e in BAD_TABLES])
+def test_bad_table_is_a_one_line_error_naming_the_entry(tmp_path, text, error):
+    p = tmp_path / "claims.toml"
+    p.write_text(text)
+    with pytest.raises(claims.UserError) as e:
+        claims.load_table(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: {error}"), msg
+    assert "\n" not in msg, msg
+
+
+def test_good_table_loads(tmp_path):
+    p = tmp_path / "claims.toml"
+    p.write_text(GOOD_ENTRY + GOOD_UNTRACKED)
+    (c,), untracked = claims.load_table(p)
+    assert (c.id, c.kind, [s.spec for s in c.sources]) == \
+        ("v3-ms", "timing", ["cv_v3_hard:latency_ms"])
+    assert untracked == [("the seed's remaining 1.9 mm", "the seed project's published figure")]
+
+
+def test_tracked_table_loads():
+    cs, untracked = claims.load_table(claims.TABLE)
+    assert len({c.id for c in cs}) == len(cs) > 200 and len(untracked) > 50
+    assert [c.id for c in cs] == [c.id for c in claims.CLAIMS]
+
+
+def test_bad_table_from_the_command_line_exits_2_with_one_line(tmp_path):
+    p = tmp_path / "claims.toml"
+    p.write_text(GOOD_ENTRY + GOOD_ENTRY)
+    r = run_script("-m", "tools.claims", "--table", p, check=False)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr == f"error: {p}: claim 'v3-ms': duplicate id\n", r.stderr
