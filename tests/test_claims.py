@@ -307,6 +307,8 @@ BAD_TABLES = [
      "claim 'v3-ms': 'sources' must be a list"),
     (GOOD_ENTRY.replace('id = "v3-ms"\n', ""), "claim #1: no 'id'"),
     (GOOD_ENTRY.replace("against {} ms", "against {}} ms"), "claim 'v3-ms': a stray brace"),
+    (GOOD_ENTRY.replace("against {} ms", "against {7.5} ms"),
+     "claim 'v3-ms': its phrase writes {7.5}: a mark is {}"),
     ("[shorthands]\nRB = 'x'\n" + GOOD_ENTRY, "unknown key 'shorthands'"),
     (GOOD_ENTRY + GOOD_UNTRACKED + GOOD_UNTRACKED, "untracked #2: duplicate snippet"),
     (GOOD_ENTRY + GOOD_UNTRACKED.replace("reason", "why"), "untracked #1: unknown key 'why'"),
@@ -323,6 +325,16 @@ def test_bad_table_is_a_one_line_error_naming_the_entry(tmp_path, text, error):
     msg = str(e.value)
     assert msg.startswith(f"{p}: {error}"), msg
     assert "\n" not in msg, msg
+
+
+def test_a_mark_holds_no_number():
+    # the number lives in the doc alone: an entry cannot go on quoting a figure the doc no
+    # longer says (`{7.5} ms for v3` passed beside a README reading 2.7 ms, because the value
+    # in the braces was never read); every mark of the tracked table is empty
+    with pytest.raises(claims.UserError, match=r"^claims: claim x: its phrase writes \{7\.5\}"):
+        claims.Claim("x", "against {7.5} ms for v3", "cv_v3_hard:latency_ms")
+    assert all(mark == "" for c in claims.CLAIMS for mark in c.parts[1::2])
+    assert sum(len(c.parts) // 2 for c in claims.CLAIMS) > 500
 
 
 def test_good_table_loads(tmp_path):

@@ -5,8 +5,8 @@ checks each of its numbers against the source the entry names. The table is data
 formulas its sources name are code, in tools/claim_sources.py.
 
 A `[[claim]]` entry of the table holds an `id`, a `phrase` as it reads in the docs with each
-checked number marked in braces (`reaches **{0.029} mm median**`), `sources` (one source
-string per mark, in order) and, when the claim is not exact, a `kind`. A source string is:
+checked number marked `{}` (`reaches **{} mm median**`), `sources` (one source string per
+mark, in order) and, when the claim is not exact, a `kind`. A source string is:
 
   * `run:key.path` - runs/<run>/metrics.json (`run/onnx:` for runs/<run>/onnx_report.json);
     `out/x.json:key.path` - a tracked analysis; a key path walks nested dicts by `.` (keys
@@ -39,6 +39,14 @@ The `[[untracked]]` entries (UNTRACKED: `snippet`, `reason`) list the few number
 file holds (the seed project's published figures, the issue's targets, the review's own
 count, literature references), each with its reason; each snippet must still be in the docs.
 A time in the docs is never UNTRACKED: it is tied to a measured source or it is not written.
+A mark is empty, and a phrase whose braces hold anything is rejected. Phrases once carried
+their numbers (`{7.5} ms for v3`), but the check turns each mark into a number pattern and
+never read what was inside it: 24 of 216 entries went on quoting figures the docs no longer
+said (re-measured and rewritten by `--write`, or re-made runs) and still passed. With empty
+marks the number lives in one place, the doc, and its value in the source the entry names,
+so an entry cannot go stale. Checking each brace value against the doc instead (and
+rewriting both with `--write`) would keep a second copy of every number in step, to learn
+nothing the doc's own copy does not already get checked for.
 load_table() rejects, as one line naming the entry (exit status 2 from the command line), an
 unknown key or table, a missing or mistyped field, a duplicate id or snippet, an unknown kind
 or source, and a phrase whose marks do not match its sources one for one.
@@ -219,6 +227,10 @@ class Claim:
             raise UserError(f"{where}: marks {n} numbers but names {len(self.sources)} sources")
         if any(c in p for p in self.parts[::2] for c in "{}"):
             raise UserError(f"{where}: a stray brace in its phrase (a mark is a pair, {{}})")
+        held = [p for p in self.parts[1::2] if p]
+        if held:
+            raise UserError(f"{where}: its phrase writes {{{held[0]}}}: a mark is {{}}, the "
+                            f"number lives in the doc alone")
         if kind is not None and kind not in KINDS:
             raise UserError(f"{where}: unknown kind {kind!r} (known: {', '.join(KINDS)})")
         self.kind = kind or ("timing" if any(s.timing for s in self.sources) else "exact")
