@@ -1,7 +1,9 @@
 """An earlier commit's version of a repo module, imported beside the current one (old v3
 against new, side by side: analyses/bench_v3.py, analyses/v3_profile.py).
 """
+import re
 import sys
+import types
 from pathlib import Path
 
 from common import ROOT, UserError
@@ -27,6 +29,7 @@ def module_at_commit(name, commit, root=ROOT):
         raise UserError(f"cannot read {name}.py at commit {commit!r} from git ({why}; a shallow "
                         f"clone needs `git fetch --unshallow`)") from None
     alias = f"{name}_{full[:8]}"
+    src = _through_moved_common(src)
     if alias in sys.modules:
         return sys.modules[alias], full
     folder = Path(root) / "__pycache__" / f"at_{full}"
@@ -39,3 +42,27 @@ def module_at_commit(name, commit, root=ROOT):
     sys.modules[alias] = mod
     spec.loader.exec_module(mod)
     return mod, full
+
+
+# Modules that took over helpers common.py once held (the restructure moved the build
+# machinery out of the science core). An old module's `from common import run_main` must
+# still find it: the helper moved, its code did not change.
+MOVED_FROM_COMMON = ("infra.files", "infra.processes", "infra.machine", "infra.stamps",
+                     "infra.quick_sample", "infra.doc_blocks")
+_COMMON_THEN = "_common_with_moved_helpers"
+
+
+def _through_moved_common(src):
+    """An old module's source with its imports of common.py pointed at common.py plus the
+    helpers since moved out of it (MOVED_FROM_COMMON), so it imports as it did then."""
+    if _COMMON_THEN not in sys.modules:
+        import importlib
+        import common
+        shim = types.ModuleType(_COMMON_THEN, "common.py and the helpers moved out of it")
+        for mod in reversed(MOVED_FROM_COMMON):
+            shim.__dict__.update({k: v for k, v in vars(importlib.import_module(mod)).items()
+                                  if not k.startswith("__")})
+        shim.__dict__.update({k: v for k, v in vars(common).items() if not k.startswith("__")})
+        sys.modules[_COMMON_THEN] = shim
+    src = re.sub(r"(?m)^(\s*)from common import", rf"\1from {_COMMON_THEN} import", src)
+    return re.sub(r"(?m)^(\s*)import common as (\w+)", rf"\1import {_COMMON_THEN} as \2", src)
