@@ -103,7 +103,7 @@ done
 # issue 17: field's scenes with the cube taken off the table (1 000 train images, on which
 # analyses/detection.py chooses each method's threshold, and 2 000 val), then the detection table
 add "generate nocube|30|data/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --workers 2"
-robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns())"); do
+robust_in=$(for c in $(python -c "from analyses import robustness; print(*robustness.columns())"); do
   python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
 add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python analyses/robustness.py --readme --no-progress"
 add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python analyses/holdout.py --readme"

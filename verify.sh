@@ -54,7 +54,7 @@ if [ "$no_data" = 0 ]; then
   done
   # tier 2 recomputes the README's robustness table (the first 200 val images of every
   # column) and the hold-out table (seed 11): their renders, when missing
-  if ! python -c "import sys, common, robustness; [common.load_split(c, 'val') for c in robustness.columns()]" 2>/dev/null; then
+  if ! python -c "import sys, common; from analyses import robustness; [common.load_split(c, 'val') for c in robustness.columns()]" 2>/dev/null; then
     echo "== data/robust missing or incomplete: python gen_dataset.py --variant all --n-val 200"
     python gen_dataset.py --variant all --n-val 200 --workers 2
   fi
@@ -76,7 +76,7 @@ if [ "$no_data" = 0 ]; then
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
   fi
   # the pbr hold-out (analyses/pbr_holdout.py): this commit's sample of its images, re-scored in tier 2
-  python -c "import pbr_holdout as h; print(h.HOLDOUT_SEED, h.N_HOLDOUT, h.SAMPLE_N)" | {
+  python -c "from analyses import pbr_holdout as h; print(h.HOLDOUT_SEED, h.N_HOLDOUT, h.SAMPLE_N)" | {
     read -r hs hn hk
     python gen_dataset.py --regime pbr --quick --quick-n "$hk" --seed "$hs" --n-val "$hn" \
         --data data/holdout_pbr --workers 2 --no-progress; }

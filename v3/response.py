@@ -2,7 +2,7 @@
 to linear intensity (linearised), and for a camera whose curve nobody gives
 (responses.ESTIMATED_RESPONSE) a power law's gamma read from each image's edge pixels
 (estimate_gamma; docs/v3.md, "An unknown camera"). The prior's width was chosen on pbr and
-hard train (python gamma_check.py; docs/v3.md, "An unknown camera").
+hard train (python analyses/gamma_check.py; docs/v3.md, "An unknown camera").
 """
 import numpy as np
 
