@@ -38,7 +38,7 @@ keeps it there: one float32 pass per image in (H, W*3) rows (numpy's broadcast o
 axis of 3 is ~10x slower), OpenCV for blur, pow and JPEG, the blob computed in its bounding
 box only, and the noise cut from a fixed bank of normals instead of drawn afresh.
 
-The runs it scores are three recipes of methods.py, 3 seeds each: `deploy` (the deployed hard
+The runs it scores are three recipes of recipes.toml, 3 seeds each: `deploy` (the deployed hard
 net), `deploy_aug` (the same recipe + `--augment camera`, trained on MuJoCo renders only:
 `python train.py --recipe deploy_aug --seed S --data data/big`, ~75 min per seed here) and
 `pbr_ref` (the same recipe on pbr's own 12 000 train images, the in-domain reference:

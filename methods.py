@@ -26,7 +26,8 @@ API (stable; other scripts rely on exactly these names)
   Method.command(regime, tag=None), Method.export_command(regime)   argv lists ("python ...";
                            a network's command is its recipe's train.py --recipe KEY)
   registered_runs(methods=None, regimes=None)   [(Method, regime)] in table order
-  RECIPES                  dict key -> Recipe (train.py --recipe KEY): every network run;
+  RECIPES                  dict key -> Recipe (train.py --recipe KEY): every network run,
+                           read from recipes.toml (load_recipes(path));
                            ROWS / FIELD_ROWS the ablation tables' rows, DEPLOYED / FIELD_NET
                            the deployed networks (NETWORK_BY_REGIME is built from them)
   tracked_runs()           [(method id, regime, tag)] every run a recipe declares
@@ -64,19 +65,23 @@ holds it to its word)
     --no-progress) plus one Method(...) entry below; for predict.py its loader in that same
     file and a Predictor entry. It runs on every regime (CLASSICAL_REGIMES = None).
   * a network head: its class and config in model.HEADS plus one _net(...) entry below and
-    a Recipe per regime it is trained on (reproduce.sh trains `train.py --recipe KEY`).
+    a [[recipe]] in recipes.toml per regime it is trained on (reproduce.sh trains
+    `train.py --recipe KEY`).
   * a regime: its record in regimes.py. Classical methods run on it at once; a network only
     once its _net regimes tuple names it and a recipe trains it (by design: training costs
     minutes to hours).
-  * a headline-table row: a Recipe (+ its key in ROWS / FIELD_ROWS) or a ShownRow in
-    analyses/rows.py's ROBUSTNESS_ROWS / HOLDOUT_ROWS.
+  * a headline-table row: a [[recipe]] in recipes.toml (+ its key in ROWS / FIELD_ROWS)
+    or a ShownRow in analyses/rows.py's ROBUSTNESS_ROWS / HOLDOUT_ROWS.
 
     python methods.py                # one line per registered method and its runs
     python methods.py steps [--train]   reproduce.sh's step lines (name|secs|out|inputs -- cmd)
-Reads nothing on import; `steps` and the default listing only print. Runtime < 1 s.
+Reads only recipes.toml on import; `steps` and the default listing print. Runtime < 1 s.
 """
 import argparse
+import dataclasses
 import importlib
+import sys
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -303,9 +308,9 @@ class Recipe:
     """regime trained and scored on"""
     tag: str = ""
     """run-directory tag of seed 0 ('' = the untagged run)"""
-    args: tuple = ()
+    args: tuple[str, ...] = ()
     """train.py arguments beyond --regime --head --seed --tag"""
-    seeds: tuple = (0,)
+    seeds: tuple[int, ...] = (0,)
     """the seeds it has tracked runs of"""
 
     @property
@@ -335,63 +340,57 @@ class Recipe:
         return [" ".join(self.command(s)) for s in self.seeds]
 
 
-# RECIPES live here, not in train.py: the registry (this file) must list the runs they
-# declare without importing torch, and analyses/ablation.py, reproduce.sh (through `steps`),
-# check_claims and predict's hints all read them from here; train.py only expands them.
-# bf16 autocast is used by every ablation row but the seed recipe (fp32). The bf16 row is the
-# check that it keeps fp32's accuracy; it was trained after the rows that use it (the order
-# the session's time allowed), and the README reads it against the seed recipe's spread.
-BF16 = ("--bf16",)
-_HARD = dict(method="cnn_softargmax", regime="hard")
-_FIELD = dict(method="cnn_centre", regime="field")
-_RECIPES = [
-    Recipe("seed", "seed recipe (fp32)", tag="", seeds=(0, 1, 2), **_HARD),
-    Recipe("bf16", "+ bf16 autocast", tag="bf16", args=BF16, **_HARD),
-    # data: 24 k and 48 k images at 40 epochs; the steps control: 12 k images for 80 epochs,
-    # the optimizer steps of 24 k x 40 on the seed's data
-    Recipe("n24k", "+ 24 k images", tag="n24k", args=BF16 + ("--n-train", "24000"), **_HARD),
-    Recipe("e80", "+ 80 epochs (steps control)", tag="e80", args=BF16 + ("--epochs", "80"),
-           **_HARD),
-    Recipe("n48k", "+ 48 k images", tag="n48k", args=BF16 + ("--n-train", "48000"), **_HARD),
-    Recipe("map32", "+ 32 x 32 maps", tag="map32", args=BF16 + ("--map-size", "32"), **_HARD),
-    # an idea of our own: CoordConv (Liu et al. 2018) gives the first conv the pixel's
-    # position, which a soft-argmax reads only through the map's grid
-    Recipe("coord", "+ CoordConv input", tag="coord", args=BF16 + ("--coordconv",), **_HARD),
-    # chosen before the single-seed rows had finished (training time on 2 shared cores): the
-    # two levers the issue's probes measured, at 30 epochs so one seed fits in 30 minutes
-    Recipe("deploy", "deployed: 32 x 32 maps + 24 k images, 30 epochs", tag="deploy",
-           args=BF16 + ("--map-size", "32", "--n-train", "24000", "--epochs", "30"),
-           seeds=(0, 1, 2), **_HARD),
-    # The field network (issue 10) is not a row of the hard ablation, but its runs are
-    # declared the same way, and its table (field val) sits under the hard one. The 12 k row
-    # is the first recipe (the hard rows' 32 x 32 maps in the centre head, the regime's
-    # default 12 000 images); the 24 k row is the data lever the hard ablation measured,
-    # applied to field, and is the one deployed (NETWORK_BY_REGIME, and the hybrid's start).
-    Recipe("field", "field: centre head, 12 k images", args=BF16, **_FIELD),
-    Recipe("field_n24k", "field: centre head, 24 k images (deployed)", tag="n24k",
-           args=BF16 + ("--n-train", "24000"), seeds=(0, 1, 2), **_FIELD),
-    # registered runs that are no ablation row: the seed's flatten head, and the seed recipe
-    # on easy
-    Recipe("flat", "CNN flatten head (seed recipe)", method="cnn_flat", regime="hard"),
-    Recipe("easy", "seed recipe on easy", method="cnn_softargmax", regime="easy"),
-    # issue 16 (part 4): the deployed hard recipe retrained with augment.py's camera-style
-    # photometric ops, never on a pbr image; scored on hard, field and pbr val by
-    # `augment.py --score` and a row of the cross-renderer table. It misses the issue's rule
-    # (hard val within 10 % of the deployed net's), so DEPLOYED stays the default
-    Recipe("deploy_aug", "deployed + camera augmentation", tag="deploy_aug",
-           args=BF16 + ("--map-size", "32", "--n-train", "24000", "--epochs", "30",
-                        "--augment", "camera"), seeds=(0, 1, 2), **_HARD),
-    # issue 16 (part 4): the in-domain reference, the deployed recipe trained on pbr's own
-    # train split (its 12 000 images: half the deployed net's, at the same 30 epochs) and
-    # scored on pbr val: what a network gets when the renderer gap is not there. It is a
-    # reference row, not pbr's default (predict.py --regime pbr keeps hard's deployed net:
-    # the issue asks what a net never shown a pbr image does); train.py decodes the
-    # regime's sRGB response as every consumer does (model.to_input)
-    Recipe("pbr_ref", "in-domain reference: deployed recipe on 12 k pbr images", tag="ref",
-           args=BF16 + ("--map-size", "32", "--n-train", "12000", "--epochs", "30"),
-           seeds=(0, 1, 2), method="cnn_softargmax", regime="pbr"),
-]
-RECIPES = {r.key: r for r in _RECIPES}
+RECIPES_FILE = common.ROOT / "recipes.toml"
+
+
+def _type_problem(value, kind):
+    """None when a TOML value fits a Recipe field (str; tuple[T, ...]: an array of T), else
+    what it must be."""
+    if kind is str:
+        return None if isinstance(value, str) else "a string"
+    item = typing.get_args(kind)[0]
+    fits = isinstance(value, list) and all(type(x) is item for x in value)   # no bool for int
+    return None if fits else f"an array of {item.__name__}"
+
+
+def load_recipes(path=RECIPES_FILE):
+    """{key: Recipe} from the TOML file at path: one [[recipe]] table per recipe, in file
+    order, its keys Recipe's fields. An unknown key, a missing required one, a repeated recipe
+    key or a value of the wrong type is a one-line common.UserError naming the recipe."""
+    import tomllib
+    name, out = _rel(path), {}
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise common.UserError(f"{name}: cannot read the recipes ({e})") from None
+    if set(data) != {"recipe"} or not isinstance(data["recipe"], list):
+        raise common.UserError(f"{name}: holds [[recipe]] tables and nothing else")
+    hints = typing.get_type_hints(Recipe)
+    required = [f.name for f in dataclasses.fields(Recipe) if f.default is dataclasses.MISSING]
+    for i, e in enumerate(data["recipe"], 1):
+        key = e.get("key")
+        what = f"{name}: recipe {key!r}" if isinstance(key, str) else f"{name}: recipe #{i}"
+        bad = ([f"unknown key {k!r} (known: {', '.join(hints)})" for k in e if k not in hints]
+               + [f"missing required key {k!r}" for k in required if k not in e]
+               + [f"{k} must be {_type_problem(v, hints[k])}, got {v!r}" for k, v in e.items()
+                  if k in hints and _type_problem(v, hints[k])]
+               + ["duplicate key: an earlier recipe has it"] * (key in out))
+        if bad:
+            raise common.UserError(f"{what}: {bad[0]}")
+        out[key] = Recipe(**{k: tuple(v) if isinstance(v, list) else v for k, v in e.items()})
+    return out
+
+
+# The recipes are data (recipes.toml: the reasons for each beside it), read here, not in
+# train.py: the registry must list the runs they declare without importing torch, and
+# analyses/ablation.py, reproduce.sh (through `steps`), check_claims and predict's hints all
+# read them from here; train.py only expands them. Read as a script imports the registry,
+# before its run_main listens: a bad file is run_main's one line and exit status 2 here.
+try:
+    RECIPES = load_recipes()
+except common.UserError as e:
+    print(f"error: {e}", file=sys.stderr)
+    raise SystemExit(2) from None
 # what the ablation tables show, in order (analyses/ablation.py reads these)
 ROWS = [RECIPES[k] for k in ("seed", "bf16", "n24k", "e80", "n48k", "map32", "coord", "deploy")]
 FIELD_ROWS = [RECIPES["field"], RECIPES["field_n24k"]]
@@ -405,7 +404,7 @@ NETWORK_BY_REGIME = (("hard", DEPLOYED.method, DEPLOYED.tag), FIELD_NETWORK)
 
 def recipe_for(method, regime, tag=None):
     """(Recipe, seed) whose run is (method, regime, tag), or (None, None)."""
-    for r in _RECIPES:
+    for r in RECIPES.values():
         if (r.method, r.regime) == (method, regime):
             for s in r.seeds:
                 if r.tag_for(s) == (tag or ""):
@@ -415,7 +414,7 @@ def recipe_for(method, regime, tag=None):
 
 def tracked_runs():
     """(method, regime, tag) of every run a recipe declares (check_claims claims these)."""
-    return [(r.method, r.regime, t or None) for r in _RECIPES for t in r.tags()]
+    return [(r.method, r.regime, t or None) for r in RECIPES.values() for t in r.tags()]
 
 
 # A classical or hybrid method runs on every regime unless it says otherwise (regimes=None):
@@ -490,8 +489,7 @@ def _check_registry():
         assert p.method in METHODS and ":" in p.loader, p
         assert p.made_by in ("script", "export"), p
         assert p.scored is None or ":" in p.scored, p
-    assert len(RECIPES) == len(_RECIPES), "duplicate recipe key in methods.py"
-    for r in _RECIPES:
+    for r in RECIPES.values():
         assert r.method in METHODS and METHODS[r.method].kind == "network", r
 
 

@@ -17,7 +17,8 @@ an option, off by default. `analyses/bench_train.py` measures each against the s
 Every option is one field of TrainConfig below (its doc line is the --help text): the shared
 ones in _Options, the head options derived from model.HEADS (each head config's fields marked
 TRAIN_OPTION); the whole config is written into metrics.json and the checkpoint. A named
-recipe (methods.RECIPES: every ablation row, the deployed networks) stands for its arguments:
+recipe (recipes.toml, read into methods.RECIPES: every ablation row, the deployed networks)
+stands for its arguments:
 `python train.py --recipe deploy --seed 1`.
 
 Reads  data/<regime>/{train,val}_*.npy
@@ -188,8 +189,8 @@ def parse_config(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--recipe", choices=tuple(RECIPES), default=None,
-                    help="a named recipe of methods.RECIPES (the ablation rows, the deployed "
-                         "networks): its train.py arguments at --seed, tag included")
+                    help="a named recipe of recipes.toml (methods.RECIPES: the ablation rows, "
+                         "the deployed networks): its train.py arguments at --seed, tag included")
     docs = {**field_docs(_Options), **{k: _head_option_doc(k) for k in HEAD_OPTIONS}}
     hints = {**typing.get_type_hints(_Options), **{k: t for k, (t, _, _) in HEAD_OPTIONS.items()}}
     for f in dataclasses.fields(TrainConfig):

@@ -1,6 +1,6 @@
 """The network ablation: one change at a time from the seed recipe, every row a tracked run.
 
-The rows are named training recipes declared in methods.py (methods.RECIPES; methods.ROWS
+The rows are named training recipes declared in recipes.toml (methods.RECIPES; methods.ROWS
 and methods.FIELD_ROWS say which the tables show, in order): what each changes, the train.py
 arguments that make it, and its seeds. tools/check_claims.py claims (and re-scores) every run they
 declare through methods.tracked_runs(); this script reads the runs' metrics.json and writes

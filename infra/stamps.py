@@ -65,6 +65,9 @@ def _meta_digest(meta_path):
 # carries what the registry decided for it (script, options, regime, tag); what the registry
 # changes beyond that is the step's own listed inputs (robustness and holdout list it).
 _NOT_FOLLOWED = {"methods.py"}
+# data files a module reads as it is imported: inputs wherever that module is one (the
+# training recipes are methods.py's table, kept as data)
+_DATA_OF = {"methods.py": ("recipes.toml",)}
 
 
 def _local_imports(path, root):
@@ -114,7 +117,7 @@ def step_inputs(command, inputs, root=ROOT):
     """A step's inputs, completed: the script its command runs and every repo module that
     script (or a listed .py input) uses, transitively -- a hand-written list would miss the
     modules a change actually reaches (common.py, regimes.py, model.py...). methods.py is
-    followed only when listed (_NOT_FOLLOWED)."""
+    followed only when listed (_NOT_FOLLOWED), and brings its recipes.toml (_DATA_OF)."""
     listed = list(inputs)
     py = [w for w in command.split() if w.endswith(".py")][:1] + \
         [i for i in listed if i.endswith(".py")]
@@ -125,7 +128,8 @@ def step_inputs(command, inputs, root=ROOT):
             continue
         seen.add(f)
         todo += sorted(_local_imports(Path(root) / f, root) - seen - _NOT_FOLLOWED)
-    return sorted(set(listed) | seen)
+    data = {d for f in seen for d in _DATA_OF.get(f, ()) if (Path(root) / d).exists()}
+    return sorted(set(listed) | seen | data)
 
 
 def step_digest(command, inputs, root=ROOT):

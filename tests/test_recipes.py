@@ -1,22 +1,33 @@
-"""Named training recipes (methods.RECIPES): `python train.py --recipe KEY --seed S` is the
-command each tracked network run was made with.
+"""Named training recipes (recipes.toml, read into methods.RECIPES): `python train.py --recipe
+KEY --seed S` is the command each tracked network run was made with.
 
 For every recipe and every seed it declares, the train.py config the recipe expands to is
 compared field by field with the config the tracked run recorded in runs/<run>/metrics.json
 ("config"; runs trained before train.py recorded it are compared on the fields metrics.json
 carries at top level), and the head's constructor arguments with the run's "model_args".
 Options that describe the machine, not the recipe (threads, progress bar, data and output
-folders), are not part of a recipe. Needs torch (train.py builds the model to validate);
-no data, ~3 s.
+folders), are not part of a recipe.
+
+The table itself is recipes.toml (methods.load_recipes): its keys are what train.py --help
+lists; a doctored copy (an unknown key, a missing one, a repeated recipe key, a wrong type) is
+one line naming the recipe, and exit status 2 from the CLI. reproduce.sh's stamps: a recipe
+edited in recipes.toml makes stale exactly the steps an edit of methods.py's table did (those
+listing methods.py as an input; no train or export step), on a copy of the code. Needs torch
+(train.py builds the model to validate); no data, ~30 s.
 """
 import dataclasses
 import json
+import re
+import shutil
+import subprocess
+import sys
 
 import pytest
 
 import methods
 import regimes
-from common import RUNS_DIR
+from common import ROOT, RUNS_DIR, UserError
+from infra import stamps
 
 train = pytest.importorskip("train")
 
@@ -168,3 +179,123 @@ def test_head_options_come_from_model_heads():
     assert set(train.TrainConfig.__dataclass_fields__["head"].metadata["choices"]) == \
         set(model.HEADS)
     assert RUNS_DIR.is_dir()
+
+
+# --- recipes.toml: the table as data (methods.load_recipes) ---------------------------------
+TOML = methods.RECIPES_FILE.read_text()
+
+
+def test_the_table_is_recipes_toml_and_train_help_lists_its_keys():
+    assert methods.load_recipes(methods.RECIPES_FILE) == methods.RECIPES
+    assert list(methods.RECIPES) == ["seed", "bf16", "n24k", "e80", "n48k", "map32", "coord",
+                                     "deploy", "field", "field_n24k", "flat", "easy",
+                                     "deploy_aug", "pbr_ref"]
+    r = subprocess.run([sys.executable, "train.py", "--help"], cwd=ROOT, capture_output=True,
+                       text=True, check=True)
+    assert "[--recipe {" + ",".join(methods.RECIPES) + "}]" in " ".join(r.stdout.split())
+    # the defaults of an optional key, and a tuple for every array
+    flat = methods.RECIPES["flat"]
+    assert (flat.tag, flat.args, flat.seeds) == ("", (), (0,))
+    assert methods.RECIPES["deploy"].seeds == (0, 1, 2) and \
+        methods.RECIPES["deploy"].args[:3] == ("--bf16", "--map-size", "32")
+
+
+# one doctoring of the real file per error, and the message after "recipes.toml: "
+BAD = {
+    "unknown key": (TOML.replace('key = "e80"\n', 'key = "e80"\nepoch = 80\n'),
+                    "recipe 'e80': unknown key 'epoch' (known: key, name, method, regime, "
+                    "tag, args, seeds)"),
+    "missing key": (TOML.replace('key = "coord"\nname = "+ CoordConv input"\n',
+                                 'key = "coord"\n'), "recipe 'coord': missing required key 'name'"),
+    "duplicate": (TOML.replace('key = "n48k"', 'key = "n24k"'),
+                  "recipe 'n24k': duplicate key: an earlier recipe has it"),
+    "wrong type": (TOML.replace('seeds = [0, 1, 2]\n\n# --- the field', 'seeds = [0, "1"]\n\n'
+                                '# --- the field'),
+                   "recipe 'deploy': seeds must be an array of int, got [0, '1']"),
+    "bool seed": (TOML.replace('key = "flat"\n', 'key = "flat"\nseeds = [true]\n'),
+                  "recipe 'flat': seeds must be an array of int, got [True]"),
+    "string args": (TOML.replace('args = ["--bf16"]\n', 'args = "--bf16"\n', 1),
+                    "recipe 'bf16': args must be an array of str, got '--bf16'"),
+    "no key": (TOML.replace('key = "easy"\n', 'key = 3\n'),
+               "recipe #12: key must be a string, got 3"),
+}
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_a_bad_table_is_one_line_naming_the_recipe(case, tmp_path):
+    text, want = BAD[case]
+    assert text != TOML, "the doctoring found nothing to change"
+    p = tmp_path / "recipes.toml"
+    p.write_text(text)
+    with pytest.raises(UserError) as e:
+        methods.load_recipes(p)
+    assert str(e.value) == f"{p}: {want}"
+
+
+def test_a_bad_table_stops_every_cli_with_one_line_and_exit_2(tmp_path):
+    """The table is read as a script imports methods, before its run_main listens: the
+    registry's own CLI (and train.py, reproduce.sh's `methods.py steps`) stop with the line."""
+    for f in [*ROOT.glob("*.py")]:
+        shutil.copy(f, tmp_path / f.name)
+    shutil.copytree(ROOT / "infra", tmp_path / "infra")
+    (tmp_path / "recipes.toml").write_text(BAD["duplicate"][0])
+    r = subprocess.run([sys.executable, "methods.py", "steps"], cwd=tmp_path,
+                       capture_output=True, text=True)
+    assert (r.returncode, r.stdout) == (2, "")
+    assert r.stderr == f"error: recipes.toml: {BAD['duplicate'][1]}\n"
+
+
+# --- reproduce.sh's stamps: a recipe change makes stale what it made stale in methods.py ----
+def _listed_steps():
+    """(name, command, inputs) of every step reproduce.sh lists with methods.py as an input
+    (its `add` lines; a shell variable in the inputs left out), and of methods.py's train and
+    export steps."""
+    out = []
+    for line in (ROOT / "reproduce.sh").read_text().splitlines():
+        m = re.search(r'add "([^|]+)\|\d+\|[^|]+\|([^"]*) -- ([^"]*)"', line)
+        if m and "methods.py" in m.group(2).split():
+            out.append((m.group(1), m.group(3),
+                        [w for w in m.group(2).split() if not w.startswith("$")]))
+    for line in methods.steps(train=True):
+        name, _secs, _out, rest = line.split("|", 3)
+        ins, cmd = rest.split(" -- ", 1)
+        out.append((name, cmd, ins.split()))
+    return out
+
+
+def test_recipes_toml_is_an_input_exactly_where_methods_py_is():
+    steps = _listed_steps()
+    assert any(n == "report" for n, _, _ in steps) and any(n.startswith("train ")
+                                                           for n, _, _ in steps)
+    for name, cmd, ins in steps:
+        got = stamps.step_inputs(cmd, ins)
+        assert ("recipes.toml" in got) == ("methods.py" in got), name
+
+
+def test_a_changed_recipe_makes_stale_the_steps_its_methods_py_table_did(tmp_path):
+    """On a copy of the repo's code: edit one recipe's arguments in recipes.toml and exactly
+    the steps that list methods.py (report, figures, robustness...) change digest, as an edit
+    of the table in methods.py did. A train or export step does not: its command names the
+    recipe's key only and methods.py is not followed (infra/stamps.py _NOT_FOLLOWED), so a
+    changed recipe never retrained a network by itself (tests above hold each recipe to its
+    tracked run's recorded config instead)."""
+    for f in [*ROOT.glob("*.py"), ROOT / "recipes.toml"]:
+        shutil.copy(f, tmp_path / f.name)
+    for d in ("infra", "analyses", "v3", "tools"):
+        shutil.copytree(ROOT / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
+    steps = _listed_steps()
+    before = {n: stamps.step_digest(c, i, tmp_path) for n, c, i in steps}
+    toml = tmp_path / "recipes.toml"
+    edited = TOML.replace('"--n-train", "24000", "--epochs", "30"]\nseeds = [0, 1, 2]\n\n# --- '
+                          'the field', '"--n-train", "24000", "--epochs", "31"]\nseeds = [0, 1, '
+                          '2]\n\n# --- the field')
+    assert edited != TOML
+    toml.write_text(edited)
+    after = {n: stamps.step_digest(c, i, tmp_path) for n, c, i in steps}
+    stale = {n for n in before if before[n] != after[n]}
+    assert stale == {n for n, _, ins in steps if "methods.py" in ins}
+    assert not any(n.startswith(("train ", "export ")) for n in stale)
+    # the same edit in the methods.py copy (a stand-in for the old table) reaches the same set
+    toml.write_text(TOML)
+    (tmp_path / "methods.py").write_text((ROOT / "methods.py").read_text() + "\n# edited\n")
+    assert {n for n, c, i in steps if stamps.step_digest(c, i, tmp_path) != before[n]} == stale
