@@ -1,4 +1,6 @@
-"""predict.py defects a review of issue 17 found, each failing on the code before its fix:
+"""Where predict.py writes and what it keeps: --out to a descriptor or a file under /dev,
+--min-score against the unrounded score, a --draw that cannot be written. Each test fails
+on the code before its fix:
 
   * `--out /dev/stdout >> log` truncated log (the descriptor's file was reopened "wb"); now
     the records go through the descriptor already open, appended after what log held;
@@ -7,7 +9,7 @@
   * to_record compared the rounded score with --min-score (analyses/detection.py the unrounded one);
   * a --draw that is a dangling symlink was refused only after all the predicting.
 
-    pytest -q tests/test_predict_review17.py          # ~10 s
+    pytest -q tests/test_predict_outputs.py
 """
 import json
 import os
@@ -69,7 +71,7 @@ def test_out_fd_not_open_refused_up_front(greys):
 def test_out_regular_file_under_dev_is_replaced_atomically(greys):
     """A regular file under /dev (tmpfs /dev/shm) is written by temp+rename like any other:
     a new inode (the old code wrote into the old one), and no 'not a regular file'."""
-    out = f"/dev/shm/predict_review17_{uuid.uuid4().hex}.jsonl"
+    out = f"/dev/shm/predict_outputs_{uuid.uuid4().hex}.jsonl"
     try:
         with open(out, "w") as f:
             f.write("old\n")

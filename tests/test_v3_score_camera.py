@@ -1,5 +1,6 @@
-"""v3's score and the camera file, defects a review of issue 17 found, each failing on the
-code before its fix:
+"""v3's score and the camera file: the cube and the noise scale the score reads, and the
+response a --camera file without `response` keeps. Each test fails on the code before its
+fix:
 
   * side_support chose the visible walls for the scene's cube (CUBE_HALF), not the camera
     spec's: with a larger cube a wall that does not show was taken for one that does, and
@@ -9,7 +10,7 @@ code before its fix:
   * a --camera file without `response` replaced the regime's response with "linear"; now
     it keeps the regime's (an explicit one still wins), and differs from no camera's.
 
-    pytest -q tests/test_v3_review17.py          # ~5 s
+    pytest -q tests/test_v3_score_camera.py
 """
 from dataclasses import replace
 
