@@ -1,5 +1,5 @@
 """Camera-style photometric augmentation of MuJoCo renders, so a net trained on them survives
-another renderer (issue 16, item 4).
+another renderer (the pbr regime).
 
 Why: a physically based path tracer (Mitsuba) drawing the same scene costs the deployed hard
 network 2.5x in error, mostly through the camera's tone curve. MuJoCo writes linear
@@ -276,7 +276,7 @@ def make_rng(seed):
 
 # --- measurement and scoring ------------------------------------------------------------------
 # the groups compared: recipes of methods.py (every seed each declares); the pbr-trained
-# in-domain reference (issue 16) is the bound the two MuJoCo-trained groups are read against
+# in-domain reference is the bound the two MuJoCo-trained groups are read against
 GROUPS = {"deployed": "deploy", "augmented": "deploy_aug", "pbr-trained": "pbr_ref"}
 
 

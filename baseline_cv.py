@@ -160,7 +160,7 @@ def save_classical(run, method, regime, pred, secs, labels, meta, params, title,
     return m
 
 
-# --- score (issue 17): how cube-like v1's blob is --------------------------------------------
+# --- score: how cube-like v1's blob is -------------------------------------------------------
 # v1 knows its blob and nothing of the camera's model beyond the scale: the score asks whether
 # the blob is a square (its area fills its minimum-area rectangle, which a disc fills to
 # pi / 4, and that rectangle is square, which a mat's is not) of about the cube's size.

@@ -407,7 +407,7 @@ def to_nchw(images, response="linear"):
     the linear response the networks were trained on (MuJoCo writes linear intensity). Any
     other camera response (RESPONSES) is decoded first, to linear intensity in 8-bit units
     (response_lut): a network fed sRGB values sees every edge's mixed pixels brighter than
-    the coverage mixture it learnt, i.e. the edge displaced (issue 16). Anything but a
+    the coverage mixture it learnt, i.e. the edge displaced (the pbr renderer gap). Anything but a
     (B, H, W, 3) uint8 array is one UserError (check_images): a cast would turn float [0, 1]
     images into near-black ones and the networks would answer on them regardless."""
     a = check_images(images, "network input").transpose(0, 3, 1, 2)

@@ -17,7 +17,7 @@ Writes data/<regime>/{train,val}_images.npy  (N, 128, 128, 3) uint8, memory-mapp
        data/<regime>/meta.json               sizes, seeds and streams, the regime record,
                                             render rates, versions, GL backend
        data/robust/<variant>/val_*, meta.json  with --variant (val split only)
-       data/nocube/*                         with --variant nocube (issue 17): field's draws,
+       data/nocube/*                         with --variant nocube (no cube): field's draws,
                                             the cube not rendered; train and val
 Each dataset directory is built under a temporary name and renamed when complete, and the
 temporary one is removed on any failure, so an interrupted run never leaves a dataset that

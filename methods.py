@@ -48,7 +48,7 @@ API (stable; other scripts rely on exactly these names)
                            noun for error messages), made_by ("script" | "export": which
                            command makes model_file), tag (run tag of the default model)
   Predictor.load(path, threads, regime)  the one loading path: imports the loader, calls it
-  Predictor.scored, .load_scored(path, threads, regime)   issue 17: the scored loader
+  Predictor.scored, .load_scored(path, threads, regime)   the scored loader
                            ("module:function", called like the loader) -> predict(batch) ->
                            (poses (B, 3), scores (B,) in [0, 1]); scored None = score 1
                            wherever the method answers
@@ -178,7 +178,7 @@ class Predictor:
     network trained on MuJoCo's linear renders, shown another camera's tone curve (issue
     16). A method with response True takes it anyway"""
     scored: str = None
-    """"module:function" of the scored loader (issue 17): called like `loader`, it returns
+    """"module:function" of the scored loader: called like `loader`, it returns
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
     knows about whether a cube is there (detected = score >= the threshold analyses/detection.py
     chose on train, out/detection.json); None = no score of its own (load_scored)"""

@@ -7,11 +7,11 @@ renders whatever a record says, common.REGIMES is the tuple of the names in regi
 and common.load_split accepts them. Adding a regime = adding a record to REGISTRY (and, if
 it needs a new appearance sampler, that function beside it); nothing else changes.
 
-The pbr regime (issue 16) is drawn by Mitsuba 3 instead of MuJoCo: its record carries a
+The pbr regime (a second renderer) is drawn by Mitsuba 3 instead of MuJoCo: its record carries a
 PbrEffects (Regime.pbr), gen_dataset.make_scene hands it to render_pbr.PbrScene, and its
 side file gains pbr_* columns (params_columns; the other regimes' files keep theirs).
 
-VARIANTS are the columns of the robustness table (issue 10, item 6): hard val, with its exact
+VARIANTS are the columns of the robustness table: hard val, with its exact
 poses and appearance (the same seed stream, so the same images), plus exactly one effect at
 a fixed severity. `python gen_dataset.py --variant all` builds them into data/robust/<name>/,
 and a scorer loops over ROBUSTNESS_COLUMNS with common.load_split(name, "val").
@@ -142,7 +142,7 @@ class CameraEffects:
 
 @dataclass(frozen=True)
 class PbrEffects:
-    """The pbr regime (issue 16): the scene path-traced by Mitsuba 3 (render_pbr.py) instead
+    """The pbr regime: the scene path-traced by Mitsuba 3 (render_pbr.py) instead
     of rasterised by MuJoCo. Pose and hard's appearance draws come first, then these, in
     this order (draw_pbr). Ranges are (lo, hi) of uniform draws."""
     light_side_m: tuple = (0.05, 0.40)         # square area light facing down at hard's light_pos
@@ -162,7 +162,7 @@ class PbrEffects:
     rfilter: str = "gaussian"                  # reconstruction filter (Mitsuba's, sigma 0.5 px)
     max_depth: int = 5                         # path length: direct light + 3 bounces
     matte: bool = False                        # diffuse cube, no coat (test_pbr's camera check)
-    variant: str = "llvm_ad_rgb"               # Mitsuba variant (chosen by measurement, issue 16)
+    variant: str = "llvm_ad_rgb"               # Mitsuba variant (chosen by measurement)
     threads: int = 1                           # render threads per worker process: more makes
                                                # llvm's film accumulation order, so its bytes, vary
 
@@ -286,7 +286,7 @@ VARIANTS = {v.name: v for v in (
       for e in (0.75, 1.25)],
 )}
 
-# issue 17: the detection sets (analyses/detection.py). `nocube` is field exactly -- its seed streams
+# the detection sets (analyses/detection.py). `nocube` is field exactly -- its seed streams
 # (field's id, so every draw: pose, appearance, texture, camera, distractors), its effects --
 # with the cube taken out of the rendered scene (its geom hidden, so it casts no shadow
 # either): what each method answers where there is no cube. Not a robustness column and not

@@ -1,7 +1,7 @@
 """The `pbr` regime's renderer: the project's scene drawn by Mitsuba 3, a path tracer.
 
 Every other regime is drawn by MuJoCo's rasteriser, the renderer v3's forward model was
-written for; this one is drawn by a physically based one (issue 16), so that a method
+written for; this one is drawn by a physically based one, so that a method
 scored on it is not scored on images made by its own assumptions. The scene is the same
 geometry -- common.py's camera (CAM_HEIGHT, FOVY_DEG, IMG, optical axis at pixel index
 (IMG - 1) / 2), cube (CUBE_HALF, resting on the z = 0 table of half size TABLE_HALF) --

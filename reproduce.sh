@@ -100,22 +100,22 @@ done
 for r in hard field; do
   add "generate holdout11 $r|20|data/holdout11/$r/meta.json|scene.xml -- python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2"
 done
-# issue 17: field's scenes with the cube taken off the table (1 000 train images, on which
+# no cube: field's scenes with the cube taken off the table (1 000 train images, on which
 # analyses/detection.py chooses each method's threshold, and 2 000 val), then the detection table
 add "generate nocube|30|data/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --workers 2"
 robust_in=$(for c in $(python -c "import robustness; print(*robustness.columns())"); do
   python -c "import common, sys; print(common.regime_dir(sys.argv[1]).relative_to(common.ROOT) / 'meta.json')" "$c"; done | tr '\n' ' ')
 add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python analyses/robustness.py --readme --no-progress"
 add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python analyses/holdout.py --readme"
-# issue 17: field draws from another camera (cameras/low_wide.json), v3 given that file,
+# another camera: field draws from another camera (cameras/low_wide.json), v3 given that file,
 # none, and the file off by +-1 % (README "Another camera")
 add "generate camera3852 field|8|data/camera3852/field/meta.json|scene.xml cameras/low_wide.json -- python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2"
 add "camera check|75|out/camera.json|methods.py runs cameras/low_wide.json data/camera3852/field/meta.json -- python analyses/camera_check.py --readme --no-progress"
 if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders
   add "renderers|300|out/renderers.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python analyses/renderers.py --readme"
-  # issue 16: the camera-augmented recipe's seeds against the deployed ones on all three
+  # camera augmentation: the camera-augmented recipe's seeds against the deployed ones on all three
   add "augment|60|out/augment.json|methods.py runs data/hard/meta.json data/field/meta.json data/pbr/meta.json -- python augment.py --score"
-  # issue 16: v3's pbr choices, on pbr train (the estimate response's prior, the blur bound)
+  # v3's pbr choices, on pbr train (the estimate response's prior, the blur bound)
   add "gamma check|300|out/gamma_estimate.json|data/pbr/meta.json data/hard/meta.json -- python analyses/gamma_check.py --no-progress"
   add "pbr breakdown|300|out/pbr_breakdown.json|data/pbr/meta.json -- python analyses/pbr_breakdown.py --no-progress"
   # the pbr hold-out: a fresh data seed, scored once with the code frozen (analyses/pbr_holdout.py)
@@ -123,7 +123,7 @@ if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode ren
   add "holdout pbr hashes|5|out/pbr_seed29_val_sha256.json|data/holdout_pbr/pbr/meta.json -- python gen_dataset.py --regime pbr --seed 29 --data data/holdout_pbr --hashes"
   add "pbr holdout|60|out/pbr_holdout.json|methods.py runs data/holdout_pbr/pbr/meta.json -- python analyses/pbr_holdout.py --readme --no-progress"
 fi
-# issue 18: v3's profile (old and new side by side) and the old-vs-new bench on its own
+# v3's speed: its profile (old and new side by side) and the old-vs-new bench on its own
 # seed-18 render; timings only, so the full mode alone makes them (the quick start keeps the
 # tracked ones)
 if [ "$train" = 1 ]; then
@@ -134,7 +134,7 @@ if [ "$train" = 1 ]; then
   add "bench v3|90|out/bench_v3.json|methods.py data/bench18/hard/meta.json data/bench18/field/meta.json runs/cnn_softargmax_hard_deploy/model.onnx runs/cnn_centre_field_n24k/model.onnx -- python analyses/bench_v3.py --readme --no-progress"
 fi
 add "detection|600|out/detection.json|methods.py runs data/field/meta.json data/nocube/meta.json -- python analyses/detection.py --readme --no-progress"
-# issue 17: the detection targets on a seed-17 field set and its nocube twin (renders nothing
+# the detection targets on a seed-17 field set and its nocube twin (renders nothing
 # was chosen on: val prompted a change of v3's score), at the thresholds analyses/detection.py chose
 add "generate holdout17 field|12|data/holdout17/field/meta.json|scene.xml -- python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"
 add "generate holdout17 nocube|12|data/holdout17/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"

@@ -102,7 +102,7 @@ def field_table(rows):
 
 
 def field_reading(rows):
-    """The deployed field network's means against issue 10's targets (tracked in
+    """The deployed field network's means against the field network's targets (tracked in
     out/ablation.json like reading())."""
     dep = {r["name"]: r for r in rows}.get(FIELD_NET.name)
     if not dep:
@@ -151,9 +151,9 @@ def plot(rows, path):
     plt.close(fig)
 
 
-# issue 9's targets for the deployed hard network (hard val, mean over its seeds)
+# the targets for the deployed hard network (hard val, mean over its seeds)
 TARGETS = {"median_xy_mm": 0.20, "p95_xy_mm": 0.45, "median_yaw_deg": 0.10, "p95_yaw_deg": 0.30}
-# issue 10's targets for the network alone, trained on field (field val, mean over seeds)
+# the targets for the network alone, trained on field (field val, mean over seeds)
 FIELD_TARGETS = {"within_5mm": (0.995, ">="), "median_xy_mm": (0.50, "<="),
                  "p95_xy_mm": (1.20, "<=")}
 

@@ -1,9 +1,9 @@
-"""Old v3 against new, side by side (issue 18): one run, the same images, 1 thread, interleaved.
+"""Old v3 against new, side by side: one run, the same images, 1 thread, interleaved.
 
-The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before issue 18's speed-ups)
+The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before the v3 speed-ups)
 held it, imported from `git show` as a separate module (infra.git_versions.module_at_commit);
 the new one is the working tree's. Each method is called the way predict.py calls it (methods
-.PREDICTORS' scored loaders, Predictor.load_scored: since issue 17 every answer carries a
+.PREDICTORS' scored loaders, Predictor.load_scored: since the scores came in every answer carries a
 score, batches of predict.BATCH images, "img/s in the model" = images over the seconds spent
 inside the predictor's call): the deployed hard ONNX net (scored by v3's verification at its
 answer, as predict.py runs it, and its pose alone), old and new v3 on hard; the deployed
@@ -51,13 +51,13 @@ from infra.git_versions import module_at_commit  # noqa: E402
 from infra.machine import environment_info  # noqa: E402
 from infra.processes import run_main  # noqa: E402
 
-OLD_COMMIT = "d6e0c7ce62abc7014639187068a7f11ffb905871"   # main before issue 18's changes
+OLD_COMMIT = "d6e0c7ce62abc7014639187068a7f11ffb905871"   # main before the v3 speed-ups
 DATA = ROOT / "data" / "bench18"
 SEED = 18
 OUT = OUT_DIR / "bench_v3.json"
 MARK_BEGIN, MARK_END = "<!-- bench_v3:begin -->", "<!-- bench_v3:end -->"
 FINDINGS = ROOT / "FINDINGS.md"
-# (regime, key, label): "scored" = predict.py's path since issue 17 (Predictor.load_scored)
+# (regime, key, label): "scored" = predict.py's path since the scores (Predictor.load_scored)
 ROWS = (("hard", "onnx_scored", "deployed hard ONNX net, scored (v3's verification)"),
         ("hard", "onnx", "deployed hard ONNX net, pose only"), ("hard", "v3_old", "v3, old"),
         ("hard", "v3_new", "v3, new, scored"), ("hard", "v3_new_unscored", "v3, new, unscored"),
@@ -181,7 +181,7 @@ def run(cfg):
     r = res["img_per_s"]
     q = lambda g, a, b, nd=2: round(r[g][a] / r[g][b], nd)  # noqa: E731
     res["ratios"] = {
-        # scored: what predict.py runs since issue 17 (every method with its score)
+        # scored: what predict.py runs since the scores came in (every method with its score)
         "v3_new_over_old_hard": q("hard", "v3_new", "v3_old", 3),
         "v3_new_over_old_field": q("field", "v3_new", "v3_old", 3),
         "hybrid_new_over_old_field": q("field", "hybrid_new", "hybrid_old", 3),

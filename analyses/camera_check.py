@@ -1,4 +1,4 @@
-"""Issue 17: v3 under another camera (`--camera FILE`) and its sensitivity to calibration error.
+"""v3 under another camera (`--camera FILE`) and its sensitivity to calibration error.
 
 600 field-regime draws (shadows, textured tables, distractors, camera effects; seed 3852, a
 seed stream no other set uses) rendered by MuJoCo from the camera in cameras/low_wide.json

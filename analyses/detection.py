@@ -1,4 +1,4 @@
-"""Issue 17: does a method know when there is no cube? False detections against recall.
+"""No cube: does a method know when there is no cube? False detections against recall.
 
 Every method of analyses.rows.DETECTION_ROWS (v1's two priors, v2, v3, the deployed hard and field
 networks, the hybrid) answers every image with a pose and a score in [0, 1] (its

@@ -1,4 +1,4 @@
-"""Issue 17: the detection targets checked on renders nothing in this repo was chosen on.
+"""The detection targets checked on renders nothing in this repo was chosen on.
 
 analyses/detection.py chooses each method's score threshold on train and reports it on val, but val
 was looked at while the score was being made: it showed the hybrid at 99.75 % recall, which

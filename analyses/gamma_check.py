@@ -1,7 +1,7 @@
 """What the `estimate` camera response does, and the one setting it has, on train images only.
 
-v3's `estimate` response (responses.ESTIMATED_RESPONSE; v3.response.estimate_gamma, issue 16
-part 3) reads a power law's gamma from each image and fits in linear intensity through it:
+v3's `estimate` response (responses.ESTIMATED_RESPONSE; v3.response.estimate_gamma)
+reads a power law's gamma from each image and fits in linear intensity through it:
 the response of a camera nobody told v3 about. Its one free setting is the width of the
 Gaussian prior on gamma (v3.response.GAMMA_PRIOR_SD, around GAMMA_PRIOR = 2.2), which
 decides only where the image cannot (a cube colour with two equal channels beside a grey

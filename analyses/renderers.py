@@ -1,4 +1,4 @@
-"""The cross-renderer table: every headline method on hard, field and pbr val (issue 16).
+"""The cross-renderer table: every headline method on hard, field and pbr val.
 
 hard and field are drawn by MuJoCo's rasteriser, the renderer v3's forward model was written
 for and the networks were trained on; pbr is the same scene path-traced by Mitsuba 3

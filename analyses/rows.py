@@ -42,7 +42,7 @@ ROBUSTNESS_ROWS = (
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid", optional=True),
 )
 # the cross-renderer table (analyses/renderers.py: hard, field, pbr val) shows the robustness rows,
-# and (issue 16) the deployed recipe retrained with camera augmentation and trained on pbr,
+# and the deployed recipe retrained with camera augmentation and trained on pbr,
 # seed 0 each
 RENDERER_ROWS = ROBUSTNESS_ROWS + (
     ShownRow("CNN deployed + camera augmentation, hard-trained", "onnx", "deploy_aug"),
@@ -61,7 +61,7 @@ HOLDOUT_ROWS = {
 }
 
 
-# issue 17: the detection table's rows (analyses/detection.py: false detections on nocube against
+# the detection table's rows (analyses/detection.py: false detections on nocube against
 # recall on field, each at the threshold chosen on train); a row's key in out/detection.json
 # is its label
 DETECTION_ROWS = (

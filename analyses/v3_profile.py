@@ -1,4 +1,4 @@
-"""Where v3's time goes, phase by phase (issue 18): per image, on 1 thread.
+"""Where v3's time goes, phase by phase: per image, on 1 thread.
 
 Runs v3 (detect_v3) on the first --n hard and field val images, and the hybrid's second
 stage (refine from the deployed field network's start, v3's search where it diverges) on
@@ -13,7 +13,7 @@ time is not in the hybrid's figures (its starts are computed before timing).
 
 Both versions are profiled in one run, image by image in turn (the machine is shared:
 a load then falls on both alike): "before" is baseline_v3.py as --commit held it (default:
-main before issue 18, bench_v3.OLD_COMMIT; infra.git_versions.module_at_commit), "after"
+main before the v3 speed-ups, bench_v3.OLD_COMMIT; infra.git_versions.module_at_commit), "after"
 the working tree's package v3/. Each section records the commit it measured. The very first profile,
 made alone before any change (the same 300 + 300 + 300 images), is kept as "first_before".
 

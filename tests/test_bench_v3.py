@@ -1,4 +1,4 @@
-"""Issue 18's speed-ups change no answer: the new v3 against the old one (baseline_v3.py as
+"""The v3 speed-ups change no answer: the new v3 against the old one (baseline_v3.py as
 bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection and refine;
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
@@ -164,7 +164,7 @@ def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
         assert a["n_compared"] == 16
 
 
-# --- round 2 (issue 18): the compiled step, shadow trials and blur grid against the NumPy
+# --- the compiled step, shadow trials and blur grid against the NumPy
 # formulas they replaced (kept in v3/ as *_numpy), on band pixels of real renders
 def _band_states(renders):
     """(window, band indices, lines, pose, tau) at the true pose of 4 hard and 4 field
@@ -303,7 +303,7 @@ def test_compiled_outline_samples_are_the_numpy_samples():
         assert got.shape == want.shape and np.array_equal(got, want)
 
 
-# --- round 3 (issue 18): the score's fast paths against the NumPy calls they replaced
+# --- the score's fast paths against the NumPy calls they replaced
 def test_percentile_f32_is_numpys_bit_for_bit():
     rng = np.random.default_rng(3)
     for n in list(range(1, 120)) * 5:

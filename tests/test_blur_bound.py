@@ -1,4 +1,4 @@
-"""The blur bound (regimes.Regime.blur_max_px, issue 16 part 3's "what remains"): the widest
+"""The blur bound (regimes.Regime.blur_max_px): the widest
 camera blur v3's fit may estimate. Off (None) for every MuJoCo regime, where the fit runs
 the old path with SIGMA_MAX_PX and SIGMA_GRID; pbr's bound was chosen on pbr train by
 analyses/pbr_breakdown.py's sweep (out/pbr_breakdown.json). Runtime ~3 s.

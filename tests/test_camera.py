@@ -1,4 +1,4 @@
-"""Tests of the camera description (issue 17 part 3): common.CameraSpec and load_camera,
+"""Tests of the camera description: common.CameraSpec and load_camera,
 the projections that take it, v3's use of it on MuJoCo renders from another camera,
 gen_dataset's --camera, predict.py --camera (networks refuse), and the README block
 analyses/camera_check.py writes (drift against out/camera.json).

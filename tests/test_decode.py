@@ -1,4 +1,4 @@
-"""The networks decode the camera's response (issue 16, part 3: the tone curve in the model):
+"""The networks decode the camera's response (the tone curve in the model):
 common.response_lut / to_nchw, model.to_input, the predictors' loader keywords and the two
 engines agreeing on a decoded pbr image."""
 import math

@@ -1,4 +1,4 @@
-"""Issue 17: a score and an honest `detected` for every method, and the detection table.
+"""No cube: a score and an honest `detected` for every method, and the detection table.
 
   * every scored loader (methods.Predictor.scored) returns one score in [0, 1] per image;
   * a flat grey image and uniform random noise are `detected: false` for every predict.py

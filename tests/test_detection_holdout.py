@@ -1,4 +1,4 @@
-"""Issue 17: the detection targets on the seed-17 hold-out (analyses/detection_holdout.py).
+"""The detection targets on the seed-17 hold-out (analyses/detection_holdout.py).
 
   * FINDINGS.md's detection_holdout block is the one analyses/detection_holdout.py writes from
     out/detection_holdout.json, its rates follow from its counts, its thresholds are the ones

@@ -1,4 +1,4 @@
-"""The `estimate` camera response (issue 16, part 3): v3 reads a power law's gamma from the
+"""The `estimate` camera response: v3 reads a power law's gamma from the
 image itself (v3.response.estimate_gamma) and fits in linear intensity through it.
 
 The truth in each test is the curve the test itself encoded a linear image through: an image

@@ -1,4 +1,4 @@
-"""Tier 1: the `pbr` regime (issue 16) -- Mitsuba 3's camera is common.py's camera.
+"""Tier 1: the `pbr` regime -- Mitsuba 3's camera is common.py's camera.
 
 What is checked, and against what:
   * the rounded-box mesh on paper: a sharp box's area and volume, outward winding, a

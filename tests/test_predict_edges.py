@@ -1,4 +1,4 @@
-"""predict.py's last edge cases (issue 17 part 4), each run as the user runs it (a
+"""predict.py's edge cases (image formats, --draw, --out targets), each run as the user runs it (a
 subprocess on files in tmp_path), each failing on the behaviour before the fix:
 
   * 16-bit PNGs: RGB was cut to its high byte and predicted, grey refused as greyscale;

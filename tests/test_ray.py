@@ -1,4 +1,4 @@
-"""Rendering on Ray (`gen_dataset.py --ray`, issue 16 part 2) writes the local run's bytes.
+"""Rendering on Ray (`gen_dataset.py --ray`) writes the local run's bytes.
 
 A local Ray with 2 CPUs (no dashboard) is started once for the module and shut down after it.
 For hard (one sequential seed stream per split) and field (a stream per image, with render

@@ -1,4 +1,4 @@
-"""Tier 1: the regime registry and the `field` regime (issues 8 and 10).
+"""Tier 1: the regime registry and the `field` regime.
 
 What is checked, and against what:
   * registry: names, fixed ids, unknown names fail in one line, every robustness column loads;

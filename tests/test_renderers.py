@@ -1,4 +1,4 @@
-"""Tier 1: the cross-renderer table and the pbr regime's place in the pipeline (issue 16).
+"""Tier 1: the cross-renderer table and the pbr regime's place in the pipeline.
 
   * the doc block "A second renderer" is what analyses/renderers.py makes of out/renderers.json, and
     every cell of that JSON is re-scored from its named per-image source (a tracked run's

@@ -26,7 +26,7 @@ checked by tools/analysis_checks.py: their figures re-made from their tracked pe
 (out/<name>.npz), and a subset of their images re-made and compared image by image (pbr
 train's first 40 from data/pbrtrain40, which verify.sh renders; the others drawn per commit
 or the first images). NOT_RECHECKED lists the ones that are timings (v3_profile, bench_v3, the latency, training-speed and step-time files),
-with the reason. The detection table (out/detection.json, issue 17) is rebuilt from its
+with the reason. The detection table (out/detection.json) is rebuilt from its
 tracked per-image scores (out/detection_scores.npz), and the first detection.CHECK_N images
 of each of its sets re-scored by every row against them. Each step's time here: out/step_times.json.
 Tier 3, learned: the network answers analyses/renderers.py keeps (out/renderers_preds.npz: the
@@ -410,7 +410,7 @@ def reports_check(data, out_dir=OUT_DIR):
 
 
 def detection_check(data, out_dir=OUT_DIR):
-    """Issue 17's detection table (detection.check): its thresholds and figures rebuilt from
+    """The detection table (detection.check): its thresholds and figures rebuilt from
     the tracked per-image scores, and the first detection.CHECK_N images of each set
     (field / nocube, train / val) re-scored by every row against those scores."""
     from analyses import detection

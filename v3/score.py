@@ -47,7 +47,7 @@ def image_noise(rgb):
     if rgb.dtype == np.uint8 and rgb.shape[1] > 1:
         # uint8 steps are integers 0..255: their median read from a histogram is np.median's
         # value exactly (the two middle order statistics' float32 mean), ~4x faster
-        # (issue 18 round 3: v3's verification of a network's answer spent ~0.8 ms here)
+        # (the score's fast path: v3's verification of a network's answer spent ~0.8 ms here)
         d = np.abs(np.diff(rgb.astype(np.int16), axis=1)).ravel()
         c = np.cumsum(np.bincount(d, minlength=256))
         lo, hi = np.searchsorted(c, [(d.size - 1) // 2, d.size // 2], side="right")
@@ -59,7 +59,7 @@ def image_noise(rgb):
 
 def percentile_f32(x, q):
     """float(np.percentile(x, q)) of a 1-D float32 array x and an int q, without its
-    overhead (issue 18 round 3: 5 calls per score were most of side_support's time): NumPy 2's
+    overhead (5 calls per score were most of side_support's time): NumPy 2's
     linear rule, virtual index (n - 1) q / 100 between the order statistics around it, and its
     _lerp in float32 (q a Python number: weak promotion keeps the array's dtype), so the value
     is np.percentile's bit for bit (tests/test_bench_v3.py checks it against np.percentile)."""
@@ -92,7 +92,7 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     off = SUPPORT_OFFSET_PX + float(sigma_px)
     img = np.ascontiguousarray(np.asarray(rgb, np.float32))
     h, w = img.shape[:2]
-    # the 4 sides' inside and outside samples in one remap (issue 18 round 3: one call, not
+    # the 4 sides' inside and outside samples in one remap (one call, not
     # 4; each sample is interpolated on its own, so the values are the per-side calls')
     ins, outs, ns = [], [], []
     for k in range(4):
