@@ -32,15 +32,17 @@ Order (the camera's own): the render is taken as linear radiance; illumination c
 it; the sensor adds Poisson-Gaussian noise; the tone curve encodes; 8-bit quantisation;
 JPEG last. Each op has its own probability (PROB_* in CAMERA) and is drawn per image.
 
-Cost: ~24 ms per 64-image batch against ~106 ms per training step of the deployed recipe
-(1 thread), i.e. ~23 % (`python augment.py --bench`, recorded in out/augment.json). What
-keeps it there: one float32 pass per image in (H, W*3) rows (numpy's broadcast over a last
-axis of 3 is ~10x slower), OpenCV for blur, pow and JPEG, the blob computed in its bounding
-box only, and the noise cut from a fixed bank of normals instead of drawn afresh.
+Cost: a 64-image batch's augmentation against a training step of the deployed recipe (1
+thread), measured by `python augment.py --bench` and recorded in out/augment.json (`bench`:
+augment_64_ms, train_step_64_ms, overhead). What keeps it small: one float32 pass per image
+in (H, W*3) rows (numpy's broadcast over a last axis of 3 is ~10x slower), OpenCV for blur,
+pow and JPEG, the blob computed in its bounding box only, and the noise cut from a fixed bank
+of normals instead of drawn afresh.
 
 The runs it scores are three recipes of methods.py, 3 seeds each: `deploy` (the deployed hard
 net), `deploy_aug` (the same recipe + `--augment camera`, trained on MuJoCo renders only:
-`python train.py --recipe deploy_aug --seed S --data data/big`, ~75 min per seed here) and
+`python train.py --recipe deploy_aug --seed S --data data/big`; time: wall_time_s in each run's
+metrics.json) and
 `pbr_ref` (the same recipe on pbr's own 12 000 train images, the in-domain reference:
 `python train.py --recipe pbr_ref --seed S`). Every set is fed through its camera's
 response, decoded (common.to_nchw), as predict.py does; `pbr_undecoded` is pbr val fed raw,
@@ -51,12 +53,12 @@ Reads  runs/cnn_softargmax_hard_deploy{,_aug}{,_s1,_s2}/{model.onnx,metrics.json
        data/{hard,field,pbr}/val_* (pbr: the full 2 000-image val split)
 Writes out/augment.json: each run's pose_metrics on hard, field, pbr val, on hard val
        sRGB-encoded (hard_srgb) and on pbr val undecoded (pbr_undecoded), the mean and sd
-       over seeds, and the issue's default rule
+       over seeds, and the default rule
        (augmented hard-val median within 10 % of the deployed net's: it is not, 0.464 vs
        0.290 mm, so the deployed net stays the default)
 
     python augment.py --bench          # time a 64-image batch
-    python augment.py --score          # score the runs -> out/augment.json, ~2 min here
+    python augment.py --score          # score the runs -> out/augment.json (time: score_seconds)
 """
 import argparse
 import hashlib

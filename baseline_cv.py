@@ -24,7 +24,7 @@ Reads  data/<regime>/val_*.npy
 Writes runs/cv_<method>_<regime>/metrics.json  pose_metrics + per-image latency (1 thread)
        runs/cv_<method>_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_cv.py --regime hard --method sat     # ~2 s (out/step_times.json)
+    python baseline_cv.py --regime hard --method sat     # (time: out/step_times.json)
 """
 import argparse
 import math

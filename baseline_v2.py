@@ -20,7 +20,7 @@ Reads  data/<regime>/{train,val}_*.npy
 Writes runs/cv_v2_<regime>/metrics.json  pose_metrics on val + k + latency
        runs/cv_v2_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_v2.py --regime hard --method sat     # ~5 s (out/step_times.json)
+    python baseline_v2.py --regime hard --method sat     # (time: out/step_times.json)
 """
 import argparse
 import json

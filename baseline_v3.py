@@ -15,7 +15,8 @@ Reads  data/<regime>/val_*.npy
 Writes runs/cv_v3_<regime>/metrics.json  pose_metrics + per-image latency (1 thread), params 0
        runs/cv_v3_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_v3.py --regime hard      # ~8 s here (2 000 val images, ~3 ms each)
+    python baseline_v3.py --regime hard      # 2 000 val images (time: out/step_times.json;
+                                             # per image: latency in its metrics.json)
 
 Expected on hard val: 100 % detected, median xy 0.029 mm, p95 0.13 mm.
 """

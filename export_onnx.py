@@ -19,7 +19,7 @@ Reads  <run>/final.pt, data/<regime>/val_*.npy
 Writes <run>/model.onnx, <run>/onnx_report.json
        <run> = common.run_dir(cnn_<head>, regime, tag) = runs/cnn_<head>_<regime>[_<tag>]
 
-    python export_onnx.py --regime hard --head softargmax            # ~10-30 s
+    python export_onnx.py --regime hard --head softargmax            # (time: out/step_times.json)
     python export_onnx.py --regime hard --head softargmax --tag s1   # a seed / ablation run
 """
 import argparse

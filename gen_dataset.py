@@ -23,10 +23,10 @@ Each dataset directory is built under a temporary name and renamed when complete
 temporary one is removed on any failure, so an interrupted run never leaves a dataset that
 looks finished.
 
-    python gen_dataset.py --regime hard                 # 12 000 + 2 000 images, ~19 s here
-    python gen_dataset.py --regime field --workers 2    # ~139 s here (out/step_times.json)
+    python gen_dataset.py --regime hard                 # 12 000 + 2 000 images
+    python gen_dataset.py --regime field --workers 2    # (times: out/step_times.json)
     python gen_dataset.py --variant all                 # every robustness column, val only
-    python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py), ~3.4 img/s
+    python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py)
     python gen_dataset.py --regime pbr --quick          # the quick start's per-commit sample of 100
     python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (README)
     python gen_dataset.py --variant nocube --workers 2  # 2 000 + 2 000 field scenes, no cube

@@ -25,7 +25,8 @@ Reads  data/<regime>/val_*.npy, the deployed field network's model.onnx
 Writes runs/hybrid_<regime>/metrics.json  pose_metrics + v3-search and fallback counts + latency
        runs/hybrid_<regime>/preds_val.npy per-image [x, y, yaw]
 
-    python hybrid.py --regime field        # ~15 s here (2 000 images, ~6 ms each)
+    python hybrid.py --regime field        # 2 000 images (time: out/step_times.json;
+                                           # per image: latency in its metrics.json)
     python hybrid.py --regime pbr          # the same network and v3 on the second renderer;
                                            # v3 and the network decode the regime's
                                            # camera response (sRGB)

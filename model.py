@@ -1,11 +1,12 @@
-"""Two pose regressors on one convolutional trunk: a flatten head and a spatial soft-argmax head.
+"""Three pose regressors on one convolutional trunk: a flatten head, a spatial soft-argmax head
+and a centre head (the soft-argmax read in a window around an objectness peak).
 
-Both map an image batch (B, 3, 128, 128), float32 pixel values in [0, 255], to four numbers
+Each maps an image batch (B, 3, 128, 128), float32 pixel values in [0, 255], to four numbers
 per image: x / XY_RANGE, y / XY_RANGE, sin 4yaw, cos 4yaw (decode with
 common.outputs_to_pose). Input scaling (x / 127.5 - 1) happens inside forward(), so the
 exported ONNX graph and every caller see the same raw-pixel interface.
 
-Neither head pools globally: global average pooling is translation invariant, and the
+No head pools globally: global average pooling is translation invariant, and the
 location is exactly what we are asked for.
 
   flat        4 stride-2 blocks -> (B, 128, 8, 8) -> flatten 8192 -> linear 4.  130 452 params.
@@ -19,6 +20,9 @@ location is exactly what we are asked for.
               coordinate channels to the input (Liu et al., "An intriguing failing of
               convolutional neural networks and the CoordConv solution", NeurIPS 2018):
               +288 weights in the first conv.
+  centre      the softargmax head (map_size 32 by default) plus a 1x1 conv to one objectness
+              map; the keypoint soft-argmax sees only a window of cells around its peak
+              (CentreHead, CentreConfig): for cluttered scenes.
 
 Each head's constructor arguments are one dataclass (FlatConfig, SoftArgmaxConfig,
 CentreConfig): the defaults are declared there only, a checkpoint stores asdict(config), and

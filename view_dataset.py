@@ -16,7 +16,7 @@ Reads  data/<regime>/<split>_{images,labels}.npy, <split>_params.npz (if present
        (data/robust/<variant>/val_* with --variant)
 Writes out/labels_<regime>.png (out/labels_<variant>.png)
 
-    python view_dataset.py --regime hard      # ~2 s
+    python view_dataset.py --regime hard      # (time: out/step_times.json)
     python view_dataset.py --regime field
 """
 import argparse
