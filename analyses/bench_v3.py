@@ -192,7 +192,7 @@ def run(cfg):
         # the ONNX pose alone against the scored v3 / hybrid
         "onnx_over_v3_new_hard": q("hard", "onnx", "v3_new"),
         "onnx_field_over_hybrid_new_field": q("field", "onnx", "hybrid_new"),
-        # unscored: round 2's comparison (pose only on every side)
+        # unscored: the pose-only comparison (pose only on every side)
         "v3_new_unscored_over_old_hard": q("hard", "v3_new_unscored", "v3_old", 3),
         "v3_new_unscored_over_old_field": q("field", "v3_new_unscored", "v3_old", 3),
         "hybrid_new_unscored_over_old_field": q("field", "hybrid_new_unscored", "hybrid_old", 3),

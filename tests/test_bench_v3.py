@@ -3,9 +3,9 @@ bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection a
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
 FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; analyses/bench_v3.py end to end at smoke
-size (its ratios are its rates' ratios; the score moves no answer); round 3's fast score paths
+size (its ratios are its rates' ratios; the score moves no answer); the score's fast paths
 (percentile_f32, image_noise's histogram, the one-remap side_support) against np.percentile,
-the float median and main before round 3, bit for bit. Tolerances ~10x the largest differences measured
+the float median and main before them, bit for bit. Tolerances ~10x the largest differences measured
 when this was written (quoted beside each).
 
     pytest -q tests/test_bench_v3.py      # ~30 s
@@ -327,8 +327,8 @@ def test_image_noise_histogram_is_the_median(renders):
         assert v3.score.image_noise(np.asarray(im, np.float32)) == want      # the float path
 
 
-def test_scores_as_before_round_3(renders):
-    """side_support / score_pose against main before round 3 (commit 1d739e7), bit for bit:
+def test_scores_as_before_the_fast_paths(renders):
+    """side_support / score_pose against main before the fast paths (commit 1d739e7), bit for bit:
     at v3's fits (noise from the fit) and at perturbed true poses without a fit (a network's
     answer: the image's noise, the blobs' shape check)."""
     before = old_module("1d739e78bdce4c465940620d9953efc805944d9a")
