@@ -24,7 +24,7 @@ Reads  data/<regime>/val_*.npy
 Writes runs/cv_<method>_<regime>/metrics.json  pose_metrics + per-image latency (1 thread)
        runs/cv_<method>_<regime>/preds_val.npy per-image [x, y, yaw], NaN = not detected
 
-    python baseline_cv.py --regime hard --method sat     # ~2 s (out/step_times.json)
+    python baseline_cv.py --regime hard --method sat     # (time: out/step_times.json)
 """
 import argparse
 import math
@@ -160,7 +160,7 @@ def save_classical(run, method, regime, pred, secs, labels, meta, params, title,
     return m
 
 
-# --- score (issue 17): how cube-like v1's blob is --------------------------------------------
+# --- score: how cube-like v1's blob is -------------------------------------------------------
 # v1 knows its blob and nothing of the camera's model beyond the scale: the score asks whether
 # the blob is a square (its area fills its minimum-area rectangle, which a disc fills to
 # pi / 4, and that rectangle is square, which a mat's is not) of about the cube's size.

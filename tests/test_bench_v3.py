@@ -1,11 +1,11 @@
-"""Issue 18's speed-ups change no answer: the new v3 against the old one (baseline_v3.py as
+"""The v3 speed-ups change no answer: the new v3 against the old one (baseline_v3.py as
 bench_v3.OLD_COMMIT held it, from git) on renders of hard and field, detection and refine;
 the compiled kernels against the NumPy formulas they replaced; the shadow trials' batched
 coverage against one hull per trial; the profiler's counts against the Fits it counted;
 FINDINGS.md's profile and bench blocks against out/v3_profile.json and out/bench_v3.json; analyses/bench_v3.py end to end at smoke
-size (its ratios are its rates' ratios; the score moves no answer); round 3's fast score paths
+size (its ratios are its rates' ratios; the score moves no answer); the score's fast paths
 (percentile_f32, image_noise's histogram, the one-remap side_support) against np.percentile,
-the float median and main before round 3, bit for bit. Tolerances ~10x the largest differences measured
+the float median and main before them, bit for bit. Tolerances ~10x the largest differences measured
 when this was written (quoted beside each).
 
     pytest -q tests/test_bench_v3.py      # ~30 s
@@ -164,7 +164,7 @@ def test_bench_end_to_end_at_smoke_size(renders, tmp_path):
         assert a["n_compared"] == 16
 
 
-# --- round 2 (issue 18): the compiled step, shadow trials and blur grid against the NumPy
+# --- the compiled step, shadow trials and blur grid against the NumPy
 # formulas they replaced (kept in v3/ as *_numpy), on band pixels of real renders
 def _band_states(renders):
     """(window, band indices, lines, pose, tau) at the true pose of 4 hard and 4 field
@@ -303,7 +303,7 @@ def test_compiled_outline_samples_are_the_numpy_samples():
         assert got.shape == want.shape and np.array_equal(got, want)
 
 
-# --- round 3 (issue 18): the score's fast paths against the NumPy calls they replaced
+# --- the score's fast paths against the NumPy calls they replaced
 def test_percentile_f32_is_numpys_bit_for_bit():
     rng = np.random.default_rng(3)
     for n in list(range(1, 120)) * 5:
@@ -327,8 +327,8 @@ def test_image_noise_histogram_is_the_median(renders):
         assert v3.score.image_noise(np.asarray(im, np.float32)) == want      # the float path
 
 
-def test_scores_as_before_round_3(renders):
-    """side_support / score_pose against main before round 3 (commit 1d739e7), bit for bit:
+def test_scores_as_before_the_fast_paths(renders):
+    """side_support / score_pose against main before the fast paths (commit 1d739e7), bit for bit:
     at v3's fits (noise from the fit) and at perturbed true poses without a fit (a network's
     answer: the image's noise, the blobs' shape check)."""
     before = old_module("1d739e78bdce4c465940620d9953efc805944d9a")
