@@ -5,8 +5,9 @@ cos 4yaw; unscaled, a 0.075 m position error would weigh ~1000x less than a yaw 
 the net would learn yaw only. SmoothL1 (beta 0.1), AdamW with a per-step cosine schedule,
 no augmentation by default (on purpose: the field regime's randomisation is one augmentation
 result, and it needs this plain reference); `--augment camera` applies augment.py's
-camera-style photometric ops to each train batch (issue 16: recipe deploy_aug). Nothing is selected on val: picking the best val epoch
-and then reporting val would leak the split we report on into the choice.
+camera-style photometric ops to each train batch (the camera augmentation study's recipe
+deploy_aug). Nothing is selected on val: picking the best val epoch and then reporting val
+would leak the split we report on into the choice.
 
 Speed (the only change to the seed's loop, and it changes no arithmetic that matters): the
 first n_train images are decoded once into RAM as uint8 (12 000 images are 0.6 GB) instead
