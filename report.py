@@ -13,22 +13,31 @@ plot_results.py; this file never imports matplotlib, so the README drift test st
     metrics.json to two decimals: equal, or the cells that differ are named).
     `results_table(runs_dir)` is out/results.md's block; `readme_table(runs_dir)` returns
     exactly the one `--readme` places between the `<!-- results:begin -->` and
-    `<!-- results:end -->` markers of README.md (the same without the regimes with a
+    `<!-- results:end -->` markers of docs/reproduce.md (the same without the regimes with a
     quick-start subset, pbr: FINDINGS.md's "A second renderer" holds those);
-    tests/test_report.py checks that the README copy still equals the one generated from
-    runs/. Tagged variant runs (seeds, ablation rows) are not in these tables: analyses/ablation.py
+    tests/test_report.py checks that the page's copy still equals the one generated from
+    runs/.
+  * the front-page table (`frontpage_block`): one row per method the README names (v1, v2,
+    v3, the seed-recipe, deployed, field and pbr-reference networks, the hybrid), one column
+    per regime (easy, hard, field, pbr), each cell median / p95 mm and within 5 mm; a
+    recipe's seeds as mean ± sd (ddof 1, as analyses/ablation.py); the MuJoCo-trained
+    networks' pbr cells from out/renderers.json. `--readme` places it between the
+    `<!-- frontpage:begin -->` and `<!-- frontpage:end -->` markers of README.md, and
+    tests/test_report.py checks that copy too. Tagged variant runs (seeds, ablation rows) are not in these tables: analyses/ablation.py
     tabulates them (its block lives in FINDINGS.md).
   * the docs' prose numbers are tools/claims.py's job (each tied to its named source): this
     pipeline step does not import the checker; reproduce.sh runs
     `python -m tools.claims --write` after the steps it re-ran, so timing figures follow
     re-measured runs.
 
-Reads  methods.py, runs/*/metrics.json, runs/*/onnx_report.json (when exported)
-Writes out/results.md, and README.md between the results markers (only with --readme).
+Reads  methods.py, runs/*/metrics.json, runs/*/onnx_report.json (when exported),
+       out/renderers.json (the front page's pbr cells of the MuJoCo-trained networks)
+Writes out/results.md; with --readme also docs/reproduce.md between the results markers and
+       README.md between the frontpage markers.
 Every file is written to a temporary name and renamed.
 
     python report.py              # < 1 s
-    python report.py --readme     # also refresh the tables in README.md
+    python report.py --readme     # also refresh docs/reproduce.md's tables and the README's
 """
 import argparse
 import json
@@ -44,7 +53,11 @@ from infra.files import write_text_atomic
 from infra.processes import run_main
 
 README = ROOT / "README.md"
+# the full results and latency block lives on the reproduction page; the README holds the
+# front-page table (frontpage_block), one row per method, one column per regime
+RESULTS_DOC = ROOT / "docs" / "reproduce.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+FRONT_BEGIN, FRONT_END = "<!-- frontpage:begin -->", "<!-- frontpage:end -->"
 HEADER = ["Method", "Params", "Regime", "Detect", "Within 5 mm", "Median xy (mm)", "p95 xy (mm)",
           "Median yaw (°)", "p95 yaw (°)", "Radial bias (mm)"]
 # the accuracy figures an ONNX export must reproduce to two decimals (export_onnx.PARITY_KEYS
@@ -304,25 +317,140 @@ def table_block(runs):
             + latency_footnote(runs) + "\n")
 
 
+# --- the front page ----------------------------------------------------------------------------
+FRONT_REGIMES = ("easy", "hard", "field", "pbr")
+RENDERERS = OUT_DIR / "renderers.json"
+
+
+def _runs_cell(dirs):
+    return ("runs", tuple(dirs))
+
+
+def front_rows():
+    """[(row label, {regime: cell source})] of the front-page table. A cell source is
+    ("runs", run dirs): one run, or a recipe's seeds (mean ± sd); ("renderers", row label):
+    a network trained on MuJoCo renders scored on pbr val by analyses/renderers.py
+    (out/renderers.json, seed 0); a regime left out is a "—"."""
+    R = registry.RECIPES
+    classical = [(f"v1 · {registry.METHODS['cv_red'].label} (`cv_red`)", "cv_red"),
+                 (f"v1 · {registry.METHODS['cv_sat'].label} (`cv_sat`)", "cv_sat"),
+                 ("v2 · v1 + 1 calibrated scalar (`cv_v2`)", "cv_v2"),
+                 ("v3 · exact silhouette fit, nothing learned (`cv_v3`)", "cv_v3")]
+    rows = [(label, {reg: _runs_cell([registry.METHODS[mid].run_dir(reg)])
+                     for reg in FRONT_REGIMES}) for label, mid in classical]
+    rows += [
+        ("seed-recipe network (`cnn_softargmax`)",
+         {"easy": _runs_cell(R["easy"].runs()), "hard": _runs_cell(R["seed"].runs()),
+          "pbr": ("renderers", "CNN soft-argmax, seed recipe, hard-trained")}),
+        ("deployed network, `predict.py`'s default on hard and pbr (`cnn_softargmax_hard_deploy`)",
+         {"hard": _runs_cell(registry.DEPLOYED.runs()),
+          "pbr": ("renderers", "CNN deployed (32² maps, 24 k), hard-trained")}),
+        ("field network, `predict.py`'s default on field (`cnn_centre_field_n24k`)",
+         {"field": _runs_cell(registry.FIELD_NET.runs()),
+          "pbr": ("renderers", "CNN centre head (24 k), field-trained")}),
+        ("pbr-trained reference network (`cnn_softargmax_pbr_ref`)",
+         {"pbr": _runs_cell(R["pbr_ref"].runs())}),
+        ("hybrid · field network finds, v3 refines (`hybrid`)",
+         {reg: _runs_cell([registry.METHODS["hybrid"].run_dir(reg)]) for reg in ("field", "pbr")}),
+    ]
+    return rows
+
+
+def _mean_sd(vals, fmt, unit=""):
+    """One figure, or the seeds' mean ± sd (ddof 1, as analyses/ablation.py) in the mean's
+    format."""
+    if len(vals) == 1:
+        return fmt(vals[0]) + unit
+    mean = sum(vals) / len(vals)
+    sd = math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1))
+    txt = fmt(mean)
+    nd = len(txt.split(".")[1]) if "." in txt else 0
+    return f"{txt} ± {sd:.{nd}f}{unit}"
+
+
+def _front_cell(source, renderers):
+    """'median / p95 mm · within 5 mm' for one cell source, or '—'."""
+    if source is None:
+        return "—"
+    kind, what = source
+    if kind == "runs":
+        ms = []
+        for d in what:
+            p = Path(d) / "metrics.json"
+            try:
+                ms.append(json.loads(p.read_text()))
+            except (OSError, ValueError) as e:
+                raise UserError(f"cannot read {_show(p)} ({e}): rerun the step that wrote it")
+        mark = ""
+    else:
+        if renderers is None:
+            raise UserError(f"cannot read {_show(RENDERERS)}: run `python analyses/renderers.py`")
+        if what not in renderers["rows"]:
+            raise UserError(f"{_show(RENDERERS)} has no row {what!r}")
+        ms, mark = [renderers["rows"][what]["cells"]["pbr"]], " †"
+    med = _mean_sd([m["median_xy_mm"] for m in ms], fmt_num)
+    p95 = _mean_sd([m["p95_xy_mm"] for m in ms], fmt_num)
+    within = _mean_sd([100.0 * m["within_5mm"] for m in ms], lambda v: f"{v:.2f}", " %")
+    return f"{med} / {p95} · {within}{mark}"
+
+
+FRONT_NOTES = (
+    "Each cell: median / p95 position error (mm, over the detected images) · share of all val "
+    "images detected and within 5 mm; {n} val images per regime. A row with several seeds "
+    "(the networks' recipes) gives mean ± sd over its seeds, as FINDINGS.md's ablation does. "
+    "† a network trained on MuJoCo renders, never on a path-traced image, scored on pbr val "
+    "(seed 0, `out/renderers.json`): `predict.py --regime pbr` runs hard's deployed network. "
+    "Generated by `python report.py --readme` from `runs/*/metrics.json` and "
+    "`out/renderers.json`.\n\n"
+    "Why a cell is —: a network is trained on the regimes its recipes name and nowhere else "
+    "(`methods.py`; easy has the seed recipe only, field has its own network, pbr only the "
+    "in-domain reference); the hybrid starts from the field network, so it runs on field and "
+    "pbr only. Every method on every regime, with yaw, detection and latency columns: "
+    "[docs/reproduce.md](docs/reproduce.md#results).")
+
+
+def frontpage_block(runs_dir=RUNS_DIR, renderers_path=None):
+    """The README's front-page table: front_rows() as markdown, then its notes."""
+    runs_dir = Path(runs_dir)
+    rp = Path(renderers_path or RENDERERS)
+    renderers = json.loads(rp.read_text()) if rp.exists() else None
+    head = ["Method", *FRONT_REGIMES]
+    lines = _markdown(head, [False] + [True] * len(FRONT_REGIMES), [])
+    ns = set()
+    for label, cells in front_rows():
+        row = [label]
+        for reg in FRONT_REGIMES:
+            src = cells.get(reg)
+            if src is not None and src[0] == "runs":
+                src = ("runs", tuple(runs_dir / Path(d).name for d in src[1]))
+                for d in src[1]:
+                    ns.add(json.loads((d / "metrics.json").read_text())["n"])
+            row.append(_front_cell(src, renderers))
+        lines.append("| " + " | ".join(row) + " |")
+    n = " / ".join(f"{v:,}".replace(",", " ") for v in sorted(ns))
+    return "\n".join(lines) + "\n\n" + FRONT_NOTES.format(n=n) + "\n"
+
+
 # --- README ----------------------------------------------------------------------------------
 def replace_block(text, block, where="README.md", begin=BEGIN, end=END):
     """doc_blocks.replace_block with the results markers as the default pair."""
     return doc_blocks.replace_block(text, block, where, begin, end)
 
 
-def readme_block(text):
-    """The text between the results markers (doc_blocks.marked_block), or None."""
-    return marked_block(text, BEGIN, END)
+def readme_block(text, begin=BEGIN, end=END):
+    """The text between a pair of markers (default the results block;
+    doc_blocks.marked_block), or None."""
+    return marked_block(text, begin, end)
 
 
-def update_readme(path, block):
-    """Rewrite the README's results block (doc_blocks.write_readme_block) unless it already
-    holds `block`; True when it changed."""
+def update_readme(path, block, begin=BEGIN, end=END):
+    """Rewrite a doc's block between begin and end (default: the results markers;
+    doc_blocks.write_readme_block) unless it already holds `block`; True when it changed."""
     path = Path(path)
     text = path.read_text() if path.exists() else None
-    if text is not None and replace_block(text, block, path.name) == text:
+    if text is not None and replace_block(text, block, path.name, begin, end) == text:
         return False
-    write_readme_block(block, BEGIN, END, path)
+    write_readme_block(block, begin, end, path)
     return True
 
 
@@ -340,7 +468,8 @@ def main(argv=None):
     ap.add_argument("--runs", type=Path, default=RUNS_DIR, help="runs root (default runs/)")
     ap.add_argument("--out", type=Path, default=OUT_DIR, help="output dir (default out/)")
     ap.add_argument("--readme", action="store_true",
-                    help="also replace the tables between the results markers in README.md")
+                    help="also replace the results block of docs/reproduce.md and the "
+                         "front-page table of README.md")
     args = ap.parse_args(argv)
     runs = load_runs(args.runs)
     block = table_block(runs)
@@ -350,8 +479,11 @@ def main(argv=None):
     write_text_atomic(args.out / "results.md", md)
     print(f"results and latency tables: {len(runs)} runs -> wrote {args.out / 'results.md'}")
     if args.readme:
-        changed = update_readme(README, table_block(readme_runs(runs)))
-        print(f"README tables {'updated' if changed else 'already current'} -> {README}")
+        changed = update_readme(RESULTS_DOC, table_block(readme_runs(runs)))
+        print(f"results and latency tables {'updated' if changed else 'already current'} -> "
+              f"{_show(RESULTS_DOC)}")
+        changed = update_readme(README, frontpage_block(args.runs), FRONT_BEGIN, FRONT_END)
+        print(f"front-page table {'updated' if changed else 'already current'} -> {_show(README)}")
 
 
 if __name__ == "__main__":

@@ -139,7 +139,7 @@ add "detection|600|out/detection.json|methods.py runs data/field/meta.json data/
 add "generate holdout17 field|12|data/holdout17/field/meta.json|scene.xml -- python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"
 add "generate holdout17 nocube|12|data/holdout17/nocube/meta.json|scene.xml -- python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2"
 add "detection holdout|180|out/detection_holdout.json|methods.py runs out/detection.json data/holdout17/field/meta.json data/holdout17/nocube/meta.json -- python analyses/detection_holdout.py --readme --no-progress"
-add "report|3|out/results.md|methods.py runs -- python report.py --readme"
+add "report|3|out/results.md|methods.py runs out/renderers.json -- python report.py --readme"
 add "figures|10|out/error_cdf.png|methods.py runs data/hard/meta.json -- python plot_results.py"
 
 stamp() { python -c "from infra.stamps import step_cli; step_cli()" "$@"; }

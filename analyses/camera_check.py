@@ -16,7 +16,7 @@ Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), 
        seeds, versions, CPU, threads and load; out/camera.npz every row's per-image answer
        (and the scored rows' scores), from which the figures are made (summarise(); tier 2
        re-makes them from it and re-fits a subset: analysis_checks.camera_check); with
-       --readme the README block between
+       --readme the block of docs/predict.md (DOC) between
        <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
 
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
@@ -53,6 +53,7 @@ from infra.machine import environment_info  # noqa: E402
 from infra.processes import run_main  # noqa: E402
 
 BEGIN, END = "<!-- camera:begin -->", "<!-- camera:end -->"
+DOC = ROOT / "docs" / "predict.md"      # the doc that holds the block (--readme)
 REGIME = "field"
 SEED = 3852                    # gen_dataset --seed: [3852, 2, split, i], used by no other set
 DATA = ROOT / "data" / "camera3852"
@@ -240,7 +241,7 @@ def _pct(v):
 
 
 def block(res):
-    """The README block: one row per camera given, from out/camera.json."""
+    """The docs/predict.md block: one row per camera given, from out/camera.json."""
     c = res["camera"]
     lines = [f"{res['n']} field-regime renders (seed {res['seed']}) from a camera "
              f"{c['camera_height_m']:g} m high with a {c['fovy_deg']:g}° vertical FOV "
@@ -287,7 +288,7 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, default=DATA, help="data root of the render")
     ap.add_argument("--camera", type=Path, default=CAMERA_FILE, help="the camera it was rendered from")
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--readme", action="store_true", help="also rewrite the README block")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the block of docs/predict.md")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     cfg = Config(a.data.absolute(), a.camera.absolute(), a.out, a.readme, not a.no_progress)
@@ -298,8 +299,8 @@ def main(argv=None):
     write_json_atomic(cfg.out, res)
     print(f"wrote {cfg.out} ({res['wall_s']} s)")
     if cfg.readme:
-        write_readme_block(block(res), BEGIN, END)
-        print("rewrote the README camera block")
+        write_readme_block(block(res), BEGIN, END, DOC)
+        print(f"rewrote the camera block of {DOC.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

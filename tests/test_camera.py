@@ -1,6 +1,6 @@
 """Tests of the camera description (issue 17 part 3): common.CameraSpec and load_camera,
 the projections that take it, v3's use of it on MuJoCo renders from another camera,
-gen_dataset's --camera, predict.py --camera (networks refuse), and the README block
+gen_dataset's --camera, predict.py --camera (networks refuse), and the docs/predict.md block
 analyses/camera_check.py writes (drift against out/camera.json).
 
     pytest -q tests/test_camera.py          # ~25 s
@@ -195,12 +195,13 @@ def test_predict_cv_v3_uses_the_file(tmp_path, other_renders):
 
 
 # --- the generated block --------------------------------------------------------------------
-def test_readme_camera_block_matches_json():
+def test_doc_camera_block_matches_json():
     from analyses import camera_check
     res = json.loads((ROOT / "out" / "camera.json").read_text())
-    text = (ROOT / "README.md").read_text()
+    assert camera_check.DOC == ROOT / "docs" / "predict.md"
+    text = camera_check.DOC.read_text()
     assert marked_block(text, camera_check.BEGIN, camera_check.END) == \
-        camera_check.block(res).strip("\n"), "README camera block drifted: python analyses/camera_check.py --readme"
+        camera_check.block(res).strip("\n"), "docs/predict.md camera block drifted: python analyses/camera_check.py --readme"
     # the +-1 % rows are the right file with one field scaled, worked out here
     rows, c = res["rows"], res["camera"]
     assert rows["height_plus1"]["camera"]["camera_height_m"] == pytest.approx(c["camera_height_m"] * 1.01)

@@ -1,8 +1,8 @@
-"""The README's Extending section keeps its word: a new classical method and a new regime,
-each added by touching only the files that section names, reach every consumer.
+"""The Extending page (docs/extending.md) keeps its word: a new classical method and a new
+regime, each added by touching only the files that page names, reach every consumer.
 
 The page is read, not restated: each addition's changed files must be the files its
-"### A classical method" / "### A regime" table names (`<name>` standing for the dummy's
+"## A classical method" / "## A regime" table names (`<name>` standing for the dummy's
 file name), and each "one `Ctor(...)` in `CONTAINER`" a cell states must be one more entry of
 that type in that container of the copy than of the repo; a doctored page fails naming it.
 
@@ -31,7 +31,7 @@ import pytest
 
 from conftest import ROOT, run_script
 
-README = ROOT / "README.md"
+PAGE = ROOT / "docs" / "extending.md"
 
 DUMMY_SCRIPT = '''"""A dummy classical method (tests/test_extending.py): the table centre, yaw 0."""
 import argparse
@@ -149,14 +149,14 @@ def py(copy, *args):
     return r
 
 
-def extending_tables(readme=README):
-    """{subsection title: {file as the table spells it: its "what goes in it" cell}} of the
-    README's "## Extending" section, read from the page itself."""
-    text = readme.read_text(encoding="utf-8")
-    assert "\n## Extending\n" in text, f"{readme}: no '## Extending' section"
-    section = text.split("\n## Extending\n", 1)[1].split("\n## ", 1)[0]
+def extending_tables(page=PAGE):
+    """{section title: {file as the table spells it: its "what goes in it" cell}} of the
+    Extending page's "## " sections, read from the page itself."""
+    assert page.exists(), f"{page} is missing"
+    text = page.read_text(encoding="utf-8")
+    assert text.startswith("# Extending"), f"{page}: not the Extending page"
     tables = {}
-    for part in section.split("\n### ")[1:]:
+    for part in text.split("\n## ")[1:]:
         title, body = part.split("\n", 1)
         rows = {}
         for line in body.splitlines():
@@ -173,18 +173,18 @@ def stated_entries(cell):
     return re.findall(r"one `(\w+)\([^`]*\)` in `(\w+)`", cell)
 
 
-# what this test adds stands for the README's placeholders: <name> is the dummy's file name
+# what this test adds stands for the page's placeholders: <name> is the dummy's file name
 NAME = "dummy_cv"
 
 
-def test_readme_names_the_files_each_addition_changed(made):
+def test_page_names_the_files_each_addition_changed(made):
     copy, changed = made
     assert len(file_hashes(copy)) > 50          # the whole tracked tree was hashed
     tables = extending_tables()
     for title, files in changed.items():
-        assert title in tables, f"README.md's Extending section has no '### {title}' table"
+        assert title in tables, f"docs/extending.md has no '## {title}' table"
         named = {f.replace("<name>", NAME).replace(" (new)", "") for f in tables[title]}
-        assert files == named, (f"README.md, Extending, '{title}': the table names {sorted(named)}, "
+        assert files == named, (f"docs/extending.md, '{title}': the table names {sorted(named)}, "
                                 f"the addition changed {sorted(files)}")
         new = {f.replace("<name>", NAME).replace(" (new)", "") for f in tables[title]
                if f.endswith(" (new)")}
@@ -202,7 +202,7 @@ def _count_entries(root, module, ctor, container):
     return None if n < 0 else n
 
 
-def test_each_addition_is_the_entries_the_readme_states(made):
+def test_each_addition_is_the_entries_the_page_states(made):
     # the page: "one `Method(...)` in `_METHODS`" etc.; the copy holds exactly one more of
     # each than the repo does, in the container the page names
     copy, changed = made
@@ -210,14 +210,14 @@ def test_each_addition_is_the_entries_the_readme_states(made):
     for title in changed:
         stated = {f: stated_entries(cell) for f, cell in tables[title].items()
                   if f.endswith(".py") and "<name>" not in f}
-        assert any(stated.values()), f"README.md, Extending, '{title}': no entry stated"
+        assert any(stated.values()), f"docs/extending.md, '{title}': no entry stated"
         for f, entries in stated.items():
             for ctor, container in entries:
                 before = _count_entries(ROOT, f[:-3], ctor, container)
-                assert before is not None, (f"README.md, Extending, '{title}': {f} has no "
+                assert before is not None, (f"docs/extending.md, '{title}': {f} has no "
                                             f"`{container}`")
                 after = _count_entries(copy, f[:-3], ctor, container)
-                assert after == before + 1, (f"README.md, Extending, '{title}': one `{ctor}` "
+                assert after == before + 1, (f"docs/extending.md, '{title}': one `{ctor}` "
                                              f"in `{container}` of {f}; the copy has "
                                              f"{after - before} more")
 
@@ -269,3 +269,12 @@ def test_gen_dataset_renders_the_regime(copy, tmp_path):
     assert images.shape == (2, 128, 128, 3) and images.std() > 0
     meta = json.loads((tmp_path / "dummy" / "meta.json").read_text())
     assert meta.get("regime", "dummy") == "dummy"
+
+
+def test_page_says_a_new_number_needs_a_claim():
+    # every prose number of the docs is checked by tools/claims.py: the page must say so,
+    # and the page itself must be one of the docs that check reads
+    from tools import claims
+    text = " ".join(PAGE.read_text(encoding="utf-8").split())
+    assert "needs a `[[claim]]` entry in `tools/claims.toml`" in text
+    assert "docs/extending.md" in claims.DOCS

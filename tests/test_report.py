@@ -1,13 +1,15 @@
 """Tests for report.py: the accuracy and latency tables' formatting and registry order on
-synthetic runs, the ONNX accuracy sentence, the README marker replacement, that the README
-copy of both tables still matches runs/ (without importing matplotlib), and that the README's
-steps are numbered in the order reproduce.sh runs them.
+synthetic runs, the ONNX accuracy sentence, the marker replacement, that docs/reproduce.md's
+copy of both tables and the README's front-page table still match runs/ (without importing
+matplotlib), and that docs/reproduce.md's steps are numbered in the order reproduce.sh runs
+them.
 
     pytest -q tests/test_report.py     # ~5 s
 """
 import json
 import re
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -198,25 +200,64 @@ def test_main_writes_results_md(runs_dir, tmp_path):
     assert not list(out.glob("*.tmp*"))
 
 
-# --- the README against the tracked runs -------------------------------------------------------
-def test_readme_table_matches_tracked_runs_without_matplotlib():
+# --- the docs against the tracked runs ---------------------------------------------------------
+def test_results_table_matches_tracked_runs_without_matplotlib():
     # a subprocess, so that no other test's import of matplotlib can hide one made here;
-    # a missing README or missing markers fail: the drift check must not turn into a pass
+    # a missing page or missing markers fail: the drift check must not turn into a pass
     code = ("import sys, report\n"
-            "assert report.README.exists(), 'README.md is missing'\n"
-            "block = report.readme_block(report.README.read_text())\n"
-            "assert block is not None, 'README.md has no results markers'\n"
+            "assert report.RESULTS_DOC.exists(), 'docs/reproduce.md is missing'\n"
+            "block = report.readme_block(report.RESULTS_DOC.read_text())\n"
+            "assert block is not None, 'docs/reproduce.md has no results markers'\n"
             "fresh = report.readme_table(report.RUNS_DIR, warn=False).strip()\n"
-            "assert block == fresh, 'README results and latency tables are stale: python report.py --readme'\n"
+            "assert block == fresh, 'results and latency tables are stale: python report.py --readme'\n"
             "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
     r = run_script("-c", code, check=False)
     assert r.returncode == 0, r.stderr.strip().splitlines()[-1]
 
 
-def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():
-    text = report.README.read_text()
+def test_readme_frontpage_table_matches_tracked_runs_without_matplotlib():
+    # the README's one results table, generated from runs/ and out/renderers.json
+    code = ("import sys, report\n"
+            "assert report.README.exists(), 'README.md is missing'\n"
+            "text = report.README.read_text()\n"
+            "block = report.readme_block(text, report.FRONT_BEGIN, report.FRONT_END)\n"
+            "assert block is not None, 'README.md has no frontpage markers'\n"
+            "fresh = report.frontpage_block(report.RUNS_DIR).strip()\n"
+            "assert block == fresh, 'README front-page table is stale: python report.py --readme'\n"
+            "assert report.BEGIN not in text, 'the full results block lives in docs/reproduce.md'\n"
+            "assert 'matplotlib' not in sys.modules, 'report.py imported matplotlib'\n")
+    r = run_script("-c", code, check=False)
+    assert r.returncode == 0, r.stderr.strip().splitlines()[-1]
+
+
+def test_frontpage_rows_and_cells():
+    # every method the brief of the front page names has its row, the deployed networks are
+    # the ones predict.py uses, and a multi-seed cell is mean +- sd of its seeds' runs
+    rows = dict(report.front_rows())
+    labels = list(rows)
+    for needle in ("`cv_red`", "`cv_sat`", "`cv_v2`", "`cv_v3`", "`cnn_softargmax`",
+                   "`cnn_softargmax_hard_deploy`", "`cnn_centre_field_n24k`", "`hybrid`"):
+        assert sum(needle in l for l in labels) == 1, needle
+    deployed = {reg: f"{m}_{reg}" + (f"_{t}" if t else "") for reg, m, t in methods.NETWORK_BY_REGIME}
+    for reg, name in deployed.items():
+        assert any(src and src[0] == "runs" and name in [d.name for d in map(Path, src[1])]
+                   for cells in rows.values() for r, src in cells.items() if r == reg), name
+    block = report.frontpage_block(RUNS_DIR)
+    seeds = [json.loads((RUNS_DIR / n / "metrics.json").read_text())["median_xy_mm"]
+             for n in ("cnn_softargmax_hard_deploy", "cnn_softargmax_hard_deploy_s1",
+                       "cnn_softargmax_hard_deploy_s2")]
+    mean = sum(seeds) / 3
+    sd = (sum((v - mean) ** 2 for v in seeds) / 2) ** 0.5
+    line = next(l for l in block.splitlines() if "`cnn_softargmax_hard_deploy`" in l)
+    assert f"{report.fmt_num(mean)} ± {sd:.2f} /" in line, line
+    assert all(len(l.split(" | ")) == 1 + len(report.FRONT_REGIMES)
+               for l in block.splitlines() if l.startswith("| ") and "---" not in l)
+
+
+def test_reproduce_steps_are_numbered_in_the_order_reproduce_runs_them():
+    text = report.RESULTS_DOC.read_text()
     section = text.split("## The steps, in order", 1)[1].split("\n## ", 1)[0]
-    rows = re.findall(r"(?m)^\| *(\S+) *\| `python (\w+\.py)", section)
+    rows = re.findall(r"(?m)^\| *(\S+) *\| `python ([\w/]+\.py)", section)
     assert [n for n, _ in rows] == [str(i) for i in range(1, len(rows) + 1)], rows
     listed = subprocess.run(["bash", str(ROOT / "reproduce.sh"), "--list"], cwd=ROOT,
                             capture_output=True, text=True, timeout=120, check=True).stdout
@@ -229,10 +270,10 @@ def test_readme_steps_are_numbered_in_the_order_reproduce_runs_them():
     for _, s in rows:
         if s not in readme:
             readme.append(s)
-    # every step the README numbers is run by reproduce.sh, in the same order; the table's
+    # every step the page numbers is run by reproduce.sh, in the same order; the table's
     # row 9 names three scripts, the second of which is read from the same cell
     assert [s for s in order if s in readme] == readme, (order, readme)
     # every registered method is run by reproduce.sh (its steps come from methods.py); a
-    # method added later needs no README row (the README's Extending section)
+    # method added later needs no row here (docs/extending.md)
     for m in methods.METHODS.values():
         assert m.script[0] in order, f"{m.script[0]} makes {m.id}'s runs but reproduce.sh skips it"

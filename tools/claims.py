@@ -81,7 +81,8 @@ from infra.files import write_text_atomic
 from infra.processes import run_main
 from tools.claim_sources import CONSTANTS, DERIVED, SUPERSEDED, git_json, version, walk
 
-DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md", "docs/v3.md")
+DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md", "docs/v3.md", "docs/predict.md",
+        "docs/reproduce.md", "docs/extending.md", "docs/cluster.md")
 TABLE = Path(__file__).resolve().with_name("claims.toml")
 KINDS = ("exact", "timing", "estimate")
 ESTIMATE_FACTOR = 1.5          # an estimate passes within this factor of its source
