@@ -214,4 +214,4 @@ elif [ "$ran" -gt 0 ]; then
   python -m tools.claims --write || echo "reproduce.sh: the docs' numbers above no longer match their sources; ./verify.sh fails until they do" >&2
 fi
 echo "reproduce.sh: finished in $((total / 60)) min $((total % 60)) s ($ran of ${#steps[@]} steps run," \
-     "the rest up to date); results in out/results.md and README.md, pictures in out/"
+     "the rest up to date); results in out/results.md, docs/reproduce.md and README.md, pictures in out/"

@@ -51,14 +51,14 @@ load_table() rejects, as one line naming the entry (exit status 2 from the comma
 unknown key or table, a missing or mistyped field, a duplicate id or snippet, an unknown kind
 or source, and a phrase whose marks do not match its sources one for one.
 
-The check reads every doc of DOCS that exists (README.md, FINDINGS.md, CORRECTIONS.md,
-docs/v3.md: a phrase is found in whichever doc holds it), locates each phrase
+The check reads every doc of DOCS that exists (README.md, FINDINGS.md, CORRECTIONS.md and
+the pages under docs/: a phrase is found in whichever doc holds it), locates each phrase
 whitespace-insensitively (line breaks anywhere), compares each captured number, and then
 requires every other number of the prose (outside generated blocks, code, link targets, list
 and step-table numbering, single-digit counts) to lie inside a claimed number or an
 UNTRACKED snippet.
 
-Reads  tools/claims.toml, README.md, FINDINGS.md, CORRECTIONS.md, docs/v3.md (when present),
+Reads  tools/claims.toml, the docs of DOCS (when present),
        and what the sources name (tools/claim_sources.py): runs/*/metrics.json,
        runs/*/onnx_report.json, out/*.json (out/step_times.json for the estimates), the
        SUPERSEDED files through `git show`, runs/*/final.pt (the MAC count's model args)
