@@ -264,7 +264,7 @@ def block(res):
     pose_ok = all(m[k] for k in TARGETS)
     s = res["rows"]["right"]["scored"]
     miss = ", ".join(f"#{i} ({sc:.3f})" for i, sc in zip(s["undetected"], s["undetected_scores"]))
-    lines += ["", f"Targets for v3 with the right file (issue 17): ≤ {t['median_xy_mm']:.2f} mm "
+    lines += ["", f"Targets for v3 with the right camera file: ≤ {t['median_xy_mm']:.2f} mm "
                   f"median, ≤ {t['p95_xy_mm']:.2f} mm p95, ≥ {_pct(t['within_5mm'])} within 5 mm: "
                   f"{'met' if pose_ok else 'NOT met'} by its poses. For what `predict.py` "
                   f"returns (its scored loader and default `--min-score`, the threshold chosen "

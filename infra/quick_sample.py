@@ -7,6 +7,7 @@ full set's per-image records are tracked beside it (write_val_hashes): each imag
 and its 16x16 block sums, which infra/sample_check.py compares a re-rendered sample with.
 """
 import os
+from pathlib import Path
 
 import numpy as np
 
