@@ -563,6 +563,8 @@ CONSTANTS = {
     "tol k": lambda: __import__("tolerances").TOL_K,
     "tol summary rel": lambda: __import__("tolerances").TOL_SUMMARY_REL,
     "tol torch onnx": lambda: __import__("tolerances").TOL_TORCH_ONNX,
+    "tol pbr gamma": lambda: __import__("tolerances").TOL_PBR_GAMMA,
+    "pbr train subset n": lambda: __import__("analysis_checks").PBR_K,
     "noise rice offset mm": lambda: _rice_offset(NOISE_EXAMPLE["radius_mm"],
                                                  NOISE_EXAMPLE["sigma_mm"]),
     "noise sigma mm": lambda: NOISE_EXAMPLE["sigma_mm"],
@@ -981,6 +983,8 @@ CLAIMS = [
       kind="estimate"),
     C("corr12-48k", "32² maps with {48 000} images were said", "cnn_softargmax_hard_n48k:n_train"),
     C("corr14-seed", "is a new draw (seed {11}), scored once", "out/holdout.json:seed"),
+    C("corr-pbr-gamma-tol", "The bound is now {5e-3}", "K:tol pbr gamma"),
+    C("corr-pbr-gamma-n", "one of the {40} images", "K:pbr train subset n"),
     C("holdout-seed", "Seed {11} was drawn after that", "out/holdout.json:seed"),
     C("val-size", "Validation split, {2 000} images per regime", "=val images min & =val images max"),
     C("cdf-caption", "stops at its {10.8} % detection rate", "cv_red_hard:detect_rate *100"),
@@ -1529,6 +1533,12 @@ CLAIMS = [
 # (snippet as it reads in the docs, why its numbers are not measured here). Each snippet must
 # occur verbatim (up to whitespace); the numbers inside it are not checked.
 UNTRACKED = [
+    ("to 1e-4, from the 1.7e-5 measured with", "the old bound, and what was measured by hand "
+     "under the simulated AVX2 target when it was set (tolerances.py's comment), quoted"),
+    ("(train 21) re-rendered with a few pixels changed and its gamma moved by 9.8e-4 while its\n"
+     "    pose moved under 1e-6 m", "measured by hand on a real AMD EPYC (tolerances.py's comment)"),
+    ("moves the median image by 2.1e-2", "measured by hand from out/gamma_estimate.npz's sd 0.5 "
+     "and sd 1.0 rows (tolerances.py's comment)"),
     ("`./reproduce.sh --no-train` took 693 s", "the issue's fresh-clone measurement, quoted"),
     ("rewrote 30 tracked files", "the issue's count, quoted"),
     ("about 45 minutes per seed", "the wrong estimate being corrected, quoted"),

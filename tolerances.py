@@ -151,8 +151,12 @@ TOL_SUMMARY_REL = 1e-9
 TOL_PBR_XY_M = 5e-6       # per image, |x|, |y| (m); measured at most 9.1e-7 (gamma_check's
                           # estimate fits; pbr_breakdown's 7.2e-7), 4 % of v3's pbr median
 TOL_PBR_YAW = 5e-6        # per image, folded yaw (rad); measured at most 1.1e-6
-TOL_PBR_GAMMA = 1e-4      # per image, the estimated gamma (gamma_check's `estimate` fits);
-                          # measured at most 1.7e-5, against the prior's 0.5 width
+TOL_PBR_GAMMA = 5e-3      # per image, the estimated gamma (gamma_check's `estimate` fits).
+                          # Measured at most 1.7e-5 under the simulated AVX2 target, but
+                          # 9.8e-4 on a real AMD EPYC, where 1 of the 40 images (train 21)
+                          # re-rendered differently; 5x that. A change of the method moves
+                          # far more: the prior's sd 0.5 -> 1.0 moves the median image's
+                          # gamma by 2.1e-2, and images' gammas spread by 0.2-0.45 (sd)
 TOL_GAMMA = 1e-9          # the same on MuJoCo renders (hard train): byte-identical images,
                           # measured 0 under the simulated CPU; numba's rounding only
 TOL_PBR_SIGMA_PX = 1e-3   # per image, the fitted blur width (px; pbr_breakdown); measured
