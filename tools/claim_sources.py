@@ -505,6 +505,8 @@ CONSTANTS = {
     "tol k": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_K,
     "tol summary rel": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_SUMMARY_REL,
     "tol torch onnx": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_TORCH_ONNX,
+    "tol pbr gamma": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_PBR_GAMMA,
+    "pbr train subset n": lambda: __import__("tools.analysis_checks", fromlist=["x"]).PBR_K,
     "noise rice offset mm": lambda: _rice_offset(NOISE_EXAMPLE["radius_mm"],
                                                  NOISE_EXAMPLE["sigma_mm"]),
     "noise sigma mm": lambda: NOISE_EXAMPLE["sigma_mm"],
