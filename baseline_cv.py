@@ -18,7 +18,7 @@ differentiated with Scharr kernels (OpenCV's most rotation-invariant 3x3 derivat
 anti-aliased edge pixels contribute their sub-pixel position. The earlier reading,
 minAreaRect of the contour, snapped nearly axis-aligned cubes to exactly 0 deg (a
 staircase contour's tightest rectangle is the axis-aligned one): 160 of 2 000 hard val
-yaws, and 80 of the 100 worst (README Corrections).
+yaws, and 80 of the 100 worst (CORRECTIONS.md).
 
 Reads  data/<regime>/val_*.npy
 Writes runs/cv_<method>_<regime>/metrics.json  pose_metrics + per-image latency (1 thread)

@@ -28,7 +28,7 @@ looks finished.
     python gen_dataset.py --variant all                 # every robustness column, val only
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py)
     python gen_dataset.py --regime pbr --quick          # the quick start's per-commit sample of 100
-    python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (README)
+    python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (docs/cluster.md)
     python gen_dataset.py --variant nocube --workers 2  # 2 000 + 2 000 field scenes, no cube
 
 --ray [ADDRESS] renders on Ray instead of local processes (the optional extra,

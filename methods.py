@@ -58,7 +58,7 @@ API (stable; other scripts rely on exactly these names)
   model_path(name, regime=PREDICT_REGIME, runs_dir=None)  default model file, or None
   make_command(name, regime=PREDICT_REGIME)     the command that makes that file (str)
 
-How to add (the README's Extending section has the full list of files per kind; tests/test_extending.py
+How to add (docs/extending.md has the full list of files per kind; tests/test_extending.py
 holds it to its word)
   * a classical method: its own script (writes common.run_dir(id, regime)/metrics.json with
     "method": id, e.g. through baseline_cv.save_classical; takes --regime, --out, --data,

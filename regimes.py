@@ -187,7 +187,7 @@ class Regime:
                                                # sample of this many val images (common.
                                                # quick_sample; None = the whole split): for
                                                # a regime too slow to render in CI (see
-                                               # common.QUICK_NOTE and README "Steps")
+                                               # common.QUICK_NOTE and docs/reproduce.md, "The steps, in order")
     edge_radius_m: float = 0.0                 # the cube's edge radius v3's model assumes
                                                # (0 = sharp, MuJoCo's box); pbr's are drawn
                                                # per image, its one value was chosen on pbr

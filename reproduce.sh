@@ -108,7 +108,7 @@ robust_in=$(for c in $(python -c "from analyses import robustness; print(*robust
 add "robustness|160|out/robustness.json|methods.py runs $robust_in -- python analyses/robustness.py --readme --no-progress"
 add "holdout|90|out/holdout.json|methods.py runs data/holdout11/hard/meta.json data/holdout11/field/meta.json -- python analyses/holdout.py --readme"
 # another camera: field draws from another camera (cameras/low_wide.json), v3 given that file,
-# none, and the file off by +-1 % (README "Another camera")
+# none, and the file off by +-1 % (docs/predict.md, "Another camera")
 add "generate camera3852 field|8|data/camera3852/field/meta.json|scene.xml cameras/low_wide.json -- python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2"
 add "camera check|75|out/camera.json|methods.py runs cameras/low_wide.json data/camera3852/field/meta.json -- python analyses/camera_check.py --readme --no-progress"
 if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode renders

@@ -1,7 +1,7 @@
 """Training throughput: the seed's loop against each speed option, measured in one run.
 
 A training step's speed depends on the machine and on whatever else shares it, so the
-README quotes ratios to the seed's loop measured here in interleaved rounds (each setting
+docs/reproduce.md quotes ratios to the seed's loop measured here in interleaved rounds (each setting
 takes its turn every round; a slow spell lands on all of them), never absolute img/s
 compared across runs. The settings, all forward + backward + AdamW step at batch 64:
   seed        batches read from the memory-mapped file, NCHW fp32 (the seed's train.py)

@@ -5,7 +5,7 @@ width, distractor count, texture kind, ...), so a failure can be traced to its c
 script takes each tracked field run's answers as they are (runs/<method>_field*/preds_val.npy:
 nothing is re-run) and scores them per slice of one draw at a time, through the same
 pose_metrics as every table: JPEG off / on (and quality below / from the middle of its
-range), blur width in thirds of its range, distractor count, texture kind. The README's
+range), blur width in thirds of its range, distractor count, texture kind. FINDINGS.md's
 field reading quotes the JPEG split; verify.sh (tier 2) recomputes the file and compares it.
 
 Reads  data/field/val_{labels.npy,params.npz}, runs/*_field*/preds_val.npy (the registry's

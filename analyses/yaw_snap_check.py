@@ -8,7 +8,7 @@ the old reading (baseline_cv.contour_reading, which v3 still uses as its start) 
 the truth and against the tracked new reading (runs/cv_sat_hard/preds_val.npy): how many
 old yaws are exactly 0, how far from an axis those cubes really were, how many of the
 worst old yaw errors they are, the old p95 with and without them, and their median error
-before and after. The README's Correction 7 quotes these figures; verify.sh (tier 2)
+before and after. CORRECTIONS.md's entry 7 quotes these figures; verify.sh (tier 2)
 recomputes the file and compares it.
 
 Reads  data/hard/val_*.npy, runs/cv_sat_hard/preds_val.npy

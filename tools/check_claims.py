@@ -371,7 +371,7 @@ def analyses_check(data, out_dir=OUT_DIR):
 
 
 # (script, the tracked JSON under out/, the data folder under the data root it reads, or None
-# for the root itself): the README's robustness and hold-out tables, recomputed in full
+# for the root itself): FINDINGS.md's robustness and hold-out tables, recomputed in full
 # (robustness: the first 200 val images of each column, as the table states; hold-out: the
 # 2 000 seed-11 images per regime) two at a time, one thread each
 REPORTS = (("analyses/robustness.py", "robustness.json", None, "--out-dir"),
@@ -381,7 +381,7 @@ REPORTS = (("analyses/robustness.py", "robustness.json", None, "--out-dir"),
 def reports_check(data, out_dir=OUT_DIR):
     """Recompute out/robustness.json and out/holdout.json side by side into a temporary
     folder and compare every figure with the tracked files (counts exactly, medians and p95
-    within the tier tolerances): the README blocks are generated from exactly these files."""
+    within the tier tolerances): the docs' blocks are generated from exactly these files."""
     failures = []
     with tempfile.TemporaryDirectory() as tmp:
         procs = []
