@@ -147,3 +147,74 @@ def test_the_v3_package_imports_no_step_and_no_registry():
     assert set(graph["v3"]) <= {"baseline_cv", "common", "regimes", "responses"}, graph["v3"]
     assert "v3" not in graph["baseline_cv"], graph["baseline_cv"]
     assert "v3" in graph["baseline_v3"] and "v3" in graph["hybrid"]
+
+
+def _code_imports(code):
+    """The modules a piece of Python source imports (dotted names), or None if it is not
+    Python (a docstring, a message)."""
+    try:
+        tree = ast.parse(code)
+    except SyntaxError:
+        return None
+    names = []
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Import):
+            names += [a.name for a in n.names]
+        elif isinstance(n, ast.ImportFrom) and n.level == 0 and n.module:
+            names.append(n.module)
+            names += [f"{n.module}.{a.name}" for a in n.names
+                      if (ROOT / n.module.replace(".", "/") / f"{a.name}.py").exists()]
+    return names
+
+
+def _resolves(name):
+    """A repo module by its file (top level or in a folder of modules), anything else by
+    its top-level package being importable."""
+    import importlib.util
+    first = name.split(".")[0]
+    if (ROOT / f"{first}.py").exists() or (ROOT / first / "__init__.py").exists():
+        path = ROOT / name.replace(".", "/")
+        return path.with_suffix(".py").exists() or (path / "__init__.py").exists()
+    return importlib.util.find_spec(first) is not None
+
+
+def code_strings():
+    """(where, code) for every piece of Python the repo runs as text: `python -c "..."` in
+    its shell scripts, and each string constant of its .py files that parses as Python and
+    imports something (a child process's program, run with -c); tests/ aside. An import in such a string
+    is invisible to the import graph and to an import of the file."""
+    out = []
+    for sh in [*ROOT.glob("*.sh"), ROOT / ".ci" / "run"]:
+        for m in re.finditer(r'python3? -c "([^"]*)"', sh.read_text()):
+            out.append((sh.name, m.group(1)))
+    for p in files():
+        if p.parent.name == "tests":       # the tests' strings are fixtures' made-up modules
+            continue
+        for n in ast.walk(ast.parse(p.read_text(), str(p))):
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and \
+                    re.search(r"(?m)^\s*(import|from) \w", n.value) and "\n" in n.value.strip() \
+                    or isinstance(n, ast.Constant) and isinstance(n.value, str) and \
+                    re.match(r"(import|from) \w[\w.]*( import|[,;\s])", n.value):
+                out.append((str(p.relative_to(ROOT)), n.value))
+    return out
+
+
+def test_code_run_as_text_imports_modules_that_exist():
+    """A module moved to a folder must be renamed in the code strings too: `python -c
+    "import robustness"` in a shell script, or a child's program in tools/other_cpu.py."""
+    strings = code_strings()
+    assert any(w == "reproduce.sh" for w, _ in strings) and \
+        any(w == "tools/other_cpu.py" for w, _ in strings), "the scan found no code strings"
+    bad = []
+    for where, code in strings:
+        for name in _code_imports(code) or ():
+            if not _resolves(name):
+                bad.append(f"{where}: imports {name}")
+    assert not bad, bad
+
+
+def test_a_moved_module_in_a_code_string_fails(tmp_path):
+    assert _code_imports("import sys, robustness; robustness.columns()") == ["sys", "robustness"]
+    assert not _resolves("robustness") and _resolves("analyses.robustness")
+    assert _code_imports("from analyses import robustness") == ["analyses", "analyses.robustness"]
+    assert _code_imports("a message, not code") is None

@@ -68,7 +68,8 @@ TIER2 = ["--tier", "2", "--methods", "cv_v3", "cv_v2", "--regimes", "hard", "eas
 MEASURE = r"""
 import json, sys
 import numpy as np
-import common, sample_check, v3.detect
+import common, v3.detect
+from infra import sample_check
 from numba.core.registry import cpu_target
 n, out = int(sys.argv[1]), {"codegen": list(map(str, cpu_target.target_context.codegen().magic_tuple()[:2]))}
 for r in sys.argv[2:]:
@@ -159,7 +160,7 @@ def pbr_step():
         shutil.rmtree(PBR_ROOT / "holdout_pbr", ignore_errors=True)
     if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
         return bad + ["rendering data/other_cpu/holdout_pbr under the simulated CPU failed"]
-    code = ("import sys, pbr_holdout as H; b = H.check(sys.argv[1]); "
+    code = ("import sys; from analyses import pbr_holdout as H; b = H.check(sys.argv[1]); "
             "[print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
     if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
         bad.append("the pbr hold-out check on data/other_cpu failed (its MISMATCH lines above)")
@@ -175,7 +176,7 @@ def pbr_step():
                "--n-val", "1", "--workers", "2", "--no-progress", "--data", str(sub)]
         if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
             return bad + [f"rendering data/other_cpu/{A.PBR_SUBSET} under the simulated CPU failed"]
-    code = ("import sys, analysis_checks as A; b = A.check(sys.argv[1], only=['pbr train analyses', "
+    code = ("import sys; from tools import analysis_checks as A; b = A.check(sys.argv[1], only=['pbr train analyses', "
             "'augment']); [print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
     if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
         bad.append("the pbr analyses' checks on data/other_cpu failed (their MISMATCH lines above)")
