@@ -19,4 +19,11 @@ until the prediction matches the picture. The modules, each importing only those
   refine        the fit from someone else's start, verified where it lands
   score         how sure a finished answer is that a cube is there
   hybrid        the hybrid method's stages: a network's start, refine, v3's search
+
+kernel_cache keeps numba's on-disk kernels true to these sources (one digest for the
+package: a kernel calling another module's kernel is cached with it); it runs here, before
+any module defines a kernel.
 """
+from v3.kernel_cache import drop_stale_kernels
+
+drop_stale_kernels()
