@@ -89,7 +89,7 @@ def easy_appearance(rng):
     return EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE
 
 
-# hard's sampling ranges (uniform lo, hi), named so the docs can quote them (claims.py)
+# hard's sampling ranges (uniform lo, hi), named so the docs can quote them (tools/claims.toml)
 HARD_RANGES = {
     "hue": (0.0, 1.0), "saturation": (0.6, 1.0), "value": (0.5, 1.0),
     "table grey": (0.25, 0.85), "table tint": (0.9, 1.1),       # green and blue, x grey

@@ -26,7 +26,7 @@ The venv is made without pip (`--without-pip`) and installed into by this enviro
 pip (`pip --python VENV_PYTHON install ...`): the same pip and options, without ~20 s of
 ensurepip. ~1.5 min warm on 2 shared cores (the install ~40 s of it); ~3.5 min cold, when
 v3's numba kernels are not yet compiled for this checkout (the full environment's cv-v3
-call compiles them; the venv then finds them in numba's cache beside baseline_v3.py). The
+call compiles them; the venv then finds them in numba's cache, v3/__pycache__). The
 wheels here come from local folders, which pip does not cache: cold and warm installs take
 alike; from a remote index pip's cache makes the second one an unpacking only.
 """

@@ -76,10 +76,13 @@ import sys
 import tomllib
 from pathlib import Path
 
-from common import OUT_DIR, ROOT, RUNS_DIR, UserError
-from infra.files import write_text_atomic
-from infra.processes import run_main
-from tools.claim_sources import CONSTANTS, DERIVED, SUPERSEDED, git_json, version, walk
+if not __package__:   # run as a file (python tools/claims.py): import from the repo root, not tools/
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from common import OUT_DIR, ROOT, RUNS_DIR, UserError  # noqa: E402
+from infra.files import write_text_atomic  # noqa: E402
+from infra.processes import run_main  # noqa: E402
+from tools.claim_sources import CONSTANTS, DERIVED, SUPERSEDED, git_json, version, walk  # noqa: E402
 
 DOCS = ("README.md", "FINDINGS.md", "CORRECTIONS.md", "docs/v3.md", "docs/predict.md",
         "docs/reproduce.md", "docs/extending.md", "docs/cluster.md")
