@@ -46,26 +46,21 @@ from v3.settings import V3Settings  # noqa: E402
 
 
 # --- predict.py's loaders (methods.PREDICTORS) ---------------------------------------------
-def _settings(response, edge_m, camera, blur_max_px):
-    """The V3Settings of the keywords methods.Predictor passes a loader (--regime's response,
-    edge radius and blur bound; --camera's common.CameraSpec, None = the scene's)."""
-    return V3Settings(response=response, edge_m=edge_m, spec=camera, blur_max_px=blur_max_px)
-
-
+# v3's and the hybrid's loaders take one V3Settings, built once by methods.Predictor from
+# --regime and --camera (V3Settings.for_regime, its response replaced by the camera file's
+# when that gives one); the default is the scene's camera and MuJoCo's linear renders.
 def load_hybrid(path, threads, make="python export_onnx.py --regime R --head H",
-                response="linear", edge_m=0.0, camera=None, blur_max_px=None):
+                settings=V3Settings()):
     """predict.py --method hybrid's loader: path = the starting network's model.onnx (make:
-    the command that creates it, which methods.Predictor.load passes for its errors;
-    response, edge_m: the camera's and the cube's, from --regime; camera: --camera's
-    common.CameraSpec, None = the scene's)."""
-    return Hybrid(path, threads, make, _settings(response, edge_m, camera, blur_max_px))
+    the command that creates it, which methods.Predictor.load passes for its errors)."""
+    return Hybrid(path, threads, make, settings)
 
 
 def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --head H",
-                       response="linear", edge_m=0.0, camera=None, blur_max_px=None):
+                       settings=V3Settings()):
     """The hybrid's scored loader (methods.Predictor.scored): its poses and v3's verdict on
     each (Hybrid.last_scores)."""
-    h = Hybrid(path, threads, make, _settings(response, edge_m, camera, blur_max_px), score=True)
+    h = Hybrid(path, threads, make, settings, score=True)
 
     def predict(batch):
         pose = h(batch)
@@ -88,35 +83,38 @@ def load_torch_scored(path, threads, make="python train.py --regime R", response
     return verified(load_torch(path, threads, make, response), V3Settings(response=response))
 
 
-def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None,
-               blur_max_px=None):
-    """predict.py --method cv-v3's loader: v3's answers (v3.detect.detect_v3)."""
-    from baseline_cv import cv_predictor
-    cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
-    if camera is not None:
-        Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
-    settings = _settings(response, edge_m, camera, blur_max_px)
-    predict = cv_predictor(functools.partial(detect_v3, settings=settings))
-    predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
+def _described(predict, settings):
+    """A cv-v3 predictor's description: its response, and whether --camera gave its camera."""
+    camera = settings.spec
+    predict.description = "cv-v3" + ("" if settings.response == "linear"
+                                     else f" ({settings.response} response)")
     if camera is not None and camera.differences(DEFAULT_CAMERA):
         predict.description += " (camera from --camera)"
     return predict
 
 
-def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m=0.0,
-                      camera=None, blur_max_px=None):
+def _refuse_unmodelled(settings):
+    """A camera v3 cannot model (non-square pixels...) is refused before any image."""
+    if settings.spec is not None:
+        Camera(settings.spec.height, settings.edge_m, settings.spec)
+
+
+def load_cv_v3(path=None, threads=1, make=None, settings=V3Settings()):
+    """predict.py --method cv-v3's loader: v3's answers (v3.detect.detect_v3)."""
+    from baseline_cv import cv_predictor
+    cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
+    _refuse_unmodelled(settings)
+    return _described(cv_predictor(functools.partial(detect_v3, settings=settings)), settings)
+
+
+def load_cv_v3_scored(path=None, threads=1, make=None, settings=V3Settings()):
     """cv-v3's scored loader (methods.Predictor.scored): v3's answers and their scores
     (v3.score.score_v3)."""
     from baseline_cv import scored_predictor
     cv2.setNumThreads(1)
-    if camera is not None:
-        Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
-    settings = _settings(response, edge_m, camera, blur_max_px)
-    predict = scored_predictor(functools.partial(score_v3_pair, settings=settings))
-    predict.description = "cv-v3" + ("" if response == "linear" else f" ({response} response)")
-    if camera is not None and camera.differences(DEFAULT_CAMERA):
-        predict.description += " (camera from --camera)"
-    return predict
+    _refuse_unmodelled(settings)
+    return _described(scored_predictor(functools.partial(score_v3_pair, settings=settings)),
+                      settings)
 
 
 def main(argv=None):

@@ -90,6 +90,7 @@ import numpy as np
 import common
 import responses
 from infra.processes import run_main
+from v3.settings import V3Settings
 
 PREDICT_REGIME = "hard"      # the regime whose runs predict.py's default model files come from
 KINDS = ("classical", "hybrid", "network")
@@ -171,17 +172,16 @@ class Predictor:
     run_regime: str = None
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
     response: bool = False
-    """the loader takes --regime's camera response and cube edge radius (regimes.Regime
-    .response, .edge_radius_m) as its keywords `response`, `edge_m` (and a regime's blur
-    bound, Regime.blur_max_px, as `blur_max_px` when it has one), and predict.py
-    --camera's common.CameraSpec as `camera`: a method that models pixel values and the
-    camera (v3 and the hybrid built on it); any other refuses a camera that differs (a
-    network with decodes True in anything but the response)"""
+    """the loader models pixel values and the camera (v3 and the hybrid built on it): it
+    takes one v3.settings.V3Settings as its keyword `settings`, built from --regime (its
+    response, edge radius and blur bound) and predict.py --camera's common.CameraSpec;
+    any other loader refuses a camera that differs (a network with decodes True in
+    anything but the response)"""
     decodes: bool = False
     """the loader takes the camera's response (--regime's, or --camera's when its file gives
     one) as its keyword `response` and decodes it before the network (common.to_nchw): a
-    network trained on MuJoCo's linear renders, shown another camera's tone curve (issue
-    16). A method with response True takes it anyway"""
+    network trained on MuJoCo's linear renders, shown another camera's tone curve. A method
+    with response True has it in its settings"""
     scored: str = None
     """"module:function" of the scored loader: called like `loader`, it returns
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
@@ -207,11 +207,12 @@ class Predictor:
     def _loader_kw(self, regime, camera):
         """The keywords every loader of this predictor is called with. camera: predict.py
         --camera's common.CameraSpec (None = the scene's). A method that models the camera
-        (response True: v3, the hybrid) gets it as `camera`; every other one was made for
-        the scene's camera (a network trained on its renders, v2's k calibrated there) and
-        refuses any other, naming what differs. A method that models or decodes the camera's
-        response (response or decodes True) gets --regime's as `response`, replaced by the
-        camera file's when that gives one."""
+        (response True: v3, the hybrid) gets `settings`, one V3Settings of --regime seen
+        through that camera; every other one was made for the scene's camera (a network
+        trained on its renders, v2's k calibrated there) and refuses any other, naming what
+        differs. The camera's response is --regime's, replaced by the camera file's when
+        that gives one: a method that decodes it (decodes True) gets it as `response`, one
+        that models it has it in its settings."""
         kw = {"make": make_command(self.name, regime)} if self.model_file else {}
         diff = camera.differences(common.DEFAULT_CAMERA) if camera is not None else []
         if self.decodes:            # a response it decodes is no difference to it
@@ -232,12 +233,10 @@ class Predictor:
                     f"({', '.join(responses.RESPONSES)}); for an unknown one ({kw['response']!r}) "
                     f"use --method cv-v3 or hybrid, which estimate it per image")
         if self.response:
-            reg = common.get_regime(regime)
-            kw.update(edge_m=reg.edge_radius_m)
-            if reg.blur_max_px is not None:         # only then: the MuJoCo regimes' calls as before
-                kw.update(blur_max_px=reg.blur_max_px)
-            if camera is not None:
-                kw.update(camera=camera)
+            # v3 and the hybrid: one V3Settings, built once from the regime and the camera
+            # (its response the one chosen above: the camera file's when it gives one)
+            kw["settings"] = dataclasses.replace(V3Settings.for_regime(regime, camera),
+                                                 response=kw.pop("response"))
         return kw
 
     def load(self, path, threads, regime=PREDICT_REGIME, camera=None):

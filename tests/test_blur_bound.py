@@ -27,12 +27,12 @@ def test_off_for_the_mujoco_regimes_and_the_old_path():
                                                              b.sigma_max)
     capped = v3.geometry.Camera(blur_max_px=1.2)
     assert capped.sigma_grid == (0.0, 0.6, 1.2) and capped.sigma_max == 1.2
-    # the loaders of the MuJoCo regimes get exactly the keywords they always got
+    # the MuJoCo regimes' loaders are built unbounded, as they always were; pbr's with its bound
     for name in ("hard", "field"):
-        assert "blur_max_px" not in methods.PREDICTORS["cv-v3"]._loader_kw(name, None)
-    assert methods.PREDICTORS["cv-v3"]._loader_kw("pbr", None)["blur_max_px"] == \
+        assert methods.PREDICTORS["cv-v3"]._loader_kw(name, None)["settings"].blur_max_px is None
+    assert methods.PREDICTORS["cv-v3"]._loader_kw("pbr", None)["settings"].blur_max_px == \
         R.get("pbr").blur_max_px
-    assert methods.PREDICTORS["hybrid"]._loader_kw("pbr", None)["blur_max_px"] == \
+    assert methods.PREDICTORS["hybrid"]._loader_kw("pbr", None)["settings"].blur_max_px == \
         R.get("pbr").blur_max_px
 
 

@@ -85,4 +85,4 @@ def test_networks_refuse_an_estimated_response_and_v3_takes_it():
         with pytest.raises(C.UserError, match="decodes a known camera response only"):
             methods.predictor(name)._loader_kw("hard", cam)
     for name in ("cv-v3", "hybrid"):
-        assert methods.predictor(name)._loader_kw("hard", cam)["response"] == "estimate"
+        assert methods.predictor(name)._loader_kw("hard", cam)["settings"].response == "estimate"

@@ -9,8 +9,8 @@ function: a lazy import hides a cycle from the interpreter, not from the reader)
 string constant "b:function" naming a repo module b (methods.PREDICTORS' loaders, imported
 by name at run time: a loader's module must not import the registry). The layering this
 keeps: regimes.py and responses.py import nothing from the repo, common.py only those two,
-methods.py only common.py, responses.py and, through its loader strings, the modules holding
-the loaders (none of which imports methods); the README-block helpers are infra's
+methods.py only common.py, responses.py, infra/, v3's settings and, through its loader
+strings, the modules holding the loaders (none of which imports methods); the README-block helpers are infra's
 (infra/doc_blocks.py), the run declarations and recipes methods'. The folders (infra/,
 analyses/, tools/) and their layering are tests/test_layout.py's. ~1 s; only methods is
 imported (to list its loaders).
@@ -133,7 +133,7 @@ def test_the_bottom_layers():
     # common.py, responses.py, and the modules its PREDICTORS' loader strings name (none
     # imports methods)
     assert graph["methods"] == ["baseline_cv", "baseline_v2", "baseline_v3", "common", "infra",
-                                "model", "responses"], graph["methods"]
+                                "model", "responses", "v3"], graph["methods"]
 
 
 def test_the_v3_package_imports_no_step_and_no_registry():

@@ -97,9 +97,9 @@ def test_camera_without_response_keeps_the_regimes():
     bare, linear = _scene_camera(), _scene_camera(response="linear")
     assert bare.response is None
     v3p = methods.predictor("cv-v3")
-    assert v3p._loader_kw("pbr", bare)["response"] == "srgb"
-    assert v3p._loader_kw("pbr", linear)["response"] == "linear"
-    assert v3p._loader_kw("pbr", _scene_camera(response="srgb"))["response"] == "srgb"
+    assert v3p._loader_kw("pbr", bare)["settings"].response == "srgb"
+    assert v3p._loader_kw("pbr", linear)["settings"].response == "linear"
+    assert v3p._loader_kw("pbr", _scene_camera(response="srgb"))["settings"].response == "srgb"
     assert bare.differences(common.DEFAULT_CAMERA) == [] == common.DEFAULT_CAMERA.differences(bare)
     assert _scene_camera(response="srgb").differences(common.DEFAULT_CAMERA) == ["response srgb (linear)"]
     methods.predictor("onnx")._loader_kw("pbr", bare)          # no refusal
