@@ -6,7 +6,7 @@
       it (`from conftest import run_script`): it is a plain function so that module-scoped
       fixtures can call it too.
   tiny_hard_data   session fixture: a 64-train / 32-val `hard` dataset rendered once into a
-      temporary data root (~2 s) for the tests that need real renders but not many.
+      temporary data root for the tests that need real renders but not many.
   fake_split(root, regime, split, n, seed)   a random-pixel split with random labels that
       passes common.load_split's checks, without rendering anything.
 

@@ -12,7 +12,7 @@ current val labels; otherwise it is left out with a warning (it was scored on ot
 Reads  methods.py, runs/<method>_<regime>/{metrics.json,preds_val.npy}, data/hard/val_*.npy
 Writes out/error_cdf.png, out/worst_cases.png (temporary name, then renamed)
 
-    python plot_results.py        # ~10 s
+    python plot_results.py        # its time: "figures" in out/step_times.json
 """
 import argparse
 import math

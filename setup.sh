@@ -2,7 +2,7 @@
 # Create .venv and install requirements.txt into it when missing or out of date, then the
 # Ray extra (requirements-ray.txt: gen_dataset.py --ray), constrained by requirements.txt.
 # Sourced by reproduce.sh, verify.sh and .ci/run; also runnable on its own: ./setup.sh
-# ~1 min on a fresh machine (torch comes from the local wheel store, not the network).
+# On a fresh machine torch comes from the local wheel store, not the network.
 # Strict mode only when run directly: sourced, it would leak into the caller's shell.
 [ "${BASH_SOURCE[0]}" = "$0" ] && set -euo pipefail
 _here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"

@@ -30,7 +30,7 @@ Writes <run>/final.pt      state_dict + head + model_args + the whole TrainConfi
 Each file is written to a temporary name and renamed, so a killed run never leaves a
 checkpoint that looks finished. A retrain deletes the run's now-stale ONNX export.
 
-    python train.py --regime hard --head softargmax     # 40 epochs on 12 000: 12-16 min here (wall_time_s in runs/cnn_*/metrics.json)
+    python train.py --regime hard --head softargmax     # 40 epochs on 12 000 (its time: runs/cnn_*/metrics.json wall_time_s)
     python train.py --recipe deploy --seed 1            # = the ablation's deployed row, seed 1
 """
 import argparse

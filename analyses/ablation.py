@@ -16,7 +16,7 @@ Reads  runs/cnn_softargmax_hard*/metrics.json, runs/cnn_centre_field*/metrics.js
 Writes out/ablation.json, out/ablation.md, out/ablation.png; with --readme the block of
        FINDINGS.md between <!-- ablation:begin --> and <!-- ablation:end -->
 
-    python analyses/ablation.py --readme      # ~3 s
+    python analyses/ablation.py --readme
 """
 import argparse
 import json

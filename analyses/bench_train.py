@@ -14,7 +14,7 @@ for the seed's 16 x 16 soft-argmax head and the 32 x 32 one.
 Reads  data/<regime>/train_*.npy
 Writes out/train_speed.json   per setting: median img/s over rounds, ratio to `seed`
 
-    python analyses/bench_train.py            # ~2 min here
+    python analyses/bench_train.py
 """
 import argparse
 import os

@@ -20,8 +20,8 @@ Writes out/camera.json  every row's pose_metrics, per-image latency (1 thread), 
        <!-- camera:begin --> and <!-- camera:end --> (tests/test_camera.py checks it)
 
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
-    python analyses/camera_check.py --readme        # ~75 s here idle, ~115 s on a loaded machine (6 v3
-                                           # passes, the hybrid, the network, v3 and the hybrid scored)
+    python analyses/camera_check.py --readme        # 6 v3 passes, the hybrid, the network, v3 and
+                                           # the hybrid scored (its time: out/camera.json wall_s)
 
 Expected: with the right file v3 0.12 mm median / 0.63 mm p95, 100 % within 5 mm; with the
 scene's camera 2.69 mm median and a +2.51 mm outward bias; height or FOV off by +-1 %:

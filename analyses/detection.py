@@ -21,8 +21,9 @@ Writes out/detection.json   the table, the thresholds, the train figures they we
        with --readme the block of FINDINGS.md between <!-- detection:begin --> and
        <!-- detection:end -->
 
-    python analyses/detection.py --readme       # ~9 min here (2 worker processes; v3's search and
-                                       # the hybrid's on nocube images cost ~80-110 ms each)
+    python analyses/detection.py --readme       # 2 worker processes; v3's search and the hybrid's
+                                       # on nocube images dominate (its time: out/detection.json
+                                       # runtime_s)
 
 Expected: v3 and the hybrid <= 1 % false detections on nocube val with >= 99.8 % of field
 val within 5 mm; the field network (verified by v3) <= 5 %.

@@ -23,7 +23,8 @@ Writes out/detection_holdout.json  per row: the threshold, false detections on n
 
     python gen_dataset.py --regime field --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
     python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
-    python analyses/detection_holdout.py --readme    # ~3 min here (2 workers; runtime_s in the JSON)
+    python analyses/detection_holdout.py --readme    # 2 workers
+                                             # (its time: out/detection_holdout.json runtime_s)
 
 Expected: the issue's targets hold (v3 and the hybrid <= 1 % false detections with >= 99.8 %
 and >= 99.9 % recall, the field network <= 5 %), as on val.

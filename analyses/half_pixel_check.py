@@ -13,7 +13,8 @@ the correct-convention v2 rows equal the tracked runs/cv_v2_<regime> figures. ve
 Reads  data/{easy,hard}/{train,val}_*.npy
 Writes out/half_pixel_check.json
 
-    python analyses/half_pixel_check.py          # easy and hard, ~15 s
+    python analyses/half_pixel_check.py          # easy and hard
+                                             # (its time: "half-pixel check" in out/step_times.json)
 """
 
 import numpy as np

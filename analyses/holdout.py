@@ -19,7 +19,7 @@ Writes out/holdout.json   per (regime, method): pose_metrics on the hold-out set
 
     python gen_dataset.py --regime hard --seed 11 --n 1 --n-val 2000 --data data/holdout11
     python gen_dataset.py --regime field --seed 11 --n 1 --n-val 2000 --data data/holdout11 --workers 2
-    python analyses/holdout.py --readme     # ~1.5 min here (out/holdout.json runtime_s)
+    python analyses/holdout.py --readme     # its time: out/holdout.json runtime_s
 """
 import argparse
 import json

@@ -10,7 +10,7 @@ Reads  <run>/model.onnx for each run given (default: the seed architecture, the 
        network and the field network), data/<regime>/val_images.npy (one image)
 Writes out/onnx_latency.json
 
-    python analyses/onnx_latency.py                 # ~20 s
+    python analyses/onnx_latency.py
 """
 import argparse
 import time

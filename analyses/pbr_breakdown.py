@@ -21,7 +21,8 @@ Writes out/pbr_breakdown.json (temporary name, then renamed) and beside it
        JSON is made (summarise()); tier 2 re-makes the figures from it and re-fits the first
        images one by one (analysis_checks.pbr_train_check)
 
-    python analyses/pbr_breakdown.py        # ~15 s here on the first 200 train images (1 thread)
+    python analyses/pbr_breakdown.py        # the first 200 train images, 1 thread
+                                        # (its time: "pbr breakdown" in out/step_times.json)
     python analyses/pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
 """
 import argparse

@@ -24,7 +24,8 @@ Writes out/renderers.json, out/renderers_preds.npz; with --readme the block betw
        <!-- renderers:begin --> and <!-- renderers:end --> of FINDINGS.md (section "A
        second renderer")
 
-    python analyses/renderers.py --readme      # ~5 min here (the networks, and the hybrid on all three)
+    python analyses/renderers.py --readme      # the networks, and the hybrid on all three
+                                           # (its time: "renderers" in out/step_times.json)
 """
 import argparse
 import json

@@ -14,8 +14,9 @@ Reads  data/<column>/val_* (python gen_dataset.py --variant all; --regime field)
 Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme the
        block of FINDINGS.md between <!-- robustness:begin --> and <!-- robustness:end -->
 
-    python analyses/robustness.py --readme         # ~3 min here (200 images x 17 columns x rows;
-                                          # out/robustness.json: each row's seconds)
+    python analyses/robustness.py --readme         # 200 images x 17 columns x rows (its time:
+                                          # "robustness" in out/step_times.json; each row's
+                                          # seconds in out/robustness.json)
 """
 import argparse
 import json

@@ -21,7 +21,8 @@ Reads  data/hard/val_*.npy, data/field/val_*.npy, runs/cnn_centre_field_n24k/mod
 Writes out/v3_profile.json, with --readme the block of FINDINGS.md between
        <!-- v3profile:begin --> and <!-- v3profile:end -->
 
-    python analyses/v3_profile.py --readme          # ~30 s idle, ~2 min shared (300 + 300 + 300 images, twice)
+    python analyses/v3_profile.py --readme          # 300 + 300 + 300 images, twice
+                                           # (its time: "v3 profile" in out/step_times.json)
     python analyses/v3_profile.py --block-only      # only rewrite the block from the JSON
 """
 import argparse

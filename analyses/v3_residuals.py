@@ -30,7 +30,7 @@ Writes out/v3_residuals.png   the six panels
 Both are written to a temporary name and renamed. scene.xml's offscreen buffer must hold
 SS_FACTOR x IMG px (its <global offwidth/offheight>); the script says so if it does not.
 
-    python analyses/v3_residuals.py          # ~37 s on 2 cores (400 supersampled poses + 2 000 val;
+    python analyses/v3_residuals.py          # 400 supersampled poses + 2 000 val (its time:
                                     # out/v3_residuals.json runtime_s)
 """
 import argparse

@@ -14,7 +14,7 @@ recomputes the file and compares it.
 Reads  data/hard/val_*.npy, runs/cv_sat_hard/preds_val.npy
 Writes out/yaw_snap_check.json (temporary name, then renamed)
 
-    python analyses/yaw_snap_check.py        # ~3 s
+    python analyses/yaw_snap_check.py        # its time: "yaw snap check" in out/step_times.json
 """
 import math
 

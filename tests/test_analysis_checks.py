@@ -4,7 +4,7 @@ Each test copies the tracked JSON and its per-image .npz into tmp_path, first as
 real check passes on the untouched copy (so a failure below is the doctoring's), then
 doctors one figure or one image's row and asserts the same check fails naming the file.
 The subset checks are given, as the "re-made" values, the tracked rows of the subset
-themselves: what an honest re-run gives within its tolerance. Runtime ~2 s (no fits).
+themselves: what an honest re-run gives within its tolerance. No fits are run.
 """
 import json
 import shutil

@@ -5,7 +5,7 @@ drawn from the model itself, robustness to an outlier patch touching the silhoue
 choice of the cube among blobs, refine()'s verdicts, and well under a millimetre on
 images MuJoCo renders. Tolerances are ~1.5x the figures measured when they were written.
 
-    pytest -q test_baseline_v3.py        # ~15 s
+    pytest -q test_baseline_v3.py
 """
 import math
 

@@ -8,7 +8,7 @@ size (its ratios are its rates' ratios; the score moves no answer); the score's 
 the float median and main before them, bit for bit. Tolerances ~10x the largest differences measured
 when this was written (quoted beside each).
 
-    pytest -q tests/test_bench_v3.py      # ~30 s
+    pytest -q tests/test_bench_v3.py
 """
 import json
 import math

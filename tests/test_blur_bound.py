@@ -1,7 +1,7 @@
 """The blur bound (regimes.Regime.blur_max_px): the widest
 camera blur v3's fit may estimate. Off (None) for every MuJoCo regime, where the fit runs
 the old path with SIGMA_MAX_PX and SIGMA_GRID; pbr's bound was chosen on pbr train by
-analyses/pbr_breakdown.py's sweep (out/pbr_breakdown.json). Runtime ~3 s.
+analyses/pbr_breakdown.py's sweep (out/pbr_breakdown.json).
 """
 import json
 

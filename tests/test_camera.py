@@ -3,7 +3,7 @@ the projections that take it, v3's use of it on MuJoCo renders from another came
 gen_dataset's --camera, predict.py --camera (networks refuse), and the docs/predict.md block
 analyses/camera_check.py writes (drift against out/camera.json).
 
-    pytest -q tests/test_camera.py          # ~25 s
+    pytest -q tests/test_camera.py
 """
 import json
 import math

@@ -5,7 +5,7 @@ the wrong number of records each have to turn the check red; untouched runs keep
 Tier 3 is exercised in-process on a random-weight soft-argmax run scored on a 32-image val
 split, so these tests stay fast.
 
-    pytest -q test_check_claims.py      # ~25 s
+    pytest -q test_check_claims.py
 """
 import copy
 import json

@@ -6,7 +6,7 @@ estimate passes within 1.5x of its step time and fails at 2x; a malformed claims
 Every check runs on temporary copies of the docs (and, where a source changes, of runs/ or
 out/).
 
-    pytest -q tests/test_claims.py     # ~1.5 min here (82 s on 2 shared cores)
+    pytest -q tests/test_claims.py     # slow: a full claims check per doctored copy
 """
 import json
 import re

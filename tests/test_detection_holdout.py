@@ -8,7 +8,7 @@
     those worked out here from v3's scored loader directly, and a set of another seed is
     refused in one line (exit 2).
 
-    pytest -q tests/test_detection_holdout.py      # ~5 s (the smoke run renders 2 x 4 images)
+    pytest -q tests/test_detection_holdout.py      # the smoke run renders 2 x 4 images
 """
 import json
 import os

@@ -15,7 +15,7 @@ Every file of the copy is hashed before and after the additions: only those file
 new one) may differ. Then, in that copy: `python methods.py` lists the method with a run on
 every regime, `./reproduce.sh --list` has its steps and the regime's, check_claims requires
 their runs, predict.py --method dummy answers on 3 PNGs, and gen_dataset.py renders the
-regime at 2 + 2 images. ~30 s (one tiny render).
+regime at 2 + 2 images.
 """
 import hashlib
 import json

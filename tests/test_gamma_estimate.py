@@ -4,7 +4,7 @@ image itself (v3.response.estimate_gamma) and fits in linear intensity through i
 The truth in each test is the curve the test itself encoded a linear image through: an image
 drawn from v3's own coverage model with flat colours (no renderer), and MuJoCo renders
 (linear by construction). Tolerances are about twice the deviations measured when the
-tests were written (the figures beside each). Runtime ~5 s (MuJoCo renders 32 images).
+tests were written (the figures beside each). MuJoCo renders 32 images.
 """
 import json
 

@@ -12,7 +12,7 @@ keeps: regimes.py and responses.py import nothing from the repo, common.py only 
 methods.py only common.py, responses.py and, through its loader strings, the modules holding
 the loaders (none of which imports methods); the README-block helpers are infra's
 (infra/doc_blocks.py), the run declarations and recipes methods'. The folders (infra/,
-analyses/, tools/) and their layering are tests/test_layout.py's. ~1 s; only methods is
+analyses/, tools/) and their layering are tests/test_layout.py's. Only methods is
 imported (to list its loaders).
 """
 import ast

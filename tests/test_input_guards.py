@@ -11,7 +11,7 @@
     legitimate: "not detected").
 
 Every refusal is a common.UserError: one line and exit status 2 through infra.processes.run_main.
-The camera set is 6 hard-regime val images rendered once from cameras/low_wide.json (~2 s).
+The camera set is 6 hard-regime val images rendered once from cameras/low_wide.json.
 """
 import json
 import math

@@ -8,7 +8,7 @@ Every own .py file (the top level, each package folder, tests/) is parsed with a
     the ray module);
   * at most 20 .py files at the top level besides test_common.py and conftest.py, and no own
     .py file over 700 lines.
-~1 s; nothing is imported.
+Nothing is imported.
 """
 import ast
 import re

@@ -7,7 +7,7 @@ bytes -- else the simulated CPU simulates nothing and the pass below proves noth
 agree within tolerances.TOL_PRED_XY_M / TOL_PRED_YAW with the same detections. The rest of
 tools/other_cpu.py (tier-1 tests, tier 2, and pbr rendered as an AVX2 machine's Dr.Jit renders it,
 under the other CPU) is a CI step after ./verify.sh.
-Runtime ~3 s with numba's cache warm, ~25 s when it compiles the generic build first.
+Quick with numba's cache warm; slow when it compiles the generic build first.
 """
 import json
 

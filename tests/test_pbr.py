@@ -14,7 +14,8 @@ What is checked, and against what:
     comparison: the tone curve moves v3's edges);
   * determinism: the same draw re-rendered by a new scene is byte-identical, and a 1- and
     a 2-worker gen_dataset run write the same bytes.
-The rendering tests are skipped only when mitsuba cannot be imported. Runtime ~30 s.
+The rendering tests are skipped only when mitsuba cannot be imported. Most of
+their cost is Mitsuba's path tracing.
 """
 import dataclasses
 import math

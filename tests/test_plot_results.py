@@ -1,7 +1,7 @@
 """Tests for plot_results.py: the CDF / worst-case helpers, and one end-to-end run on a fake
 12-image dataset (a run whose predictions do not reproduce its metrics is left out).
 
-    pytest -q test_plot_results.py     # ~5 s
+    pytest -q test_plot_results.py
 """
 import json
 import math

@@ -352,7 +352,7 @@ def test_deployed_network_reproduces_its_run_on_hard_val(method, model):
     run was scored on): median and p95 of the xy and yaw errors, worked out here from the
     labels, equal the run's tracked figures within the tier tolerances of tools/check_claims.py
     (0.02 mm / deg abs or 5 % rel on medians, 0.05 on p95s; deploy run: 0.28 / 0.58 mm).
-    A half-pixel offset, a swapped channel or another run's model fails this (~5 s each)."""
+    A half-pixel offset, a swapped channel or another run's model fails this."""
     from tools.check_claims import tolerance
     report = model.parent / ("onnx_report.json" if method == "onnx" else "metrics.json")
     why = needed(model, report, *HARD_VAL)

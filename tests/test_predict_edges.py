@@ -10,7 +10,7 @@ subprocess on files in tmp_path), each failing on the behaviour before the fix:
     written and the link kept;
   * a phone's MPO "JPEG" was refused; now its first frame is read, as a JPEG of that frame.
 
-    pytest -q tests/test_predict_edges.py          # ~20 s
+    pytest -q tests/test_predict_edges.py
 """
 import json
 import os

@@ -24,11 +24,11 @@ Without an index or wheel store pip can reach, the install tests skip saying so;
 environment variable CI set to a true value (.ci/run sets it) that is a failure instead.
 The venv is made without pip (`--without-pip`) and installed into by this environment's own
 pip (`pip --python VENV_PYTHON install ...`): the same pip and options, without ~20 s of
-ensurepip. ~1.5 min warm on 2 shared cores (the install ~40 s of it); ~3.5 min cold, when
-v3's numba kernels are not yet compiled for this checkout (the full environment's cv-v3
-call compiles them; the venv then finds them in numba's cache, v3/__pycache__). The
-wheels here come from local folders, which pip does not cache: cold and warm installs take
-alike; from a remote index pip's cache makes the second one an unpacking only.
+ensurepip. Slow: the install is most of it, and slower still cold, when v3's numba kernels
+are not yet compiled for this checkout (the full environment's cv-v3 call compiles them;
+the venv then finds them in numba's cache, v3/__pycache__). The wheels here come from local
+folders, which pip does not cache: cold and warm installs take alike; from a remote index
+pip's cache makes the second one an unpacking only.
 """
 import importlib.metadata
 import json

@@ -11,7 +11,7 @@ before the module's Ray exists.
 
 Ray is an optional extra (requirements-ray.txt). Without it these tests skip, unless the
 environment variable CI is set: CI installs the extra (setup.sh), so there a missing ray is a
-failure, not a skip. ~25 s here (2 shared cores), most of it Ray's and the actors' start-up.
+failure, not a skip. Most of the cost is Ray's and the actors' start-up.
 """
 import json
 import os

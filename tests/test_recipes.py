@@ -13,7 +13,7 @@ lists; a doctored copy (an unknown key, a missing one, a repeated recipe key, a 
 one line naming the recipe, and exit status 2 from the CLI. reproduce.sh's stamps: a recipe
 edited in recipes.toml makes stale exactly the steps an edit of methods.py's table did (those
 listing methods.py as an input; no train or export step), on a copy of the code. Needs torch
-(train.py builds the model to validate); no data, ~30 s.
+(train.py builds the model to validate); no data.
 """
 import dataclasses
 import json

@@ -15,7 +15,7 @@ What is checked, and against what:
     reproduces the untextured table; the camera model against hand-computed values;
   * a variant is hard val with exactly one effect: same labels, and the same pixels away
     from the effect.
-Runtime ~25 s (most of it the 2-worker start-up and shadowed renders).
+Most of the cost is the 2-worker start-up and the shadowed renders.
 """
 import colorsys
 import hashlib

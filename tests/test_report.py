@@ -4,7 +4,7 @@ copy of both tables and the README's front-page table still match runs/ (without
 matplotlib), and that docs/reproduce.md's steps are numbered in the order reproduce.sh runs
 them.
 
-    pytest -q tests/test_report.py     # ~5 s
+    pytest -q tests/test_report.py
 """
 import json
 import re

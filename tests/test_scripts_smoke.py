@@ -8,7 +8,7 @@ broken step would get wrong -- not just that a file appeared.
 The scripts read the tracked model files (runs/*/model.onnx) as they do for real; a test
 whose model file is absent skips naming it.
 
-    pytest -q test_scripts_smoke.py     # ~90 s
+    pytest -q test_scripts_smoke.py     # slow: seven scripts, each a subprocess
 """
 import json
 

@@ -3,7 +3,7 @@ exactly when its output is what it last wrote and its command and the contents o
 the import closure of its script included, are unchanged; a dataset counts by its arrays, not
 by the render speed its meta.json records. Each test builds a tiny repo in a temporary folder.
 
-    pytest -q tests/test_stamps.py      # ~2 s
+    pytest -q tests/test_stamps.py
 """
 import json
 import subprocess

@@ -1,6 +1,6 @@
 """numba's cache of v3's kernels is dropped whenever any source file of the package changes
 (a kernel calling another module's kernel is cached with the callee frozen in), and kept
-while none does. On a copy of the package's layout in a temporary folder; ~1 s."""
+while none does. On a copy of the package's layout in a temporary folder."""
 import subprocess
 import sys
 

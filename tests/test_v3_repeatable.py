@@ -7,7 +7,7 @@ its start (and the fit from it) jumped ~10 px between processes; outline_miss th
 the same map. v3.detect.exact_distance gives the correctly rounded values instead.
 
 Reads data/nocube and data/field when present (the images the drift was reported on);
-the order test is skipped without them. Runtime ~5 s (4.3 s on the 2-core Xeon dev box).
+the order test is skipped without them.
 """
 import json
 import sys

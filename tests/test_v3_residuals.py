@@ -2,7 +2,7 @@
 16 + 16 image hard dataset in a temporary folder, and writes the figure and a JSON with
 native and supersampled scores of the same seeded poses.
 
-    pytest -q test_v3_residuals.py       # ~10 s
+    pytest -q test_v3_residuals.py
 """
 import json
 import math

@@ -1,7 +1,7 @@
 """Tests for analyses/yaw_snap_check.py: its figures on a hand-made case worked out on paper, and the
 script end to end on a tiny rendered split.
 
-    pytest -q test_yaw_snap_check.py     # ~5 s
+    pytest -q test_yaw_snap_check.py
 """
 import json
 import math

@@ -47,7 +47,7 @@ Reads  methods.py, runs/*/{metrics.json,onnx_report.json,
 Writes nothing (temporary folders only). Exit 1 when any claim fails, 2 on missing input.
 
     python tools/check_claims.py --tier 2      # its steps' times: out/step_times.json
-    python tools/check_claims.py --tier 3      # ~1 min per 10 checkpoints
+    python tools/check_claims.py --tier 3      # its time: "verify tier 3" in out/step_times.json
     python tools/check_claims.py --tier 2 --methods cv_sat --regimes hard --skip-analyses
 """
 import argparse

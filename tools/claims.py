@@ -65,7 +65,7 @@ Reads  tools/claims.toml, the docs of DOCS (when present),
 Writes only with --write: the docs, in place (temporary name, then renamed), changing only
        the numbers of timing and estimate claims.
 
-    python -m tools.claims            # or --check: print every problem, exit 1 if any (~7 s)
+    python -m tools.claims            # or --check: print every problem, exit 1 if any
     python -m tools.claims --write    # rewrite timing and estimate numbers from the current JSON
     python -m tools.claims --table other.toml   # check against another table
 """
