@@ -26,7 +26,7 @@ Writes out/bench_v3.json (with --readme also FINDINGS.md's block between <!-- be
 
     python gen_dataset.py --regime hard --seed 18 --n 1 --n-val 500 --data data/bench18
     python gen_dataset.py --regime field --seed 18 --n 1 --n-val 500 --data data/bench18
-    python analyses/bench_v3.py --readme            # its time: "bench v3" in out/step_times.json
+    python analyses/bench_v3.py --readme            # its time: "bench v3" in data/step_times.json, each run's
 """
 import argparse
 import os

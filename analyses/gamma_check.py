@@ -20,7 +20,7 @@ Writes out/gamma_estimate.json (temporary name, then renamed) and beside it
        (analysis_checks.pbr_train_check)
 
     python analyses/gamma_check.py                  # 200 pbr + 500 hard train images, 6 fits each,
-                                           # 1 thread (its time: "gamma check" in out/step_times.json)
+                                           # 1 thread (its time: "gamma check" in data/step_times.json, each run's)
     python analyses/gamma_check.py --n-pbr 2000 --data /tmp/pbr12k --out /tmp/g.json   # a larger set
     python analyses/gamma_check.py --n-pbr 40 --data data/pbrtrain40 --hard-sample 100 --out /tmp/g.json
                                            # tier 2's subset: pbr's first 40, 100 of hard's 500

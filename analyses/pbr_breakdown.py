@@ -22,7 +22,7 @@ Writes out/pbr_breakdown.json (temporary name, then renamed) and beside it
        images one by one (analysis_checks.pbr_train_check)
 
     python analyses/pbr_breakdown.py        # the first 200 train images, 1 thread
-                                        # (its time: "pbr breakdown" in out/step_times.json)
+                                        # (its time: "pbr breakdown" in data/step_times.json, each run's)
     python analyses/pbr_breakdown.py --data /tmp/pbr12k --out /tmp/b.json    # another train set
 """
 import argparse

@@ -25,7 +25,7 @@ Writes out/renderers.json, out/renderers_preds.npz; with --readme the block betw
        second renderer")
 
     python analyses/renderers.py --readme      # the networks, and the hybrid on all three
-                                           # (its time: "renderers" in out/step_times.json)
+                                           # (its time: "renderers" in data/step_times.json, each run's)
 """
 import argparse
 import json

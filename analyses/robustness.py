@@ -15,7 +15,7 @@ Writes out/robustness.json, out/robustness.md, out/robustness.png; with --readme
        block of FINDINGS.md between <!-- robustness:begin --> and <!-- robustness:end -->
 
     python analyses/robustness.py --readme         # 200 images x 17 columns x rows (its time:
-                                          # "robustness" in out/step_times.json; each row's
+                                          # "robustness" in data/step_times.json, each run's; each row's
                                           # seconds in out/robustness.json)
 """
 import argparse

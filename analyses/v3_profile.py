@@ -22,7 +22,7 @@ Writes out/v3_profile.json, with --readme the block of FINDINGS.md between
        <!-- v3profile:begin --> and <!-- v3profile:end -->
 
     python analyses/v3_profile.py --readme          # 300 + 300 + 300 images, twice
-                                           # (its time: "v3 profile" in out/step_times.json)
+                                           # (its time: "v3 profile" in data/step_times.json, each run's)
     python analyses/v3_profile.py --block-only      # only rewrite the block from the JSON
 """
 import argparse
