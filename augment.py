@@ -363,8 +363,8 @@ def load_sets(data_dir=None, quick_ok=False):
                             f"python gen_dataset.py --regime {n}")
         sets[n] = v
     # each set through its camera's response, decoded before the network as predict.py
-    # does (common.to_nchw); and the failure the issue names, alone, left undecoded: hard val
-    # sRGB-encoded, and pbr val as its camera wrote it (what decoding the tone curve buys)
+    # does (common.to_nchw); and the failure under study, the tone curve alone, left
+    # undecoded: hard val sRGB-encoded, and pbr val as its camera wrote it (what decoding the tone curve buys)
     response = {n: get_regime(n).response for n in VAL_SETS}
     img, lab = sets["hard"]
     lut = np.rint(255 * linear_to_srgb(np.arange(256) / 255)).astype(np.uint8)

@@ -53,7 +53,7 @@ CLEARANCE_M = 0.005                        # distractor footprint to cube circum
 
 SPLITS = ("train", "val")                  # a split's index is its seed-stream word
 
-# --- the easy regime's fixed appearance (the seed project's values) ------------------------
+# --- the easy regime's fixed appearance (the original project's values) ------------------------
 EASY_CUBE_RGBA = (0.80, 0.15, 0.15, 1.0)
 EASY_TABLE_RGBA = (0.75, 0.75, 0.72, 1.0)
 EASY_LIGHT_POS = (0.0, 0.0, 1.2)
@@ -85,7 +85,7 @@ def hsv_to_rgb(h, s, v):
 
 # --- appearance samplers: rng -> (cube_rgba, table_rgba, light_pos, light_diffuse) ----------
 def easy_appearance(rng):
-    """Everything fixed (the seed project's values); draws nothing from rng."""
+    """Everything fixed (the original project's values); draws nothing from rng."""
     return EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE
 
 

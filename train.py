@@ -9,11 +9,12 @@ camera-style photometric ops to each train batch (the camera augmentation study'
 deploy_aug). Nothing is selected on val: picking the best val epoch and then reporting val
 would leak the split we report on into the choice.
 
-Speed (the only change to the seed's loop, and it changes no arithmetic that matters): the
-first n_train images are decoded once into RAM as uint8 (12 000 images are 0.6 GB) instead
+Speed (the only change to the original training loop, and it changes no arithmetic that
+matters): the first n_train images are decoded once into RAM as uint8 (12 000 images are 0.6 GB) instead
 of being read from the memory-mapped file batch by batch, and model and input use the
 channels_last memory format, which the CPU convolution kernels run faster. bf16 autocast is
-an option, off by default. `analyses/bench_train.py` measures each against the seed's loop.
+an option, off by default. `analyses/bench_train.py` measures each against the original
+training loop.
 
 Every option is one field of TrainConfig below (its doc line is the --help text): the shared
 ones in _Options, the head options derived from model.HEADS (each head config's fields marked
@@ -277,7 +278,7 @@ def train(cfg: TrainConfig):
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}/{cfg.epochs}", unit="batch",
                    disable=not (cfg.progress and sys.stderr.isatty()), leave=False)
         for b in bar:
-            # sorted: the seed's order within a batch, so its batches hold the same images
+            # sorted: the original loop's order within a batch, so its batches hold the same images
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
             batch = images[idx]
             if aug_rng is not None:     # own stream: the batch order is the unaugmented run's

@@ -1,15 +1,15 @@
-"""Training throughput: the seed's loop against each speed option, measured in one run.
+"""Training throughput: the original training loop against each speed option, measured in one run.
 
 A training step's speed depends on the machine and on whatever else shares it, so the
-docs/reproduce.md quotes ratios to the seed's loop measured here in interleaved rounds (each setting
-takes its turn every round; a slow spell lands on all of them), never absolute img/s
-compared across runs. The settings, all forward + backward + AdamW step at batch 64:
-  seed        batches read from the memory-mapped file, NCHW fp32 (the seed's train.py)
+docs/reproduce.md quotes ratios to the original training loop measured here in interleaved
+rounds (each setting takes its turn every round; a slow spell lands on all of them), never
+absolute img/s compared across runs. The settings, all forward + backward + AdamW step at batch 64:
+  seed        batches read from the memory-mapped file, NCHW fp32 (the original train.py)
   ram         images decoded once into RAM, NCHW fp32
   ram_cl      + channels_last memory format (train.py's default)
   ram_bf16    images in RAM, NCHW, bf16 autocast
   ram_cl_bf16 channels_last + bf16 autocast (what the ablation rows use)
-for the seed's 16 x 16 soft-argmax head and the 32 x 32 one.
+for the seed recipe's 16 x 16 soft-argmax head and the 32 x 32 one.
 
 Reads  data/<regime>/train_*.npy
 Writes out/train_speed.json   per setting: median img/s over rounds, ratio to `seed`
@@ -53,7 +53,7 @@ def make_step(setting, map_size, mm_images, ram_images, targets, batch, rng):
     def step():
         idx = np.sort(rng.choice(len(ram_images), batch, replace=False))
         if setting == "seed":
-            x = torch.from_numpy(to_nchw(mm_images[idx]))   # the seed's per-batch file read
+            x = torch.from_numpy(to_nchw(mm_images[idx]))   # the original per-batch read
         else:
             x = to_input(ram_images[idx], channels_last=cl)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=setting.endswith("bf16")):
@@ -91,7 +91,7 @@ def bench(regime, maps, steps, rounds, batch, threads, data_dir=None):
     for m in maps:
         base = np.array(rates[("seed", m)])
         # the ratio is taken within each round, then the median over rounds: that is what
-        # interleaving buys (a slow round slows the seed loop and the setting alike)
+        # interleaving buys (a slow round slows the original loop and the setting alike)
         out[f"map{m}"] = {s: {"img_per_s_median": round(float(np.median(rates[(s, m)])), 1),
                               "img_per_s_rounds": [round(v, 1) for v in rates[(s, m)]],
                               "ratio_to_seed": round(float(np.median(

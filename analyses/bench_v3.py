@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")            # the issue's figures are on one thread
+    os.environ.setdefault(_v, "1")            # v3's speed targets are one-thread figures
 
 import numpy as np  # noqa: E402
 

@@ -60,7 +60,7 @@ DATA = ROOT / "data" / "camera3852"
 CAMERA_FILE = ROOT / "cameras" / "low_wide.json"
 OUT = OUT_DIR / "camera.json"
 CALIBRATION_ERROR = 0.01       # the +-1 % rows
-# the targets for v3 given the right file (independent renders of its spec)
+# the camera-file targets for v3 given the right file (independent renders of its spec)
 TARGETS = {"median_xy_mm": 0.20, "p95_xy_mm": 0.80, "within_5mm": 0.998}
 
 

@@ -3,7 +3,7 @@
 analyses/detection.py chooses each method's score threshold on train and reports it on val, but val
 was looked at while the score was being made: it showed the hybrid at 99.75 % recall, which
 prompted commit ffbd120's change of v3's edge support (side_support). So val figures cannot
-confirm the issue's targets. Here a fresh field set and its nocube twin (seed 17, used by no
+confirm the detection targets. Here a fresh field set and its nocube twin (seed 17, used by no
 other set: the same draws, the cube taken out of the scene as regimes.DETECTION_SETS makes
 nocube) are scored once by every row of analyses/rows.py's DETECTION_ROWS at the threshold
 analyses/detection.py already chose on train (out/detection.json; never re-chosen here),
@@ -25,7 +25,7 @@ Writes out/detection_holdout.json  per row: the threshold, false detections on n
     python gen_dataset.py --variant nocube --seed 17 --n 1 --n-val 1000 --data data/holdout17 --workers 2
     python analyses/detection_holdout.py --readme    # ~3 min here (2 workers; runtime_s in the JSON)
 
-Expected: the issue's targets hold (v3 and the hybrid <= 1 % false detections with >= 99.8 %
+Expected: the detection targets hold (v3 and the hybrid <= 1 % false detections with >= 99.8 %
 and >= 99.9 % recall, the field network <= 5 %), as on val.
 """
 import argparse
@@ -52,7 +52,7 @@ HOLDOUT = DATA_DIR / f"holdout{SEED}"
 N = 1000
 DOC = ROOT / "FINDINGS.md"
 MARK_BEGIN, MARK_END = "<!-- detection_holdout:begin -->", "<!-- detection_holdout:end -->"
-# the issue's targets, by detection row label: (max false-detection rate, min recall or None)
+# the detection targets, by detection row label: (max false-detection rate, min recall or None)
 TARGETS = {"v3 (silhouette fit)": (0.01, 0.998),
            "hybrid: field CNN finds, v3 refines": (0.01, 0.999),
            "CNN centre head (24 k), field-trained": (0.05, None)}

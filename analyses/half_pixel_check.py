@@ -32,7 +32,8 @@ from infra.files import write_json_atomic
 from infra.processes import run_main
 
 
-# the regimes the seed published a calibrated-baseline figure for, which this check answers
+# the regimes the original project published a calibrated-baseline figure for, which this
+# check answers
 REGIMES_CHECKED = ("easy", "hard")
 
 

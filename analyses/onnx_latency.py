@@ -6,7 +6,7 @@ calls on the same image (a slow spell lands on all of them), after a warm-up. Th
 kept per model is the median over all its timed calls; the per-round medians show the
 spread.
 
-Reads  <run>/model.onnx for each run given (default: the seed architecture, the deployed
+Reads  <run>/model.onnx for each run given (default: the seed-recipe architecture, the deployed
        network and the field network), data/<regime>/val_images.npy (one image)
 Writes out/onnx_latency.json
 
@@ -30,7 +30,7 @@ from infra.processes import run_main
 
 
 def default_runs():
-    """The seed architecture's run, then the networks predict.py deploys on hard and field
+    """The seed-recipe architecture's run, then the networks predict.py deploys on hard and field
     (methods.NETWORK_BY_REGIME)."""
     import methods
     runs = [run_dir("cnn_softargmax", "hard"), methods.model_path("onnx", "hard").parent]

@@ -77,7 +77,7 @@ def true_poses(n=N_HOLDOUT, seed=HOLDOUT_SEED):
     return labels_to_pose(labels_of(draw_split(regimes.get(REGIME), seed, "val", n)))
 
 
-# The pbr targets as the issue that made pbr set them: v3 and the default network (hard's
+# The pbr targets as they were set when the pbr regime was made: v3 and the default network (hard's
 # deployed net, seed 0), on pbr. Kept here to say, in the generated block, which hold.
 TARGETS = {"v3 (robust silhouette fit)": {"median_xy_mm": 0.08, "p95_xy_mm": 0.30, "within_5mm": 0.999},
            "CNN deployed (32² maps, 24 k), hard-trained": {"median_xy_mm": 0.40, "p95_xy_mm": 1.20,

@@ -98,7 +98,7 @@ def _scaled(obj, f):
 
 @pytest.mark.parametrize("fname", [r[1] for r in cc.REPORTS])
 def test_a_report_scaled_by_1_3_fails_the_recomputation_check(fname):
-    # the test: out/robustness.json or out/holdout.json with every figure x 1.3 must
+    # the doctoring test: out/robustness.json or out/holdout.json with every figure x 1.3 must
     # not pass as what the code recomputes; the recomputation is stood in for by the tracked
     # file itself (identical -> green), the tracked side by the doctored copy
     tracked = json.loads((cc.OUT_DIR / fname).read_text())

@@ -284,8 +284,8 @@ sources = ["cv_v3_hard:latency_ms"]
 """
 GOOD_UNTRACKED = """
 [[untracked]]
-snippet = "the seed's remaining 1.9 mm"
-reason = "the seed project's published figure"
+snippet = "the original project's remaining 1.9 mm"
+reason = "the original project's published figure"
 """
 # (what the table holds, the error's text after "claims.toml: ")
 BAD_TABLES = [
@@ -343,7 +343,8 @@ def test_good_table_loads(tmp_path):
     (c,), untracked = claims.load_table(p)
     assert (c.id, c.kind, [s.spec for s in c.sources]) == \
         ("v3-ms", "timing", ["cv_v3_hard:latency_ms"])
-    assert untracked == [("the seed's remaining 1.9 mm", "the seed project's published figure")]
+    assert untracked == [("the original project's remaining 1.9 mm",
+                          "the original project's published figure")]
 
 
 def test_tracked_table_loads():

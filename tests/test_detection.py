@@ -79,7 +79,7 @@ def test_scores_in_unit_range(name):
 
 @pytest.mark.parametrize("name", list(methods.PREDICTORS))
 def test_grey_and_noise_are_not_detected(tmp_path, name):
-    """The issue's case: the hard-trained net returned a confident pose for a flat grey image
+    """The reported failure: the hard-trained net returned a confident pose for a flat grey image
     and for noise. At the default threshold no method may detect a cube in either."""
     if not (OUT_DIR / "detection.json").exists():
         pytest.skip("out/detection.json absent")
@@ -255,7 +255,7 @@ def test_min_score(tmp_path):
                                        ("sphere", (0.02, 0.0, 0.0)),
                                        ("cylinder", (0.03, 0.01, 0.0))])
 def test_round_and_flat_objects_fail_v3s_score(kind, size):
-    """The issue's case: v3's outline check accepted discs, mats and spheres. One such
+    """The reported failure: v3's outline check accepted discs, mats and spheres. One such
     object alone on a field table, no cube, about the cube's size (the disc's area is the
     top face's: r = 2 * 0.03 / sqrt(pi)), saturated so that v1's mask finds it: v3 answers
     (a blob is there) but its score stays under its threshold."""

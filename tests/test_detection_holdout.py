@@ -3,7 +3,7 @@
   * FINDINGS.md's detection_holdout block is the one analyses/detection_holdout.py writes from
     out/detection_holdout.json, its rates follow from its counts, its thresholds are the ones
     analyses/detection.py chose on train (out/detection.json: none re-chosen), its set is seed 17
-    and its "met" column follows from the issue's targets;
+    and its "met" column follows from the detection targets;
   * a smoke run on a tiny seed-17 render in a temporary data dir: the script's counts equal
     those worked out here from v3's scored loader directly, and a set of another seed is
     refused in one line (exit 2).

@@ -1,6 +1,6 @@
 """Tier 1: the network heads and the training options, at tiny size.
 
-Checks that each option does what its name says: the 32 x 32 head has the seed's parameter
+Checks that each option does what its name says: the 32 x 32 head has the seed recipe's parameter
 count and 32 x 32 maps; CoordConv adds exactly its 2 x 16 x 9 weights; channels_last and
 the default layout give the same outputs (forward, and after identical training steps);
 bf16 autocast stays near fp32; the centre head's window really hides a distractor's
@@ -20,7 +20,8 @@ def rand_images(n, seed=0):
 
 
 def test_param_counts_on_paper():
-    # seed counts (README), and the options' arithmetic: stride changes no weight count;
+    # the original design's counts (README), and the options' arithmetic: stride changes no
+    # weight count;
     # CoordConv adds 2 input channels x 16 filters x 3 x 3 to the first conv
     assert n_params(build_model("flat")) == 130452
     assert n_params(build_model("softargmax")) == 27109

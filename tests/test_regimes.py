@@ -7,7 +7,7 @@ What is checked, and against what:
   * determinism: field serial == 2 workers == the same run again; another seed differs;
   * the side file records the draws (each image re-rendered from its row alone is
     byte-identical), and a few hundred draws respect every range of the
-    issue's spec (HSV read back with colorsys, not with the sampler's own conversion);
+    field regime's spec (HSV read back with colorsys, not with the sampler's own conversion);
   * distractor clearance worked out independently of the sampler (dense boundary samples
     and local-frame inside tests), and on renders: no distractor pixel inside the cube's
     projected silhouette (segmentation render vs the hull of the projected corners);

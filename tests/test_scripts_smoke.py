@@ -116,8 +116,8 @@ def test_onnx_latency_script(tiny_hard_data, tmp_path):
 
 
 def test_bench_train_script(tiny_hard_data, tmp_path):
-    """2 steps, 1 round, batch 8, the 16 x 16 map: every setting timed, the seed setting is
-    the ratio's reference (1.0 exactly), and every throughput is positive."""
+    """2 steps, 1 round, batch 8, the 16 x 16 map: every setting timed, the `seed`
+    setting (the original loop) is the ratio's reference (1.0 exactly), and every throughput is positive."""
     out = tmp_path / "speed.json"
     run_script("analyses/bench_train.py", "--steps", 2, "--rounds", 1, "--batch", 8, "--maps", 16,
                "--threads", 1, "--data", tiny_hard_data, "--out", out)
@@ -130,7 +130,7 @@ def test_bench_train_script(tiny_hard_data, tmp_path):
 
 def test_half_pixel_check_script(tiny_hard_data, tiny_seeded, tmp_path):
     """Easy (16 val) and hard (32 val): both conventions per regime, and the offset the
-    script exists to show: with k refitted, the seed-style centre W/2 leaves v2 worse than
+    script exists to show: with k refitted, the original project's centre W/2 leaves v2 worse than
     (W-1)/2 (a constant ~0.7 px shift: out/half_pixel_check.json has v2 medians of 1.91 mm
     with W/2 against 0.67-0.69 mm with (W-1)/2 on 2 000 val images)."""
     data = tmp_path / "d"

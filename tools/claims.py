@@ -36,8 +36,8 @@ a measured time or throughput, so `--write` may rewrite it; the kind of a claim 
 timing source when the entry names none) or "estimate" (a "~N min" for the reader: passes
 within 1.5x of its measured source either way; `--write` rewrites it).
 The `[[untracked]]` entries (UNTRACKED: `snippet`, `reason`) list the few numbers no tracked
-file holds (the seed project's published figures, the issue's targets, the review's own
-count, literature references), each with its reason; each snippet must still be in the docs.
+file holds (the original project's published figures, targets set before the work, the review's
+own count, literature references), each with its reason; each snippet must still be in the docs.
 A time in the docs is never UNTRACKED: it is tied to a measured source or it is not written.
 A mark is empty, and a phrase whose braces hold anything is rejected. Phrases once carried
 their numbers (`{7.5} ms for v3`), but the check turns each mark into a number pattern and
