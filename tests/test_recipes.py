@@ -237,7 +237,8 @@ def test_a_bad_table_stops_every_cli_with_one_line_and_exit_2(tmp_path):
     registry's own CLI (and train.py, reproduce.sh's `methods.py steps`) stop with the line."""
     for f in [*ROOT.glob("*.py")]:
         shutil.copy(f, tmp_path / f.name)
-    shutil.copytree(ROOT / "infra", tmp_path / "infra")
+    for folder in ("infra", "v3"):        # the packages methods.py imports
+        shutil.copytree(ROOT / folder, tmp_path / folder, ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "recipes.toml").write_text(BAD["duplicate"][0])
     r = subprocess.run([sys.executable, "methods.py", "steps"], cwd=tmp_path,
                        capture_output=True, text=True)
