@@ -46,7 +46,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-import augment as augment_mod
+import photometric
 import regimes
 
 from common import (DATASET_CAMERA, REGIMES, XY_RANGE, UserError, labels_to_pose, load_split,
@@ -99,8 +99,8 @@ class _Options:
     """progress bar per epoch (off when not a terminal)"""
     # last: added after the earlier runs were trained, so their recorded configs keep their
     # layout (a run without it recorded was trained with its default, no augmentation)
-    augment: str = field(default="", metadata={"choices": tuple(augment_mod.AUGMENTS)})
-    """photometric augmentation of each train batch ("" = none; "camera" = augment.CAMERA:
+    augment: str = field(default="", metadata={"choices": tuple(photometric.AUGMENTS)})
+    """photometric augmentation of each train batch ("" = none; "camera" = photometric.CAMERA:
     tone curve, exposure, white balance, blur, sensor noise, JPEG, shading, shadow blob)"""
 
 
@@ -268,7 +268,7 @@ def train(cfg: TrainConfig):
     # a head with its own training objective (the centre head's objectness term) says so
     head_loss = getattr(model, "train_loss", None)
     history, rates, warnings = [], [], []
-    aug_rng = augment_mod.make_rng(cfg.seed) if cfg.augment else None
+    aug_rng = photometric.make_rng(cfg.seed) if cfg.augment else None
     t_start = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
@@ -281,8 +281,8 @@ def train(cfg: TrainConfig):
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
             batch = images[idx]
             if aug_rng is not None:     # own stream: the batch order is the unaugmented run's
-                batch = augment_mod.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
-                                            augment_mod.AUGMENTS[cfg.augment])
+                batch = photometric.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
+                                            photometric.AUGMENTS[cfg.augment])
             x, y = to_input(batch, cfg.channels_last, response), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)

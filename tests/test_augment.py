@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import augment as A
+import photometric as P
 from common import world_to_pixel
 from conftest import run_script
 
@@ -27,43 +28,43 @@ def renders(tmp_path_factory):
 
 
 def only(op, p=1.0):
-    return {**A.NONE, op: p}
+    return {**P.NONE, op: p}
 
 
 def test_shape_dtype_and_input_untouched(renders):
     img, xy = renders
     before = img.copy()
-    out = A.augment(img, np.random.default_rng(0), xy)
+    out = P.augment(img, np.random.default_rng(0), xy)
     assert out.shape == img.shape and out.dtype == np.uint8
     assert np.array_equal(img, before)
     assert not np.array_equal(out, img)
     with pytest.raises(ValueError):
-        A.augment(img.astype(np.float32), np.random.default_rng(0))
+        P.augment(img.astype(np.float32), np.random.default_rng(0))
     with pytest.raises(ValueError):
-        A.augment(img, np.random.default_rng(0), xy, {"flip": 0.5})
+        P.augment(img, np.random.default_rng(0), xy, {"flip": 0.5})
 
 
 def test_deterministic_for_a_seed(renders):
     img, xy = renders
-    a = A.augment(img, A.make_rng(3), xy)
-    b = A.augment(img, A.make_rng(3), xy)
-    c = A.augment(img, A.make_rng(4), xy)
+    a = P.augment(img, P.make_rng(3), xy)
+    b = P.augment(img, P.make_rng(3), xy)
+    c = P.augment(img, P.make_rng(4), xy)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
     # a generator's stream moves on: two batches in a row differ
-    rng = A.make_rng(3)
-    assert not np.array_equal(A.augment(img, rng, xy), A.augment(img, rng, xy))
+    rng = P.make_rng(3)
+    assert not np.array_equal(P.augment(img, rng, xy), P.augment(img, rng, xy))
 
 
 def test_identity_when_every_probability_is_zero(renders):
     img, xy = renders
-    assert np.array_equal(A.augment(img, np.random.default_rng(0), xy, A.NONE), img)
-    assert np.array_equal(A.augment(img, np.random.default_rng(0), xy, {}), img)
+    assert np.array_equal(P.augment(img, np.random.default_rng(0), xy, P.NONE), img)
+    assert np.array_equal(P.augment(img, np.random.default_rng(0), xy, {}), img)
 
 
 def test_tone_curve_brightens_and_is_pointwise_monotone(renders):
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(1), xy, only("tone"))
+    out = P.augment(img, np.random.default_rng(1), xy, only("tone"))
     # x^(1/gamma) >= x and sRGB(x) >= x on [0, 1]: every pixel at least as bright (rounding)
     assert (out.astype(int) >= img.astype(int) - 1).all()
     dark = img < 150                               # the table is near white already
@@ -82,7 +83,7 @@ def test_tone_op_is_srgb_or_a_gamma_in_range():
     np.testing.assert_allclose(linear_to_srgb(np.array([0.0, 0.0031308, 0.18, 0.5, 1.0])),
                                [0.0, 0.04045, 0.4614, 0.7354, 1.0], atol=2e-4)
     ramp = np.resize(np.arange(256, dtype=np.uint8), (32, 128, 128, 3))
-    out = A.augment(ramp, np.random.default_rng(12), None, only("tone")).astype(int)
+    out = P.augment(ramp, np.random.default_rng(12), None, only("tone")).astype(int)
     x = np.arange(256) / 255
     srgb = np.rint(255 * linear_to_srgb(x))
     kinds = []
@@ -93,7 +94,7 @@ def test_tone_op_is_srgb_or_a_gamma_in_range():
             kinds.append("srgb")
             continue
         g = np.log(128 / 255) / np.log(lut[128] / 255)      # from one mid value
-        assert A.GAMMA[0] - 0.05 <= g <= A.GAMMA[1] + 0.05, (i, g)
+        assert P.GAMMA[0] - 0.05 <= g <= P.GAMMA[1] + 0.05, (i, g)
         assert np.abs(lut - np.rint(255 * x ** (1 / g))).max() <= 1, i
         kinds.append("gamma")
     assert {"srgb", "gamma"} <= set(kinds)
@@ -101,28 +102,28 @@ def test_tone_op_is_srgb_or_a_gamma_in_range():
 
 def test_exposure_is_one_gain_per_image(renders):
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(2), xy, only("exposure"))
+    out = P.augment(img, np.random.default_rng(2), xy, only("exposure"))
     for i in range(N):
         ok = (img[i] > 40) & (out[i] < 250)          # away from rounding and clipping
         r = out[i][ok] / img[i][ok].astype(float)
-        assert A.EXPOSURE[0] - 0.02 <= np.median(r) <= A.EXPOSURE[1] + 0.02
+        assert P.EXPOSURE[0] - 0.02 <= np.median(r) <= P.EXPOSURE[1] + 0.02
         assert np.std(r) < 0.02
 
 
 def test_white_balance_keeps_green(renders):
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(3), xy, only("white_balance"))
+    out = P.augment(img, np.random.default_rng(3), xy, only("white_balance"))
     assert np.array_equal(out[..., 1], img[..., 1])
     assert not np.array_equal(out[..., 0], img[..., 0])
     ok = (img > 40) & (out < 250)
     r = out[ok] / img[ok].astype(float)
-    assert r.min() > A.WB_GAIN[0] - 0.02 and r.max() < A.WB_GAIN[1] + 0.02
+    assert r.min() > P.WB_GAIN[0] - 0.02 and r.max() < P.WB_GAIN[1] + 0.02
 
 
 def test_blur_smooths_and_keeps_the_mean(renders):
     import cv2
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(4), xy, only("blur"))
+    out = P.augment(img, np.random.default_rng(4), xy, only("blur"))
     lap = lambda im: cv2.Laplacian(im.astype(np.float32), cv2.CV_32F).var()
     changed = [i for i in range(N) if not np.array_equal(out[i], img[i])]
     assert len(changed) >= N // 2
@@ -133,7 +134,7 @@ def test_blur_smooths_and_keeps_the_mean(renders):
 
 def test_noise_is_zero_mean_and_brighter_is_noisier(renders):
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(5), xy, only("noise"))
+    out = P.augment(img, np.random.default_rng(5), xy, only("noise"))
     d = out.astype(float) - img
     mid = (img > 30) & (img < 190)                  # clipping at 0 and 255 biases the rest
     assert abs(d[mid].mean()) < 0.3
@@ -145,7 +146,7 @@ def test_noise_is_zero_mean_and_brighter_is_noisier(renders):
 
 def test_jpeg_changes_little(renders):
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(6), xy, only("jpeg"))
+    out = P.augment(img, np.random.default_rng(6), xy, only("jpeg"))
     d = np.abs(out.astype(float) - img)
     assert d.mean() > 0.1 and d.mean() < 4
 
@@ -153,9 +154,9 @@ def test_jpeg_changes_little(renders):
 def test_shading_is_smooth_and_bounded(renders):
     img, xy = renders
     flat = np.full((4, 128, 128, 3), 128, np.uint8)
-    out = A.augment(flat, np.random.default_rng(7), xy[:4], only("shading")).astype(float)
+    out = P.augment(flat, np.random.default_rng(7), xy[:4], only("shading")).astype(float)
     ratio = out / 128
-    assert ratio.min() > 1 - A.SHADE_TILT - 0.2 and ratio.max() < 1 + A.SHADE_TILT + 0.1
+    assert ratio.min() > 1 - P.SHADE_TILT - 0.2 and ratio.max() < 1 + P.SHADE_TILT + 0.1
     # low frequency: neighbouring pixels differ by rounding only
     assert np.abs(np.diff(out, axis=1)).max() <= 1 and np.abs(np.diff(out, axis=2)).max() <= 1
     assert (np.ptp(out.reshape(4, -1), axis=1) > 2).all()
@@ -166,22 +167,22 @@ def test_blob_darkens_beside_the_cube_and_never_covers_its_centre():
     n = 200
     xy = rng.uniform(-0.075, 0.075, (n, 2))
     flat = np.full((n, 128, 128, 3), 200, np.uint8)
-    out = A.augment(flat, np.random.default_rng(9), xy, only("blob")).astype(int)
+    out = P.augment(flat, np.random.default_rng(9), xy, only("blob")).astype(int)
     u, v = world_to_pixel(xy[:, 0], xy[:, 1])
     vv, uu = np.mgrid[0:128, 0:128]
     for i in range(n):
         assert (out[i] <= 200).all()                                    # darkens only
-        assert out[i].min() >= round(200 * (1 - A.BLOB_DARK[1])) - 1   # at most 40 %
-        near = np.hypot(uu - u[i], vv - v[i]) <= A.BLOB_CLEAR - 0.5
+        assert out[i].min() >= round(200 * (1 - P.BLOB_DARK[1])) - 1   # at most 40 %
+        near = np.hypot(uu - u[i], vv - v[i]) <= P.BLOB_CLEAR - 0.5
         assert (out[i][near] == 200).all(), f"blob {i} reaches the cube centre"
         assert (out[i] < 200).any()                                     # it is there
     # no label, no blob
-    assert np.array_equal(A.augment(flat[:4], np.random.default_rng(9), None, only("blob")),
+    assert np.array_equal(P.augment(flat[:4], np.random.default_rng(9), None, only("blob")),
                           flat[:4])
     # the drawn geometry keeps its margin for any draw
-    theta, dist, radius, soft, dark = A.blob_params(np.random.default_rng(10), 100000)
-    assert (dist - radius - 3 * soft >= A.BLOB_CLEAR - 1e-9).all()
-    assert (dark >= A.BLOB_DARK[0]).all() and (dark <= A.BLOB_DARK[1]).all()
+    theta, dist, radius, soft, dark = P.blob_params(np.random.default_rng(10), 100000)
+    assert (dist - radius - 3 * soft >= P.BLOB_CLEAR - 1e-9).all()
+    assert (dark >= P.BLOB_DARK[0]).all() and (dark <= P.BLOB_DARK[1]).all()
 
 
 def _centroid(im, core):
@@ -201,7 +202,7 @@ def test_photometric_ops_keep_the_cube_where_it_is(renders, op):
     import cv2
     from baseline_cv import make_mask
     img, xy = renders
-    out = A.augment(img, np.random.default_rng(11), xy, only(op))
+    out = P.augment(img, np.random.default_rng(11), xy, only(op))
     shifts = []
     for i in range(N):
         core = cv2.erode(make_mask(img[i], "sat"), np.ones((5, 5), np.uint8)) > 0
@@ -243,11 +244,11 @@ def test_cost_per_batch_is_small(renders):
     import time
     img, xy = renders
     batch, bxy = np.concatenate([img] * 4), np.concatenate([xy] * 4)
-    rng = A.make_rng(0)
-    A.augment(batch, rng, bxy)
+    rng = P.make_rng(0)
+    P.augment(batch, rng, bxy)
     t0 = time.perf_counter()
     for _ in range(3):
-        A.augment(batch, rng, bxy)
+        P.augment(batch, rng, bxy)
     assert (time.perf_counter() - t0) / 3 < 0.5
 
 
@@ -360,12 +361,12 @@ def test_train_feeds_augmented_batches_only_with_the_flag(monkeypatch, tmp_path)
     # run's), each exactly what augment.augment makes of those raw rows, drawn in order from
     # make_rng(seed) with the rows' label positions; no batch is left raw
     assert [len(b) for b in aug] == [len(b) for b in plain]
-    rng = A.make_rng(train_seed())
+    rng = P.make_rng(train_seed())
     from common import XY_RANGE
     for k, (b, i) in enumerate(zip(aug, idx)):
         # the labels' xy as train holds them: normalised float32 targets, scaled back
         xy = (labels[i, :2].astype(np.float32) / np.float32(XY_RANGE)) * XY_RANGE
-        want = A.augment(raw[i], rng, xy, A.AUGMENTS["camera"])
+        want = P.augment(raw[i], rng, xy, P.AUGMENTS["camera"])
         assert np.array_equal(b, want), f"batch {k} is not augment.augment of its rows"
         assert not np.array_equal(b, raw[i]), f"batch {k} is raw under --augment"
 
