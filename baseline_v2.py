@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from baseline_cv import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
 from common import (REGIMES, UserError, get_regime, labels_to_pose, load_split, run_dir,
                     tracked_run_dir)
 from infra.processes import run_main
+from v1.detect import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
 
 # the tracked runs fitted k on 12 000 train images, the size every regime's train split had
 K_FIT_IMAGES = 12000
@@ -82,7 +82,7 @@ def load_cv_v2(path, threads=1, make="python baseline_v2.py --regime R --method 
 
 def load_cv_v2_scored(path, threads=1, make="python baseline_v2.py --regime R --method sat"):
     """The scored loader (methods.Predictor.scored): v1's answer scaled by k, and v1's blob
-    score (baseline_cv.blob_score): k moves the pose, not the evidence."""
+    score (v1.detect.blob_score): k moves the pose, not the evidence."""
     from baseline_cv import load_cv_sat_scored
     k = read_k(Path(path), make)
     sat = load_cv_sat_scored()

@@ -33,11 +33,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
 
-from baseline_cv import save_classical  # noqa: E402
 from common import (DATASET_CAMERA, DEFAULT_CAMERA, REGIMES, RESPONSE_NAMES,  # noqa: E402
                     UserError, get_regime, load_camera, load_split, recorded_camera,
                     tracked_run_dir)
 from infra.processes import run_main  # noqa: E402
+from v1.detect import save_classical  # noqa: E402
 from v3.detect import MASK_METHOD, detect_poses_v3, detect_v3  # noqa: E402
 from v3.geometry import Camera  # noqa: E402
 from v3.hybrid import Hybrid  # noqa: E402
@@ -91,7 +91,7 @@ def load_torch_scored(path, threads, make="python train.py --regime R", response
 def load_cv_v3(path=None, threads=1, make=None, response="linear", edge_m=0.0, camera=None,
                blur_max_px=None):
     """predict.py --method cv-v3's loader: v3's answers (v3.detect.detect_v3)."""
-    from baseline_cv import cv_predictor
+    from v1.detect import cv_predictor
     cv2.setNumThreads(1)          # as for cv-sat: one thread per 128 px image
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image
@@ -107,7 +107,7 @@ def load_cv_v3_scored(path=None, threads=1, make=None, response="linear", edge_m
                       camera=None, blur_max_px=None):
     """cv-v3's scored loader (methods.Predictor.scored): v3's answers and their scores
     (v3.score.score_v3)."""
-    from baseline_cv import scored_predictor
+    from v1.detect import scored_predictor
     cv2.setNumThreads(1)
     if camera is not None:
         Camera(camera.height, edge_m, camera)      # refuses what v3 cannot model, before any image

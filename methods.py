@@ -61,7 +61,7 @@ API (stable; other scripts rely on exactly these names)
 How to add (docs/extending.md has the full list of files per kind; tests/test_extending.py
 holds it to its word)
   * a classical method: its own script (writes common.run_dir(id, regime)/metrics.json with
-    "method": id, e.g. through baseline_cv.save_classical; takes --regime, --out, --data,
+    "method": id, e.g. through v1.detect.save_classical; takes --regime, --out, --data,
     --no-progress) plus one Method(...) entry below; for predict.py its loader in that same
     file and a Predictor entry. It runs on every regime (CLASSICAL_REGIMES = None).
   * a network head: its class and config in model.HEADS plus one _net(...) entry below and
@@ -453,7 +453,7 @@ METHODS = {m.id: m for m in _METHODS}
 
 # scored: the networks' ONNX graphs output the pose alone (no objectness map), so their
 # score is v3's verification at their answer (v3.score.verified); v1 and v2 score their
-# blob's shape (baseline_cv.blob_score); v3 and the hybrid their fit (v3.score.score_pose)
+# blob's shape (v1.detect.blob_score); v3 and the hybrid their fit (v3.score.score_pose)
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME, decodes=True,

@@ -31,7 +31,7 @@ methods.model_path(method, regime)):
           hard runs/cnn_softargmax_hard_deploy, field runs/cnn_centre_field_n24k, easy
           runs/cnn_softargmax_easy (methods.NETWORK_BY_REGIME)
   torch   the same network's final.pt, loaded with torch.load(weights_only=True)
-  cv-sat  the saturation-mask baseline (baseline_cv.detect(rgb, 'sat'))
+  cv-sat  the saturation-mask baseline (v1.detect.detect(rgb, 'sat'))
   cv-v2   cv-sat plus the radial scale k read from runs/cv_v2_<R>/metrics.json
   cv-v3   the geometric baseline, v3.detect.detect_v3 (imported only when chosen)
   hybrid  the field network's answer refined by v3's fit (hybrid.py); where that fit

@@ -272,7 +272,7 @@ def scene():
 def test_render_centre_is_the_optical_axis(scene):
     # a cube at the origin is symmetric about the axis: its mask centroid must sit on the
     # principal point; a half-pixel convention error would show here as 0.5 px
-    from baseline_cv import detect
+    from v1.detect import detect
     u, v, _ = detect(scene.render(0.0, 0.0, 0.3), "sat")
     assert abs(u - 63.5) < 0.02 and abs(v - 63.5) < 0.02
 
@@ -295,7 +295,7 @@ V1_YAW_TOL_DEG = 0.4
 
 
 def test_render_detector_lands_on_the_silhouette(scene):
-    from baseline_cv import detect
+    from v1.detect import detect
     poses = [(0.05, 0.0, 0.1), (0.0, 0.05, 0.5), (-0.06, -0.04, 1.0), (0.07, -0.07, 2.0),
              (-0.03, 0.065, 4.0)]
     for x, y, yaw in poses:
@@ -316,7 +316,7 @@ def test_render_near_axis_yaw_is_not_snapped(scene, x, y, yaw_deg):
     # minAreaRect of a staircase contour snaps a cube turned a degree or so off an axis or
     # off the diagonal to exactly 0 or 45 deg (all five of these renders; 160 of 2 000 hard
     # val images read exactly 0); v1's edge-orientation yaw must read the turn
-    from baseline_cv import detect
+    from v1.detect import detect
     est = detect(scene.render(x, y, math.radians(yaw_deg)), "sat")[2]
     err = math.degrees(C.yaw_distance(est, math.radians(yaw_deg)))
     assert err < V1_YAW_TOL_DEG, (yaw_deg, math.degrees(est))

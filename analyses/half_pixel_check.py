@@ -24,12 +24,12 @@ from pathlib import Path
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from baseline_cv import detect_poses
 from baseline_v2 import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
 from common import (IMG, analysis_parser, labels_to_pose, load_split, pose_metrics, principal_point,
                     px_per_m, summary_line, world_to_pixel)
 from infra.files import write_json_atomic
 from infra.processes import run_main
+from v1.detect import detect_poses
 
 
 # the regimes the seed published a calibrated-baseline figure for, which this check answers

@@ -46,13 +46,13 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from baseline_cv import largest_blob
 from common import (IMG, OUT_DIR, SCENE_XML, XY_RANGE, YAW_PERIOD, UserError, fold_yaw,
                     labels_to_pose, load_split, pose_errors, pose_metrics, px_per_m)
 from infra.files import save_figure_atomic, write_json_atomic
 from infra.machine import environment_info
 from infra.processes import run_main
 from gen_dataset import Scene, sample_appearance
+from v1.detect import largest_blob
 from v3.detect import MASK_METHOD, detect_poses_v3, detect_v3
 from v3.fit import fit_pose
 from v3.geometry import EDGE_A, EDGE_B, camera

@@ -3,8 +3,8 @@
 v1 used to read its yaw as the angle of cv2.minAreaRect of the blob's contour. For a nearly
 axis-aligned cube the staircase contour's tightest rectangle is the axis-aligned one, so
 the yaw came out as exactly 0 deg (and near 45 deg as exactly the diagonal). v1 now reads
-yaw from the saturation edges (baseline_cv.edge_yaw). This script measures, on hard val,
-the old reading (baseline_cv.contour_reading, which v3 still uses as its start) against
+yaw from the saturation edges (v1.detect.edge_yaw). This script measures, on hard val,
+the old reading (v1.detect.contour_reading, which v3 still uses as its start) against
 the truth and against the tracked new reading (runs/cv_sat_hard/preds_val.npy): how many
 old yaws are exactly 0, how far from an axis those cubes really were, how many of the
 worst old yaw errors they are, the old p95 with and without them, and their median error
@@ -26,11 +26,11 @@ from pathlib import Path
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from baseline_cv import contour_reading, largest_blob
 from common import (UserError, analysis_parser, fold_yaw, labels_to_pose, load_split, pose_errors,
                     run_dir)
 from infra.files import write_json_atomic
 from infra.processes import run_main
+from v1.detect import contour_reading, largest_blob
 
 REGIME, MASK = "hard", "sat"
 WORST_N = 100          # the "worst yaw errors" the snapped images are counted among

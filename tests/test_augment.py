@@ -200,7 +200,7 @@ def _centroid(im, core):
 @pytest.mark.parametrize("op", ["tone", "exposure", "white_balance", "noise"])
 def test_photometric_ops_keep_the_cube_where_it_is(renders, op):
     import cv2
-    from baseline_cv import make_mask
+    from v1.detect import make_mask
     img, xy = renders
     out = P.augment(img, np.random.default_rng(11), xy, only(op))
     shifts = []

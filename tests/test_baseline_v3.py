@@ -19,9 +19,9 @@ import v3.geometry
 import v3.profile
 import v3.refine
 import v3.shadow
-from baseline_cv import largest_blob
 from common import (IMG, XY_RANGE, cube_corners, fold_yaw, pose_errors, project_points,
                     setup_gl)
+from v1.detect import largest_blob
 
 # on paper: fovy = 45 deg at 128 px gives f = 64 / tan(22.5 deg) = 64 (1 + sqrt 2) px; the
 # camera is 0.45 m above the table, the cube's half edge is 0.03 m, so its top face

@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, run_script
+from v1.detect import save_classical
 
 PAGE = ROOT / "docs" / "extending.md"
 
@@ -39,7 +40,6 @@ from pathlib import Path
 
 import numpy as np
 
-from baseline_cv import save_classical
 from common import REGIMES, load_split, run_dir
 from infra.processes import run_main
 

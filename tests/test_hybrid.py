@@ -75,7 +75,7 @@ def test_predict_hybrid_cli_refines_the_network_start(tmp_path):
     v3's search, not the network's answer kept), and they are at the fit's level: median
     under 0.25 mm (measured 0.16; runs/hybrid_field: 0.14 mm over val) and under 0.6x the
     network's own (0.36 mm on these 8), where v1 is ~3.7 mm -- so neither fallback passes."""
-    from baseline_cv import detect_pose
+    from v1.detect import detect_pose
     from v3.refine import refine
     images, labels, _ = field_val()
     imgs, true = np.asarray(images[:8]), labels_to_pose(labels[:8])

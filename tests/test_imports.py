@@ -142,9 +142,10 @@ def test_the_v3_package_imports_no_step_and_no_registry():
     # nor the package reaches methods.py (hybrid.py reads its default network from there)
     graph = import_graph(files())
     assert not {"baseline_v3", "hybrid", "methods", "predict"} & set(graph["v3"]), graph["v3"]
-    # v3 starts from v1's mask and blob (baseline_cv.make_mask, largest_blob): the one step
-    # the package reads, and it imports no package in turn
-    assert set(graph["v3"]) <= {"baseline_cv", "common", "regimes", "responses"}, graph["v3"]
+    # v3 starts from v1's mask and blob (v1.detect.make_mask, largest_blob): the one other
+    # method the package reads, and v1 imports no step and no v3 in turn
+    assert set(graph["v3"]) <= {"v1", "common", "regimes", "responses"}, graph["v3"]
+    assert set(graph["v1"]) <= {"common", "infra", "regimes", "responses"}, graph["v1"]
     assert "v3" not in graph["baseline_cv"], graph["baseline_cv"]
     assert "v3" in graph["baseline_v3"] and "v3" in graph["hybrid"]
 

@@ -410,7 +410,7 @@ def test_channel_order_red_prior(easy_shots):
     """The red-hue prior (baseline_cv 'red', through the classical batch wrapper on the .npy
     path and on PNGs): finds every red cube, and none once red and blue are swapped."""
     import predict
-    from baseline_cv import cv_predictor, detect_pose
+    from v1.detect import cv_predictor, detect_pose
     red = cv_predictor(lambda rgb: detect_pose(rgb, "red"))
     for s, want in ((easy_shots, len(POSES)), (easy_shots["swapped"], 0)):
         paths = [str(p) for p in s["pngs"]] + [str(s["npy"])]

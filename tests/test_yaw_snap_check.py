@@ -72,7 +72,7 @@ def test_min_area_rect_snaps_a_near_axis_render_and_the_edge_reading_does_not(ya
     """The effect the analysis counts, on one render: a cube 1.5 deg off the axes reads as
     exactly 0 deg through minAreaRect of its staircase contour (the old v1 yaw), while the
     edge reading is within 0.3 deg of the truth; at 20 deg neither snaps."""
-    from baseline_cv import edge_yaw, largest_blob
+    from v1.detect import edge_yaw, largest_blob
     from common import fold_yaw
     img = _render(yaw_deg)
     old = float(ysc.old_yaws(img[None])[0])
@@ -88,7 +88,7 @@ def test_tracked_figures_recomputed_independently():
     cv2.minAreaRect of the saturation blob, errors with yaw_distance, counts and
     percentiles with numpy -- not through snap_figures."""
     import cv2
-    from baseline_cv import largest_blob
+    from v1.detect import largest_blob
     missing = [str(f.relative_to(ROOT)) for f in NEEDS if not f.exists()]
     if missing:
         pytest.skip(f"needs {', '.join(missing)}")

@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from baseline_cv import KERNEL, make_mask, run_timed
 from common import IMG, MIN_AREA_PX, UserError, fold_yaw
+from v1.detect import KERNEL, make_mask, run_timed
 from v3.band import YCC
 from v3.fit import Fit, fit_model, init_pose
 from v3.geometry import camera, corners_px, hull_order

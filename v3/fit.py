@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from baseline_cv import contour_reading
 from common import pixel_to_world, px_per_m
+from v1.detect import contour_reading
 from v3.band import MIN_BAND, YCC_INV, Window, make_window
 from v3.gauss_newton import Step, gauss_newton_step
 from v3.geometry import SIGMA_MAX_PX, Lines, corners_px, hull_order

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from baseline_cv import KERNEL, make_mask
 from common import fold_yaw
+from v1.detect import KERNEL, make_mask
 from v3.detect import MASK_METHOD, blobs_holding, checked_image, chroma_mask, shape_check
 from v3.fit import Fit, fit_model
 from v3.geometry import Lines, camera, corners_px

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from baseline_cv import make_mask
 from common import fold_yaw
+from v1.detect import make_mask
 from v3.detect import (MASK_METHOD, blobs_holding, checked_image, chroma_mask, detect_full,
                        outline_miss)
 from v3.gauss_newton import SCALE_FLOOR
