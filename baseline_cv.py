@@ -35,6 +35,9 @@ from common import REGIMES, load_split, tracked_run_dir
 from infra.processes import run_main
 from v1.detect import (METHODS, cv_predictor, cv_sat_detector, detect_pose, detect_poses,
                        detect_scored, save_classical, scored_predictor)
+# the old v3 (baseline_v3.py at analyses/bench_v3.OLD_COMMIT and tests/test_bench_v3.py's
+# commits, imported from `git show`) takes v1's helpers from here, where they were then
+from v1.detect import KERNEL, contour_reading, largest_blob, make_mask, run_timed  # noqa: F401
 
 
 def load_cv_scored(method):

@@ -11,18 +11,28 @@ time.
   * a directory: its *.png / *.jpg / *.jpeg / *.npy, sorted by name, dot-files (macOS `._x.png`
     resource forks, hidden files) skipped
 Anything wrong is one UserError line naming the input (long names cut in the middle).
+
+And what predict.py makes of an answer, shared with the analyses that run a method as it does
+(analyses/camera_check.py, analyses/bench_v3.py): BATCH, the images decoded and predicted at
+once; to_record, one answer's output record; default_min_score, --min-score's default.
 """
+import json
+import math
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from common import IMG, UserError
+import methods
+from common import IMG, OUT_DIR, ROOT, YAW_PERIOD, UserError, fold_yaw
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 IMAGE_FORMATS = ("PNG", "JPEG", "MPO")   # MPO: a phone's "JPEG" (stereo/depth frames after
                                           # the first); read as JPEG, its first frame
 GREY_MODES = ("1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F")
+DETECTION_JSON = OUT_DIR / "detection.json"   # the thresholds chosen on train
+BATCH = 16     # images decoded and predicted at once; peak RSS is set by this, not by N
+               # (ONNX Runtime at 256 holds ~480 MB; at 16 no slower, ~90 MB)
 
 
 # --- looking at paths without tracebacks ------------------------------------------------------
@@ -215,7 +225,7 @@ def read_npy_rows(path, offset, start, n):
 
 def batches(sources, size):
     """Yield (names, stems, images (B, IMG, IMG, 3) uint8) in input order, decoding one
-    batch of `size` (predict.BATCH) at a time; a stem names the input in --draw file names
+    batch of `size` (BATCH) at a time; a stem names the input in --draw file names
     (`shot3`, `val_images_17`). A batch holds rows of one .npy, or consecutive image files,
     never both (so the network sees the same batches whatever else the call holds)."""
     run = []
@@ -237,3 +247,52 @@ def batches(sources, size):
             yield ([f"{path}#{j}" for j in js], [f"{Path(path).stem}_{j}" for j in js],
                    read_npy_rows(path, offset, i, m))
     yield from files(run)
+
+
+# --- what predict.py makes of an answer ---------------------------------------------------
+def to_record(name, pose, score=1.0, min_score=0.0):
+    """One (x, y, yaw_rad) row and its score -> output record. A NaN row (nothing found), or
+    a score under min_score, is no detection: the file name, the score, `detected` false
+    and a null pose."""
+    raw = float(score) if np.isfinite(score) else 0.0
+    score = round(raw, 4)         # for output only: analyses/detection.py compares the unrounded score
+    if np.isnan(pose).any() or raw < min_score:
+        return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "score": score,
+                "detected": False}
+    yaw = round(math.degrees(float(fold_yaw(pose[2]))), 3)
+    if yaw >= math.degrees(YAW_PERIOD):            # 89.9996 rounds to 90, which is 0
+        yaw = 0.0
+    return {"input": name, "x_m": round(float(pose[0]), 6), "y_m": round(float(pose[1]), 6),
+            "yaw_deg": yaw, "score": score, "detected": True}
+
+
+def default_min_score(name, model_path, path=DETECTION_JSON):
+    """--min-score's default: the threshold analyses/detection.py chose on train for this method
+    (out/detection.json: the row of this model's run, else this predictor's first row, else
+    that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- a
+    network's score is v3's verification at its answer, whichever network gave it); 0 for
+    a method without a score of its own or that the table has no row of."""
+    if methods.predictor(name).scored is None:
+        return 0.0
+    try:
+        rows = json.loads(Path(path).read_text())["rows"]
+    except (OSError, ValueError, KeyError) as e:
+        raise UserError(f"cannot read the detection thresholds from {short(path)} "
+                        f"({type(e).__name__}): make them with `python analyses/detection.py --readme`, "
+                        f"or give --min-score") from None
+    p = methods.predictor(name)
+    mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)]
+    run = None
+    if model_path is not None:
+        try:
+            run = Path(model_path).resolve().parent.relative_to(ROOT)
+        except ValueError:
+            run = None
+    # the row of this model's run (torch's final.pt and onnx's model.onnx share it), else
+    # the predictor's own first row, else the one it takes its threshold from
+    same = [r for r in mine if r.get("model") and run is not None
+            and Path(r["model"]).parent == run] \
+        or [r for r in mine if r.get("predictor") == name] or mine
+    if not same:
+        return 0.0           # a method analyses/detection.py does not score: every answer is kept
+    return float(same[0]["threshold"])

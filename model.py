@@ -46,7 +46,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from common import check_images, response_lut, to_nchw
+from common import XY_RANGE, check_images, response_lut, to_nchw
 
 # metadata of a head-config field that train.py offers as an option (--map-size etc.): the
 # option's default is "unset" (None), which leaves the head's own default; the field's type
@@ -325,6 +325,13 @@ def build_model(head, **kwargs):
 
 def n_params(model):
     return sum(p.numel() for p in model.parameters())
+
+
+def to_target(labels):
+    """Label rows -> the normalised regression target [x/R, y/R, sin4yaw, cos4yaw]."""
+    t = np.asarray(labels, dtype=np.float32)[:, :4].copy()
+    t[:, :2] /= XY_RANGE
+    return torch.from_numpy(t)
 
 
 # --- inference helpers: every consumer of a trained model uses these ----------------------

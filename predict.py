@@ -89,17 +89,15 @@ from pathlib import Path
 import numpy as np
 
 import methods
-from common import (DEFAULT_CAMERA, IMG, OUT_DIR, REGIMES, ROOT, YAW_PERIOD, UserError,
-                    cube_corners, fold_yaw, load_camera, project_points)
-from image_inputs import batches, check_inputs, expand_inputs, path_kind, short
+from common import (DEFAULT_CAMERA, IMG, REGIMES, UserError, cube_corners, fold_yaw, load_camera,
+                    project_points)
+from image_inputs import (BATCH, batches, check_inputs, default_min_score, expand_inputs,
+                          path_kind, short, to_record)
 from infra.files import TEXT_ENCODING, atomic_open, atomic_write
 from infra.processes import run_main
 
 FORMATS = ("jsonl", "csv")
 FIELDS = ("input", "x_m", "y_m", "yaw_deg", "score", "detected")
-DETECTION_JSON = OUT_DIR / "detection.json"   # the thresholds chosen on train
-BATCH = 16     # images decoded and predicted at once; peak RSS is set by this, not by N
-               # (ONNX Runtime at 256 holds ~480 MB; at 16 no slower, ~90 MB)
 DEFAULT_REGIME = methods.PREDICT_REGIME         # whose tracked runs the default models are
 DRAW_SCALE = 4                                   # --draw upscales each image 4x
 DRAW_COLOUR, MISS_COLOUR = (255, 0, 255), (255, 0, 0)
@@ -147,54 +145,6 @@ def resolve_model(name, model, regime=DEFAULT_REGIME):
 
 
 # --- records and output ---------------------------------------------------------------------
-def to_record(name, pose, score=1.0, min_score=0.0):
-    """One (x, y, yaw_rad) row and its score -> output record. A NaN row (nothing found), or
-    a score under min_score, is no detection: the file name, the score, `detected` false
-    and a null pose."""
-    raw = float(score) if np.isfinite(score) else 0.0
-    score = round(raw, 4)         # for output only: analyses/detection.py compares the unrounded score
-    if np.isnan(pose).any() or raw < min_score:
-        return {"input": name, "x_m": None, "y_m": None, "yaw_deg": None, "score": score,
-                "detected": False}
-    yaw = round(math.degrees(float(fold_yaw(pose[2]))), 3)
-    if yaw >= math.degrees(YAW_PERIOD):            # 89.9996 rounds to 90, which is 0
-        yaw = 0.0
-    return {"input": name, "x_m": round(float(pose[0]), 6), "y_m": round(float(pose[1]), 6),
-            "yaw_deg": yaw, "score": score, "detected": True}
-
-
-def default_min_score(name, model_path, path=DETECTION_JSON):
-    """--min-score's default: the threshold analyses/detection.py chose on train for this method
-    (out/detection.json: the row of this model's run, else this predictor's first row, else
-    that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- a
-    network's score is v3's verification at its answer, whichever network gave it); 0 for
-    a method without a score of its own or that the table has no row of."""
-    if methods.predictor(name).scored is None:
-        return 0.0
-    try:
-        rows = json.loads(Path(path).read_text())["rows"]
-    except (OSError, ValueError, KeyError) as e:
-        raise UserError(f"cannot read the detection thresholds from {short(path)} "
-                        f"({type(e).__name__}): make them with `python analyses/detection.py --readme`, "
-                        f"or give --min-score") from None
-    p = methods.predictor(name)
-    mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)]
-    run = None
-    if model_path is not None:
-        try:
-            run = Path(model_path).resolve().parent.relative_to(ROOT)
-        except ValueError:
-            run = None
-    # the row of this model's run (torch's final.pt and onnx's model.onnx share it), else
-    # the predictor's own first row, else the one it takes its threshold from
-    same = [r for r in mine if r.get("model") and run is not None
-            and Path(r["model"]).parent == run] \
-        or [r for r in mine if r.get("predictor") == name] or mine
-    if not same:
-        return 0.0           # a method analyses/detection.py does not score: every answer is kept
-    return float(same[0]["threshold"])
-
-
 class RecordWriter:
     """Writes records to a text stream as they come: JSON Lines, or CSV with a header."""
 

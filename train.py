@@ -56,7 +56,7 @@ from infra.machine import environment_info
 from infra.processes import run_main
 from methods import RECIPES
 from model import (HEADS, build_model, field_docs, model_args, n_params, predict_outputs,
-                   to_input, train_options)
+                   to_input, to_target, train_options)
 
 THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 1
 
@@ -221,13 +221,6 @@ def expand_recipe(argv):
     if known.recipe not in RECIPES:
         raise UserError(f"unknown recipe {known.recipe!r} (recipes: {', '.join(RECIPES)})")
     return RECIPES[known.recipe].argv(known.seed) + rest
-
-
-def to_target(labels):
-    """Label rows -> the normalised regression target [x/R, y/R, sin4yaw, cos4yaw]."""
-    t = np.asarray(labels, dtype=np.float32)[:, :4].copy()
-    t[:, :2] /= XY_RANGE
-    return torch.from_numpy(t)
 
 
 def train(cfg: TrainConfig):

@@ -34,8 +34,7 @@ from common import OUT_DIR, REGIMES, UserError, load_split, to_nchw
 from infra.files import write_json_atomic
 from infra.machine import environment_info
 from infra.processes import run_main
-from model import build_model, to_input
-from train import to_target
+from model import build_model, to_input, to_target
 
 SETTINGS = ("seed", "ram", "ram_cl", "ram_bf16", "ram_cl_bf16")
 

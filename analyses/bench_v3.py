@@ -4,7 +4,7 @@ The old v3 is baseline_v3.py as commit OLD_COMMIT (the tree before the v3 speed-
 held it, imported from `git show` as a separate module (infra.git_versions.module_at_commit);
 the new one is the working tree's. Each method is called the way predict.py calls it (methods
 .PREDICTORS' scored loaders, Predictor.load_scored: since the scores came in every answer carries a
-score, batches of predict.BATCH images, "img/s in the model" = images over the seconds spent
+score, batches of image_inputs.BATCH images, "img/s in the model" = images over the seconds spent
 inside the predictor's call): the deployed hard ONNX net (scored by v3's verification at its
 answer, as predict.py runs it, and its pose alone), old and new v3 on hard; the deployed
 field ONNX net (both ways), old and new v3 and old and new hybrid on field. The old v3 and
@@ -141,7 +141,7 @@ def agreement(a, b):
 
 def run(cfg):
     import cv2
-    from predict import BATCH
+    from image_inputs import BATCH
     cv2.setNumThreads(1)
     old, commit = module_at_commit("baseline_v3", OLD_COMMIT)
     preds = predictors(old)

@@ -126,10 +126,10 @@ def run_predictor(name, images, cam, batch=64):
 def run_scored(name, images, cam, batch=64):
     """What predict.py returns: the method's scored loader (methods.Predictor.load_scored, as
     predict loads it, one thread) and its default --min-score (the threshold analyses/detection.py
-    chose on train), each answer made a record by predict.to_record. Returns (poses, scores,
+    chose on train), each answer made a record by image_inputs.to_record. Returns (poses, scores,
     detected (n,) bool, threshold)."""
     import methods
-    from predict import default_min_score, to_record
+    from image_inputs import default_min_score, to_record
     path = methods.model_path(name, REGIME)
     pred = methods.predictor(name).load_scored(path, 1, REGIME, cam)
     t = default_min_score(name, path)
@@ -169,7 +169,7 @@ def predict_rows(images, cam, progress=True):
 def summarise(per, true, meta, min_score, progress=False):
     """The rows and the targets' verdicts from the per-image values alone (min_score: {row:
     the threshold its scored loader is cut at}); tier 2 re-makes them from the .npz."""
-    from predict import to_record
+    from image_inputs import to_record
     rows = {}
     for key, (label, method, given) in meta.items():
         m = pose_metrics(per[f"{key}/pred"], true)
@@ -205,7 +205,7 @@ def row_meta(cam):
 
 def min_scores():
     import methods
-    from predict import default_min_score
+    from image_inputs import default_min_score
     return {key: default_min_score(name, methods.model_path(name, REGIME))
             for key, name in ROWS_SCORED}
 

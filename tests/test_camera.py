@@ -210,11 +210,11 @@ def test_doc_camera_block_matches_json():
     assert res["seed"] == camera_check.SEED and res["n"] == 600
     # the column of what predict.py returns: the default --min-score, counts that add up,
     # never more than the unscored column (a dropped answer is a miss), and the verdict
-    import predict
+    import image_inputs
     import methods
     for key, name in (("right", "cv-v3"), ("hybrid_right", "hybrid")):
         s = rows[key]["scored"]
-        assert s["min_score"] == predict.default_min_score(name, methods.model_path(name, "field"))
+        assert s["min_score"] == image_inputs.default_min_score(name, methods.model_path(name, "field"))
         assert s["detected_within_5mm"] == pytest.approx(s["detected_within_5mm_count"] / res["n"], abs=1e-12)
         assert s["detected_within_5mm_count"] <= round(rows[key]["within_5mm"] * res["n"])
         assert s["detected"] == res["n"] - len(s["undetected"])

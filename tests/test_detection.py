@@ -110,7 +110,7 @@ def test_a_real_field_image_is_detected(tmp_path, name):
 
 
 def detection_threshold(name):
-    import predict as p
+    import image_inputs as p
     return p.default_min_score(name, methods.model_path(name, "field"))
 
 

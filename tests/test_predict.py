@@ -409,14 +409,13 @@ def test_channel_order_rgb(easy_shots, method, form):
 def test_channel_order_red_prior(easy_shots):
     """The red-hue prior (baseline_cv 'red', through the classical batch wrapper on the .npy
     path and on PNGs): finds every red cube, and none once red and blue are swapped."""
-    import predict
     from v1.detect import cv_predictor, detect_pose
     red = cv_predictor(lambda rgb: detect_pose(rgb, "red"))
     for s, want in ((easy_shots, len(POSES)), (easy_shots["swapped"], 0)):
         paths = [str(p) for p in s["pngs"]] + [str(s["npy"])]
         found = 0
         sources = image_inputs.check_inputs(paths)
-        for names, _, batch in image_inputs.batches(sources, predict.BATCH):
+        for names, _, batch in image_inputs.batches(sources, image_inputs.BATCH):
             found += int((~np.isnan(red(batch)).any(axis=1)).sum())
         assert found == 2 * want
 

@@ -87,7 +87,7 @@ def test_out_regular_file_under_dev_is_replaced_atomically(greys):
 
 def test_min_score_compares_the_unrounded_score():
     """Scores either side of min_score that round (4 places) to the other side."""
-    from predict import to_record
+    from image_inputs import to_record
     pose = np.array([0.01, 0.02, 0.3])
     below = to_record("a", pose, 0.49996, min_score=0.49997)   # rounds to 0.5 >= 0.49997
     above = to_record("b", pose, 0.50004, min_score=0.50003)   # rounds to 0.5 < 0.50003
