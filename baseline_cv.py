@@ -34,20 +34,11 @@ import cv2
 from common import REGIMES, load_split, tracked_run_dir
 from infra.processes import run_main
 from v1.detect import (METHODS, cv_predictor, cv_sat_detector, detect_pose, detect_poses,
-                       detect_scored, save_classical, scored_predictor)
+                       load_cv_scored, save_classical)
 # the old v3 (baseline_v3.py at analyses/bench_v3.OLD_COMMIT and tests/test_bench_v3.py's
 # commits, imported from `git show`) takes v1's helpers from here, where they were then
-from v1.detect import KERNEL, contour_reading, largest_blob, make_mask, run_timed  # noqa: F401
-
-
-def load_cv_scored(method):
-    """The scored loader of v1 with one prior (methods.Predictor.scored)."""
-    def load(path=None, threads=1, make=None):
-        cv2.setNumThreads(1)
-        predict = scored_predictor(lambda rgb: detect_scored(rgb, method))
-        predict.description = f"cv-{method}"
-        return predict
-    return load
+from v1.detect import (KERNEL, contour_reading, largest_blob, make_mask, run_timed,  # noqa: F401
+                       scored_predictor)
 
 
 load_cv_sat_scored = load_cv_scored("sat")

@@ -27,32 +27,11 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
-
 from common import (REGIMES, UserError, get_regime, labels_to_pose, load_split, run_dir,
                     tracked_run_dir)
 from infra.processes import run_main
 from v1.detect import METHODS, cv_predictor, cv_sat_detector, detect_poses, save_classical
-
-# the tracked runs fitted k on 12 000 train images, the size every regime's train split had
-K_FIT_IMAGES = 12000
-
-
-def fit_radial_scale(pred, true):
-    """Closed-form least squares for k in k * r_meas ~ r_true over the detected rows."""
-    ok = ~np.isnan(pred).any(axis=1)
-    if not ok.any():
-        raise UserError("the detector found nothing on train: cannot fit the radial scale")
-    r_meas = np.hypot(pred[ok, 0], pred[ok, 1])
-    r_true = np.hypot(true[ok, 0], true[ok, 1])
-    return float((r_meas * r_true).sum() / (r_meas ** 2).sum()), int(ok.sum())
-
-
-def apply_radial_scale(pred, k):
-    """Scale (x, y) about the optical axis by k; yaw is untouched, NaN rows stay NaN."""
-    out = np.array(pred, dtype=np.float64, copy=True)
-    out[:, :2] *= k
-    return out
+from v1.radial import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
 
 
 # --- predict.py --method cv-v2 (methods.PREDICTORS) -------------------------------------------
@@ -83,9 +62,9 @@ def load_cv_v2(path, threads=1, make="python baseline_v2.py --regime R --method 
 def load_cv_v2_scored(path, threads=1, make="python baseline_v2.py --regime R --method sat"):
     """The scored loader (methods.Predictor.scored): v1's answer scaled by k, and v1's blob
     score (v1.detect.blob_score): k moves the pose, not the evidence."""
-    from baseline_cv import load_cv_sat_scored
+    from v1.detect import load_cv_scored
     k = read_k(Path(path), make)
-    sat = load_cv_sat_scored()
+    sat = load_cv_scored("sat")()
 
     def predict(batch):
         pose, scores = sat(batch)

@@ -6,7 +6,7 @@ not W / 2 = 64. Writing 64 shifts every classical estimate by half a pixel in u 
 0.71 px = 1.92 mm diagonally -- a constant offset that no radial scale can remove. This
 script runs the v1 `sat` detector once and scores it, and v2 (radial scale refitted on
 train), under both conventions, so the size of that error is measured, not argued. k is
-fitted on the first baseline_v2.K_FIT_IMAGES train images, as baseline_v2.py fits it, so
+fitted on the first v1.radial.K_FIT_IMAGES train images, as baseline_v2.py fits it, so
 the correct-convention v2 rows equal the tracked runs/cv_v2_<regime> figures. verify.sh
 (tier 2, tools/check_claims.py) recomputes this file and compares every figure in it.
 
@@ -24,12 +24,12 @@ from pathlib import Path
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from baseline_v2 import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
 from common import (IMG, analysis_parser, labels_to_pose, load_split, pose_metrics, principal_point,
                     px_per_m, summary_line, world_to_pixel)
 from infra.files import write_json_atomic
 from infra.processes import run_main
 from v1.detect import detect_poses
+from v1.radial import K_FIT_IMAGES, apply_radial_scale, fit_radial_scale
 
 
 # the regimes the seed published a calibrated-baseline figure for, which this check answers

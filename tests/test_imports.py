@@ -219,3 +219,108 @@ def test_a_moved_module_in_a_code_string_fails(tmp_path):
     assert not _resolves("robustness") and _resolves("analyses.robustness")
     assert _code_imports("from analyses import robustness") == ["analyses", "analyses.robustness"]
     assert _code_imports("a message, not code") is None
+
+
+# --- scripts import modules, never other scripts ----------------------------------------------
+# A script is a repo file with a main run as a step, analysis or tool: a module-level
+# `if __name__ == "__main__":`. These two have one and are modules all the same: their main
+# only shows what the module holds, and the repo imports them for what they hold.
+MODULES_WITH_A_MAIN = {
+    "methods": "the registry; `python methods.py` lists its methods and steps",
+    "model": "the networks; `python model.py` prints each head's parameter count",
+}
+# (importer, script) -> why the import stays. An analysis's hold-out or checker re-runs that
+# analysis's own scoring (its check(), summarise(), constants) on other data or on its
+# tracked output: the analysis is the subject, not a library to be moved out of it.
+SCRIPT_IMPORTS_KEPT = {
+    ("analyses.detection_holdout", "analyses.detection"):
+        "the hold-out re-scores detection's rows (score_rows, POSITIVE/NEGATIVE) on a fresh set",
+    ("analyses.holdout", "analyses.robustness"):
+        "the hold-out re-runs robustness's score() on a fresh set",
+    ("analyses.pbr_holdout", "analyses.renderers"):
+        "the hold-out re-runs renderers' rows (predict_all, load_row) on a fresh pbr set",
+    ("tools.analysis_checks", "analyses.camera_check"): "re-checks the analysis with its own code",
+    ("tools.analysis_checks", "analyses.detection"): "re-checks the analysis with its own code",
+    ("tools.analysis_checks", "analyses.detection_holdout"): "re-checks the analysis with its own code",
+    ("tools.analysis_checks", "analyses.gamma_check"): "re-checks the analysis with its own code",
+    ("tools.analysis_checks", "analyses.pbr_breakdown"): "re-checks the analysis with its own code",
+    ("tools.analysis_checks", "augment"):
+        "re-checks out/augment.json with the analysis's own scoring (runs, summarise, default_rule)",
+    ("tools.check_claims", "analyses.detection"): "tier 2 runs the analysis's check()",
+    ("tools.check_claims", "analyses.pbr_holdout"): "tier 2 runs the analysis's check()",
+    ("tools.check_claims", "analyses.renderers"): "tier 2 runs the analysis's check()",
+    ("tools.other_cpu", "analyses.pbr_holdout"): "re-runs the analysis's check() on another CPU",
+    # not moved yet: each wants a home the layout has no room for
+    ("plot_results", "report"):
+        "report.load_runs (with _read_run, METRIC_KEYS, _bad) reads the registered runs; its home by "
+        "subject, methods.py, would pass 700 lines, and the one new top-level module is photometric.py",
+    ("analyses.v3_residuals", "gen_dataset"):
+        "gen_dataset.Scene is the MuJoCo renderer (MUJOCO_GL set before the import), the step's "
+        "core, used by the tests too: its own module would be a new top-level file or package",
+}
+
+
+def _is_script(path):
+    return any(isinstance(n, ast.If) and isinstance(n.test, ast.Compare)
+               and isinstance(n.test.left, ast.Name) and n.test.left.id == "__name__"
+               and any(isinstance(c, ast.Constant) and c.value == "__main__"
+                       for c in n.test.comparators)
+               for n in ast.parse(path.read_text(), str(path)).body)
+
+
+def _dotted(path, root):
+    return ".".join(path.relative_to(root).with_suffix("").parts)
+
+
+def _is_test(path, root):
+    return path.parent == root / "tests" or path.name.startswith("test_") or path.name == "conftest.py"
+
+
+def script_imports(root=ROOT, modules_with_a_main=MODULES_WITH_A_MAIN):
+    """{(importer, script)} for every import (at module level or in a function) of a script
+    by another repo file, test files aside (tests/, test_common.py, conftest.py: a test runs a
+    script's functions on purpose). `from pkg import mod` imports pkg.mod."""
+    paths = files(root)
+    scripts = {_dotted(p, root) for p in paths
+               if not _is_test(p, root) and _is_script(p)} - set(modules_with_a_main)
+    found = set()
+    for p in paths:
+        if _is_test(p, root):
+            continue
+        me = _dotted(p, root)
+        for n in ast.walk(ast.parse(p.read_text(), str(p))):
+            names = []
+            if isinstance(n, ast.Import):
+                names = [a.name for a in n.names]
+            elif isinstance(n, ast.ImportFrom) and n.level == 0 and n.module:
+                names = [n.module] + [f"{n.module}.{a.name}" for a in n.names]
+            found |= {(me, nm) for nm in names if nm in scripts and nm != me}
+    return found
+
+
+def test_script_imports_finds_one(tmp_path):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "__init__.py").write_text("")
+    (tmp_path / "pkg" / "step.py").write_text('def main():\n    pass\n\n\nif __name__ == "__main__":\n    main()\n')
+    (tmp_path / "pkg" / "lib.py").write_text("X = 1\n")
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "test_x.py").write_text("from pkg import step\n")
+    (tmp_path / "a.py").write_text('from pkg import lib, step\n\nif __name__ == "__main__":\n    pass\n')
+    (tmp_path / "b.py").write_text("def f():\n    import a\n")
+    (tmp_path / "cli.py").write_text('if __name__ == "__main__":\n    pass\n')
+    (tmp_path / "c.py").write_text("import cli\n")
+    assert script_imports(tmp_path, {"cli": "a module"}) == {("a", "pkg.step"), ("b", "a")}
+
+
+def test_scripts_import_modules_never_other_scripts():
+    """A function two scripts share lives in a module both import (photometric.py,
+    v1/detect.py, image_inputs.py, model.py...); the imports that stay are
+    SCRIPT_IMPORTS_KEPT's, each with its reason, and an entry no longer needed fails too."""
+    found = script_imports()
+    new = sorted(found - set(SCRIPT_IMPORTS_KEPT))
+    assert not new, "a script imports another script (move what it uses to a module): " + \
+        ", ".join(f"{a} -> {b}" for a, b in new)
+    stale = sorted(set(SCRIPT_IMPORTS_KEPT) - found)
+    assert not stale, f"SCRIPT_IMPORTS_KEPT lists imports that are gone: {stale}"
+    for m in MODULES_WITH_A_MAIN:
+        assert _is_script(ROOT / f"{m}.py"), f"{m}.py has no main: drop it from MODULES_WITH_A_MAIN"

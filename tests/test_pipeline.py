@@ -95,7 +95,7 @@ def test_baseline_v2_fits_only_the_first_n_train_images(data, tmp_path):
         "--no-progress", "--n-fit", 100)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["k_fit_images"] == 100 and m["k_fit_rows"] == 100
-    from baseline_v2 import K_FIT_IMAGES
+    from v1.radial import K_FIT_IMAGES
     assert K_FIT_IMAGES == tracked("cv_v2")[0]["k_fit_images"] == 12000
 
 

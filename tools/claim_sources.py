@@ -19,7 +19,7 @@ one line naming the claim.
 Reads  runs/*/metrics.json, runs/*/onnx_report.json, runs/*/final.pt (the MAC count), out/*.json,
        requirements.txt, scene.xml, plot_results.py and analyses/bench_v3.py (integer constants read
        from their source), the SUPERSEDED files through `git show`; imports common, regimes,
-       methods, model, v1, baseline_v2, baseline_v3, tolerances, mujoco.
+       methods, model, v1, baseline_v3, tolerances, mujoco.
 """
 import json
 import math
@@ -498,7 +498,7 @@ CONSTANTS = {
     "half-pixel shift mm": lambda: math.hypot(0.5, 0.5) * _mm_px(),
     "hit mm": lambda: _c("HIT_MM"),
     "angle sigma px": lambda: __import__("v1.detect", fromlist=["x"]).ANGLE_SIGMA_PX,
-    "k fit images": lambda: __import__("baseline_v2").K_FIT_IMAGES,
+    "k fit images": lambda: __import__("v1.radial", fromlist=["x"]).K_FIT_IMAGES,
     "tol median mm": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_ABS["median_xy_mm"],
     "tol p95 mm": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_ABS["p95_xy_mm"],
     "tol rel %": lambda: __import__("infra.tolerances", fromlist=["x"]).TOL_REL * 100,

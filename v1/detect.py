@@ -182,6 +182,16 @@ def scored_predictor(detect_one):
     return predict
 
 
+def load_cv_scored(method):
+    """The scored loader of v1 with one prior (methods.Predictor.scored)."""
+    def load(path=None, threads=1, make=None):
+        cv2.setNumThreads(1)
+        predict = scored_predictor(lambda rgb: detect_scored(rgb, method))
+        predict.description = f"cv-{method}"
+        return predict
+    return load
+
+
 def cv_predictor(detect_one):
     """Wrap a per-image detector returning (x, y, yaw) or None into a batch predictor;
     no detection (or a non-finite answer) is a NaN row."""
