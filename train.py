@@ -47,7 +47,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-import augment as augment_mod
+import photometric
 import regimes
 
 from common import (DATASET_CAMERA, REGIMES, XY_RANGE, UserError, labels_to_pose, load_split,
@@ -57,7 +57,7 @@ from infra.machine import environment_info
 from infra.processes import run_main
 from methods import RECIPES
 from model import (HEADS, build_model, field_docs, model_args, n_params, predict_outputs,
-                   to_input, train_options)
+                   to_input, to_target, train_options)
 
 THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 1
 
@@ -100,8 +100,8 @@ class _Options:
     """progress bar per epoch (off when not a terminal)"""
     # last: added after the earlier runs were trained, so their recorded configs keep their
     # layout (a run without it recorded was trained with its default, no augmentation)
-    augment: str = field(default="", metadata={"choices": tuple(augment_mod.AUGMENTS)})
-    """photometric augmentation of each train batch ("" = none; "camera" = augment.CAMERA:
+    augment: str = field(default="", metadata={"choices": tuple(photometric.AUGMENTS)})
+    """photometric augmentation of each train batch ("" = none; "camera" = photometric.CAMERA:
     tone curve, exposure, white balance, blur, sensor noise, JPEG, shading, shadow blob)"""
 
 
@@ -224,13 +224,6 @@ def expand_recipe(argv):
     return RECIPES[known.recipe].argv(known.seed) + rest
 
 
-def to_target(labels):
-    """Label rows -> the normalised regression target [x/R, y/R, sin4yaw, cos4yaw]."""
-    t = np.asarray(labels, dtype=np.float32)[:, :4].copy()
-    t[:, :2] /= XY_RANGE
-    return torch.from_numpy(t)
-
-
 def train(cfg: TrainConfig):
     from tqdm import tqdm
     threads = cfg.threads or os.cpu_count()
@@ -269,7 +262,7 @@ def train(cfg: TrainConfig):
     # a head with its own training objective (the centre head's objectness term) says so
     head_loss = getattr(model, "train_loss", None)
     history, rates, warnings = [], [], []
-    aug_rng = augment_mod.make_rng(cfg.seed) if cfg.augment else None
+    aug_rng = photometric.make_rng(cfg.seed) if cfg.augment else None
     t_start = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
@@ -282,8 +275,8 @@ def train(cfg: TrainConfig):
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
             batch = images[idx]
             if aug_rng is not None:     # own stream: the batch order is the unaugmented run's
-                batch = augment_mod.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
-                                            augment_mod.AUGMENTS[cfg.augment])
+                batch = photometric.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
+                                            photometric.AUGMENTS[cfg.augment])
             x, y = to_input(batch, cfg.channels_last, response), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)
