@@ -13,7 +13,7 @@ location is exactly what we are asked for.
               No spatial prior: the linear layer must learn what a raster coordinate is.
   softargmax  3 conv blocks -> (B, 64, S, S) -> 1x1 conv to K = 16 maps -> spatial softmax
               with a learned temperature -> expected (u, v) per map -> MLP 32-64-4.
-              27 109 params. The layer's output is already a coordinate. The seed's map is
+              27 109 params. The layer's output is already a coordinate. The seed recipe's map is
               S = 16 (every block stride 2: one map cell is 8 px = 22 mm on the table);
               map_size = 32 makes the last block stride 1, same parameters, ~2.3x the
               multiply-adds, and a cell of 4 px. coordconv = True appends two fixed
@@ -98,7 +98,7 @@ def coord_grid(h, w):
 
 class FlatHead(nn.Module):
     """4 stride-2 blocks, then one linear layer over the flattened (B, 128, 8, 8) features.
-    The seed's baseline head: no spatial prior, the linear layer must learn coordinates."""
+    The original design's baseline head: no spatial prior, the linear layer must learn coordinates."""
 
     def __init__(self, cfg: FlatConfig):
         super().__init__()

@@ -358,7 +358,7 @@ def test_train_feeds_augmented_batches_only_with_the_flag(monkeypatch, tmp_path)
 
     aug = _batches_train_feeds(monkeypatch, tmp_path, tmp_path / "aug", "--augment", "camera")
     # with it: the same batches (augment draws on its own stream, so the order is the plain
-    # run's), each exactly what augment.augment makes of those raw rows, drawn in order from
+    # run's), each exactly what photometric.augment makes of those raw rows, drawn in order from
     # make_rng(seed) with the rows' label positions; no batch is left raw
     assert [len(b) for b in aug] == [len(b) for b in plain]
     rng = P.make_rng(train_seed())
@@ -367,7 +367,7 @@ def test_train_feeds_augmented_batches_only_with_the_flag(monkeypatch, tmp_path)
         # the labels' xy as train holds them: normalised float32 targets, scaled back
         xy = (labels[i, :2].astype(np.float32) / np.float32(XY_RANGE)) * XY_RANGE
         want = P.augment(raw[i], rng, xy, P.AUGMENTS["camera"])
-        assert np.array_equal(b, want), f"batch {k} is not augment.augment of its rows"
+        assert np.array_equal(b, want), f"batch {k} is not photometric.augment of its rows"
         assert not np.array_equal(b, raw[i]), f"batch {k} is raw under --augment"
 
 
