@@ -31,6 +31,14 @@ def _npz(path):
         return {k: z[k] for k in z.files}
 
 
+def _doctor(res, where, value):
+    """Set the value at the key path `where` of a loaded JSON report."""
+    d = res
+    for k in where[:-1]:
+        d = d[k]
+    d[where[-1]] = value
+
+
 # --- (a) the summary re-made from the per-image values --------------------------------------
 @pytest.mark.parametrize("where, value", [
     (("gamma", "pbr_train", "estimate_sd_0.5", "median"), 2.20),      # the docs' 2.16
@@ -40,10 +48,7 @@ def _npz(path):
 def test_gamma_summary_fails_on_a_doctored_figure(tmp_path, where, value):
     res = _copy(tmp_path, "gamma_estimate.json")
     assert ac.gamma_summary_failures(tmp_path) == []
-    d = res
-    for k in where[:-1]:
-        d = d[k]
-    d[where[-1]] = value
+    _doctor(res, where, value)
     _write(tmp_path, "gamma_estimate.json", res)
     bad = ac.gamma_summary_failures(tmp_path)
     assert bad and all(b.startswith("gamma_estimate.json.") for b in bad)
@@ -59,10 +64,7 @@ def test_gamma_summary_fails_on_a_doctored_figure(tmp_path, where, value):
 def test_pbr_breakdown_summary_fails_on_a_doctored_figure(tmp_path, where, value):
     res = _copy(tmp_path, "pbr_breakdown.json")
     assert ac.pbr_breakdown_summary_failures(tmp_path) == []
-    d = res
-    for k in where[:-1]:
-        d = d[k]
-    d[where[-1]] = value
+    _doctor(res, where, value)
     _write(tmp_path, "pbr_breakdown.json", res)
     bad = ac.pbr_breakdown_summary_failures(tmp_path)
     assert bad and all(b.startswith("pbr_breakdown.json.") for b in bad)
@@ -129,13 +131,6 @@ def test_pbr_breakdown_subset_fails_on_a_doctored_row(tmp_path, key, row, change
 def test_missing_subset_render_is_one_failure_line(tmp_path):
     bad = ac.pbr_train_check(tmp_path, OUT_DIR)
     assert len(bad) == 1 and ac.PBR_SUBSET in bad[0] and "gen_dataset.py --regime pbr" in bad[0]
-
-
-def _doctor(res, where, value):
-    d = res
-    for k in where[:-1]:
-        d = d[k]
-    d[where[-1]] = value
 
 
 # --- augment.json ----------------------------------------------------------------------------

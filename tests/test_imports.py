@@ -40,23 +40,29 @@ def node_of(path):
         else path.parent.name
 
 
+def imported(path):
+    """The top-level names (first dotted part) a file imports, anywhere in it, or names as a
+    "module:function" loader string. tests/test_layout.py reads the same."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            m = LOADER.fullmatch(node.value)
+            if m:
+                names.add(m.group(1))
+    return names
+
+
 def import_graph(paths):
     """{node: sorted repo nodes it imports} for the given files (node_of)."""
     nodes = {node_of(p) for p in paths}
     graph = {}
     for p in paths:
-        deps = set()
-        for node in ast.walk(ast.parse(p.read_text(), str(p))):
-            if isinstance(node, ast.Import):
-                deps |= {a.name.split(".")[0] for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                deps.add(node.module.split(".")[0])
-            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
-                m = LOADER.fullmatch(node.value)
-                if m:
-                    deps.add(m.group(1))
         me = node_of(p)
-        graph[me] = sorted(set(graph.get(me, ())) | ((deps & nodes) - {me}))
+        graph[me] = sorted(set(graph.get(me, ())) | ((imported(p) & nodes) - {me}))
     return graph
 
 

@@ -8,16 +8,14 @@ Every own .py file (the top level, each package folder, tests/) is parsed with a
     the ray module);
   * at most 20 .py files at the top level besides test_common.py and conftest.py, and no own
     .py file over 700 lines.
-Nothing is imported.
+No repo module is imported.
 """
-import ast
-import re
 import sys
 
 from conftest import ROOT
+from test_imports import imported     # the import graph's reading of a file
 
 SKIP = {".venv", "data", "runs", "out", ".git", "__pycache__"}
-LOADER = re.compile(r"([A-Za-z_]\w*)(?:\.\w+)*:[A-Za-z_]\w*")     # "module:function"
 MAX_TOP_LEVEL = 20     # .py files at the top level, test_common.py and conftest.py aside
 MAX_LINES = 700
 INFRA_MAY_IMPORT = {"numpy", "common", "regimes", "infra"}
@@ -35,21 +33,6 @@ def node(path, root=ROOT):
     """A top-level file's module name, or the folder a file lies in."""
     rel = path.relative_to(root)
     return rel.parts[0] if len(rel.parts) > 1 else rel.stem
-
-
-def imported(path):
-    """The top-level names (first dotted part) a file imports or names as "module:function"."""
-    names = set()
-    for n in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
-        if isinstance(n, ast.Import):
-            names |= {a.name.split(".")[0] for a in n.names}
-        elif isinstance(n, ast.ImportFrom) and n.level == 0 and n.module:
-            names.add(n.module.split(".")[0])
-        elif isinstance(n, ast.Constant) and isinstance(n.value, str):
-            m = LOADER.fullmatch(n.value)
-            if m:
-                names.add(m.group(1))
-    return names
 
 
 def test_infra_imports_only_the_standard_library_numpy_and_the_bottom_layers():
