@@ -214,11 +214,11 @@ def make_scene(fx, camera=None, cube=True):
     regime, render_pbr.py), else MuJoCo's Scene with these render effects (None = scene.xml),
     camera (a common.CameraSpec; None = scene.xml's); cube False: the cube left out of the
     render (a detection set)."""
-    if isinstance(fx, regimes.PbrEffects):
+    if isinstance(fx, regimes.MITSUBA_EFFECTS):
         if camera is not None:
             raise UserError("--camera renders MuJoCo regimes only (pbr's camera is render_pbr's)")
         import render_pbr
-        return render_pbr.PbrScene(fx)
+        return (render_pbr.WildScene if isinstance(fx, regimes.WildEffects) else render_pbr.PbrScene)(fx)
     return Scene(IMG, fx, camera, cube)
 
 
@@ -300,7 +300,7 @@ def render_images(render_fx, draws, path, workers=1, progress=True, desc="", inf
 
 def _cpus_per_renderer(render_fx):
     """CPUs one renderer occupies: Mitsuba's thread count for pbr, else one."""
-    return render_fx.threads if isinstance(render_fx, regimes.PbrEffects) else 1
+    return render_fx.threads if isinstance(render_fx, regimes.MITSUBA_EFFECTS) else 1
 
 
 def ray_connect(address="local", actors=None, render_fx=None):
@@ -333,7 +333,12 @@ def stream_description(reg, seed):
             out[split] = f"image i: [{seed}, {reg.id}, {s}, i]"
         else:
             out[split] = [seed, reg.id, s]
-    if reg.pbr is not None:
+    if isinstance(reg.pbr, regimes.WildEffects):
+        out["extra"] = (f"table noise <image key> + [{regimes.PBR_NOISE_TAG}]; wood warp <image key> "
+                        f"+ [{regimes.WILD_GRAIN_TAG}]; sensor noise <image key> + "
+                        f"[{regimes.NOISE_TAG}]; Mitsuba's sampler seed drawn per image (params "
+                        f"wild_seed); image key [seed, id, split, i]")
+    elif reg.pbr is not None:
         out["extra"] = (f"table noise <image key> + [{regimes.PBR_NOISE_TAG}]; Mitsuba's sampler "
                         f"seed drawn per image (params pbr_seed); image key [seed, id, split, i]")
     elif reg.render or reg.camera:

@@ -9,7 +9,12 @@ it needs a new appearance sampler, that function beside it); nothing else change
 
 The pbr regime (a second renderer) is drawn by Mitsuba 3 instead of MuJoCo: its record carries a
 PbrEffects (Regime.pbr), gen_dataset.make_scene hands it to render_pbr.PbrScene, and its
-side file gains pbr_* columns (params_columns; the other regimes' files keep theirs).
+side file gains pbr_* columns (params_columns; the other regimes' files keep theirs). The
+wild regime is Mitsuba too, with a harder look to measure on: its Regime.pbr is a
+WildEffects (any cube colour at least WILD_MIN_DELTA_E from the table, area light or sun,
+near-mirror gloss, wood tables, a drawn camera and film curve), rendered by
+render_wild.WildScene, its side file gaining wild_* columns instead. Every path that asks
+`reg.pbr is not None` (a Mitsuba regime) takes both; MITSUBA_EFFECTS names the two records.
 
 VARIANTS are the columns of the robustness table: hard val, with its exact
 poses and appearance (the same seed stream, so the same images), plus exactly one effect at
@@ -19,19 +24,23 @@ and a scorer loops over ROBUSTNESS_COLUMNS with common.load_split(name, "val").
 Seed streams (numpy SeedSequence entropy lists; split = index in SPLITS):
   * sequential regimes (easy id 0, hard id 1): one stream per split, [seed, id, split], drawn
     image after image -- exactly the pre-registry generator, so their data stay byte-identical;
-  * per-image regimes (field id 2, pbr id 3): image i draws pose, appearance and effects from
+  * per-image regimes (field id 2, pbr id 3, wild id 4): image i draws pose, appearance and effects from
     [seed, id, split, i], so any worker can render any image and a serial run equals a
     parallel one, and a single image can be re-drawn to trace a failure;
   * a variant draws its effect parameters from [seed, base id, split, i, FX_TAG]; camera noise
     comes from <image key> + [NOISE_TAG] and the grain texture from <image key> + [GRAIN_TAG]
     (image key = [seed, id, split, i]), so neither shifts any other draw; pbr's table noise
-    comes from <image key> + [PBR_NOISE_TAG], and its Mitsuba sampler seed is a draw.
+    comes from <image key> + [PBR_NOISE_TAG], and its Mitsuba sampler seed is a draw; wild's
+    table noise and sensor noise use the same tags on its own keys, its wood grain's warp
+    <image key> + [WILD_GRAIN_TAG].
   SeedSequence pads entropy shorter than 4 words with zeros, so [s, id, split] and
   [s, id, split, 0] are the same stream: that is why every extra stream carries a non-zero
   5th word, and why field's image 0 shares the (unused) split stream [s, 2, split].
 
-Reads and writes nothing; imports only numpy (cv2 inside the camera step) and nothing from
-the repo: it is the bottom of the import graph (common.py imports it to build REGIMES). Its
+Reads and writes nothing; imports only numpy (cv2 inside the camera step) and, from the repo,
+responses.py (which imports nothing from it: the wild regime's colour contrast is its CIELAB
+Delta E, its film curves responses'): with it the bottom of the import graph (common.py
+imports it to build REGIMES). Its
 own data live here (SPLITS, the easy regime's fixed appearance, UserError) and common.py
 re-exports them; the scene geometry a draw needs (XY_RANGE, CUBE_HALF, TABLE_HALF) is handed
 in by the caller as a Geometry record, common.GEOMETRY.
@@ -42,8 +51,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from regime_families.wild import (WILD_COLUMNS, WILD_LIGHT_KINDS, WILD_MIN_DELTA_E,  # noqa: F401
+                                  WILD_RANGES, WILD_TABLE_KINDS, WildEffects, draw_wild,
+                                  wild_columns)
+from responses import delta_e76
+
 FX_TAG, NOISE_TAG, GRAIN_TAG = 1, 2, 3     # 5th words of the extra per-image streams
 PBR_NOISE_TAG = 4                          # ... and of the pbr table-noise stream
+WILD_GRAIN_TAG = 5                         # ... and of the wild wood grain's warp field
 TEXTURE_KINDS = ("plain", "checker", "grain")
 DISTRACTOR_TYPES = ("sphere", "cylinder", "disc", "mat", "capsule")
 MAX_DISTRACTORS = 4                        # columns in the side file, slots in the scene
@@ -113,6 +128,26 @@ def hard_appearance(rng):
     return (r, g, b, 1.0), table, light, rng.uniform(*R["light diffuse"])
 
 
+def wild_appearance(rng):
+    """Any cube colour (WILD_RANGES: hue, saturation 0-1, value 0.1-1, so grey, white, black
+    and dark cubes too) on a grey table (0.1-0.9, hard's green/blue tint), the cube redrawn
+    until its CIE76 Delta E from the table is at least WILD_MIN_DELTA_E; hard's light. The
+    table is drawn first, so that the redraws touch only the cube."""
+    R, H = WILD_RANGES, HARD_RANGES
+    grey = rng.uniform(*R["table grey"])
+    table = (grey, grey * rng.uniform(*H["table tint"]), grey * rng.uniform(*H["table tint"]))
+    for _ in range(10000):
+        cube = hsv_to_rgb(rng.uniform(*R["hue"]), rng.uniform(*R["saturation"]),
+                          rng.uniform(*R["value"]))
+        if delta_e76(np.array(cube), np.array(table)) >= WILD_MIN_DELTA_E:
+            break
+    else:                                # cannot happen: black and white are ~50 apart from any grey
+        raise RuntimeError("no cube colour far enough from the table")
+    light = (rng.uniform(*H["light xy m"]), rng.uniform(*H["light xy m"]),
+             rng.uniform(*H["light height m"]))
+    return (*cube, 1.0), (*table, 1.0), light, rng.uniform(*H["light diffuse"])
+
+
 # --- effect records ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RenderEffects:
@@ -167,6 +202,10 @@ class PbrEffects:
                                                # llvm's film accumulation order, so its bytes, vary
 
 
+# the records of regimes drawn by Mitsuba (Regime.pbr holds one)
+MITSUBA_EFFECTS = (PbrEffects, WildEffects)
+
+
 @dataclass(frozen=True)
 class Regime:
     name: str
@@ -178,7 +217,8 @@ class Regime:
     n_val: int = 2000
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
-    pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba (render_pbr.py), not MuJoCo
+    pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba, not MuJoCo: a PbrEffects
+                                               # (render_pbr.py) or a WildEffects (render_wild.py)
     response: str = "linear"                   # the camera's response (responses.RESPONSES): how
                                                # pixel values map to linear intensity; v3
                                                # decodes through it before its colour model,
@@ -262,6 +302,16 @@ REGISTRY = {r.name: r for r in (
            blur_max_px=1.8,
            doc="hard's draws path-traced by Mitsuba 3: area light, sky, rough plastic, bevel, "
                "table noise, auto exposure, sRGB"),
+    # evaluation only, like pbr: a harder look to measure on (any cube colour, suns, near-mirror
+    # gloss, wood, a drawn film curve the user would not know: its response is `estimate`);
+    # edge radius and blur bound are pbr's (the same bevel draw and reconstruction filter);
+    # the quick start renders a per-commit sample of 40 val images
+    Regime("wild", 4, wild_appearance, n_train=4000, n_val=500, per_image_streams=True,
+           pbr=WildEffects(), response="estimate", quick_val=40, fit_regime="hard",
+           edge_radius_m=0.00075, blur_max_px=1.8,
+           doc="any cube colour (Delta E >= 15 from the table) path-traced by Mitsuba 3: area "
+               "light or sun, near-mirror to rough gloss, plain/noise/wood tables, exposure, "
+               "white balance, vignetting, sensor noise, drawn film curve, JPEG"),
 )}
 
 # single effects at fixed severity; the drawn parts that remain (distractor placement, checker
@@ -331,7 +381,9 @@ def draw_image(reg, seed, split, i, seq_rng=None, *, geo):
     d = {"x": float(x), "y": float(y), "yaw": float(yaw), "cube_rgba": tuple(cube),
          "table_rgba": tuple(table), "light_pos": tuple(light_pos), "light_diffuse": float(diffuse),
          "key": key, "texture": None, "distractors": [], "camera": None}
-    if reg.pbr is not None:
+    if isinstance(reg.pbr, WildEffects):
+        d["wild"] = draw_wild(rng, reg.pbr, d["cube_rgba"], d["table_rgba"])
+    elif reg.pbr is not None:
         d["pbr"] = draw_pbr(rng, reg.pbr)
     if reg.render is None and reg.camera is None:
         return d
@@ -569,12 +621,18 @@ def apply_camera(img, cam, key):
         std = np.sqrt(np.maximum(x, 0.0) / cam["noise_gain"] + cam["read_noise"] ** 2)
         x = x + std * np.random.default_rng(list(key) + [NOISE_TAG]).standard_normal(x.shape)
     out = np.clip(np.rint(x), 0, 255).astype(np.uint8)
-    if cam["jpeg_quality"]:
-        # OpenCV's codec assumes BGR: without the swap the luma weights of R and B trade places
-        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, int(cam["jpeg_quality"])])
-        out = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    return out
+    return jpeg_roundtrip(out, cam["jpeg_quality"])
+
+
+def jpeg_roundtrip(img, quality):
+    """A uint8 RGB image through OpenCV's JPEG encoder and decoder at `quality` (0 = none)."""
+    if not quality:
+        return img
+    import cv2
+    # OpenCV's codec assumes BGR: without the swap the luma weights of R and B trade places
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 # --- the side file: every draw, one column per quantity ------------------------------------------
@@ -618,4 +676,6 @@ def params_columns(draws):
         # measured by the renderer, not drawn: gen_dataset fills it in (linear = decoded
         # pixel / (auto_gain * exposure))
         col["pbr_auto_gain"] = np.array([d.get("auto_gain", np.nan) for d in draws], np.float64)
+    if any("wild" in d for d in draws):  # likewise: wild columns only for wild
+        col.update(wild_columns(draws))
     return col

@@ -1,4 +1,4 @@
-"""The `pbr` regime's renderer: the project's scene drawn by Mitsuba 3, a path tracer.
+"""The `pbr` and `wild` regimes' renderer: the project's scene drawn by Mitsuba 3, a path tracer.
 
 Every other regime is drawn by MuJoCo's rasteriser, the renderer v3's forward model was
 written for; this one is drawn by a physically based one, so that a method
@@ -33,7 +33,14 @@ API
   PbrScene(fx)                    the renderer; a fresh Mitsuba scene per image:
       .render_linear(d)           (IMG, IMG, 3) float32 linear radiance of draw d
       .render_draw(d)             (uint8 image, {"auto_gain": g}) -- the regime's image
+  auto_gain(linear, fx)           the automatic exposure's gain of a linear image
   expose(linear, exposure, fx)    linear -> uint8 through auto exposure and sRGB; + gain
+The wild regime's (a regimes.WildEffects; its draws regime_families/wild.py):
+  wood_grain(key, w, fx)          (TEX, TEX, 3) albedo multiplier of a wood table
+  sun_light(w, fx)                (centre, side, radiance per unit irradiance) of the sun
+  vignette_gain(size, strength)   the radial gain falloff
+  wild_camera(linear, d, fx)      linear render -> (uint8 image, auto gain): its camera
+  WildScene(fx)                   PbrScene for a WildEffects; .render_draw(d) as above
 
 Reads and writes nothing. Mitsuba is imported on first use, so importing this module (and
 gen_dataset.py) works without it.
@@ -47,7 +54,7 @@ import numpy as np
 
 import common as C
 import regimes as R
-from responses import linear_to_srgb, srgb_to_linear
+from responses import film_encode, linear_to_srgb, srgb_to_linear
 
 DEFAULT_VARIANT = "llvm_ad_rgb"    # what regimes.PbrEffects names; chosen by measurement
 BEVEL_STEPS = 4                    # arc segments of one 45-degree half of a rounded edge
@@ -198,12 +205,12 @@ def cube_mesh(x, y, yaw, bevel, k=BEVEL_STEPS):
     return V @ Rz.T + np.array([x, y, C.CUBE_HALF]), N @ Rz.T, F
 
 
-def table_noise(key, contrast, scale_m, size=R.TEX_SIZE):
+def table_noise(key, contrast, scale_m, size=R.TEX_SIZE, tag=R.PBR_NOISE_TAG):
     """Smooth noise over the whole table as an albedo multiplier (size, size): white noise
-    from stream key + [PBR_NOISE_TAG] blurred by a Gaussian of sigma scale_m (wrapped),
+    from stream key + [tag] (pbr's table: PBR_NOISE_TAG) blurred by a Gaussian of sigma scale_m (wrapped),
     then mapped linearly onto [1 - c, 1 + c], so its Michelson contrast is exactly c.
     Row 0 is the +y edge of the table, column 0 the -x edge (regimes.texel_centres)."""
-    g = np.random.default_rng(list(key) + [R.PBR_NOISE_TAG]).standard_normal((size, size))
+    g = np.random.default_rng(list(key) + [tag]).standard_normal((size, size))
     sigma = scale_m / (2 * C.TABLE_HALF / size)          # in texels
     f = np.fft.fftfreq(size)
     H = np.exp(-2 * (math.pi * sigma) ** 2 * (f[:, None] ** 2 + f[None, :] ** 2))
@@ -213,12 +220,18 @@ def table_noise(key, contrast, scale_m, size=R.TEX_SIZE):
 
 
 # --- the camera ---------------------------------------------------------------------------------
+def auto_gain(linear, fx):
+    """The automatic exposure's gain: the fx.auto_percentile-th percentile of the per-pixel
+    max channel of a linear (H, W, 3) image, scaled to fx.auto_level."""
+    ref = float(np.percentile(np.max(linear, axis=2), fx.auto_percentile))
+    return fx.auto_level / max(ref, 1e-12)
+
+
 def expose(linear, exposure, fx):
     """Linear radiance (H, W, 3) -> (uint8 image, auto gain): the fx.auto_percentile-th
     percentile of the per-pixel max channel is scaled to fx.auto_level, times the drawn
     exposure, then the sRGB curve and one rounding (values above 1 clip, like a sensor)."""
-    ref = float(np.percentile(np.max(linear, axis=2), fx.auto_percentile))
-    gain = fx.auto_level / max(ref, 1e-12)
+    gain = auto_gain(linear, fx)
     v = linear_to_srgb(np.clip(linear * (gain * exposure), 0.0, 1.0))
     return np.clip(np.rint(255.0 * v), 0, 255).astype(np.uint8), gain
 
@@ -350,3 +363,121 @@ class PbrScene:
 
     def close(self):
         pass
+
+
+# --- the wild regime (regime_families/wild.py: its draws) ------------------------------------------
+# render_pbr's scene with a harder look, to measure on. What it changes from pbr:
+#   * the light is pbr's square area light at hard's light position, or a sun: a square area
+#     light far away (WildEffects.sun_distance_m) facing the origin from a drawn elevation and
+#     azimuth, of the solid angle of a disc of the drawn angular diameter, its radiance set so
+#     its irradiance (normal to it) is light_irradiance_1m x light_diffuse whatever its size;
+#     the uniform sky fills the shadow under either; direct light only (WildEffects.max_depth);
+#   * the cube's GGX roughness reaches near-mirror coats (log-uniform alpha);
+#   * the table is plain, pbr's smooth noise, or wood (wood_grain);
+#   * the camera (wild_camera), in this order on the linear render: the automatic exposure x a
+#     drawn exposure, a white-balance gain per channel, vignetting, sensor noise (variance
+#     I/g + read^2 in 8-bit-scaled linear units, from <image key> + [NOISE_TAG]), a film curve
+#     drawn per image (responses.film_encode: sRGB, a power law, Hable's or the ACES fit's S
+#     curve, highlight desaturation), rounding to uint8, JPEG on half of the images.
+
+
+def wood_grain(key, w, fx):
+    """A wood table's albedo multiplier (TEX, TEX, 3), row 0 the table's +y edge and column 0
+    its -x edge (as render_pbr.table_noise): rings of period w["wood_period_m"] around a
+    centre w["wood_centre_m"] from the table centre in direction w["wood_angle"], their phase
+    warped by fx.wood_warp periods of smooth noise (stream <key> + [WILD_GRAIN_TAG]); the ring
+    profile ((1 + sin) / 2)^3 keeps the dark late-wood lines thin. Dark lines reach
+    (1 - c) / (1 + c) of the bright wood (Michelson contrast c on the mean channel), deeper
+    in blue than in red by fx.wood_tint, so they are browner."""
+    t, _ = R.texel_centres(C.TABLE_HALF)
+    X, Y = t[None, :], -t[:, None]
+    cx = w["wood_centre_m"] * math.cos(w["wood_angle"])
+    cy = w["wood_centre_m"] * math.sin(w["wood_angle"])
+    warp = table_noise(key, 1.0, fx.wood_warp_scale_m, tag=R.WILD_GRAIN_TAG) - 1.0
+    phase = np.hypot(X - cx, Y - cy) / w["wood_period_m"] + fx.wood_warp * warp
+    v = ((1.0 + np.sin(2 * math.pi * phase)) / 2.0) ** 3
+    c = w["wood_contrast"]
+    tint = np.asarray(fx.wood_tint) / np.mean(fx.wood_tint)
+    return np.clip(1.0 - (2 * c / (1 + c)) * v[:, :, None] * tint, 0.0, None)
+
+
+def sun_light(w, fx):
+    """The sun of draws w as render_pbr's square light: (centre (3,), side m, radiance). A
+    disc of angular diameter theta subtends the projected solid angle pi sin^2(theta / 2); the
+    square at distance D has that solid angle (side D sqrt of it), and radiance E / it gives
+    the irradiance E = light_irradiance_1m x light_diffuse normal to the sun (set by the caller)."""
+    el, az = math.radians(w["sun_elevation_deg"]), math.radians(w["sun_azimuth_deg"])
+    direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    omega = math.pi * math.sin(math.radians(w["sun_diameter_deg"]) / 2) ** 2
+    return fx.sun_distance_m * direction, fx.sun_distance_m * math.sqrt(omega), 1.0 / omega
+
+
+def vignette_gain(size, strength):
+    """(size, size) gain 1 - strength (r / r_corner)^2, r from the optical axis (common's
+    principal point): 1 at the centre, 1 - strength at the corner pixels' centres."""
+    u = np.arange(size) - (size - 1) / 2.0
+    r2 = u[None, :] ** 2 + u[:, None] ** 2
+    return 1.0 - strength * r2 / r2.max()
+
+
+def wild_camera(linear, d, fx):
+    """The wild camera on a linear render (module docstring, in that order): (uint8, auto gain)."""
+    w = d["wild"]
+    gain = auto_gain(linear, fx)
+    x = np.asarray(linear, np.float64) * (gain * w["exposure"]) * np.asarray(w["wb"])
+    x = x * vignette_gain(x.shape[0], w["vignette"])[:, :, None]
+    x8 = 255.0 * x                       # the noise model's units: 8-bit levels, linear
+    std = np.sqrt(np.maximum(x8, 0.0) / w["noise_gain"] + w["read_noise"] ** 2)
+    x8 = x8 + std * np.random.default_rng(list(d["key"]) + [R.NOISE_TAG]).standard_normal(x8.shape)
+    v = film_encode(np.clip(x8 / 255.0, 0.0, 1.0), w["curve"])     # clips like a sensor
+    out = np.clip(np.rint(255.0 * v), 0, 255).astype(np.uint8)
+    return R.jpeg_roundtrip(out, w["jpeg_quality"]), gain
+
+
+class WildScene(PbrScene):
+    """render_pbr.PbrScene for a regimes.WildEffects: the same fresh scene per image (cube
+    mesh, table bitmap, square light, sky), set from a wild draw, and the wild camera."""
+
+    def set_draw(self, d):
+        self._load()
+        mi, p, w = self.mi, self.params, d["wild"]
+        V, N, _ = cube_mesh(d["x"], d["y"], d["yaw"], w["bevel_m"])
+        p["cube.vertex_positions"] = self.FloatBuf(V.ravel().astype(np.float32))
+        p["cube.vertex_normals"] = self.FloatBuf(N.ravel().astype(np.float32))
+        p[self.colour_key] = mi.Color3f(*map(float, srgb_to_linear(np.asarray(d["cube_rgba"][:3]))))
+        if not self.fx.matte:
+            p["cube.bsdf.alpha"] = float(w["alpha"])
+        table = srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
+        n = R.TEX_SIZE
+        if w["table_kind"] == "noise":
+            mult = table_noise(d["key"], w["texture_contrast"], w["texture_scale_m"])[:, :, None]
+        elif w["table_kind"] == "wood":
+            mult = wood_grain(d["key"], w, self.fx)
+        else:
+            mult = np.ones((n, n, 1))
+        p["table.bsdf.reflectance.data"] = mi.TensorXf((mult * table).astype(np.float32))
+        power = self.fx.light_irradiance_1m * d["light_diffuse"]
+        if w["light_kind"] == "sun":
+            pos, side, per_irradiance = sun_light(w, self.fx)
+            T = mi.ScalarTransform4f
+            # the square's emitting side (+z) turned to face the table centre
+            p["light.to_world"] = (T().look_at(origin=list(map(float, pos)), target=[0, 0, 0],
+                                               up=[0, 0, 1]) @ T().scale([side / 2, side / 2, 1.0]))
+            p["light.emitter.radiance.value"] = float(power * per_irradiance)
+        else:                            # pbr's light: radiance / area, as render_pbr.set_draw
+            side = w["light_side_m"]
+            p["light.to_world"] = self._light_to_world(d["light_pos"], side)
+            p["light.emitter.radiance.value"] = float(power / side ** 2)
+        p["sky.radiance.value"] = float(w["sky"])
+        p.update()
+
+    def render_linear(self, d, spp=None):
+        """(size, size, 3) float32 linear RGB of draw d; the sampler seed is d["wild"]["seed"]."""
+        self.set_draw(d)
+        img = self.mi.render(self.scene, seed=int(d["wild"]["seed"]), spp=spp or self.fx.spp)
+        return np.array(img, dtype=np.float32)
+
+    def render_draw(self, d):
+        """The regime's image of draw d: (uint8 (size, size, 3), {"auto_gain": g})."""
+        img, gain = wild_camera(self.render_linear(d), d, self.fx)
+        return img, {"auto_gain": gain}

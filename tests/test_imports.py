@@ -8,7 +8,9 @@ is a cycle of the house even when no two files import each other). An edge a -> 
 function: a lazy import hides a cycle from the interpreter, not from the reader), and any
 string constant "b:function" naming a repo module b (methods.PREDICTORS' loaders, imported
 by name at run time: a loader's module must not import the registry). The layering this
-keeps: regimes.py and responses.py import nothing from the repo, common.py only those two,
+keeps: responses.py imports nothing from the repo, regimes.py only responses.py and
+regime_families/ (regime records too long for regimes.py, which import only responses.py),
+common.py only regimes.py and responses.py,
 methods.py only common.py, responses.py, infra/, v3's settings and, through its loader
 strings, the modules holding the loaders (none of which imports methods); the README-block helpers are infra's
 (infra/doc_blocks.py), the run declarations and recipes methods'. The folders (infra/,
@@ -131,7 +133,8 @@ def test_no_import_cycle():
 
 def test_the_bottom_layers():
     graph = import_graph(files())
-    assert graph["regimes"] == [], graph["regimes"]
+    assert graph["regimes"] == ["regime_families", "responses"], graph["regimes"]
+    assert graph["regime_families"] == ["responses"], graph["regime_families"]
     assert graph["responses"] == [], graph["responses"]
     assert graph["common"] == ["regimes", "responses"], graph["common"]
     # infra/ is machinery below every step: it may use the science core, nothing above it
