@@ -10,7 +10,9 @@ Where the dataset has effects (field, the robustness variants), each title gets 
 from <split>_params.npz: texture kind, period and contrast, distractor count, exposure, blur
 sigma, noise g / sigma_r, JPEG quality -- so an odd-looking image can be read off its draws.
 For pbr the line is: light side (cm), sky radiance, GGX alpha, bevel radius (mm), table noise
-contrast (when textured), exposure factor.
+contrast (when textured), exposure factor. For wild: the light (sun elevation / angular
+diameter, or the area light's side), GGX alpha, table kind, film curve (+d: highlight
+desaturation), the cube/table Delta E, JPEG quality.
 
 Reads  data/<regime>/<split>_{images,labels}.npy, <split>_params.npz (if present)
        (data/robust/<variant>/val_* with --variant)
@@ -46,6 +48,19 @@ def effect_captions(params, n):
             if params["pbr_textured"][i]:
                 parts.append(f"n{100 * params['pbr_texture_contrast'][i]:.0f}%")
             parts.append(f"x{params['pbr_exposure'][i]:.2f}")
+        if "wild_sky" in params:         # wild: light, GGX alpha, table, film curve, Delta E, JPEG
+            if params["wild_light_kind"][i] == 1:
+                parts.append(f"sun{params['wild_sun_elevation_deg'][i]:.0f}°/"
+                             f"{params['wild_sun_diameter_deg'][i]:.0f}°")
+            else:
+                parts.append(f"L{100 * params['wild_light_side_m'][i]:.0f}cm")
+            parts += [f"a{params['wild_alpha'][i]:.3f}",
+                      str(params["wild_table_kinds"][params["wild_table_kind"][i]]),
+                      str(params["wild_curve_kinds"][params["wild_curve_kind"][i]])
+                      + ("+d" if params["wild_curve_desat_strength"][i] > 0 else ""),
+                      f"dE{params['wild_delta_e'][i]:.0f}"]
+            if params["wild_jpeg_quality"][i]:
+                parts.append(f"q{params['wild_jpeg_quality'][i]}")
         k = int(params["texture_kind"][i])
         if k >= 0:
             parts.append(kinds[k] + (f" {100 * params['texture_period_m'][i]:.1f}cm"
