@@ -29,6 +29,7 @@ looks finished.
     python gen_dataset.py --regime pbr --workers 2      # path-traced (render_pbr.py)
     python gen_dataset.py --regime pbr --quick          # the quick start's per-commit sample of 100
     python gen_dataset.py --regime pbr --ray HEAD:6379  # sharded over a Ray cluster (docs/cluster.md)
+    python gen_dataset.py --regime wild --workers 2     # any colour, suns, gloss, film curves
     python gen_dataset.py --variant nocube --workers 2  # 2 000 + 2 000 field scenes, no cube
 
 --ray [ADDRESS] renders on Ray instead of local processes (the optional extra,
@@ -40,8 +41,9 @@ its PbrEffects.threads), and the pixels come back to this process, which writes 
 place. So the output is byte-for-byte the local run's whatever the cluster's size or order
 of completion (tests/test_ray.py checks it); meta.json adds what ran it ("ray").
 
-The pbr regime's record holds a regimes.PbrEffects instead of render effects: make_scene
-builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
+The pbr regime's record holds a regimes.PbrEffects instead of render effects (the wild
+regime's a regimes.WildEffects, rendered by render_pbr.WildScene, its side file gaining wild_*
+columns instead of pbr_*): make_scene builds render_pbr.PbrScene for it, whose render also returns the automatic exposure gain it
 measured (recorded as pbr_auto_gain in the side file), and meta.json adds the Mitsuba and
 Dr.Jit versions, the variant and the threads per worker.
 """

@@ -5,6 +5,16 @@ regime's Regime.response give a name) and has an encode (linear -> camera values
 decode (camera values -> linear). A pure power law (gamma_to_linear) is what v3 decodes
 through when the curve is unknown (ESTIMATED_RESPONSE: a gamma estimated per image). Imports
 nothing from the repo; common.py builds the networks' input decoding on it (to_nchw).
+
+Also here, for the wild regime (regime_families/wild.py draws it, render_pbr.WildScene
+renders it): the one sRGB -> CIELAB conversion and CIE76 Delta E (srgb_to_lab, delta_e76),
+and the film-curve family a wild image is encoded with, drawn per image (sample_film_curve,
+film_encode): the sRGB curve, power laws x^(1/g) for g in 1.8-2.6, Hable's filmic S curve
+(toe and shoulder, drawn strengths and white point), Narkowicz's ACES-fit S curve (drawn
+pre-exposure), each on its own or after highlight desaturation (desaturate_highlights: pixels
+above a drawn luminance knee pulled toward their luminance). Every curve is an encode only
+(linear -> display), monotone, with 0 -> 0 and 1 -> 1; none but the power laws is what
+`estimate` models.
 """
 import numpy as np
 
