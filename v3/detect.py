@@ -22,6 +22,7 @@ from v3.fit import Fit, fit_model, init_pose
 from v3.geometry import camera, corners_px, hull_order
 from v3.response import linearised
 from v3.settings import V3Settings
+from v3.table import contrast_masks
 
 
 MASK_METHOD = "sat"
@@ -270,6 +271,13 @@ def checked_image(rgb, spec=None):
     return a
 
 
+# the candidate sources after the `sat` blobs, each tried only when none before it gave a
+# candidate that passes the shape check (so every image the earlier ones serve keeps its
+# answer): the chroma mask (a pale cube clipped on a white table), then the masks of what
+# does not fit the table's colour field (v3.table: a grey, black or desaturated cube)
+FALLBACK_MASKS = (lambda rgb: [chroma_mask(rgb)], contrast_masks)
+
+
 def detect_full(rgb, settings=V3Settings()):
     """The cube among one image's blobs: every candidate gets the shape check at its start
     (cheap), then they are fitted best-first until one passes it after fitting
@@ -288,9 +296,13 @@ def detect_full(rgb, settings=V3Settings()):
     lin = linearised(rgb, settings.response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
     fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
-    if not passed:
-        more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb), min_area=cam.min_area))
-        fitted += [len(cands) + i for i in fit_best_first(cam, lin, more, robust, fit_blur)[0]]
+    for masks in FALLBACK_MASKS:
+        if passed:
+            break
+        blobs = [c for m in masks(rgb) for c in blobs_of(m, min_area=cam.min_area)]
+        more = propose_candidates(cam, rgb, blobs)
+        got, passed = fit_best_first(cam, lin, more, robust, fit_blur)
+        fitted += [len(cands) + i for i in got]
         cands += more
     return choose_candidate(cands, fitted), cands
 
