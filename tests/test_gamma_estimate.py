@@ -150,3 +150,86 @@ def test_pbr_breakdown_helpers_on_paper():
     masks = [m for _, m in pb.thirds(v, 0.0, 1.0)]
     assert (np.sum(masks, axis=0) == 1).all()                 # every value in exactly one
     assert [int(m.sum()) for m in masks] == [3, 2, 2]
+
+
+# --- the film-curve family (v3.response.estimate_curve) ---------------------------------------
+S_TOE, S_KNEE, S_EXPOSURE = 1.3, 0.5, 2.0
+
+
+def s_curve_encode(x):
+    """An S-shaped film curve written here, not taken from v3 or responses' curves: a toe and a
+    shoulder (x^p / (x^p + k) at an exposure, normalised to 1 at 1), then sRGB."""
+    t = lambda z: z ** S_TOE / (z ** S_TOE + S_KNEE)
+    return responses.linear_to_srgb(t(x * S_EXPOSURE) / t(S_EXPOSURE))
+
+
+def s_curve_decode(y):
+    """The curve's own inverse, worked out on paper: sRGB's decode, then z = (k u / (1 - u))^(1/p)
+    for u = t(x E), divided by E."""
+    t_e = S_EXPOSURE ** S_TOE / (S_EXPOSURE ** S_TOE + S_KNEE)
+    u = np.clip(responses.srgb_to_linear(y) * t_e, 0.0, 1.0 - 1e-12)
+    return (S_KNEE * u / (1.0 - u)) ** (1.0 / S_TOE) / S_EXPOSURE
+
+
+def test_s_curve_inverse_is_the_inverse():
+    x = np.linspace(0.0, 1.0, 101)
+    np.testing.assert_allclose(s_curve_decode(s_curve_encode(x)), x, atol=1e-9)
+
+
+def decode_error(lut, levels):
+    """The largest error of a decode at the given levels as a log-ratio to the first level (the
+    table's red: a decode is known only up to a scale), against the curve's own inverse."""
+    truth = s_curve_decode(levels / 255.0)
+    est = lut[levels]
+    return float(np.abs(np.log(est / est[0]) - np.log(truth / truth[0])).max())
+
+
+def test_estimate_curve_recovers_an_s_curve_decode():
+    """Cube images drawn from v3's coverage model, encoded through the S-curve. At the levels the
+    fit uses most (the table, the top face and the brighter wall) the bent decode's log-ratio
+    error was 0.07-0.31 in 7 of 8 images (0.68 in one: the curve is pinned only where edges
+    sample it) against the power law's 0.33-0.51 in every image: median 0.12 against 0.42."""
+    bent, power, kept = [], [], 0
+    for top in TOPS:
+        levels = np.clip(np.rint(255.0 * s_curve_encode(np.concatenate([TABLE, top, 0.5 * top]))),
+                         0, 255).astype(int)
+        for pose in POSES:
+            img = np.clip(np.rint(255.0 * s_curve_encode(flat_model_image(pose, top))),
+                          0, 255).astype(np.uint8)
+            g, bend = v3.response.estimate_curve(img)
+            kept += bend is not None
+            bent.append(decode_error(v3.response.curve_lut(g, bend), levels))
+            power.append(decode_error(v3.response.curve_lut(v3.response.estimate_gamma(img)),
+                                      levels))
+    assert kept >= 7, kept
+    assert np.median(bent) < 0.2 and np.median(bent) < 0.5 * np.median(power), (bent, power)
+
+
+@pytest.mark.parametrize("curve", [1.8, 2.2, "srgb"])
+def test_a_power_law_image_keeps_the_power_law(curve):
+    """No bend where the power law fits (measured: none of 8 per curve): such an image decodes
+    exactly as it did before the family existed."""
+    for top in TOPS:
+        for pose in POSES:
+            img = encoded(flat_model_image(pose, top), curve)
+            assert v3.response.estimate_curve(img)[1] is None
+            np.testing.assert_array_equal(
+                v3.response.linearised(img, "estimate"),
+                255.0 * responses.gamma_to_linear(img, v3.response.estimate_gamma(img)))
+
+
+def test_curve_lut_is_monotone_and_a_power_law_unbent():
+    np.testing.assert_allclose(v3.response.curve_lut(2.0), (np.arange(256) / 255.0) ** 2,
+                               atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        lut = v3.response.curve_lut(rng.uniform(1, 3), rng.normal(0, 3, 4))
+        assert lut[0] == 0.0 and lut[-1] == pytest.approx(1.0) and np.all(np.diff(lut) > 0)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((IMG, IMG, 3), np.float64), np.zeros((IMG, IMG), np.uint8)])
+def test_estimate_takes_uint8_rgb_only(bad):
+    for f in (v3.response.estimate_curve, lambda im: v3.response.linearised(im, "estimate")):
+        with pytest.raises(UserError) as e:
+            f(bad)
+        assert "\n" not in str(e.value)
