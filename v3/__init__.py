@@ -14,7 +14,9 @@ until the prediction matches the picture. The modules, each importing only those
   gauss_newton  one step: the colours by least squares, then Gauss-Newton on the pose
   search        the blur search and the shadow search
   fit           the fit's phases from one start (fit_model)
-  response      the camera response: decoding, and a gamma estimated per image
+  response      the camera response: decoding, and a gamma or a bent film curve estimated
+                per image
+  table         the table as a smooth colour field, and the masks of what does not fit it
   detect        detection: candidate blobs, each fitted, the best-explained one kept
   refine        the fit from someone else's start, verified where it lands
   score         how sure a finished answer is that a cube is there
