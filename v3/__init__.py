@@ -11,6 +11,7 @@ until the prediction matches the picture. The modules, each importing only those
   profile       the blurred pixel-square profile: how much of a pixel an edge covers
   shadow        the cube's shadow on the table
   band          the fitted pixels: a window around the model and the band near its edges
+  faces         the face model: the colour field each visible face carries (flat, plane)
   gauss_newton  one step: the colours by least squares, then Gauss-Newton on the pose
   search        the blur search and the shadow search
   fit           the fit's phases from one start (fit_model)

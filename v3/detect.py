@@ -232,14 +232,15 @@ def propose_candidates(cam, rgb, contours):
     return [cd for c in contours for cd in candidates_of(cam, rgb, c)]
 
 
-def fit_best_first(cam, rgb, cands, robust, fit_blur):
+def fit_best_first(cam, rgb, cands, robust, fit_blur, face_model="flat"):
     """Fit the candidates in order of their start's shape check, at most MAX_FITS of them,
     until one passes the shape check after fitting (shape_check). Sets each fitted
     Candidate's fit and miss; returns (their indices in fitting order, whether one passed)."""
     fitted = []
     for i in sorted(range(len(cands)), key=lambda i: cands[i].miss0)[:MAX_FITS]:
         cd = cands[i]
-        cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
+        cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust,
+                           face_model=face_model)
         cd.miss, passed = shape_check(cam, cd.fit, [cd.contour], rgb.shape)
         fitted.append(i)
         if passed:
@@ -287,10 +288,11 @@ def detect_full(rgb, settings=V3Settings()):
     cam = camera(rgb.shape[0], settings.edge_m, settings.spec, settings.blur_max_px)
     lin = linearised(rgb, settings.response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
-    fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
+    fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur, settings.face_model)
     if not passed:
         more = propose_candidates(cam, rgb, blobs_of(chroma_mask(rgb), min_area=cam.min_area))
-        fitted += [len(cands) + i for i in fit_best_first(cam, lin, more, robust, fit_blur)[0]]
+        fitted += [len(cands) + i for i in fit_best_first(cam, lin, more, robust, fit_blur,
+                                                          settings.face_model)[0]]
         cands += more
     return choose_candidate(cands, fitted), cands
 

@@ -92,7 +92,7 @@ class FitState:
     model's edges at that pose, the fitted pixels (window, band indices, the blur width they
     were chosen for, the last step's IRLS weights on them, or None after re-choosing), and
     the record (the last Step, the last good step's lines, pixels, residual and weights,
-    the step count, how it ended)."""
+    the step count, how it ended), and the face model every step fits (FACE_MODELS)."""
     pose: np.ndarray
     tau: float
     lines: Lines
@@ -106,6 +106,7 @@ class FitState:
     steps: int = 0
     converged: bool = False
     failed: bool = False
+    face_model: str = "flat"
 
 
 def choose_pixels(rgb, s, sigma):
@@ -117,7 +118,8 @@ def choose_pixels(rgb, s, sigma):
 
 
 def take_step(s, pix_size, fit_tau, robust, shadow):
-    """One Gauss-Newton step (gauss_newton_step) on the current pixels, recorded in s.
+    """One Gauss-Newton step (gauss_newton_step, with s.face_model) on the current pixels,
+    recorded in s.
     False, with s.failed set, when it cannot be taken: too few band pixels, a singular
     system, or a non-finite step (s.st is then that step: the result reports its scale)."""
     if len(s.sel) < MIN_BAND:
@@ -125,7 +127,7 @@ def take_step(s, pix_size, fit_tau, robust, shadow):
         return False
     try:
         s.st = gauss_newton_step(s.win, s.sel, s.lines, pix_size, s.tau, fit_tau, robust,
-                                 shadow, s.w_prev)
+                                 shadow, s.w_prev, s.face_model)
     except np.linalg.LinAlgError:
         s.failed = True
         return False
@@ -249,14 +251,17 @@ def fit_result(s):
 
 
 def fit_model(rgb, cam, start, tau=None, fit_blur=True, robust=True, max_fine=MAX_FINE,
-              tol_px=TOL_PX, shadows=True):
+              tol_px=TOL_PX, shadows=True, face_model="flat"):
     """Fit (x, y, yaw) -- and the blur variance tau (px^2) when fit_blur -- to one image from
     the pose `start`: coarse steps, a blur and a shadow search (unless tau gives the
     start), exact steps (docs/v3.md, "The fit"). Without fit_blur the blur stays at tau
-    (default 0, the unblurred model). Returns a Fit."""
+    (default 0, the unblurred model). face_model: each face's colour field in the
+    Gauss-Newton steps (v3.gauss_newton.FACE_MODELS; V3Settings.face_model). Returns a
+    Fit."""
     pose = np.array(start, np.float64)
     search = fit_blur and tau is None
-    s = FitState(pose, 0.0 if tau is None else float(tau), Lines(cam, pose))
+    s = FitState(pose, 0.0 if tau is None else float(tau), Lines(cam, pose),
+                 face_model=face_model)
     choose_pixels(rgb, s, math.sqrt(s.tau))
     if max_fine > 0 and coarse_steps(rgb, cam, s, robust):
         if search:

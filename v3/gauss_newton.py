@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from v3.faces import TABLE, TOP, face_columns, face_ridge
 from v3.profile import edge_coverages, profile_table
 
 
@@ -32,22 +33,23 @@ CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c
 CHI2_MEDIAN_1, CHI2_MEDIAN_2 = CHI2_MEDIAN[1], CHI2_MEDIAN[2]   # the compiled step's
 # the channel groups the residual is split into and weighted by (v3.band.YCC's rows):
 GROUPS = (slice(0, 1), slice(1, 3))     # luma, chroma
-
-
-def colour_design(cov, grad, lines, cov_sh=None):
-    """The linear colour model's design matrix A (N, 6 + walls [+ 1]): table gradient
+def colour_design(cov, grad, lines, cov_sh=None, ext=None):
+    """The linear colour model's design matrix A (N, 6 + walls [+ 1] [+ E]): table gradient
     (1 - cov_S) [(1 - cov_Sh)], top gradient cov_T, one column per visible wall [split by
     the wall-wall edge] [, the shadow's colour (1 - cov_S) cov_Sh: the cube hides the
-    shadow behind it]. Also returns the wall coverage and the first wall's share (None
-    unless two walls show)."""
+    shadow behind it] [, the face model's columns ext = face_columns(...): each its face's
+    coverage times its basis row]. Also returns the wall coverage and the first wall's
+    share (None unless two walls show)."""
     n = len(grad)
     cov_w = np.maximum(cov[0] - cov[1], 0.0)                   # the walls: S minus T
     nw = 2 if lines.split is not None else min(len(lines.walls), 1)
-    A = np.empty((n, 6 + nw + (cov_sh is not None)))
+    n_ext = 0 if ext is None else len(ext[0])
+    ish = 6 + nw                                               # the shadow's column
+    A = np.empty((n, ish + (cov_sh is not None) + n_ext))
     table = 1.0 - cov[0]
     if cov_sh is not None:
-        A[:, -1] = table * cov_sh
-        table = table - A[:, -1]
+        A[:, ish] = table * cov_sh
+        table = table - A[:, ish]
     np.multiply(grad, table[:, None], out=A[:, 0:3])
     np.multiply(grad, cov[1][:, None], out=A[:, 3:6])
     g = None
@@ -57,6 +59,11 @@ def colour_design(cov, grad, lines, cov_sh=None):
         np.subtract(cov_w, A[:, 6], out=A[:, 7])
     elif nw:
         A[:, 6] = cov_w
+    base = ish + (cov_sh is not None)
+    for e in range(n_ext):
+        f = ext[0][e]
+        fc = table if f == TABLE else cov[1] if f == TOP else A[:, 4 + f]   # wall k: 6 + k
+        A[:, base + e] = fc * ext[1][e]
     return A, cov_w, g
 
 
@@ -77,12 +84,16 @@ def cauchy_weights(q):
     return 1.0 / (1.0 + q * (1.0 / ROBUST_C ** 2))
 
 
-def solve_colours(A, y, w):
-    """Weighted least-squares colours C (k, channels), the normal matrix A^T W A (ridged)
-    and W A."""
+def solve_colours(A, y, w, ext_ridge=None):
+    """Weighted least-squares colours C (k, channels), the normal matrix A^T W A (ridged;
+    the last columns, the face model's, by ext_ridge (E,) more: v3.faces.face_ridge) and
+    W A."""
     Aw = A * w[:, None]
     AtA = Aw.T @ A
     AtA.flat[::A.shape[1] + 1] += RIDGE
+    if ext_ridge is not None and len(ext_ridge):
+        k, e = A.shape[1], len(ext_ridge)
+        AtA[np.arange(k - e, k), np.arange(k - e, k)] += ext_ridge
     return np.linalg.solve(AtA, Aw.T @ y), AtA, Aw
 
 
@@ -134,35 +145,50 @@ class Design:
     nw: int
     edge: np.ndarray
     split_first: bool
+    ext: tuple = None
+
+    def face_colours(self, C, grad):
+        """Per pixel, the colours (N, 3) of the table, the top face and the walls w0, w1
+        (None when absent): the base design's plus the face model's columns."""
+        c = [grad @ C[0:3], grad @ C[3:6],
+             np.broadcast_to(C[6], (len(grad), 3)) if self.nw else None,
+             np.broadcast_to(C[7], (len(grad), 3)) if self.nw == 2 else None]
+        if self.ext is not None:
+            base = 6 + self.nw + (self.csh is not None)
+            for e, (f, row) in enumerate(zip(*self.ext)):
+                c[f] = c[f] + row[:, None] * C[base + e]
+        return c
 
     def model_jacobian(self, C, grad):
         """d model / d theta at fixed colours C (m, 3): (N, 3, p). The image is linear in
         the coverages, y = table (1 - S)(1 - Sh) + shadow (1 - S) Sh + top T + walls
         max(S - T, 0) [g, 1 - g], so it is a sum over coverages of (d y / d cov) (d cov /
-        d theta)."""
-        c_table, c_top = grad @ C[0:3], grad @ C[3:6]
+        d theta). Each face's colour is its own at the pixel (face_colours): the face
+        model's fields are in image coordinates, so they do not move with the pose."""
+        c_table, c_top, c_w0, c_w1 = self.face_colours(C, grad)
+        ish = 6 + self.nw
         table = c_table
         if self.csh is not None:
-            table = c_table + self.csh[:, None] * (C[-1] - c_table)
+            table = c_table + self.csh[:, None] * (C[ish] - c_table)
         dS, dT = -table, c_top
         if self.nw:
             act = (self.cov[0] - self.cov[1] > 0.0)[:, None]      # max(S - T, 0) not clipped
-            c_w = C[6] if self.nw == 1 else C[7] + self.g[:, None] * (C[6] - C[7])
+            c_w = c_w0 if self.nw == 1 else c_w1 + self.g[:, None] * (c_w0 - c_w1)
             dS = dS + act * c_w
             dT = dT - act * c_w
         J = dS[:, :, None] * self.dcov[:, None, 0, :] + dT[:, :, None] * self.dcov[:, None, 1, :]
         if self.nw == 2:
             dg = self.dcov[:, 2] if self.split_first else -self.dcov[:, 2]
-            J += (self.cov_w[:, None] * (C[6] - C[7]))[:, :, None] * dg[:, None, :]
+            J += (self.cov_w[:, None] * (c_w0 - c_w1))[:, :, None] * dg[:, None, :]
         if self.csh is not None:
-            J += ((1.0 - self.cov[0])[:, None] * (C[-1] - c_table))[:, :, None] \
+            J += ((1.0 - self.cov[0])[:, None] * (C[ish] - c_table))[:, :, None] \
                 * self.dcsh[:, None, :]
         return J
 
 
-def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None):
+def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None, face_model="flat"):
     """The Design on pixels pix_t: coverages and their derivatives w.r.t. (x, y, yaw
-    [, tau] [, d_x, d_y]), the colour design matrix."""
+    [, tau] [, d_x, d_y]), the colour design matrix (with the face model's columns)."""
     groups = [lines.s_cols, np.arange(4)] + ([[lines.split]] if lines.split is not None else [])
     # with a shadow, the cube's coverages get zero derivatives w.r.t. its offset (2 columns)
     cov, dcov = edge_coverages(lines.K, groups, profile_table(lines.nabs, pix_size), pix_t,
@@ -170,11 +196,12 @@ def design_terms(lines, pix_t, grad, pix_size, tau, d_tau, shadow=None):
     csh = dcsh = None
     if shadow is not None:
         csh, dcsh = shadow.coverage(pix_t, pix_size, tau, d_tau)
-    A, cov_w, g = colour_design(cov, grad, lines, csh)
-    nw = A.shape[1] - 6 - (shadow is not None)
+    nw = 2 if lines.split is not None else min(len(lines.walls), 1)
+    ext = face_columns(face_model, lines, grad, pix_t)
+    A, cov_w, g = colour_design(cov, grad, lines, csh, ext)
     edge = np.stack([4.0 * cov[0] * (1.0 - cov[0]), 4.0 * cov[1] * (1.0 - cov[1])])
     return Design(A, cov, dcov, csh, dcsh, cov_w, g, nw, edge,
-                  bool(getattr(lines, "split_first", False)))
+                  bool(getattr(lines, "split_first", False)), ext)
 
 
 @dataclass
@@ -190,7 +217,7 @@ class Step:
 
 
 def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=True,
-                      shadow=None, w0=None):
+                      shadow=None, w0=None, face_model="flat"):
     """Solve the colours for the current coverages (weighted linear least squares, the
     weights re-estimated ROBUST_INNER times when robust, once when w0 gives the previous
     step's weights on the same pixels), then take one Gauss-Newton step on (x, y, yaw
@@ -198,7 +225,8 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     `win`. The channel groups (luma, chroma) share the coverages and the design, so one
     solve gives all colours; each group is weighted by its inverse noise variance
     (maximum likelihood when their noise differs): a shadow darkens luma and leaves chroma
-    nearly alone, JPEG quantises chroma coarser than luma. Returns a Step.
+    nearly alone, JPEG quantises chroma coarser than luma. face_model: the colour field of
+    each face (FACE_MODELS; "flat", the base design). Returns a Step.
     Everything after the design is one compiled pass (_gn_core_nb): the formulas of
     gauss_newton_step_numpy, which it replaced (~25 small NumPy calls per step, whose
     overhead, not their arithmetic, was most of a step); the tests compare the two."""
@@ -217,33 +245,38 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     nw = 2 if lines.split is not None else min(len(lines.walls), 1)
     split_first = bool(getattr(lines, "split_first", False))
     n = len(sel)
-    At, cov_w, g, edge = (np.empty((6 + nw + has_sh, n)), np.empty(n), np.empty(n),
-                          np.empty((2, n)))
-    _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, At, cov_w, g, edge)
+    e_face, e_basis = face_columns(face_model, lines, grad, pix_t)
+    At, cov_w, g, edge = (np.empty((6 + nw + has_sh + len(e_face), n)), np.empty(n),
+                          np.empty(n), np.empty((2, n)))
+    _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, e_face, e_basis, At, cov_w, g,
+                      edge)
     inner = 0 if not robust else ROBUST_INNER if w0 is None else 1
     w = np.ones(n) if w0 is None else np.array(w0, np.float64)
     delta, rt, C, scale, ok = _gn_core_nb(
         At, np.ascontiguousarray(win.y[sel].T), grad, cov, dcov, csh, dcsh, has_sh, cov_w, g,
-        nw, split_first, edge, float(tau), w, inner)
+        nw, split_first, edge, float(tau), w, inner, e_face, e_basis, face_ridge(e_face))
     if not ok:
         raise np.linalg.LinAlgError("Singular matrix")
     return Step(delta, rt.T, w, scale, C)
 
 
 @njit(cache=True)
-def _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, At, cov_w, g, edge):
+def _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, e_face, e_basis, At, cov_w, g,
+                      edge):
     """colour_design and design_terms' edge-ness, element by element the same formulas,
     written transposed: At (m, N) the design, cov_w the wall coverage, g the first wall's
-    share (when two walls show), edge (2, N) = 4 cov (1 - cov) of S and T."""
-    m = At.shape[0]
+    share (when two walls show), edge (2, N) = 4 cov (1 - cov) of S and T; the face model's
+    columns (face_columns: faces e_face, basis rows e_basis (E, N)) last."""
+    ish = 6 + nw
+    base = ish + has_sh
     for i in range(cov.shape[1]):
         c0, c1 = cov[0, i], cov[1, i]
         cw = max(c0 - c1, 0.0)
         cov_w[i] = cw
         table = 1.0 - c0
         if has_sh:
-            At[m - 1, i] = table * csh[i]
-            table = table - At[m - 1, i]
+            At[ish, i] = table * csh[i]
+            table = table - At[ish, i]
         for c in range(3):
             At[c, i] = grad[i, c] * table
             At[3 + c, i] = grad[i, c] * c1
@@ -254,6 +287,10 @@ def _colour_design_nb(cov, grad, nw, split_first, csh, has_sh, At, cov_w, g, edg
             At[7, i] = cw - At[6, i]
         elif nw == 1:
             At[6, i] = cw
+        for e in range(e_face.shape[0]):
+            f = e_face[e]
+            fc = table if f == 0 else c1 if f == 1 else At[4 + f, i]     # wall k: 6 + k
+            At[base + e, i] = fc * e_basis[e, i]
         edge[0, i] = 4.0 * c0 * (1.0 - c0)
         edge[1, i] = 4.0 * c1 * (1.0 - c1)
 
@@ -313,9 +350,10 @@ def _dot(x, y):
 
 
 @njit(cache=True)
-def _colours_nb(At, yt, w):
+def _colours_nb(At, yt, w, ext_ridge):
     """solve_colours on the transposed design At (m, N), colours yt (3, N): C = (A^T W A +
-    RIDGE)^-1 A^T W y, and the ridged normal matrix."""
+    RIDGE [+ ext_ridge (E,) on the last E columns, the face model's])^-1 A^T W y, and the
+    ridged normal matrix."""
     m = At.shape[0]
     AtA = np.zeros((m, m))
     Aty = np.zeros((m, 3))
@@ -328,6 +366,9 @@ def _colours_nb(At, yt, w):
         AtA[a, a] += RIDGE
         for b in range(a):
             AtA[a, b] = AtA[b, a]
+    n_ext = ext_ridge.shape[0]
+    for e in range(n_ext):
+        AtA[m - n_ext + e, m - n_ext + e] += ext_ridge[e]
     C, ok = _solve_nb(AtA, Aty)
     return C, AtA, ok
 
@@ -362,14 +403,19 @@ def _noise_nb(rt, c0, c1, chi2, e2):
 
 @njit(cache=True)
 def _gn_core_nb(At, yt, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_first, edge,
-                tau, w, inner):
+                tau, w, inner, e_face, e_basis, ext_ridge):
     """gauss_newton_step_numpy after the design, in one pass: `inner` Cauchy re-weightings
     (normalised, edge_var, cauchy_weights), the final colours, residual and group noise,
     the model Jacobian at fixed colours (Design.model_jacobian), its projection off the
     colour columns (variable projection), the weighted normal equations and their solve.
-    At (m, N) and yt (3, N) are the design and colours transposed; w (N,) is updated in
-    place to the step's weights. Returns (delta, residual (3, N), C, scale, ok)."""
+    At (m, N) and yt (3, N) are the design and colours transposed, the face model's
+    columns (e_face, e_basis, ridged by ext_ridge) last; w (N,) is updated in place to
+    the step's weights.
+    Returns (delta, residual (3, N), C, scale, ok)."""
     m, n = At.shape
+    n_ext = e_face.shape[0]
+    ish = 6 + nw                        # the shadow's colour row
+    base = ish + has_sh                 # the face model's first
     p = dcov.shape[2]
     rt = np.empty((3, n))
     e2 = np.empty(n)
@@ -379,7 +425,7 @@ def _gn_core_nb(At, yt, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_
     hi = (1, 3)
     chi = (CHI2_MEDIAN_1, CHI2_MEDIAN_2)
     for _ in range(inner):
-        C, _AtA, ok = _colours_nb(At, yt, w)
+        C, _AtA, ok = _colours_nb(At, yt, w, ext_ridge)
         if not ok:
             return np.zeros(p), rt, C, 0.0, False
         _residual_nb(At, yt, C, rt)
@@ -405,7 +451,7 @@ def _gn_core_nb(At, yt, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_
                 q[i] += t / (s * s + var)
         for i in range(n):
             w[i] = 1.0 / (1.0 + q[i] * (1.0 / ROBUST_C ** 2))
-    C, AtA, ok = _colours_nb(At, yt, w)
+    C, AtA, ok = _colours_nb(At, yt, w, ext_ridge)
     if not ok:
         return np.zeros(p), rt, C, 0.0, False
     _residual_nb(At, yt, C, rt)
@@ -418,26 +464,38 @@ def _gn_core_nb(At, yt, grad, cov, dcov, csh, dcsh, has_sh, cov_w, g, nw, split_
     dS = np.empty(3)
     dT = np.empty(3)
     ct = np.empty(3)
+    dw = np.empty(3)
+    fcol = np.zeros(4)                  # one pixel's face colours: table, top, w0, w1
     for i in range(n):
         for c in range(3):
-            c_table = grad[i, 0] * C[0, c] + grad[i, 1] * C[1, c] + grad[i, 2] * C[2, c]
-            c_top = grad[i, 0] * C[3, c] + grad[i, 1] * C[4, c] + grad[i, 2] * C[5, c]
+            # each face's colour at this pixel: the base design's, plus the face model's
+            # terms (none for "flat": the same arithmetic as before it)
+            fcol[0] = grad[i, 0] * C[0, c] + grad[i, 1] * C[1, c] + grad[i, 2] * C[2, c]
+            fcol[1] = grad[i, 0] * C[3, c] + grad[i, 1] * C[4, c] + grad[i, 2] * C[5, c]
+            if nw:
+                fcol[2] = C[6, c]
+            if nw == 2:
+                fcol[3] = C[7, c]
+            for e in range(n_ext):
+                fcol[e_face[e]] += e_basis[e, i] * C[base + e, c]
+            c_table, c_top = fcol[0], fcol[1]
             ct[c] = c_table
+            dw[c] = fcol[2] - fcol[3]
             table = c_table
             if has_sh:
-                table = c_table + csh[i] * (C[m - 1, c] - c_table)
+                table = c_table + csh[i] * (C[ish, c] - c_table)
             dS[c], dT[c] = -table, c_top
             if nw and cov[0, i] - cov[1, i] > 0.0:
-                c_w = C[6, c] if nw == 1 else C[7, c] + g[i] * (C[6, c] - C[7, c])
+                c_w = fcol[2] if nw == 1 else fcol[3] + g[i] * (fcol[2] - fcol[3])
                 dS[c] += c_w
                 dT[c] -= c_w
         for c in range(3):
             for j in range(p):
                 v = dS[c] * dcov[i, 0, j] + dT[c] * dcov[i, 1, j]
                 if nw == 2:
-                    v += (cov_w[i] * (C[6, c] - C[7, c])) * (sgn * dcov[i, 2, j])
+                    v += (cov_w[i] * dw[c]) * (sgn * dcov[i, 2, j])
                 if has_sh:
-                    v += ((1.0 - cov[0, i]) * (C[m - 1, c] - ct[c])) * dcsh[i, j]
+                    v += ((1.0 - cov[0, i]) * (C[ish, c] - ct[c])) * dcsh[i, j]
                 Jt[c * p + j, i] = v
     # variable projection: J - A (A^T W A)^-1 (W A)^T J (Kaufman)
     AtJ = np.zeros((m, 3 * p))
@@ -480,7 +538,7 @@ def _project_nb(Jt, At, X):
 
 
 def gauss_newton_step_numpy(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=True,
-                            shadow=None, w0=None):
+                            shadow=None, w0=None, face_model="flat"):
     """Solve the colours for the current coverages (weighted linear least squares, the
     weights re-estimated ROBUST_INNER times when robust, once when w0 gives the previous
     step's weights on the same pixels), then take one Gauss-Newton step on (x, y, yaw
@@ -492,16 +550,18 @@ def gauss_newton_step_numpy(win, sel, lines, pix_size, tau=0.0, fit_tau=False, r
     The NumPy formulas gauss_newton_step compiles (_gn_core_nb); kept as the reference the
     tests compare it with."""
     grad = win.grad[sel]
-    des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow)
+    des = design_terms(lines, win.pix_t[:, sel], grad, pix_size, tau, fit_tau, shadow,
+                       face_model)
     A, edge, nw = des.A, des.edge, des.nw
+    ridge = face_ridge(des.ext[0])
     y = win.y[sel]
     n, m = A.shape
     w = np.ones(n) if w0 is None else w0
     edge2 = edge * edge                     # the same for every re-weighting of this step
     for _ in range(0 if not robust else ROBUST_INNER if w0 is None else 1):
-        C, _, _ = solve_colours(A, y, w)
+        C, _, _ = solve_colours(A, y, w, ridge)
         w = cauchy_weights(normalised(y - A @ C, C, edge, nw, tau, edge2)[0])
-    C, AtA, Aw = solve_colours(A, y, w)
+    C, AtA, Aw = solve_colours(A, y, w, ridge)
     r = y - A @ C
     s_n = [noise_scale(r[:, sl]) for sl in GROUPS]       # normalised's sigmas, without its q
     scale = math.sqrt(sum(s * s * (sl.stop - sl.start) for s, sl in zip(s_n, GROUPS)) / 3.0)

@@ -112,7 +112,7 @@ def refine(rgb, start_pose, settings=V3Settings()):
     cam = camera(rgb.shape[0], settings.edge_m, settings.spec, settings.blur_max_px)
     start = np.array(start_pose, np.float64)
     f = fit_model(linearised(rgb, settings.response), cam, start, fit_blur=settings.fit_blur,
-                  robust=settings.robust)
+                  robust=settings.robust, face_model=settings.face_model)
     moved = float(np.hypot(*(f.pose[:2] - start[:2])) * 1000.0)
     iou, miss, passed = verify_fit(cam, rgb, f)
     diverged = not passed or moved > MAX_MOVE_MM or f.contrast < MIN_CONTRAST

@@ -38,6 +38,12 @@ class V3Settings:
     fit_blur: bool = True
     """the fit estimates the blur (a blur search, then tau in the exact steps; False: the
     unblurred model). Not chosen on data: a camera's blur is part of its image"""
+    face_model: str = "flat"
+    """each visible face's colour field in the fit's steps (v3.gauss_newton.FACE_MODELS):
+    "flat", the table and the top face a plane and each wall one colour (the old path,
+    every regime's); "plane", each wall a plane too; "quad", also a quadric on the top face,
+    for a glossy coat's highlight under a high light. Measured on glossy high-light dev
+    renders and pbr train (docs/v3.md, "The face model"); no regime chooses it yet"""
 
     @classmethod
     def for_regime(cls, regime, camera=None):
