@@ -33,6 +33,8 @@ CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.365974}  # medians of chi-square(c
 CHI2_MEDIAN_1, CHI2_MEDIAN_2 = CHI2_MEDIAN[1], CHI2_MEDIAN[2]   # the compiled step's
 # the channel groups the residual is split into and weighted by (v3.band.YCC's rows):
 GROUPS = (slice(0, 1), slice(1, 3))     # luma, chroma
+
+
 def colour_design(cov, grad, lines, cov_sh=None, ext=None):
     """The linear colour model's design matrix A (N, 6 + walls [+ 1] [+ E]): table gradient
     (1 - cov_S) [(1 - cov_Sh)], top gradient cov_T, one column per visible wall [split by
@@ -164,7 +166,8 @@ class Design:
         the coverages, y = table (1 - S)(1 - Sh) + shadow (1 - S) Sh + top T + walls
         max(S - T, 0) [g, 1 - g], so it is a sum over coverages of (d y / d cov) (d cov /
         d theta). Each face's colour is its own at the pixel (face_colours): the face
-        model's fields are in image coordinates, so they do not move with the pose."""
+        model's fields are functions of the image position within a step (a wall's
+        direction is taken at the step's pose), so they add no pose derivative."""
         c_table, c_top, c_w0, c_w1 = self.face_colours(C, grad)
         ish = 6 + self.nw
         table = c_table
