@@ -233,14 +233,15 @@ def propose_candidates(cam, rgb, contours):
     return [cd for c in contours for cd in candidates_of(cam, rgb, c)]
 
 
-def fit_best_first(cam, rgb, cands, robust, fit_blur):
+def fit_best_first(cam, rgb, cands, robust, fit_blur, face_model="flat"):
     """Fit the candidates in order of their start's shape check, at most MAX_FITS of them,
     until one passes the shape check after fitting (shape_check). Sets each fitted
     Candidate's fit and miss; returns (their indices in fitting order, whether one passed)."""
     fitted = []
     for i in sorted(range(len(cands)), key=lambda i: cands[i].miss0)[:MAX_FITS]:
         cd = cands[i]
-        cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust)
+        cd.fit = fit_model(rgb, cam, cd.start, fit_blur=fit_blur, robust=robust,
+                           face_model=face_model)
         cd.miss, passed = shape_check(cam, cd.fit, [cd.contour], rgb.shape)
         fitted.append(i)
         if passed:
@@ -295,13 +296,13 @@ def detect_full(rgb, settings=V3Settings()):
     cam = camera(rgb.shape[0], settings.edge_m, settings.spec, settings.blur_max_px)
     lin = linearised(rgb, settings.response)
     cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
-    fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur)
+    fitted, passed = fit_best_first(cam, lin, cands, robust, fit_blur, settings.face_model)
     for masks in FALLBACK_MASKS:
         if passed:
             break
         blobs = [c for m in masks(rgb) for c in blobs_of(m, min_area=cam.min_area)]
         more = propose_candidates(cam, rgb, blobs)
-        got, passed = fit_best_first(cam, lin, more, robust, fit_blur)
+        got, passed = fit_best_first(cam, lin, more, robust, fit_blur, settings.face_model)
         fitted += [len(cands) + i for i in got]
         cands += more
     return choose_candidate(cands, fitted), cands
