@@ -69,16 +69,17 @@ def load_hybrid_scored(path, threads, make="python export_onnx.py --regime R --h
     return predict
 
 
-def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H",
-                     response="linear"):
-    """predict.py --method onnx's scored loader: the network's poses, v3's verification;
-    response: the camera's, decoded for both."""
+def load_onnx_verified(path, threads, make="python export_onnx.py --regime R --head H",
+                       response="linear"):
+    """predict.py --method onnx --verify's scored loader (methods.Predictor.verify): the
+    network's poses, v3's verification; response: the camera's, decoded for both."""
     from common import load_onnx
     return verified(load_onnx(path, threads, make, response), V3Settings(response=response))
 
 
-def load_torch_scored(path, threads, make="python train.py --regime R", response="linear"):
-    """predict.py --method torch's scored loader: as load_onnx_scored, through final.pt."""
+def load_torch_verified(path, threads, make="python train.py --regime R", response="linear"):
+    """predict.py --method torch --verify's scored loader: as load_onnx_verified, through
+    final.pt."""
     from model import load_torch
     return verified(load_torch(path, threads, make, response), V3Settings(response=response))
 

@@ -399,6 +399,7 @@ def pose_metrics(pred, true):
 
 # --- the network's input and the ONNX graph interface -------------------------------------
 ONNX_INPUT, ONNX_OUTPUT = "images", "outputs"   # names export_onnx.py gives the graph
+ONNX_SCORE = "score"        # its second output, the network's own score (model.peak_score)
 
 
 def to_nchw(images, response="linear"):
@@ -458,37 +459,54 @@ def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head
         raise UserError(f"cannot load ONNX model {path} ({msg}): re-create it with `{make_cmd}`")
 
 
-def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", response="linear"):
+def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", response="linear",
+              scored=False):
     """methods.PREDICTORS loader of predict.py --method onnx: a cube-pose export -> predict(
-    batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. ONNX Runtime only, no
-    torch import. `make` (the command that re-creates the file; methods.Predictor.load
-    passes the registry's) only words error messages. response: the camera's (RESPONSES;
-    --regime's or --camera's), decoded before the network (to_nchw)."""
+    batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]; scored: -> (poses,
+    scores (B,)), the graph's own ONNX_SCORE output, in the same run (methods.Predictor.
+    scored). ONNX Runtime only, no torch import. `make` (the command that re-creates the
+    file; methods.Predictor.load passes the registry's) only words error messages.
+    response: the camera's (RESPONSES; --regime's or --camera's), decoded before the
+    network (to_nchw)."""
     response_lut(response)                 # an unknown name refused before any image
     sess = ort_session(path, threads, make)
-    ins, outs = sess.get_inputs(), sess.get_outputs()
-    if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
+    ins, outs = sess.get_inputs(), [o.name for o in sess.get_outputs()]
+    if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in outs
             or list(ins[0].shape[1:]) != [3, IMG, IMG]):
         raise UserError(f"{path} is not a cube-pose export (inputs "
                         f"{[(i.name, i.shape) for i in ins]}; want {ONNX_INPUT!r} "
                         f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
+    if scored and ONNX_SCORE not in outs:
+        raise UserError(f"{path} has no {ONNX_SCORE!r} output (exported before networks scored "
+                        f"themselves, or a flat head): re-create it with `{make}`, or pass "
+                        f"--verify (v3's verification scores any network's answer)")
+    names = [ONNX_OUTPUT] + [ONNX_SCORE] * scored
 
     def predict(batch):
         # the graph's own size error is a multi-line ONNX Runtime traceback
         batch = check_images(batch, f"onnx {path} input", IMG)
-        out = sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(batch, response)})[0]
-        if out.shape != (len(batch), 4):
-            raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
-                            f"({len(batch)}, 4): re-create it with `{make}`")
+        got = sess.run(names, {ONNX_INPUT: to_nchw(batch, response)})
+        out = got[0]
+        if out.shape != (len(batch), 4) or (scored and got[1].shape != (len(batch),)):
+            raise UserError(f"{path} returned outputs of shape {[g.shape for g in got]}, "
+                            f"expected ({len(batch)}, 4): re-create it with `{make}`")
+        if scored:
+            return outputs_to_pose(out), got[1].astype(np.float64)
         return outputs_to_pose(out)
     predict.description = f"onnx {path}" + ("" if response == "linear" else f" ({response} decoded)")
     return predict
 
 
-def ort_outputs(sess, images, batch=256, response="linear"):
-    """Raw graph outputs (N, 4) float64 for an image array (N, H, W, 3) uint8, in order;
-    response: the camera's, decoded first (to_nchw)."""
-    outs = [sess.run([ONNX_OUTPUT], {ONNX_INPUT: to_nchw(images[i:i + batch], response)})[0]
+def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H",
+                     response="linear"):
+    """predict.py --method onnx's scored loader: load_onnx's poses and the graph's own score."""
+    return load_onnx(path, threads, make, response, scored=True)
+
+
+def ort_outputs(sess, images, batch=256, response="linear", output=ONNX_OUTPUT):
+    """Raw graph outputs (N, 4) float64 (output ONNX_SCORE: the scores (N,)) for an image
+    array (N, H, W, 3) uint8, in order; response: the camera's, decoded first (to_nchw)."""
+    outs = [sess.run([output], {ONNX_INPUT: to_nchw(images[i:i + batch], response)})[0]
             for i in range(0, len(images), batch)]
     return np.concatenate(outs).astype(np.float64)
 

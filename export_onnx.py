@@ -2,7 +2,8 @@
 
 A file on disk is not the finish line: a graph can be numerically close and still have a
 permuted output order, a dropped normalisation or a wrong layout. So the export is checked
-  1. tensor agreement: max |torch - onnx| over the outputs of every val image;
+  1. tensor agreement: max |torch - onnx| over the outputs (the pose's and the score's) of
+     every val image;
   2. task agreement: the whole val split run through ONNX Runtime, decoded exactly as
      training decodes it (common.outputs_to_pose) and scored by pose_metrics; every figure
      must equal the PyTorch one to two decimals;
@@ -13,7 +14,9 @@ The graph's interface: input `images` float32 (B, 3, 128, 128) linear intensity 
 units 0..255 (scaling is inside the graph): a linear camera's raw pixel values, another
 camera's decoded first through its response (common.to_nchw(images, response), as
 predict.py does; feeding sRGB values straight in is the undecoded failure), output `outputs` float32 (B, 4) = x/XY_RANGE, y/XY_RANGE,
-sin 4yaw, cos 4yaw; B is dynamic.
+sin 4yaw, cos 4yaw; B is dynamic. A head with a score of its own (softargmax, centre:
+model.peak_score) has a second output `score` float32 (B,) in [0, 1], computed beside the
+pose by the same ops the pose's graph has (model.Scored); check 1 covers it too.
 
 Reads  <run>/final.pt, data/<regime>/val_*.npy
 Writes <run>/model.onnx, <run>/onnx_report.json
@@ -31,13 +34,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (DATASET_CAMERA, IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError, get_regime,
-                    labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
-                    pose_metrics, run_dir)
+from common import (DATASET_CAMERA, IMG, ONNX_INPUT, ONNX_OUTPUT, ONNX_SCORE, REGIMES, UserError,
+                    get_regime, labels_to_pose, load_split, ort_outputs, ort_session,
+                    outputs_to_pose, pose_metrics, run_dir)
 from infra.files import atomic_path, write_json_atomic
 from infra.machine import environment_info
 from infra.processes import run_main
-from model import HEADS, load_checkpoint, predict_outputs, to_input
+from model import HEADS, Scored, load_checkpoint, predict_outputs, predict_scores, to_input
 
 OPSET = 17
 PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median_yaw_deg",
@@ -45,17 +48,22 @@ PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median
 
 
 def export(model, path):
+    """model -> an ONNX graph at path: outputs `outputs`, and `score` for a head with a score
+    of its own (model.Scored: the same ops for the pose, the score beside them)."""
     path = Path(path)
     tmp = atomic_path(path)
+    names = [ONNX_OUTPUT] + ([ONNX_SCORE] if hasattr(model, "scored") else [])
+    graph = Scored(model) if hasattr(model, "scored") else model
     # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks;
     # it warns that it is deprecated, which says nothing about this graph, so it is muted
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=DeprecationWarning)
         warnings.simplefilter("ignore", category=FutureWarning)
-        torch.onnx.export(model, torch.zeros(1, 3, IMG, IMG), str(tmp),
-                          input_names=[ONNX_INPUT], output_names=[ONNX_OUTPUT],
+        torch.onnx.export(graph, torch.zeros(1, 3, IMG, IMG), str(tmp),
+                          input_names=[ONNX_INPUT], output_names=names,
                           opset_version=OPSET, dynamo=False,
-                          dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}})
+                          dynamic_axes={ONNX_INPUT: {0: "batch"},
+                                        **{n: {0: "batch"} for n in names}})
     import onnx
     onnx.checker.check_model(onnx.load(str(tmp)))
     os.replace(tmp, path)
@@ -133,6 +141,12 @@ def main(argv=None):
     t_out = predict_outputs(model, images, response=response)
     o_out = ort_outputs(sess, images, response=response)
     max_abs = float(np.abs(t_out - o_out).max())
+    score_abs = None                    # the score output checked like the pose's
+    if hasattr(model, "scored"):
+        score_abs = float(np.abs(predict_scores(model, images, response=response)
+                                 - ort_outputs(sess, images, response=response,
+                                               output=ONNX_SCORE)).max())
+        max_abs = max(max_abs, score_abs)
     steps.update()
     torch_m = pose_metrics(outputs_to_pose(t_out), true)
     onnx_m = pose_metrics(outputs_to_pose(o_out), true)
@@ -145,7 +159,9 @@ def main(argv=None):
     report = {"run": run.name, "regime": args.regime, "head": args.head,
               "onnx_file": onnx_path.name, "onnx_bytes": onnx_path.stat().st_size,
               "opset": OPSET, "input": ONNX_INPUT, "output": ONNX_OUTPUT,
-              "tensor_max_abs_diff": max_abs, "tensor_images": len(images),
+              "score_output": ONNX_SCORE if score_abs is not None else None,
+              "tensor_max_abs_diff": max_abs, "score_max_abs_diff": score_abs,
+              "tensor_images": len(images),
               "task_metrics_equal_2dp": task_equal, "torch_metrics": torch_m,
               "onnx_metrics": onnx_m, "latency": lat, "env": environment_info(os.cpu_count())}
     write_json_atomic(run / "onnx_report.json", report)

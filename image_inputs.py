@@ -266,12 +266,14 @@ def to_record(name, pose, score=1.0, min_score=0.0):
             "yaw_deg": yaw, "score": score, "detected": True}
 
 
-def default_min_score(name, model_path, path=DETECTION_JSON):
+def default_min_score(name, model_path, path=DETECTION_JSON, verify=False):
     """--min-score's default: the threshold analyses/detection.py chose on train for this method
     (out/detection.json: the row of this model's run, else this predictor's first row, else
-    that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- a
-    network's score is v3's verification at its answer, whichever network gave it); 0 for
-    a method without a score of its own or that the table has no row of."""
+    that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- the
+    same network through another engine scores alike); 0 for a method without a score of
+    its own or that the table has no row of. verify (predict.py --verify): the rows that
+    scored the network by v3's verification (their "verify" true), whose threshold is
+    another scale's than the network's own score's."""
     if methods.predictor(name).scored is None:
         return 0.0
     try:
@@ -281,7 +283,8 @@ def default_min_score(name, model_path, path=DETECTION_JSON):
                         f"({type(e).__name__}): make them with `python analyses/detection.py --readme`, "
                         f"or give --min-score") from None
     p = methods.predictor(name)
-    mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)]
+    mine = [r for r in rows.values() if r.get("predictor") in (name, p.threshold_of)
+            and bool(r.get("verify", False)) == bool(verify)]
     run = None
     if model_path is not None:
         try:

@@ -49,7 +49,8 @@ API (stable; other scripts rely on exactly these names)
                            noun for error messages), made_by ("script" | "export": which
                            command makes model_file), tag (run tag of the default model)
   Predictor.load(path, threads, regime)  the one loading path: imports the loader, calls it
-  Predictor.scored, .load_scored(path, threads, regime)   the scored loader
+  Predictor.scored, .load_scored(path, threads, regime, camera, verify)   the scored loader
+                           (verify: Predictor.verify's, v3's verification of the answers)
                            ("module:function", called like the loader) -> predict(batch) ->
                            (poses (B, 3), scores (B,) in [0, 1]); scored None = score 1
                            wherever the method answers
@@ -187,6 +188,10 @@ class Predictor:
     predict(batch) -> (poses (B, 3), scores (B,) in [0, 1]), the score being what the method
     knows about whether a cube is there (detected = score >= the threshold analyses/detection.py
     chose on train, out/detection.json); None = no score of its own (load_scored)"""
+    verify: str = None
+    """"module:function" of the scored loader predict.py --verify uses (called like
+    `loader`): the method's answers scored by v3's verification at each (v3.score.verified)
+    instead of its own score; None = --verify is refused"""
     threshold_of: str = None
     """the predictor whose analyses/detection.py rows give this one's default threshold when it has
     none of its own (torch: onnx's, the same network through another engine, scored alike)"""
@@ -245,10 +250,17 @@ class Predictor:
         it for regime (it only words its error messages); camera as in _loader_kw."""
         return self._call(self.loader, path, threads, regime, camera)
 
-    def load_scored(self, path, threads, regime=PREDICT_REGIME, camera=None):
+    def load_scored(self, path, threads, regime=PREDICT_REGIME, camera=None, verify=False):
         """As load, through the scored loader: predict(batch) -> (poses, scores). A method
         without one (scored None) scores 1 wherever it answers and 0 where it found
-        nothing: every answer is a detection, as before scores existed."""
+        nothing: every answer is a detection, as before scores existed. verify: through
+        the `verify` loader instead (predict.py --verify: v3's verification at each answer);
+        a method without one refuses it."""
+        if verify:
+            if self.verify is None:
+                raise common.UserError(f"--verify is for the networks (onnx, torch): --method "
+                                       f"{self.name} scores its answers its own way")
+            return self._call(self.verify, path, threads, regime, camera)
         if self.scored is None:
             plain = self.load(path, threads, regime, camera)
 
@@ -450,16 +462,17 @@ _METHODS = [
 ]
 METHODS = {m.id: m for m in _METHODS}
 
-# scored: the networks' ONNX graphs output the pose alone (no objectness map), so their
-# score is v3's verification at their answer (v3.score.verified); v1 and v2 score their
-# blob's shape (v1.detect.blob_score); v3 and the hybrid their fit (v3.score.score_pose)
+# scored: the networks score themselves (model.peak_score, their ONNX graph's second
+# output), at the network's own speed; --verify (verify) scores their answer by v3's
+# verification instead (v3.score.verified); v1 and v2 score their blob's shape
+# (v1.detect.blob_score); v3 and the hybrid their fit (v3.score.score_pose)
 _PREDICTORS = [
     Predictor("onnx", "cnn_softargmax", "common:load_onnx", "model.onnx", "ONNX model",
               "export", by_regime=NETWORK_BY_REGIME, decodes=True,
-              scored="baseline_v3:load_onnx_scored"),
+              scored="common:load_onnx_scored", verify="baseline_v3:load_onnx_verified"),
     Predictor("torch", "cnn_softargmax", "model:load_torch", "final.pt", "checkpoint",
-              by_regime=NETWORK_BY_REGIME, decodes=True, scored="baseline_v3:load_torch_scored",
-              threshold_of="onnx"),
+              by_regime=NETWORK_BY_REGIME, decodes=True, scored="model:load_torch_scored",
+              verify="baseline_v3:load_torch_verified", threshold_of="onnx"),
     Predictor("cv-red", "cv_red", "baseline_cv:load_cv_red",
               scored="baseline_cv:load_cv_red_scored"),
     Predictor("cv-sat", "cv_sat", "baseline_cv:load_cv_sat",
@@ -488,6 +501,7 @@ def _check_registry():
         assert p.method in METHODS and ":" in p.loader, p
         assert p.made_by in ("script", "export"), p
         assert p.scored is None or ":" in p.scored, p
+        assert p.verify is None or ":" in p.verify, p
     for r in RECIPES.values():
         assert r.method in METHODS and METHODS[r.method].kind == "network", r
 

@@ -132,6 +132,30 @@ class SpatialSoftArgmax(nn.Module):
         return torch.stack([u, v], dim=-1)                        # (B, K, 2)
 
 
+def peak_score(maps):
+    """A network's own score that a cube is there, in [0, 1]: the logistic of the mean over
+    the K keypoint maps (B, K, S, S) of each map's highest raw value (before the learned
+    temperature and the softmax). A keypoint map is trained to peak on a part of the cube;
+    the softmax normalises away how strongly it peaks, so its peak mass or entropy says
+    little (field train vs nocube train, 1 000 each, the field net: peak mass within 1-3
+    cells of the soft-argmax AUC 0.61-0.86, 1 - normalised entropy 0.63, the objectness
+    map's peak logit 0.988, this 0.994; the hard net 0.955, its peak mass <= 0.78). The
+    logistic maps the logit-like value to [0, 1] without a constant of its own."""
+    return torch.sigmoid(maps.flatten(2).amax(-1).mean(1))
+
+
+class Scored(nn.Module):
+    """A head whose forward returns (outputs, score) (its scored()): the graph that
+    export_onnx.py exports, with the score as a second output."""
+
+    def __init__(self, head):
+        super().__init__()
+        self.head = head
+
+    def forward(self, x):
+        return self.head.scored(x)
+
+
 class SoftArgmaxHead(nn.Module):
     """Conv trunk -> K keypoint maps -> spatial soft-argmax -> MLP to the 4 outputs.
     Finn et al. 2016 / Levine et al. 2016 (spatial softmax), Nibali et al. 2018 (DSNT)."""
@@ -162,8 +186,14 @@ class SoftArgmaxHead(nn.Module):
         return self.trunk(x)                    # (B, C, S, S)
 
     def forward(self, x):                       # x: (B, 3, H, W) raw pixels
-        kp = self.softargmax(self.to_maps(self._features(x)))   # (B, K, 2)
-        return self.mlp(kp.flatten(1))          # (B, 2K) -> (B, 4)
+        return self.scored(x)[0]
+
+    def scored(self, x):
+        """(outputs (B, 4), score (B,)): forward's outputs, by the same ops, and the
+        network's own score (peak_score of its keypoint maps)."""
+        maps = self.to_maps(self._features(x))  # (B, K, S, S)
+        kp = self.softargmax(maps)              # (B, K, 2)
+        return self.mlp(kp.flatten(1)), peak_score(maps)   # (B, 2K) -> (B, 4)
 
 
 @dataclass
@@ -201,9 +231,9 @@ class CentreHead(SoftArgmaxHead):
         self.register_buffer("cell_row", rows.reshape(1, 1, s * s).float())   # (1, 1, S*S)
         self.register_buffer("cell_col", cols.reshape(1, 1, s * s).float())   # (1, 1, S*S)
 
-    def _pose(self, f, peak_row, peak_col):
+    def _pose(self, f, peak_row, peak_col, maps=None):
         b, s = f.shape[0], self.cfg.map_size
-        maps = self.to_maps(f)                                   # (B, K, S, S)
+        maps = self.to_maps(f) if maps is None else maps        # (B, K, S, S)
         k = maps.shape[1]
         near = ((self.cell_row - peak_row[:, None, None]).abs() <= self.cfg.window) & \
                ((self.cell_col - peak_col[:, None, None]).abs() <= self.cfg.window)  # (B, 1, S*S)
@@ -216,11 +246,17 @@ class CentreHead(SoftArgmaxHead):
         return self.to_peak(f).flatten(1)                        # (B, S*S)
 
     def forward(self, x):                                        # x: (B, 3, H, W) raw pixels
+        return self.scored(x)[0]
+
+    def scored(self, x):
+        """(outputs, score) as SoftArgmaxHead.scored: the score from the keypoint maps
+        before the window (peak_score), the same rule for both heads."""
         f = self._features(x)
         idx = self.peak_logits(f).argmax(1)                      # (B,) flat cell index
         s = self.cfg.map_size
-        return self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
-                          torch.remainder(idx, s).float())
+        maps = self.to_maps(f)
+        return (self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
+                           torch.remainder(idx, s).float(), maps), peak_score(maps))
 
     def true_cells(self, target):
         """(B, 2) continuous (row, col) map-cell coordinates of the true cube centre, from the
@@ -363,6 +399,16 @@ def predict_outputs(model, images, batch=256, channels_last=False, response="lin
     return np.concatenate(outs).astype(np.float64)
 
 
+@torch.no_grad()
+def predict_scores(model, images, batch=256, response="linear"):
+    """The network's own scores (N,) float64 (its scored(), model.peak_score), in order,
+    eval mode; response as in to_input."""
+    model.eval()
+    outs = [model.scored(to_input(images[i:i + batch], response=response))[1].numpy()
+            for i in range(0, len(images), batch)]
+    return np.concatenate(outs).astype(np.float64)
+
+
 def load_checkpoint(path):
     """Rebuild a model from final.pt. weights_only=True: a checkpoint is data, never code."""
     from pathlib import Path
@@ -395,11 +441,13 @@ def load_checkpoint(path):
     return model, ck
 
 
-def load_torch(path, threads, make="python train.py --recipe KEY", response="linear"):
+def load_torch(path, threads, make="python train.py --recipe KEY", response="linear",
+               scored=False):
     """methods.PREDICTORS loader of predict.py --method torch: final.pt -> predict(batch
     (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
     re-creates the file; methods.Predictor.load passes the registry's) only words errors.
-    response: the camera's (responses.RESPONSES), decoded before the network (to_nchw)."""
+    response: the camera's (responses.RESPONSES), decoded before the network (to_nchw).
+    scored: predict(batch) -> (poses, scores (B,)), the network's own (load_torch_scored)."""
     from common import IMG, UserError, outputs_to_pose
     response_lut(response)                 # an unknown name refused before loading
     torch.set_num_threads(threads)
@@ -411,11 +459,25 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
 
+    if scored and not hasattr(model, "scored"):
+        raise UserError(f"checkpoint {path} holds a {ck['head']!r} head, which has no score of "
+                        f"its own: pass --verify (v3's verification scores its answers)")
+
     def predict(batch):
         with torch.inference_mode():
-            return outputs_to_pose(model(torch.from_numpy(to_nchw(batch, response))).numpy())
+            x = torch.from_numpy(to_nchw(batch, response))
+            if scored:
+                out, score = model.scored(x)
+                return outputs_to_pose(out.numpy()), score.numpy().astype(np.float64)
+            return outputs_to_pose(model(x).numpy())
     predict.description = f"torch {path}" + ("" if response == "linear" else f" ({response} decoded)")
     return predict
+
+
+def load_torch_scored(path, threads, make="python train.py --recipe KEY", response="linear"):
+    """predict.py --method torch's scored loader: load_torch's poses and the network's own
+    score (scored(), model.peak_score): what the ONNX graph's score output computes."""
+    return load_torch(path, threads, make, response, scored=True)
 
 
 def main():

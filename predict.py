@@ -55,8 +55,10 @@ differs in anything but the response (exit 2, naming the fields).
 Output fields: input, x_m, y_m (metres, table frame), yaw_deg (folded into [0, 90)),
 score (0..1: how sure the method is that a cube is there; methods.Predictor.scored: v1/v2
 the blob's shape, v3 and the hybrid the fit's edge support on all four sides, outline and
-residual, a network v3's verification at its answer), detected (score >= --min-score,
-default the method's threshold chosen on train, out/detection.json; false when nothing was
+residual, a network its own (its keypoint maps' peak, model.peak_score: the ONNX graph's
+second output, at the network's speed), or with --verify v3's verification at its answer),
+detected (score >= --min-score, default the method's threshold chosen on train -- the
+--verify one with --verify --, out/detection.json; false when nothing was
 found or the score is lower: the pose fields are then null, the file name and score kept).
 x_m / y_m are rounded to 1 um and yaw_deg to 0.001 deg. JSON Lines (default) or CSV with a
 header row (empty cells for null), UTF-8, to stdout or to --out. A one-line summary goes
@@ -477,6 +479,10 @@ def main(argv=None):
                     help="answers scoring under S (0..1) are `detected: false` (default: the "
                          "method's threshold chosen on train by analyses/detection.py, "
                          "out/detection.json)")
+    ap.add_argument("--verify", action="store_true",
+                    help="onnx/torch: score each answer by v3's verification at it (edge "
+                         "support, outline) instead of the network's own score: slower, "
+                         "fewer false detections; its own threshold (out/detection.json)")
     ap.add_argument("--threads", type=int, default=os.cpu_count(),
                     help="CPU threads for onnx/torch (default: all cores)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -494,10 +500,13 @@ def main(argv=None):
     camera = load_camera(args.camera) if args.camera is not None else None
     model_path = resolve_model(args.method, args.model, args.regime)
     sources = check_inputs(paths)                  # every input's header checked ...
-    min_score = (default_min_score(args.method, model_path) if args.min_score is None
-                 else args.min_score)
+    if args.verify and methods.predictor(args.method).verify is None:
+        raise UserError(f"--verify is for the networks (onnx, torch): --method {args.method} "
+                        f"scores its answers its own way")
+    min_score = (default_min_score(args.method, model_path, verify=args.verify)
+                 if args.min_score is None else args.min_score)
     predict = methods.predictor(args.method).load_scored(model_path, args.threads, args.regime,
-                                                         camera)
+                                                         camera, verify=args.verify)
     desc = getattr(predict, "description", args.method)
     drawer = None
     if args.draw is not None:

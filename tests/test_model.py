@@ -195,6 +195,53 @@ def test_onnx_export_matches_torch(head, kw, tmp_path):
     assert np.abs(t - o).max() < 1e-4
 
 
+@pytest.mark.parametrize("head, kw", [("softargmax", {}), ("centre", {})])
+def test_own_score_is_the_keypoint_maps_peak(head, kw):
+    """scored() returns forward's outputs bit for bit (the same ops), and a score equal to
+    the logistic of the mean over the keypoint maps of each map's highest raw value, computed
+    here in NumPy float64 from the maps themselves (float32 against float64: 1e-6)."""
+    torch.manual_seed(0)
+    m = build_model(head, **kw).eval()
+    x = to_input(rand_images(5))
+    with torch.no_grad():
+        out, score = m.scored(x)
+        maps = m.to_maps(m._features(x)).numpy().astype(np.float64)
+        assert torch.equal(out, m(x))
+    want = 1 / (1 + np.exp(-maps.reshape(5, maps.shape[1], -1).max(-1).mean(1)))
+    assert score.shape == (5,) and np.abs(score.numpy() - want).max() < 1e-6
+
+
+@pytest.mark.parametrize("head", ["softargmax", "centre"])
+def test_onnx_score_output_matches_torch(head, tmp_path):
+    """The exported graph's second output is the torch score (the bound of the pose output's
+    check, 1e-4), its first the pose as the one-output graph gave it."""
+    pytest.importorskip("onnxruntime")
+    from common import ONNX_SCORE, load_onnx, ort_outputs, ort_session
+    from export_onnx import export
+    from model import predict_scores
+    torch.manual_seed(0)
+    m = build_model(head).eval()
+    export(m, tmp_path / "m.onnx")
+    imgs = rand_images(6)
+    sess = ort_session(tmp_path / "m.onnx", 1)
+    assert np.abs(ort_outputs(sess, imgs, output=ONNX_SCORE) - predict_scores(m, imgs)).max() < 1e-4
+    pose, score = load_onnx(tmp_path / "m.onnx", 1, scored=True)(imgs)
+    assert np.array_equal(pose, load_onnx(tmp_path / "m.onnx", 1)(imgs))
+    assert np.array_equal(score, ort_outputs(sess, imgs, output=ONNX_SCORE))
+
+
+def test_graph_without_a_score_is_refused_for_the_own_score(tmp_path):
+    """A flat head's export has the pose output alone: its own score is a one-line error
+    naming --verify."""
+    pytest.importorskip("onnxruntime")
+    from common import UserError, load_onnx
+    from export_onnx import export
+    export(build_model("flat").eval(), tmp_path / "f.onnx")
+    load_onnx(tmp_path / "f.onnx", 1)                       # the pose alone still loads
+    with pytest.raises(UserError, match="--verify"):
+        load_onnx(tmp_path / "f.onnx", 1, scored=True)
+
+
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
     d = tmp_path_factory.mktemp("data")
