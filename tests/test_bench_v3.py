@@ -327,10 +327,26 @@ def test_image_noise_histogram_is_the_median(renders):
         assert v3.score.image_noise(np.asarray(im, np.float32)) == want      # the float path
 
 
+def _same_but_the_face(a, b):
+    """b (score_pose now) is a (before the fast paths) bit for bit in the edge support; its
+    shape check is a's, or lower where the top face's outline matched a blob that left a
+    shown wall out (v3.score.face_miss) -- and then its score is a's with that miss."""
+    assert np.array_equal(a.support, b.support)
+    if b.miss == a.miss:
+        assert a.score == b.score
+        return
+    assert b.miss < a.miss
+    terms = [a.support.min(), 1 - b.miss / v3.score.MISS_ZERO]
+    if a.residual is not None:
+        terms.append(1 - a.residual / v3.score.RESIDUAL_ZERO)
+    assert b.score == float(np.prod(np.clip(terms, 0.0, 1.0)))
+
+
 def test_scores_as_before_the_fast_paths(renders):
-    """side_support / score_pose against main before the fast paths (commit 1d739e7), bit for bit:
-    at v3's fits (noise from the fit) and at perturbed true poses without a fit (a network's
-    answer: the image's noise, the blobs' shape check)."""
+    """side_support / score_pose against main before the fast paths (commit 1d739e7), bit for bit
+    but for the top face's shape check added since (_same_but_the_face): at v3's fits (noise
+    from the fit) and at perturbed true poses without a fit (a network's answer: the image's
+    noise, the blobs' shape check)."""
     before = old_module("1d739e78bdce4c465940620d9953efc805944d9a")
     rng = np.random.default_rng(5)
     for regime in ("hard", "field"):
@@ -339,10 +355,7 @@ def test_scores_as_before_the_fast_paths(renders):
             i, cands = v3.detect.detect_full(im)
             if i is not None:
                 c = cands[i]
-                a = before.score_pose(im, c.fit.pose, c.fit, c.miss)
-                b = v3.score.score_pose(im, c.fit.pose, c.fit, c.miss)
-                assert a.score == b.score and np.array_equal(a.support, b.support)
+                _same_but_the_face(before.score_pose(im, c.fit.pose, c.fit, c.miss),
+                                   v3.score.score_pose(im, c.fit.pose, c.fit, c.miss))
             p = t + np.r_[rng.normal(0, 0.003, 2), rng.normal(0, 0.1)]
-            a, b = before.score_pose(im, p), v3.score.score_pose(im, p)
-            assert a.score == b.score and np.array_equal(a.support, b.support)
-            assert a.miss == b.miss
+            _same_but_the_face(before.score_pose(im, p), v3.score.score_pose(im, p))

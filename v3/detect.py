@@ -129,15 +129,17 @@ def exact_distance(img):
     return np.sqrt(np.rint(d * d)).astype(np.float32)
 
 
-def outline_miss(cam, pose, contour, shape, slack=0.0):
+def outline_miss(cam, pose, contour, shape, slack=0.0, face=False):
     """The shape check: the fraction of the model silhouette's outline at pose (sampled every
-    0.5 px) that lies more than OUTLINE_PX + slack from the blob's outline. The cube's
+    0.5 px) that lies more than OUTLINE_PX + slack from the blob's outline (face: the top
+    face's outline instead, v3.score's reading of a blob that left a dark wall out). The cube's
     projected size and shape are fixed by the camera model, so its blob's outline runs
     along the fitted one (misses ~0), while a disc, a mat or a sphere of any size leaves
     corners or sides unmatched (misses >~ 0.3 on the val-free mini renders this was read
     from). It only looks at the model's outline, so a blob that merged with a neighbour
     (more outline, not less) still passes."""
     pts, _ = corners_px(cam, *pose)
+    pts = pts[:4] if face else pts
     s = _outline_samples_nb(np.ascontiguousarray(pts[hull_order(pts)]))
     # distance transform of the blob outline, on a crop holding both outlines
     x, y, w, h = cv2.boundingRect(contour)

@@ -3,8 +3,9 @@ from what an answer already has (the pose; v3's and the hybrid's Fit and shape c
 by changing the fit. Three checks, each mapped to [0, 1], the score their product: every
 side of the fitted top face must show an edge in the image (edge support: a disc, a sphere
 or a capsule crosses a square's sides at a few points only, a mat's short sides sit off two
-of them), the outline must match a blob's (the shape check, outline_miss), and the fit must
-explain its band down to the noise (residual). Its constants were read on train images
+of them), the outline must match a blob's (the shape check, outline_miss; the top face's
+outline where a wall the image shows is dark and no mask holds it: face_miss, walls_shown),
+and the fit must explain its band down to the noise (residual). Its constants were read on train images
 (field and nocube train: SUPPORT_END's comment, side_support's and score_pose's docstrings).
 """
 import math
@@ -34,6 +35,7 @@ SUPPORT_REF_Q = 90            # the reference step: this percentile of all sampl
 SUPPORT_FRAC = 0.35           # ... a sample supports its side when its step along the
 SUPPORT_NOISE = 5.0           # side's typical step is this fraction of it and this many
                               # noise sigmas (a flat or empty image has no edge at all)
+SUPPORT_MIN_IN = 0.5          # a side whose samples lie under half in the image has no support
 MISS_ZERO = 0.5               # outline misses at which the shape term reaches 0 (1 at 0)
 RESIDUAL_ZERO = 0.5           # residual (noise scale / contrast) at which its term reaches 0
 POSE_SLACK_PX = 1.0           # shape check of a pose with no fit (a network's): blur slack
@@ -84,7 +86,9 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     two cubes whose shadowed side had failed and moved no nocube score past the cubes') and
     SUPPORT_NOISE noise sigmas. A cube's
     four sides are edges all along (~1 each); a round object's are edges only where its
-    outline crosses them. Returns (4,) fractions (0 for a side outside the image)."""
+    outline crosses them. The fraction is of the samples whose both points lie in the image
+    (a side cut by the frame keeps the support of its part in view), and 0 for a side with
+    under SUPPORT_MIN_IN of them there. Returns (4,) fractions."""
     pts, _ = corners_px(cam, *pose)
     top, bottom = pts[:4], pts[4:]
     centre = top.mean(0)
@@ -136,8 +140,66 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
         # object's side steps only where its outline crosses, whatever the reference)
         low = min(percentile_f32(mk, SUPPORT_REF_Q), ref)
         t = max(SUPPORT_FRAC * low, SUPPORT_NOISE * noise)
-        out[k] = float(np.mean((d @ u >= t) & ok))
+        # a fraction of the samples the image holds: a side running off the frame is not
+        # evidence against the cube, but a side mostly off it is no evidence for one either
+        inside = int(ok.sum())
+        out[k] = float(np.sum((d @ u >= t) & ok)) / inside if inside >= SUPPORT_MIN_IN * n \
+            else 0.0
     return out
+
+
+def walls_shown(rgb, cam, pose, sigma_px=0.0, noise=None):
+    """Whether every side wall the camera sees at pose is there in the image: across each
+    wall's foot (its outer edge on the table; the ends left out as in side_support), the
+    median colour step from just inside the foot (on the wall, at most half its width in)
+    to SUPPORT_OFFSET_PX + sigma_px beyond it is at least SUPPORT_NOISE noise sigmas. A dark
+    wall that no mask holds steps there from the table as the cube's other sides do; the
+    fitted silhouette around a disc or a mat has table on both sides of its foot. True when
+    no wall shows (the silhouette is then the top face)."""
+    pts, _ = corners_px(cam, *pose)
+    top, bottom = pts[:4], pts[4:]
+    walls = visible_walls(*pose, cam.half)
+    if not len(walls):
+        return True
+    img = np.ascontiguousarray(np.asarray(rgb, np.float32))
+    h, w = img.shape[:2]
+    centre = top.mean(0)
+    off = SUPPORT_OFFSET_PX + float(sigma_px)
+    noise = image_noise(rgb) if noise is None else max(float(noise), SCALE_FLOOR)
+    for k in walls:
+        a, b = bottom[k], bottom[(k + 1) % 4]
+        length = float(np.hypot(*(b - a)))
+        n = max(int(length * (1 - 2 * SUPPORT_END)), 2)
+        t = SUPPORT_END + (1 - 2 * SUPPORT_END) * (np.arange(n) + 0.5) / n
+        p = a + t[:, None] * (b - a)
+        nrm = np.array([(b - a)[1], -(b - a)[0]]) / max(length, 1e-9)
+        if nrm @ (0.5 * (a + b) - centre) < 0:
+            nrm = -nrm                                   # outward
+        width = float(nrm @ (0.5 * (a + b) - 0.5 * (top[k] + top[(k + 1) % 4])))
+        q = np.concatenate([p - min(off, 0.5 * max(width, 0.0)) * nrm,
+                            p + off * nrm]).astype(np.float32)
+        if not ((q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)).all():
+            return False                                 # a wall off the image shows nothing
+        vals = cv2.remap(img, q[:, 0].reshape(-1, 1), q[:, 1].reshape(-1, 1),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+        if float(np.median(np.linalg.norm(vals[:n] - vals[n:], axis=1))) < SUPPORT_NOISE * noise:
+            return False
+    return True
+
+
+def face_miss(rgb, cam, pose, slack, contours=None):
+    """The shape check of the top face alone: outline_miss of the top face's outline at pose
+    against the blobs of the `sat` and chroma masks holding it (contours: those blobs, when
+    already read), the fewest misses. A cube far off the camera's axis shows a side wall, and
+    a wall turned from the light is dark: no mask holds it, so its blob is the top face and
+    the silhouette's outline misses along the wall (hard train images 1641 and 3771 of the
+    first 6 000: right to 0.05 mm, 0.23-0.24 of the silhouette missed, every side supported,
+    score 0.51-0.52; their top faces miss nothing). The top face is the square of the same
+    fixed size, so a disc or a mat misses its corners as it misses the silhouette's."""
+    if contours is None:
+        contours = blobs_holding(cam, pose, (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
+    return min([outline_miss(cam, pose, c, rgb.shape, slack, face=True) for c in contours],
+               default=1.0)
 
 
 @dataclass
@@ -174,10 +236,14 @@ def score_pose(rgb, pose, fit=None, miss=None, settings=V3Settings()):
     noise = (None if fit is None or not np.isfinite(fit.scale) or settings.response != "linear"
              else fit.scale)                  # None: side_support reads image_noise(rgb)
     support = side_support(rgb, cam, pose, sigma, noise)
+    contours = None
     if miss is None:
         contours = blobs_holding(cam, pose, (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
         miss = min([outline_miss(cam, pose, c, rgb.shape, POSE_SLACK_PX) for c in contours],
                    default=1.0)
+    if miss > 0 and walls_shown(rgb, cam, pose, sigma, noise):
+        miss = min(miss, face_miss(rgb, cam, pose, POSE_SLACK_PX if fit is None else sigma,
+                                   contours))
     terms = [float(support.min()), 1.0 - miss / MISS_ZERO]
     residual = None
     if fit is not None:
@@ -208,9 +274,9 @@ def score_v3_pair(rgb, settings=V3Settings()):
 def verified(predict_poses, settings=V3Settings()):
     """A pose predictor (batch -> (B, 3)) scored by v3's verification at each answer
     (score_pose without a fit: edge support along the top face's sides and the outline
-    against the blob there): the score of a method that has no evidence of its own to
-    offer (the networks' ONNX graphs output the pose alone). settings: as score_pose takes
-    them (V3Settings; the networks' loaders give the camera's response alone)."""
+    against the blob there): predict.py --verify's score of a network (its default is the
+    network's own, model.peak_score). settings: as score_pose takes them (V3Settings; the
+    networks' loaders give the camera's response alone)."""
     def predict(batch):
         pose = predict_poses(batch)
         scores = np.array([score_pose(np.asarray(rgb), p, settings=settings).score
