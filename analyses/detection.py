@@ -1,19 +1,26 @@
-"""No cube: does a method know when there is no cube? False detections against recall.
+"""No cube: does a method know when there is no cube? False detections against recall, per regime.
 
 Every method of analyses.rows.DETECTION_ROWS (v1's two priors, v2, v3, the deployed hard and field
-networks, the hybrid) answers every image with a pose and a score in [0, 1] (its
-Predictor.scored loader: v1 and v2 score their blob's shape, v3 and the hybrid their fit,
-the networks v3's verification at their answer); detected = score >= a threshold. The
-threshold of each method is chosen on TRAIN only -- field train (the cube present) against
-nocube train (regimes.DETECTION_SETS: field's very draws with the cube taken out of the
-scene) -- as the one maximising train recall minus train false-positive rate (Youden's J),
-at the middle of the gap between the two scores it falls between. It is then reported on val: the false-positive rate on nocube val (detected at all) against the
-recall on field val (detected and within 5 mm of the truth).
+networks by their own score and by v3's verification (--verify), the hybrid) answers every
+image with a pose and a score in [0, 1] (its Predictor.scored loader, as predict.py --regime R
+loads it for a set of regime R: v1 and v2 score their blob's shape, v3 and the hybrid their
+fit, the networks their keypoint maps' peak or, --verify, v3's verification at their
+answer); detected = score >= a threshold. The threshold of each method is chosen on TRAIN
+only -- the train splits of the regimes of CAL_REGIMES that are rendered (field, hard, pbr's
+first 40, wild; the cube present) against nocube train (regimes.DETECTION_SETS: field's very
+draws with the cube taken out of the scene) -- as the one maximising the regimes' mean
+recall minus the false-positive rate (Youden's J over the mix) among those letting at most
+MAX_TRAIN_FP of nocube train through, at the middle of the gap between the two scores it
+falls between. It is then reported on val: the false-positive rate on nocube val (detected
+at all) beside the recall on each regime's val split (detected and within 5 mm of the
+truth).
 
-Reads  data/field/{train,val}_*, data/nocube/{train,val}_* (python gen_dataset.py --variant
-       nocube), the rows' model files (methods.PREDICTORS)
+Reads  data/{field,hard,wild}/{train,val}_*, data/pbrtrain40/pbr/train_*, data/pbr/val_*,
+       data/nocube/{train,val}_* (python gen_dataset.py --variant nocube), the rows' model
+       files (methods.PREDICTORS)
 Writes out/detection.json   the table, the thresholds, the train figures they were chosen
-                            on, the curves' points, seeds, versions, CPU, threads
+                            on, each regime's figures, the curves' points, seeds, versions,
+                            CPU, threads
        out/detection_scores.npz  every row's per-image score and hit on every set (tier 2
                             re-scores the first CHECK_N images of each set against it)
        out/detection.png    recall on field val against false detections on nocube val,
@@ -26,7 +33,7 @@ Writes out/detection.json   the table, the thresholds, the train figures they we
                                        # runtime_s)
 
 Expected: v3 and the hybrid <= 1 % false detections on nocube val with >= 99.8 % of field
-val within 5 mm; the field network (verified by v3) <= 5 %.
+val within 5 mm; the field network (its own score, and verified by v3) <= 5 %.
 """
 import argparse
 import json
@@ -51,7 +58,17 @@ from infra.tolerances import TOL_DETECTION_SCORE
 DOC = ROOT / "FINDINGS.md"
 MARK_BEGIN, MARK_END = "<!-- detection:begin -->", "<!-- detection:end -->"
 POSITIVE, NEGATIVE = "field", "nocube"      # the cube present / the same scenes without it
-REGIME = "field"          # the regime whose models and camera the rows load (cv-v2's k)
+# the regimes whose train splits the thresholds are calibrated on together (each weighing
+# alike), and whose val splits the table reports recall on, beside nocube's false
+# detections: a score that means the same on every look. A regime not registered or not
+# rendered here is left out, and said so (the report's "left_out"). pbr train is its first
+# 40 images (data/pbrtrain40, as gamma_check renders them)
+CAL_REGIMES = (POSITIVE, "hard", "pbr", "wild")
+DATA_ROOT = {("pbr", "train"): "pbrtrain40"}     # (regime, split): data/<this> holds the split
+REGIME = "field"          # the regime whose models the rows load (cv-v2's k, the networks)
+MAX_TRAIN_FP = 0.05       # a threshold may let at most this share of nocube train through:
+                          # the loosest detection target (the field net's 5 %), so that
+                          # maximising the mix's recall cannot buy it with false detections
 BATCH = 50                # images per worker task
 CHECK_N = 100             # tier 2: first images of each set re-scored per row
 
@@ -75,10 +92,22 @@ class Config:
     """a subset of the rows (their predictor names), for smoke tests"""
 
 
+VERIFY = " --verify"        # a row name's suffix: the predictor scored by v3's verification
+
+
+def split_name(name):
+    """A row's name -> (predictor name, verify): "onnx --verify" is onnx through predict.py
+    --verify's loader (methods.Predictor.verify)."""
+    return (name[:-len(VERIFY)], True) if name.endswith(VERIFY) else (name, False)
+
+
 def rows(names=None):
-    """(label, predictor name, model file or None) of analyses.rows.DETECTION_ROWS."""
+    """(label, predictor name, model file or None) of analyses.rows.DETECTION_ROWS; a row
+    that verifies (ShownRow.verify) has its name suffixed VERIFY."""
     from analyses.rows import DETECTION_ROWS, shown_rows
-    out = [(label, name, path) for label, name, path, _ in shown_rows(DETECTION_ROWS)]
+    verify = {r.label: r.verify for r in DETECTION_ROWS}
+    out = [(label, name + VERIFY * verify.get(label, False), path)
+           for label, name, path, _ in shown_rows(DETECTION_ROWS)]
     if names:
         unknown = sorted(set(names) - {r[1] for r in out})
         if unknown:
@@ -88,9 +117,39 @@ def rows(names=None):
     return out
 
 
+def root(regime, split, data):
+    """The data root holding regime's split (DATA_ROOT: pbr train's first images)."""
+    sub = DATA_ROOT.get((regime, split))
+    base = Path(data) if data is not None else ROOT / "data"
+    return base / sub if sub else data
+
+
+def present(regime, split, data):
+    """Whether regime is registered and its split rendered under its root."""
+    from common import REGIMES
+    r = root(regime, split, data)
+    return regime in REGIMES and \
+        ((Path(r) if r is not None else ROOT / "data") / regime / f"{split}_images.npy").exists()
+
+
 def sets(cfg):
-    return [(r, s, cfg.n_train if s == "train" else cfg.n_val)
-            for s in ("train", "val") for r in (POSITIVE, NEGATIVE)]
+    """[(regime, split, n)]: every calibration regime present (CAL_REGIMES) and nocube, train
+    (n_train each, or all a smaller split has) then val (n_val). The field and nocube sets
+    are always there (run checks they hold n)."""
+    out = []
+    for split, n in (("train", cfg.n_train), ("val", cfg.n_val)):
+        for r in CAL_REGIMES + (NEGATIVE,):
+            if r in (POSITIVE, NEGATIVE) or present(r, split, cfg.data):
+                have = n if r in (POSITIVE, NEGATIVE) else \
+                    len(load_split(r, split, root(r, split, cfg.data))[0])
+                out.append((r, split, min(n, have)))
+    return out
+
+
+def left_out(cfg):
+    """The calibration regimes' splits that are not there to score (sets leaves them out)."""
+    return [f"{r} {s}" for s in ("train", "val") for r in CAL_REGIMES
+            if r != POSITIVE and not present(r, s, cfg.data)]
 
 
 def key(i, regime, split):
@@ -101,12 +160,18 @@ def key(i, regime, split):
 _LOADED = {}
 
 
-def _scorer(name, path):
+def _scorer(name, path, regime=REGIME):
+    """The row's scored predictor as predict.py --regime R loads it for a set of regime R
+    (its camera response: pbr's sRGB decoded) with the row's model (REGIME's by default);
+    nocube, no regime of its own, is field's scenes."""
     import methods
-    k = (name, str(path))
+    from common import REGIMES
+    regime = regime if regime in REGIMES else REGIME
+    k = (name, str(path), regime)
     if k not in _LOADED:
-        path = path if path is not None else methods.model_path(name, REGIME)
-        _LOADED[k] = methods.PREDICTORS[name].load_scored(path, 1, REGIME)
+        pred, verify = split_name(name)
+        path = path if path is not None else methods.model_path(pred, REGIME)
+        _LOADED[k] = methods.PREDICTORS[pred].load_scored(path, 1, regime, verify=verify)
     return _LOADED[k]
 
 
@@ -116,8 +181,8 @@ def _init():
 
 
 def _score_chunk(name, path, regime, split, a, b, data):
-    images, labels, _ = load_split(regime, split, data)
-    pose, score = _scorer(name, path)(np.asarray(images[a:b]))
+    images, labels, _ = load_split(regime, split, root(regime, split, data))
+    pose, score = _scorer(name, path, regime)(np.asarray(images[a:b]))
     return a, np.asarray(pose, np.float64), np.asarray(score, np.float64)
 
 
@@ -144,12 +209,12 @@ def score_rows(cfg, the_rows, the_sets, pool=None):
     bar.close()
     out = {}
     for (regime, split, n) in the_sets:
-        labels = labels_to_pose(load_split(regime, split, cfg.data)[1][:n])
+        labels = labels_to_pose(load_split(regime, split, root(regime, split, cfg.data))[1][:n])
         for i in range(len(the_rows)):
             parts = sorted(res[key(i, regime, split)], key=lambda p: p[0])
             pose = np.concatenate([p[1] for p in parts])
             score = np.concatenate([p[2] for p in parts]).astype(np.float32)
-            if regime == POSITIVE:
+            if regime != NEGATIVE:
                 xy, _ = pose_errors(pose, labels)
                 hit = np.nan_to_num(xy, nan=np.inf) <= HIT_MM
             else:
@@ -159,20 +224,28 @@ def score_rows(cfg, the_rows, the_sets, pool=None):
 
 
 # --- thresholds and the table ----------------------------------------------------------------
-def choose_threshold(pos_score, pos_hit, neg_score):
+def choose_threshold(pos_score, pos_hit, neg_score, max_fp=MAX_TRAIN_FP):
     """The threshold chosen on train: the one maximising recall minus the false-positive
-    rate (Youden's J; the two train sets are the same size, so a lost hit costs what a false
-    detection does). J only changes at the scores seen, so the best value holds on an
+    rate (Youden's J; a lost hit costs what a false detection does), among those letting at
+    most max_fp of the negatives through. pos_score / pos_hit: one set's arrays, or lists of
+    several regimes' (the mix: its recall the mean of theirs, each regime weighing alike
+    whatever its size). J only changes at the scores seen, so the best value holds on an
     interval between two of them: the lowest such interval is taken, at its middle (the
-    same train figures, the most room either way for val). Returns (t, train figures)."""
-    cuts = np.unique(np.r_[pos_score, neg_score, 0.0, 1.0])
-    best, t = -np.inf, 0.5
+    same train figures, the most room either way for val). Returns (t, train figures, of
+    the sets pooled)."""
+    if not isinstance(pos_score, list):
+        pos_score, pos_hit = [pos_score], [pos_hit]
+    cuts = np.unique(np.r_[np.concatenate(pos_score), neg_score, 0.0, 1.0])
+    best, t = -np.inf, 1.0
     for lo, hi in zip(cuts[:-1], cuts[1:]):
         mid = 0.5 * (lo + hi)              # every t in (lo, hi] gives the same figures
-        j = np.mean(pos_hit & (pos_score >= mid)) - np.mean(neg_score >= mid)
+        fp = np.mean(neg_score >= mid)
+        if fp > max_fp:
+            continue
+        j = np.mean([np.mean(h & (s >= mid)) for s, h in zip(pos_score, pos_hit)]) - fp
         if j > best + 1e-12:
             best, t = j, float(mid)
-    return t, figures(t, pos_score, pos_hit, neg_score)
+    return t, figures(t, np.concatenate(pos_score), np.concatenate(pos_hit), neg_score)
 
 
 def figures(t, pos_score, pos_hit, neg_score):
@@ -193,44 +266,71 @@ def curve(pos_score, pos_hit, neg_score, k=60):
 
 
 def build_table(the_rows, scores):
+    """Each row's threshold, chosen on the calibration regimes' train sets that `scores`
+    holds against nocube train (choose_threshold's mix), and its figures: "train" and "val"
+    of the field sets (recall on field, false detections on nocube), "train_by_regime" and
+    "val_by_regime" each regime's recall at that threshold."""
     table = {}
     for i, (label, name, path) in enumerate(the_rows):
-        tr = {r: scores[key(i, r, "train")] for r in (POSITIVE, NEGATIVE)}
-        va = {r: scores[key(i, r, "val")] for r in (POSITIVE, NEGATIVE)}
-        t, train_fig = choose_threshold(tr[POSITIVE][0], tr[POSITIVE][1], tr[NEGATIVE][0])
-        val_fig = figures(t, va[POSITIVE][0], va[POSITIVE][1], va[NEGATIVE][0])
-        table[label] = {"predictor": name,
+        def got(split):
+            return [r for r in CAL_REGIMES if key(i, r, split) in scores]
+        tr = {r: scores[key(i, r, "train")] for r in got("train") + [NEGATIVE]}
+        va = {r: scores[key(i, r, "val")] for r in got("val") + [NEGATIVE]}
+        cal = got("train")
+        t, _ = choose_threshold([tr[r][0] for r in cal], [tr[r][1] for r in cal], tr[NEGATIVE][0])
+        pred, verify = split_name(name)
+        table[label] = {"predictor": pred, "verify": verify,
                         "model": None if path is None else str(Path(path).relative_to(ROOT)),
-                        "threshold": round(t, 6), "train": train_fig, "val": val_fig,
+                        "threshold": round(t, 6), "calibrated_on": cal,
+                        "train": figures(t, tr[POSITIVE][0], tr[POSITIVE][1], tr[NEGATIVE][0]),
+                        "val": figures(t, va[POSITIVE][0], va[POSITIVE][1], va[NEGATIVE][0]),
+                        "train_by_regime": {r: figures(t, *tr[r], tr[NEGATIVE][0]) for r in cal},
+                        "val_by_regime": {r: figures(t, *va[r], va[NEGATIVE][0])
+                                          for r in got("val")},
                         "curve_val": curve(va[POSITIVE][0], va[POSITIVE][1], va[NEGATIVE][0])}
     return table
 
 
 def markdown(table):
-    lines = ["| Method | Threshold (train) | False detections, nocube val | Recall, field val "
-             "(detected, ≤ 5 mm) | Within 5 mm without the score | Train: false det. / recall |",
-             "|---|---:|---:|---:|---:|---:|"]
+    """The table: per row its threshold, nocube val's false detections and each regime's
+    val recall at it (detected and within 5 mm; in brackets, within 5 mm at any score)."""
+    regs = [r for r in CAL_REGIMES
+            if any(r in row.get("val_by_regime", {POSITIVE: 0}) for row in table.values())]
+    lines = ["| Method | Threshold (train) | False detections, nocube val | "
+             + " | ".join(f"Recall, {r} val (any score)" for r in regs)
+             + " | Train: false det. / recall (mix) |",
+             "|---|---:|---:|" + "---:|" * len(regs) + "---:|"]
     for label, r in table.items():
         v, t = r["val"], r["train"]
+        by = r.get("val_by_regime", {POSITIVE: v})
+        cells = [f"{100 * by[g]['recall']:.2f} % ({100 * by[g]['within_5mm_any_score']:.2f} %)"
+                 if g in by else "—" for g in regs]
+        mix = r.get("train_by_regime", {POSITIVE: t})
         lines.append(f"| {label} | {r['threshold']:.3f} | {100 * v['false_positive_rate']:.2f} % "
-                     f"({v['false_positives']} / {v['n_neg']}) | {100 * v['recall']:.2f} % | "
-                     f"{100 * v['within_5mm_any_score']:.2f} % | "
-                     f"{100 * t['false_positive_rate']:.2f} % / {100 * t['recall']:.2f} % |")
+                     f"({v['false_positives']} / {v['n_neg']}) | " + " | ".join(cells) + " | "
+                     f"{100 * t['false_positive_rate']:.2f} % / "
+                     f"{100 * np.mean([m['recall'] for m in mix.values()]):.2f} % |")
     return "\n".join(lines)
 
 
 def readme_block(rep):
     n = rep["sizes"]
     return "\n".join([markdown(rep["rows"]), "",
-                      f"Thresholds chosen on train only (the first {n['train']} images of field "
-                      "train and of nocube train: the one maximising recall minus false "
-                      "detections there, at the middle of its gap), reported on "
-                      f"{n['val']} field val and {n['val']} nocube val images (nocube: field's "
-                      "draws, the cube taken out of the scene). Scores: v1 and v2 from their "
-                      "blob's shape, v3 and the hybrid from their fit (edge support on all four "
-                      "sides, outline, residual), the networks from v3's verification at their "
-                      "answer. Generated by `python analyses/detection.py --readme` from "
-                      "`out/detection.json`."])
+                      f"Thresholds chosen on train only (the first {n['train']} images of each "
+                      f"train set: {', '.join(rep.get('calibrated_on', [POSITIVE]))} (pbr: its "
+                      "first 40) against nocube train: the one maximising the regimes' mean "
+                      "recall minus false detections there, letting at most "
+                      f"{100 * MAX_TRAIN_FP:g} % of nocube train through, at the middle of its "
+                      f"gap), reported on up to {n['val']} val images of each regime and "
+                      f"{n['val']} nocube val images (nocube: field's draws, the cube taken out "
+                      "of the scene). Scores: v1 and v2 from their blob's shape, v3 and the "
+                      "hybrid from their fit (edge support on all four sides, outline -- of the "
+                      "top face where a shown wall is dark -- residual), the networks from "
+                      "their own keypoint maps' peak, or (--verify) from v3's verification at "
+                      "their answer. Generated by `python analyses/detection.py --readme` from "
+                      "`out/detection.json`."
+                      + (f" Left out (not rendered): {', '.join(rep['left_out'])}."
+                         if rep.get("left_out") else "")])
 
 
 def figure(table, path):
@@ -259,7 +359,7 @@ def run(cfg):
     the_rows = rows(cfg.rows)
     the_sets = sets(cfg)
     for regime, split, n in the_sets:
-        have = len(load_split(regime, split, cfg.data)[0])
+        have = len(load_split(regime, split, root(regime, split, cfg.data))[0])
         if have < n:
             raise UserError(f"data/{regime} has {have} {split} images, {n} wanted")
     t0 = time.perf_counter()
@@ -273,7 +373,11 @@ def run(cfg):
     import onnxruntime  # noqa: F401
     table = build_table(the_rows, scores)
     rep = {"rows": table, "sizes": {"train": cfg.n_train, "val": cfg.n_val},
-           "rule": "max train recall - train false-positive rate", "hit_mm": HIT_MM, "positive": POSITIVE, "negative": NEGATIVE,
+           "sets": [list(x) for x in the_sets], "left_out": left_out(cfg),
+           "calibrated_on": [r for r, s, _ in the_sets if s == "train" and r != NEGATIVE],
+           "rule": "max over thresholds letting <= max_train_fp of nocube train through of the "
+                   "train regimes' mean recall - train false-positive rate",
+           "max_train_fp": MAX_TRAIN_FP, "hit_mm": HIT_MM, "positive": POSITIVE, "negative": NEGATIVE,
            "regime_of_models": REGIME, "data_seed": load_split(POSITIVE, "val", cfg.data)[2]["seed"],
            "negative_meta_seed": load_split(NEGATIVE, "val", cfg.data)[2]["seed"],
            "runtime_s": round(secs, 1), "workers": cfg.workers,

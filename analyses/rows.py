@@ -30,6 +30,9 @@ class ShownRow:
     """the recipe's seeds shown, one row each; None = every seed the recipe has"""
     optional: bool = False
     """skip the row while its model file does not exist (not trained / exported yet)"""
+    verify: bool = False
+    """a network scored by v3's verification at its answer (predict.py --verify), not by
+    its own score (analyses/detection.py's rows)"""
 
 
 ROBUSTNESS_ROWS = (
@@ -71,6 +74,8 @@ DETECTION_ROWS = (
     ShownRow("v3 (silhouette fit)", "cv-v3"),
     ShownRow("CNN deployed (32² maps, 24 k), hard-trained", "onnx", DEPLOYED.key),
     ShownRow("CNN centre head (24 k), field-trained", "onnx", FIELD_NET.key),
+    ShownRow("CNN deployed, hard-trained, --verify", "onnx", DEPLOYED.key, verify=True),
+    ShownRow("CNN centre head, field-trained, --verify", "onnx", FIELD_NET.key, verify=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid"),
 )
 
