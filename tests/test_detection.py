@@ -195,13 +195,27 @@ def test_threshold_rule_on_paper():
     """pos 0.9, 0.8, 0.7 (all hits), neg 0.1, 0.2, 0.75: J = recall - fp is 2/3 on (0.2, 0.7]
     (3/3 - 1/3) and on (0.75, 0.8] (2/3 - 0); the lowest best interval's middle is 0.45."""
     t, fig = detection.choose_threshold(np.array([0.9, 0.8, 0.7]), np.ones(3, bool),
-                                        np.array([0.1, 0.2, 0.75]))
+                                        np.array([0.1, 0.2, 0.75]), max_fp=1.0)
     assert t == pytest.approx(0.45)
     assert fig["recall"] == 1.0 and fig["false_positives"] == 1
+    # with at most 5 % of the negatives let through (the default), only (0.75, 0.8] is
+    # allowed of the two: its middle, 0.775
+    t, fig = detection.choose_threshold(np.array([0.9, 0.8, 0.7]), np.ones(3, bool),
+                                        np.array([0.1, 0.2, 0.75]))
+    assert t == pytest.approx(0.775) and fig["false_positives"] == 0
     # a hit that scored nothing is lost rather than letting every negative in
     t, fig = detection.choose_threshold(np.array([0.0, 0.9, 0.9]), np.ones(3, bool),
                                         np.array([0.0, 0.1, 0.2]))
     assert 0.2 < t <= 0.9 and fig["recall"] == pytest.approx(2 / 3) and fig["false_positives"] == 0
+
+
+def test_threshold_mix_weighs_each_regime_alike():
+    """Two regimes, one of 4 hits scoring 0.6 and one of a single hit scoring 0.3, no negative
+    above 0.1: pooled, losing the one would cost 1/5 of recall, but in the mix it is half of
+    its regime's weight: J is (1 + 1) / 2 on (0.1, 0.3], (1 + 0) / 2 above, so t = 0.2."""
+    t, fig = detection.choose_threshold([np.full(4, 0.6), np.array([0.3])],
+                                        [np.ones(4, bool), np.ones(1, bool)], np.array([0.1]))
+    assert t == pytest.approx(0.2) and fig["recall"] == 1.0 and fig["n_pos"] == 5
 
 
 def test_detection_block_matches_its_json():
@@ -294,7 +308,34 @@ def test_detection_script_smoke(tmp_path):
     assert 0.0 <= row["threshold"] <= 1.0 and row["val"]["n_neg"] == 6
     assert (tmp_path / "detection.png").stat().st_size > 0 and "wrote" in r.stdout
     kept = np.load(tmp_path / "detection_scores.npz")
-    assert sorted(kept.files) == sorted(f"r0_{s}_{p}_{x}" for s in ("field", "nocube")
-                                        for p in ("train", "val") for x in ("score", "hit"))
+    cfg = detection.Config(n_train=6, n_val=6)
+    assert sorted(kept.files) == sorted(f"r0_{r}_{p}_{x}" for r, p, _ in detection.sets(cfg)
+                                        for x in ("score", "hit"))
+    assert {(r, p) for r, p, _ in detection.sets(cfg)} >= {(r, p) for r in ("field", "nocube")
+                                                           for p in ("train", "val")}
+    assert set(row["val_by_regime"]) == {r for r, p, _ in detection.sets(cfg)
+                                         if p == "val" and r != "nocube"}
     bad = run_script("analyses/detection.py", "--rows", "nowhere", "--out-dir", tmp_path, check=False)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_verify_threshold_is_the_verify_rows(tmp_path):
+    """default_min_score: a network's own-score row and its --verify row, of the same model,
+    give their own thresholds (another scale each); a method without a verify loader refuses
+    --verify in one line, exit 2, before any image."""
+    import image_inputs
+    model = methods.model_path("onnx", "field")
+    rel = str(model.resolve().relative_to(ROOT))
+    rows = {"own": {"predictor": "onnx", "verify": False, "model": rel, "threshold": 0.9},
+            "ver": {"predictor": "onnx", "verify": True, "model": rel, "threshold": 0.4}}
+    path = tmp_path / "detection.json"
+    path.write_text(json.dumps({"rows": rows}))
+    assert image_inputs.default_min_score("onnx", model, path) == 0.9
+    assert image_inputs.default_min_score("onnx", model, path, verify=True) == 0.4
+    assert image_inputs.default_min_score("torch", model.parent / "final.pt", path,
+                                          verify=True) == 0.4
+    f = tmp_path / "one.npy"
+    np.save(f, field_val(1)[0])
+    bad = predict(f, "--method", "cv-v3", "--verify", ok=False)
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert len(bad.stderr.strip().splitlines()) == 1 and "--verify" in bad.stderr
