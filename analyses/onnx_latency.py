@@ -117,9 +117,11 @@ def main(argv=None):
         raise UserError("--threads, --calls and --rounds must be at least 1")
     runs = a.runs or default_runs()
     images, _, _ = load_split("hard", "val", a.data)
-    if min(a.batch, a.batches) < 1 or a.batch * a.batches > len(images):
-        raise UserError(f"--batch and --batches must be at least 1, and --batch x --batches "
-                        f"at most the {len(images)} hard val images")
+    if min(a.batch, a.batches) < 1:
+        raise UserError("--batch and --batches must be at least 1")
+    # a small set (a smoke test's) gives what it has: one batch of all its images at most
+    a.batch = min(a.batch, len(images))
+    a.batches = max(1, min(a.batches, len(images) // a.batch))
     res = measure(runs, np.asarray(images[0]), a.threads, a.calls, a.rounds)
 
     def rel(d):

@@ -113,6 +113,11 @@ def test_onnx_latency_script(tiny_hard_data, tmp_path):
     assert list(rep["models"]) == [str(p.relative_to(ROOT)) for p in runs]
     for v in rep["models"].values():
         assert len(v["round_medians_ms"]) == 2 and 0 < v["median_ms"] < 100
+    # the throughput of every model with a score output: predict's default path, score
+    # included, against the bare graph (a ratio of two positive rates)
+    for k, v in rep["throughput"]["models"].items():
+        assert k in rep["models"] and v["bare_img_s"] > 0 and v["predict_default_img_s"] > 0
+        assert v["ratio"] == pytest.approx(v["predict_default_img_s"] / v["bare_img_s"], abs=2e-3)
 
 
 def test_bench_train_script(tiny_hard_data, tmp_path):
