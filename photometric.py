@@ -1,8 +1,9 @@
 """Camera-style photometric ops on MuJoCo renders: `augment()` draws, per image, a shading
 field, a soft shadow blob beside the cube, an exposure gain, a white balance, a blur, shot and
 read noise, an sRGB or gamma tone curve and a JPEG round trip (the why, the sources and the
-ranges' reasons: augment.py, whose analysis scores the nets trained with them). train.py
---augment camera feeds its batches through them.
+ranges' reasons: augment.py, whose analysis scores the nets trained with them); the `wide`
+set adds a filmic S-curve with highlight desaturation and a whole-image desaturation. train.py
+--augment camera|wide feeds its batches through them.
 """
 import math
 
@@ -23,8 +24,17 @@ CAMERA = {
     "tone": 0.7,        # THE failure mode: sRGB / gamma encoding of linear intensities
     "jpeg": 0.5,        # compression artefacts of a real camera stream
 }
-NONE = {k: 0.0 for k in CAMERA}
-AUGMENTS = {"": None, "camera": CAMERA}
+# The wide look: CAMERA plus two ops a path tracer's or a phone's pipeline has and MuJoCo's
+# renders do not. Their draws are made only when one of them can fire, after all of CAMERA's,
+# so CAMERA's stream (the tracked deploy_aug runs) is unchanged.
+#   film        a filmic S-curve (toe and shoulder) with highlight desaturation, in place of
+#               the sRGB / gamma tone curve on the images it fires on
+#   desaturate  the whole image pulled toward its luminance, so that the cube's colour runs
+#               from hard's saturated draws down to grey (a pale, grey or washed-out cube)
+WIDE = {**CAMERA, "film": 0.4, "desaturate": 0.4}
+OPS = tuple(WIDE)
+NONE = {k: 0.0 for k in OPS}
+AUGMENTS = {"": None, "camera": CAMERA, "wide": WIDE}
 
 # ranges (and why)
 EXPOSURE = (0.75, 1.3)        # log-uniform gain: +-1/3 stop, beyond it the cube clips
@@ -34,6 +44,16 @@ BLUR_SIGMA = (0.0, 1.2)       # px: a 128 px render is sharp; a real lens/AA fil
 SHOT_A = (1e-4, 2e-3)         # log-uniform Poisson gain a (variance a*I, I in [0, 1])
 READ_B = (0.0, 0.01)          # Gaussian read-noise std on [0, 1]
 JPEG_Q = (50, 95)             # OpenCV JPEG quality, inclusive
+FILM_SHOULDER = (1.5, 8.0)    # log-uniform exposure into the filmic curve: 1.5 barely bends,
+                              # 8 compresses the top third of the range into a shoulder
+FILM_GAMMA = (1.8, 2.4)       # the display encoding after the filmic curve
+FILM_DESAT = (0.0, 1.0)       # highlight desaturation: share of the way to luminance at white
+FILM_KNEE = (0.5, 0.8)        # ... starting at this encoded luminance
+DESAT = (0.0, 1.0)            # desaturate: the saturation kept (0 = a grey image)
+LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)   # Rec. 709 luminance weights
+# Hable's filmic curve (the "Uncharted 2" operator): shoulder A, linear B, angle C, toe D, E, F;
+# a well-known S-curve with a toe and a shoulder, used here only as one member of its class
+HABLE = (0.15, 0.50, 0.10, 0.20, 0.02, 0.30)
 SHADE_TILT = 0.2              # linear gradient amplitude across the image, up to +-20 %
 SHADE_VIGNETTE = (-0.15, 0.05)  # quadratic radial term (negative = darker corners)
 BLOB_DARK = (0.10, 0.40)      # fraction of light removed inside the blob
@@ -53,6 +73,27 @@ def _grid(h, w):
         pu, pv = 2 * u / (w - 1) - 1, 2 * v / (h - 1) - 1
         _GRIDS[h, w] = (u, v, pu, pv, (pu ** 2 + pv ** 2 - 2 / 3).astype(np.float32))
     return _GRIDS[h, w]
+
+
+def hable(x):
+    """Hable's filmic curve on linear x >= 0 (unnormalised: hable(0) = 0, rising, bounded)."""
+    a, b, c, d, e, f = HABLE
+    return (x * (a * x + c * b) + d * e) / (x * (a * x + b) + d * f) - e / f
+
+
+def film_encode(x, shoulder, gamma):
+    """Linear [0, 1] -> encoded [0, 1] through a filmic S-curve: hable(shoulder x) normalised
+    so 1 maps to 1, then the display power 1 / gamma. Monotone, 0 -> 0, 1 -> 1."""
+    y = hable(np.asarray(x, np.float32) * np.float32(shoulder)) / np.float32(hable(shoulder))
+    return np.power(np.maximum(y, 0), np.float32(1 / gamma))
+
+
+def desaturate_highlights(e, amount, knee):
+    """Encoded RGB rows (..., 3) in [0, 1]: pixels whose luminance passes `knee` pulled toward
+    it, by `amount` at white (filmic pipelines desaturate what they compress)."""
+    y = e @ LUMA
+    t = np.clip((y - knee) / max(1 - knee, 1e-6), 0, 1)[..., None] * np.float32(amount)
+    return e + t * (y[..., None] - e)
 
 
 def _loguniform(rng, lo, hi, n):
@@ -111,12 +152,13 @@ def augment(images, rng, xy=None, probs=CAMERA):
         raise ValueError(f"augment wants (B, H, W, 3) uint8, got {images.shape} {images.dtype}")
     b, h, w, _ = images.shape
     p = {**NONE, **(probs or {})}
-    unknown = set(p) - set(CAMERA)
+    unknown = set(p) - set(OPS)
     if unknown:
-        raise ValueError(f"unknown augmentation op(s) {sorted(unknown)}: choose from {list(CAMERA)}")
+        raise ValueError(f"unknown augmentation op(s) {sorted(unknown)}: choose from {list(OPS)}")
     # every draw is made for every image, whether its op fires or not: an image's draws do
     # not depend on which ops fired, and changing one probability leaves the others' values
     on = {k: rng.random(b) < p[k] for k in CAMERA}
+    on.update({k: np.zeros(b, bool) for k in OPS if k not in CAMERA})
     sh = (rng.uniform(0, 2 * np.pi, b), rng.uniform(0, SHADE_TILT, b),
           rng.uniform(*SHADE_VIGNETTE, b))
     bl = blob_params(rng, b)
@@ -131,12 +173,19 @@ def augment(images, rng, xy=None, probs=CAMERA):
     bank = _noise_bank()
     n_off = rng.integers(0, BANK_SIDE - max(h, w) + 1, (b, 2))
     n_sign = np.where(rng.random(b) < 0.5, -1.0, 1.0)
+    if any(p[k] > 0 for k in OPS if k not in CAMERA):
+        # last, and only then: CAMERA's draws (and so its tracked runs' batches) stay as they were
+        on.update({k: rng.random(b) < p[k] for k in OPS if k not in CAMERA})
+        film = (_loguniform(rng, *FILM_SHOULDER, b), rng.uniform(*FILM_GAMMA, b),
+                rng.uniform(*FILM_DESAT, b), rng.uniform(*FILM_KNEE, b))
+        keep = rng.uniform(*DESAT, b)
     if xy is not None:
         cu, cv = world_to_pixel(*np.asarray(xy, np.float64)[:, :2].T, size=w)
     on["blob"] &= xy is not None
 
     out = images.copy()
-    float_ops = ("shading", "blob", "exposure", "white_balance", "blur", "noise", "tone")
+    float_ops = ("shading", "blob", "exposure", "white_balance", "blur", "noise", "tone",
+                 "film", "desaturate")
     for i in range(b):
         if not any(on[k][i] for k in float_ops):
             continue
@@ -157,6 +206,10 @@ def augment(images, rng, xy=None, probs=CAMERA):
             x *= np.repeat(f, 3, axis=1) * np.tile(g, w)
         elif (g != 1).any():
             x *= np.tile(g, w)
+        if on["desaturate"][i]:        # in linear light, where a colour's greyness is defined
+            x3 = x.reshape(h, w, 3)
+            y = (x3 @ LUMA)[..., None]
+            x = (y + np.float32(keep[i]) * (x3 - y)).reshape(h, w * 3)
         # optics
         if on["blur"][i] and sigma[i] > 0.05:
             x = cv2.GaussianBlur(x.reshape(h, w, 3), (0, 0), sigmaX=float(sigma[i]),
@@ -169,8 +222,12 @@ def augment(images, rng, xy=None, probs=CAMERA):
             std = np.sqrt(x * np.float32(255 * shot[i]) + np.float32((255 * read[i]) ** 2))
             x += std * (np.float32(n_sign[i]) * bank[oy:oy + h, ox:ox + w].reshape(h, w * 3))
             np.clip(x, 0, 255, out=x)
-        # tone curve
-        if on["tone"][i]:
+        # tone curve: a filmic one replaces sRGB / gamma where it fires
+        if on["film"][i]:
+            e = film_encode(x.reshape(h, w, 3) * np.float32(1 / 255), film[0][i], film[1][i])
+            e = desaturate_highlights(e, film[2][i], film[3][i])
+            x = (np.clip(e, 0, 1) * np.float32(255)).astype(np.float32).reshape(h, w * 3)
+        elif on["tone"][i]:
             x *= np.float32(1 / 255)
             if use_srgb[i]:
                 dark = x <= 0.0031308

@@ -102,7 +102,20 @@ class _Options:
     # layout (a run without it recorded was trained with its default, no augmentation)
     augment: str = field(default="", metadata={"choices": tuple(photometric.AUGMENTS)})
     """photometric augmentation of each train batch ("" = none; "camera" = photometric.CAMERA:
-    tone curve, exposure, white balance, blur, sensor noise, JPEG, shading, shadow blob)"""
+    tone curve, exposure, white balance, blur, sensor noise, JPEG, shading, shadow blob;
+    "wide" = photometric.WIDE: those + a filmic S-curve and desaturation); with --mix it is
+    applied to the images of linear-response regimes only (the others carry a curve already)"""
+    # added after the runs above: a run that does not record them had them off
+    mix: str = ""
+    """more train images from other regimes' train splits, "REGIME:N,REGIME:N" (their first N
+    each), appended to this regime's first n_train; val stays this regime's"""
+    raw_input: bool = False
+    """feed the camera's pixels as they are, undecoded: the network must learn each tone curve
+    it is shown, and so takes any camera's, an unknown one (responses.ESTIMATED_RESPONSE)
+    included; loaders read it from the export (export_onnx.py) and skip the decoding"""
+    init: str = ""
+    """a run directory whose final.pt starts the weights (same head and head options): a
+    fine-tune, recorded as such; "" = PyTorch's initialisation at --seed"""
 
 
 # Head options: every head-config field model.py marks TRAIN_OPTION (model.train_options()),
@@ -151,16 +164,34 @@ class _Methods:
                 raise UserError(f"--{name.replace('_', '-')} must be 0 or more, got {v}")
         if not self.lr > 0:
             raise UserError(f"--lr must be positive, got {self.lr}")
-        if self.augment and regimes.get(self.regime).response != "linear":
+        if self.augment and not self.mix and regimes.get(self.regime).response != "linear":
             # augment.py draws a camera over a linear render; these images have a camera's
             # curve already, and training decodes it afterwards
             raise UserError(f"--augment {self.augment} takes a linear-response regime; "
                             f"{self.regime}'s camera is {regimes.get(self.regime).response}")
+        self.mix_sources()
+        if self.mix and not self.raw_input:
+            # decoded per source, a mix would need one response per image at predict time
+            raise UserError("--mix needs --raw-input: the mixed regimes' cameras have different "
+                            "curves, and a network that decodes takes one")
+        if self.init and not (Path(self.init) / "final.pt").is_file():
+            raise UserError(f"--init {self.init}: no final.pt there")
         args = self.head_args()
         try:
             build_model(self.head, **args)
         except ValueError as e:
             raise UserError(str(e))
+
+    def mix_sources(self):
+        """--mix as [(regime, n), ...] (one-line errors for a bad spec)."""
+        out = []
+        for part in filter(None, (p.strip() for p in self.mix.split(","))):
+            name, _, n = part.partition(":")
+            if name not in REGIMES or not n.isdigit() or int(n) < 1:
+                raise UserError(f"--mix {self.mix!r}: give REGIME:N[,REGIME:N] with a regime of "
+                                f"{', '.join(REGIMES)} and N >= 1 (got {part!r})")
+            out.append((name, int(n)))
+        return out
 
 
 def _make_config():
@@ -242,17 +273,37 @@ def train(cfg: TrainConfig):
         raise UserError(f"--n-train {n} but data/{cfg.regime} has {len(tr_img)} train images: "
                         f"run `python gen_dataset.py --regime {cfg.regime} --n {n}`")
     t_load = time.perf_counter()
-    images = np.ascontiguousarray(tr_img[:n])          # decoded once: (n, H, W, 3) uint8 in RAM
+    images = [np.ascontiguousarray(tr_img[:n])]        # decoded once: (n, H, W, 3) uint8 in RAM
+    labels = [np.asarray(tr_lab[:n])]
+    linear = [np.full(n, regimes.get(cfg.regime).response == "linear")]
+    sources = {cfg.regime: n}
+    for name, k in cfg.mix_sources():
+        m_img, m_lab, _ = load_split(name, "train", data_dir, camera=DATASET_CAMERA)
+        if k > len(m_img):
+            raise UserError(f"--mix {name}:{k} but data/{name} has {len(m_img)} train images")
+        images.append(np.ascontiguousarray(m_img[:k]))
+        labels.append(np.asarray(m_lab[:k]))
+        linear.append(np.full(k, regimes.get(name).response == "linear"))
+        sources[name] = sources.get(name, 0) + k
+    images, linear = np.concatenate(images), np.concatenate(linear)
     t_load = time.perf_counter() - t_load
-    targets = to_target(tr_lab[:n])
+    targets = to_target(np.concatenate(labels))
+    n = len(images)
     va_target = to_target(va_lab)
     # the network sees linear intensity whatever camera drew the split: the regime's camera
     # response is decoded here as every consumer decodes it (model.to_input; linear for the
-    # MuJoCo regimes, i.e. the raw pixels, bit for bit what every earlier run saw)
-    response = regimes.get(cfg.regime).response
+    # MuJoCo regimes, i.e. the raw pixels, bit for bit what every earlier run saw); a raw-input
+    # network sees the pixels as they are
+    response = "linear" if cfg.raw_input else regimes.get(cfg.regime).response
 
     args = cfg.head_args()
     model = build_model(cfg.head, **args)
+    if cfg.init:
+        start = torch.load(Path(cfg.init) / "final.pt", map_location="cpu", weights_only=False)
+        if start.get("head") != cfg.head or start.get("model_args") != args:
+            raise UserError(f"--init {cfg.init}: its network ({start.get('head')}, "
+                            f"{start.get('model_args')}) is not this one ({cfg.head}, {args})")
+        model.load_state_dict(start["state_dict"])
     if cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -275,8 +326,16 @@ def train(cfg: TrainConfig):
             idx = np.sort(perm[b * cfg.batch:(b + 1) * cfg.batch])
             batch = images[idx]
             if aug_rng is not None:     # own stream: the batch order is the unaugmented run's
-                batch = photometric.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
-                                            photometric.AUGMENTS[cfg.augment])
+                if cfg.mix:             # a curve over a curve is no camera: linear sources only
+                    lin = linear[idx]
+                    if lin.any():
+                        batch = batch.copy()
+                        batch[lin] = photometric.augment(
+                            batch[lin], aug_rng, targets[idx[lin], :2].numpy() * XY_RANGE,
+                            photometric.AUGMENTS[cfg.augment])
+                else:
+                    batch = photometric.augment(batch, aug_rng, targets[idx, :2].numpy() * XY_RANGE,
+                                                photometric.AUGMENTS[cfg.augment])
             x, y = to_input(batch, cfg.channels_last, response), targets[idx]
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = head_loss(x, y, loss_fn) if head_loss else loss_fn(model(x).float(), y)
@@ -328,6 +387,9 @@ def train(cfg: TrainConfig):
             "epochs": cfg.epochs, "batch": cfg.batch, "lr": cfg.lr,
             "loss": "SmoothL1(beta=0.1)", "optimizer": "AdamW", "schedule": "cosine per step",
             "seed": cfg.seed, "n_train": n, "images_seen": n * cfg.epochs,
+            **({"train_sources": sources} if cfg.mix else {}),
+            **({"input": "raw"} if cfg.raw_input else {}),
+            **({"init": str(cfg.init)} if cfg.init else {}),
             "wall_time_s": round(wall, 1), "load_time_s": round(t_load, 1),
             "img_per_s_median": round(float(np.median(rates)), 1),
             "img_per_s_epoch1": round(rates[0], 1), "throughput_warnings": len(warnings),
