@@ -399,6 +399,22 @@ def pose_metrics(pred, true):
 
 # --- the network's input and the ONNX graph interface -------------------------------------
 ONNX_INPUT, ONNX_OUTPUT = "images", "outputs"   # names export_onnx.py gives the graph
+# a raw-input network (train.py --raw-input) says so in its export's metadata and its
+# checkpoint's config: its loaders decode nothing, and any response is one it has learnt
+INPUT_KEY, RAW_INPUT = "input", "raw"
+
+
+def network_response(raw_input, response, name="this network"):
+    """The response a network's input is decoded through: "linear" (none) for a raw-input
+    network; else the camera's, which must be a known curve (one-line errors otherwise)."""
+    if response not in RESPONSE_NAMES:
+        raise UserError(f"unknown camera response {response!r} (choose from "
+                        f"{', '.join(RESPONSE_NAMES)})")
+    if raw_input or response in RESPONSES:
+        return "linear" if raw_input else response
+    raise UserError(f"{name} decodes a known camera response only ({', '.join(RESPONSES)}); "
+                    f"for an unknown one ({response!r}) use a network trained on raw pixels "
+                    f"(train.py --raw-input), or --method cv-v3 or hybrid, which estimate it")
 
 
 def to_nchw(images, response="linear"):
@@ -463,9 +479,12 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
     batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. ONNX Runtime only, no
     torch import. `make` (the command that re-creates the file; methods.Predictor.load
     passes the registry's) only words error messages. response: the camera's (RESPONSES;
-    --regime's or --camera's), decoded before the network (to_nchw)."""
-    response_lut(response)                 # an unknown name refused before any image
+    --regime's or --camera's), decoded before the network (to_nchw) unless the export takes
+    raw pixels (network_response)."""
+    network_response(True, response)       # an unknown name refused before loading
     sess = ort_session(path, threads, make)
+    raw = sess.get_modelmeta().custom_metadata_map.get(INPUT_KEY) == RAW_INPUT
+    response = network_response(raw, response, f"ONNX model {path}")
     ins, outs = sess.get_inputs(), sess.get_outputs()
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in [o.name for o in outs]
             or list(ins[0].shape[1:]) != [3, IMG, IMG]):
@@ -481,7 +500,8 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
             raise UserError(f"{path} returned outputs of shape {out.shape}, expected "
                             f"({len(batch)}, 4): re-create it with `{make}`")
         return outputs_to_pose(out)
-    predict.description = f"onnx {path}" + ("" if response == "linear" else f" ({response} decoded)")
+    predict.description = f"onnx {path}" + (" (raw pixels)" if raw else "" if response == "linear"
+                                            else f" ({response} decoded)")
     return predict
 
 

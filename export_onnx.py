@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common import (DATASET_CAMERA, IMG, ONNX_INPUT, ONNX_OUTPUT, REGIMES, UserError, get_regime,
+from common import (DATASET_CAMERA, IMG, INPUT_KEY, ONNX_INPUT, ONNX_OUTPUT, RAW_INPUT, REGIMES,
+                    UserError, get_regime,
                     labels_to_pose, load_split, ort_outputs, ort_session, outputs_to_pose,
                     pose_metrics, run_dir)
 from infra.files import atomic_path, write_json_atomic
@@ -44,7 +45,9 @@ PARITY_KEYS = ("detect_rate", "median_xy_mm", "p95_xy_mm", "mean_xy_mm", "median
                "p95_yaw_deg", "radial_bias_mm")
 
 
-def export(model, path):
+def export(model, path, metadata=None):
+    """model -> ONNX at path (written to a temporary name, checked, renamed); metadata:
+    {key: value} strings stored in the model (common.INPUT_KEY: a raw-input network)."""
     path = Path(path)
     tmp = atomic_path(path)
     # dynamo=False: the TorchScript exporter needs no onnxscript, which this machine lacks;
@@ -57,7 +60,12 @@ def export(model, path):
                           opset_version=OPSET, dynamo=False,
                           dynamic_axes={ONNX_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}})
     import onnx
-    onnx.checker.check_model(onnx.load(str(tmp)))
+    m = onnx.load(str(tmp))
+    for k, v in (metadata or {}).items():
+        m.metadata_props.add(key=str(k), value=str(v))
+    onnx.checker.check_model(m)
+    if metadata:
+        onnx.save(m, str(tmp))
     os.replace(tmp, path)
 
 
@@ -124,12 +132,14 @@ def main(argv=None):
 
     onnx_path = run / "model.onnx"
     (run / "onnx_report.json").unlink(missing_ok=True)      # the report marks a proven export
-    export(model, onnx_path)
+    raw = bool(ck.get("config", {}).get("raw_input"))
+    export(model, onnx_path, {INPUT_KEY: RAW_INPUT} if raw else None)
     steps.update()
     sess = ort_session(onnx_path, os.cpu_count())
     # the whole val split through both engines, once: the elementwise check and the task
     # check then see the same outputs
-    response = get_regime(args.regime).response      # decoded as train.py decoded it
+    # decoded as train.py decoded it (a raw-input network: not at all)
+    response = "linear" if raw else get_regime(args.regime).response
     t_out = predict_outputs(model, images, response=response)
     o_out = ort_outputs(sess, images, response=response)
     max_abs = float(np.abs(t_out - o_out).max())

@@ -227,11 +227,8 @@ class Predictor:
             kw.update(response=reg.response)
             if camera is not None and camera.response is not None:
                 kw.update(response=camera.response)     # a file without one keeps the regime's
-            if kw["response"] == responses.ESTIMATED_RESPONSE and not self.response:
-                raise common.UserError(
-                    f"--method {self.name} decodes a known camera response only "
-                    f"({', '.join(responses.RESPONSES)}); for an unknown one ({kw['response']!r}) "
-                    f"use --method cv-v3 or hybrid, which estimate it per image")
+            # an unknown response (estimate) is the loader's to refuse: a network trained on
+            # raw pixels takes it (common.network_response), one that decodes cannot
         if self.response:
             # v3 and the hybrid: one V3Settings, built once from the regime and the camera
             # (its response the one chosen above: the camera file's when it gives one)

@@ -400,13 +400,15 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
     re-creates the file; methods.Predictor.load passes the registry's) only words errors.
     response: the camera's (responses.RESPONSES), decoded before the network (to_nchw)."""
-    from common import IMG, UserError, outputs_to_pose
-    response_lut(response)                 # an unknown name refused before loading
+    from common import IMG, UserError, network_response, outputs_to_pose
+    network_response(True, response)       # an unknown name refused before loading
     torch.set_num_threads(threads)
     try:
         model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
     except UserError as e:
         raise UserError(f"{e}; re-create it with `{make}`") from None
+    raw = bool(ck.get("config", {}).get("raw_input"))
+    response = network_response(raw, response, f"checkpoint {path}")
     img = ck.get("model_args", {}).get("img", IMG)
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
@@ -414,7 +416,8 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     def predict(batch):
         with torch.inference_mode():
             return outputs_to_pose(model(torch.from_numpy(to_nchw(batch, response))).numpy())
-    predict.description = f"torch {path}" + ("" if response == "linear" else f" ({response} decoded)")
+    predict.description = f"torch {path}" + (" (raw pixels)" if raw else "" if response == "linear"
+                                             else f" ({response} decoded)")
     return predict
 
 

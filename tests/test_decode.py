@@ -82,7 +82,10 @@ def test_networks_refuse_an_estimated_response_and_v3_takes_it():
     methods that can take it; v3 and the hybrid are passed it on."""
     cam = C.CameraSpec(response=responses.ESTIMATED_RESPONSE)
     for name in ("onnx", "torch"):
+        # the deployed nets decode: refused when loaded (a raw-input one takes it:
+        # tests/test_many_looks.py)
         with pytest.raises(C.UserError, match="decodes a known camera response only"):
-            methods.predictor(name)._loader_kw("hard", cam)
+            p = methods.predictor(name)
+            p.load(methods.model_path(name, "hard"), 1, "hard", cam)
     for name in ("cv-v3", "hybrid"):
         assert methods.predictor(name)._loader_kw("hard", cam)["settings"].response == "estimate"

@@ -83,3 +83,31 @@ def test_train_mix_raw_input_and_init(tmp_path):
                 ["--init", tmp_path / "nothing"]):
         r = run_script("train.py", *common, "--out", tmp_path / "c", *bad, check=False)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
+
+
+def test_a_raw_input_export_takes_any_response_and_a_decoding_one_refuses_estimate(tmp_path):
+    import common as C
+    from model import load_torch
+    fake_split(tmp_path, "hard", "train", n=16, seed=1)
+    fake_split(tmp_path, "hard", "val", n=8, seed=2)
+    common = ["--regime", "hard", "--epochs", 1, "--batch", 8, "--data", tmp_path,
+              "--no-progress", "--threads", 1]
+    for name, extra in (("raw", ["--raw-input"]), ("dec", [])):
+        assert run_script("train.py", *common, "--out", tmp_path / name, *extra).returncode == 0
+        r = run_script("export_onnx.py", "--regime", "hard", "--head", "softargmax", "--run",
+                       tmp_path / name, "--data", tmp_path, "--repeats", 10)
+        assert r.returncode == 0, r.stderr
+    images = C.load_split("hard", "val", tmp_path)[0][:4]
+    raw = C.load_onnx(tmp_path / "raw" / "model.onnx", 1, response="estimate")
+    # raw pixels whatever the camera says: the estimate and srgb answers are the linear ones
+    want = C.load_onnx(tmp_path / "raw" / "model.onnx", 1, response="linear")(images)
+    assert np.array_equal(raw(images), want) and "raw pixels" in raw.description
+    assert np.array_equal(C.load_onnx(tmp_path / "raw" / "model.onnx", 1, response="srgb")(images),
+                          want)
+    assert np.abs(load_torch(tmp_path / "raw" / "final.pt", 1, response="estimate")(images)
+                  - want).max() < 1e-4          # torch vs ONNX Runtime float differences
+    for load, f in ((C.load_onnx, "model.onnx"), (load_torch, "final.pt")):
+        with pytest.raises(C.UserError, match="decodes a known camera response only"):
+            load(tmp_path / "dec" / f, 1, response="estimate")
+        with pytest.raises(C.UserError, match="unknown camera response"):
+            load(tmp_path / "raw" / f, 1, response="sepia")
