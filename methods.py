@@ -308,6 +308,9 @@ class Recipe:
     """train.py arguments beyond --regime --head --seed --tag"""
     seeds: tuple[int, ...] = (0,)
     """the seeds it has tracked runs of"""
+    init: str = ""
+    """a fine-tune: the recipe whose run at the same seed starts the weights (train.py --init;
+    "" = trained from scratch)"""
 
     @property
     def head(self):
@@ -325,7 +328,11 @@ class Recipe:
     def argv(self, seed=0):
         """The train.py arguments the recipe stands for at one seed."""
         t = self.tag_for(seed)
-        return ["--regime", self.regime, "--head", self.head, *self.args, "--seed", str(seed)] \
+        start = []
+        if self.init:
+            base = RECIPES[self.init]
+            start = ["--init", _rel(common.run_dir(base.method, base.regime, base.tag_for(seed) or None))]
+        return ["--regime", self.regime, "--head", self.head, *self.args, *start, "--seed", str(seed)] \
             + (["--tag", t] if t else [])
 
     def command(self, seed=0):
@@ -487,6 +494,7 @@ def _check_registry():
         assert p.scored is None or ":" in p.scored, p
     for r in RECIPES.values():
         assert r.method in METHODS and METHODS[r.method].kind == "network", r
+        assert not r.init or (r.init in RECIPES and set(r.seeds) <= set(RECIPES[r.init].seeds)), r
 
 
 _check_registry()
