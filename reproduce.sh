@@ -118,10 +118,14 @@ if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode ren
   # v3's pbr choices, on pbr train (the estimate response's prior, the blur bound)
   add "gamma check|300|out/gamma_estimate.json|data/pbr/meta.json data/hard/meta.json -- python analyses/gamma_check.py --no-progress"
   add "pbr breakdown|300|out/pbr_breakdown.json|data/pbr/meta.json -- python analyses/pbr_breakdown.py --no-progress"
-  # the pbr hold-out: a fresh data seed, scored once with the code frozen (analyses/pbr_holdout.py)
-  add "generate holdout pbr|180|data/holdout_pbr/pbr/meta.json|gen_dataset.py regimes.py render_pbr.py scene.xml -- python gen_dataset.py --regime pbr --seed 29 --n 1 --n-val 500 --data data/holdout_pbr --workers 2"
-  add "holdout pbr hashes|5|out/pbr_seed29_val_sha256.json|data/holdout_pbr/pbr/meta.json -- python gen_dataset.py --regime pbr --seed 29 --data data/holdout_pbr --hashes"
-  add "pbr holdout|60|out/pbr_holdout.json|methods.py runs data/holdout_pbr/pbr/meta.json -- python analyses/pbr_holdout.py --readme --no-progress"
+  # the renderer hold-outs: fresh data seeds, scored once with the code frozen
+  # (analyses/renderer_holdout.py HOLDOUTS)
+  while read -r hr hs hn; do
+    add "generate holdout $hr|180|data/holdout_$hr/$hr/meta.json|gen_dataset.py regimes.py render_pbr.py scene.xml -- python gen_dataset.py --regime $hr --seed $hs --n 1 --n-val $hn --data data/holdout_$hr --workers 2"
+    add "holdout $hr hashes|5|out/${hr}_seed${hs}_val_sha256.json|data/holdout_$hr/$hr/meta.json -- python gen_dataset.py --regime $hr --seed $hs --data data/holdout_$hr --hashes"
+    add "$hr holdout|60|out/${hr}_holdout.json|methods.py runs data/holdout_$hr/$hr/meta.json -- python analyses/renderer_holdout.py --regime $hr --readme --no-progress"
+  done < <(python -c "from analyses import renderer_holdout as h
+for r, o in h.HOLDOUTS.items(): print(r, o.seed, o.n)")
 fi
 # v3's speed: its profile (old and new side by side) and the old-vs-new bench on its own
 # seed-18 render; timings only, so the full mode alone makes them (the quick start keeps the

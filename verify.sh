@@ -75,11 +75,13 @@ if [ "$no_data" = 0 ]; then
     echo "== data/camera3852 missing: python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json"
     python gen_dataset.py --regime field --seed 3852 --n 1 --n-val 600 --data data/camera3852 --camera cameras/low_wide.json --workers 2
   fi
-  # the pbr hold-out (analyses/pbr_holdout.py): this commit's sample of its images, re-scored in tier 2
-  python -c "from analyses import pbr_holdout as h; print(h.HOLDOUT_SEED, h.N_HOLDOUT, h.SAMPLE_N)" | {
-    read -r hs hn hk
-    python gen_dataset.py --regime pbr --quick --quick-n "$hk" --seed "$hs" --n-val "$hn" \
-        --data data/holdout_pbr --workers 2 --no-progress; }
+  # the renderer hold-outs with a tracked table (analyses/renderer_holdout.py): this
+  # commit's sample of each one's images, re-scored in tier 2
+  python -c "from analyses import renderer_holdout as h
+for r, o in h.HOLDOUTS.items():
+    if h.paths(r)[0].exists(): print(r, o.seed, o.n, o.sample_n)" | while read -r hr hs hn hk; do
+    python gen_dataset.py --regime "$hr" --quick --quick-n "$hk" --seed "$hs" --n-val "$hn" \
+        --data "data/holdout_$hr" --workers 2 --no-progress </dev/null; done
   for r in hard field; do
     if ! python -c "import sys, common; common.load_split('$r', 'val', 'data/holdout11')" 2>/dev/null; then
       echo "== data/holdout11/$r missing: python gen_dataset.py --regime $r --seed 11 --n 1 --n-val 2000 --data data/holdout11"

@@ -243,8 +243,8 @@ SCRIPT_IMPORTS_KEPT = {
         "the hold-out re-scores detection's rows (score_rows, POSITIVE/NEGATIVE) on a fresh set",
     ("analyses.holdout", "analyses.robustness"):
         "the hold-out re-runs robustness's score() on a fresh set",
-    ("analyses.pbr_holdout", "analyses.renderers"):
-        "the hold-out re-runs renderers' rows (predict_all, load_row) on a fresh pbr set",
+    ("analyses.renderer_holdout", "analyses.renderers"):
+        "the hold-outs show renderers' rows (rows) on fresh path-traced sets",
     ("tools.analysis_checks", "analyses.camera_check"): "re-checks the analysis with its own code",
     ("tools.analysis_checks", "analyses.detection"): "re-checks the analysis with its own code",
     ("tools.analysis_checks", "analyses.detection_holdout"): "re-checks the analysis with its own code",
@@ -253,9 +253,9 @@ SCRIPT_IMPORTS_KEPT = {
     ("tools.analysis_checks", "augment"):
         "re-checks out/augment.json with the analysis's own scoring (runs, summarise, default_rule)",
     ("tools.check_claims", "analyses.detection"): "tier 2 runs the analysis's check()",
-    ("tools.check_claims", "analyses.pbr_holdout"): "tier 2 runs the analysis's check()",
+    ("tools.check_claims", "analyses.renderer_holdout"): "tier 2 runs the analysis's check()",
     ("tools.check_claims", "analyses.renderers"): "tier 2 runs the analysis's check()",
-    ("tools.other_cpu", "analyses.pbr_holdout"): "re-runs the analysis's check() on another CPU",
+    ("tools.other_cpu", "analyses.renderer_holdout"): "re-runs the analysis's check() on another CPU",
     # not moved yet: each wants a home the layout has no room for
     ("plot_results", "report"):
         "report.load_runs (with _read_run, METRIC_KEYS, _bad) reads the registered runs; its home by "

@@ -417,11 +417,11 @@ def detection_check(data, out_dir=OUT_DIR):
     return detection.check(data, out_dir)
 
 
-def pbr_holdout_check(data, out_dir=OUT_DIR):
-    """The pbr hold-out (pbr_holdout.check): its figures re-scored from the tracked answers,
-    and the per-commit sample verify.sh renders re-predicted by every row."""
-    from analyses import pbr_holdout
-    return pbr_holdout.check(data, out_dir)
+def renderer_holdout_check(data, out_dir=OUT_DIR):
+    """The renderer hold-outs (renderer_holdout.check): their figures re-scored from the
+    tracked answers, and the per-commit samples verify.sh renders re-predicted by every row."""
+    from analyses import renderer_holdout
+    return renderer_holdout.check(data, out_dir)
 
 
 # --- tier 3 ------------------------------------------------------------------------------------
@@ -570,7 +570,7 @@ def main(argv=None):
                 print(f"  NOT RE-CHECKED {fname}: {why}")
             failures += reports_check(args.data, args.out_dir)
             failures += detection_check(args.data, args.out_dir)
-            failures += pbr_holdout_check(args.data, args.out_dir)
+            failures += renderer_holdout_check(args.data, args.out_dir)
     else:
         checked, bad = tier3(args.runs, args.data, args.threads, expected)
         failures += bad

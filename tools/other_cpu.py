@@ -149,21 +149,26 @@ def pbr_step():
         if smp.same.all():
             bad.append(f"data/other_cpu/{r}: every image byte-identical to the tracked set's: "
                        f"the simulated Dr.Jit target changed nothing here")
-    # the pbr hold-out's sample, rendered the same way, its rows re-predicted (analyses/pbr_holdout.py)
-    from analyses import pbr_holdout as H
-    cmd = [sys.executable, "gen_dataset.py", "--regime", "pbr", "--quick", "--quick-n",
-           str(H.SAMPLE_N), "--seed", str(H.HOLDOUT_SEED), "--n-val", str(H.N_HOLDOUT),
-           "--workers", "2", "--no-progress", "--data", str(PBR_ROOT / "holdout_pbr")]
-    _, _, meta = (load_split("pbr", "val", PBR_ROOT / "holdout_pbr")
-                  if (PBR_ROOT / "holdout_pbr" / "pbr" / "meta.json").exists() else (0, 0, {}))
-    if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
-        shutil.rmtree(PBR_ROOT / "holdout_pbr", ignore_errors=True)
-    if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
-        return bad + ["rendering data/other_cpu/holdout_pbr under the simulated CPU failed"]
-    code = ("import sys; from analyses import pbr_holdout as H; b = H.check(sys.argv[1]); "
-            "[print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
-    if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT)], cwd=ROOT, env=env()).returncode:
-        bad.append("the pbr hold-out check on data/other_cpu failed (its MISMATCH lines above)")
+    # each renderer hold-out's sample, rendered the same way, its rows re-predicted
+    # (analyses/renderer_holdout.py)
+    from analyses import renderer_holdout as H
+    for r, h in H.HOLDOUTS.items():
+        if not H.paths(r)[0].exists():
+            continue
+        root = PBR_ROOT / f"holdout_{r}"
+        cmd = [sys.executable, "gen_dataset.py", "--regime", r, "--quick", "--quick-n",
+               str(h.sample_n), "--seed", str(h.seed), "--n-val", str(h.n),
+               "--workers", "2", "--no-progress", "--data", str(root)]
+        _, _, meta = (load_split(r, "val", root) if (root / r / "meta.json").exists() else (0, 0, {}))
+        if meta.get("pbr_llvm_target") != OTHER_CPU["PBR_LLVM_TARGET"]:
+            shutil.rmtree(root, ignore_errors=True)
+        if subprocess.run(cmd, cwd=ROOT, env=env()).returncode:
+            return bad + [f"rendering data/other_cpu/holdout_{r} under the simulated CPU failed"]
+        code = ("import sys; from analyses import renderer_holdout as H; "
+                "b = H.check(sys.argv[1], regimes=[sys.argv[2]]); "
+                "[print('MISMATCH', x) for x in b]; sys.exit(1 if b else 0)")
+        if subprocess.run([sys.executable, "-c", code, str(PBR_ROOT), r], cwd=ROOT, env=env()).returncode:
+            bad.append(f"the {r} hold-out check on data/other_cpu failed (its MISMATCH lines above)")
     # the analyses on pbr images (v3's fits on pbr train's first images, the networks on the
     # pbr sample): pbr train's subset rendered the same way, then their tier-2 checks
     from tools import analysis_checks as A
