@@ -163,11 +163,77 @@ def table_from(arrays, labels, true):
             for k, label in labels.items()}
 
 
-def true_poses(regime, n, seed):
-    """The hold-out's true poses from its draws alone (a per-image regime: each image from its key)."""
+def breakdowns(regime, arrays, labels, true, ds):
+    return {label: breakdown(regime, ds, arrays[k], arrays[k + "_score"],
+                             float(arrays[k + "_threshold"]), true) for k, label in labels.items()}
+
+
+def draws(regime, n, seed):
+    """The hold-out's draw dicts, drawn, not rendered (a per-image regime: each from its key)."""
     import regimes
-    from common import draw_split, labels_of
-    return labels_to_pose(labels_of(draw_split(regimes.get(regime), seed, "val", n)))
+    from common import draw_split
+    return draw_split(regimes.get(regime), seed, "val", n)
+
+
+def true_poses(regime, n, seed):
+    """The hold-out's true poses from its draws alone."""
+    from common import labels_of
+    return labels_to_pose(labels_of(draws(regime, n, seed)))
+
+
+# The breakdown's slices: the bins of the cube's contrast with its table (Delta E, CIE76 of
+# the drawn sRGB colours) and of its saturation are the cross-renderer study's (15-30, 30-50,
+# 50-80, over 80; under 0.2 and over 0.8); light elevation in thirds of 20-90 degrees; the
+# coat's GGX alpha in decades around the near-mirror end
+DELTA_E_BINS = (15.0, 30.0, 50.0, 80.0, float("inf"))
+SATURATION_BINS = (0.0, 0.2, 0.8, 1.0 + 1e-9)
+ELEVATION_BINS = (0.0, 43.33, 66.67, 90.0 + 1e-9)
+ALPHA_BINS = (0.0, 0.01, 0.05, 1.0)
+
+
+def _bins(values, edges, fmt):
+    return {fmt(a, b): (values >= a) & (values < b) for a, b in zip(edges[:-1], edges[1:])}
+
+
+def slices(regime, ds):
+    """{draw: {slice label: mask (N,)}} of a hold-out's draw dicts: light elevation seen from
+    the cube (a sun's drawn one; an area light's from its position), the coat's roughness,
+    and for wild the cube's Delta E against the table, its saturation, and each kind drawn
+    (light, table, film curve). Recorded draws only: nothing is read from the images."""
+    import colorsys
+    fx = [d.get("wild") or d.get("pbr") for d in ds]
+    elev = np.array([f["sun_elevation_deg"] if f.get("light_kind") == "sun" else
+                     np.degrees(np.arctan2(d["light_pos"][2], np.hypot(d["light_pos"][0] - d["x"],
+                                                                         d["light_pos"][1] - d["y"])))
+                     for d, f in zip(ds, fx)])
+    alpha = np.array([f["alpha"] for f in fx], np.float64)
+    out = {"light elevation (deg)": _bins(elev, ELEVATION_BINS, lambda a, b: f"{a:.0f}-{min(b, 90):.0f}"),
+           "GGX alpha": _bins(alpha, ALPHA_BINS, lambda a, b: f"{a:g}-{b:g}")}
+    if regime == "wild":
+        de = np.array([f["delta_e"] for f in fx])
+        sat = np.array([colorsys.rgb_to_hsv(*d["cube_rgba"][:3])[1] for d in ds])
+        out["delta E"] = _bins(de, DELTA_E_BINS, lambda a, b: f"{a:g}-{b:g}" if np.isfinite(b) else f">= {a:g}")
+        out["saturation"] = _bins(sat, SATURATION_BINS, lambda a, b: f"{a:g}-{min(b, 1):g}")
+        for name, key in (("light", "light_kind"), ("table", "table_kind")):
+            kinds = [f[key] for f in fx]
+            out[name] = {k: np.array([x == k for x in kinds]) for k in sorted(set(kinds))}
+        curves = [f["curve"]["kind"] for f in fx]
+        out["film curve"] = {k: np.array([x == k for x in curves]) for k in sorted(set(curves))}
+    return out
+
+
+def breakdown(regime, ds, pred, score, threshold, true):
+    """{draw: {slice: {n, within_5mm (as returned), within_5mm_every}}} of one row."""
+    ret = returned(pred, score, threshold)
+    res = {}
+    for draw, masks in slices(regime, ds).items():
+        res[draw] = {}
+        for label, m in masks.items():
+            if m.any():
+                res[draw][label] = {"n": int(m.sum()),
+                                    "within_5mm": pose_metrics(ret[m], true[m])["within_5mm"],
+                                    "within_5mm_every": pose_metrics(pred[m], true[m])["within_5mm"]}
+    return res
 
 
 def _meets(key, value, bound):
@@ -210,6 +276,17 @@ def readme_block(regime, rep, val=None):
     if rep.get("refused"):
         lines += ["", "Refused: " + "; ".join(f"{k}: {v}" for k, v in rep["refused"].items())]
     shown = [(label, b) for label, b in h.targets if label in table]
+    parts = rep.get("breakdown", {})
+    cols = [label for label, _ in shown if label in parts]
+    if cols:
+        lines += ["", "Within 5 mm as returned, by what each image drew (every answer in brackets):", "",
+                  "| Draw | Slice | Images | " + " | ".join(cols) + " |",
+                  "|---|---|---:|" + "---:|" * len(cols)]
+        for draw, by in parts[cols[0]].items():
+            for sl, cell in by.items():
+                lines.append(f"| {draw} | {sl} | {cell['n']} | " + " | ".join(
+                    f"{pct(parts[c][draw][sl]['within_5mm'])} ({pct(parts[c][draw][sl]['within_5mm_every'])})"
+                    for c in cols) + " |")
     if shown:
         lines += ["", "Against the targets, as returned:", ""]
         lines += [f"- {_verdict(label, table[label]['returned'], b)}" for label, b in shown]
@@ -246,7 +323,9 @@ def figures_check(regime, out_dir=OUT_DIR):
     from infra.tolerances import TOL_RESCORE_PREDS_REL
     rep, kept = _tracked(regime, out_dir)
     name = paths(regime)[0].name
-    true = true_poses(regime, rep["n"], rep["seed"])
+    ds = draws(regime, rep["n"], rep["seed"])
+    from common import labels_of
+    true = labels_to_pose(labels_of(ds))
     bad, seen = [], set()
 
     def compare(label, want, fresh, where=""):
@@ -254,8 +333,11 @@ def figures_check(regime, out_dir=OUT_DIR):
             f = fresh.get(key)
             if isinstance(v, dict):
                 compare(label, v, f if isinstance(f, dict) else {}, f"{where}{key}.")
+            elif v is None and isinstance(f, float) and np.isnan(f):
+                continue                     # NaN (nothing detected) is JSON's null
             elif isinstance(v, (int, float)) and not (v == f or (isinstance(f, float) and abs(v - f) <=
-                                                                 TOL_RESCORE_PREDS_REL * max(abs(f), 1e-12))):
+                                                                 TOL_RESCORE_PREDS_REL * max(abs(f), 1e-12))
+                                                      or (isinstance(f, float) and np.isnan(v) and np.isnan(f))):
                 bad.append(f"{name} {label}: {where}{key} {v!r}, its tracked answers score {f!r}")
 
     for k, label in _labels(kept).items():
@@ -264,7 +346,10 @@ def figures_check(regime, out_dir=OUT_DIR):
             bad.append(f"{name}: no row {label!r} for {k} of the answers file")
             continue
         seen.add(label)
-        compare(label, want, row_figures(kept[k], kept[k + "_score"], float(kept[k + "_threshold"]), true))
+        args = (kept[k], kept[k + "_score"], float(kept[k + "_threshold"]), true)
+        compare(label, want, row_figures(*args))
+        compare(label, rep.get("breakdown", {}).get(label, {}), breakdown(regime, ds, *args),
+                "breakdown.")
     bad += [f"{name} {label}: no answers in {paths(regime)[1].name}"
             for label in rep["rows"] if label not in seen]
     print(f"  {'FAIL' if bad else 'ok  '} {name}: {len(rep['rows'])} rows re-scored from "
@@ -344,9 +429,10 @@ def main(argv=None):
     arrays, names, refused = predict_rows(h.regime, images, args.threads, not args.no_progress)
     true = labels_to_pose(np.asarray(labels))
     table = table_from(arrays, names, true)
+    parts = breakdowns(h.regime, arrays, names, true, draws(h.regime, h.n, h.seed))
     save_npz_atomic(npath, {**arrays, **{k + "_label": np.array(v) for k, v in names.items()}})
     rep = {"regime": h.regime, "seed": h.seed, "n": len(images), "data": repo_relative(root),
-           "rows": table, "refused": refused, "runtime_s": round(time.perf_counter() - t0, 1),
+           "rows": table, "breakdown": parts, "refused": refused, "runtime_s": round(time.perf_counter() - t0, 1),
            "env": environment_info(args.threads)}
     write_json_atomic(jpath, rep)
     for label, m in table.items():
