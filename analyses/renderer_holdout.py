@@ -68,7 +68,7 @@ class Holdout:
 
 _V3, _HYBRID = "v3 (robust silhouette fit)", "hybrid: field CNN finds, v3 refines"
 _DEPLOYED = "CNN deployed (32² maps, 24 k), hard-trained"
-_LOOKS = "CNN many looks (deployed, fine-tuned on hard + field + wild)"
+_LOOKS = "CNN many looks (seed 0)"
 # the targets of the cross-renderer study for the hidden sets these stand in for: pbr for an
 # independent scene written to the pbr spec, wild for another path tracer with its own film
 # curve under an unknown response (the default network: the many-looks net, which takes it)

@@ -48,6 +48,9 @@ RENDERER_ROWS = ROBUSTNESS_ROWS + (
     ShownRow("CNN deployed + camera augmentation, hard-trained", "onnx", "deploy_aug"),
     # the in-domain reference (seed 0): the same recipe trained on pbr itself
     ShownRow("CNN deployed recipe, pbr-trained (12 k, in-domain reference)", "onnx", "pbr_ref"),
+    # the deployed net fine-tuned on many looks (recipes.toml "looks"), every seed: its raw
+    # input takes any response, so it is the one network with a wild cell
+    ShownRow("CNN many looks (seed {seed})", "onnx", "looks", seeds=None, optional=True),
 )
 HOLDOUT_ROWS = {
     "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
