@@ -301,7 +301,8 @@ def val_figures(regime, out_dir=OUT_DIR):
     if not p.exists():
         return {}
     rows_ = json.loads(p.read_text())["rows"]
-    return {k: r["cells"][regime] for k, r in rows_.items() if regime in r["cells"]}
+    return {k: r["cells"][regime] for k, r in rows_.items()
+            if regime in r["cells"] and "refused" not in r["cells"][regime]}
 
 
 def _tracked(regime, out_dir):
