@@ -64,8 +64,7 @@ YAW_PERIOD = 2 * math.pi / YAW_FOLD              # pi / 2
 
 
 def setup_gl():
-    """Default MUJOCO_GL to egl (call before importing mujoco): a headless machine has no
-    display for glfw, and llvmpipe behind EGL renders without one."""
+    """Default MUJOCO_GL to egl (before importing mujoco): llvmpipe behind EGL needs no display."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     return os.environ["MUJOCO_GL"]
 
@@ -400,17 +399,27 @@ def pose_metrics(pred, true):
 # --- the network's input and the ONNX graph interface -------------------------------------
 ONNX_INPUT, ONNX_OUTPUT = "images", "outputs"   # names export_onnx.py gives the graph
 ONNX_SCORE = "score"        # its second output, the network's own score (model.peak_score)
+INPUT_KEY, RAW_INPUT = "input", "raw"   # export metadata of a raw-input net (train.py --raw-input)
+
+
+def network_response(raw_input, response, name="this network"):
+    """The response a network's input is decoded through: "linear" (none) for a raw-input
+    network; else the camera's, which must be a known curve (one-line errors otherwise)."""
+    if response not in RESPONSE_NAMES:
+        raise UserError(f"unknown camera response {response!r} (choose from {', '.join(RESPONSE_NAMES)})")
+    if raw_input or response in RESPONSES:
+        return "linear" if raw_input else response
+    raise UserError(f"{name} decodes a known camera response only ({', '.join(RESPONSES)}); "
+                    f"for an unknown one ({response!r}) use a network trained on raw pixels "
+                    f"(train.py --raw-input), or --method cv-v3 or hybrid, which estimate it")
 
 
 def to_nchw(images, response="linear"):
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 raw pixels, a fresh writable array; the
-    models scale pixels themselves, so this layout change is the whole preprocessing under
-    the linear response the networks were trained on (MuJoCo writes linear intensity). Any
-    other camera response (RESPONSES) is decoded first, to linear intensity in 8-bit units
-    (response_lut): a network fed sRGB values sees every edge's mixed pixels brighter than
-    the coverage mixture it learnt, i.e. the edge displaced (the pbr renderer gap). Anything but a
-    (B, H, W, 3) uint8 array is one UserError (check_images): a cast would turn float [0, 1]
-    images into near-black ones and the networks would answer on them regardless."""
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 raw pixels, a fresh writable array (the
+    models scale pixels themselves). Another camera response (RESPONSES) is decoded first,
+    to linear intensity in 8-bit units (response_lut): a network fed sRGB values sees every
+    edge's mixed pixels brighter than the coverage mixture it learnt (the pbr renderer gap).
+    Anything but (B, H, W, 3) uint8 is one UserError (check_images): never a cast."""
     a = check_images(images, "network input").transpose(0, 3, 1, 2)
     if response == "linear":
         return a.astype(np.float32)        # bit for bit what the networks always got
@@ -418,10 +427,9 @@ def to_nchw(images, response="linear"):
 
 
 def check_images(images, what="images", size=None):
-    """images as an ndarray, refused (one UserError) unless it is (B, H, W, 3) uint8 RGB --
-    and (B, size, size, 3) when size is given. Never cast: np.asarray(x, np.uint8) wraps
-    or truncates any other dtype into valid-looking pixels (float [0, 1] becomes 0 and 1)
-    and every method then answers on a black image. A memory map or a view passes as is."""
+    """images as an ndarray, refused (one UserError) unless (B, H, W, 3) uint8 RGB (B, size,
+    size, 3 when size is given). Never cast: a cast turns float [0, 1] into 0 and 1 and every
+    method answers on a black image. A memory map or a view passes as is."""
     a = np.asarray(images)
     if a.dtype != np.uint8:
         raise UserError(f"{what}: dtype {a.dtype}, expected uint8 RGB (0..255); convert "
@@ -461,15 +469,14 @@ def ort_session(path, threads, make_cmd="python export_onnx.py --regime R --head
 
 def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", response="linear",
               scored=False):
-    """methods.PREDICTORS loader of predict.py --method onnx: a cube-pose export -> predict(
-    batch (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]; scored: -> (poses,
-    scores (B,)), the graph's own ONNX_SCORE output, in the same run (methods.Predictor.
-    scored). ONNX Runtime only, no torch import. `make` (the command that re-creates the
-    file; methods.Predictor.load passes the registry's) only words error messages.
-    response: the camera's (RESPONSES; --regime's or --camera's), decoded before the
-    network (to_nchw)."""
-    response_lut(response)                 # an unknown name refused before any image
+    """predict.py --method onnx's loader: a cube-pose export -> predict(batch (B, IMG, IMG, 3)
+    uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]; scored: -> (poses, scores (B,)), the graph's own
+    ONNX_SCORE output, in the same run. ONNX Runtime only, no torch. `make` words errors.
+    response: the camera's, decoded first (to_nchw) unless the export takes raw pixels."""
+    network_response(True, response)       # an unknown name refused before loading
     sess = ort_session(path, threads, make)
+    raw = sess.get_modelmeta().custom_metadata_map.get(INPUT_KEY) == RAW_INPUT
+    response = network_response(raw, response, f"ONNX model {path}")
     ins, outs = sess.get_inputs(), [o.name for o in sess.get_outputs()]
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in outs
             or list(ins[0].shape[1:]) != [3, IMG, IMG]):
@@ -477,9 +484,8 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
                         f"{[(i.name, i.shape) for i in ins]}; want {ONNX_INPUT!r} "
                         f"(B, 3, {IMG}, {IMG}) -> {ONNX_OUTPUT!r}): re-create it with `{make}`")
     if scored and ONNX_SCORE not in outs:
-        raise UserError(f"{path} has no {ONNX_SCORE!r} output (exported before networks scored "
-                        f"themselves, or a flat head): re-create it with `{make}`, or pass "
-                        f"--verify (v3's verification scores any network's answer)")
+        raise UserError(f"{path} has no {ONNX_SCORE!r} output (an older export, or a flat head): "
+                        f"re-create it with `{make}`, or pass --verify (v3 scores any answer)")
     names = [ONNX_OUTPUT] + [ONNX_SCORE] * scored
 
     def predict(batch):
@@ -493,12 +499,12 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
         if scored:
             return outputs_to_pose(out), got[1].astype(np.float64)
         return outputs_to_pose(out)
-    predict.description = f"onnx {path}" + ("" if response == "linear" else f" ({response} decoded)")
+    predict.description = f"onnx {path}" + (" (raw pixels)" if raw else "" if response == "linear"
+                                            else f" ({response} decoded)")
     return predict
 
 
-def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H",
-                     response="linear"):
+def load_onnx_scored(path, threads, make="python export_onnx.py --regime R --head H", response="linear"):
     """predict.py --method onnx's scored loader: load_onnx's poses and the graph's own score."""
     return load_onnx(path, threads, make, response, scored=True)
 
@@ -513,9 +519,8 @@ def ort_outputs(sess, images, batch=256, response="linear", output=ONNX_OUTPUT):
 
 # --- run directories -------------------------------------------------------------------------
 def run_dir(method, regime, tag=None, runs_dir=None):
-    """THE run-directory rule: runs/<method>_<regime>[_<tag>]. method is a registry id
-    (cv_sat, cnn_softargmax, ...); tag names a variant of the same method and regime (a
-    training seed s1, an ablation row n24k). Every script that writes or reads a run asks here."""
+    """THE run-directory rule: runs/<method>_<regime>[_<tag>] (method a registry id, tag a
+    variant: seed s1, ablation row n24k). Every script that writes or reads a run asks here."""
     name = f"{method}_{regime}" + (f"_{tag}" if tag else "")
     return Path(runs_dir or RUNS_DIR) / name
 
@@ -690,7 +695,7 @@ def summary_line(name, m):
 
 
 def repo_relative(path):
-    """A path as reports record it: relative to the repo when it lies inside (taken as
-    written, not resolved: data/ may be a symlink to another checkout's), else absolute."""
+    """A path as reports record it: relative to the repo when inside (as written, not
+    resolved: data/ may be a symlink), else absolute."""
     p = Path(os.path.abspath(path))
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)

@@ -232,11 +232,8 @@ class Predictor:
             kw.update(response=reg.response)
             if camera is not None and camera.response is not None:
                 kw.update(response=camera.response)     # a file without one keeps the regime's
-            if kw["response"] == responses.ESTIMATED_RESPONSE and not self.response:
-                raise common.UserError(
-                    f"--method {self.name} decodes a known camera response only "
-                    f"({', '.join(responses.RESPONSES)}); for an unknown one ({kw['response']!r}) "
-                    f"use --method cv-v3 or hybrid, which estimate it per image")
+            # an unknown response (estimate) is the loader's to refuse: a network trained on
+            # raw pixels takes it (common.network_response), one that decodes cannot
         if self.response:
             # v3 and the hybrid: one V3Settings, built once from the regime and the camera
             # (its response the one chosen above: the camera file's when it gives one)
@@ -323,6 +320,9 @@ class Recipe:
     """train.py arguments beyond --regime --head --seed --tag"""
     seeds: tuple[int, ...] = (0,)
     """the seeds it has tracked runs of"""
+    init: str = ""
+    """a fine-tune: the recipe whose run at the same seed starts the weights (train.py --init;
+    "" = trained from scratch)"""
 
     @property
     def head(self):
@@ -340,7 +340,11 @@ class Recipe:
     def argv(self, seed=0):
         """The train.py arguments the recipe stands for at one seed."""
         t = self.tag_for(seed)
-        return ["--regime", self.regime, "--head", self.head, *self.args, "--seed", str(seed)] \
+        start = []
+        if self.init:
+            base = RECIPES[self.init]
+            start = ["--init", _rel(common.run_dir(base.method, base.regime, base.tag_for(seed) or None))]
+        return ["--regime", self.regime, "--head", self.head, *self.args, *start, "--seed", str(seed)] \
             + (["--tag", t] if t else [])
 
     def command(self, seed=0):
@@ -504,6 +508,7 @@ def _check_registry():
         assert p.verify is None or ":" in p.verify, p
     for r in RECIPES.values():
         assert r.method in METHODS and METHODS[r.method].kind == "network", r
+        assert not r.init or (r.init in RECIPES and set(r.seeds) <= set(RECIPES[r.init].seeds)), r
 
 
 _check_registry()

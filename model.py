@@ -446,15 +446,18 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     """methods.PREDICTORS loader of predict.py --method torch: final.pt -> predict(batch
     (B, IMG, IMG, 3) uint8 RGB) -> (B, 3) [x_m, y_m, yaw_rad]. `make` (the command that
     re-creates the file; methods.Predictor.load passes the registry's) only words errors.
-    response: the camera's (responses.RESPONSES), decoded before the network (to_nchw).
+    response: the camera's (responses.RESPONSES), decoded before the network (to_nchw)
+    unless the checkpoint takes raw pixels (common.network_response).
     scored: predict(batch) -> (poses, scores (B,)), the network's own (load_torch_scored)."""
-    from common import IMG, UserError, outputs_to_pose
-    response_lut(response)                 # an unknown name refused before loading
+    from common import IMG, UserError, network_response, outputs_to_pose
+    network_response(True, response)       # an unknown name refused before loading
     torch.set_num_threads(threads)
     try:
         model, ck = load_checkpoint(path)      # torch.load(weights_only=True)
     except UserError as e:
         raise UserError(f"{e}; re-create it with `{make}`") from None
+    raw = bool(ck.get("config", {}).get("raw_input"))
+    response = network_response(raw, response, f"checkpoint {path}")
     img = ck.get("model_args", {}).get("img", IMG)
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")
@@ -470,7 +473,8 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
                 out, score = model.scored(x)
                 return outputs_to_pose(out.numpy()), score.numpy().astype(np.float64)
             return outputs_to_pose(model(x).numpy())
-    predict.description = f"torch {path}" + ("" if response == "linear" else f" ({response} decoded)")
+    predict.description = f"torch {path}" + (" (raw pixels)" if raw else "" if response == "linear"
+                                             else f" ({response} decoded)")
     return predict
 
 
