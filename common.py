@@ -45,9 +45,8 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, DETECTION_SETS, SPLITS,  # noqa: E402,F401
                      get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
                      Geometry, UserError, draw_image as _draw_image)
-# The camera's tone responses are responses.py's (it imports nothing from the repo): the
-# camera description and the networks' input decoding below check and decode their names.
-from responses import RESPONSE_NAMES, RESPONSES  # noqa: E402
+# the camera's tone responses (responses.py imports nothing from the repo): the camera
+from responses import RESPONSE_NAMES, RESPONSES  # noqa: E402  (description and to_nchw use them)
 REGIMES = tuple(_REGIME_REGISTRY)
 GEOMETRY = Geometry(xy_range=XY_RANGE, cube_half=CUBE_HALF, table_half=TABLE_HALF)
 LABEL_COLUMNS = ["x", "y", "sin4yaw", "cos4yaw", "yaw"]
