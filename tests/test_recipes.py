@@ -189,7 +189,7 @@ def test_the_table_is_recipes_toml_and_train_help_lists_its_keys():
     assert methods.load_recipes(methods.RECIPES_FILE) == methods.RECIPES
     assert list(methods.RECIPES) == ["seed", "bf16", "n24k", "e80", "n48k", "map32", "coord",
                                      "deploy", "field", "field_n24k", "flat", "easy",
-                                     "deploy_aug", "pbr_ref"]
+                                     "deploy_aug", "pbr_ref", "looks"]
     r = subprocess.run([sys.executable, "train.py", "--help"], cwd=ROOT, capture_output=True,
                        text=True, check=True)
     assert "[--recipe {" + ",".join(methods.RECIPES) + "}]" in " ".join(r.stdout.split())
@@ -204,7 +204,7 @@ def test_the_table_is_recipes_toml_and_train_help_lists_its_keys():
 BAD = {
     "unknown key": (TOML.replace('key = "e80"\n', 'key = "e80"\nepoch = 80\n'),
                     "recipe 'e80': unknown key 'epoch' (known: key, name, method, regime, "
-                    "tag, args, seeds)"),
+                    "tag, args, seeds, init)"),
     "missing key": (TOML.replace('key = "coord"\nname = "+ CoordConv input"\n',
                                  'key = "coord"\n'), "recipe 'coord': missing required key 'name'"),
     "duplicate": (TOML.replace('key = "n48k"', 'key = "n24k"'),
@@ -237,7 +237,7 @@ def test_a_bad_table_stops_every_cli_with_one_line_and_exit_2(tmp_path):
     registry's own CLI (and train.py, reproduce.sh's `methods.py steps`) stop with the line."""
     for f in [*ROOT.glob("*.py")]:
         shutil.copy(f, tmp_path / f.name)
-    for folder in ("infra", "v3"):        # the packages methods.py imports
+    for folder in ("infra", "v3", "regime_families"):   # the packages methods.py imports
         shutil.copytree(ROOT / folder, tmp_path / folder, ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "recipes.toml").write_text(BAD["duplicate"][0])
     r = subprocess.run([sys.executable, "methods.py", "steps"], cwd=tmp_path,
@@ -300,3 +300,15 @@ def test_a_changed_recipe_makes_stale_the_steps_its_methods_py_table_did(tmp_pat
     toml.write_text(TOML)
     (tmp_path / "methods.py").write_text((ROOT / "methods.py").read_text() + "\n# edited\n")
     assert {n for n, c, i in steps if stamps.step_digest(c, i, tmp_path) != before[n]} == stale
+
+
+def test_a_fine_tune_starts_from_its_base_recipes_run_at_the_same_seed():
+    looks = methods.RECIPES["looks"]
+    base = methods.RECIPES[looks.init]
+    for seed in looks.seeds:
+        argv = looks.argv(seed)
+        start = argv[argv.index("--init") + 1]
+        assert start == f"runs/{base.method}_{base.regime}" + (f"_{base.tag_for(seed)}" if base.tag_for(seed) else "")
+        assert (ROOT / start / "final.pt").is_file()
+    # a recipe without init trains from scratch: no --init in its arguments
+    assert "--init" not in methods.RECIPES["deploy"].argv(1)
