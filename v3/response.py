@@ -88,16 +88,20 @@ def estimate_gamma(rgb):
 
 # --- the film-curve family: a power law bent by a smooth, monotone toe and shoulder ---------
 CURVE_KNOTS = np.linspace(0.0, 1.0, 5)   # where the bend's log-slope factor is set (the first
-                                         # is pinned at 0: a constant factor is only a scale)
-CURVE_PRIOR_SD = 1.0          # Gaussian prior on each knot's log-slope factor (of 0.25, 0.5,
-                              # 1, 2 on the synthetic S-curve images and the film-curve dev
-                              # renders: 1 recovered the decode best; docs/v3.md)
+                                         # is pinned at 0: a constant factor is only a scale);
+                                         # 4, 5, 7 knots on the tests' S-curve images: decode
+                                         # error median 0.45, 0.12, 0.35 (log-ratio, 8 images)
+CURVE_PRIOR_SD = 1.0          # Gaussian prior on each knot's log-slope factor: 0.5, 1, 2 on
+                              # the same images gave 0.20, 0.12, 0.21
 CURVE_GAIN = 12.0             # the bent curve replaces the power law only when it lowers the
                               # cost (prior included) by more than this: 4 parameters more, ~3
                               # units of cost each (a deviance); with it no power-law or sRGB
-                              # image of the tests bends; on the dev renders (first 150, bend
-                              # sd 0.5) the median was 0.081 mm at 12, 0.080 with none
-CURVE_ITERS = 300             # Nelder-Mead evaluations at most
+                              # image of the tests bends, 3 % of hard train's first 100 and
+                              # 10 % of pbr train's first 40 do; on the film-curve dev renders
+                              # (first 150, prior sd 0.5) v3's median was 0.081 mm at 12, 0.080
+                              # with none, 0.088 never bent
+CURVE_ITERS = 300             # Nelder-Mead evaluations at most (800 found the same minima on
+                              # the tests' S-curve images; 150 a little worse on one of 8)
 LEVELS = np.arange(256) / 255.0
 
 

@@ -9,8 +9,8 @@ medians, then a robust low-order polynomial per channel (table_field). A pixel i
 table where its Delta E from the field is at least CONTRAST_MIN_DE, or TEXTURE_K times the
 table's own local variation there when that is larger (a checker, a grain, a wood-like
 texture varies about the field; a plain table's only variation is noise). The constants
-were chosen on train images only (the any-colour dev renders and hard, field and pbr
-train; docs/v3.md, "What was chosen on what").
+were chosen on train images only (any-colour dev renders of field train's draws, wild
+train, and hard, field and pbr train; docs/v3.md, "What was chosen on what").
 """
 import cv2
 import numpy as np
@@ -27,12 +27,17 @@ ROBUST_C_DE = 4.0             # Cauchy scale of a block's residual (Delta E) in 
 SMOOTH_PX = 1.0               # Gaussian sigma before the comparison: averages sensor noise and
                               # one-texel grain, not the cube's ~20 px body
 CONTRAST_MIN_DE = 10.0        # off the table at this Delta E or more (a cube 15 from its table
-                              # keeps the margin after blur and shading of its walls)
+                              # keeps the margin after blur and shading of its walls); 8, 10, 12
+                              # on the any-colour dev renders (300): 98.3, 98.0, 97.3 % within
+                              # 5 mm; 10 kept for its margin over a textured table
 TEXTURE_K = 2.5               # ... or this many times the table's local variation, if larger
+                              # (2, 2.5, 3 there: 98.0, 98.0, 97.0 %)
 LOCAL_PX = 41                 # the window of the local variation (a median of the residual:
                               # the cube covers well under half of it)
 SHADE_FREE = True             # a second mask that ignores pure darkening (a shadow): its blob
-                              # holds a pale or coloured cube without the shadow it casts
+                              # holds a pale or coloured cube without the shadow it casts (the
+                              # full mask again at twice the threshold, for a cube darker than
+                              # its shadow, changed nothing on wild train's first 300: not kept)
 
 
 def checked_rgb(rgb):
