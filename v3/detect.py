@@ -279,6 +279,11 @@ def checked_image(rgb, spec=None):
 # answer): the chroma mask (a pale cube clipped on a white table), then the masks of what
 # does not fit the table's colour field (v3.table: a grey, black or desaturated cube)
 FALLBACK_MASKS = (lambda rgb: [chroma_mask(rgb)], contrast_masks)
+# the masks a finished pose (a refined start, a network's answer) is checked against, tier by
+# tier: the contrast masks only when the sat and chroma masks hold no blob it passes, so a
+# pose those masks verify keeps its verdict, and a grey or dark cube, which only the contrast
+# masks hold, can still pass (refine.verify_fit, score.score_pose)
+CHECK_MASKS = (lambda rgb: (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)), contrast_masks)
 
 
 def detect_full(rgb, settings=V3Settings()):

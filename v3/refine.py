@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 
 from common import fold_yaw
-from v1.detect import KERNEL, make_mask
-from v3.detect import MASK_METHOD, blobs_holding, checked_image, chroma_mask, shape_check
+from v1.detect import KERNEL
+from v3.detect import CHECK_MASKS, blobs_holding, checked_image, shape_check
 from v3.fit import Fit, fit_model
 from v3.geometry import Lines, camera, corners_px
 from v3.response import linearised
@@ -83,19 +83,23 @@ def mask_iou(cam, pose, masks, shape):
 def verify_fit(cam, rgb, fit):
     """Verify a fit that started from someone else's pose, where it landed: the overlap
     check (mask_iou >= MIN_IOU: a fit on empty table matches no mask) and then the shape
-    check (shape_check) against the blobs there, in the two masks detection uses (a pale
-    cube on a white table is only in the chroma mask). The shape check matters because a
+    check (shape_check) against the blobs there, in the masks detection uses, tier by tier
+    (CHECK_MASKS: a pale cube on a white table is only in the chroma mask, a grey one only
+    in the contrast masks). The shape check matters because a
     disc of about the cube's area overlaps a fitted square by IoU ~0.8 but leaves its
     corners off the blob's outline; it was added here after the seed-7 hold-out showed such
     misses (docs/v3.md, "What was chosen on what"). Returns (iou, miss, passed)."""
-    iou, contours = 0.0, []
     finite = bool(np.isfinite(fit.pose).all())
-    if finite:
-        masks = (make_mask(rgb, MASK_METHOD), chroma_mask(rgb))       # made once for both
-        iou = mask_iou(cam, fit.pose, masks, rgb.shape)
-        if iou >= MIN_IOU:
-            contours = blobs_holding(cam, fit.pose, masks)
-    miss, passed = shape_check(cam, fit, contours, rgb.shape)
+    for masks_of in CHECK_MASKS if finite else CHECK_MASKS[:1]:
+        iou, contours = 0.0, []
+        if finite:
+            masks = masks_of(rgb)                        # made once for both checks
+            iou = mask_iou(cam, fit.pose, masks, rgb.shape)
+            if iou >= MIN_IOU:
+                contours = blobs_holding(cam, fit.pose, masks)
+        miss, passed = shape_check(cam, fit, contours, rgb.shape)
+        if passed and finite and iou >= MIN_IOU:
+            break
     return iou, miss, passed and finite and iou >= MIN_IOU
 
 
