@@ -103,9 +103,9 @@ def test_the_faced_models_recover_the_pose_where_flat_is_biased(monkeypatch, pos
 
 @pytest.mark.parametrize("model,ramp,bowl", [("plane", 4.0, 0.0), ("quad", 0.0, 0.15)])
 def test_with_the_ridge_the_faced_model_is_no_worse_than_flat(model, ramp, bowl):
-    """At the ridge (v3.faces.face_ridge) the fields are shrunk toward flat's, so the fit lies between: no
-    further from the pose than flat's (a tenth of a hundredth of a px of slack for the
-    robust re-weighting, which the shrunk field's residual changes)."""
+    """At the ridge (v3.faces.face_ridge) the fields are shrunk toward flat's, so the fit
+    lies between: no further from the pose than flat's (a tenth of a hundredth of a px of
+    slack for the robust re-weighting, which the shrunk field's residual changes)."""
     cam = v3.geometry.camera(IMG)
     for pose in ((0.052, -0.061, 0.3), (0.07, -0.08, 0.1), (0.09, 0.085, 0.7)):
         img, _ = faced_image(np.array(pose), 0.7, wall_ramp=ramp, top_bowl=bowl)

@@ -256,7 +256,7 @@ def fit_model(rgb, cam, start, tau=None, fit_blur=True, robust=True, max_fine=MA
     the pose `start`: coarse steps, a blur and a shadow search (unless tau gives the
     start), exact steps (docs/v3.md, "The fit"). Without fit_blur the blur stays at tau
     (default 0, the unblurred model). face_model: each face's colour field in the
-    Gauss-Newton steps (v3.gauss_newton.FACE_MODELS; V3Settings.face_model). Returns a
+    Gauss-Newton steps (v3.faces.FACE_MODELS; V3Settings.face_model). Returns a
     Fit."""
     pose = np.array(start, np.float64)
     search = fit_blur and tau is None

@@ -229,7 +229,7 @@ def gauss_newton_step(win, sel, lines, pix_size, tau=0.0, fit_tau=False, robust=
     solve gives all colours; each group is weighted by its inverse noise variance
     (maximum likelihood when their noise differs): a shadow darkens luma and leaves chroma
     nearly alone, JPEG quantises chroma coarser than luma. face_model: the colour field of
-    each face (FACE_MODELS; "flat", the base design). Returns a Step.
+    each face (v3.faces.FACE_MODELS; "flat", the base design). Returns a Step.
     Everything after the design is one compiled pass (_gn_core_nb): the formulas of
     gauss_newton_step_numpy, which it replaced (~25 small NumPy calls per step, whose
     overhead, not their arithmetic, was most of a step); the tests compare the two."""

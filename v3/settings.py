@@ -39,11 +39,12 @@ class V3Settings:
     """the fit estimates the blur (a blur search, then tau in the exact steps; False: the
     unblurred model). Not chosen on data: a camera's blur is part of its image"""
     face_model: str = "flat"
-    """each visible face's colour field in the fit's steps (v3.gauss_newton.FACE_MODELS):
+    """each visible face's colour field in the fit's steps (v3.faces.FACE_MODELS):
     "flat", the table and the top face a plane and each wall one colour (the old path,
-    every regime's); "plane", each wall a plane too; "quad", also a quadric on the top face,
-    for a glossy coat's highlight under a high light. Measured on glossy high-light dev
-    renders and pbr train (docs/v3.md, "The face model"); no regime chooses it yet"""
+    every regime's); "plane", each wall also a ramp along it; "quad", the top face a quadric,
+    for a glossy coat's highlight under a high light. Measured on train images only (glossy
+    high-light dev renders, pbr, hard and wild train; docs/v3.md, "The face model"): quad
+    gains a little on the glossy renders, plane nothing; no regime chooses either yet"""
 
     @classmethod
     def for_regime(cls, regime, camera=None):
