@@ -132,16 +132,21 @@ class SpatialSoftArgmax(nn.Module):
         return torch.stack([u, v], dim=-1)                        # (B, K, 2)
 
 
-def peak_score(maps):
+def peak_score(maps, cells):
     """A network's own score that a cube is there, in [0, 1]: the logistic of the mean over
-    the K keypoint maps (B, K, S, S) of each map's highest raw value (before the learned
-    temperature and the softmax). A keypoint map is trained to peak on a part of the cube;
-    the softmax normalises away how strongly it peaks, so its peak mass or entropy says
-    little (field train vs nocube train, 1 000 each, the field net: peak mass within 1-3
-    cells of the soft-argmax AUC 0.61-0.86, 1 - normalised entropy 0.63, the objectness
-    map's peak logit 0.988, this 0.994; the hard net 0.955, its peak mass <= 0.78). The
-    logistic maps the logit-like value to [0, 1] without a constant of its own."""
-    return torch.sigmoid(maps.flatten(2).amax(-1).mean(1))
+    the K keypoint maps (B, K, S, S) of each map's log-mean-exp of its raw values (before
+    the learned temperature and the softmax): logsumexp - log(S^2), a soft maximum that is 0
+    for a flat map, so the logistic needs no constant of its own (a flat map scores 1/2). A
+    keypoint map is trained to peak on a part of the cube; the softmax normalises away how
+    strongly it peaks, so its peak mass or entropy says little. Read on train (1 000 images
+    each, AUC of field train against nocube train; of hard train for the hard net): the
+    field net's peak mass within 1-3 cells of the soft-argmax 0.61-0.86, 1 - normalised
+    entropy 0.63, its objectness map's peak logit 0.988, the maps' mean peak raw value
+    0.994, this 0.997; the hard net's 0.969 and this 0.982 (it was never shown a
+    distractor, and nocube is field's distractors without the cube). cells: S^2."""
+    # the map's cell count as a Python int from the config, not the traced shape: the ONNX
+    # graph keeps a constant, and the tracer has no shape arithmetic to warn about
+    return torch.sigmoid((torch.logsumexp(maps.flatten(2), -1) - math.log(cells)).mean(1))
 
 
 class Scored(nn.Module):
@@ -176,6 +181,7 @@ class SoftArgmaxHead(nn.Module):
         self.coordconv = cfg.coordconv
         self.to_maps = nn.Conv2d(cfg.widths[-1], cfg.keypoints, 1)
         self.softargmax = SpatialSoftArgmax(cfg.map_size, cfg.map_size)
+        self.cells = cfg.map_size ** 2          # peak_score's S^2
         self.mlp = nn.Sequential(nn.Linear(2 * cfg.keypoints, cfg.hidden), nn.ReLU(inplace=True),
                                  nn.Linear(cfg.hidden, 4))
 
@@ -193,7 +199,7 @@ class SoftArgmaxHead(nn.Module):
         network's own score (peak_score of its keypoint maps)."""
         maps = self.to_maps(self._features(x))  # (B, K, S, S)
         kp = self.softargmax(maps)              # (B, K, 2)
-        return self.mlp(kp.flatten(1)), peak_score(maps)   # (B, 2K) -> (B, 4)
+        return self.mlp(kp.flatten(1)), peak_score(maps, self.cells)   # (B, 2K) -> (B, 4)
 
 
 @dataclass
@@ -256,7 +262,7 @@ class CentreHead(SoftArgmaxHead):
         s = self.cfg.map_size
         maps = self.to_maps(f)
         return (self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
-                           torch.remainder(idx, s).float(), maps), peak_score(maps))
+                           torch.remainder(idx, s).float(), maps), peak_score(maps, self.cells))
 
     def true_cells(self, target):
         """(B, 2) continuous (row, col) map-cell coordinates of the true cube centre, from the

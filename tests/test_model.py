@@ -196,10 +196,11 @@ def test_onnx_export_matches_torch(head, kw, tmp_path):
 
 
 @pytest.mark.parametrize("head, kw", [("softargmax", {}), ("centre", {})])
-def test_own_score_is_the_keypoint_maps_peak(head, kw):
+def test_own_score_is_the_keypoint_maps_soft_peak(head, kw):
     """scored() returns forward's outputs bit for bit (the same ops), and a score equal to
-    the logistic of the mean over the keypoint maps of each map's highest raw value, computed
-    here in NumPy float64 from the maps themselves (float32 against float64: 1e-6)."""
+    the logistic of the mean over the keypoint maps of each map's log-mean-exp (log of the
+    mean of exp of its raw values), computed here in NumPy float64 from the maps themselves
+    (float32 against float64: 1e-6)."""
     torch.manual_seed(0)
     m = build_model(head, **kw).eval()
     x = to_input(rand_images(5))
@@ -207,7 +208,8 @@ def test_own_score_is_the_keypoint_maps_peak(head, kw):
         out, score = m.scored(x)
         maps = m.to_maps(m._features(x)).numpy().astype(np.float64)
         assert torch.equal(out, m(x))
-    want = 1 / (1 + np.exp(-maps.reshape(5, maps.shape[1], -1).max(-1).mean(1)))
+    lme = np.log(np.exp(maps.reshape(5, maps.shape[1], -1)).mean(-1))
+    want = 1 / (1 + np.exp(-lme.mean(1)))
     assert score.shape == (5,) and np.abs(score.numpy() - want).max() < 1e-6
 
 
