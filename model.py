@@ -122,31 +122,49 @@ class SpatialSoftArgmax(nn.Module):
         # fixed grids are buffers: they move with .to() and are saved, but are never trained
         self.register_buffer("grid_u", u.reshape(1, 1, h * w))   # (1, 1, H*W)
         self.register_buffer("grid_v", v.reshape(1, 1, h * w))   # (1, 1, H*W)
+        self.side = h                                             # square maps (the heads')
 
     def forward(self, maps):
+        return self.read(maps)[0]
+
+    def read(self, maps):
+        """((B, K, 2) expected (u, v), (B, K, H*W) the softmax they are the mean of)."""
         b, k, h, w = maps.shape
         logits = maps.reshape(b, k, h * w) / self.log_temp.exp()  # (B, K, H*W)
         p = torch.softmax(logits, dim=-1)                         # a distribution over pixels
         u = (p * self.grid_u).sum(-1)                             # (B, K)
         v = (p * self.grid_v).sum(-1)                             # (B, K)
-        return torch.stack([u, v], dim=-1)                        # (B, K, 2)
+        return torch.stack([u, v], dim=-1), p                     # (B, K, 2)
+
+    def peak_mass(self, kp, p, radius):
+        """(B, K) the softmax mass p within `radius` map cells of each map's soft-argmax kp."""
+        cell = 2.0 / (self.side - 1)                              # grid step, [-1, 1] units
+        d2 = ((self.grid_u - kp[..., :1]) ** 2 + (self.grid_v - kp[..., 1:]) ** 2) / cell ** 2
+        return torch.where(d2 <= radius ** 2, p, torch.zeros_like(p)).sum(-1)
 
 
-def peak_score(maps, cells):
+PEAK_RADIUS = 2.0     # cells: peak_score's peak mass is the softmax within this of the
+                      # soft-argmax (4 px on the 32-cell maps both deployed nets have)
+
+
+def peak_score(maps, cells, mass):
     """A network's own score that a cube is there, in [0, 1]: the logistic of the mean over
-    the K keypoint maps (B, K, S, S) of each map's log-mean-exp of its raw values (before
-    the learned temperature and the softmax): logsumexp - log(S^2), a soft maximum that is 0
-    for a flat map, so the logistic needs no constant of its own (a flat map scores 1/2). A
-    keypoint map is trained to peak on a part of the cube; the softmax normalises away how
-    strongly it peaks, so its peak mass or entropy says little. Read on train (1 000 images
-    each, AUC of field train against nocube train; of hard train for the hard net): the
-    field net's peak mass within 1-3 cells of the soft-argmax 0.61-0.86, 1 - normalised
-    entropy 0.63, its objectness map's peak logit 0.988, the maps' mean peak raw value
-    0.994, this 0.997; the hard net's 0.969 and this 0.982 (it was never shown a
-    distractor, and nocube is field's distractors without the cube). cells: S^2."""
-    # the map's cell count as a Python int from the config, not the traced shape: the ONNX
-    # graph keeps a constant, and the tracer has no shape arithmetic to warn about
-    return torch.sigmoid((torch.logsumexp(maps.flatten(2), -1) - math.log(cells)).mean(1))
+    the K keypoint maps of log-mean-exp(map) + log(peak mass). log-mean-exp is the map's raw
+    values' soft maximum (logsumexp - log cells; 0 on a flat map): how strongly it fires;
+    the peak mass (mass, (B, K): its softmax within PEAK_RADIUS cells of its soft-argmax)
+    how much of it fires at one place. A keypoint map is trained to peak on one part of the
+    cube; noise makes every cell fire (a high soft maximum, little mass at the peak), a
+    distractor a weaker peak. Read on train, 1 000 images a set (AUC of field train against
+    nocube train for the field net, of hard train against nocube train for the hard net,
+    which never saw a distractor; and the share of those positives scoring under a uniform
+    noise image): the field net's peak mass alone 0.61-0.86 (radius 1-3 cells), 1 -
+    normalised entropy 0.63, its objectness logit 0.988, the maps' mean highest value 0.994
+    (noise under 0.4 % of the positives), log-mean-exp alone 0.997 (noise under 90 %), this
+    0.997 (0.1 %); the hard net's 0.969 (1.3 %), 0.982 (45 %) and this 0.990 (0 %). The
+    radius was the one tried with the sum. cells: S^2, a Python int from the config (the
+    ONNX graph keeps a constant)."""
+    lme = torch.logsumexp(maps.flatten(2), -1) - math.log(cells)
+    return torch.sigmoid((lme + torch.log(mass.clamp_min(1e-6))).mean(1))
 
 
 class Scored(nn.Module):
@@ -198,8 +216,9 @@ class SoftArgmaxHead(nn.Module):
         """(outputs (B, 4), score (B,)): forward's outputs, by the same ops, and the
         network's own score (peak_score of its keypoint maps)."""
         maps = self.to_maps(self._features(x))  # (B, K, S, S)
-        kp = self.softargmax(maps)              # (B, K, 2)
-        return self.mlp(kp.flatten(1)), peak_score(maps, self.cells)   # (B, 2K) -> (B, 4)
+        kp, p = self.softargmax.read(maps)      # (B, K, 2), (B, K, S*S)
+        mass = self.softargmax.peak_mass(kp, p, PEAK_RADIUS)
+        return self.mlp(kp.flatten(1)), peak_score(maps, self.cells, mass)   # (B, 2K) -> (B, 4)
 
 
 @dataclass
@@ -237,7 +256,8 @@ class CentreHead(SoftArgmaxHead):
         self.register_buffer("cell_row", rows.reshape(1, 1, s * s).float())   # (1, 1, S*S)
         self.register_buffer("cell_col", cols.reshape(1, 1, s * s).float())   # (1, 1, S*S)
 
-    def _pose(self, f, peak_row, peak_col, maps=None):
+    def _pose(self, f, peak_row, peak_col, maps=None, read=False):
+        """The 4 outputs; read: (outputs, keypoints, their windowed softmax)."""
         b, s = f.shape[0], self.cfg.map_size
         maps = self.to_maps(f) if maps is None else maps        # (B, K, S, S)
         k = maps.shape[1]
@@ -245,8 +265,9 @@ class CentreHead(SoftArgmaxHead):
                ((self.cell_col - peak_col[:, None, None]).abs() <= self.cfg.window)  # (B, 1, S*S)
         # a large finite negative, not -inf: a softmax row of all -inf would be NaN
         logits = maps.reshape(b, k, s * s).masked_fill(~near, -1e4)  # (B, K, S*S)
-        kp = self.softargmax(logits.reshape(b, k, s, s))         # (B, K, 2)
-        return self.mlp(kp.flatten(1))                           # (B, 2K) -> (B, 4)
+        kp, p = self.softargmax.read(logits.reshape(b, k, s, s))  # (B, K, 2)
+        out = self.mlp(kp.flatten(1))                            # (B, 2K) -> (B, 4)
+        return (out, kp, p) if read else out
 
     def peak_logits(self, f):
         return self.to_peak(f).flatten(1)                        # (B, S*S)
@@ -255,14 +276,15 @@ class CentreHead(SoftArgmaxHead):
         return self.scored(x)[0]
 
     def scored(self, x):
-        """(outputs, score) as SoftArgmaxHead.scored: the score from the keypoint maps
-        before the window (peak_score), the same rule for both heads."""
+        """(outputs, score) as SoftArgmaxHead.scored: the soft maximum of the keypoint maps
+        before the window, the peak mass of the windowed softmax the pose is read from."""
         f = self._features(x)
         idx = self.peak_logits(f).argmax(1)                      # (B,) flat cell index
         s = self.cfg.map_size
         maps = self.to_maps(f)
-        return (self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
-                           torch.remainder(idx, s).float(), maps), peak_score(maps, self.cells))
+        out, kp, p = self._pose(f, torch.div(idx, s, rounding_mode="floor").float(),
+                                torch.remainder(idx, s).float(), maps, read=True)
+        return out, peak_score(maps, self.cells, self.softargmax.peak_mass(kp, p, PEAK_RADIUS))
 
     def true_cells(self, target):
         """(B, 2) continuous (row, col) map-cell coordinates of the true cube centre, from the
