@@ -76,6 +76,20 @@ def percentile_f32(x, q):
     return float(b - diff * (1 - g) if g >= 0.5 else a + diff * g)
 
 
+def side_samples(a, b, centre):
+    """The sample points along the side a -> b of a face whose centre is `centre`: one per
+    pixel of its length, SUPPORT_END of it left out at either end (at least 2). Returns (n,
+    their parameters t along the side, the points (n, 2), the side's outward unit normal)."""
+    length = float(np.hypot(*(b - a)))
+    n = max(int(length * (1 - 2 * SUPPORT_END)), 2)
+    t = SUPPORT_END + (1 - 2 * SUPPORT_END) * (np.arange(n) + 0.5) / n
+    p = a + t[:, None] * (b - a)
+    nrm = np.array([(b - a)[1], -(b - a)[0]]) / max(length, 1e-9)
+    if nrm @ (0.5 * (a + b) - centre) < 0:
+        nrm = -nrm                                   # outward
+    return n, t, p, nrm
+
+
 def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     """Edge support of the 4 sides of the top face at pose: for each side, the fraction of
     its samples (one per pixel along the side, the ends left out) whose colour step across
@@ -100,14 +114,7 @@ def side_support(rgb, cam, pose, sigma_px=0.0, noise=None):
     # 4; each sample is interpolated on its own, so the values are the per-side calls')
     ins, outs, ns = [], [], []
     for k in range(4):
-        a, b = top[k], top[(k + 1) % 4]
-        length = float(np.hypot(*(b - a)))
-        n = max(int(length * (1 - 2 * SUPPORT_END)), 2)
-        t = SUPPORT_END + (1 - 2 * SUPPORT_END) * (np.arange(n) + 0.5) / n
-        p = a + t[:, None] * (b - a)
-        nrm = np.array([(b - a)[1], -(b - a)[0]]) / max(length, 1e-9)
-        if nrm @ (0.5 * (a + b) - centre) < 0:
-            nrm = -nrm                                   # outward
+        n, t, p, nrm = side_samples(top[k], top[(k + 1) % 4], centre)
         # where wall k shows, the outside sample goes beyond the wall's foot: top and wall
         # can be lit alike, the table beyond is what the silhouette stands out from
         po = p
@@ -168,13 +175,7 @@ def walls_shown(rgb, cam, pose, sigma_px=0.0, noise=None):
     noise = image_noise(rgb) if noise is None else max(float(noise), SCALE_FLOOR)
     for k in walls:
         a, b = bottom[k], bottom[(k + 1) % 4]
-        length = float(np.hypot(*(b - a)))
-        n = max(int(length * (1 - 2 * SUPPORT_END)), 2)
-        t = SUPPORT_END + (1 - 2 * SUPPORT_END) * (np.arange(n) + 0.5) / n
-        p = a + t[:, None] * (b - a)
-        nrm = np.array([(b - a)[1], -(b - a)[0]]) / max(length, 1e-9)
-        if nrm @ (0.5 * (a + b) - centre) < 0:
-            nrm = -nrm                                   # outward
+        n, t, p, nrm = side_samples(a, b, centre)
         width = float(nrm @ (0.5 * (a + b) - 0.5 * (top[k] + top[(k + 1) % 4])))
         q = np.concatenate([p - min(off, 0.5 * max(width, 0.0)) * nrm,
                             p + off * nrm]).astype(np.float32)
