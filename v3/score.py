@@ -16,8 +16,8 @@ import numpy as np
 
 from common import fold_yaw
 from v1.detect import make_mask
-from v3.detect import (MASK_METHOD, blobs_holding, checked_image, chroma_mask, detect_full,
-                       outline_miss)
+from v3.detect import (ACCEPT_MISS, CHECK_MASKS, MASK_METHOD, blobs_holding, checked_image,
+                       chroma_mask, detect_full, outline_miss)
 from v3.gauss_newton import SCALE_FLOOR
 from v3.geometry import camera, corners_px, visible_walls
 from v3.settings import V3Settings
@@ -221,9 +221,9 @@ def score_pose(rgb, pose, fit=None, miss=None, settings=V3Settings()):
     RESIDUAL_ZERO, each clipped to [0, 1] (a product, not the minimum: a disc's fit is
     close on two checks at once, a real cube's falls short on one at most; the minimum was
     the first choice and overlapped on the same train images as SUPPORT_END's). miss: the answer's shape check (outline_miss
-    against its blob); None = read here, against the blobs of the `sat` and chroma masks
-    holding the pose's centre (blobs_holding, POSE_SLACK_PX slack: a network's answer has no
-    blob of its own). settings (V3Settings): the camera (spec), the cube's edge radius, and
+    against its blob); None = read here, against the blobs holding the pose's centre, tier by
+    tier (detect.CHECK_MASKS: sat and chroma, then the contrast masks; POSE_SLACK_PX slack:
+    a network's answer has no blob of its own). settings (V3Settings): the camera (spec), the cube's edge radius, and
     the response the fit decoded (common.RESPONSES): side_support reads the raw image, so the
     fit's noise scale (of the linearised image) is its noise only under a linear response;
     under another the raw image's own (image_noise) is used. A non-finite pose scores 0. An
@@ -239,9 +239,15 @@ def score_pose(rgb, pose, fit=None, miss=None, settings=V3Settings()):
     support = side_support(rgb, cam, pose, sigma, noise)
     contours = None
     if miss is None:
-        contours = blobs_holding(cam, pose, (make_mask(rgb, MASK_METHOD), chroma_mask(rgb)))
-        miss = min([outline_miss(cam, pose, c, rgb.shape, POSE_SLACK_PX) for c in contours],
-                   default=1.0)
+        miss = 1.0
+        for masks_of in CHECK_MASKS:     # the contrast tier only when sat and chroma do not pass it
+            found = blobs_holding(cam, pose, masks_of(rgb))
+            m = min([outline_miss(cam, pose, c, rgb.shape, POSE_SLACK_PX) for c in found],
+                    default=1.0)
+            if contours is None or m < miss:
+                miss, contours = m, found
+            if miss < ACCEPT_MISS:
+                break
     if miss > 0 and walls_shown(rgb, cam, pose, sigma, noise):
         miss = min(miss, face_miss(rgb, cam, pose, POSE_SLACK_PX if fit is None else sigma,
                                    contours))
