@@ -38,6 +38,7 @@ from common import (DATASET_CAMERA, IMG, INPUT_KEY, ONNX_INPUT, ONNX_OUTPUT, ONN
                     REGIMES, UserError, get_regime, labels_to_pose, load_split, ort_outputs,
                     ort_session, outputs_to_pose, pose_metrics, run_dir)
 from infra.files import atomic_path, write_json_atomic
+from infra.tolerances import TOL_TORCH_ONNX
 from infra.machine import environment_info
 from infra.processes import run_main
 from model import HEADS, Scored, load_checkpoint, predict_outputs, predict_scores, to_input
@@ -155,7 +156,6 @@ def main(argv=None):
         score_abs = float(np.abs(predict_scores(model, images, response=response)
                                  - ort_outputs(sess, images, response=response,
                                                output=ONNX_SCORE)).max())
-        max_abs = max(max_abs, score_abs)
     steps.update()
     torch_m = pose_metrics(outputs_to_pose(t_out), true)
     onnx_m = pose_metrics(outputs_to_pose(o_out), true)
@@ -175,14 +175,14 @@ def main(argv=None):
               "onnx_metrics": onnx_m, "latency": lat, "env": environment_info(os.cpu_count())}
     write_json_atomic(run / "onnx_report.json", report)
     c = lat["cores"]
-    print(f"{run.name}: max |torch - onnx| = {max_abs:.2e} on {len(images)} images; task metrics "
+    print(f"{run.name}: max |torch - onnx| = {max_abs:.2e} (score {score_abs}) on {len(images)} images; task metrics "
           f"{'EQUAL' if task_equal else 'DIFFER'} to 2 dp (median xy {onnx_m['median_xy_mm']:.2f}"
           f" mm); batch-1 latency onnx {lat['onnx_1t_ms']:.3f} ms @1t / "
           f"{lat[f'onnx_{c}t_ms']:.3f} ms @{c}t, torch {lat['torch_1t_ms']:.3f} ms @1t / "
           f"{lat[f'torch_{c}t_ms']:.3f} ms @{c}t -> wrote {onnx_path} and onnx_report.json")
-    if max_abs > 1e-4 or not task_equal:
-        raise UserError(f"ONNX export of {run.name} does not reproduce PyTorch "
-                        f"(max abs diff {max_abs:.2e}, task equal {task_equal})")
+    if max_abs > TOL_TORCH_ONNX or (score_abs or 0.0) > TOL_TORCH_ONNX or not task_equal:
+        raise UserError(f"ONNX export of {run.name} does not reproduce PyTorch (max abs diff "
+                        f"{max_abs:.2e}, score {score_abs}, task equal {task_equal})")
 
 
 if __name__ == "__main__":

@@ -168,8 +168,9 @@ class Predictor:
     tag: str = None
     """run tag of the default model (None = the untagged run)"""
     by_regime: tuple = ()
-    """((regime, method id, tag), ...): regimes whose default model comes from another run
-    than (method, tag) -- the deployed network on hard, the field network on field"""
+    """((regime, method id, tag[, trained on]), ...): regimes whose default model comes from
+    another run than (method, tag) -- the deployed network on hard, the field network on
+    field, wild's many-looks net (a run of regime `trained on`, hard, not of wild)"""
     run_regime: str = None
     """regime of the run holding the default model whatever --regime says (None = --regime)"""
     response: bool = False
@@ -201,9 +202,9 @@ class Predictor:
         evaluation-only regime (regimes.Regime.fit_regime set: pbr) on which the method has
         no registered run takes that regime's default (pbr: hard's deployed network, hard's
         k)."""
-        for r, method, tag in self.by_regime:
-            if r == regime:
-                return method, self.run_regime or regime, tag
+        for r, method, tag, *trained_on in self.by_regime:
+            if r == regime:         # a 4th entry: the regime the run was trained on, if another
+                return method, (trained_on[0] if trained_on else self.run_regime or regime), tag
         fit = common.get_regime(regime).fit_regime if regime in common.REGIMES else None
         if fit and regime not in METHODS[self.method].run_regimes():
             return self.source(fit)
@@ -414,7 +415,12 @@ FIELD_ROWS = [RECIPES["field"], RECIPES["field_n24k"]]
 DEPLOYED, FIELD_NET = RECIPES["deploy"], RECIPES["field_n24k"]
 FIELD_NET_METHOD, FIELD_NET_TAG = FIELD_NET.method, FIELD_NET.tag
 FIELD_NETWORK = ("field", FIELD_NET_METHOD, FIELD_NET_TAG)    # (regime, method id, tag)
-NETWORK_BY_REGIME = (("hard", DEPLOYED.method, DEPLOYED.tag), FIELD_NETWORK)
+# wild's camera is one nobody knows (response `estimate`): the deployed net decodes a known
+# curve and refuses it, so wild deploys the one network trained on raw pixels, the many-looks
+# fine-tune (seed 0); it misses hard's 0.30 mm, so hard and pbr keep the deployed net
+LOOKS = RECIPES["looks"]
+NETWORK_BY_REGIME = (("hard", DEPLOYED.method, DEPLOYED.tag), FIELD_NETWORK,
+                     ("wild", LOOKS.method, LOOKS.tag, LOOKS.regime))
 
 
 def recipe_for(method, regime, tag=None):
@@ -460,7 +466,7 @@ _METHODS = [
     # network's learned weights (its metrics.json "params", the table's Params column)
     Method("hybrid", "hybrid · field CNN (24 k, deployed) finds, v3 model fit refines", "hybrid",
            "hybrid",
-           ("hybrid.py",), regimes=("field", "pbr"),
+           ("hybrid.py",), regimes=("field", "pbr", "wild"),
            deps=("baseline_v3.py", _rel(common.run_dir(FIELD_NET_METHOD, "field", FIELD_NET_TAG)
                                          / "model.onnx")), secs=120),
 ]

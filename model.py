@@ -137,10 +137,14 @@ class SpatialSoftArgmax(nn.Module):
         return torch.stack([u, v], dim=-1), p                     # (B, K, 2)
 
     def peak_mass(self, kp, p, radius):
-        """(B, K) the softmax mass p within `radius` map cells of each map's soft-argmax kp."""
+        """(B, K) the softmax mass p within `radius` map cells of each map's soft-argmax kp,
+        the window's edge a linear ramp one cell wide (weight 1 at radius - 1/2, 0 at radius +
+        1/2). A hard edge made the score step wherever the soft-argmax crossed a cell, so
+        PyTorch and ONNX Runtime, whose last bits differ, gave a score 0.016 apart on one hard
+        val image of the seed-recipe net; the ramp makes it continuous in kp."""
         cell = 2.0 / (self.side - 1)                              # grid step, [-1, 1] units
-        d2 = ((self.grid_u - kp[..., :1]) ** 2 + (self.grid_v - kp[..., 1:]) ** 2) / cell ** 2
-        return torch.where(d2 <= radius ** 2, p, torch.zeros_like(p)).sum(-1)
+        d = torch.sqrt((self.grid_u - kp[..., :1]) ** 2 + (self.grid_v - kp[..., 1:]) ** 2) / cell
+        return (p * (radius + 0.5 - d).clamp(0.0, 1.0)).sum(-1)
 
 
 PEAK_RADIUS = 2.0     # cells: peak_score's peak mass is the softmax within this of the

@@ -80,6 +80,7 @@ DETECTION_ROWS = (
     ShownRow("CNN deployed, hard-trained, --verify", "onnx", DEPLOYED.key, verify=True),
     ShownRow("CNN centre head, field-trained, --verify", "onnx", FIELD_NET.key, verify=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid"),
+    ShownRow("CNN many looks (seed 0)", "onnx", "looks", optional=True),
 )
 
 

@@ -46,6 +46,7 @@ TOL_FLOOR = 0.002
 TOL_DETECTED = 0          # the detection count must be identical
 TOL_K = 1e-3              # v2's fitted radial scale
 TOL_TORCH_ONNX = 1e-4     # max abs difference of a network's raw outputs, PyTorch vs ONNX Runtime
+                          # (its poses and its own score: model.peak_score is continuous)
 # shares of a dict's "n" images: compared as counts, exactly (a 5 % relative tolerance on
 # 98.9 % would let ~100 images change side)
 COUNT_SHARES = ("within_5mm", "detect_rate")
