@@ -199,7 +199,8 @@ def test_onnx_export_matches_torch(head, kw, tmp_path):
 def test_own_score_is_the_keypoint_maps_soft_peak(head, kw):
     """scored() returns forward's outputs bit for bit (the same ops), and a score equal to
     the logistic of the mean over the keypoint maps of log(mean of exp of the map's raw
-    values) + log(its softmax's mass within 2 cells of the softmax's mean), computed here in
+    values) + log(its softmax's mass within 2 cells of the softmax's mean, the window's edge a
+    one-cell ramp), computed here in
     NumPy float64 from the maps themselves (the softargmax head: its whole map is the
     softmax's; float32 against float64: 1e-5)."""
     torch.manual_seed(0)
@@ -221,7 +222,8 @@ def test_own_score_is_the_keypoint_maps_soft_peak(head, kw):
     gv, gu = np.meshgrid(g, g, indexing="ij")
     u, v = (p * gu.ravel()).sum(-1), (p * gv.ravel()).sum(-1)
     d2 = ((gu.ravel() - u[..., None]) ** 2 + (gv.ravel() - v[..., None]) ** 2) / (2 / (s - 1)) ** 2
-    mass = np.where(d2 <= 4, p, 0).sum(-1)
+    # the window: weight 1 to 1.5 cells, a linear ramp to 0 at 2.5 (model.PEAK_RADIUS 2)
+    mass = (p * np.clip(2.5 - np.sqrt(d2), 0, 1)).sum(-1)
     want = 1 / (1 + np.exp(-(lme + np.log(np.maximum(mass, 1e-6))).mean(1)))
     assert score.shape == (5,) and np.abs(score.numpy() - want).max() < 1e-5
 

@@ -84,7 +84,9 @@ def test_recipe_equals_the_tracked_runs_recorded_config(key, seed):
     import model
     assert cfg.head_args() == model.model_args(recipe.head, **m["model_args"])
     assert (cfg.epochs, cfg.batch, cfg.lr) == (m["epochs"], m["batch"], m["lr"])
-    assert effective_n_train(cfg.regime, cfg.n_train) == m["n_train"]
+    # n_train counts every image trained on: the regime's and a mix's (--mix)
+    assert effective_n_train(cfg.regime, cfg.n_train) + sum(k for _, k in cfg.mix_sources()) \
+        == m["n_train"]
     recorded = m.get("config")
     if recorded is None:            # trained before train.py recorded its config
         return
