@@ -18,10 +18,10 @@ plot_results.py; this file never imports matplotlib, so the README drift test st
     tests/test_report.py checks that the page's copy still equals the one generated from
     runs/.
   * the front-page table (`frontpage_block`): one row per method the README names (v1, v2,
-    v3, the seed-recipe, deployed, field and pbr-reference networks, the hybrid), one column
-    per regime (easy, hard, field, pbr), each cell median / p95 mm and within 5 mm; a
+    v3, the seed-recipe, deployed, field, pbr-reference and many-looks networks, the hybrid), one column
+    per regime (easy, hard, field, pbr, wild), each cell median / p95 mm and within 5 mm; a
     recipe's seeds as mean ± sd (ddof 1, as analyses/ablation.py); the MuJoCo-trained
-    networks' pbr cells from out/renderers.json. `--readme` places it between the
+    networks' pbr and wild cells from out/renderers.json. `--readme` places it between the
     `<!-- frontpage:begin -->` and `<!-- frontpage:end -->` markers of README.md, and
     tests/test_report.py checks that copy too. Tagged variant runs (seeds, ablation rows) are not in these tables: analyses/ablation.py
     tabulates them (its block lives in FINDINGS.md).
@@ -318,7 +318,7 @@ def table_block(runs):
 
 
 # --- the front page ----------------------------------------------------------------------------
-FRONT_REGIMES = ("easy", "hard", "field", "pbr")
+FRONT_REGIMES = ("easy", "hard", "field", "pbr", "wild")
 RENDERERS = OUT_DIR / "renderers.json"
 
 
@@ -338,20 +338,23 @@ def front_rows():
                  ("v3 · exact silhouette fit, nothing learned (`cv_v3`)", "cv_v3")]
     rows = [(label, {reg: _runs_cell([registry.METHODS[mid].run_dir(reg)])
                      for reg in FRONT_REGIMES}) for label, mid in classical]
+    nets = lambda label: {r: ("renderers", label, r) for r in ("pbr", "wild")}
     rows += [
         ("seed-recipe network (`cnn_softargmax`)",
          {"easy": _runs_cell(R["easy"].runs()), "hard": _runs_cell(R["seed"].runs()),
-          "pbr": ("renderers", "CNN soft-argmax, seed recipe, hard-trained")}),
+          **nets("CNN soft-argmax, seed recipe, hard-trained")}),
         ("deployed network, `predict.py`'s default on hard and pbr (`cnn_softargmax_hard_deploy`)",
          {"hard": _runs_cell(registry.DEPLOYED.runs()),
-          "pbr": ("renderers", "CNN deployed (32² maps, 24 k), hard-trained")}),
+          **nets("CNN deployed (32² maps, 24 k), hard-trained")}),
         ("field network, `predict.py`'s default on field (`cnn_centre_field_n24k`)",
          {"field": _runs_cell(registry.FIELD_NET.runs()),
-          "pbr": ("renderers", "CNN centre head (24 k), field-trained")}),
+          **nets("CNN centre head (24 k), field-trained")}),
         ("pbr-trained reference network (`cnn_softargmax_pbr_ref`)",
          {"pbr": _runs_cell(R["pbr_ref"].runs())}),
+        ("many-looks network, `predict.py`'s default on wild (`cnn_softargmax_hard_looks`)",
+         {"hard": _runs_cell(R["looks"].runs()), **nets("CNN many looks (seed 0)")}),
         ("hybrid · field network finds, v3 refines (`hybrid`)",
-         {reg: _runs_cell([registry.METHODS["hybrid"].run_dir(reg)]) for reg in ("field", "pbr")}),
+         {reg: _runs_cell([registry.METHODS["hybrid"].run_dir(reg)]) for reg in ("field", "pbr", "wild")}),
     ]
     return rows
 
@@ -372,7 +375,7 @@ def _front_cell(source, renderers):
     """'median / p95 mm · within 5 mm' for one cell source, or '—'."""
     if source is None:
         return "—"
-    kind, what = source
+    kind, what = source[:2]
     if kind == "runs":
         ms = []
         for d in what:
@@ -385,9 +388,13 @@ def _front_cell(source, renderers):
     else:
         if renderers is None:
             raise UserError(f"cannot read {_show(RENDERERS)}: run `python analyses/renderers.py`")
-        if what not in renderers["rows"]:
-            raise UserError(f"{_show(RENDERERS)} has no row {what!r}")
-        ms, mark = [renderers["rows"][what]["cells"]["pbr"]], " †"
+        what, regime = what, source[2]
+        if what not in renderers["rows"] or regime not in renderers["rows"][what]["cells"]:
+            raise UserError(f"{_show(RENDERERS)} has no row {what!r} on {regime}")
+        cell = renderers["rows"][what]["cells"][regime]
+        if "refused" in cell:
+            return "refused ‡"
+        ms, mark = [cell], " †"
     med = _mean_sd([m["median_xy_mm"] for m in ms], fmt_num)
     p95 = _mean_sd([m["p95_xy_mm"] for m in ms], fmt_num)
     within = _mean_sd([100.0 * m["within_5mm"] for m in ms], lambda v: f"{v:.2f}", " %")
@@ -398,14 +405,18 @@ FRONT_NOTES = (
     "Each cell: median / p95 position error (mm, over the detected images) · share of all val "
     "images detected and within 5 mm; {n} val images per regime. A row with several seeds "
     "(the networks' recipes) gives mean ± sd over its seeds, as FINDINGS.md's ablation does. "
-    "† a network trained on MuJoCo renders, never on a path-traced image, scored on pbr val "
-    "(seed 0, `out/renderers.json`): `predict.py --regime pbr` runs hard's deployed network. "
+    "† a network scored on a path-traced regime's val (seed 0, `out/renderers.json`): "
+    "`predict.py --regime pbr` runs hard's deployed network, `--regime wild` the many-looks "
+    "one. ‡ wild's camera curve is unknown (response `estimate`): a network that decodes a "
+    "known curve refuses it. wild: any cube colour, suns and area lights, near-mirror gloss, "
+    "drawn film curves (500 val images). "
     "Generated by `python report.py --readme` from `runs/*/metrics.json` and "
     "`out/renderers.json`.\n\n"
     "Why a cell is —: a network is trained on the regimes its recipes name and nowhere else "
     "(`methods.py`; easy has the seed recipe only, the original design's training recipe; "
-    "field has its own network, pbr only the in-domain reference); the hybrid starts from the "
-    "field network, so it runs on field and pbr only. Every method on every regime, with yaw, detection and latency columns: "
+    "field has its own network, pbr only the in-domain reference, hard the many-looks "
+    "fine-tune too); the hybrid starts from the field network, so it runs on field, pbr and "
+    "wild only. Every method on every regime, with yaw, detection and latency columns: "
     "[docs/reproduce.md](docs/reproduce.md#results).")
 
 
