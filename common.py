@@ -44,7 +44,7 @@ IMG = 128                # px, rendered images are IMG x IMG RGB uint8
 # importer, and it gets the geometry a draw needs as GEOMETRY, passed in by the caller.
 from regimes import (REGISTRY as _REGIME_REGISTRY, VARIANTS, DETECTION_SETS, SPLITS,  # noqa: E402,F401
                      get as get_regime, EASY_CUBE_RGBA, EASY_TABLE_RGBA, EASY_LIGHT_POS, EASY_LIGHT_DIFFUSE,
-                     Geometry, UserError, draw_image as _draw_image)
+                     Geometry, UserError, ResponseRefused, draw_image as _draw_image)
 # the camera's tone responses (responses.py imports nothing from the repo): the camera
 from responses import RESPONSE_NAMES, RESPONSES  # noqa: E402  (description and to_nchw use them)
 REGIMES = tuple(_REGIME_REGISTRY)
@@ -408,7 +408,7 @@ def network_response(raw_input, response, name="this network"):
         raise UserError(f"unknown camera response {response!r} (choose from {', '.join(RESPONSE_NAMES)})")
     if raw_input or response in RESPONSES:
         return "linear" if raw_input else response
-    raise UserError(f"{name} decodes a known camera response only ({', '.join(RESPONSES)}); "
+    raise ResponseRefused(f"{name} decodes a known camera response only ({', '.join(RESPONSES)}); "
                     f"for an unknown one ({response!r}) use a network trained on raw pixels "
                     f"(train.py --raw-input), or --method cv-v3 or hybrid, which estimate it")
 
@@ -475,7 +475,7 @@ def load_onnx(path, threads, make="python export_onnx.py --regime R --head H", r
     network_response(True, response)       # an unknown name refused before loading
     sess = ort_session(path, threads, make)
     raw = sess.get_modelmeta().custom_metadata_map.get(INPUT_KEY) == RAW_INPUT
-    response = network_response(raw, response, f"ONNX model {path}")
+    response = network_response(raw, response, f"ONNX model {repo_relative(path)}")
     ins, outs = sess.get_inputs(), [o.name for o in sess.get_outputs()]
     if ([i.name for i in ins] != [ONNX_INPUT] or ONNX_OUTPUT not in outs
             or list(ins[0].shape[1:]) != [3, IMG, IMG]):

@@ -270,7 +270,8 @@ def default_min_score(name, model_path, path=DETECTION_JSON, verify=False):
     """--min-score's default: the threshold analyses/detection.py chose on train for this method
     (out/detection.json: the row of this model's run, else this predictor's first row, else
     that of the predictor it takes its threshold from, methods.Predictor.threshold_of -- the
-    same network through another engine scores alike); 0 for a method without a score of
+    same network through another engine scores alike; a network's own score takes its own
+    run's row only: one UserError without it); 0 for a method without a score of
     its own or that the table has no row of. verify (predict.py --verify): the rows that
     scored the network by v3's verification (their "verify" true), whose threshold is
     another scale's than the network's own score's."""
@@ -293,9 +294,14 @@ def default_min_score(name, model_path, path=DETECTION_JSON, verify=False):
             run = None
     # the row of this model's run (torch's final.pt and onnx's model.onnx share it), else
     # the predictor's own first row, else the one it takes its threshold from
-    same = [r for r in mine if r.get("model") and run is not None
-            and Path(r["model"]).parent == run] \
-        or [r for r in mine if r.get("predictor") == name] or mine
+    own = [r for r in mine if r.get("model") and run is not None and Path(r["model"]).parent == run]
+    if not own and not verify and any(r.get("model") for r in mine):
+        # a network scores itself on its own scale: another network's threshold means nothing
+        # for it (v3's verification, --verify, is one scale for every network)
+        raise UserError(f"no threshold was chosen for {short(model_path) if model_path else name}'s "
+                        f"own score (out/detection.json has none of its run): give --min-score, "
+                        f"or --verify to score its answers by v3's checks")
+    same = own or [r for r in mine if r.get("predictor") == name] or mine
     if not same:
         return 0.0           # a method analyses/detection.py does not score: every answer is kept
     return float(same[0]["threshold"])

@@ -481,7 +481,7 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     response: the camera's (responses.RESPONSES), decoded before the network (to_nchw)
     unless the checkpoint takes raw pixels (common.network_response).
     scored: predict(batch) -> (poses, scores (B,)), the network's own (load_torch_scored)."""
-    from common import IMG, UserError, network_response, outputs_to_pose
+    from common import IMG, UserError, network_response, outputs_to_pose, repo_relative
     network_response(True, response)       # an unknown name refused before loading
     torch.set_num_threads(threads)
     try:
@@ -489,7 +489,7 @@ def load_torch(path, threads, make="python train.py --recipe KEY", response="lin
     except UserError as e:
         raise UserError(f"{e}; re-create it with `{make}`") from None
     raw = bool(ck.get("config", {}).get("raw_input"))
-    response = network_response(raw, response, f"checkpoint {path}")
+    response = network_response(raw, response, f"checkpoint {repo_relative(path)}")
     img = ck.get("model_args", {}).get("img", IMG)
     if img != IMG:
         raise UserError(f"checkpoint {path} was built for {img} px images, expected {IMG}")

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+import responses
 from common import world_to_pixel
 
 # name -> probability of the op on one image. The tone curve has three outcomes: linear (the
@@ -50,9 +51,13 @@ FILM_GAMMA = (1.8, 2.4)       # the display encoding after the filmic curve
 FILM_DESAT = (0.0, 1.0)       # highlight desaturation: share of the way to luminance at white
 FILM_KNEE = (0.5, 0.8)        # ... starting at this encoded luminance
 DESAT = (0.0, 1.0)            # desaturate: the saturation kept (0 = a grey image)
-LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)   # Rec. 709 luminance weights
+LUMA = responses.LUMA.astype(np.float32)   # Rec. 709 luminance weights
 # Hable's filmic curve (the "Uncharted 2" operator): shoulder A, linear B, angle C, toe D, E, F;
-# a well-known S-curve with a toe and a shoulder, used here only as one member of its class
+# a well-known S-curve with a toe and a shoulder, used here only as one member of its class.
+# Not responses.py's film family on purpose: that family draws the wild regime's images,
+# which the nets are measured on; the augmentation is its own member of the class (Hable's
+# fixed coefficients behind a drawn exposure and gamma, a linear highlight ramp), so a net
+# is not scored on the very curves it was taught
 HABLE = (0.15, 0.50, 0.10, 0.20, 0.02, 0.30)
 SHADE_TILT = 0.2              # linear gradient amplitude across the image, up to +-20 %
 SHADE_VIGNETTE = (-0.15, 0.05)  # quadratic radial term (negative = darker corners)

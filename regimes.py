@@ -13,7 +13,7 @@ side file gains pbr_* columns (params_columns; the other regimes' files keep the
 wild regime is Mitsuba too, with a harder look to measure on: its Regime.pbr is a
 WildEffects (any cube colour at least WILD_MIN_DELTA_E from the table, area light or sun,
 near-mirror gloss, wood tables, a drawn camera and film curve), rendered by
-render_wild.WildScene, its side file gaining wild_* columns instead. Every path that asks
+render_pbr.WildScene, its side file gaining wild_* columns instead. Every path that asks
 `reg.pbr is not None` (a Mitsuba regime) takes both; MITSUBA_EFFECTS names the two records.
 
 VARIANTS are the columns of the robustness table: hard val, with its exact
@@ -79,6 +79,11 @@ class UserError(Exception):
     """A problem the user can fix (missing data, bad input). Printed as one line, exit 2.
     Defined here, at the bottom of the import graph, so that this module imports nothing from
     the repo; common.UserError is this class (every script imports it from common)."""
+
+
+class ResponseRefused(UserError):
+    """A network that decodes a known camera curve, asked to take an unknown one (common.
+    network_response): a table records the cell as refused, where any other UserError fails."""
 
 
 @dataclass(frozen=True)
@@ -218,7 +223,7 @@ class Regime:
     per_image_streams: bool = False            # new regimes: True (see the module docstring)
     doc: str = ""
     pbr: Optional["PbrEffects"] = None         # drawn by Mitsuba, not MuJoCo: a PbrEffects
-                                               # (render_pbr.py) or a WildEffects (render_wild.py)
+                                               # (render_pbr.py) or a WildEffects (render_pbr.WildScene)
     response: str = "linear"                   # the camera's response (responses.RESPONSES): how
                                                # pixel values map to linear intensity; v3
                                                # decodes through it before its colour model,

@@ -76,7 +76,7 @@ done < <(python -c "
 import common
 for r in common.REGIMES:
     g = common.get_regime(r)   # a Mitsuba regime also depends on its renderer (~2 img/s)
-    print(r, int(bool(g.quick_val)), ' render_pbr.py' if g.pbr else '', 3800 if g.pbr else 60, sep='|')")
+    print(r, int(bool(g.quick_val)), ' render_pbr.py responses.py regime_families/wild.py' if g.pbr else '', 3800 if g.pbr else 60, sep='|')")
 quick=" $(python -c "import common; print(*common.quick_regimes())") "
 for r in $regimes; do
   if [ "$train" = 0 ] && [[ "$quick" == *" $r "* ]]; then
@@ -121,7 +121,7 @@ if [ "$train" = 1 ]; then   # needs pbr's full set, which only the full mode ren
   # the renderer hold-outs: fresh data seeds, scored once with the code frozen
   # (analyses/renderer_holdout.py HOLDOUTS)
   while read -r hr hs hn; do
-    add "generate holdout $hr|180|data/holdout_$hr/$hr/meta.json|gen_dataset.py regimes.py render_pbr.py scene.xml -- python gen_dataset.py --regime $hr --seed $hs --n 1 --n-val $hn --data data/holdout_$hr --workers 2"
+    add "generate holdout $hr|180|data/holdout_$hr/$hr/meta.json|gen_dataset.py regimes.py render_pbr.py responses.py regime_families/wild.py scene.xml -- python gen_dataset.py --regime $hr --seed $hs --n 1 --n-val $hn --data data/holdout_$hr --workers 2"
     add "holdout $hr hashes|5|out/${hr}_seed${hs}_val_sha256.json|data/holdout_$hr/$hr/meta.json -- python gen_dataset.py --regime $hr --seed $hs --data data/holdout_$hr --hashes"
     add "$hr holdout|60|out/${hr}_holdout.json|methods.py runs data/holdout_$hr/$hr/meta.json -- python analyses/renderer_holdout.py --regime $hr --readme --no-progress"
   done < <(python -c "from analyses import renderer_holdout as h

@@ -56,7 +56,7 @@ from infra.files import atomic_write, save_npy_atomic, write_json_atomic
 from infra.machine import environment_info
 from infra.processes import run_main
 from methods import RECIPES
-from model import (HEADS, build_model, field_docs, model_args, n_params, predict_outputs,
+from model import (HEADS, build_model, field_docs, load_checkpoint, model_args, n_params, predict_outputs,
                    to_input, to_target, train_options)
 
 THROTTLE_WARN = 0.20      # warn when an epoch runs this much slower than epoch 1
@@ -299,11 +299,12 @@ def train(cfg: TrainConfig):
     args = cfg.head_args()
     model = build_model(cfg.head, **args)
     if cfg.init:
-        start = torch.load(Path(cfg.init) / "final.pt", map_location="cpu", weights_only=False)
-        if start.get("head") != cfg.head or start.get("model_args") != args:
-            raise UserError(f"--init {cfg.init}: its network ({start.get('head')}, "
-                            f"{start.get('model_args')}) is not this one ({cfg.head}, {args})")
-        model.load_state_dict(start["state_dict"])
+        # load_checkpoint: weights only (a checkpoint is data), a bad file one UserError
+        start, ck = load_checkpoint(Path(cfg.init) / "final.pt")
+        if ck.get("head") != cfg.head or ck.get("model_args") != args:
+            raise UserError(f"--init {cfg.init}: its network ({ck.get('head')}, "
+                            f"{ck.get('model_args')}) is not this one ({cfg.head}, {args})")
+        model.load_state_dict(start.state_dict())
     if cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -40,7 +40,8 @@ import numpy as np
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import (DATA_DIR, OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics,
+from common import (DATA_DIR, OUT_DIR, ROOT, ResponseRefused, UserError, labels_to_pose, load_split,
+                    pose_metrics,
                     repo_relative)
 from infra.doc_blocks import write_readme_block
 from infra.files import save_npz_atomic, write_json_atomic
@@ -137,8 +138,19 @@ def returned(pred, score, threshold):
 
 
 def row_figures(pred, score, threshold, true):
-    return {**pose_metrics(pred, true), "threshold": float(threshold),
-            "returned": pose_metrics(returned(pred, score, threshold), true)}
+    """A row's figures: every answer's, and (returned) those the default threshold keeps;
+    a NaN threshold (a network with no threshold chosen for its own score) has none."""
+    ok = np.isfinite(threshold)
+    return {**pose_metrics(pred, true), "threshold": float(threshold) if ok else None,
+            "returned": pose_metrics(returned(pred, score, threshold), true) if ok else None}
+
+
+def row_threshold(name, path, regime):
+    """threshold_of, or NaN for a network whose own score has no threshold chosen on train."""
+    try:
+        return threshold_of(name, path, regime)
+    except UserError:
+        return float("nan")
 
 
 def predict_rows(regime, images, threads=1, progress=False):
@@ -149,11 +161,11 @@ def predict_rows(regime, images, threads=1, progress=False):
                                                  disable=not progress)):
         try:
             predict = load_scored(name, path, regime, threads)
-        except UserError as e:          # a network that cannot take this camera's response
+        except ResponseRefused as e:          # a network that cannot take this camera's response
             refused[label] = str(e)
             continue
         arrays[f"row{i}"], arrays[f"row{i}_score"] = predict_scored(predict, images)
-        arrays[f"row{i}_threshold"] = np.array(threshold_of(name, path, regime))
+        arrays[f"row{i}_threshold"] = np.array(row_threshold(name, path, regime))
         labels[f"row{i}"] = label
     return arrays, labels, refused
 
@@ -224,14 +236,15 @@ def slices(regime, ds):
 
 def breakdown(regime, ds, pred, score, threshold, true):
     """{draw: {slice: {n, within_5mm (as returned), within_5mm_every}}} of one row."""
-    ret = returned(pred, score, threshold)
+    ret = returned(pred, score, threshold) if np.isfinite(threshold) else None
     res = {}
     for draw, masks in slices(regime, ds).items():
         res[draw] = {}
         for label, m in masks.items():
             if m.any():
                 res[draw][label] = {"n": int(m.sum()),
-                                    "within_5mm": pose_metrics(ret[m], true[m])["within_5mm"],
+                                    "within_5mm": None if ret is None else
+                                    pose_metrics(ret[m], true[m])["within_5mm"],
                                     "within_5mm_every": pose_metrics(pred[m], true[m])["within_5mm"]}
     return res
 
@@ -261,21 +274,23 @@ def readme_block(regime, rep, val=None):
              "Median xy (mm) | p95 xy (mm) | Detected, as returned | Threshold |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for label, m in table.items():
-        r, v = m["returned"], val.get(label)
+        r, v = m["returned"] or m, val.get(label)
         every = f"{pct(v['within_5mm'])} → {pct(m['within_5mm'])}" if v else pct(m["within_5mm"])
-        lines.append(f"| {label} | {pct(r['within_5mm'])} | {every} | {r['median_xy_mm']:.3f} | "
-                     f"{r['p95_xy_mm']:.3f} | {100 * r['detect_rate']:.1f} % | "
-                     f"{m['threshold']:.3f} |")
+        kept = (f"{pct(r['within_5mm'])}", f"{100 * r['detect_rate']:.1f} %", f"{m['threshold']:.3f}") \
+            if m["returned"] else ("—", "—", "none ¶")
+        lines.append(f"| {label} | {kept[0]} | {every} | {r['median_xy_mm']:.3f} | "
+                     f"{r['p95_xy_mm']:.3f} | {kept[1]} | {kept[2]} |")
     for label, why in rep.get("refused", {}).items():
         lines.append(f"| {label} | refused | refused | — | — | — | — |")
     lines += ["", f"{regime}'s record, data seed {h.seed}, {rep['n']} images, scored once with "
               f"the code frozen. As returned: an answer whose score is under the method's default "
               f"threshold (chosen on train, `out/detection.json`) is a miss; median and p95 over "
-              f"the answers returned. Every answer: `--min-score 0`"
+              f"the answers returned (¶: no threshold was chosen for this network's own score, "
+              f"so its median and p95 are over every answer). Every answer: `--min-score 0`"
               + (f" (val: `out/renderers.json`)" if val else "") + "."]
     if rep.get("refused"):
         lines += ["", "Refused: " + "; ".join(f"{k}: {v}" for k, v in rep["refused"].items())]
-    shown = [(label, b) for label, b in h.targets if label in table]
+    shown = [(label, b) for label, b in h.targets if label in table and table[label]["returned"]]
     parts = rep.get("breakdown", {})
     cols = [label for label, _ in shown if label in parts]
     if cols:
@@ -348,6 +363,12 @@ def figures_check(regime, out_dir=OUT_DIR):
             continue
         seen.add(label)
         args = (kept[k], kept[k + "_score"], float(kept[k + "_threshold"]), true)
+        now = {lab: (n, p) for lab, n, p in rows()}.get(label)
+        if now is not None:
+            t_now = row_threshold(now[0], now[1], regime)
+            if not (t_now == args[2] or (np.isnan(t_now) and np.isnan(args[2]))):
+                bad.append(f"{name} {label}: scored at threshold {args[2]!r}, the default is "
+                           f"now {t_now!r} (out/detection.json moved): re-make the hold-out")
         compare(label, want, row_figures(*args))
         compare(label, rep.get("breakdown", {}).get(label, {}), breakdown(regime, ds, *args),
                 "breakdown.")

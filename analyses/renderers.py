@@ -39,7 +39,7 @@ import sys
 if not __package__:   # run as a file (python analyses/x.py): import from the repo root, not analyses/
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from common import OUT_DIR, ROOT, UserError, labels_to_pose, load_split, pose_metrics
+from common import OUT_DIR, ROOT, ResponseRefused, UserError, labels_to_pose, load_split, pose_metrics
 from infra.files import write_json_atomic
 from infra.processes import run_main
 
@@ -109,7 +109,7 @@ def measure(threads=1, data_dir=None, runs_dir=None, cols=None, progress=True):
             else:
                 try:
                     predict = load_row(name, path, c, threads)
-                except UserError as e:   # a network that decodes, shown an unknown response
+                except ResponseRefused as e:   # a network that decodes, shown an unknown response
                     cells[c] = {"refused": str(e)}
                     continue
                 pred = predict_all(predict, images)

@@ -53,7 +53,7 @@ RENDERER_ROWS = ROBUSTNESS_ROWS + (
     ShownRow("CNN deployed recipe, pbr-trained (12 k, in-domain reference)", "onnx", "pbr_ref"),
     # the deployed net fine-tuned on many looks (recipes.toml "looks"), every seed: its raw
     # input takes any response, so it is the one network with a wild cell
-    ShownRow("CNN many looks (seed {seed})", "onnx", "looks", seeds=None, optional=True),
+    ShownRow("CNN many looks (seed {seed})", "onnx", "looks", seeds=None),
 )
 HOLDOUT_ROWS = {
     "hard": (ShownRow("CNN soft-argmax, seed recipe (seed 0)", "onnx", "seed"),
@@ -80,7 +80,7 @@ DETECTION_ROWS = (
     ShownRow("CNN deployed, hard-trained, --verify", "onnx", DEPLOYED.key, verify=True),
     ShownRow("CNN centre head, field-trained, --verify", "onnx", FIELD_NET.key, verify=True),
     ShownRow("hybrid: field CNN finds, v3 refines", "hybrid"),
-    ShownRow("CNN many looks (seed 0)", "onnx", "looks", optional=True),
+    ShownRow("CNN many looks (seed 0)", "onnx", "looks"),
 )
 
 

@@ -25,7 +25,7 @@ WILD_LIGHT_KINDS = ("area", "sun")
 
 @dataclass(frozen=True)
 class WildEffects:
-    """The wild regime: a harder Mitsuba 3 look (render_wild.py, on render_pbr's scene) for
+    """The wild regime: a harder Mitsuba 3 look (render_pbr.WildScene, on the pbr scene) for
     measuring on. Pose, then wild_appearance (any cube colour at least WILD_MIN_DELTA_E from a
     grey table, hard's light), then these, in this order (draw_wild). Ranges are (lo, hi) of
     uniform draws unless said otherwise. The ranges are the spec's (what a user's camera and

@@ -537,6 +537,7 @@ CONSTANTS = {
     "field jpeg %": lambda: 100 * __import__("regimes").FIELD_CAMERA.jpeg_prob,
     "data default GB": _data_default_gb,
     "regime count": lambda: len(__import__("regimes").REGISTRY),
+    "wild min delta e": lambda: __import__("regimes").WILD_MIN_DELTA_E,
     "worst n": lambda: _code_constant("plot_results.py", "N_WORST"),
     # docs/v3.md: baseline_v3.py's settings and what they imply
     "v3 cauchy c": lambda: _v3("ROBUST_C"),

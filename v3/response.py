@@ -19,8 +19,9 @@ GAMMA_SCALE_LEVELS2 = 16.0    # Cauchy scale of a middle's squared offset (3 cha
 GAMMA_MIN_PROFILES = 10       # fewer profiles than this: the prior's gamma
 GAMMA_MAX_PROFILES = 600      # more: an even subsample (the cost is linear in the count)
 GAMMA_PRIOR = 2.2             # the prior: a Gaussian on gamma around the usual display gamma,
-GAMMA_PRIOR_SD = 0.5          # this wide (chosen on pbr train, docs/v3.md); it decides only
-                              # where the image cannot: a cube colour with two equal channels
+GAMMA_PRIOR_SD = 1.0          # this wide (chosen on pbr and hard train by analyses/gamma_check.py's
+                              # rule, docs/v3.md: 0.5 until the fit bent its power law, 1.0 since);
+                              # it decides only where the image cannot: two equal channels
 
 
 def edge_profiles(rgb):
