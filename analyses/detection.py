@@ -66,13 +66,15 @@ POSITIVE, NEGATIVE = "field", "nocube"      # the cube present / the same scenes
 CAL_REGIMES = (POSITIVE, "hard", "pbr", "wild")
 DATA_ROOT = {("pbr", "train"): "pbrtrain40"}     # (regime, split): data/<this> holds the split
 REGIME = "field"          # the regime whose models the rows load (cv-v2's k, the networks)
-MAX_TRAIN_FP = 0.01       # a threshold may let at most this share of nocube train through:
-                          # the strictest detection target (v3's and the hybrid's 1 %), so
-                          # that maximising the mix's recall cannot buy it with false
-                          # detections. At the loosest one (the field net's 5 %, the first
-                          # choice) the mix's recall pulled v3 to a threshold that let 1.45 %
-                          # of nocube val through (read after the fact: the cap is a target's
-                          # bound, applied on train, not a value tuned on val)
+MAX_TRAIN_FP = {"classical": 0.01, "network": 0.05}
+                          # a threshold may let at most this share of nocube train through,
+                          # by the kind of method the row's predictor runs: each kind's own
+                          # detection target (v3's and the hybrid's 1 %, the field net's 5 %),
+                          # so that maximising the mix's recall cannot buy it with false
+                          # detections. One cap of 5 % for all (the first choice) let 1.45 % of
+                          # nocube val through v3; one of 1 % for all cut the hard net's own-
+                          # score recall on hard val to 59 %: both read on val after the fact,
+                          # and the caps are the targets' bounds, not values tuned on val
 BATCH = 50                # images per worker task
 CHECK_N = 100             # tier 2: first images of each set re-scored per row
 
@@ -235,7 +237,17 @@ def score_rows(cfg, the_rows, the_sets, pool=None):
 
 
 # --- thresholds and the table ----------------------------------------------------------------
-def choose_threshold(pos_score, pos_hit, neg_score, max_fp=MAX_TRAIN_FP):
+def max_train_fp(name):
+    """The nocube-train cap of a row (MAX_TRAIN_FP by its predictor's kind: a network's own
+    score or --verify, else classical: v1, v2, v3, the hybrid)."""
+    import methods
+    pred, _ = split_name(name)
+    # the hybrid's predictor loads the field network's file, but its answer is v3's fit
+    network = methods.PREDICTORS[pred].verify is not None      # onnx, torch: a network's answer
+    return MAX_TRAIN_FP["network" if network else "classical"]
+
+
+def choose_threshold(pos_score, pos_hit, neg_score, max_fp=MAX_TRAIN_FP["classical"]):
     """The threshold chosen on train: the one maximising recall minus the false-positive
     rate (Youden's J; a lost hit costs what a false detection does), among those letting at
     most max_fp of the negatives through. pos_score / pos_hit: one set's arrays, or lists of
@@ -288,7 +300,8 @@ def build_table(the_rows, scores):
         tr = {r: scores[key(i, r, "train")] for r in got("train") + [NEGATIVE]}
         va = {r: scores[key(i, r, "val")] for r in got("val") + [NEGATIVE]}
         cal = got("train")
-        t, _ = choose_threshold([tr[r][0] for r in cal], [tr[r][1] for r in cal], tr[NEGATIVE][0])
+        t, _ = choose_threshold([tr[r][0] for r in cal], [tr[r][1] for r in cal], tr[NEGATIVE][0],
+                                max_train_fp(name))
         pred, verify = split_name(name)
         table[label] = {"predictor": pred, "verify": verify,
                         "model": None if path is None else str(Path(path).relative_to(ROOT)),
@@ -331,7 +344,9 @@ def readme_block(rep):
                       f"train set: {', '.join(rep.get('calibrated_on', [POSITIVE]))} (pbr: its "
                       "first 40) against nocube train: the one maximising the regimes' mean "
                       "recall minus false detections there, letting at most "
-                      f"{100 * MAX_TRAIN_FP:g} % of nocube train through, at the middle of its "
+                      f"{100 * MAX_TRAIN_FP['classical']:g} % (v1, v2, v3, the hybrid) or "
+                      f"{100 * MAX_TRAIN_FP['network']:g} % (the networks) of nocube train "
+                      "through, at the middle of its "
                       f"gap), reported on up to {n['val']} val images of each regime and "
                       f"{n['val']} nocube val images (nocube: field's draws, the cube taken out "
                       "of the scene). Scores: v1 and v2 from their blob's shape, v3 and the "

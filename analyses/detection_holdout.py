@@ -87,7 +87,10 @@ def thresholds(path, the_rows):
     for label, name, model in the_rows:
         r = table.get(label)
         want = None if model is None else str(Path(model).relative_to(ROOT))
-        if r is None or r.get("predictor") != name or r.get("model") != want:
+        from analyses.detection import split_name     # "onnx --verify": onnx, verified
+        pred, verify = split_name(name)
+        if r is None or r.get("predictor") != pred or bool(r.get("verify")) != verify \
+                or r.get("model") != want:
             raise UserError(f"{path} has no row {label!r} for {name} {want or ''}: run "
                             f"`python analyses/detection.py --readme` first")
         out[label] = float(r["threshold"])

@@ -458,7 +458,7 @@ def main(argv=None):
            "env": environment_info(args.threads)}
     write_json_atomic(jpath, rep)
     for label, m in table.items():
-        r = m["returned"]
+        r = m["returned"] or {**m, "within_5mm": float("nan")}
         print(f"{label:60s} as returned {100 * r['within_5mm']:.2f} % (every answer "
               f"{100 * m['within_5mm']:.2f} %), median {r['median_xy_mm']:.3f} p95 "
               f"{r['p95_xy_mm']:.3f} mm")
