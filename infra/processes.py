@@ -40,6 +40,25 @@ def run_main(main):
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         sys.exit(130)
+    except SystemError as e:
+        # a Ctrl-C that lands while numba loads or compiles a kernel surfaces as a SystemError
+        # ("returned a result with an exception set") whose context is the KeyboardInterrupt
+        stop = _interrupt_in(e)
+        if stop is None:
+            raise
+        print("terminated" if isinstance(stop, Terminated) else "interrupted", file=sys.stderr)
+        sys.exit(143 if isinstance(stop, Terminated) else 130)
+
+
+def _interrupt_in(e):
+    """The KeyboardInterrupt (or Terminated) in an exception's chain of causes, or None."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
 
 
 @contextlib.contextmanager

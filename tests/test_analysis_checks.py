@@ -196,8 +196,8 @@ def test_detection_holdout_subset_fails_on_a_doctored_score(tmp_path):
 # --- camera.json -----------------------------------------------------------------------------
 @pytest.mark.parametrize("where, value", [
     (("rows", "right", "median_xy_mm"), 0.10),
-    (("rows", "hybrid_right", "scored", "detected_within_5mm_count"), 600),
-    (("meets_targets", "detected_within_5mm"), True),
+    (("rows", "hybrid_right", "scored", "detected_within_5mm_count"), 599),
+    (("meets_targets", "detected_within_5mm"), False),
 ])
 def test_camera_summary_fails_on_a_doctored_figure(tmp_path, where, value):
     res = _copy(tmp_path, "camera.json")

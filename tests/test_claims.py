@@ -57,6 +57,9 @@ def test_tracked_docs_pass():
 # run, so the doctored context is built from it) and a wrong value for it
 V3_HARD_MS = f"{json.loads((RUNS_DIR / 'cv_v3_hard' / 'metrics.json').read_text())['latency_ms']:.1f}"
 V3_DOCTORED = f"{float(V3_HARD_MS) + 2.0:.1f}"
+# the seed-recipe network's batch-1 ONNX latency, likewise a timing the docs follow
+NET_MS = f"{json.loads((RUNS_DIR / 'cnn_softargmax_hard' / 'onnx_report.json').read_text())['latency']['onnx_1t_ms']:.2f}"
+NET_DOCTORED = f"{float(NET_MS) + 0.1:.2f}"
 # (context as the docs have it, the doctored context, written token, expected token,
 # source named in the message). Seven of these passed the old pooled check.
 DOCTORED = [
@@ -65,11 +68,11 @@ DOCTORED = [
     ("**0.029 mm median / 0.126 mm p95**", "**0.029 mm median / 0.136 mm p95**", "0.136",
      "0.126", "runs/cv_v3_hard/metrics.json p95_xy_mm"),
     ("closes **96.5 %**", "closes **97.5 %**", "97.5", "96.5", "derived 'v2 gap closed % hard'"),
-    (f"(0.35 ms through ONNX Runtime, against {V3_HARD_MS} ms",
-     f"(0.25 ms through ONNX Runtime, against {V3_HARD_MS} ms",
-     "0.25", "0.35", "runs/cnn_softargmax_hard/onnx_report.json latency.onnx_1t_ms"),
-    (f"(0.35 ms through ONNX Runtime, against {V3_HARD_MS} ms",
-     f"(0.35 ms through ONNX Runtime, against {V3_DOCTORED} ms",
+    (f"({NET_MS} ms through ONNX Runtime, against {V3_HARD_MS} ms",
+     f"({NET_DOCTORED} ms through ONNX Runtime, against {V3_HARD_MS} ms",
+     NET_DOCTORED, NET_MS, "runs/cnn_softargmax_hard/onnx_report.json latency.onnx_1t_ms"),
+    (f"({NET_MS} ms through ONNX Runtime, against {V3_HARD_MS} ms",
+     f"({NET_MS} ms through ONNX Runtime, against {V3_DOCTORED} ms",
      V3_DOCTORED, V3_HARD_MS, "runs/cv_v3_hard/metrics.json latency_ms"),
     ("precision (0.14 / 0.75 mm", "precision (0.13 / 0.75 mm", "0.13", "0.14",
      "runs/hybrid_field/metrics.json median_xy_mm"),

@@ -61,11 +61,13 @@ def test_renderers_cells_rescore_from_their_sources():
 
 
 def test_quick_start_leaves_pbr_runs_out_and_full_mode_lists_them():
-    assert C.quick_regimes() == ["pbr"] and R.get("pbr").quick_val == 100
+    # every path-traced regime is a quick one: the quick start renders a per-commit sample
+    assert C.quick_regimes() == ["pbr", "wild"] and R.get("pbr").quick_val == 100
     quick = [s.split("|")[0] for s in methods.steps(train=False)]
     full = [s.split("|")[0] for s in methods.steps(train=True)]
     for m in ("cv_sat", "cv_v2", "cv_v3", "hybrid"):
         assert f"{m} pbr" not in quick and f"{m} pbr" in full
+        assert f"{m} wild" not in quick and f"{m} wild" in full
         assert f"{m} hard" in quick or m == "hybrid"
     v2 = next(s for s in methods.steps(train=True) if s.startswith("cv_v2 pbr|"))
     assert "data/hard/meta.json" in v2           # its k is fitted on hard's train split

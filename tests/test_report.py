@@ -238,10 +238,11 @@ def test_frontpage_rows_and_cells():
     for needle in ("`cv_red`", "`cv_sat`", "`cv_v2`", "`cv_v3`", "`cnn_softargmax`",
                    "`cnn_softargmax_hard_deploy`", "`cnn_centre_field_n24k`", "`hybrid`"):
         assert sum(needle in l for l in labels) == 1, needle
-    # the deployed net of each front-page regime (a 4th entry: the regime its run was trained on)
-    deployed = {reg: f"{m}_{on[0] if on else reg}" + (f"_{t}" if t else "")
-                for reg, m, t, *on in methods.NETWORK_BY_REGIME if reg in report.FRONT_REGIMES}
-    for reg, name in deployed.items():
+    # the deployed net of each front-page regime (a 4th entry: the regime its run was trained
+    # on; its run's cells sit in that regime's column: wild's many-looks net is a hard run)
+    deployed = [(on[0] if on else reg, f"{m}_{on[0] if on else reg}" + (f"_{t}" if t else ""))
+                for reg, m, t, *on in methods.NETWORK_BY_REGIME if reg in report.FRONT_REGIMES]
+    for reg, name in deployed:
         assert any(src and src[0] == "runs" and name in [d.name for d in map(Path, src[1])]
                    for cells in rows.values() for r, src in cells.items() if r == reg), name
     block = report.frontpage_block(RUNS_DIR)

@@ -13,7 +13,8 @@ import pytest
 
 from common import DATA_DIR, labels_to_pose, load_split, pose_errors
 import v3.score
-from v3.detect import detect_full
+from v3.detect import candidate_blobs, choose_candidate, fit_best_first, propose_candidates
+from v3.response import linearised
 from v3.geometry import camera
 from v3.settings import V3Settings
 
@@ -24,8 +25,15 @@ def _fitted(regime, i):
     images, labels, _ = load_split(regime, "train")
     settings = V3Settings.for_regime(regime if regime != "nocube" else "field")
     rgb = np.asarray(images[i])
-    w, cands = detect_full(rgb, settings)
-    return rgb, cands[w], settings, labels_to_pose(np.asarray(labels[i:i + 1]))
+    # the sat mask's candidates alone, fitted as detect_full fits them: the contrast masks
+    # (tried after sat and chroma) hold the dark wall too and pass the silhouette outright,
+    # and the check under test is the one for a blob that is the top face alone
+    cam = camera(rgb.shape[0], settings.edge_m, settings.spec, settings.blur_max_px)
+    cands = propose_candidates(cam, rgb, candidate_blobs(rgb, min_area=cam.min_area))
+    fitted, _ = fit_best_first(cam, linearised(rgb, settings.response), cands, settings.robust,
+                               settings.fit_blur, settings.face_model)
+    return rgb, cands[choose_candidate(cands, fitted)], settings, \
+        labels_to_pose(np.asarray(labels[i:i + 1]))
 
 
 @pytest.mark.parametrize("i", [1641, 3771])
