@@ -49,6 +49,10 @@ def test_renderers_cells_rescore_from_their_sources():
     assert [r[0] for r in renderers.rows()] == list(rep["rows"])
     for label, row in rep["rows"].items():
         for c, cell in row["cells"].items():
+            if "refused" in cell:       # a network that decodes, on wild's unknown curve: no answers
+                assert "decodes a known camera response only" in cell["refused"], (label, c)
+                assert R.get(c).response == "estimate", (label, c)
+                continue
             src = cell["source"]
             if src.startswith("runs/"):
                 pred = np.load(ROOT / src)
