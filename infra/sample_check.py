@@ -25,7 +25,8 @@ from infra.quick_sample import (image_block_sums, image_sha256, quick_rows, val_
                                 val_sha256_path)
 from infra.tolerances import (TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW, TOL_PRED_XY_M, TOL_PRED_YAW,
                         TOL_RERENDER_BLOCK_SUM, TOL_RERENDER_MEDIAN_XY_M,
-                        TOL_RERENDER_MEDIAN_YAW, TOL_RERENDER_XY_M, TOL_RERENDER_YAW)
+                        TOL_RERENDER_MEDIAN_YAW, TOL_RERENDER_XY_M, TOL_RERENDER_XY_M_ESTIMATE,
+                        TOL_RERENDER_YAW)
 
 
 MEDIAN_MIN_N = 10        # re-rendered images needed before their median is held (compare_preds)
@@ -113,6 +114,17 @@ def sample_of(regime, images, meta, n_tracked, out_dir=OUT_DIR):
     return Sample(regime, rows, same, fails, line)
 
 
+def rerender_xy_tolerance(regime):
+    """The per-image |x|, |y| tolerance on a re-rendered image: TOL_RERENDER_XY_M, or under a
+    camera curve the fit estimates from the image (an `estimate` regime) the wider one."""
+    from common import get_regime
+    try:
+        estimated = get_regime(regime).response == "estimate"
+    except UserError:
+        estimated = False
+    return TOL_RERENDER_XY_M_ESTIMATE if estimated else TOL_RERENDER_XY_M
+
+
 def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=None, true=None):
     """Failure lines for answers on the sample against the tracked full set's rows: the
     same images detected; |x|, |y| and folded yaw within the same-bytes tolerance on
@@ -155,7 +167,8 @@ def compare_preds(name, tracked_full, fresh, sample, network=False, same_tol=Non
     same_xy, same_yaw = same_tol or ((TOL_NET_PRED_XY_M, TOL_NET_PRED_YAW) if network
                                      else (TOL_PRED_XY_M, TOL_PRED_YAW))
     for mask, tol_xy, tol_yaw, what in ((sample.same, same_xy, same_yaw, "byte-identical"),
-                                        (~sample.same & ~miss, TOL_RERENDER_XY_M, TOL_RERENDER_YAW,
+                                        (~sample.same & ~miss, rerender_xy_tolerance(sample.regime),
+                                         TOL_RERENDER_YAW,
                                          "re-rendered")):
         ok = mask & ~nan_t
         if not ok.any():

@@ -122,6 +122,11 @@ TOL_RERENDER_BLOCK_SUM = 64
 # it sits in a wrong basin, and pbr val image 1919 (21 mm off) moved 1.5 mm when 2 of its
 # pixels changed by one level (sample_check.compare_preds).
 TOL_RERENDER_XY_M = 1e-4             # per image, |x|, |y| (m)
+# ... under an unknown camera curve (response `estimate`: wild): the fit decodes through a
+# curve it estimates from the image's own edge pixels, so a few pixels one level off move
+# the curve and the pose with it. Measured: 1.78e-4 m on wild hold-out image 473 (the other 5
+# re-rendered images of the sample within 1e-4) under the simulated AVX2 target; about 3x that
+TOL_RERENDER_XY_M_ESTIMATE = 5e-4
 TOL_RERENDER_YAW = 2e-3              # per image, folded yaw (rad)
 TOL_RERENDER_MEDIAN_XY_M = 1e-6      # median over the re-rendered images of a sample
 TOL_RERENDER_MEDIAN_YAW = 2e-6
