@@ -328,17 +328,24 @@ class PbrScene:
         return T().translate(list(map(float, pos))) @ T().rotate([1, 0, 0], 180.0) @ \
             T().scale([side / 2, side / 2, 1.0])
 
-    def set_draw(self, d):
-        """A fresh scene holding one image's draws (regimes.draw_image with a "pbr" entry)."""
+    def _set_cube(self, d, q):
+        """A fresh scene with draw d's cube set (mesh at the pose, colour, coat roughness from
+        q, its "pbr" or "wild" entry); returns the table's linear colour (3,)."""
         self._load()
-        mi, p, q = self.mi, self.params, d["pbr"]
+        mi, p = self.mi, self.params
         V, N, _ = cube_mesh(d["x"], d["y"], d["yaw"], q["bevel_m"])
         p["cube.vertex_positions"] = self.FloatBuf(V.ravel().astype(np.float32))
         p["cube.vertex_normals"] = self.FloatBuf(N.ravel().astype(np.float32))
         p[self.colour_key] = mi.Color3f(*map(float, srgb_to_linear(np.asarray(d["cube_rgba"][:3]))))
         if not self.fx.matte:
             p["cube.bsdf.alpha"] = float(q["alpha"])
-        table = srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
+        return srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
+
+    def set_draw(self, d):
+        """A fresh scene holding one image's draws (regimes.draw_image with a "pbr" entry)."""
+        q = d["pbr"]
+        table = self._set_cube(d, q)
+        mi, p = self.mi, self.params
         mult = (table_noise(d["key"], q["texture_contrast"], q["texture_scale_m"])
                 if q["textured"] else np.ones((R.TEX_SIZE, R.TEX_SIZE)))
         p["table.bsdf.reflectance.data"] = mi.TensorXf((mult[:, :, None] * table).astype(np.float32))
@@ -439,15 +446,9 @@ class WildScene(PbrScene):
     mesh, table bitmap, square light, sky), set from a wild draw, and the wild camera."""
 
     def set_draw(self, d):
-        self._load()
-        mi, p, w = self.mi, self.params, d["wild"]
-        V, N, _ = cube_mesh(d["x"], d["y"], d["yaw"], w["bevel_m"])
-        p["cube.vertex_positions"] = self.FloatBuf(V.ravel().astype(np.float32))
-        p["cube.vertex_normals"] = self.FloatBuf(N.ravel().astype(np.float32))
-        p[self.colour_key] = mi.Color3f(*map(float, srgb_to_linear(np.asarray(d["cube_rgba"][:3]))))
-        if not self.fx.matte:
-            p["cube.bsdf.alpha"] = float(w["alpha"])
-        table = srgb_to_linear(np.asarray(d["table_rgba"][:3], np.float64))
+        w = d["wild"]
+        table = self._set_cube(d, w)
+        mi, p = self.mi, self.params
         n = R.TEX_SIZE
         if w["table_kind"] == "noise":
             mult = table_noise(d["key"], w["texture_contrast"], w["texture_scale_m"])[:, :, None]
